@@ -1,0 +1,1 @@
+"""airground command-line interface: a thin typer adapter over ``pipeline``."""

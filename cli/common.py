@@ -1,0 +1,118 @@
+"""Shared CLI pieces: state, consoles, stage options, JSON and table output, progress."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import sys
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.table import Table
+
+from pipeline.artifacts import ArtifactStore
+from pipeline.config import Config, load_config
+from pipeline.progress import ProgressCallback
+
+console = Console()
+err_console = Console(stderr=True)
+
+
+@dataclass
+class State:
+    """What the global options decided; stored in ``ctx.obj``."""
+
+    artifacts: Path
+    debug: bool = False
+    quiet: bool = False
+
+    @property
+    def store(self) -> ArtifactStore:
+        return ArtifactStore(self.artifacts)
+
+
+# Reusable option declarations: every stage command takes these.
+ConfigOpt = typer.Option(None, "--config", "-c", help="YAML config file (defaults otherwise).")
+SetOpt = typer.Option(None, "--set", "-s", metavar="SECTION.KEY=VALUE",
+                      help="Override one config value; repeatable.")
+JsonOpt = typer.Option(False, "--json", help="Print one JSON object instead of tables.")
+ForceOpt = typer.Option(False, "--force", "-f", help="Re-run even when an up-to-date artifact exists.")
+
+
+def state_of(ctx: typer.Context) -> State:
+    obj = ctx.obj
+    if not isinstance(obj, State):  # invoked without the callback (tests calling a command)
+        obj = State(artifacts=Path("artifacts"))
+        ctx.obj = obj
+    return obj
+
+
+def config_from(path: Path | None, overrides: list[str] | None) -> Config:
+    return load_config(path, overrides or [])
+
+
+def print_json(obj: Mapping[str, Any]) -> None:
+    """One JSON object on stdout, nothing else."""
+    sys.stdout.write(json.dumps(obj, indent=2, sort_keys=True, default=_jsonable) + "\n")
+
+
+def _jsonable(value: Any) -> Any:
+    if hasattr(value, "item"):
+        return value.item()
+    if hasattr(value, "tolist"):
+        return value.tolist()
+    return str(value)
+
+
+def summary_table(title: str, rows: Mapping[str, Any]) -> Table:
+    """A two-column key/value table for a stage's key figures."""
+    table = Table(title=title, show_header=False, title_justify="left")
+    table.add_column("figure", style="bold")
+    table.add_column("value", justify="right")
+    for key, value in rows.items():
+        table.add_row(key, _fmt(value))
+    return table
+
+
+def frame_table(title: str, frame: Any, max_rows: int = 60) -> Table:
+    """A rich table of a pandas DataFrame (first ``max_rows`` rows)."""
+    table = Table(title=title, title_justify="left")
+    for column in frame.columns:
+        table.add_column(str(column), justify="right")
+    for row in frame.head(max_rows).itertuples(index=False):
+        table.add_row(*(_fmt(v) for v in row))
+    return table
+
+
+def _fmt(value: Any) -> str:
+    if isinstance(value, float):
+        return f"{value:,.3f}" if abs(value) < 1000 else f"{value:,.1f}"
+    if isinstance(value, int) and not isinstance(value, bool):
+        return f"{value:,}"
+    return str(value)
+
+
+@contextlib.contextmanager
+def progress(state: State, enabled: bool = True) -> Iterator[ProgressCallback]:
+    """A rich progress display on stderr, handed to the library as a callback."""
+    if state.quiet or not enabled:
+        yield lambda description, completed, total=None, **fields: None
+        return
+    columns = (TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+               TextColumn("{task.fields[info]}"), TimeElapsedColumn())
+    with Progress(*columns, console=err_console, transient=False) as bar:
+        tasks: dict[str, Any] = {}
+
+        def update(description: str, completed: float, total: float | None = None,
+                   **fields: Any) -> None:
+            info = "  ".join(f"{k} {_fmt(v)}" for k, v in fields.items())
+            if description not in tasks:
+                tasks[description] = bar.add_task(description, total=total, info=info)
+            bar.update(tasks[description], completed=completed, total=total, info=info)
+
+        yield update

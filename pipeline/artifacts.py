@@ -1,0 +1,369 @@
+"""Versioned, atomic, hash-checked artifacts on disk (DESIGN §2).
+
+An artifact is a folder ``<root>/<stage>/<label>-<fingerprint[:10]>/`` holding
+its data files and a ``manifest.json`` written last. Writers build the folder
+under ``<root>/.tmp/`` and rename it into place, so a crash or Ctrl-C never
+leaves a half-written artifact. Readers check the manifest version, the
+stage's data schema version and every file's sha256, and refuse with a
+message that names the stage to re-run.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import functools
+import hashlib
+import json
+import logging
+import os
+import platform
+import shutil
+import subprocess
+import uuid
+from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from pipeline import __version__
+from pipeline.errors import ArtifactError
+
+log = logging.getLogger(__name__)
+
+MANIFEST = "manifest.json"
+MANIFEST_VERSION = 1
+_PACKAGES = ("numpy", "pandas", "pyarrow", "osmium", "networkx", "scipy", "torch", "torchrl",
+             "tensordict", "pydantic", "pyyaml")
+
+
+def sha256_file(path: Path) -> str:
+    """Hex sha256 of a file, read in 1 MiB blocks."""
+    digest = hashlib.sha256()
+    with path.open("rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def fingerprint(stage: str, stage_version: int, config: Mapping[str, Any],
+                inputs: Sequence[str]) -> str:
+    """Hash of a stage's config section, its inputs' fingerprints and its version.
+
+    >>> a = fingerprint("route", 1, {"k": 1}, ["x"])
+    >>> a == fingerprint("route", 1, {"k": 1}, ["x"]) != fingerprint("route", 2, {"k": 1}, ["x"])
+    True
+    """
+    payload = json.dumps({"stage": stage, "stage_version": stage_version, "config": config,
+                          "inputs": list(inputs)}, sort_keys=True, default=str)
+    return hashlib.sha256(payload.encode()).hexdigest()
+
+
+@dataclass(frozen=True)
+class Artifact:
+    """A committed artifact folder and its manifest."""
+
+    path: Path
+    manifest: dict[str, Any]
+
+    @property
+    def stage(self) -> str:
+        return str(self.manifest["stage"])
+
+    @property
+    def id(self) -> str:
+        return str(self.manifest["artifact_id"])
+
+    @property
+    def label(self) -> str:
+        return str(self.manifest["label"])
+
+    @property
+    def fingerprint(self) -> str:
+        return str(self.manifest["fingerprint"])
+
+    @property
+    def config(self) -> dict[str, Any]:
+        return dict(self.manifest.get("config", {}))
+
+    @property
+    def summary(self) -> dict[str, Any]:
+        return dict(self.manifest.get("summary", {}))
+
+    def file(self, name: str) -> Path:
+        """Path of one output file; refuses a name the manifest does not list."""
+        if name not in self.manifest["outputs"]:
+            raise ArtifactError(
+                f"artifact {self.stage}/{self.id} has no file {name!r} "
+                f"(it has {', '.join(sorted(self.manifest['outputs']))}); "
+                f"re-run `airground {self.stage}` with the current version."
+            )
+        return self.path / name
+
+    def read_table(self, name: str) -> pd.DataFrame:
+        """Read one Parquet table of the artifact."""
+        return pd.read_parquet(self.file(name))
+
+    def read_json(self, name: str) -> Any:
+        return json.loads(self.file(name).read_text(encoding="utf-8"))
+
+    def ref(self) -> dict[str, str]:
+        """How a downstream manifest records this artifact as an input."""
+        return {"stage": self.stage, "artifact_id": self.id, "fingerprint": self.fingerprint}
+
+
+class ArtifactWriter:
+    """Builds one artifact in a temporary folder; ``commit`` writes the manifest and renames.
+
+    ``fingerprint`` and ``artifact_id`` are known before any work, so a stage
+    can look for an up-to-date artifact (``ArtifactStore.find``) and skip.
+    Use as a context manager (the folder is made on entry): leaving the block with an exception (or Ctrl-C)
+    removes the temporary folder and leaves no artifact.
+    """
+
+    def __init__(self, store: ArtifactStore, stage: str, label: str, *, stage_version: int,
+                 schema_version: int, config: Mapping[str, Any],
+                 inputs: Sequence[Artifact] = (), extra_inputs: Mapping[str, str] | None = None):
+        self.store = store
+        self.stage = stage
+        self.label = _safe_label(label)
+        self.stage_version = stage_version
+        self.schema_version = schema_version
+        self.config = dict(config)
+        self.inputs = list(inputs)
+        self.extra_inputs = dict(extra_inputs or {})
+        self.fingerprint = fingerprint(
+            stage, stage_version, self.config,
+            [a.fingerprint for a in self.inputs] + [f"{k}:{v}" for k, v in
+                                                     sorted(self.extra_inputs.items())],
+        )
+        self.artifact_id = f"{self.label}-{self.fingerprint[:10]}"
+        self.path = store.root / ".tmp" / f"{stage}-{self.artifact_id}-{uuid.uuid4().hex[:8]}"
+        self._rows: dict[str, int | None] = {}
+        self.summary: dict[str, Any] = {}
+        self._committed: Artifact | None = None
+
+    def __enter__(self) -> ArtifactWriter:
+        self.path.mkdir(parents=True)
+        return self
+
+    def __exit__(self, exc_type: object, exc: object, tb: object) -> None:
+        if self._committed is None:
+            shutil.rmtree(self.path, ignore_errors=True)
+
+    def write_table(self, name: str, frame: pd.DataFrame) -> Path:
+        """Write a typed Parquet table and record its row count."""
+        target = self.path / name
+        target.parent.mkdir(parents=True, exist_ok=True)
+        frame.to_parquet(target, index=False)
+        self._rows[name] = len(frame)
+        return target
+
+    def write_json(self, name: str, obj: Any) -> Path:
+        target = self.path / name
+        target.parent.mkdir(parents=True, exist_ok=True)
+        target.write_text(json.dumps(obj, indent=2, sort_keys=True, default=str) + "\n",
+                          encoding="utf-8")
+        return target
+
+    def record_rows(self, name: str, rows: int) -> None:
+        """Row count of a file written directly into ``self.path``."""
+        self._rows[name] = rows
+
+    def commit(self) -> Artifact:
+        """Hash every file, write the manifest last, rename into place atomically."""
+        outputs = {}
+        for file in sorted(p for p in self.path.rglob("*") if p.is_file()):
+            name = file.relative_to(self.path).as_posix()
+            outputs[name] = {"sha256": sha256_file(file), "bytes": file.stat().st_size,
+                             "rows": self._rows.get(name)}
+        manifest = {
+            "manifest_version": MANIFEST_VERSION,
+            "schema_version": self.schema_version,
+            "stage": self.stage,
+            "stage_version": self.stage_version,
+            "artifact_id": self.artifact_id,
+            "label": self.label,
+            "fingerprint": self.fingerprint,
+            "created_at": dt.datetime.now(dt.UTC).isoformat(timespec="milliseconds"),
+            "tool": {"name": "airground", "version": __version__},
+            "packages": package_versions(),
+            "git_commit": git_commit(),
+            "config": self.config,
+            "inputs": [a.ref() for a in self.inputs]
+            + [{"stage": "file", "artifact_id": k, "fingerprint": v}
+               for k, v in sorted(self.extra_inputs.items())],
+            "outputs": outputs,
+            "summary": self.summary,
+        }
+        (self.path / MANIFEST).write_text(
+            json.dumps(manifest, indent=2, sort_keys=True, default=str) + "\n", encoding="utf-8")
+        final = self.store.root / self.stage / self.artifact_id
+        final.parent.mkdir(parents=True, exist_ok=True)
+        if final.exists():
+            trash = self.store.root / ".tmp" / f"old-{uuid.uuid4().hex[:8]}"
+            final.rename(trash)
+            shutil.rmtree(trash, ignore_errors=True)
+        os.replace(self.path, final)
+        self._committed = Artifact(final, manifest)
+        log.info("Wrote artifact %s/%s (%d files)", self.stage, self.artifact_id, len(outputs))
+        return self._committed
+
+
+class ArtifactStore:
+    """All artifacts under one root folder."""
+
+    def __init__(self, root: str | Path):
+        self.root = Path(root)
+
+    def writer(self, stage: str, label: str, **kwargs: Any) -> ArtifactWriter:
+        return ArtifactWriter(self, stage, label, **kwargs)
+
+    def iter_stage(self, stage: str) -> Iterator[Path]:
+        folder = self.root / stage
+        if folder.is_dir():
+            yield from (p for p in sorted(folder.iterdir()) if p.is_dir())
+
+    def stages(self) -> list[str]:
+        if not self.root.is_dir():
+            return []
+        return sorted(p.name for p in self.root.iterdir() if p.is_dir() and p.name != ".tmp")
+
+    def list(self, stage: str, label: str | None = None) -> list[Artifact]:
+        """Readable artifacts of a stage (manifest parses), oldest first."""
+        found = []
+        for path in self.iter_stage(stage):
+            manifest = _read_manifest(path)
+            if manifest is None or (label and manifest.get("label") != label.upper()):
+                continue
+            found.append(Artifact(path, manifest))
+        return sorted(found, key=lambda a: str(a.manifest.get("created_at", "")))
+
+    def find(self, stage: str, fp: str) -> Artifact | None:
+        """The committed, intact artifact with this fingerprint, if any (for skipping)."""
+        for artifact in self.list(stage):
+            if artifact.fingerprint == fp:
+                try:
+                    return self.verify(artifact)
+                except ArtifactError:
+                    return None
+        return None
+
+    def resolve(self, stage: str, ref: str = "latest", *, label: str | None = None,
+                schema_version: int | None = None) -> Artifact:
+        """Find an artifact by ``latest``, id or path, and verify it.
+
+        Raises
+        ------
+        ArtifactError
+            Nothing matches, or the match is corrupt or of another schema.
+        """
+        path = Path(ref)
+        if ref != "latest" and path.is_dir():
+            manifest = _read_manifest(path)
+            if manifest is None:
+                raise ArtifactError(f"{path} has no readable {MANIFEST}; it is not a complete "
+                                    f"artifact. Re-run `airground {stage}`.")
+            artifact = Artifact(path, manifest)
+        else:
+            candidates = self.list(stage, label)
+            if ref != "latest":
+                candidates = [a for a in candidates if a.id == ref or a.id.startswith(ref)]
+            if not candidates:
+                which = "no artifact" if ref == "latest" else f"no artifact {ref!r}"
+                scope = f" for {label}" if label else ""
+                raise ArtifactError(f"{which} of stage {stage}{scope} in {self.root}; run "
+                                    f"`airground {stage}` first (or pass --artifacts DIR).")
+            artifact = candidates[-1]
+        if artifact.manifest.get("stage") != stage:
+            raise ArtifactError(f"{artifact.path} is a {artifact.manifest.get('stage')} artifact, "
+                                f"not {stage}; pass a {stage} artifact.")
+        self.verify(artifact)
+        if schema_version is not None and artifact.manifest.get("schema_version") != schema_version:
+            raise ArtifactError(
+                f"artifact {stage}/{artifact.id} has schema version "
+                f"{artifact.manifest.get('schema_version')}, this airground reads version "
+                f"{schema_version}; re-run `airground {stage} --force`.")
+        return artifact
+
+    def verify(self, artifact: Artifact) -> Artifact:
+        """Check manifest version and every listed file's size and sha256."""
+        manifest = artifact.manifest
+        stage = manifest.get("stage", "?")
+        if manifest.get("manifest_version") != MANIFEST_VERSION:
+            raise ArtifactError(f"artifact {artifact.path} has manifest version "
+                                f"{manifest.get('manifest_version')!r}, expected "
+                                f"{MANIFEST_VERSION}; re-run `airground {stage} --force`.")
+        for name, info in manifest.get("outputs", {}).items():
+            file = artifact.path / name
+            if not file.is_file():
+                raise ArtifactError(f"artifact {stage}/{artifact.id} is missing {name}; re-run "
+                                    f"`airground {stage} --force`.")
+            if file.stat().st_size != info["bytes"] or sha256_file(file) != info["sha256"]:
+                raise ArtifactError(f"artifact {stage}/{artifact.id} is corrupt: {name} does not "
+                                    f"match its sha256 in {MANIFEST}; re-run "
+                                    f"`airground {stage} --force`.")
+        return artifact
+
+    def state(self, artifact: Artifact) -> str:
+        """``ok``, ``corrupt`` or ``stale`` (an input is gone or superseded)."""
+        try:
+            self.verify(artifact)
+        except ArtifactError:
+            return "corrupt"
+        for ref in artifact.manifest.get("inputs", []):
+            if ref["stage"] == "file":
+                continue
+            current = self.list(ref["stage"], artifact.label)
+            ids = {a.id for a in current}
+            if ref["artifact_id"] not in ids:
+                return "stale"
+            if current and current[-1].id != ref["artifact_id"]:
+                return "stale"
+        return "ok"
+
+    def require_fresh(self, artifact: Artifact) -> Artifact:
+        """Refuse an artifact whose inputs were rebuilt since, naming the stage to re-run."""
+        if self.state(artifact) == "stale":
+            raise ArtifactError(
+                f"artifact {artifact.stage}/{artifact.id} is stale: an input it was made from "
+                f"has been rebuilt or removed; re-run `airground {artifact.stage}`.")
+        return artifact
+
+
+def _read_manifest(path: Path) -> dict[str, Any] | None:
+    try:
+        data = json.loads((path / MANIFEST).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    return data if isinstance(data, dict) and "outputs" in data else None
+
+
+def _safe_label(label: str) -> str:
+    cleaned = "".join(c if c.isalnum() or c in "-_" else "_" for c in label.strip())
+    return cleaned.upper() or "ARTIFACT"
+
+
+@functools.cache
+def package_versions() -> dict[str, str]:
+    """Versions of Python and the packages results depend on."""
+    versions = {"python": platform.python_version()}
+    for name in _PACKAGES:
+        try:
+            versions[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            continue
+    return versions
+
+
+@functools.cache
+def git_commit() -> str | None:
+    """The commit of the airground checkout, when run from one."""
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).parent,
+                             capture_output=True, text=True, timeout=5, check=False)
+    except (OSError, subprocess.TimeoutExpired):
+        return None
+    return out.stdout.strip() or None if out.returncode == 0 else None

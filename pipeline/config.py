@@ -1,0 +1,175 @@
+"""Validated configuration: YAML files and ``--set`` overrides into typed models.
+
+One section per stage, in the order the data flows. Every model forbids
+unknown keys, so a typo (``optim.lerning_rate``) fails loudly with the file,
+the key path and the allowed keys.
+
+>>> cfg = load_config(overrides=["route.max_turn_deg=75"])
+>>> cfg.route.max_turn_deg
+75.0
+"""
+
+from __future__ import annotations
+
+import difflib
+from pathlib import Path
+from typing import Any
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from pipeline.errors import ConfigError
+
+
+class Section(BaseModel):
+    """Base of every config section: unknown keys are errors, values are frozen."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class FetchOsmConfig(Section):
+    """``fetch-osm``: where OSM data comes from."""
+
+    endpoint: str = Field("https://overpass-api.de/api/interpreter", description="Overpass API URL.")
+    timeout_s: float = Field(180.0, gt=0, description="Per-request timeout (socket and server).")
+    retries: int = Field(4, ge=0, le=20, description="Retries on 429, 5xx and timeouts.")
+    backoff_s: float = Field(2.0, ge=0, description="First retry delay; doubles each retry.")
+    mirror: str | None = Field(None, description="Folder with <ICAO>.osm files read instead.")
+
+
+class BuildGraphConfig(Section):
+    """``build-graph``: movement network, repairs and the junction graph."""
+
+    include_runways: bool = Field(True, description="Keep aeroway=runway ways in the network.")
+    connect_crossings: bool = Field(
+        False, description="Connect runway/taxiway crossings that share no OSM node."
+    )
+    keep_components: str = Field(
+        "largest", pattern="^(largest|all)$", description="Which connected components to keep."
+    )
+    duplicate_tolerance_m: float = Field(
+        0.05, ge=0, le=5, description="Nodes closer than this are merged as duplicates."
+    )
+    snap_max_m: float = Field(
+        250.0, gt=0, description="Stands/gates farther than this from the network are dropped."
+    )
+
+
+class AnnotateSegmentsConfig(Section):
+    """``annotate-segments``: speed limits and the turning-segment rule."""
+
+    taxiway_speed_kt: float = Field(30.0, gt=0, description="Speed limit on taxiways.")
+    taxilane_speed_kt: float = Field(15.0, gt=0, description="Speed limit on taxilanes.")
+    runway_speed_kt: float = Field(30.0, gt=0, description="Taxi speed limit on runways.")
+    turning_curvature_deg: float = Field(
+        30.0, ge=0, le=360, description="A segment curving more than this is a turning segment."
+    )
+
+
+class RouteConfig(Section):
+    """Cost model of the optimal router (DESIGN §4)."""
+
+    max_turn_deg: float = Field(90.0, gt=0, le=180, description="Largest allowed heading change.")
+    turn_threshold_deg: float = Field(
+        30.0, ge=0, le=180, description="Above this heading change or curvature: turn speed."
+    )
+    straight_speed_kt: float = Field(30.0, gt=0, le=100, description="Speed on straight segments.")
+    turn_speed_kt: float = Field(10.0, gt=0, le=100, description="Speed on turning segments.")
+    turn_penalty_s_per_deg: float = Field(
+        0.1, ge=0, le=10, description="Seconds of cost per degree of heading change."
+    )
+
+
+class Config(Section):
+    """The whole configuration, one section per stage."""
+
+    fetch_osm: FetchOsmConfig = FetchOsmConfig()
+    build_graph: BuildGraphConfig = BuildGraphConfig()
+    annotate_segments: AnnotateSegmentsConfig = AnnotateSegmentsConfig()
+    route: RouteConfig = RouteConfig()
+
+
+def load_config(path: str | Path | None = None, overrides: list[str] | None = None) -> Config:
+    """Load a YAML file over the defaults, then apply ``section.key=value`` overrides.
+
+    Parameters
+    ----------
+    path
+        YAML file with any subset of the sections; ``None`` for the defaults.
+    overrides
+        ``section.key=value`` strings; values are parsed as YAML scalars.
+
+    Raises
+    ------
+    ConfigError
+        Unreadable file, unknown key or invalid value, naming the file and key path.
+    """
+    source = str(path) if path is not None else "defaults"
+    data: dict[str, Any] = _read_yaml(Path(path)) if path is not None else {}
+    for item in overrides or []:
+        _apply_override(data, item)
+        if path is None:
+            source = "--set"
+    try:
+        return Config.model_validate(data)
+    except ValidationError as exc:
+        raise ConfigError(_describe(exc, source)) from None
+
+
+def section_dict(section: BaseModel) -> dict[str, Any]:
+    """The JSON-ready values of one section, as recorded in artifact manifests."""
+    return section.model_dump(mode="json")
+
+
+def _read_yaml(path: Path) -> dict[str, Any]:
+    if not path.is_file():
+        raise ConfigError(f"config file {path} does not exist; pass an existing YAML file.")
+    try:
+        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"{path}: not valid YAML ({exc}); fix the syntax.") from None
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: expected a mapping of sections, got {type(data).__name__}.")
+    return data
+
+
+def _apply_override(data: dict[str, Any], item: str) -> None:
+    key, sep, raw = item.partition("=")
+    if not sep or "." not in key:
+        raise ConfigError(f"override {item!r} is not of the form section.key=value.")
+    *parents, leaf = key.strip().split(".")
+    node = data
+    for part in parents:
+        node = node.setdefault(part, {})
+        if not isinstance(node, dict):
+            raise ConfigError(f"override {item!r}: {part!r} is not a section.")
+    node[leaf] = yaml.safe_load(raw) if raw.strip() else None
+
+
+def _describe(exc: ValidationError, source: str) -> str:
+    problems = []
+    for err in exc.errors():
+        loc = ".".join(str(p) for p in err["loc"])
+        if err["type"] == "extra_forbidden":
+            problems.append(_unknown_key(err["loc"], loc))
+        else:
+            value = err.get("input")
+            problems.append(f"{loc}: {err['msg']} (got {value!r})")
+    return f"{source}: " + "; ".join(problems)
+
+
+def _unknown_key(loc: tuple[Any, ...], dotted: str) -> str:
+    model: type[BaseModel] = Config
+    for part in loc[:-1]:
+        field = model.model_fields.get(str(part))
+        annotation = field.annotation if field else None
+        if not (isinstance(annotation, type) and issubclass(annotation, BaseModel)):
+            break
+        model = annotation
+    allowed = sorted(model.model_fields)
+    close = difflib.get_close_matches(str(loc[-1]), allowed, n=1)
+    hint = f" (did you mean {close[0]!r}?)" if close else ""
+    where = ".".join(str(p) for p in loc[:-1]) or "the top level"
+    return f"unknown key {dotted!r}{hint}; allowed keys in {where}: {', '.join(allowed)}"
