@@ -41,7 +41,8 @@ ConfigOpt = typer.Option(None, "--config", "-c", help="YAML config file (default
 SetOpt = typer.Option(None, "--set", "-s", metavar="SECTION.KEY=VALUE",
                       help="Override one config value; repeatable.")
 JsonOpt = typer.Option(False, "--json", help="Print one JSON object instead of tables.")
-ForceOpt = typer.Option(False, "--force", "-f", help="Re-run even when an up-to-date artifact exists.")
+ForceOpt = typer.Option(False, "--force", "-f",
+                        help="Re-run even when an up-to-date artifact exists.")
 
 
 def state_of(ctx: typer.Context) -> State:

@@ -119,8 +119,9 @@ class ArtifactWriter:
 
     ``fingerprint`` and ``artifact_id`` are known before any work, so a stage
     can look for an up-to-date artifact (``ArtifactStore.find``) and skip.
-    Use as a context manager (the folder is made on entry): leaving the block with an exception (or Ctrl-C)
-    removes the temporary folder and leaves no artifact.
+    Use as a context manager (the folder is made on entry): leaving the block
+    with an exception (or Ctrl-C) removes the temporary folder and leaves no
+    artifact.
     """
 
     def __init__(self, store: ArtifactStore, stage: str, label: str, *, stage_version: int,

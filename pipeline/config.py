@@ -30,7 +30,8 @@ class Section(BaseModel):
 class FetchOsmConfig(Section):
     """``fetch-osm``: where OSM data comes from."""
 
-    endpoint: str = Field("https://overpass-api.de/api/interpreter", description="Overpass API URL.")
+    endpoint: str = Field("https://overpass-api.de/api/interpreter",
+                          description="Overpass API URL.")
     timeout_s: float = Field(180.0, gt=0, description="Per-request timeout (socket and server).")
     retries: int = Field(4, ge=0, le=20, description="Retries on 429, 5xx and timeouts.")
     backoff_s: float = Field(2.0, ge=0, description="First retry delay; doubles each retry.")

@@ -1,0 +1,96 @@
+"""The DESIGN §4 cost model on hand-made graphs with hand-checked numbers."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pipeline.config import RouteConfig
+from pipeline.cost_model import KNOT_M_S, StateGraph, heading_change
+from pipeline.errors import GraphError
+from tests.graphs import make_network
+
+STRAIGHT = 30 * KNOT_M_S  # m/s
+TURN = 10 * KNOT_M_S
+
+# A cross at node 2: 1 south of it, 3 north, 4 east, 5 west, 6 north-east (45 deg).
+CROSS = {1: (0, -100), 2: (0, 0), 3: (0, 100), 4: (100, 0), 5: (-100, 0), 6: (100, 100)}
+CROSS_SEGS = [(1, 2), (2, 3), (2, 4), (2, 5), (2, 6)]
+
+
+def test_heading_change_wraps_and_is_symmetric() -> None:
+    assert heading_change(10.0, 350.0) == pytest.approx(20.0)
+    assert heading_change(0.0, 180.0) == pytest.approx(180.0)
+    assert heading_change(270.0, 90.0) == pytest.approx(180.0)
+
+
+def test_transitions_at_a_cross_are_priced_by_hand() -> None:
+    graph = StateGraph.build(make_network(CROSS, CROSS_SEGS))
+    north_from_1 = 0  # state 2*0: segment (1, 2) driven 1 -> 2, heading north
+    dst, cost = graph.successors(north_from_1)
+    by_target = {int(graph.net.node_ids[graph.head[b]]): c for b, c in zip(dst, cost, strict=True)}
+    # straight on to 3: 100 m at 30 kt, no turn
+    assert by_target[3] == pytest.approx(100 / STRAIGHT)
+    # right turn to 4: 90 deg > 30 -> turn speed, plus 9 s of penalty
+    assert by_target[4] == pytest.approx(100 / TURN + 9.0)
+    assert by_target[5] == pytest.approx(100 / TURN + 9.0)
+    # 45 deg to 6: 141.42 m at turn speed + 4.5 s
+    assert by_target[6] == pytest.approx(np.hypot(100, 100) / TURN + 4.5)
+    # no U-turn back to 1
+    assert 1 not in by_target
+
+
+def test_sharp_turn_is_forbidden_and_max_turn_is_configurable() -> None:
+    nodes = {1: (0, 0), 2: (0, 100), 3: (50, 20)}  # 2 -> 3 turns by about 148 deg
+    net = make_network(nodes, [(1, 2), (2, 3)])
+    assert len(StateGraph.build(net).successors(0)[0]) == 0
+    wide = StateGraph.build(net, RouteConfig(max_turn_deg=180))
+    assert len(wide.successors(0)[0]) == 1
+
+
+def test_curved_segment_is_driven_at_turn_speed() -> None:
+    # 2 -> 3 leaves straight north but bends east through a via point: curvature 45 deg.
+    nodes = {1: (0, -100), 2: (0, 0), 3: (100, 200)}
+    net = make_network(nodes, [(1, 2), (2, 3, [(0, 100)])])
+    assert net.curvature_deg[1] == pytest.approx(45.0)
+    graph = StateGraph.build(net)
+    _, (c,) = graph.successors(0)
+    assert c == pytest.approx(net.length_m[1] / TURN)  # theta 0, but curvature 45 > 30
+
+
+def test_oneway_segment_cannot_be_driven_backwards() -> None:
+    nodes = {1: (0, 0), 2: (0, 100), 3: (0, 200)}
+    graph = StateGraph.build(make_network(nodes, [(1, 2), (2, 3)], oneway=[1]))
+    assert len(graph.successors(0)[0]) == 1  # north on is fine
+    assert not graph.enabled[3]  # state 3 drives the one-way segment 3 -> 2
+    assert 3 not in graph.trans_dst
+    assert 3 not in graph.departure_costs(graph.net.node_index(3))[0]
+
+
+def test_route_cost_sums_departure_and_transitions() -> None:
+    graph = StateGraph.build(make_network(CROSS, CROSS_SEGS))
+    assert graph.route_cost([0, 2]) == pytest.approx(100 / STRAIGHT + 100 / STRAIGHT)
+    assert graph.route_cost([0, 1]) == float("inf")  # the U-turn
+
+
+def test_candidate_slots_are_ordered_by_heading_change_then_bearing() -> None:
+    graph = StateGraph.build(make_network(CROSS, CROSS_SEGS))
+    slot_state, slot_cost = graph.candidates(n_max=5)
+    targets = [int(graph.net.node_ids[graph.head[s]]) for s in slot_state[0]]
+    # straight (0), north-east (45), east (90, bearing 90), west (90, bearing 270), back (180)
+    assert targets == [3, 6, 4, 5, 1]
+    assert np.isinf(slot_cost[0, 4]) and np.isfinite(slot_cost[0, :4]).all()
+
+
+def test_too_small_n_max_is_reported_with_the_fix() -> None:
+    graph = StateGraph.build(make_network(CROSS, CROSS_SEGS))
+    with pytest.raises(GraphError, match=r"set env\.n_max to at least 4"):
+        graph.candidates(n_max=3)
+
+
+def test_departure_candidates_flag_nodes_that_do_not_fit() -> None:
+    graph = StateGraph.build(make_network(CROSS, CROSS_SEGS))
+    slot_state, _, fits = graph.departure_candidates(n_max=4)
+    centre = graph.net.node_index(2)
+    assert not fits[centre] and fits.sum() == 5
+    assert (slot_state[centre] >= 0).all()
