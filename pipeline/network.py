@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
+from pipeline.artifacts import Artifact, ArtifactStore
 from pipeline.errors import GraphError
 
 SEGMENT_COLUMNS = ("segment_id", "u", "v", "length_m", "bearing_start_deg", "bearing_end_deg",
@@ -111,3 +112,22 @@ class Network:
     def degree(self) -> np.ndarray:
         """Number of segment ends at each node (a loop counts twice)."""
         return np.bincount(np.concatenate([self.seg_u, self.seg_v]), minlength=self.n_nodes)
+
+
+GRAPH_STAGE = "annotate-segments"
+GRAPH_SCHEMA_VERSION = 1
+
+
+def load_network(store: ArtifactStore, ref: str = "latest") -> tuple[Network, Artifact]:
+    """Load "the graph" (an annotate-segments artifact) by ``latest``, id or path.
+
+    Raises
+    ------
+    ArtifactError
+        Missing, corrupt, stale or of another schema version, naming the stage to re-run.
+    """
+    artifact = store.require_fresh(
+        store.resolve(GRAPH_STAGE, ref, schema_version=GRAPH_SCHEMA_VERSION))
+    net = Network.from_frames(artifact.read_table("nodes.parquet"),
+                              artifact.read_table("segments.parquet"))
+    return net, artifact
