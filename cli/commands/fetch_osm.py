@@ -1,0 +1,58 @@
+"""``airground fetch-osm``: one aerodrome's raw OSM XML (Overpass, mirror or file)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from cli.common import (
+    ConfigOpt,
+    ForceOpt,
+    JsonOpt,
+    SetOpt,
+    config_from,
+    console,
+    print_json,
+    progress,
+    state_of,
+    summary_table,
+)
+from pipeline.fetch_osm import fetch_osm
+
+_SHOWN = ("icao", "source_kind", "source", "osm_base", "aerodrome", "bytes", "nodes", "ways",
+          "taxiways", "relations", "sha256")
+
+
+def fetch_osm_command(
+    ctx: typer.Context,
+    target: str = typer.Argument(..., metavar="ICAO_OR_PATH",
+                                 help="ICAO (or 3-letter IATA) code, or an .osm file path."),
+    mirror: Path | None = typer.Option(
+        None, "--mirror", "-m",
+        help="Folder of <ICAO>.osm files read instead of Overpass "
+             "(else fetch_osm.mirror, else $AIRGROUND_OSM_MIRROR)."),
+    config: Path | None = ConfigOpt,
+    sets: list[str] | None = SetOpt,
+    json_out: bool = JsonOpt,
+    force: bool = ForceOpt,
+) -> None:
+    """Fetch an aerodrome's taxiways, runways, stands and gates as OSM XML into an artifact."""
+    state = state_of(ctx)
+    section = config_from(config, sets).fetch_osm
+    with progress(state, enabled=not json_out) as callback:
+        result = fetch_osm(target, state.store, section, mirror=mirror, force=force,
+                           progress=callback)
+    artifact = result.artifact
+    if json_out:
+        print_json({"artifact": str(artifact.path), "reused": result.reused,
+                    "summary": artifact.summary})
+        return
+    summary = artifact.summary
+    rows = {key: summary[key] for key in _SHOWN if summary.get(key) is not None}
+    verb = "reused (up to date; --force to redo)" if result.reused else "wrote"
+    console.print(summary_table(f"fetch-osm {artifact.label}: {verb} {artifact.path}", rows))
+
+
+def register(app: typer.Typer) -> None:
+    app.command("fetch-osm")(fetch_osm_command)
