@@ -8,7 +8,7 @@ MIRROR ?= $(or $(AIRGROUND_OSM_MIRROR),$(wildcard ../shared/osm))
 MIRROR_OPT := $(if $(MIRROR),--mirror $(MIRROR),)
 AG := $(BIN)/airground
 
-.PHONY: install demo test lint validate clean-artifacts
+.PHONY: install demo test lint validate configs clean-artifacts
 
 install: $(VENV)/.installed
 
@@ -32,3 +32,6 @@ lint: install
 
 clean-artifacts:
 	find artifacts -mindepth 1 -maxdepth 1 ! -name README.md -exec rm -rf {} +
+
+configs: install
+	$(BIN)/python -c "from pipeline.config import Config, to_yaml; print(to_yaml(Config()), end='')" > configs/default.yaml

@@ -174,3 +174,49 @@ def _unknown_key(loc: tuple[Any, ...], dotted: str) -> str:
     hint = f" (did you mean {close[0]!r}?)" if close else ""
     where = ".".join(str(p) for p in loc[:-1]) or "the top level"
     return f"unknown key {dotted!r}{hint}; allowed keys in {where}: {', '.join(allowed)}"
+
+
+def to_yaml(config: BaseModel, *, comments: bool = True) -> str:
+    """YAML of a config, one block per section, each key with its description as a comment.
+
+    ``configs/default.yaml`` is ``to_yaml(Config())``; a test keeps it current.
+    """
+    lines: list[str] = [
+        "# airground configuration: every section with its defaults.",
+        "# configs/default.yaml is generated from pipeline/config.py by `make configs`.",
+        "",
+    ] if comments else []
+    _emit(config, 0, lines, comments)
+    return "\n".join(lines) + "\n"
+
+
+def _emit(model: BaseModel, indent: int, lines: list[str], comments: bool) -> None:
+    pad = "  " * indent
+    for name, field in type(model).model_fields.items():
+        value = getattr(model, name)
+        note = f"  # {field.description}" if comments and field.description else ""
+        if isinstance(value, BaseModel):
+            if indent == 0 and lines and lines[-1]:
+                lines.append("")
+            doc = (type(value).__doc__ or "").strip().splitlines()
+            if comments and indent == 0 and doc:
+                lines.append("# " + doc[0].replace("``", ""))
+            lines.append(f"{pad}{name}:{note}")
+            _emit(value, indent + 1, lines, comments)
+        else:
+            dumped = yaml.safe_dump(_plain(value), default_flow_style=True, width=10_000,
+                                    sort_keys=False).strip()
+            dumped = dumped.removesuffix("\n...").removesuffix("...").strip()
+            lines.append(f"{pad}{name}: {dumped}{note}")
+
+
+def _plain(value: Any) -> Any:
+    if isinstance(value, BaseModel):
+        return value.model_dump(mode="json")
+    if isinstance(value, tuple | list):
+        return [_plain(v) for v in value]
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, Path):
+        return str(value)
+    return value
