@@ -32,11 +32,11 @@ def test_typo_names_file_key_path_and_allowed_keys(tmp_path: Path) -> None:
 
 
 def test_unknown_section_and_bad_value_are_refused() -> None:
-    with pytest.raises(ConfigError, match="unknown key 'rout'"):
+    with pytest.raises(ConfigError, match=r"unknown key 'rout'"):
         load_config(overrides=["rout.max_turn_deg=1"])
     with pytest.raises(ConfigError, match=r"route\.max_turn_deg: Input should be less than"):
         load_config(overrides=["route.max_turn_deg=200"])
-    with pytest.raises(ConfigError, match="section.key=value"):
+    with pytest.raises(ConfigError, match=r"section\.key=value"):
         load_config(overrides=["max_turn_deg"])
 
 
