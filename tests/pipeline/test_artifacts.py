@@ -1,0 +1,135 @@
+"""Artifacts: atomic writes, manifests, hash checks, staleness, skipping."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pandas as pd
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from pipeline.artifacts import MANIFEST, ArtifactStore, sha256_file
+from pipeline.errors import ArtifactError
+
+
+def _write(store: ArtifactStore, stage: str = "build-graph", label: str = "lfpo",
+           config: dict | None = None, inputs=(), rows: int = 3):
+    writer = store.writer(stage, label, stage_version=1, schema_version=1,
+                          config=config or {"k": 1}, inputs=list(inputs))
+    with writer:
+        writer.write_table("t.parquet", pd.DataFrame({"a": range(rows)}))
+        writer.write_json("extra.json", {"x": 1})
+        writer.summary = {"rows": rows}
+        return writer.commit()
+
+
+def test_manifest_records_files_config_inputs_and_versions(tmp_path: Path) -> None:
+    store = ArtifactStore(tmp_path)
+    first = _write(store, stage="fetch-osm")
+    art = _write(store, inputs=[first])
+    manifest = json.loads((art.path / MANIFEST).read_text())
+    assert manifest["stage"] == "build-graph" and manifest["label"] == "LFPO"
+    assert art.id == f"LFPO-{manifest['fingerprint'][:10]}"
+    assert manifest["outputs"]["t.parquet"]["rows"] == 3
+    assert manifest["outputs"]["t.parquet"]["sha256"] == sha256_file(art.path / "t.parquet")
+    assert manifest["inputs"] == [first.ref()]
+    assert manifest["config"] == {"k": 1} and manifest["summary"] == {"rows": 3}
+    assert {"python", "pandas"} <= set(manifest["packages"])
+    assert list(manifest) == sorted(manifest)  # sorted keys
+    assert art.path.parent == tmp_path / "build-graph"
+    assert not any((tmp_path / ".tmp").iterdir())
+
+
+def test_failure_inside_the_writer_leaves_no_artifact(tmp_path: Path) -> None:
+    store = ArtifactStore(tmp_path)
+    writer = store.writer("build-graph", "x", stage_version=1, schema_version=1, config={})
+    with pytest.raises(RuntimeError), writer:
+        writer.write_json("half.json", {})
+        raise RuntimeError("boom")
+    assert store.list("build-graph") == []
+    assert not any((tmp_path / ".tmp").iterdir())
+
+
+def test_same_inputs_same_fingerprint_and_find_skips(tmp_path: Path) -> None:
+    store = ArtifactStore(tmp_path)
+    art = _write(store)
+    again = store.writer("build-graph", "lfpo", stage_version=1, schema_version=1,
+                         config={"k": 1})
+    assert again.fingerprint == art.fingerprint
+    assert store.find("build-graph", again.fingerprint) == art
+    other = store.writer("build-graph", "lfpo", stage_version=2, schema_version=1,
+                         config={"k": 1})
+    assert other.fingerprint != art.fingerprint
+
+
+def test_a_flipped_byte_is_refused_naming_the_stage(tmp_path: Path) -> None:
+    store = ArtifactStore(tmp_path)
+    art = _write(store)
+    data = bytearray((art.path / "t.parquet").read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    (art.path / "t.parquet").write_bytes(bytes(data))
+    with pytest.raises(ArtifactError, match=r"corrupt: t\.parquet .*airground build-graph"):
+        store.resolve("build-graph")
+    assert store.state(art) == "corrupt"
+    assert store.find("build-graph", art.fingerprint) is None
+
+
+def test_missing_manifest_and_unknown_schema(tmp_path: Path) -> None:
+    store = ArtifactStore(tmp_path)
+    art = _write(store)
+    with pytest.raises(ArtifactError, match="schema version 1, this airground reads version 2"):
+        store.resolve("build-graph", schema_version=2)
+    (art.path / MANIFEST).unlink()
+    with pytest.raises(ArtifactError, match="no artifact of stage build-graph"):
+        store.resolve("build-graph")
+    with pytest.raises(ArtifactError, match="not a complete artifact"):
+        store.resolve("build-graph", str(art.path))
+
+
+def test_resolve_by_id_prefix_path_and_wrong_stage(tmp_path: Path) -> None:
+    store = ArtifactStore(tmp_path)
+    art = _write(store)
+    assert store.resolve("build-graph", art.id[:8]).path == art.path
+    assert store.resolve("build-graph", str(art.path)).path == art.path
+    with pytest.raises(ArtifactError, match="is a build-graph artifact, not train"):
+        store.resolve("train", str(art.path))
+    with pytest.raises(ArtifactError, match="no artifact 'nope'"):
+        store.resolve("build-graph", "nope")
+
+
+def test_rebuilt_input_makes_downstream_stale(tmp_path: Path) -> None:
+    store = ArtifactStore(tmp_path)
+    graph = _write(store, config={"k": 1})
+    annotated = _write(store, stage="annotate-segments", inputs=[graph])
+    assert store.state(annotated) == "ok"
+    _write(store, config={"k": 2})  # build-graph re-run with another config: newer input
+    assert store.state(annotated) == "stale"
+    with pytest.raises(ArtifactError, match="stale.*re-run `airground annotate-segments`"):
+        store.require_fresh(annotated)
+
+
+def test_force_rewrite_replaces_in_place(tmp_path: Path) -> None:
+    store = ArtifactStore(tmp_path)
+    first = _write(store, rows=3)
+    second = _write(store, rows=3)
+    assert first.path == second.path and len(store.list("build-graph")) == 1
+
+
+@settings(max_examples=25, deadline=None)
+@given(values=st.lists(st.floats(allow_nan=False), max_size=50),
+       names=st.lists(st.text(max_size=8), max_size=50))
+def test_table_round_trip(tmp_path_factory: pytest.TempPathFactory, values: list[float],
+                          names: list[str]) -> None:
+    store = ArtifactStore(tmp_path_factory.mktemp("rt"))
+    n = min(len(values), len(names))
+    frame = pd.DataFrame({"v": pd.Series(values[:n], dtype="float64"),
+                          "n": pd.Series(names[:n], dtype="object")})
+    writer = store.writer("x", "y", stage_version=1, schema_version=1, config={})
+    with writer:
+        writer.write_table("f.parquet", frame)
+        art = writer.commit()
+    back = store.resolve("x").read_table("f.parquet")
+    pd.testing.assert_frame_equal(back, frame, check_dtype=False)
+    assert art.manifest["outputs"]["f.parquet"]["rows"] == n
