@@ -106,7 +106,7 @@ def test_rebuilt_input_makes_downstream_stale(tmp_path: Path) -> None:
     assert store.state(annotated) == "ok"
     _write(store, config={"k": 2})  # build-graph re-run with another config: newer input
     assert store.state(annotated) == "stale"
-    with pytest.raises(ArtifactError, match="stale.*re-run `airground annotate-segments`"):
+    with pytest.raises(ArtifactError, match=r"stale.*re-run `airground annotate-segments`"):
         store.require_fresh(annotated)
 
 
