@@ -31,3 +31,65 @@ route:
   straight_speed_kt: 30.0  # Speed on straight segments.
   turn_speed_kt: 10.0  # Speed on turning segments.
   turn_penalty_s_per_deg: 0.1  # Seconds of cost per degree of heading change.
+
+# train: the single-aircraft taxi environment (DESIGN §5).
+env:
+  airports: [LFPO]  # ICAO labels of the graphs to train on (latest annotate-segments each).
+  n_max: 5  # Candidate slots per step (paper: 5).
+  masked: false  # Mask invalid slots (MaskedCategorical); false = paper mode (-5).
+  num_aircraft: 1024  # Aircraft stepped together (batch size of the env).
+  destinations_per_airport: 512  # Destinations sampled per airport (cost-to-go rows kept).
+  departures_per_destination: 64  # Training departures drawn per destination (the pair pool).
+  reward_optimal: -0.5  # Reward for the optimal slot (Table 1).
+  reward_viable: -1.0  # Reward for a viable sub-optimal slot.
+  reward_worst: -1.5  # Reward for the worst of >= 2 viable slots.
+  reward_invalid: -5.0  # Reward for an invalid slot (paper mode).
+
+# train: actor and critic networks (DESIGN §6).
+model:
+  kind: paper_mlp  # paper_mlp: n_max-hidden-n_max MLP; candidate_scorer: one MLP per slot (permutation-equivariant).
+  hidden: 15  # Hidden units of each network.
+
+# train: TorchRL Collector budget.
+collector:
+  frames_per_batch: 12000  # Aircraft-steps per PPO update.
+  total_frames: 600000  # Aircraft-steps in the whole run.
+
+# train: GAE and ClipPPOLoss.
+loss:
+  gamma: 0.99  # Discount factor.
+  lmbda: 0.95  # GAE lambda.
+  clip_epsilon: 0.2  # PPO ratio clip.
+  entropy_coef: 0.01  # Entropy bonus coefficient.
+  critic_coef: 0.5  # Critic loss coefficient.
+  critic_loss: smooth_l1  # Critic loss type.
+  normalize_advantage: true  # Standardise advantages per minibatch.
+  ppo_epochs: 4  # Passes over each batch.
+  mini_batch_size: 6000  # Minibatch (sampled without replacement).
+
+# train: Adam optimiser.
+optim:
+  lr_actor: 4.0e-05  # Actor learning rate (paper 4e-5).
+  lr_critic: 4.0e-05  # Critic learning rate (paper 4e-5).
+  max_grad_norm: 0.5  # Gradient norm clip.
+  anneal_lr: false  # Decay learning rates linearly to 0.
+
+# train: the difficulty coefficient alpha (episode limit = ceil(alpha * SP_nodes)).
+curriculum:
+  kind: performance  # Schedule by frames (linear, exponential), on success rate (performance), or fixed at alpha_start.
+  alpha_start: 10.0  # Alpha at the start (paper: 10).
+  alpha_end: 1.0  # Alpha at the end (paper: 1).
+  decay_frames: 300000  # Schedules: frames to go from start to end.
+  window: 500  # Performance: finished episodes in the window.
+  threshold: 0.95  # Performance: success rate that lowers alpha.
+  factor: 0.7  # Performance: alpha <- max(end, alpha * factor).
+
+# train: seeds, evaluation, early stop and checkpoints.
+train:
+  seed: 0  # Seed of torch, numpy and the env's scenario draws.
+  torch_threads: 1  # torch.set_num_threads (determinism).
+  eval_interval_frames: 60000  # Greedy evaluation every this many frames (0: at the end).
+  eval_pairs: 400  # Held-back pairs per evaluation (total).
+  eval_seed: 1  # Seed of the held-back evaluation pairs.
+  stop_at_eval_delta: null  # Stop once eval delta mean reaches this (% ; null: no).
+  checkpoint_interval_batches: 10  # Save a checkpoint every N batches.

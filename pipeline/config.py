@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import difflib
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
@@ -81,6 +81,103 @@ class RouteConfig(Section):
     )
 
 
+# --- train (issue 4): one section per component, in build order (env, model, collector,
+# loss, optim, curriculum, train), like TorchRL's sota-implementations/ppo YAML. ---
+
+class EnvConfig(Section):
+    """``train``: the single-aircraft taxi environment (DESIGN §5)."""
+
+    airports: list[str] = Field(
+        ["LFPO"], min_length=1,
+        description="ICAO labels of the graphs to train on (latest annotate-segments each).")
+    n_max: int = Field(5, ge=2, le=16, description="Candidate slots per step (paper: 5).")
+    masked: bool = Field(
+        False, description="Mask invalid slots (MaskedCategorical); false = paper mode (-5).")
+    num_aircraft: int = Field(1024, ge=1, le=65536,
+                              description="Aircraft stepped together (batch size of the env).")
+    destinations_per_airport: int = Field(
+        512, ge=1, description="Destinations sampled per airport (cost-to-go rows kept).")
+    departures_per_destination: int = Field(
+        64, ge=1, description="Training departures drawn per destination (the pair pool).")
+    reward_optimal: float = Field(-0.5, description="Reward for the optimal slot (Table 1).")
+    reward_viable: float = Field(-1.0, description="Reward for a viable sub-optimal slot.")
+    reward_worst: float = Field(-1.5, description="Reward for the worst of >= 2 viable slots.")
+    reward_invalid: float = Field(-5.0, description="Reward for an invalid slot (paper mode).")
+
+
+class ModelConfig(Section):
+    """``train``: actor and critic networks (DESIGN §6)."""
+
+    kind: Literal["paper_mlp", "candidate_scorer"] = Field(
+        "paper_mlp", description="paper_mlp: n_max-hidden-n_max MLP; candidate_scorer: one "
+                                 "MLP per slot (permutation-equivariant).")
+    hidden: int = Field(15, ge=1, le=1024, description="Hidden units of each network.")
+
+
+class CollectorConfig(Section):
+    """``train``: TorchRL Collector budget."""
+
+    frames_per_batch: int = Field(12000, ge=1, description="Aircraft-steps per PPO update.")
+    total_frames: int = Field(600_000, ge=1, description="Aircraft-steps in the whole run.")
+
+
+class LossConfig(Section):
+    """``train``: GAE and ClipPPOLoss."""
+
+    gamma: float = Field(0.99, gt=0, le=1, description="Discount factor.")
+    lmbda: float = Field(0.95, ge=0, le=1, description="GAE lambda.")
+    clip_epsilon: float = Field(0.2, gt=0, le=1, description="PPO ratio clip.")
+    entropy_coef: float = Field(0.01, ge=0, description="Entropy bonus coefficient.")
+    critic_coef: float = Field(0.5, ge=0, description="Critic loss coefficient.")
+    critic_loss: Literal["l2", "smooth_l1"] = Field("smooth_l1",
+                                                    description="Critic loss type.")
+    normalize_advantage: bool = Field(True, description="Standardise advantages per minibatch.")
+    ppo_epochs: int = Field(4, ge=1, le=100, description="Passes over each batch.")
+    mini_batch_size: int = Field(6000, ge=1,
+                                 description="Minibatch (sampled without replacement).")
+
+
+class OptimConfig(Section):
+    """``train``: Adam optimiser."""
+
+    lr_actor: float = Field(4e-5, gt=0, le=1, description="Actor learning rate (paper 4e-5).")
+    lr_critic: float = Field(4e-5, gt=0, le=1, description="Critic learning rate (paper 4e-5).")
+    max_grad_norm: float = Field(0.5, gt=0, description="Gradient norm clip.")
+    anneal_lr: bool = Field(False, description="Decay learning rates linearly to 0.")
+
+
+class CurriculumConfig(Section):
+    """``train``: the difficulty coefficient alpha (episode limit = ceil(alpha * SP_nodes))."""
+
+    kind: Literal["linear", "exponential", "performance", "constant"] = Field(
+        "performance", description="Schedule by frames (linear, exponential), on success "
+                                   "rate (performance), or fixed at alpha_start.")
+    alpha_start: float = Field(10.0, ge=1, description="Alpha at the start (paper: 10).")
+    alpha_end: float = Field(1.0, ge=1, description="Alpha at the end (paper: 1).")
+    decay_frames: int = Field(300_000, ge=1,
+                              description="Schedules: frames to go from start to end.")
+    window: int = Field(500, ge=1, description="Performance: finished episodes in the window.")
+    threshold: float = Field(0.95, gt=0, le=1,
+                             description="Performance: success rate that lowers alpha.")
+    factor: float = Field(0.7, gt=0, lt=1,
+                          description="Performance: alpha <- max(end, alpha * factor).")
+
+
+class TrainConfig(Section):
+    """``train``: seeds, evaluation, early stop and checkpoints."""
+
+    seed: int = Field(0, description="Seed of torch, numpy and the env's scenario draws.")
+    torch_threads: int = Field(1, ge=1, le=64, description="torch.set_num_threads (determinism).")
+    eval_interval_frames: int = Field(
+        60_000, ge=0, description="Greedy evaluation every this many frames (0: at the end).")
+    eval_pairs: int = Field(400, ge=1, description="Held-back pairs per evaluation (total).")
+    eval_seed: int = Field(1, description="Seed of the held-back evaluation pairs.")
+    stop_at_eval_delta: float | None = Field(
+        None, gt=0, le=100, description="Stop once eval delta mean reaches this (% ; null: no).")
+    checkpoint_interval_batches: int = Field(10, ge=1,
+                                             description="Save a checkpoint every N batches.")
+
+
 class Config(Section):
     """The whole configuration, one section per stage."""
 
@@ -88,6 +185,13 @@ class Config(Section):
     build_graph: BuildGraphConfig = BuildGraphConfig()
     annotate_segments: AnnotateSegmentsConfig = AnnotateSegmentsConfig()
     route: RouteConfig = RouteConfig()
+    env: EnvConfig = EnvConfig()
+    model: ModelConfig = ModelConfig()
+    collector: CollectorConfig = CollectorConfig()
+    loss: LossConfig = LossConfig()
+    optim: OptimConfig = OptimConfig()
+    curriculum: CurriculumConfig = CurriculumConfig()
+    train: TrainConfig = TrainConfig()
 
 
 def load_config(path: str | Path | None = None, overrides: list[str] | None = None) -> Config:
