@@ -26,8 +26,9 @@ _SHOWN = ("icao", "source_kind", "source", "osm_base", "aerodrome", "bytes", "no
 
 def fetch_osm_command(
     ctx: typer.Context,
-    target: str = typer.Argument(..., metavar="ICAO_OR_PATH",
-                                 help="ICAO (or 3-letter IATA) code, or an .osm file path."),
+    icao_or_path: str = typer.Argument(
+        ..., metavar="ICAO_OR_PATH",
+        help="ICAO (or 3-letter IATA) code, or the path of an .osm file."),
     mirror: Path | None = typer.Option(
         None, "--mirror", "-m",
         help="Folder of <ICAO>.osm files read instead of Overpass "
@@ -41,7 +42,7 @@ def fetch_osm_command(
     state = state_of(ctx)
     section = config_from(config, sets).fetch_osm
     with progress(state, enabled=not json_out) as callback:
-        result = fetch_osm(target, state.store, section, mirror=mirror, force=force,
+        result = fetch_osm(icao_or_path, state.store, section, mirror=mirror, force=force,
                            progress=callback)
     artifact = result.artifact
     if json_out:
