@@ -178,6 +178,31 @@ class TrainConfig(Section):
                                              description="Save a checkpoint every N batches.")
 
 
+class SimulateConfig(Section):
+    """``simulate``: many aircraft in time, conflict detection and the reservation baseline."""
+
+    n_aircraft: int = Field(5, ge=1, le=10_000, description="Aircraft per traffic sample.")
+    horizon_s: float = Field(
+        3600.0, ge=0, description="Schedule window: start times are drawn uniformly in "
+        "[0, horizon_s); 0 starts every aircraft at t = 0 (the study).")
+    pairs: Literal["random", "operational"] = Field(
+        "random", description="random: uniform reachable node pairs (as validation); "
+        "operational: stand <-> runway-side nodes, half departures, half arrivals.")
+    seed: int = Field(0, description="Seed of the traffic draws (pairs and start times).")
+    separation_m: float = Field(
+        60.0, gt=0, description="Ground separation (Nottingham benchmark: 60 m). A node is "
+        "held from arrival until the aircraft is this far along its next segment.")
+    turn_delay_s: float = Field(
+        0.0, ge=0, description="Seconds spent at a node before a turn over "
+        "route.turn_threshold_deg (Nottingham uses 5); 0 keeps taxi time = cost-model time.")
+    after_arrival: Literal["vacate", "stay"] = Field(
+        "vacate", description="vacate: an arrived aircraft leaves the movement area (holds "
+        "its destination for separation_m only); stay: it holds its destination to the end.")
+    samples: int = Field(1000, ge=1, description="Traffic samples per size (experiment).")
+    sizes: list[int] = Field([5, 20, 50], min_length=1,
+                             description="Aircraft per sample in the experiment table.")
+
+
 class Config(Section):
     """The whole configuration, one section per stage."""
 
@@ -192,6 +217,7 @@ class Config(Section):
     optim: OptimConfig = OptimConfig()
     curriculum: CurriculumConfig = CurriculumConfig()
     train: TrainConfig = TrainConfig()
+    simulate: SimulateConfig = SimulateConfig()
 
 
 def load_config(path: str | Path | None = None, overrides: list[str] | None = None) -> Config:
