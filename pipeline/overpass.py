@@ -184,10 +184,11 @@ def _read_body(response: object, deadline: float, timeout_s: float,
 
 def _http_failure(endpoint: str, exc: urllib.error.HTTPError) -> Exception:
     status = exc.code
-    if status == 429 or status >= 500:
-        retry_after = _retry_after(exc.headers.get("Retry-After")) if exc.headers else None
-        return _Retryable(f"HTTP {status} {exc.reason}", retry_after)
-    detail = _first_line(exc.read())
+    with exc:  # closes the connection
+        if status == 429 or status >= 500:
+            retry_after = _retry_after(exc.headers.get("Retry-After")) if exc.headers else None
+            return _Retryable(f"HTTP {status} {exc.reason}", retry_after)
+        detail = _first_line(exc.read())
     return FetchError(f"Overpass at {endpoint} refused the query: HTTP {status} {exc.reason}"
                       f"{f' ({detail})' if detail else ''}; check fetch_osm.endpoint.")
 

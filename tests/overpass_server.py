@@ -20,6 +20,15 @@ from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from types import TracebackType
 
 
+class _QuietServer(ThreadingHTTPServer):
+    """Daemon handler threads; a client that hung up early (a timeout test) is not an error."""
+
+    daemon_threads = True
+
+    def handle_error(self, request: object, client_address: object) -> None:
+        pass
+
+
 @dataclass(frozen=True)
 class Reply:
     """One scripted answer: status, body, extra headers, and a delay before answering."""
@@ -51,16 +60,13 @@ class OverpassServer:
         self.requests: list[Request] = []
         self._lock = threading.Lock()
         self._stopping = threading.Event()
-        self._httpd = ThreadingHTTPServer(("127.0.0.1", 0), self._handler_class())
-        self._httpd.daemon_threads = True
-        self._httpd.handle_error = lambda request, address: None  # client hung up early
+        self._httpd = _QuietServer(("127.0.0.1", 0), self._handler_class())
         self._thread = threading.Thread(target=self._httpd.serve_forever,
                                         kwargs={"poll_interval": 0.05}, daemon=True)
 
     @property
     def url(self) -> str:
-        host, port = self._httpd.server_address[:2]
-        return f"http://{host}:{port}/api/interpreter"
+        return f"http://127.0.0.1:{self._httpd.server_port}/api/interpreter"
 
     def __enter__(self) -> OverpassServer:
         self._thread.start()
