@@ -132,7 +132,7 @@ def resolve_source(target: str, config: FetchOsmConfig, *, mirror: str | Path | 
     """
     path = Path(target).expanduser()
     if path.is_file():
-        return Source("file", _label(path.stem), str(path.resolve()), path=path)
+        return Source("file", path.stem.strip().upper(), str(path.resolve()), path=path)
     if path.is_dir():
         raise UsageError(f"{target} is a folder; pass an ICAO code with --mirror {target}, "
                          f"or the path of one .osm file.")
@@ -228,10 +228,6 @@ def _parse_problem(what: str, exc: ET.ParseError) -> str:
             f"pass an OSM XML extract.")
 
 
-def _label(text: str) -> str:
-    return text.strip().upper()
-
-
 def _mirror_folder(config: FetchOsmConfig, option: str | Path | None,
                    environ: Mapping[str, str]) -> tuple[Path | None, str]:
     for value, origin in ((option, "--mirror"), (config.mirror, "fetch_osm.mirror"),
@@ -303,7 +299,8 @@ def _from_overpass(source: Source, store: ArtifactStore, config: FetchOsmConfig,
         raise FetchError(f"Overpass at {source.location} failed the query for {source.code}: "
                          f"{scan.remark}; raise fetch_osm.timeout_s or try later.")
     if scan.nodes + scan.ways + scan.relations == 0:
-        raise FetchError(f"no aerodrome with ICAO code {source.code} on {source.location}; "
+        kind = "IATA" if len(source.code) == 3 else "ICAO"
+        raise FetchError(f"no aerodrome with {kind} code {source.code} on {source.location}; "
                          f"check the code (aeroway=aerodrome with icao/iata tag) or use --mirror.")
     _require_taxiways(scan, f"{what} for {source.code}", InputDataError)
     digest = hashlib.sha256(body).hexdigest()

@@ -271,6 +271,13 @@ def test_unusable_answers_fail_at_once(store: ArtifactStore, reply: Reply,
     assert no_artifact_left(store)
 
 
+def test_three_letter_codes_are_looked_up_as_iata(store: ArtifactStore) -> None:
+    with OverpassServer([Reply(200, EMPTY_OSM)]) as server, \
+            pytest.raises(FetchError, match=f"no aerodrome with IATA code ORY on {server.url}"):
+        fetch_osm("ory", store, fast(server.url), environ={})
+    assert '["iata"="ORY"]' in server.requests[0].form["data"][0]
+
+
 def test_overpass_runtime_error_remark_is_reported(store: ArtifactStore) -> None:
     body = EMPTY_OSM.replace(b"</osm>", b"<remark> runtime error: Query timed out in \"query\" "
                                         b"at line 3 after 2 seconds. </remark></osm>")
