@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from pipeline.errors import ConfigError
 
@@ -62,6 +62,9 @@ class AnnotateSegmentsConfig(Section):
     taxiway_speed_kt: float = Field(30.0, gt=0, description="Speed limit on taxiways.")
     taxilane_speed_kt: float = Field(15.0, gt=0, description="Speed limit on taxilanes.")
     runway_speed_kt: float = Field(30.0, gt=0, description="Taxi speed limit on runways.")
+    stand_speed_kt: float = Field(
+        5.0, gt=0, description="Speed limit on stand segments (parking_position, stand_link)."
+    )
     turning_curvature_deg: float = Field(
         30.0, ge=0, le=360, description="A segment curving more than this is a turning segment."
     )
@@ -203,6 +206,76 @@ class SimulateConfig(Section):
                              description="Aircraft per sample in the experiment table.")
 
 
+# --- validate and report (issue 5) ---
+
+THRESHOLD_FIGURES = ("delta_mean", "delta_min", "success_rate", "exact_match_rate",
+                     "cost_ratio_mean")
+
+
+class ThresholdsConfig(Section):
+    """``validate``: minimums per airport (percent); null: not checked."""
+
+    delta_mean: float | None = Field(99.0, ge=0, le=100,
+                                     description="Minimum mean success coefficient (%).")
+    delta_min: float | None = Field(None, ge=0, le=100,
+                                    description="Minimum success coefficient of any scenario.")
+    success_rate: float | None = Field(99.0, ge=0, le=100,
+                                       description="Minimum share of scenarios reached (%).")
+    exact_match_rate: float | None = Field(
+        None, ge=0, le=100, description="Minimum share of routes as cheap as the optimum (%).")
+    cost_ratio_mean: float | None = Field(
+        98.0, ge=0, le=100, description="Minimum mean of 100 * optimal cost / agent cost.")
+
+
+class ValidateConfig(Section):
+    """``validate``: seeded scenarios against the optimal router, and the CI thresholds."""
+
+    scenarios: int = Field(400, ge=1, le=1_000_000,
+                           description="Scenarios (departure, destination) per airport.")
+    seed: int = Field(2024, description="Seed of the scenario draws (and of sampled actions).")
+    greedy: bool = Field(True, description="Greedy actions (arg-max); false: sampled.")
+    step_limit_alpha: float = Field(
+        3.0, ge=1, le=100, description="An episode fails after ceil(alpha * N_optimal) steps.")
+    thresholds: ThresholdsConfig = Field(ThresholdsConfig(),
+                                         description="Minimums every airport must meet.")
+    airport_thresholds: dict[str, dict[str, float | None]] = Field(
+        {"LFPO": {"delta_mean": 99.5}},
+        description="Per-ICAO overrides of some thresholds (e.g. the training airport).")
+
+    @field_validator("airport_thresholds")
+    @classmethod
+    def _known_figures(cls, value: dict[str, dict[str, float | None]]
+                       ) -> dict[str, dict[str, float | None]]:
+        for icao, figures in value.items():
+            unknown = sorted(set(figures) - set(THRESHOLD_FIGURES))
+            if unknown:
+                raise ValueError(f"{icao}: unknown figure(s) {unknown}; allowed: "
+                                 f"{', '.join(THRESHOLD_FIGURES)}")
+        return {k.upper(): v for k, v in value.items()}
+
+    def minimums(self, airport: str) -> dict[str, float | None]:
+        """Thresholds of one airport: the defaults with its overrides applied."""
+        merged = self.thresholds.model_dump()
+        merged.update(self.airport_thresholds.get(airport.upper(), {}))
+        return merged
+
+
+class ReportConfig(Section):
+    """``report``: figures and the taxi fuel / CO2 estimate."""
+
+    route_maps: int = Field(4, ge=0, le=50,
+                            description="Scenarios drawn as route maps (worst delta first).")
+    fuel_flow_kg_s_per_engine: float = Field(
+        0.10, gt=0, le=5, description="Idle (7 % thrust) fuel flow per engine; default: ICAO "
+        "Engine Emissions Databank, CFM56-5B (A320 class), about 0.1 kg/s.")
+    engines: int = Field(2, ge=1, le=8, description="Engines running while taxiing.")
+    co2_kg_per_kg_fuel: float = Field(3.16, gt=0, le=10,
+                                      description="CO2 per kg of jet fuel burnt (ICAO: 3.16).")
+    aircraft: str = Field("A320-class, 2 x CFM56-5B",
+                          description="Aircraft the fuel figures stand for (shown in the report).")
+    dpi: int = Field(110, ge=50, le=400, description="Resolution of the PNG figures.")
+
+
 class Config(Section):
     """The whole configuration, one section per stage."""
 
@@ -218,6 +291,8 @@ class Config(Section):
     curriculum: CurriculumConfig = CurriculumConfig()
     train: TrainConfig = TrainConfig()
     simulate: SimulateConfig = SimulateConfig()
+    validate: ValidateConfig = ValidateConfig()
+    report: ReportConfig = ReportConfig()
 
 
 def load_config(path: str | Path | None = None, overrides: list[str] | None = None) -> Config:

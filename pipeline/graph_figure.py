@@ -1,0 +1,80 @@
+"""A PNG picture of the graph (matplotlib, Agg backend, no display needed)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from numpy.typing import NDArray
+
+# Drawing order and style of each segment type: (colour, line width, label).
+SEGMENT_STYLE = {
+    "runway": ("#555555", 3.0, "runway"),
+    "taxiway": ("#1f6fd1", 1.0, "taxiway"),
+    "taxilane": ("#7fb3f0", 0.8, "taxilane"),
+    "parking_position": ("#2ca02c", 0.6, "stand line"),
+    "stand_link": ("#2ca02c", 0.5, "stand link"),
+}
+NODE_STYLE = {  # kind: (marker, colour, size, label)
+    "junction": (".", "#000000", 2, "junction"),
+    "holding_position": ("^", "#ff7f0e", 12, "holding position"),
+    "stand": ("s", "#2ca02c", 6, "stand"),
+    "gate": ("D", "#9467bd", 6, "gate"),
+}
+DROPPED_COLOUR = "#d62728"
+
+
+def render_graph(path: str | Path, nodes: pd.DataFrame, lines: list[NDArray],
+                 aeroway: NDArray, dropped: pd.DataFrame, title: str) -> Path:
+    """Draw segments by type, junctions, stands, gates, holding positions, dropped pieces.
+
+    Parameters
+    ----------
+    path
+        PNG file to write.
+    nodes
+        Graph nodes (``lon``, ``lat``, ``kind``).
+    lines
+        One ``(k, 2)`` array of ``[lon, lat]`` per segment.
+    aeroway
+        Segment type of each line.
+    dropped
+        Edges of dropped components (``a_lon, a_lat, b_lon, b_lat``).
+    title
+        Figure title.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib.collections import LineCollection
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(10, 10), dpi=110)
+    ax = fig.add_subplot()
+    for kind, (colour, width, label) in SEGMENT_STYLE.items():
+        chosen = [line for line, a in zip(lines, aeroway, strict=True) if a == kind]
+        if chosen:
+            ax.add_collection(LineCollection(chosen, colors=colour, linewidths=width,
+                                             label=f"{label} ({len(chosen)})"))
+    if len(dropped):
+        pieces = dropped[["a_lon", "a_lat", "b_lon", "b_lat"]].to_numpy().reshape(-1, 2, 2)
+        ax.add_collection(LineCollection(pieces, colors=DROPPED_COLOUR, linewidths=1.2,
+                                         linestyles="dashed",
+                                         label=f"dropped components ({len(dropped)} edges)"))
+    for kind, (marker, colour, size, label) in NODE_STYLE.items():
+        chosen = nodes[nodes["kind"] == kind]
+        if len(chosen):
+            ax.scatter(chosen["lon"], chosen["lat"], s=size, marker=marker, c=colour,
+                       linewidths=0, zorder=3, label=f"{label} ({len(chosen)})")
+    ax.autoscale()
+    ax.set_aspect(1.0 / np.cos(np.radians(float(nodes["lat"].mean()))))
+    ax.set_title(title)
+    ax.set_xlabel("longitude")
+    ax.set_ylabel("latitude")
+    ax.legend(loc="upper left", fontsize=8, markerscale=2)
+    ax.text(0.99, 0.01, "© OpenStreetMap contributors", transform=ax.transAxes, ha="right",
+            va="bottom", fontsize=7, color="#444444")
+    fig.tight_layout()
+    fig.savefig(path)
+    return Path(path)
