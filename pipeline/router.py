@@ -1,0 +1,434 @@
+"""Exact turn-constrained routing over directed-segment states (DESIGN §4).
+
+Three ways to the same optimum, checked against each other and against brute
+force in the property tests:
+
+- :func:`astar`: A* from a departure node to a destination node, with the
+  admissible heuristic "great-circle distance to the destination / the fastest
+  speed of the model";
+- :func:`cost_to_go`: a reverse Dijkstra giving, for every state ``s`` (the
+  aircraft has just driven ``s`` and stands at ``head(s)``), the optimal
+  remaining cost to the destination; :func:`route_from_cost_to_go` follows it;
+- :func:`cost_to_go_table`: the same for many destinations at once (scipy's
+  csgraph Dijkstra on the reversed line graph, one virtual sink per node).
+
+The reversed line graph has one vertex per state (``0..2S-1``) and one sink
+vertex per node (``2S + node``). A transition ``a -> b`` of cost ``c`` becomes
+the edge ``b -> a`` of weight ``c``; the sink of node ``d`` has an edge of
+weight 0 to every state whose head is ``d``. A Dijkstra from the sink of ``d``
+gives the cost-to-go of every state to ``d``. scipy's csgraph keeps explicit
+zeros of a sparse matrix as edges (checked in the tests: zero-length segments
+and the sink edges rely on it), but sums duplicate entries, so every
+``(row, col)`` pair is built once.
+
+Tables are cached on disk by :func:`cached_cost_to_go_table`: the file
+``<cache_dir>/route-table-<key>.npy`` (float32 ``[D, 2S]``) with a sidecar
+``.json`` holding its sha256, the key's ingredients (graph artifact
+fingerprint, route config, destinations' sha256, table format version) and
+its shape; a file whose sha256 does not match is rebuilt.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import heapq
+import json
+import logging
+import os
+import uuid
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import dijkstra
+
+from pipeline.config import section_dict
+from pipeline.cost_model import KNOT_M_S, StateGraph, heading_change
+from pipeline.errors import RoutingError
+
+log = logging.getLogger(__name__)
+
+EARTH_RADIUS_M = 6_371_008.8
+# The heuristic is scaled down by 1 % so that it stays admissible even when the
+# graph's lengths were measured with a slightly different earth model or projection.
+HEURISTIC_SCALE = 0.99
+TABLE_VERSION = 1
+_CHUNK = 256  # destinations per csgraph call (bounds the float64 scratch memory)
+
+
+@dataclass(frozen=True)
+class Route:
+    """One route: the states driven, in order, with per-transition figures.
+
+    Attributes
+    ----------
+    states : int64 [K]
+        Directed-segment states driven (the first from the departure node).
+    nodes : int64 [K + 1]
+        Dense node indices visited, departure first, destination last.
+    node_ids : int64 [K + 1]
+        The same as OSM node ids.
+    segment_ids : int64 [K]; forward : bool [K]
+        Segment of each state and whether it is driven u -> v.
+    theta_deg, speed_kt, drive_s, seconds : float64 [K]
+        Heading change into each state (the first one: 0, or from the departure
+        heading), the speed it is driven at, the travel time ``length / speed``
+        and the transition cost (travel time + turn penalty).
+    cost_s : float
+        Sum of ``seconds``; the quantity the router minimises.
+    taxi_time_s : float
+        Sum of ``drive_s`` (the cost without the turn penalty).
+    length_m : float
+    n_nodes : int
+        Nodes of the route including departure and destination (``K + 1``).
+    max_turn_deg : float
+        Largest heading change along the route.
+    """
+
+    states: np.ndarray
+    nodes: np.ndarray
+    node_ids: np.ndarray
+    segment_ids: np.ndarray
+    forward: np.ndarray
+    theta_deg: np.ndarray
+    speed_kt: np.ndarray
+    drive_s: np.ndarray
+    seconds: np.ndarray
+    cost_s: float
+    taxi_time_s: float
+    length_m: float
+    n_nodes: int
+    max_turn_deg: float
+
+    def to_dict(self) -> dict:
+        """The JSON form printed by ``airground route --json``."""
+        return {
+            "nodes": [int(n) for n in self.node_ids],
+            "segments": [{"segment_id": int(k), "forward": bool(f)}
+                         for k, f in zip(self.segment_ids, self.forward, strict=True)],
+            "cost_s": float(self.cost_s), "taxi_time_s": float(self.taxi_time_s),
+            "length_m": float(self.length_m), "n_nodes": int(self.n_nodes),
+            "max_turn_deg": float(self.max_turn_deg),
+        }
+
+
+def make_route(graph: StateGraph, states: list[int] | np.ndarray,
+               heading_deg: float | None = None, *, allow_forbidden: bool = False) -> Route:
+    """A :class:`Route` from its states, every figure recomputed from the cost model.
+
+    Parameters
+    ----------
+    graph
+        The state graph the states belong to.
+    states
+        Consecutive states (``head(s[i]) == tail(s[i + 1])``), at least one.
+    heading_deg
+        Departure heading; the first heading change is 0 without one.
+    allow_forbidden
+        Price U-turns and turns over ``max_turn_deg`` too (for the plain baseline)
+        instead of refusing them.
+
+    Raises
+    ------
+    RoutingError
+        States that do not chain, or a forbidden move when ``allow_forbidden`` is False.
+    """
+    states = np.asarray(states, np.int64)
+    if len(states) == 0:
+        raise RoutingError("a route needs at least one segment.")
+    if (graph.head[states[:-1]] != graph.tail[states[1:]]).any():
+        raise RoutingError("route states do not chain head to tail.")
+    prev_bearing = np.concatenate([[np.nan], graph.bearing_end[states[:-1]]])
+    theta = heading_change(prev_bearing, graph.bearing_start[states])
+    theta[0] = 0.0 if heading_deg is None else heading_change(heading_deg,
+                                                              graph.bearing_start[states[0]])
+    if not allow_forbidden:
+        uturn = states[1:] == np.bitwise_xor(states[:-1], 1)
+        if (theta > graph.params.max_turn_deg + 1e-9).any() or uturn.any():
+            raise RoutingError("route has a U-turn or a turn over max_turn_deg.")
+    params = graph.params
+    turning = (theta > params.turn_threshold_deg) | (
+        graph.curvature_deg[states] > params.turn_threshold_deg)
+    speed_kt = np.where(turning, params.turn_speed_kt, params.straight_speed_kt).astype(float)
+    drive_s = graph.length_m[states] / (speed_kt * KNOT_M_S)
+    seconds = drive_s + params.turn_penalty_s_per_deg * theta
+    nodes = np.concatenate([[graph.tail[states[0]]], graph.head[states]]).astype(np.int64)
+    return Route(
+        states=states, nodes=nodes, node_ids=graph.net.node_ids[nodes],
+        segment_ids=states // 2, forward=states % 2 == 0, theta_deg=theta, speed_kt=speed_kt,
+        drive_s=drive_s, seconds=seconds, cost_s=float(seconds.sum()),
+        taxi_time_s=float(drive_s.sum()), length_m=float(graph.length_m[states].sum()),
+        n_nodes=len(nodes), max_turn_deg=float(theta.max()),
+    )
+
+
+def great_circle_m(lat1: np.ndarray | float, lon1: np.ndarray | float,
+                   lat2: np.ndarray | float, lon2: np.ndarray | float) -> np.ndarray:
+    """Haversine distance in metres.
+
+    >>> round(float(great_circle_m(0.0, 0.0, 0.0, 1.0)))
+    111195
+    """
+    p1, p2 = np.radians(lat1), np.radians(lat2)
+    dp, dl = p2 - p1, np.radians(np.subtract(lon2, lon1))
+    h = np.sin(dp / 2) ** 2 + np.cos(p1) * np.cos(p2) * np.sin(dl / 2) ** 2
+    return 2 * EARTH_RADIUS_M * np.arcsin(np.sqrt(np.clip(h, 0.0, 1.0)))
+
+
+def heuristic(graph: StateGraph, destination: int) -> np.ndarray:
+    """Admissible lower bound of the cost-to-go of every state, float64 [2S].
+
+    Great-circle distance from ``head(s)`` to the destination, divided by the
+    fastest speed of the model, scaled by :data:`HEURISTIC_SCALE`.
+    """
+    net = graph.net
+    dist = great_circle_m(net.lat, net.lon, net.lat[destination], net.lon[destination])
+    v_max = max(graph.params.straight_speed_kt, graph.params.turn_speed_kt) * KNOT_M_S
+    per_node = HEURISTIC_SCALE * dist / v_max
+    per_node[destination] = 0.0
+    return per_node[graph.head]
+
+
+def astar(graph: StateGraph, origin: int, destination: int,
+          heading_deg: float | None = None) -> Route:
+    """The optimal route from dense node ``origin`` to dense node ``destination``.
+
+    Exact A* over directed-segment states (a state is re-opened when a cheaper
+    way to it is found, so the result is optimal for any admissible heuristic).
+    Ties are broken by the lower estimate, then the lower state index.
+
+    Raises
+    ------
+    RoutingError
+        Origin equal to destination, indices out of range, or no legal route.
+    """
+    _check_pair(graph, origin, destination)
+    h = heuristic(graph, destination)
+    first, first_cost = graph.departure_costs(origin, heading_deg)
+    best = np.full(graph.n_states, np.inf)
+    parent = np.full(graph.n_states, -1, np.int64)
+    heap: list[tuple[float, int]] = []
+    for s, c in zip(first.tolist(), first_cost.tolist(), strict=True):
+        if c < best[s]:
+            best[s] = c
+            heapq.heappush(heap, (c + h[s], s))
+    head, ptr, dst, cost = graph.head, graph.trans_ptr, graph.trans_dst, graph.trans_cost
+    while heap:
+        f, s = heapq.heappop(heap)
+        g = best[s]
+        if f > g + h[s]:  # a stale entry: s was reached more cheaply since
+            continue
+        if head[s] == destination:
+            return make_route(graph, _walk_back(parent, s), heading_deg)
+        for k in range(ptr[s], ptr[s + 1]):
+            b = int(dst[k])
+            gb = g + cost[k]
+            if gb < best[b]:
+                best[b] = gb
+                parent[b] = s
+                heapq.heappush(heap, (gb + h[b], b))
+    raise RoutingError(_unreachable_reason(graph, origin, destination, heading_deg))
+
+
+def _walk_back(parent: np.ndarray, state: int) -> list[int]:
+    path = [state]
+    while parent[path[-1]] >= 0:
+        path.append(int(parent[path[-1]]))
+    return path[::-1]
+
+
+def reverse_line_graph(graph: StateGraph) -> csr_matrix:
+    """The reversed line graph with node sinks, ``(2S + N) x (2S + N)`` CSR (see module doc)."""
+    n_states, n_nodes = graph.n_states, graph.net.n_nodes
+    src = np.repeat(np.arange(n_states), np.diff(graph.trans_ptr))
+    rows = np.concatenate([graph.trans_dst, n_states + graph.head])
+    cols = np.concatenate([src, np.arange(n_states)])
+    data = np.concatenate([graph.trans_cost, np.zeros(n_states)])
+    size = n_states + n_nodes
+    return csr_matrix((data, (rows, cols)), shape=(size, size))
+
+
+def cost_to_go(graph: StateGraph, destination: int) -> np.ndarray:
+    """Optimal remaining cost from every state to dense node ``destination``, float64 [2S].
+
+    0 where ``head(s) == destination``, inf where the destination cannot be
+    reached legally from ``s``.
+    """
+    _check_node(graph, destination, "destination")
+    return _dijkstra_rows(graph, reverse_line_graph(graph), np.array([destination]))[0]
+
+
+def cost_to_go_table(graph: StateGraph, destinations: np.ndarray) -> np.ndarray:
+    """Cost-to-go to each destination from every state, float32 [D, 2S] (inf: unreachable)."""
+    destinations = np.asarray(destinations, np.int64).reshape(-1)
+    for d in np.unique(destinations):
+        _check_node(graph, int(d), "destination")
+    matrix = reverse_line_graph(graph)
+    table = np.empty((len(destinations), graph.n_states), np.float32)
+    for lo in range(0, len(destinations), _CHUNK):
+        chunk = destinations[lo:lo + _CHUNK]
+        table[lo:lo + len(chunk)] = _dijkstra_rows(graph, matrix, chunk)
+    log.info("Built a cost-to-go table of %s destinations x %s states (%.1f MiB)",
+             f"{len(destinations):,}", f"{graph.n_states:,}", table.nbytes / 2**20)
+    return table
+
+
+def _dijkstra_rows(graph: StateGraph, matrix: csr_matrix, destinations: np.ndarray
+                   ) -> np.ndarray:
+    dist = dijkstra(matrix, directed=True, indices=graph.n_states + destinations)
+    return np.atleast_2d(dist)[:, :graph.n_states]
+
+
+def route_from_cost_to_go(graph: StateGraph, ctg: np.ndarray, origin: int,
+                          heading_deg: float | None = None, *,
+                          destination: int | None = None) -> Route:
+    """Follow a cost-to-go vector (one row of a table) greedily from ``origin``.
+
+    At each step takes the move minimising ``cost + ctg[next]`` (ties: the lower
+    state index) until it reaches the destination. With a float64 vector from
+    :func:`cost_to_go` the route is optimal; with a float32 table row it is
+    optimal up to float32 rounding (its ``cost_s`` is recomputed exactly).
+
+    Parameters
+    ----------
+    destination
+        Dense node index the vector leads to; inferred when omitted (the node
+        all of whose incoming states have cost-to-go 0).
+
+    Raises
+    ------
+    RoutingError
+        ``origin`` is the destination, or the destination is unreachable from it.
+    """
+    ctg = np.asarray(ctg, np.float64)
+    if destination is None:
+        destination = destination_of(graph, ctg)
+    _check_pair(graph, origin, destination)
+    first, first_cost = graph.departure_costs(origin, heading_deg)
+    if len(first) == 0 or not np.isfinite(first_cost + ctg[first]).any():
+        raise RoutingError(_unreachable_reason(graph, origin, destination, heading_deg))
+    states = [_pick(first, first_cost, ctg)]
+    while graph.head[states[-1]] != destination:
+        if len(states) > graph.n_states:
+            raise RoutingError("following the cost-to-go table loops; rebuild the table.")
+        nxt, cost = graph.successors(states[-1])
+        states.append(_pick(nxt, cost, ctg))
+    return make_route(graph, states, heading_deg)
+
+
+def destination_of(graph: StateGraph, ctg: np.ndarray) -> int:
+    """The node a cost-to-go vector leads to (all states into it have cost-to-go 0)."""
+    zero = np.zeros(graph.net.n_nodes, np.int64)
+    total = np.bincount(graph.head, minlength=graph.net.n_nodes)
+    np.add.at(zero, graph.head[ctg == 0], 1)
+    hits = np.flatnonzero((zero == total) & (total > 0))
+    if len(hits) == 0:
+        raise RoutingError("the cost-to-go vector leads to no node; is it of this graph?")
+    return int(hits[0])
+
+
+def _pick(candidates: np.ndarray, cost: np.ndarray, ctg: np.ndarray) -> int:
+    total = cost + ctg[candidates]
+    order = np.lexsort((candidates, total))
+    return int(candidates[order[0]])
+
+
+def _check_node(graph: StateGraph, node: int, what: str) -> None:
+    if not 0 <= node < graph.net.n_nodes:
+        raise RoutingError(f"{what} index {node} is outside the graph's nodes "
+                           f"0..{graph.net.n_nodes - 1}.")
+
+
+def _check_pair(graph: StateGraph, origin: int, destination: int) -> None:
+    _check_node(graph, origin, "origin")
+    _check_node(graph, destination, "destination")
+    if origin == destination:
+        raise RoutingError(f"departure and destination are the same node "
+                           f"{int(graph.net.node_ids[origin])}; pick two different ends.")
+
+
+def _unreachable_reason(graph: StateGraph, origin: int, destination: int,
+                        heading_deg: float | None) -> str:
+    """Why no legal route exists: different components, or the turn rules."""
+    net = graph.net
+    a, b = int(net.node_ids[origin]), int(net.node_ids[destination])
+    if not _undirected_reachable(graph, origin, destination):
+        return (f"no route from node {a} to node {b}: they are in different connected "
+                "components of the graph; pick endpoints on the same network.")
+    heading = "" if heading_deg is None else f" from departure heading {heading_deg:g}°"
+    return (f"no route from node {a} to node {b}{heading} that respects max_turn_deg="
+            f"{graph.params.max_turn_deg:g} and no U-turns (or one-way segments); "
+            "pick other endpoints or raise route.max_turn_deg.")
+
+
+def _undirected_reachable(graph: StateGraph, origin: int, destination: int) -> bool:
+    from scipy.sparse.csgraph import connected_components
+
+    n = graph.net.n_nodes
+    adj = csr_matrix((np.ones(len(graph.net.seg_u)), (graph.net.seg_u, graph.net.seg_v)),
+                     shape=(n, n))
+    _, labels = connected_components(adj, directed=False)
+    return bool(labels[origin] == labels[destination])
+
+
+# ---------------------------------------------------------------------------- cache on disk
+
+
+def table_key(graph_fingerprint: str, graph: StateGraph, destinations: np.ndarray) -> dict:
+    """What a cached table depends on (hashed into its file name)."""
+    dest = np.ascontiguousarray(np.asarray(destinations, np.int64))
+    return {"graph_fingerprint": graph_fingerprint, "route": section_dict(graph.params),
+            "destinations_sha256": hashlib.sha256(dest.tobytes()).hexdigest(),
+            "n_destinations": len(dest), "n_states": graph.n_states,
+            "table_version": TABLE_VERSION}
+
+
+def cached_cost_to_go_table(graph: StateGraph, destinations: np.ndarray, cache_dir: Path,
+                            graph_fingerprint: str) -> np.ndarray:
+    """:func:`cost_to_go_table`, read from ``cache_dir`` when an intact copy exists.
+
+    The file is ``route-table-<sha256(key)[:16]>.npy`` with a ``.json`` sidecar
+    (the key of :func:`table_key`, the file's sha256 and shape). Both are
+    written atomically; a file whose sha256 no longer matches is rebuilt.
+    """
+    key = table_key(graph_fingerprint, graph, destinations)
+    digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
+    npy = Path(cache_dir) / f"route-table-{digest}.npy"
+    meta = npy.with_suffix(".json")
+    table = _read_cached(npy, meta, key)
+    if table is not None:
+        log.info("Read cached cost-to-go table %s", npy.name)
+        return table
+    table = cost_to_go_table(graph, destinations)
+    npy.parent.mkdir(parents=True, exist_ok=True)
+    tmp = npy.with_name(f".{npy.stem}-{uuid.uuid4().hex[:8]}.npy")
+    np.save(tmp, table)
+    sha = _sha256(tmp)
+    os.replace(tmp, npy)
+    tmp_meta = meta.with_name(f".{meta.stem}-{uuid.uuid4().hex[:8]}.json")
+    tmp_meta.write_text(json.dumps({"key": key, "sha256": sha, "shape": list(table.shape)},
+                                   indent=2, sort_keys=True) + "\n", encoding="utf-8")
+    os.replace(tmp_meta, meta)
+    return table
+
+
+def _read_cached(npy: Path, meta: Path, key: dict) -> np.ndarray | None:
+    if not (npy.is_file() and meta.is_file()):
+        return None
+    try:
+        info = json.loads(meta.read_text(encoding="utf-8"))
+    except ValueError:
+        return None
+    if info.get("key") != key or info.get("sha256") != _sha256(npy):
+        log.warning("Cached table %s does not match its record; rebuilding it", npy.name)
+        return None
+    return np.load(npy)
+
+
+def _sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with path.open("rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
