@@ -93,3 +93,38 @@ train:
   eval_seed: 1  # Seed of the held-back evaluation pairs.
   stop_at_eval_delta: null  # Stop once eval delta mean reaches this (% ; null: no).
   checkpoint_interval_batches: 10  # Save a checkpoint every N batches.
+
+# simulate: many aircraft in time, conflict detection and the reservation baseline.
+simulate:
+  n_aircraft: 5  # Aircraft per traffic sample.
+  horizon_s: 3600.0  # Schedule window: start times are drawn uniformly in [0, horizon_s); 0 starts every aircraft at t = 0 (the study).
+  pairs: random  # random: uniform reachable node pairs (as validation); operational: stand <-> runway-side nodes, half departures, half arrivals.
+  seed: 0  # Seed of the traffic draws (pairs and start times).
+  separation_m: 60.0  # Ground separation (Nottingham benchmark: 60 m). A node is held from arrival until the aircraft is this far along its next segment.
+  turn_delay_s: 0.0  # Seconds spent at a node before a turn over route.turn_threshold_deg (Nottingham uses 5); 0 keeps taxi time = cost-model time.
+  after_arrival: vacate  # vacate: an arrived aircraft leaves the movement area (holds its destination for separation_m only); stay: it holds its destination to the end.
+  samples: 1000  # Traffic samples per size (experiment).
+  sizes: [5, 20, 50]  # Aircraft per sample in the experiment table.
+
+# validate: seeded scenarios against the optimal router, and the CI thresholds.
+validate:
+  scenarios: 400  # Scenarios (departure, destination) per airport.
+  seed: 2024  # Seed of the scenario draws (and of sampled actions).
+  greedy: true  # Greedy actions (arg-max); false: sampled.
+  step_limit_alpha: 3.0  # An episode fails after ceil(alpha * N_optimal) steps.
+  thresholds:  # Minimums every airport must meet.
+    delta_mean: 99.0  # Minimum mean success coefficient (%).
+    delta_min: null  # Minimum success coefficient of any scenario.
+    success_rate: 99.0  # Minimum share of scenarios reached (%).
+    exact_match_rate: null  # Minimum share of routes as cheap as the optimum (%).
+    cost_ratio_mean: 98.0  # Minimum mean of 100 * optimal cost / agent cost.
+  airport_thresholds: {LFPO: {delta_mean: 99.5}}  # Per-ICAO overrides of some thresholds (e.g. the training airport).
+
+# report: figures and the taxi fuel / CO2 estimate.
+report:
+  route_maps: 4  # Scenarios drawn as route maps (worst delta first).
+  fuel_flow_kg_s_per_engine: 0.1  # Idle (7 % thrust) fuel flow per engine; default: ICAO Engine Emissions Databank, CFM56-5B (A320 class), about 0.1 kg/s.
+  engines: 2  # Engines running while taxiing.
+  co2_kg_per_kg_fuel: 3.16  # CO2 per kg of jet fuel burnt (ICAO: 3.16).
+  aircraft: A320-class, 2 x CFM56-5B  # Aircraft the fuel figures stand for (shown in the report).
+  dpi: 110  # Resolution of the PNG figures.

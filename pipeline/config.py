@@ -12,6 +12,7 @@ the key path and the allowed keys.
 from __future__ import annotations
 
 import difflib
+import warnings
 from pathlib import Path
 from typing import Any, Literal
 
@@ -62,9 +63,6 @@ class AnnotateSegmentsConfig(Section):
     taxiway_speed_kt: float = Field(30.0, gt=0, description="Speed limit on taxiways.")
     taxilane_speed_kt: float = Field(15.0, gt=0, description="Speed limit on taxilanes.")
     runway_speed_kt: float = Field(30.0, gt=0, description="Taxi speed limit on runways.")
-    stand_speed_kt: float = Field(
-        5.0, gt=0, description="Speed limit on stand segments (parking_position, stand_link)."
-    )
     turning_curvature_deg: float = Field(
         30.0, ge=0, le=360, description="A segment curving more than this is a turning segment."
     )
@@ -275,6 +273,11 @@ class ReportConfig(Section):
                           description="Aircraft the fuel figures stand for (shown in the report).")
     dpi: int = Field(110, ge=50, le=400, description="Resolution of the PNG figures.")
 
+
+# The section is called `validate` like its command; pydantic warns that the name shadows
+# the deprecated BaseModel.validate classmethod, which airground never calls.
+warnings.filterwarnings("ignore", message='Field name "validate" in "Config" shadows',
+                        category=UserWarning)
 
 class Config(Section):
     """The whole configuration, one section per stage."""
