@@ -22,6 +22,7 @@ annotate_segments:
   taxiway_speed_kt: 30.0  # Speed limit on taxiways.
   taxilane_speed_kt: 15.0  # Speed limit on taxilanes.
   runway_speed_kt: 30.0  # Taxi speed limit on runways.
+  stand_speed_kt: 5.0  # Speed limit on stand segments (parking_position, stand_link).
   turning_curvature_deg: 30.0  # A segment curving more than this is a turning segment.
 
 # Cost model of the optimal router (DESIGN §4).

@@ -63,6 +63,9 @@ class AnnotateSegmentsConfig(Section):
     taxiway_speed_kt: float = Field(30.0, gt=0, description="Speed limit on taxiways.")
     taxilane_speed_kt: float = Field(15.0, gt=0, description="Speed limit on taxilanes.")
     runway_speed_kt: float = Field(30.0, gt=0, description="Taxi speed limit on runways.")
+    stand_speed_kt: float = Field(
+        5.0, gt=0, description="Speed limit on stand segments (parking_position, stand_link)."
+    )
     turning_curvature_deg: float = Field(
         30.0, ge=0, le=360, description="A segment curving more than this is a turning segment."
     )
