@@ -1,0 +1,52 @@
+"""``airground annotate-segments``: segment attributes -> the graph artifact."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from cli.common import (
+    ConfigOpt,
+    ForceOpt,
+    JsonOpt,
+    SetOpt,
+    config_from,
+    console,
+    print_json,
+    progress,
+    state_of,
+    summary_table,
+)
+from pipeline.annotate_segments import run_annotate_segments
+
+
+def annotate_segments_command(
+    ctx: typer.Context,
+    graph: str = typer.Option("latest", "--graph", "-g", metavar="latest|ID|PATH",
+                              help="The build-graph artifact to annotate."),
+    config: Path | None = ConfigOpt,
+    sets: list[str] | None = SetOpt,
+    json_out: bool = JsonOpt,
+    force: bool = ForceOpt,
+) -> None:
+    """Add length, bearings, curvature, speed limit and turning flag; write GeoJSON and PNG."""
+    state = state_of(ctx)
+    section = config_from(config, sets).annotate_segments
+    with progress(state, enabled=not json_out) as callback:
+        artifact, skipped = run_annotate_segments(state.store, graph, section, force=force,
+                                                  progress=callback)
+    summary = artifact.summary
+    if json_out:
+        print_json({"artifact": str(artifact.path), "skipped": skipped, **summary})
+        return
+    verb = "up to date (--force to redo)" if skipped else "wrote"
+    rows = {k: v for k, v in summary.items() if not isinstance(v, dict)}
+    rows.update({f"kind {k}": v for k, v in summary["kinds"].items()})
+    rows.update({f"segments {k}": v for k, v in summary["segment_types"].items()})
+    console.print(summary_table(f"annotate-segments {artifact.label}: {verb} {artifact.path}",
+                                rows))
+
+
+def register(app: typer.Typer) -> None:
+    app.command("annotate-segments")(annotate_segments_command)

@@ -1,0 +1,57 @@
+"""``airground build-graph``: OSM extract (file or fetched ICAO) -> junction graph artifact."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from cli.common import (
+    ConfigOpt,
+    ForceOpt,
+    JsonOpt,
+    SetOpt,
+    config_from,
+    console,
+    print_json,
+    progress,
+    state_of,
+    summary_table,
+)
+from pipeline.build_graph import run_build_graph
+
+# Figures shown in the table, in reading order (all of them are in the manifest summary).
+SHOWN = ("movement_ways", "stand_ways", "ways_missing_nodes", "duplicate_nodes_merged",
+         "zero_length_pieces", "crossings_without_node", "runway_crossings_without_node",
+         "crossings_connected", "level_crossings_kept_apart", "components", "components_dropped",
+         "nodes_dropped", "holding_positions", "holding_positions_snapped", "stands_attached",
+         "stand_ways_snapped", "gates_attached", "junctions", "segments")
+
+
+def build_graph_command(
+    ctx: typer.Context,
+    source: str = typer.Argument(..., metavar="PATH_OR_ICAO",
+                                 help="An .osm file, or an ICAO code fetched with fetch-osm."),
+    config: Path | None = ConfigOpt,
+    sets: list[str] | None = SetOpt,
+    json_out: bool = JsonOpt,
+    force: bool = ForceOpt,
+) -> None:
+    """Build the taxi network graph: repairs, components, stands, junction graph."""
+    state = state_of(ctx)
+    section = config_from(config, sets).build_graph
+    with progress(state, enabled=not json_out) as callback:
+        artifact, skipped = run_build_graph(state.store, source, section, force=force,
+                                            progress=callback)
+    summary = artifact.summary
+    if json_out:
+        print_json({"artifact": str(artifact.path), "skipped": skipped, **summary})
+        return
+    verb = "up to date (--force to rebuild)" if skipped else "wrote"
+    rows = {key: summary[key] for key in SHOWN if key in summary}
+    rows.update({f"kind {k}": v for k, v in summary.get("kinds", {}).items()})
+    console.print(summary_table(f"build-graph {artifact.label}: {verb} {artifact.path}", rows))
+
+
+def register(app: typer.Typer) -> None:
+    app.command("build-graph")(build_graph_command)
