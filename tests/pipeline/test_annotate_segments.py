@@ -1,0 +1,135 @@
+"""annotate-segments: hand-checked bearings, curvature, speeds; the graph contract on disk."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pyarrow.parquet as pq
+import pytest
+
+from pipeline.annotate_segments import (
+    annotate,
+    load_graph,
+    run_annotate_segments,
+    segment_measures,
+)
+from pipeline.artifacts import ArtifactStore
+from pipeline.build_graph import run_build_graph
+from pipeline.config import AnnotateSegmentsConfig, BuildGraphConfig
+from pipeline.errors import ArtifactError
+from tests.pipeline.test_build_graph import STEP_M, T_JUNCTION, build
+
+CURVE = """
+    n1 x0.000 y0.000
+    n2 x0.000 y0.001
+    n3 x0.001 y0.001
+    n4 x0.002 y0.002
+    w10 Taeroway=taxiway,ref=K Nn1,n2,n3,n4
+"""
+
+
+def annotated(tmp_path: Path, opl: str, **cfg: object) -> pd.DataFrame:
+    built = build(tmp_path, opl)
+    return annotate(built.nodes, built.segments, AnnotateSegmentsConfig(**cfg))[1].to_pandas()
+
+
+def test_curve_bearings_and_curvature(tmp_path: Path) -> None:
+    # North 111.195 m, east 111.195 m, then north-east 157.25 m: turns of 90 and 45 degrees.
+    seg = annotated(tmp_path, CURVE).iloc[0]
+    assert seg["length_m"] == pytest.approx(STEP_M * (2 + np.sqrt(2)), rel=1e-4)
+    assert seg["curvature_deg"] == pytest.approx(135.0, abs=0.01)
+    assert bool(seg["turning"]) is True
+    if seg["u"] == 1:
+        assert (seg["bearing_start_deg"], seg["bearing_end_deg"]) == pytest.approx((0, 45),
+                                                                                  abs=0.01)
+    else:  # the same polyline read from n4: south-west first, south last
+        assert (seg["bearing_start_deg"], seg["bearing_end_deg"]) == pytest.approx((225, 180),
+                                                                                  abs=0.01)
+
+
+def test_t_junction_lengths_and_bearings(tmp_path: Path) -> None:
+    seg = annotated(tmp_path, T_JUNCTION)
+    expected = {(1, 2): 90.0, (2, 1): 270.0, (2, 3): 90.0, (3, 2): 270.0, (2, 4): 0.0,
+                (4, 2): 180.0}
+    for row in seg.itertuples():
+        assert row.length_m == pytest.approx(STEP_M, rel=1e-4)
+        assert row.bearing_start_deg == pytest.approx(expected[(row.u, row.v)], abs=1e-6)
+        assert row.bearing_start_deg == pytest.approx(row.bearing_end_deg, abs=1e-6)
+        assert row.curvature_deg == pytest.approx(0.0, abs=1e-9) and not row.turning
+
+
+def test_speed_limits_and_turning_rule_come_from_the_config(tmp_path: Path) -> None:
+    opl = CURVE + """
+        n5 x0.003 y0.002
+        n6 x0.003 y0.003
+        w11 Taeroway=taxilane Nn4,n5
+        w12 Taeroway=parking_position,ref=S1 Nn5,n6
+    """
+    seg = annotated(tmp_path, opl, taxiway_speed_kt=25, taxilane_speed_kt=12,
+                    stand_speed_kt=4, turning_curvature_deg=140).set_index("aeroway")
+    assert seg["speed_limit_kt"].to_dict() == {"taxiway": 25.0, "taxilane": 12.0,
+                                               "parking_position": 4.0}
+    assert not seg["turning"].any()  # 135 degrees of curvature < 140
+
+
+def test_zero_length_pieces_do_not_make_bearings() -> None:
+    points = np.array([[0.0, 0.0], [0.0, 0.0], [0.001, 0.0], [0.001, 0.0]])
+    m = segment_measures(points, np.array([0, 4]))
+    assert m["bearing_start_deg"][0] == pytest.approx(90.0)
+    assert m["bearing_end_deg"][0] == pytest.approx(90.0) and m["curvature_deg"][0] == 0.0
+
+
+def _store_with_graph(tmp_path: Path) -> tuple[ArtifactStore, Path]:
+    source = tmp_path / "tiny.opl"
+    opl = T_JUNCTION + """
+        n5 x0.001 y0.002
+        n6 x0.002 y0.002
+        w12 Taeroway=taxiway,ref=C Nn4,n5,n6
+    """
+    lines = [line.strip() for line in opl.splitlines() if line.strip()]
+    lines.sort(key=lambda line: line[0] != "n")  # pyosmium needs nodes before their ways
+    source.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    store = ArtifactStore(tmp_path / "artifacts")
+    run_build_graph(store, source, BuildGraphConfig())
+    return store, source
+
+
+def test_graph_artifact_follows_the_contract(tmp_path: Path) -> None:
+    store, _ = _store_with_graph(tmp_path)
+    art, skipped = run_annotate_segments(store, "latest", AnnotateSegmentsConfig())
+    assert not skipped and art.label == "TINY"
+    assert {"nodes.parquet", "segments.parquet", "graph.geojson", "graph.png"} <= set(
+        art.manifest["outputs"])
+    graph = load_graph(store)
+    seg, nodes = graph.segments, graph.nodes
+    assert list(seg.columns[:15]) == [
+        "segment_id", "u", "v", "length_m", "bearing_start_deg", "bearing_end_deg",
+        "curvature_deg", "aeroway", "ref", "name", "speed_limit_kt", "turning", "oneway",
+        "way_id", "geometry"]
+    schema = pq.read_schema(art.file("segments.parquet"))
+    assert str(schema.field("geometry").type) == "list<element: list<element: double>>"
+    for name in ("segment_id", "u", "v", "way_id"):
+        assert str(schema.field(name).type) == "int64"
+    assert seg["segment_id"].tolist() == list(range(len(seg)))
+    assert nodes["node_id"].dtype == np.int64 and nodes["node_id"].is_unique
+    where = nodes.set_index("node_id")[["lon", "lat"]]
+    for row in seg.itertuples():
+        assert list(row.geometry[0]) == pytest.approx(where.loc[row.u].tolist())
+        assert list(row.geometry[-1]) == pytest.approx(where.loc[row.v].tolist())
+    doc = json.loads(art.file("graph.geojson").read_text())
+    types = [f["geometry"]["type"] for f in doc["features"]]
+    assert types.count("LineString") == len(seg) and types.count("Point") == len(nodes)
+    assert art.file("graph.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_up_to_date_graph_is_skipped_and_stale_graph_refused(tmp_path: Path) -> None:
+    store, source = _store_with_graph(tmp_path)
+    first, _ = run_annotate_segments(store, "latest", AnnotateSegmentsConfig())
+    again, skipped = run_annotate_segments(store, "latest", AnnotateSegmentsConfig())
+    assert skipped and again.id == first.id
+    run_build_graph(store, source, BuildGraphConfig(keep_components="all"))
+    with pytest.raises(ArtifactError, match="stale"):
+        load_graph(store, first.id)
