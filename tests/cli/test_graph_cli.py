@@ -1,0 +1,156 @@
+"""``airground build-graph`` / ``annotate-segments`` through CliRunner: output, bad input.
+
+Every bad input ends with one ``error:`` line, exit 1 (data) or 2 (config),
+no traceback, and no artifact left behind.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner, Result
+
+from cli.main import app
+from pipeline.artifacts import ArtifactStore
+from tests.pipeline.test_build_graph import T_JUNCTION
+
+runner = CliRunner()
+
+TINY_XML = """<?xml version="1.0" encoding="UTF-8"?>
+<osm version="0.6">
+  <node id="1" lat="0.0" lon="0.000"/>
+  <node id="2" lat="0.0" lon="0.001"/>
+  <node id="3" lat="0.0" lon="0.002"/>
+  <node id="4" lat="0.001" lon="0.001"/>
+  <way id="10"><nd ref="1"/><nd ref="2"/><nd ref="3"/><tag k="aeroway" v="taxiway"/></way>
+  <way id="11"><nd ref="2"/><nd ref="4"/><tag k="aeroway" v="taxiway"/></way>
+</osm>
+"""
+
+
+def invoke(root: Path, *args: str) -> Result:
+    return runner.invoke(app, ["--artifacts", str(root), *args])
+
+
+def assert_failed_cleanly(result: Result, root: Path, code: int, fragment: str,
+                          stage: str = "build-graph") -> None:
+    errors = [line for line in result.stderr.splitlines() if line.startswith("error:")]
+    assert result.exit_code == code, result.output
+    assert len(errors) == 1 and fragment in errors[0], result.stderr
+    assert "Traceback" not in result.output and result.stdout == ""
+    assert not (root / stage).exists() or not any((root / stage).iterdir())
+    assert not (root / ".tmp").exists() or not any((root / ".tmp").iterdir())
+
+
+def write(tmp_path: Path, name: str, text: str | bytes) -> Path:
+    path = tmp_path / name
+    path.write_bytes(text.encode() if isinstance(text, str) else text)
+    return path
+
+
+def test_build_and_annotate_print_json(tmp_path: Path) -> None:
+    root = tmp_path / "artifacts"
+    osm = write(tmp_path, "tiny.osm", TINY_XML)
+    built = invoke(root, "build-graph", str(osm), "--json")
+    assert built.exit_code == 0, built.output
+    figures = json.loads(built.stdout)
+    assert figures["junctions"] == 4 and figures["segments"] == 3
+    assert Path(figures["artifact"]).parent == root / "build-graph"
+    graph = invoke(root, "annotate-segments", "--json")
+    assert graph.exit_code == 0, graph.output
+    out = json.loads(graph.stdout)
+    assert out["segments"] == 3 and out["length_km"] == pytest.approx(0.334, abs=1e-3)
+    assert (Path(out["artifact"]) / "graph.png").is_file()
+    again = invoke(root, "build-graph", str(osm), "--json")
+    assert json.loads(again.stdout)["skipped"] is True
+
+
+def test_tables_name_the_figures(tmp_path: Path) -> None:
+    root = tmp_path / "artifacts"
+    osm = write(tmp_path, "tiny.osm", TINY_XML)
+    result = invoke(root, "build-graph", str(osm))
+    assert result.exit_code == 0 and "junctions" in result.stdout and "TINY" in result.stdout
+    result = invoke(root, "annotate-segments", "--set", "annotate_segments.taxiway_speed_kt=20")
+    assert result.exit_code == 0 and "length_km" in result.stdout
+
+
+def test_icao_without_fetched_extract_says_what_to_run(tmp_path: Path) -> None:
+    root = tmp_path / "artifacts"
+    assert_failed_cleanly(invoke(root, "build-graph", "zzzz"), root, 1,
+                          "run `airground fetch-osm ZZZZ` first")
+
+
+@pytest.mark.parametrize(("name", "content", "fragment"), [
+    ("notes.osm", "this is not OSM at all\n", "not a readable OSM file"),
+    ("cut.osm", TINY_XML[: len(TINY_XML) // 2], "not a readable OSM file"),
+    ("empty.osm", "", "is empty"),
+    ("runways.osm", TINY_XML.replace("taxiway", "runway"), "no aeroway=taxiway or taxilane"),
+    ("holes.osm", TINY_XML.replace('<node id="2" lat="0.0" lon="0.001"/>', "").replace(
+        '<node id="4" lat="0.001" lon="0.001"/>', ""), "reference nodes missing"),
+    ("binary.osm", bytes(range(256)), "not a readable OSM file"),
+])
+def test_bad_osm_input_fails_cleanly(tmp_path: Path, name: str, content: str | bytes,
+                                     fragment: str) -> None:
+    root = tmp_path / "artifacts"
+    assert_failed_cleanly(invoke(root, "build-graph", str(write(tmp_path, name, content))),
+                          root, 1, fragment)
+
+
+def test_missing_file_fails_cleanly(tmp_path: Path) -> None:
+    root = tmp_path / "artifacts"
+    assert_failed_cleanly(invoke(root, "build-graph", str(tmp_path / "nope.osm")), root, 1,
+                          "does not exist")
+
+
+def test_config_typo_exits_2(tmp_path: Path) -> None:
+    root = tmp_path / "artifacts"
+    osm = write(tmp_path, "tiny.osm", TINY_XML)
+    result = invoke(root, "build-graph", str(osm), "--set", "build_graph.conect_crossings=true")
+    assert_failed_cleanly(result, root, 2, "did you mean 'connect_crossings'")
+    result = invoke(root, "annotate-segments", "--set", "annotate_segments.taxiway_speed_kt=-3")
+    assert_failed_cleanly(result, root, 2, "taxiway_speed_kt", stage="annotate-segments")
+
+
+def test_corrupted_artifact_byte_is_refused(tmp_path: Path) -> None:
+    root = tmp_path / "artifacts"
+    osm = write(tmp_path, "tiny.osm", TINY_XML)
+    folder = Path(json.loads(invoke(root, "build-graph", str(osm), "--json").stdout)["artifact"])
+    table = folder / "segments.parquet"
+    data = bytearray(table.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    table.write_bytes(bytes(data))
+    assert_failed_cleanly(invoke(root, "annotate-segments"), root, 1, "is corrupt",
+                          stage="annotate-segments")
+
+
+def test_annotate_without_graph_says_what_to_run(tmp_path: Path) -> None:
+    root = tmp_path / "artifacts"
+    assert_failed_cleanly(invoke(root, "annotate-segments"), root, 1,
+                          "run `airground build-graph` first", stage="annotate-segments")
+
+
+def test_debug_shows_the_traceback(tmp_path: Path) -> None:
+    result = invoke(tmp_path / "a", "--debug", "build-graph", str(write(tmp_path, "x.osm", "")))
+    assert result.exit_code != 0 and result.exception is not None
+
+
+def test_opl_snippet_by_path(tmp_path: Path) -> None:
+    lines = [line.strip() for line in T_JUNCTION.splitlines() if line.strip()]
+    osm = write(tmp_path, "t.opl", "\n".join(lines) + "\n")
+    result = invoke(tmp_path / "artifacts", "build-graph", str(osm), "--json")
+    assert result.exit_code == 0 and json.loads(result.stdout)["segments"] == 3
+
+
+def test_icao_reads_the_fetched_extract(tmp_path: Path) -> None:
+    root = tmp_path / "artifacts"
+    store = ArtifactStore(root)
+    with store.writer("fetch-osm", "ZZZZ", stage_version=1, schema_version=1,
+                      config={}) as writer:
+        (writer.path / "extract.osm").write_text(TINY_XML, encoding="utf-8")
+        fetched = writer.commit()
+    result = invoke(root, "build-graph", "zzzz", "--json")
+    assert result.exit_code == 0, result.output
+    built = store.resolve("build-graph", json.loads(result.stdout)["artifact"])
+    assert built.label == "ZZZZ" and built.manifest["inputs"][0]["artifact_id"] == fetched.id
