@@ -1,0 +1,298 @@
+"""``route``: load the graph, resolve endpoints, route one pair or a batch of pairs.
+
+One pair uses A* (:func:`pipeline.router.astar`); a batch groups pairs by
+destination and follows rows of a cost-to-go table cached under
+``<artifacts>/cache/`` (:func:`pipeline.router.cached_cost_to_go_table`).
+``plain=True`` gives the networkx shortest path by length instead.
+Batch outputs record the graph artifact and the ``route`` config they were
+computed with (Parquet key-value metadata ``airground``, or a ``.json``
+sidecar next to a CSV).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from pipeline.artifacts import Artifact, ArtifactStore
+from pipeline.config import RouteConfig, section_dict
+from pipeline.cost_model import StateGraph
+from pipeline.endpoints import Endpoint, EndpointIndex
+from pipeline.errors import InputDataError, RoutingError, UsageError
+from pipeline.network import GRAPH_SCHEMA_VERSION, GRAPH_STAGE, Network
+from pipeline.plain_route import plain_route, plain_routes, sharp_turns, wrong_way
+from pipeline.progress import ProgressCallback, no_progress
+from pipeline.router import Route, astar, cached_cost_to_go_table, route_from_cost_to_go
+
+log = logging.getLogger(__name__)
+
+ROUTE_COLUMNS = ["from", "to", "from_node", "to_node", "nodes", "segments", "cost_s",
+                 "taxi_time_s", "length_m", "n_nodes", "max_turn_deg", "sharp_turns",
+                 "wrong_way", "error"]
+
+
+@dataclass
+class Router:
+    """One graph ready for routing: network, state graph, endpoint names, its artifact."""
+
+    net: Network
+    graph: StateGraph
+    artifact: Artifact
+    cache_dir: Path
+    endpoints: EndpointIndex = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.endpoints = EndpointIndex(self.net)
+
+    @property
+    def meta(self) -> dict[str, Any]:
+        """What results depend on: the graph artifact and the route config."""
+        return {"graph_artifact": self.artifact.id, "graph_fingerprint": self.artifact.fingerprint,
+                "route": section_dict(self.graph.params)}
+
+
+@dataclass(frozen=True)
+class RouteResult:
+    """A routed pair: the endpoints as resolved and the route (optimal or plain)."""
+
+    origin: Endpoint
+    destination: Endpoint
+    route: Route
+    plain: bool
+    sharp_turns: int
+    wrong_way: int
+
+    def to_dict(self) -> dict[str, Any]:
+        return {**self.route.to_dict(), "from": self.origin.label, "to": self.destination.label,
+                "plain": self.plain, "sharp_turns": self.sharp_turns,
+                "wrong_way": self.wrong_way}
+
+
+def load_router(store: ArtifactStore, graph_ref: str = "latest", cfg: RouteConfig | None = None,
+                *, airport: str | None = None) -> Router:
+    """Load the graph artifact (``latest`` of ``airport``, an id or a folder) for routing.
+
+    Raises
+    ------
+    ArtifactError
+        No such graph, corrupt, stale, or written with another schema version.
+    """
+    artifact = store.require_fresh(store.resolve(GRAPH_STAGE, graph_ref, label=airport,
+                                                 schema_version=GRAPH_SCHEMA_VERSION))
+    net = Network.from_frames(artifact.read_table("nodes.parquet"),
+                              artifact.read_table("segments.parquet"))
+    graph = StateGraph.build(net, cfg or RouteConfig())
+    log.info("Loaded graph %s: %s nodes, %s states, %s allowed transitions", artifact.id,
+             f"{net.n_nodes:,}", f"{graph.n_states:,}", f"{len(graph.trans_dst):,}")
+    return Router(net, graph, artifact, store.root / "cache")
+
+
+def route_pair(router: Router, origin: str, destination: str, *,
+               heading_deg: float | None = None, plain: bool = False) -> RouteResult:
+    """Route one pair of endpoint names (see :mod:`pipeline.endpoints`).
+
+    Raises
+    ------
+    RoutingError
+        Unknown or ambiguous names, the same node twice, or no legal route (says why).
+    """
+    a = router.endpoints.resolve(origin, "departure")
+    b = router.endpoints.resolve(destination, "destination")
+    if a.node == b.node:
+        raise RoutingError(f"departure {origin!r} and destination {destination!r} are the same "
+                           f"node {a.node_id}; pick two different ends.")
+    if plain:
+        route = plain_route(router.graph, a.node, b.node)
+    else:
+        route = astar(router.graph, a.node, b.node, heading_deg)
+    return RouteResult(a, b, route, plain, sharp_turns(route, router.graph.params.max_turn_deg),
+                       wrong_way(router.graph, route))
+
+
+def route_steps(router: Router, route: Route) -> pd.DataFrame:
+    """One row per segment driven: refs, names, heading change, speed, seconds."""
+    seg = router.net.segments
+    k = route.segment_ids
+
+    def column(name: str) -> list[str]:
+        values = seg[name].iloc[k].tolist() if name in seg else [None] * len(k)
+        return [v if isinstance(v, str) else "" for v in values]
+
+    return pd.DataFrame({
+        "step": np.arange(1, len(k) + 1), "segment": k, "ref": column("ref"),
+        "name": column("name"), "aeroway": column("aeroway"),
+        "from": route.node_ids[:-1], "to": route.node_ids[1:],
+        "turn_deg": np.round(route.theta_deg, 1), "speed_kt": route.speed_kt,
+        "length_m": np.round(router.graph.length_m[route.states], 1),
+        "seconds": np.round(route.seconds, 2),
+    })
+
+
+def route_geojson(router: Router, result: RouteResult) -> dict[str, Any]:
+    """A FeatureCollection: the whole route as one LineString, then one feature per segment."""
+    geometry = router.net.segments["geometry"]
+    lines = []
+    for k, forward in zip(result.route.segment_ids, result.route.forward, strict=True):
+        line = [list(map(float, p)) for p in geometry.iloc[int(k)]]
+        lines.append(line if forward else line[::-1])
+    whole = [p for i, line in enumerate(lines) for p in (line if i == 0 else line[1:])]
+    steps = route_steps(router, result.route).astype(object)
+    features = [{"type": "Feature", "geometry": {"type": "LineString", "coordinates": whole},
+                 "properties": {**result.to_dict(), "nodes": None, "segments": None}}]
+    for props, line in zip(steps.to_dict("records"), lines, strict=True):
+        features.append({"type": "Feature", "properties": _plain_values(props),
+                         "geometry": {"type": "LineString", "coordinates": line}})
+    return {"type": "FeatureCollection", "attribution": "© OpenStreetMap contributors",
+            "meta": router.meta, "features": features}
+
+
+def _plain_values(props: dict[str, Any]) -> dict[str, Any]:
+    return {k: (v.item() if hasattr(v, "item") else v) for k, v in props.items()}
+
+
+# --------------------------------------------------------------------------------- batches
+
+
+def read_pairs(path: str | Path) -> pd.DataFrame:
+    """The ``from,to`` columns of a CSV file (values kept as text).
+
+    Raises
+    ------
+    InputDataError
+        Missing file or columns.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise InputDataError(f"pairs file {path} does not exist; pass a CSV with columns from,to.")
+    frame = pd.read_csv(path, dtype=str, keep_default_na=False)
+    missing = [c for c in ("from", "to") if c not in frame.columns]
+    if missing:
+        raise InputDataError(f"pairs file {path} lacks column(s) {', '.join(missing)} (has "
+                             f"{', '.join(frame.columns) or 'none'}); add a header from,to.")
+    return frame[["from", "to"]]
+
+
+def route_pairs(router: Router, pairs: pd.DataFrame, *, plain: bool = False,
+                progress: ProgressCallback = no_progress) -> pd.DataFrame:
+    """Route every ``from,to`` pair; one row each with the :data:`ROUTE_COLUMNS`.
+
+    Names are resolved first and all unknown ones reported at once. Pairs with
+    no legal route (or the same node twice) get their reason in ``error`` and
+    NaN figures instead of stopping the batch.
+
+    Raises
+    ------
+    InputDataError
+        Some names are unknown or ambiguous (lists up to ten).
+    """
+    origins, destinations = _resolve_all(router, pairs)
+    results: list[Route | str] = (_plain_batch(router, origins, destinations) if plain else
+                                  _optimal_batch(router, origins, destinations, progress))
+    rows = [_row(router, f, t, o, d, r) for f, t, o, d, r in
+            zip(pairs["from"], pairs["to"], origins, destinations, results, strict=True)]
+    frame = pd.DataFrame(rows, columns=ROUTE_COLUMNS).astype(
+        {"n_nodes": "Int64", "sharp_turns": "Int64", "wrong_way": "Int64", "cost_s": float,
+         "taxi_time_s": float, "length_m": float, "max_turn_deg": float})
+    failed = int(frame["error"].notna().sum())
+    log.info("Routed %s pairs (%s without a route)", f"{len(frame):,}", f"{failed:,}")
+    return frame
+
+
+def _resolve_all(router: Router, pairs: pd.DataFrame) -> tuple[np.ndarray, np.ndarray]:
+    names = pd.unique(pd.concat([pairs["from"], pairs["to"]]).astype(str))
+    node_of: dict[str, int] = {}
+    problems = []
+    for name in names:
+        try:
+            node_of[name] = router.endpoints.resolve(name).node
+        except RoutingError as exc:
+            problems.append(str(exc))
+    if problems:
+        more = f" (and {len(problems) - 10} more)" if len(problems) > 10 else ""
+        raise InputDataError(f"{len(problems)} endpoint name(s) in the pairs cannot be used: "
+                             + " | ".join(problems[:10]) + more)
+    return (np.array([node_of[str(n)] for n in pairs["from"]], np.int64),
+            np.array([node_of[str(n)] for n in pairs["to"]], np.int64))
+
+
+def _optimal_batch(router: Router, origins: np.ndarray, destinations: np.ndarray,
+                   progress: ProgressCallback) -> list[Route | str]:
+    unique = np.unique(destinations)
+    table = cached_cost_to_go_table(router.graph, unique, router.cache_dir,
+                                    router.artifact.fingerprint)
+    row_of = {int(d): i for i, d in enumerate(unique)}
+    results: list[Route | str] = []
+    for i, (o, d) in enumerate(zip(origins.tolist(), destinations.tolist(), strict=True)):
+        try:
+            results.append(route_from_cost_to_go(router.graph, table[row_of[d]], o,
+                                                 destination=d))
+        except RoutingError as exc:
+            results.append(str(exc))
+        if i % 500 == 0 or i == len(origins) - 1:
+            progress("route", i + 1, len(origins))
+    return results
+
+
+def _plain_batch(router: Router, origins: np.ndarray, destinations: np.ndarray
+                 ) -> list[Route | str]:
+    routes = plain_routes(router.graph, origins, destinations)
+    return [r if r is not None else ("departure and destination are the same node" if o == d
+                                     else "no path at all: different connected components")
+            for r, o, d in zip(routes, origins, destinations, strict=True)]
+
+
+def _row(router: Router, name_from: str, name_to: str, o: int, d: int,
+         result: Route | str) -> dict[str, Any]:
+    ids = router.net.node_ids
+    row: dict[str, Any] = {"from": name_from, "to": name_to, "from_node": int(ids[o]),
+                           "to_node": int(ids[d])}
+    if isinstance(result, str):
+        return {**row, "nodes": [], "segments": [], "error": result}
+    data = result.to_dict()
+    return {**row, **data, "sharp_turns": sharp_turns(result, router.graph.params.max_turn_deg),
+            "wrong_way": wrong_way(router.graph, result), "error": None}
+
+
+def write_routes(frame: pd.DataFrame, path: str | Path, meta: dict[str, Any]) -> Path:
+    """Write a batch as Parquet (nested lists) or CSV (lists as JSON text, ``.json`` sidecar).
+
+    Raises
+    ------
+    UsageError
+        The file name ends in neither ``.parquet`` nor ``.csv``.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if path.suffix == ".parquet":
+        table = pa.Table.from_pandas(frame, schema=_schema(), preserve_index=False)
+        table = table.replace_schema_metadata({"airground": json.dumps(meta, sort_keys=True)})
+        pq.write_table(table, path)
+    elif path.suffix == ".csv":
+        out = frame.copy()
+        for column in ("nodes", "segments"):
+            out[column] = [json.dumps(v) for v in out[column]]
+        out.to_csv(path, index=False)
+        Path(f"{path}.json").write_text(json.dumps(meta, indent=2, sort_keys=True) + "\n",
+                                        encoding="utf-8")
+    else:
+        raise UsageError(f"output {path} must end in .parquet or .csv.")
+    return path
+
+
+def _schema() -> pa.Schema:
+    segment = pa.struct([("segment_id", pa.int64()), ("forward", pa.bool_())])
+    return pa.schema([("from", pa.string()), ("to", pa.string()), ("from_node", pa.int64()),
+                      ("to_node", pa.int64()), ("nodes", pa.list_(pa.int64())),
+                      ("segments", pa.list_(segment)), ("cost_s", pa.float64()),
+                      ("taxi_time_s", pa.float64()), ("length_m", pa.float64()),
+                      ("n_nodes", pa.int64()), ("max_turn_deg", pa.float64()),
+                      ("sharp_turns", pa.int64()), ("wrong_way", pa.int64()),
+                      ("error", pa.string())])
