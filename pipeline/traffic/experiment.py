@@ -1,0 +1,292 @@
+"""Seeded traffic samples and the many-aircraft experiment table (DESIGN §8).
+
+A traffic sample is ``N`` aircraft, each with a departure node, a destination
+node and a scheduled start drawn uniformly in ``[0, simulate.horizon_s)``.
+``pairs="random"`` draws departure and destination uniformly among nodes
+(as validation does), ``"operational"`` draws half departures (stand or gate
+-> holding position or runway end) and half arrivals (the reverse). Every
+pair is reachable under the cost model, and every departure fits ``n_max``
+candidate slots (so a policy can fly it).
+
+Two ways to fly a sample:
+
+- ``shared``: every aircraft follows its own route (the shared policy's, or
+  the optimal router's), with no conflict management, as in the study;
+- ``reservation``: :func:`pipeline.traffic.reservation.reserve_routes`,
+  conflict-free by construction (checked by the same detector).
+
+Delay of an aircraft = arrival - scheduled start - its free-flow taxi time on
+the optimal route (gate delay, waits and detours).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from pipeline.config import SimulateConfig
+from pipeline.cost_model import StateGraph
+from pipeline.errors import GraphError
+from pipeline.progress import ProgressCallback, no_progress
+from pipeline.traffic.conflicts import CONFLICT_TYPES, detect_conflicts, summarize_conflicts
+from pipeline.traffic.reservation import reserve_routes
+from pipeline.traffic.trajectory import Trajectories, build_trajectories
+
+log = logging.getLogger(__name__)
+
+DEPARTURE_KINDS = ("stand", "gate")
+RUNWAY_KINDS = ("holding_position", "runway_end")
+
+RouteFn = Callable[[np.ndarray, np.ndarray], list[np.ndarray]]
+
+
+@dataclass(frozen=True)
+class Traffic:
+    """Traffic samples: dense origin, destination and scheduled start, each ``[S, N]``."""
+
+    origin: np.ndarray
+    destination: np.ndarray
+    scheduled_s: np.ndarray
+
+    @property
+    def n_samples(self) -> int:
+        return self.origin.shape[0]
+
+    @property
+    def n_aircraft(self) -> int:
+        return self.origin.shape[1]
+
+
+class RouteTable:
+    """Optimal routes for many pairs at once, from a cost-to-go table of every node."""
+
+    def __init__(self, graph: StateGraph, n_max: int = 5):
+        from pipeline.router import cost_to_go_table
+
+        self.graph = graph
+        self.table = cost_to_go_table(graph, np.arange(graph.net.n_nodes))
+        _, _, fits = graph.departure_candidates(n_max)
+        counts = np.diff(graph.trans_ptr)
+        width = max(int(counts.max()) if len(counts) else 1, 1)
+        self.next_state = np.full((graph.n_states, width), -1, np.int64)
+        self.next_cost = np.full((graph.n_states, width), np.inf)
+        rank = np.arange(len(graph.trans_dst)) - np.repeat(graph.trans_ptr[:-1], counts)
+        src = np.repeat(np.arange(graph.n_states), counts)
+        self.next_state[src, rank] = graph.trans_dst
+        self.next_cost[src, rank] = graph.trans_cost
+        self.dep_state, self.dep_cost = _departures(graph)
+        # best first state of every (origin, destination), by chunks of destinations
+        n = graph.net.n_nodes
+        self.best_first = np.zeros((n, n), np.int64)  # [destination, origin]
+        self.reach_cost = np.full((n, n), np.inf)  # [origin, destination]
+        for lo in range(0, n, 256):
+            total = self.dep_cost[None, :, :] + self.table[lo:lo + 256][:, self.dep_state]
+            self.best_first[lo:lo + 256] = np.argmin(total, axis=2)
+            self.reach_cost[:, lo:lo + 256] = np.min(total, axis=2).T
+        np.fill_diagonal(self.reach_cost, np.inf)
+        self.reach_cost[~fits, :] = np.inf
+
+    def ctg(self, destination: int) -> np.ndarray:
+        """Cost-to-go vector to one destination (float64)."""
+        return self.table[destination].astype(np.float64)
+
+    def routes(self, origins: np.ndarray, destinations: np.ndarray) -> list[np.ndarray]:
+        """Optimal state lists of many pairs (followed together, vectorised)."""
+        origins = np.asarray(origins, np.int64).ravel()
+        destinations = np.asarray(destinations, np.int64).ravel()
+        if not np.isfinite(self.reach_cost[origins, destinations]).all():
+            raise GraphError("a pair is unreachable; draw pairs with draw_traffic.")
+        pick = self.best_first[destinations, origins]
+        state = self.dep_state[origins, pick]
+        steps = [state.copy()]
+        live = np.flatnonzero(self.graph.head[state] != destinations)
+        guard = 0
+        while len(live):
+            guard += 1
+            if guard > self.graph.n_states:
+                raise GraphError("following the cost-to-go table loops; rebuild it.")
+            s, d = state[live], destinations[live]
+            nxt = self.next_state[s]
+            total = self.next_cost[s] + np.where(nxt >= 0, self.table[d[:, None],
+                                                                      np.maximum(nxt, 0)], np.inf)
+            state = state.copy()
+            state[live] = nxt[np.arange(len(live)), np.argmin(total, axis=1)]
+            step = np.full(len(origins), -1, np.int64)
+            step[live] = state[live]
+            steps.append(step)
+            live = live[self.graph.head[state[live]] != d]
+        matrix = np.stack(steps, axis=1)
+        return [row[row >= 0] for row in matrix]
+
+
+def _departures(graph: StateGraph) -> tuple[np.ndarray, np.ndarray]:
+    n = graph.net.n_nodes
+    counts = np.diff(graph.out_ptr)
+    width = max(int(counts.max()) if n else 1, 1)
+    dep_state = np.zeros((n, width), np.int64)
+    dep_cost = np.full((n, width), np.inf)
+    rank = np.arange(len(graph.out_states)) - np.repeat(graph.out_ptr[:-1], counts)
+    node = np.repeat(np.arange(n), counts)
+    dep_state[node, rank] = graph.out_states
+    dep_cost[node, rank] = graph.start_cost[graph.out_states]
+    return dep_state, dep_cost
+
+
+def draw_traffic(routes: RouteTable, n_aircraft: int, n_samples: int,
+                 sim: SimulateConfig, seed: int | None = None) -> Traffic:
+    """Seeded samples of reachable pairs and start times (see module doc).
+
+    Raises
+    ------
+    GraphError
+        The graph has no reachable pair of the asked kind.
+    """
+    rng = np.random.default_rng(sim.seed if seed is None else seed)
+    reach = np.isfinite(routes.reach_cost)
+    if sim.pairs == "operational":
+        kinds = routes.graph.net.nodes.get("kind", pd.Series([""] * routes.graph.net.n_nodes))
+        gate = kinds.isin(DEPARTURE_KINDS).to_numpy()
+        runway = kinds.isin(RUNWAY_KINDS).to_numpy()
+        outbound = reach & gate[:, None] & runway[None, :]
+        inbound = reach & runway[:, None] & gate[None, :]
+        allowed = [np.argwhere(outbound), np.argwhere(inbound)]
+    else:
+        allowed = [np.argwhere(reach)]
+    if any(len(a) == 0 for a in allowed):
+        raise GraphError(f"the graph has no reachable {sim.pairs} pair; use "
+                         "simulate.pairs=random or check the graph's node kinds.")
+    total = n_aircraft * n_samples
+    which = np.arange(total) % len(allowed)
+    pairs = np.empty((total, 2), np.int64)
+    for k, cand in enumerate(allowed):
+        rows = which == k
+        pairs[rows] = cand[rng.integers(0, len(cand), int(rows.sum()))]
+    shape = (n_samples, n_aircraft)
+    start = rng.uniform(0.0, sim.horizon_s, shape) if sim.horizon_s > 0 else np.zeros(shape)
+    return Traffic(pairs[:, 0].reshape(shape), pairs[:, 1].reshape(shape), start)
+
+
+def fly_shared(graph: StateGraph, traffic: Traffic, route_fn: RouteFn,
+               sim: SimulateConfig) -> Trajectories:
+    """Every aircraft of every sample on its own route, no conflict management."""
+    routes = route_fn(traffic.origin.ravel(), traffic.destination.ravel())
+    sample = np.repeat(np.arange(traffic.n_samples), traffic.n_aircraft)
+    return build_trajectories(graph, routes, traffic.scheduled_s.ravel(), sim, sample=sample)
+
+
+def fly_reservation(graph: StateGraph, traffic: Traffic, routes: RouteTable,
+                    sim: SimulateConfig, progress: ProgressCallback = no_progress
+                    ) -> Trajectories:
+    """Every sample through the reservation baseline, samples concatenated."""
+    parts = []
+    cache: dict[int, np.ndarray] = {}
+    for s in range(traffic.n_samples):
+        for d in np.unique(traffic.destination[s]).tolist():
+            if d not in cache:
+                cache[d] = routes.ctg(d)
+        parts.append(reserve_routes(graph, traffic.origin[s], traffic.destination[s],
+                                    traffic.scheduled_s[s], cache, sim, sample=s))
+        progress("reservation", s + 1, traffic.n_samples, aircraft=traffic.n_aircraft)
+    return concat_trajectories(graph, parts, sim)
+
+
+def concat_trajectories(graph: StateGraph, parts: list[Trajectories],
+                        sim: SimulateConfig) -> Trajectories:
+    """One :class:`Trajectories` of several (aircraft renumbered in order)."""
+    routes = [r for p in parts for r in p.routes()]
+    waits = [p.wait_s[f:f + n] - _turn_delays(graph, p, f, n, sim)
+             for p in parts for f, n in zip(p.first_leg, p.n_legs, strict=True)]
+    return build_trajectories(graph, routes, np.concatenate([p.scheduled_s for p in parts]),
+                              sim, waits=waits,
+                              sample=np.concatenate([p.sample for p in parts]))
+
+
+def _turn_delays(graph: StateGraph, traj: Trajectories, first: int, n: int,
+                 sim: SimulateConfig) -> np.ndarray:
+    theta = traj.theta_deg[first:first + n]
+    return np.where(theta > graph.params.turn_threshold_deg, sim.turn_delay_s, 0.0)
+
+
+def free_flow_s(routes: RouteTable, traffic: Traffic) -> np.ndarray:
+    """Free-flow taxi time of each aircraft's optimal route, [S * N]."""
+    best = routes.routes(traffic.origin.ravel(), traffic.destination.ravel())
+    traj = build_trajectories(routes.graph, best)
+    return traj.taxi_time_s
+
+
+def summarize_flight(graph: StateGraph, traj: Trajectories, reference_s: np.ndarray,
+                     sim: SimulateConfig) -> dict[str, float]:
+    """Conflicts by type per 100 movements, taxi time and delay of one way of flying."""
+    conflicts = detect_conflicts(graph, traj, sim, locate=False)
+    out = summarize_conflicts(conflicts, traj.n_aircraft)
+    delay = traj.arrival_s - traj.scheduled_s - reference_s
+    n_samples = max(int(traj.sample.max()) + 1 if traj.n_aircraft else 1, 1)
+    out.update({
+        "taxi_time_mean_s": float(traj.taxi_time_s.mean()),
+        "taxi_time_total_s_per_sample": float(traj.taxi_time_s.sum() / n_samples),
+        "delay_mean_s": float(delay.mean()),
+        "delay_total_s_per_sample": float(delay.sum() / n_samples),
+        "delay_max_s": float(delay.max()),
+        "delayed_share": float((delay > 1e-6).mean()),
+        "wait_mean_s": float(traj.delay_s.mean()),
+    })
+    return out
+
+
+def traffic_experiment(graph: StateGraph, sim: SimulateConfig, *,
+                       sizes: list[int] | None = None, samples: int | None = None,
+                       route_fn: RouteFn | None = None, route_source: str = "router",
+                       reservation: bool = True, routes: RouteTable | None = None,
+                       progress: ProgressCallback = no_progress) -> pd.DataFrame:
+    """The conflicts / delay table: one row per (aircraft count, way of flying).
+
+    Parameters
+    ----------
+    sizes, samples
+        Aircraft per sample and samples per size (default: ``sim.sizes``, ``sim.samples``).
+    route_fn
+        ``(origins, destinations) -> list of state arrays`` for the shared-policy
+        rows (a policy's rollout); the optimal router's routes when omitted.
+    route_source
+        What ``route_fn`` is, recorded in the table (``router`` or a policy id).
+    reservation
+        Also fly the reservation baseline.
+
+    Returns
+    -------
+    DataFrame
+        Columns ``aircraft, method, route_source, samples, seconds`` then the
+        figures of :func:`summarize_flight`.
+    """
+    routes = routes or RouteTable(graph)
+    route_fn = route_fn or routes.routes
+    rows = []
+    for n in sizes or sim.sizes:
+        traffic = draw_traffic(routes, n, samples or sim.samples, sim, seed=sim.seed + n)
+        reference = free_flow_s(routes, traffic)
+        tic = time.perf_counter()
+        shared = fly_shared(graph, traffic, route_fn, sim)
+        row = summarize_flight(graph, shared, reference, sim)
+        rows.append({"aircraft": n, "method": "shared", "route_source": route_source,
+                     "samples": traffic.n_samples, "seconds": time.perf_counter() - tic, **row})
+        log.info("Flew %s samples of %d aircraft on shared routes: %.2f conflicts per 100 "
+                 "movements", f"{traffic.n_samples:,}", n, row["conflicts_per_100"])
+        if reservation:
+            tic = time.perf_counter()
+            booked = fly_reservation(graph, traffic, routes, sim, progress)
+            row = summarize_flight(graph, booked, reference, sim)
+            rows.append({"aircraft": n, "method": "reservation", "route_source": "reservation",
+                         "samples": traffic.n_samples, "seconds": time.perf_counter() - tic,
+                         **row})
+            log.info("Flew %s samples of %d aircraft with reservations: %d conflicts, mean "
+                     "delay %.1f s", f"{traffic.n_samples:,}", n, row["conflicts"],
+                     row["delay_mean_s"])
+    table = pd.DataFrame(rows)
+    ordered = ["aircraft", "method", "route_source", "samples", "movements", "conflicts",
+               *[f"{k}_per_100" for k in CONFLICT_TYPES], "conflicts_per_100"]
+    return table[ordered + [c for c in table.columns if c not in ordered]]
