@@ -147,7 +147,7 @@ def run_annotate_segments(store: ArtifactStore, graph_ref: str, cfg: AnnotateSeg
         progress("annotate-segments", 1, 3, step="geojson")
         points, offsets = polyline_arrays(table.column("geometry"))
         lines = np.split(points, offsets[1:-1])
-        _write_geojson(writer.path / "graph.geojson", nodes, table, lines)
+        _write_geojson(writer.path / "graph.geojson", nodes, table, points, offsets)
         progress("annotate-segments", 2, 3, step="figure")
         render_graph(writer.path / "graph.png", nodes, lines,
                      np.asarray(table.column("aeroway").to_pylist()), dropped,
@@ -172,15 +172,17 @@ def _summary(built: Artifact, nodes: pd.DataFrame, table: pa.Table) -> dict[str,
     }
 
 
-def _write_geojson(path: Path, nodes: pd.DataFrame, table: pa.Table,
-                   lines: list[NDArray]) -> None:
+def _write_geojson(path: Path, nodes: pd.DataFrame, table: pa.Table, points: NDArray,
+                   offsets: NDArray) -> None:
+    coords = points.tolist()
+    bounds = offsets.tolist()
     props = table.drop_columns(["geometry"]).to_pylist()
-    features = [{"type": "Feature", "geometry": {"type": "LineString",
-                                                 "coordinates": line.tolist()},
-                 "properties": p} for p, line in zip(props, lines, strict=True)]
+    features = [{"type": "Feature", "properties": p,
+                 "geometry": {"type": "LineString", "coordinates": coords[a:b]}}
+                for p, a, b in zip(props, bounds[:-1], bounds[1:], strict=True)]
     node_props = nodes.drop(columns=["lat", "lon"]).astype(object).where(nodes.notna(), None)
-    for p, lon, lat in zip(node_props.to_dict("records"), nodes["lon"], nodes["lat"],
-                           strict=True):
+    for p, lon, lat in zip(node_props.to_dict("records"), nodes["lon"].tolist(),
+                           nodes["lat"].tolist(), strict=True):
         features.append({"type": "Feature", "properties": p,
                          "geometry": {"type": "Point", "coordinates": [lon, lat]}})
     doc = {"type": "FeatureCollection", "attribution": "© OpenStreetMap contributors",

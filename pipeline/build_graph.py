@@ -384,10 +384,8 @@ def _crossing_pairs(net: _Net) -> tuple[NDArray, NDArray, NDArray, NDArray]:
     points, edge = geo.densify(pa_, pb, _STEP_M)
     pairs = cKDTree(points).query_pairs(_STEP_M, output_type="ndarray")
     e = np.sort(edge[pairs], axis=1)
-    e = np.unique(e[e[:, 0] != e[:, 1]], axis=0)
-    if len(e) == 0:
-        return empty, empty, np.zeros(0), np.zeros(0)
-    e1, e2 = e[:, 0], e[:, 1]
+    key = np.unique(e[e[:, 0] != e[:, 1]] @ np.array([len(net.ea), 1], dtype=np.int64))
+    e1, e2 = key // len(net.ea), key % len(net.ea)
     shared = ((net.ea[e1] == net.ea[e2]) | (net.ea[e1] == net.eb[e2])
               | (net.eb[e1] == net.ea[e2]) | (net.eb[e1] == net.eb[e2]))
     e1, e2 = e1[~shared], e2[~shared]
@@ -483,24 +481,38 @@ class _Snapper:
         self.on_net[net.eb] = True
         self.a, self.b = net.xy[net.ea], net.xy[net.eb]
         points, self.sample_edge = geo.densify(self.a, self.b, _STEP_M)
-        self.tree = cKDTree(points) if len(points) else None
+        self.tree = cKDTree(points)
         self.cuts: dict[tuple[int, int], int] = {}
         self.cut_t: dict[int, tuple[int, float]] = {}
 
-    def nearest(self, xy: NDArray) -> tuple[int, float, float]:
-        """(edge, t, distance in m) of the nearest network point to ``xy``."""
-        assert self.tree is not None
-        d0, _ = self.tree.query(xy)
-        cand = np.unique(self.sample_edge[self.tree.query_ball_point(xy, d0 + _STEP_M)])
-        t, d = geo.project_on_segments(xy, self.a[cand], self.b[cand])
-        best = int(np.argmin(d))
-        return int(cand[best]), float(t[best]), float(d[best])
+    def nearest(self, xy: NDArray) -> tuple[NDArray, NDArray, NDArray]:
+        """(edge, t, distance in m) of the nearest network point to each row of ``xy``.
 
-    def attach(self, xy: NDArray, osm_id: int | None = None) -> tuple[int, float] | None:
-        """The node row at the nearest network point (made when needed), and the distance."""
-        if self.tree is None:
-            return None
-        edge, t, dist = self.nearest(xy)
+        The 16 nearest samples (every ``_STEP_M`` along the edges) give the
+        candidate edges; where they cannot prove the answer exact, every edge
+        with a sample within the nearest distance + ``_STEP_M`` is checked.
+        """
+        xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+        k = min(16, len(self.sample_edge))
+        dist, idx = self.tree.query(xy, k=k)
+        dist, idx = dist.reshape(len(xy), k), idx.reshape(len(xy), k)
+        cand = self.sample_edge[idx]
+        t, d = geo.project_on_segments(xy[:, None, :], self.a[cand], self.b[cand])
+        best = np.argmin(d, axis=1)
+        rows = np.arange(len(xy))
+        edge, t_best, d_best = cand[rows, best], t[rows, best], d[rows, best]
+        unsure = (dist[:, -1] <= d_best + _STEP_M / 2) & (k < len(self.sample_edge))
+        for q in np.flatnonzero(unsure):
+            found = np.unique(self.sample_edge[self.tree.query_ball_point(xy[q],
+                                                                          dist[q, 0] + _STEP_M)])
+            tq, dq = geo.project_on_segments(xy[q], self.a[found], self.b[found])
+            j = int(np.argmin(dq))
+            edge[q], t_best[q], d_best[q] = found[j], tq[j], dq[j]
+        return edge, t_best, d_best
+
+    def attach(self, edge: int, t: float, dist: float,
+               osm_id: int | None = None) -> tuple[int, float] | None:
+        """The node row at a network point (made when needed), or None beyond ``max_m``."""
         if dist > self.max_m:
             return None
         net = self.net
@@ -516,6 +528,16 @@ class _Snapper:
             self.cut_t[self.cuts[key]] = (edge, t)
         return self.cuts[key], dist
 
+    def attach_many(self, xy: NDArray, osm_ids: list[int | None] | None = None
+                    ) -> list[tuple[int, float] | None]:
+        """:meth:`attach` at the nearest network point of each row of ``xy``."""
+        if len(xy) == 0:
+            return []
+        edge, t, dist = self.nearest(xy)
+        ids = osm_ids or [None] * len(edge)
+        return [self.attach(int(e), float(f), float(d), i)
+                for e, f, d, i in zip(edge, t, dist, ids, strict=True)]
+
     def apply(self) -> None:
         """Split the network edges at the snap points made."""
         if self.cut_t:
@@ -524,56 +546,56 @@ class _Snapper:
 
 def _attach_holding(net: _Net, osm: OsmData, tagged_node: NDArray, snapper: _Snapper,
                     counts: dict[str, Any]) -> None:
-    attached = snapped = dropped = 0
-    for i, tags in enumerate(osm.node_tags):
-        if tags.get("aeroway") != "holding_position":
+    rows = [i for i, tags in enumerate(osm.node_tags)
+            if tags.get("aeroway") == "holding_position"]
+    off = [i for i in rows if not snapper.on_net[tagged_node[i]]]
+    snaps = dict(zip(off, snapper.attach_many(net.xy[tagged_node[off]],
+                                              [int(osm.node_id[i]) for i in off]),
+                     strict=True))
+    attached = 0
+    for i in rows:
+        found = snaps.get(i, (int(tagged_node[i]), 0.0))
+        if found is None:
             continue
-        node = int(tagged_node[i])
-        dist = 0.0
-        if not snapper.on_net[node]:
-            found = snapper.attach(net.xy[node], int(osm.node_id[i]))
-            if found is None:
-                dropped += 1
-                continue
-            node, dist = found
-            snapped += 1
+        node, dist = found
+        tags = osm.node_tags[i]
         attached += 1
         net.must_stay.add(node)
         net.attrs[node].update(kind="holding_position", ref=tags.get("ref"),
                                name=tags.get("name"), snap_m=dist,
                                holding_type=tags.get("holding_position:type"))
-    counts.update(holding_positions=attached, holding_positions_snapped=snapped,
-                  holding_positions_dropped=dropped)
+    counts.update(holding_positions=attached,
+                  holding_positions_snapped=sum(v is not None for v in snaps.values()),
+                  holding_positions_dropped=sum(v is None for v in snaps.values()))
 
 
 def _attach_stand_ways(net: _Net, osm: OsmData, ways: _Ways, vertex_node: NDArray,
                        snapper: _Snapper, links: list[_Link], stand_ends: dict[int, int],
                        counts: dict[str, Any]) -> None:
-    attached = snapped = dropped = 0
-    for w in np.flatnonzero(ways.stand):
-        chain = [int(n) for n in vertex_node[osm.offsets[w]:osm.offsets[w + 1]]]
-        on = [k for k, n in enumerate(chain) if snapper.on_net[n]]
-        dist = 0.0
-        if on:
-            k = on[0]
-            chain = chain[k:] if k <= len(chain) - 1 - k else chain[k::-1]
+    chains, off = {}, []
+    for w in np.flatnonzero(ways.stand).tolist():
+        chain = vertex_node[osm.offsets[w]:osm.offsets[w + 1]].tolist()
+        on = np.flatnonzero(snapper.on_net[chain])
+        if len(on):
+            k = int(on[0])
+            chains[w] = (chain[k:] if k <= len(chain) - 1 - k else chain[k::-1], 0.0)
         else:
-            first = snapper.nearest(net.xy[chain[0]]) if snapper.tree else None
-            last = snapper.nearest(net.xy[chain[-1]]) if snapper.tree else None
-            if first is None or last is None:
-                dropped += 1
-                continue
-            if last[2] < first[2]:
-                chain = chain[::-1]
-            found = snapper.attach(net.xy[chain[0]])
-            if found is None:
-                dropped += 1
-                continue
-            chain = [found[0], *chain]
-            dist = found[1]
-            snapped += 1
+            chains[w] = (chain, None)
+            off.append(w)
+    if off:  # snap the end of each stand line that is nearer the network
+        firsts = [chains[w][0][0] for w in off]
+        lasts = [chains[w][0][-1] for w in off]
+        _, _, d_first = snapper.nearest(net.xy[firsts])
+        _, _, d_last = snapper.nearest(net.xy[lasts])
+        for w, flip in zip(off, d_last < d_first, strict=True):
+            chains[w] = (chains[w][0][::-1] if flip else chains[w][0], None)
+        found = snapper.attach_many(net.xy[[chains[w][0][0] for w in off]])
+        for w, hit in zip(off, found, strict=True):
+            chains[w] = ([hit[0], *chains[w][0]], hit[1]) if hit else ([], None)
+    attached = dropped = 0
+    for w, (chain, dist) in chains.items():
         chain = [n for j, n in enumerate(chain) if j == 0 or n != chain[j - 1]]
-        if len(chain) < 2:
+        if len(chain) < 2 or dist is None:
             dropped += 1
             continue
         attached += 1
@@ -584,7 +606,7 @@ def _attach_stand_ways(net: _Net, osm: OsmData, ways: _Ways, vertex_node: NDArra
                                     snap_m=dist, osm_way_id=int(osm.way_id[w]))
         stand_ends[chain[-1]] = len(links)
         links.append(_Link(chain, "parking_position", tags, int(osm.way_id[w])))
-    counts.update(stand_ways_attached=attached, stand_ways_snapped=snapped,
+    counts.update(stand_ways_attached=attached, stand_ways_snapped=len(off) - dropped,
                   stand_ways_dropped=dropped)
 
 
@@ -592,34 +614,33 @@ def _attach_stand_nodes(net: _Net, osm: OsmData, tagged_node: NDArray, snapper: 
                         links: list[_Link], stand_ends: dict[int, int],
                         counts: dict[str, Any]) -> None:
     figures = {"stand_nodes": [0, 0, 0], "gates": [0, 0, 0]}  # attached, snapped, dropped
-    for i, tags in enumerate(osm.node_tags):
-        aeroway = tags.get("aeroway")
-        if aeroway not in ("parking_position", "gate"):
-            continue
-        key = "gates" if aeroway == "gate" else "stand_nodes"
-        kind = "gate" if aeroway == "gate" else "stand"
+    rows = [i for i, tags in enumerate(osm.node_tags)
+            if tags.get("aeroway") in ("parking_position", "gate")]
+    off = [i for i in rows if int(tagged_node[i]) not in stand_ends
+           and not snapper.on_net[tagged_node[i]]]
+    snaps = dict(zip(off, snapper.attach_many(net.xy[tagged_node[off]]), strict=True))
+    for i in rows:
+        tags = osm.node_tags[i]
+        key, kind = ("gates", "gate") if tags["aeroway"] == "gate" else ("stand_nodes", "stand")
         node = int(tagged_node[i])
         info = {"kind": kind, "ref": tags.get("ref"), "name": tags.get("name")}
         if node in stand_ends:  # the end of a parking_position way: one stand
             attrs = net.attrs[node]
             attrs.update({k: v for k, v in info.items() if attrs.get(k) is None})
-            figures[key][0] += 1
-            continue
-        if snapper.on_net[node]:
+        elif i not in snaps:  # a vertex of the network
             net.must_stay.add(node)
             net.attrs[node].update(info, snap_m=0.0)
-            figures[key][0] += 1
-            continue
-        found = snapper.attach(net.xy[node])
-        if found is None:
+        elif snaps[i] is None:
             figures[key][2] += 1
             continue
-        net.must_stay.add(found[0])
-        net.attrs[found[0]].setdefault("kind", "stand_attachment")
-        net.attrs[node].update(info, snap_m=found[1])
-        links.append(_Link([found[0], node], STAND_LINK, tags, -1))
+        else:
+            attach, dist = snaps[i]
+            net.must_stay.add(attach)
+            net.attrs[attach].setdefault("kind", "stand_attachment")
+            net.attrs[node].update(info, snap_m=dist)
+            links.append(_Link([attach, node], STAND_LINK, tags, -1))
+            figures[key][1] += 1
         figures[key][0] += 1
-        figures[key][1] += 1
     for key, (att, snap, drop) in figures.items():
         counts.update({f"{key}_attached": att, f"{key}_snapped": snap, f"{key}_dropped": drop})
     counts["stands_attached"] = counts["stand_ways_attached"] + sum(

@@ -98,12 +98,14 @@ def segment_intersections(p1: NDArray, p2: NDArray, q1: NDArray,
 def project_on_segments(point: NDArray, a_xy: NDArray, b_xy: NDArray) -> tuple[NDArray, NDArray]:
     """Fraction ``t`` in [0, 1] of the nearest point on each segment, and its distance.
 
+    Broadcasts over leading axes (the last axis holds x, y).
+
     >>> t, d = project_on_segments(np.array([1.0, 1.0]), np.zeros((1, 2)), np.array([[2.0, 0]]))
     >>> float(t[0]), float(d[0])
     (0.5, 1.0)
     """
     ab = b_xy - a_xy
-    denom = np.maximum((ab * ab).sum(axis=1), 1e-18)
-    t = np.clip(((point - a_xy) * ab).sum(axis=1) / denom, 0.0, 1.0)
-    nearest = a_xy + t[:, None] * ab
-    return t, np.hypot(*(point - nearest).T)
+    denom = np.maximum((ab * ab).sum(axis=-1), 1e-18)
+    t = np.clip(((point - a_xy) * ab).sum(axis=-1) / denom, 0.0, 1.0)
+    gap = point - (a_xy + t[..., None] * ab)
+    return t, np.hypot(gap[..., 0], gap[..., 1])

@@ -75,6 +75,6 @@ def render_graph(path: str | Path, nodes: pd.DataFrame, lines: list[NDArray],
     ax.legend(loc="upper left", fontsize=8, markerscale=2)
     ax.text(0.99, 0.01, "© OpenStreetMap contributors", transform=ax.transAxes, ha="right",
             va="bottom", fontsize=7, color="#444444")
-    fig.tight_layout()
-    fig.savefig(path)
+    fig.subplots_adjust(left=0.08, right=0.98, bottom=0.06, top=0.95)
+    fig.savefig(path, pil_kwargs={"compress_level": 1})
     return Path(path)
