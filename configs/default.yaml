@@ -38,8 +38,9 @@ env:
   airports: [LFPO]  # ICAO labels of the graphs to train on (latest annotate-segments each).
   n_max: 5  # Candidate slots per step (paper: 5).
   masked: false  # Mask invalid slots (MaskedCategorical); false = paper mode (-5).
+  oversize: error  # A node with more than n_max candidates: error, or drop its segments (its stands become unreachable; logged).
   num_aircraft: 1024  # Aircraft stepped together (batch size of the env).
-  destinations_per_airport: 512  # Destinations sampled per airport (cost-to-go rows kept).
+  destinations_per_airport: 1024  # Destinations sampled per airport (cost-to-go rows kept).
   departures_per_destination: 64  # Training departures drawn per destination (the pair pool).
   reward_optimal: -0.5  # Reward for the optimal slot (Table 1).
   reward_viable: -1.0  # Reward for a viable sub-optimal slot.

@@ -97,10 +97,13 @@ class EnvConfig(Section):
     n_max: int = Field(5, ge=2, le=16, description="Candidate slots per step (paper: 5).")
     masked: bool = Field(
         False, description="Mask invalid slots (MaskedCategorical); false = paper mode (-5).")
+    oversize: Literal["error", "drop"] = Field(
+        "error", description="A node with more than n_max candidates: error, or drop its "
+                             "segments (its stands become unreachable; logged).")
     num_aircraft: int = Field(1024, ge=1, le=65536,
                               description="Aircraft stepped together (batch size of the env).")
     destinations_per_airport: int = Field(
-        512, ge=1, description="Destinations sampled per airport (cost-to-go rows kept).")
+        1024, ge=1, description="Destinations sampled per airport (cost-to-go rows kept).")
     departures_per_destination: int = Field(
         64, ge=1, description="Training departures drawn per destination (the pair pool).")
     reward_optimal: float = Field(-0.5, description="Reward for the optimal slot (Table 1).")

@@ -1,0 +1,200 @@
+"""The batched single-aircraft taxi environment (DESIGN §5) as a TorchRL ``EnvBase``.
+
+Observation (normalisation ``ctg_ratio_v1``)
+-------------------------------------------
+For an aircraft in state ``a`` heading to destination ``d``, slot ``i`` holds a
+candidate next state ``b_i`` with transition cost ``c_i`` (see
+:mod:`pipeline.rl.scenarios` for the slot order and the departure states). With
+``q_i = c_i + ctg(b_i)`` and ``ctg(a) = min_i q_i``::
+
+    obs_i = ctg(a) / q_i  in (0, 1]     (exactly 1.0 for an optimal slot)
+    obs_i = -1                          reverse segment, forbidden turn, dead end that
+                                        cannot reach d (ctg inf), empty slot
+
+The ratio does not depend on the airport's size or units, so a policy trained
+at one airport runs at another unchanged. ``action_mask`` is ``obs > 0``.
+
+Rewards (paper Table 1, values from ``env.reward_*``): optimal (obs within
+1e-6 of the best) -0.5; the worst viable slot, when at least two are viable and
+it is not optimal, -1.5; any other viable slot -1.0; an invalid slot -5 and the
+aircraft stays where it is (paper mode; masked mode never samples one).
+
+Episode: starts at a departure state of a training pair; ``terminated`` when
+the aircraft stands at the destination node; ``truncated`` after
+``ceil(alpha * SP_nodes)`` steps, SP_nodes being the node count of the optimal
+route and alpha the curriculum's difficulty coefficient (:meth:`TaxiEnv.set_alpha`).
+Finished aircraft are reset by TorchRL's partial reset (``_reset`` with a
+``"_reset"`` mask, done by the collector), all on tensors.
+
+The pure functions :func:`observe` and :func:`transition` are what a
+multi-aircraft env reuses with the same :class:`TaxiTables`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Bounded, Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+from pipeline.rl.scenarios import TaxiTables
+
+OBS_NORMALISATION = "ctg_ratio_v1"
+OPTIMAL_TOL = 1e-6
+
+
+@dataclass(frozen=True)
+class Rewards:
+    """Reward per decision class (paper Table 1)."""
+
+    optimal: float = -0.5
+    viable: float = -1.0
+    worst: float = -1.5
+    invalid: float = -5.0
+
+
+def observe(tables: TaxiTables, state: torch.Tensor, dest: torch.Tensor) -> torch.Tensor:
+    """Observation ``[B, n_max]`` (``ctg_ratio_v1``) of aircraft in ``state`` going to ``dest``.
+
+    ``dest`` holds destination rows of the tables (not node indices).
+    """
+    nxt = tables.slots[state]                                   # [B, n]
+    ok = nxt >= 0
+    idx = tables.flat_index(dest[:, None], nxt.clamp(min=0))
+    idx = torch.where(ok, idx, tables.dest_base[dest][:, None])
+    total = tables.slot_cost[state] + tables.ctg[idx]           # inf where invalid
+    finite = torch.isfinite(total)
+    best = total.min(dim=-1, keepdim=True).values
+    ratio = torch.where(total > 0, best / total, torch.ones_like(total))
+    return torch.where(finite, ratio, torch.full_like(total, -1.0))
+
+
+def transition(tables: TaxiTables, state: torch.Tensor, obs: torch.Tensor,
+               action: torch.Tensor, rewards: Rewards) -> tuple[torch.Tensor, torch.Tensor,
+                                                                  torch.Tensor]:
+    """Apply slot ``action`` [B]; returns ``(new_state, reward [B], valid [B])``.
+
+    An invalid slot leaves the aircraft where it is.
+    """
+    chosen = obs.gather(1, action[:, None])[:, 0]
+    valid = chosen > 0
+    viable = obs > 0
+    best = obs.max(dim=-1).values
+    worst = torch.where(viable, obs, torch.full_like(obs, 2.0)).min(dim=-1).values
+    optimal = chosen >= best - OPTIMAL_TOL
+    is_worst = (viable.sum(-1) >= 2) & ~optimal & (chosen <= worst + OPTIMAL_TOL)
+    reward = torch.full_like(chosen, rewards.viable)
+    reward = torch.where(is_worst, torch.full_like(chosen, rewards.worst), reward)
+    reward = torch.where(optimal, torch.full_like(chosen, rewards.optimal), reward)
+    reward = torch.where(valid, reward, torch.full_like(chosen, rewards.invalid))
+    nxt = tables.slots[state].gather(1, action[:, None])[:, 0]
+    return torch.where(valid, nxt, state), reward, valid
+
+
+def step_limit(sp_nodes: torch.Tensor, alpha: float) -> torch.Tensor:
+    """``ceil(alpha * SP_nodes)``: the episode's step budget."""
+    return torch.ceil(alpha * sp_nodes.to(torch.float64) - 1e-9).to(torch.int64)
+
+
+class TaxiEnv(EnvBase):
+    """Many aircraft taxiing at once, one independent episode each (batch size ``[B]``).
+
+    Parameters
+    ----------
+    tables
+        From :func:`pipeline.rl.scenarios.build_tables` (with a training pair pool).
+    num_aircraft
+        Batch size B.
+    masked
+        Only documents the mode in the specs; the mask is always published as
+        ``action_mask`` and the policy decides whether to use it.
+    rewards, alpha, seed
+        Reward values, initial difficulty coefficient, seed of the scenario draws.
+    """
+
+    def __init__(self, tables: TaxiTables, num_aircraft: int, *, rewards: Rewards | None = None,
+                 alpha: float = 1.0, seed: int = 0, masked: bool = False):
+        super().__init__(batch_size=torch.Size([num_aircraft]), device="cpu")
+        if tables.n_pairs == 0:
+            raise ValueError("TaxiEnv needs tables with a training pair pool.")
+        self.tables = tables
+        self.rewards = rewards or Rewards()
+        self.masked = masked
+        self.alpha = float(alpha)
+        self.n_max = tables.n_max
+        self.rng = torch.Generator().manual_seed(seed)
+        b, n = num_aircraft, tables.n_max
+        self._state = torch.zeros(b, dtype=torch.int64)
+        self._dest = torch.zeros(b, dtype=torch.int64)
+        self._dest_node = torch.zeros(b, dtype=torch.int64)
+        self._sp = torch.ones(b, dtype=torch.int64)
+        self._limit = torch.ones(b, dtype=torch.int64)
+        self._steps = torch.zeros(b, dtype=torch.int64)
+        self._ep_reward = torch.zeros(b)
+        self._obs = torch.zeros(b, n)
+        self.observation_spec = Composite(
+            observation=Bounded(-1.0, 1.0, shape=(b, n), dtype=torch.float32),
+            action_mask=Categorical(2, shape=(b, n), dtype=torch.bool),
+            sp_nodes=Unbounded(shape=(b, 1), dtype=torch.int64),
+            step_count=Unbounded(shape=(b, 1), dtype=torch.int64),
+            episode_reward=Unbounded(shape=(b, 1), dtype=torch.float32),
+            shape=(b,))
+        self.action_spec = Categorical(n, shape=(b,), dtype=torch.int64)
+        self.reward_spec = Unbounded(shape=(b, 1), dtype=torch.float32)
+        flag = Categorical(2, shape=(b, 1), dtype=torch.bool)
+        self.done_spec = Composite(done=flag, terminated=flag.clone(), truncated=flag.clone(),
+                                   shape=(b,))
+
+    def set_alpha(self, alpha: float) -> None:
+        """Set the difficulty coefficient; applies to running episodes at once."""
+        self.alpha = float(alpha)
+        self._limit = step_limit(self._sp, self.alpha)
+
+    def _set_seed(self, seed: int | None) -> None:
+        self.rng.manual_seed(int(seed or 0))
+
+    def _draw(self, which: torch.Tensor) -> None:
+        k = int(which.sum())
+        if k == 0:
+            return
+        pick = torch.randint(self.tables.n_pairs, (k,), generator=self.rng)
+        self._state[which] = self.tables.pair_state[pick]
+        dest = self.tables.pair_dest[pick]
+        self._dest[which] = dest
+        self._dest_node[which] = self.tables.dest_node[dest]
+        sp = self.tables.pair_sp_nodes[pick]
+        self._sp[which] = sp
+        self._limit[which] = step_limit(sp, self.alpha)
+        self._steps[which] = 0
+        self._ep_reward[which] = 0.0
+        self._obs[which] = observe(self.tables, self._state[which], dest)
+
+    def _out(self) -> dict[str, torch.Tensor]:
+        return {"observation": self._obs.clone(), "action_mask": self._obs > 0,
+                "sp_nodes": self._sp[:, None].clone(), "step_count": self._steps[:, None].clone(),
+                "episode_reward": self._ep_reward[:, None].clone()}
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        which = torch.ones(self.batch_size, dtype=torch.bool)
+        if tensordict is not None and "_reset" in tensordict:
+            which = tensordict["_reset"].reshape(self.batch_size)
+        self._draw(which)
+        done = torch.zeros(*self.batch_size, 1, dtype=torch.bool)
+        return TensorDict({**self._out(), "done": done, "terminated": done.clone(),
+                           "truncated": done.clone()}, batch_size=self.batch_size)
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        action = tensordict["action"].reshape(-1)
+        state, reward, _ = transition(self.tables, self._state, self._obs, action, self.rewards)
+        self._state = state
+        self._steps += 1
+        self._ep_reward += reward
+        self._obs = observe(self.tables, state, self._dest)
+        terminated = self.tables.head_node[state] == self._dest_node
+        truncated = (self._steps >= self._limit) & ~terminated
+        return TensorDict({**self._out(), "reward": reward[:, None],
+                           "terminated": terminated[:, None], "truncated": truncated[:, None],
+                           "done": (terminated | truncated)[:, None]},
+                          batch_size=self.batch_size)

@@ -1,0 +1,291 @@
+"""The trained policy: artifact files, signature checks and the batched greedy rollout.
+
+A ``train`` artifact holds ``policy.pt`` (actor and critic state dicts),
+``signature.json`` (observation and action spec, model kind and sizes, masked
+flag, cost model), ``curves.parquet`` and the resolved config in its manifest.
+
+Public API (validation, multi-aircraft):
+
+- :func:`load_policy` ``(store, ref="latest") -> Policy``
+- :meth:`Policy.check_compatible` ``(graph | tables | n_max)`` raises TrainingError;
+- :func:`rollout` ``(policy, graph_or_tables, pairs [K, 2], greedy=True, alpha=1.0,
+  seed=0) -> DataFrame``, all scenarios stepped together.
+"""
+
+from __future__ import annotations
+
+import io
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import torch
+from torch import nn
+
+from pipeline.artifacts import Artifact, ArtifactStore
+from pipeline.config import ModelConfig
+from pipeline.cost_model import StateGraph
+from pipeline.errors import GraphError, RoutingError, TrainingError
+from pipeline.rl.env import OBS_NORMALISATION, Rewards, observe, step_limit, transition
+from pipeline.rl.models import make_networks
+from pipeline.rl.scenarios import TaxiTables, build_tables
+
+STAGE = "train"
+SCHEMA_VERSION = 1
+SIGNATURE_VERSION = 1
+POLICY_FILE = "policy.pt"
+SIGNATURE_FILE = "signature.json"
+CURVES_FILE = "curves.parquet"
+
+
+def make_signature(n_max: int, masked: bool, model: ModelConfig, route: dict[str, Any]
+                   ) -> dict[str, Any]:
+    """The observation/action signature recorded with a policy (MLmodel-like)."""
+    return {
+        "signature_version": SIGNATURE_VERSION,
+        "observation": {"key": "observation", "shape": [n_max], "dtype": "float32",
+                        "normalisation": OBS_NORMALISATION, "invalid_value": -1.0},
+        "action": {"key": "action", "kind": "categorical", "n": n_max, "dtype": "int64"},
+        "masked": bool(masked),
+        "model": {"kind": model.kind, "hidden": model.hidden},
+        "cost_model": dict(route),
+    }
+
+
+def describe_signature(sig: dict[str, Any]) -> str:
+    obs = sig["observation"]
+    return (f"observation {obs['shape']} {obs['normalisation']}, "
+            f"{sig['action']['kind']} action of {sig['action']['n']}, "
+            f"{'masked' if sig['masked'] else 'unmasked'}, model {sig['model']['kind']}")
+
+
+@dataclass
+class Policy:
+    """A loaded policy: the networks, its signature and where it came from."""
+
+    actor_net: nn.Module
+    critic_net: nn.Module
+    signature: dict[str, Any]
+    config: dict[str, Any]
+    artifact: Artifact | None = None
+
+    @property
+    def n_max(self) -> int:
+        return int(self.signature["action"]["n"])
+
+    @property
+    def masked(self) -> bool:
+        return bool(self.signature["masked"])
+
+    @property
+    def name(self) -> str:
+        return f"policy {self.artifact.id}" if self.artifact else "policy"
+
+    def check_compatible(self, target: StateGraph | TaxiTables | int, label: str = "the graph"
+                         ) -> None:
+        """Refuse a graph (or tables, or an ``n_max``) whose observations differ from ours.
+
+        Raises
+        ------
+        TrainingError
+            Naming both signatures and the next action.
+        """
+        if self.signature.get("observation", {}).get("normalisation") != OBS_NORMALISATION:
+            raise TrainingError(f"{self.name} has {describe_signature(self.signature)}; this "
+                                f"airground builds {OBS_NORMALISATION} observations; retrain.")
+        if isinstance(target, TaxiTables):
+            target = target.n_max
+        if isinstance(target, int):
+            if target != self.n_max:
+                raise TrainingError(
+                    f"{self.name} expects {describe_signature(self.signature)}, the env gives "
+                    f"observations [{target}]; use env.n_max={self.n_max} or retrain.")
+            return
+        try:
+            target.candidates(self.n_max)
+        except GraphError as exc:
+            raise TrainingError(
+                f"{self.name} expects {describe_signature(self.signature)}, but {label} does "
+                f"not fit: {exc} Retrain with that env.n_max.") from None
+
+    @torch.no_grad()
+    def act(self, obs: torch.Tensor, greedy: bool = True,
+            generator: torch.Generator | None = None) -> torch.Tensor:
+        """Slot per row of ``obs`` ``[B, n_max]``: arg-max, or a sample of the policy."""
+        logits = self.actor_net(obs)
+        if self.masked:
+            logits = logits.masked_fill(obs <= 0, float("-inf"))
+        if greedy:
+            return logits.argmax(dim=-1)
+        probs = torch.softmax(logits, dim=-1)
+        return torch.multinomial(probs, 1, generator=generator)[:, 0]
+
+
+def policy_bytes(actor_net: nn.Module, critic_net: nn.Module) -> bytes:
+    buffer = io.BytesIO()
+    torch.save({"actor": actor_net.state_dict(), "critic": critic_net.state_dict()}, buffer)
+    return buffer.getvalue()
+
+
+def load_policy(store: ArtifactStore, ref: str = "latest", *, label: str | None = None
+                ) -> Policy:
+    """Load a ``train`` artifact by ``latest``, id or path.
+
+    Raises
+    ------
+    ArtifactError
+        Missing, corrupt or of another schema version.
+    """
+    artifact = store.resolve(STAGE, ref, label=label, schema_version=SCHEMA_VERSION)
+    signature = artifact.read_json(SIGNATURE_FILE)
+    state = torch.load(artifact.file(POLICY_FILE), map_location="cpu", weights_only=True)
+    model = ModelConfig(**signature["model"])
+    actor, critic = make_networks(model, int(signature["action"]["n"]))
+    actor.load_state_dict(state["actor"])
+    critic.load_state_dict(state["critic"])
+    actor.eval()
+    critic.eval()
+    return Policy(actor, critic, signature, artifact.config, artifact)
+
+
+@dataclass
+class Rollout:
+    """Raw arrays of a batched rollout (global state indices)."""
+
+    moved: np.ndarray      # int64 [K, L]: state entered at each step, -1 when it stayed
+    reached: np.ndarray    # bool [K]
+    steps: np.ndarray      # int64 [K]
+    invalid: np.ndarray    # int64 [K]
+    reward: np.ndarray     # float [K]
+    sp_nodes: np.ndarray   # int64 [K]
+
+
+@torch.no_grad()
+def run_batch(act, tables: TaxiTables, states: torch.Tensor, dests: torch.Tensor,
+              alpha: float = 1.0, rewards: Rewards | None = None) -> Rollout:
+    """Step K aircraft together with ``act(obs) -> actions`` until each ends."""
+    rewards = rewards or Rewards()
+    state = states.clone()
+    sp = tables.sp_nodes(dests, state)
+    limit = step_limit(sp, alpha)
+    k, horizon = len(state), int(limit.max()) if len(state) else 0
+    moved = torch.full((k, max(horizon, 1)), -1, dtype=torch.int64)
+    done = torch.zeros(k, dtype=torch.bool)
+    reached = torch.zeros(k, dtype=torch.bool)
+    steps = torch.zeros(k, dtype=torch.int64)
+    invalid = torch.zeros(k, dtype=torch.int64)
+    total = torch.zeros(k)
+    dest_node = tables.dest_node[dests]
+    for t in range(horizon):
+        live = torch.nonzero(~done)[:, 0]
+        if len(live) == 0:
+            break
+        obs = observe(tables, state[live], dests[live])
+        new, reward, valid = transition(tables, state[live], obs, act(obs), rewards)
+        state[live] = new
+        moved[live, t] = torch.where(valid, new, torch.full_like(new, -1))
+        steps[live] += 1
+        invalid[live] += (~valid).long()
+        total[live] += reward
+        arrived = tables.head_node[new] == dest_node[live]
+        reached[live] = arrived
+        done[live] = arrived | (steps[live] >= limit[live])
+    return Rollout(moved.numpy(), reached.numpy(), steps.numpy(), invalid.numpy(),
+                   total.numpy(), sp.numpy())
+
+
+def oracle_act(obs: torch.Tensor) -> torch.Tensor:
+    """The optimal slot (first best observation): follows the cost-to-go."""
+    return obs.argmax(dim=-1)
+
+
+def rollout(policy: Policy, graph_or_tables: StateGraph | TaxiTables, pairs: np.ndarray, *,
+            greedy: bool = True, alpha: float = 1.0, seed: int = 0, label: str = "the graph"
+            ) -> pd.DataFrame:
+    """Run the policy on K scenarios of one airport at once, and the optimal router beside it.
+
+    Parameters
+    ----------
+    graph_or_tables
+        A StateGraph (tables are built for the pairs' destinations), or tables whose first
+        airport holds every destination of ``pairs``.
+    pairs
+        ``[K, 2]`` dense node indices ``(departure, destination)``.
+    greedy
+        Arg-max actions; else sampled from the policy with ``seed``.
+    alpha
+        Episode limit ``ceil(alpha * N_optimal)`` steps.
+
+    Returns
+    -------
+    DataFrame
+        One row per scenario: departure, destination (dense) and their OSM ids, reached,
+        steps, invalid_actions, node_path (dense), node_ids_path (OSM), state_path,
+        N_agent (nodes incl. departure), N_optimal, cost_agent_s (route driven),
+        cost_optimal_s, reward.
+
+    Raises
+    ------
+    TrainingError
+        The graph does not fit the policy's signature.
+    RoutingError
+        A departure does not fit n_max, equals its destination, or cannot reach it.
+    """
+    pairs = np.asarray(pairs, np.int64).reshape(-1, 2)
+    policy.check_compatible(graph_or_tables, label)
+    if isinstance(graph_or_tables, StateGraph):
+        tables = build_tables([(label, graph_or_tables)], policy.n_max,
+                              destinations=[np.unique(pairs[:, 1])], departures_per_destination=0)
+    else:
+        tables = graph_or_tables
+    ap = tables.airports[0]
+    graph = ap.graph
+    rows = np.searchsorted(ap.destinations, pairs[:, 1])
+    rows = np.minimum(rows, len(ap.destinations) - 1)
+    if len(pairs) and (ap.destinations[rows] != pairs[:, 1]).any():
+        raise RoutingError("the tables lack a destination of the pairs; pass the graph instead.")
+    _check_pairs(tables, ap, pairs, rows)
+    states = torch.as_tensor(ap.departure_state(pairs[:, 0]), dtype=torch.int64)
+    dests = torch.as_tensor(ap.dest_offset + rows, dtype=torch.int64)
+    gen = torch.Generator().manual_seed(seed)
+    run = run_batch(lambda obs: policy.act(obs, greedy, gen), tables, states, dests, alpha)
+    best = run_batch(oracle_act, tables, states, dests, 1.0)
+    return _frame(graph, ap.state_offset, pairs, run, best)
+
+
+def _check_pairs(tables: TaxiTables, ap: Any, pairs: np.ndarray, rows: np.ndarray) -> None:
+    node_ids = ap.graph.net.node_ids
+    for (dep, dest), row in zip(pairs, rows, strict=True):
+        if not ap.departure_ok[dep]:
+            raise RoutingError(f"departure node {node_ids[dep]} has no departure that fits "
+                               f"n_max={tables.n_max}; pick another departure.")
+        if dep == dest:
+            raise RoutingError(f"departure and destination are both node {node_ids[dep]}.")
+        hop = tables.hops[int(tables.dest_base[ap.dest_offset + row])
+                          + int(ap.departure_state(dep)) - ap.state_offset]
+        if hop < 0:
+            raise RoutingError(f"node {node_ids[dest]} cannot be reached from node "
+                               f"{node_ids[dep]}; pick a reachable pair.")
+
+
+def _frame(graph: StateGraph, state_offset: int, pairs: np.ndarray, run: Rollout,
+           best: Rollout) -> pd.DataFrame:
+    node_ids = graph.net.node_ids
+    records = []
+    for i, (dep, dest) in enumerate(pairs):
+        states = run.moved[i][run.moved[i] >= 0] - state_offset
+        optimal = best.moved[i][best.moved[i] >= 0] - state_offset
+        nodes = [int(dep), *(int(n) for n in graph.head[states])]
+        records.append({
+            "departure": int(dep), "destination": int(dest),
+            "departure_id": int(node_ids[dep]), "destination_id": int(node_ids[dest]),
+            "reached": bool(run.reached[i]), "steps": int(run.steps[i]),
+            "invalid_actions": int(run.invalid[i]), "node_path": nodes,
+            "node_ids_path": [int(node_ids[n]) for n in nodes],
+            "state_path": [int(s) for s in states], "N_agent": len(nodes),
+            "N_optimal": int(best.sp_nodes[i]),
+            "cost_agent_s": graph.route_cost(states) if len(states) else 0.0,
+            "cost_optimal_s": graph.route_cost(optimal), "reward": float(run.reward[i]),
+        })
+    return pd.DataFrame.from_records(records)

@@ -1,0 +1,461 @@
+"""``train``: PPO on the batched taxi env (TorchRL), curriculum on alpha, a policy artifact.
+
+Layout after TorchRL's sota-implementations/ppo, in short functions:
+:func:`make_env`, :func:`make_models`, :func:`make_collector`, :func:`make_loss`,
+:func:`make_optimizer`, and :func:`train_loop`; :func:`run_train` is the stage
+(resolve graphs, skip if up to date, build tables, train, write the artifact).
+
+Metric names are namespaced ``train/...`` (episodes finished in the batch),
+``loss/...`` (PPO diagnostics: approx_kl, clip_fraction, explained_variance),
+``eval/...`` (greedy rollouts on held-back pairs, alpha = 1) and ``time/...``.
+Each batch's metrics are one row of ``curves.parquet``.
+
+Frames are aircraft-steps; ``collector.frames_per_batch`` is rounded up to a
+multiple of ``env.num_aircraft``. Checkpoints (``<store>/.tmp/checkpoints/``,
+keyed by the stage fingerprint) hold the state after the last complete batch;
+Ctrl-C writes that checkpoint and leaves no artifact; ``resume=True`` continues
+from it.
+"""
+
+from __future__ import annotations
+
+import copy
+import logging
+import math
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import torch
+from tensordict import TensorDictBase
+from torch import nn
+from torchrl.collectors import Collector
+from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+from torchrl.data.replay_buffers.samplers import SamplerWithoutReplacement
+from torchrl.objectives import ClipPPOLoss
+from torchrl.objectives.value import GAE
+
+from pipeline.artifacts import Artifact, ArtifactStore
+from pipeline.config import Config, section_dict
+from pipeline.cost_model import StateGraph
+from pipeline.errors import TrainingError
+from pipeline.metrics import success_coefficient
+from pipeline.network import GRAPH_SCHEMA_VERSION, GRAPH_STAGE, Network
+from pipeline.progress import ProgressCallback, no_progress
+from pipeline.rl import models
+from pipeline.rl.curriculum import Curriculum
+from pipeline.rl.env import Rewards, TaxiEnv
+from pipeline.rl.policy import (
+    CURVES_FILE,
+    POLICY_FILE,
+    SCHEMA_VERSION,
+    SIGNATURE_FILE,
+    STAGE,
+    make_signature,
+    policy_bytes,
+    run_batch,
+)
+from pipeline.rl.scenarios import TaxiTables, build_tables, eval_pairs, fit_graph
+
+log = logging.getLogger(__name__)
+
+STAGE_VERSION = 1
+SECTIONS = ("route", "env", "model", "collector", "loss", "optim", "curriculum", "train")
+
+
+@dataclass
+class TrainResult:
+    """What ``run_train`` did: the artifact, whether it was reused, and key figures."""
+
+    artifact: Artifact
+    reused: bool
+    summary: dict[str, Any]
+
+
+# ----------------------------------------------------------------------------- factories
+
+def make_tables(graphs: list[tuple[str, StateGraph]], cfg: Config,
+                cache: tuple[Path, list[str]] | None = None) -> TaxiTables:
+    """Tables for the airports; cost-to-go rows cached on disk when ``cache`` is given."""
+    ctg_fn = None
+    if cache is not None:
+        from pipeline.router import cached_cost_to_go_table
+
+        folder, fingerprints = cache
+        by_graph = {id(g): fp for (_, g), fp in zip(graphs, fingerprints, strict=True)}
+
+        def ctg_fn(graph: StateGraph, dest: np.ndarray) -> np.ndarray:
+            return cached_cost_to_go_table(graph, dest, folder, by_graph[id(graph)])
+
+    env = cfg.env
+    return build_tables(graphs, env.n_max, destinations_per_airport=env.destinations_per_airport,
+                        departures_per_destination=env.departures_per_destination,
+                        seed=cfg.train.seed, ctg_fn=ctg_fn)
+
+
+def make_env(tables: TaxiTables, cfg: Config, alpha: float) -> TaxiEnv:
+    """The batched env with the config's rewards and seed."""
+    env = cfg.env
+    rewards = Rewards(env.reward_optimal, env.reward_viable, env.reward_worst, env.reward_invalid)
+    return TaxiEnv(tables, env.num_aircraft, rewards=rewards, alpha=alpha, seed=cfg.train.seed,
+                   masked=env.masked)
+
+
+def make_models(cfg: Config) -> tuple[nn.Module, nn.Module, Any, Any]:
+    """``(actor_net, critic_net, actor, critic)``: plain networks and their TorchRL wrappers."""
+    actor_net, critic_net = models.make_networks(cfg.model, cfg.env.n_max)
+    return (actor_net, critic_net, models.make_actor(actor_net, cfg.env.masked),
+            models.make_critic(critic_net))
+
+
+def frames_per_batch(cfg: Config) -> int:
+    """``collector.frames_per_batch`` rounded up to a multiple of ``env.num_aircraft``."""
+    b = cfg.env.num_aircraft
+    return b * math.ceil(cfg.collector.frames_per_batch / b)
+
+
+def make_collector(env: TaxiEnv, actor: Any, cfg: Config, remaining: int) -> Collector:
+    """A single-process TorchRL Collector over the batched env."""
+    fpb = frames_per_batch(cfg)
+    total = fpb * max(1, math.ceil(remaining / fpb))
+    return Collector(env, actor, frames_per_batch=fpb, total_frames=total)
+
+
+def make_loss(actor: Any, critic: Any, cfg: Config) -> tuple[ClipPPOLoss, GAE]:
+    """ClipPPOLoss and its GAE estimator from the ``loss`` section."""
+    loss = cfg.loss
+    gae = GAE(gamma=loss.gamma, lmbda=loss.lmbda, value_network=critic, average_gae=False)
+    module = ClipPPOLoss(actor, critic, clip_epsilon=loss.clip_epsilon,
+                         entropy_bonus=loss.entropy_coef > 0, entropy_coeff=loss.entropy_coef,
+                         critic_coeff=loss.critic_coef, loss_critic_type=loss.critic_loss,
+                         normalize_advantage=loss.normalize_advantage)
+    return module, gae
+
+
+def make_optimizer(actor_net: nn.Module, critic_net: nn.Module, cfg: Config
+                   ) -> torch.optim.Adam:
+    """Adam with separate actor and critic learning rates."""
+    return torch.optim.Adam([{"params": actor_net.parameters(), "lr": cfg.optim.lr_actor},
+                             {"params": critic_net.parameters(), "lr": cfg.optim.lr_critic}])
+
+
+def seed_everything(cfg: Config) -> None:
+    """The one seeding block: torch, numpy, threads (the env takes its own seed)."""
+    torch.manual_seed(cfg.train.seed)
+    np.random.seed(cfg.train.seed)
+    torch.set_num_threads(cfg.train.torch_threads)
+
+
+# ----------------------------------------------------------------------------- the loop
+
+@dataclass
+class LoopState:
+    """Everything a checkpoint restores."""
+
+    frames: int = 0
+    batches: int = 0
+    wall_s: float = 0.0
+    curves: list[dict[str, float]] = field(default_factory=list)
+    frames_to_target: int | None = None
+    eval_delta_mean: float | None = None
+
+
+def evaluate(actor_net: nn.Module, tables: TaxiTables, pairs: tuple[np.ndarray, np.ndarray],
+             masked: bool) -> dict[str, float]:
+    """Greedy rollouts on held-back pairs at alpha = 1: ``eval/delta_mean``, success rate."""
+    actor_net.eval()
+    run = run_batch(lambda obs: models.greedy_action(actor_net, obs, masked), tables,
+                    torch.as_tensor(pairs[0]), torch.as_tensor(pairs[1]), alpha=1.0)
+    actor_net.train()
+    n_agent = (run.moved >= 0).sum(axis=1) + 1
+    delta = success_coefficient(run.sp_nodes, n_agent, run.reached)
+    return {"eval/delta_mean": float(delta.mean()), "eval/delta_min": float(delta.min()),
+            "eval/success_rate": float(run.reached.mean()),
+            "eval/invalid_per_episode": float(run.invalid.mean())}
+
+
+def episode_metrics(data: TensorDictBase) -> tuple[dict[str, float], np.ndarray]:
+    """Metrics of the episodes that ended in a batch, and their success flags."""
+    done = data["next", "done"][..., 0]
+    success = data["next", "terminated"][..., 0][done].numpy()
+    out = {"train/episodes": float(done.sum())}
+    if done.any():
+        out["train/success_rate"] = float(success.mean())
+        out["train/episode_length"] = float(data["next", "step_count"][done].float().mean())
+        out["train/episode_reward"] = float(data["next", "episode_reward"][done].mean())
+    out["train/reward_per_step"] = float(data["next", "reward"].mean())
+    out["train/invalid_rate"] = float((data["next", "reward"] <= -5.0 + 1e-9).float().mean())
+    return out, success
+
+
+def ppo_update(data: TensorDictBase, loss_module: ClipPPOLoss, gae: GAE,
+               optimizer: torch.optim.Optimizer, buffer: TensorDictReplayBuffer,
+               cfg: Config) -> dict[str, float]:
+    """GAE on the batch, then ``ppo_epochs`` passes of minibatches without replacement."""
+    with torch.no_grad():
+        gae(data)
+    flat = data.reshape(-1)
+    buffer.empty()
+    buffer.extend(flat)
+    params = [p for group in optimizer.param_groups for p in group["params"]]
+    sums: dict[str, float] = {}
+    count = 0
+    for _ in range(cfg.loss.ppo_epochs):
+        for batch in buffer:
+            out = loss_module(batch)
+            loss = out["loss_objective"] + out["loss_critic"] + out.get("loss_entropy", 0.0)
+            optimizer.zero_grad()
+            loss.backward()
+            nn.utils.clip_grad_norm_(params, cfg.optim.max_grad_norm)
+            optimizer.step()
+            for key in ("loss_objective", "loss_critic", "loss_entropy", "entropy",
+                        "kl_approx", "clip_fraction"):
+                if key in out:
+                    sums[key] = sums.get(key, 0.0) + float(out[key].detach())
+            count += 1
+    target, value = flat["value_target"], flat["state_value"]
+    var = float(target.var())
+    names = {"kl_approx": "approx_kl"}
+    result = {f"loss/{names.get(k, k)}": v / max(count, 1) for k, v in sums.items()}
+    result["loss/explained_variance"] = (1.0 - float((target - value).var()) / var
+                                         if var > 0 else float("nan"))
+    return result
+
+
+def train_loop(cfg: Config, tables: TaxiTables, *, state: LoopState | None = None,
+               restore: dict[str, Any] | None = None, progress: ProgressCallback = no_progress,
+               on_batch: Any = None) -> tuple[nn.Module, nn.Module, LoopState]:
+    """Train on prepared tables; returns the actor and critic networks and the loop state.
+
+    ``restore`` is a checkpoint dict (models, optimiser, curriculum, loop state);
+    ``on_batch(snapshot)`` is called with a checkpoint dict after every batch.
+    """
+    seed_everything(cfg)
+    state = state or LoopState()
+    curriculum = Curriculum(cfg.curriculum)
+    actor_net, critic_net, actor, critic = make_models(cfg)
+    optimizer = make_optimizer(actor_net, critic_net, cfg)
+    if restore is not None:
+        actor_net.load_state_dict(restore["actor"])
+        critic_net.load_state_dict(restore["critic"])
+        optimizer.load_state_dict(restore["optim"])
+        curriculum.load_state_dict(restore["curriculum"])
+        state = copy.deepcopy(restore["loop"])
+        torch.set_rng_state(restore["torch_rng"])
+    env = make_env(tables, cfg, curriculum.alpha)
+    if restore is not None:
+        env.rng.set_state(restore["env_rng"])
+    loss_module, gae = make_loss(actor, critic, cfg)
+    fpb = frames_per_batch(cfg)
+    mini = min(cfg.loss.mini_batch_size, fpb)
+    buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(fpb),
+                                    sampler=SamplerWithoutReplacement(drop_last=False),
+                                    batch_size=mini)
+    held_back = eval_pairs(tables, cfg.train.eval_pairs, cfg.train.eval_seed)
+    total = cfg.collector.total_frames
+    collector = make_collector(env, actor, cfg, total - state.frames)
+    lrs = [cfg.optim.lr_actor, cfg.optim.lr_critic]
+    start = time.perf_counter() - state.wall_s
+    next_eval = _next_eval(state.frames, cfg)
+    try:
+        for data in collector:
+            t_batch = time.perf_counter()
+            state.frames += data.numel()
+            state.batches += 1
+            row, success = episode_metrics(data)
+            alpha = curriculum.update(state.frames, success)
+            env.set_alpha(alpha)
+            if cfg.optim.anneal_lr:
+                for group, lr in zip(optimizer.param_groups, lrs, strict=True):
+                    group["lr"] = lr * max(0.0, 1.0 - state.frames / total)
+            row.update(ppo_update(data, loss_module, gae, optimizer, buffer, cfg))
+            collector.update_policy_weights_()
+            if state.frames >= next_eval or state.frames >= total:
+                row.update(evaluate(actor_net, tables, held_back, cfg.env.masked))
+                next_eval = _next_eval(state.frames, cfg)
+                state.eval_delta_mean = row["eval/delta_mean"]
+                target = cfg.train.stop_at_eval_delta or 98.0
+                if state.frames_to_target is None and state.eval_delta_mean >= target:
+                    state.frames_to_target = state.frames
+            state.wall_s = time.perf_counter() - start
+            row.update({"frames": float(state.frames), "batch": float(state.batches),
+                        "train/alpha": alpha, "train/window_success_rate":
+                        curriculum.success_rate(), "time/wall_s": state.wall_s,
+                        "time/update_s": time.perf_counter() - t_batch,
+                        "time/frames_per_s": state.frames / max(state.wall_s, 1e-9),
+                        "optim/lr_actor": optimizer.param_groups[0]["lr"]})
+            state.curves.append(row)
+            _report(progress, state, row, total)
+            if on_batch is not None:
+                on_batch(_snapshot(actor_net, critic_net, optimizer, curriculum, state, env))
+            stop = cfg.train.stop_at_eval_delta
+            if stop is not None and (state.eval_delta_mean or 0.0) >= stop \
+                    and "eval/delta_mean" in row:
+                log.info("eval delta %.2f %% >= %.2f %%: stopping at %s frames",
+                         state.eval_delta_mean, stop, f"{state.frames:,}")
+                break
+            if state.frames >= total:
+                break
+    finally:
+        collector.shutdown()
+    return actor_net, critic_net, state
+
+
+def _next_eval(frames: int, cfg: Config) -> int:
+    every = cfg.train.eval_interval_frames
+    return (frames // every + 1) * every if every > 0 else cfg.collector.total_frames
+
+
+def _snapshot(actor_net: nn.Module, critic_net: nn.Module, optimizer: torch.optim.Optimizer,
+              curriculum: Curriculum, state: LoopState, env: TaxiEnv) -> dict[str, Any]:
+    return {"actor": copy.deepcopy(actor_net.state_dict()),
+            "critic": copy.deepcopy(critic_net.state_dict()),
+            "optim": copy.deepcopy(optimizer.state_dict()),
+            "curriculum": curriculum.state_dict(), "loop": copy.deepcopy(state),
+            "torch_rng": torch.get_rng_state(), "env_rng": env.rng.get_state()}
+
+
+def _report(progress: ProgressCallback, state: LoopState, row: dict[str, float],
+            total: int) -> None:
+    fields = {"steps/s": round(row["time/frames_per_s"]), "alpha": round(row["train/alpha"], 2)}
+    for key, name in (("train/success_rate", "success"), ("train/episode_length", "ep_len"),
+                      ("train/episode_reward", "ep_reward"), ("eval/delta_mean", "eval_delta")):
+        if key in row:
+            fields[name] = round(row[key], 3)
+    progress("train", state.frames, total, **fields)
+
+
+# ----------------------------------------------------------------------------- the stage
+
+def resolve_graphs(store: ArtifactStore, airports: list[str], graph_ref: str | None
+                   ) -> list[Artifact]:
+    """Graph artifacts to train on: ``graph_ref`` alone, else the latest of each airport."""
+    if graph_ref is not None and graph_ref != "latest":
+        arts = [store.resolve(GRAPH_STAGE, graph_ref, schema_version=GRAPH_SCHEMA_VERSION)]
+    else:
+        arts = [store.resolve(GRAPH_STAGE, "latest", label=code.upper(),
+                              schema_version=GRAPH_SCHEMA_VERSION) for code in airports]
+    return [store.require_fresh(a) for a in arts]
+
+
+def load_state_graph(artifact: Artifact, cfg: Config) -> StateGraph:
+    """The graph of an artifact as the env sees it (``env.oversize`` applied)."""
+    net = Network.from_frames(artifact.read_table("nodes.parquet"),
+                              artifact.read_table("segments.parquet"))
+    return fit_graph(net, cfg.route, cfg.env.n_max, cfg.env.oversize, artifact.label)
+
+
+def stage_config(cfg: Config) -> dict[str, Any]:
+    """The sections this stage reads, as recorded in the manifest and fingerprint."""
+    return {name: section_dict(getattr(cfg, name)) for name in SECTIONS}
+
+
+def checkpoint_path(store: ArtifactStore, fp: str) -> Path:
+    return store.root / ".tmp" / "checkpoints" / f"train-{fp[:16]}.pt"
+
+
+def save_checkpoint(path: Path, snapshot: dict[str, Any]) -> None:
+    """Write atomically (temporary file, then rename)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    torch.save(snapshot, tmp)
+    os.replace(tmp, path)
+
+
+def run_train(cfg: Config, store: ArtifactStore, *, graph_ref: str | None = None,
+              force: bool = False, resume: bool = False,
+              progress: ProgressCallback = no_progress) -> TrainResult:
+    """The ``train`` stage: PPO on the configured airports into a policy artifact.
+
+    Parameters
+    ----------
+    graph_ref
+        An annotate-segments artifact (id or path) to train on instead of ``env.airports``.
+    force
+        Retrain even when an artifact with the same fingerprint exists.
+    resume
+        Continue from the checkpoint of the same fingerprint, when there is one.
+
+    Raises
+    ------
+    ArtifactError
+        A graph artifact is missing or stale.
+    GraphError, TrainingError
+        ``n_max`` too small for a graph, or no reachable pair.
+    KeyboardInterrupt
+        After writing the checkpoint of the last complete batch (no artifact).
+    """
+    arts = resolve_graphs(store, cfg.env.airports, graph_ref)
+    label = "+".join(a.label for a in arts)
+    writer = store.writer(STAGE, label, stage_version=STAGE_VERSION,
+                          schema_version=SCHEMA_VERSION, config=stage_config(cfg), inputs=arts)
+    existing = None if force else store.find(STAGE, writer.fingerprint)
+    if existing is not None:
+        log.info("train: %s is up to date (--force to retrain)", existing.id)
+        return TrainResult(existing, True, existing.summary)
+    t0 = time.perf_counter()
+    graphs = [(a.label, load_state_graph(a, cfg)) for a in arts]
+    tables = make_tables(graphs, cfg, (store.root / ".tmp" / "route-tables",
+                                       [a.fingerprint for a in arts]))
+    tables_s = time.perf_counter() - t0
+    ckpt = checkpoint_path(store, writer.fingerprint)
+    restore = None
+    if resume:
+        if ckpt.is_file():
+            restore = torch.load(ckpt, map_location="cpu", weights_only=False)
+            log.info("Resuming from %s at %s frames", ckpt.name,
+                     f"{restore['loop'].frames:,}")
+        else:
+            log.warning("No checkpoint for this config (%s); starting afresh", ckpt.name)
+    last: dict[str, Any] = {}
+
+    def keep(snapshot: dict[str, Any]) -> None:
+        last["snapshot"] = snapshot
+        if snapshot["loop"].batches % cfg.train.checkpoint_interval_batches == 0:
+            save_checkpoint(ckpt, snapshot)
+
+    try:
+        actor_net, critic_net, state = train_loop(cfg, tables, restore=restore,
+                                                  progress=progress, on_batch=keep)
+    except KeyboardInterrupt:
+        if "snapshot" in last:
+            save_checkpoint(ckpt, last["snapshot"])
+            log.warning("Interrupted: checkpoint of batch %d written to %s; no artifact "
+                        "(re-run with --resume)", last["snapshot"]["loop"].batches, ckpt)
+        raise
+    artifact = _write(writer, cfg, actor_net, critic_net, state, tables, tables_s, arts)
+    ckpt.unlink(missing_ok=True)
+    return TrainResult(artifact, False, artifact.summary)
+
+
+def _write(writer: Any, cfg: Config, actor_net: nn.Module, critic_net: nn.Module,
+           state: LoopState, tables: TaxiTables, tables_s: float, arts: list[Artifact]
+           ) -> Artifact:
+    if not state.curves:
+        raise TrainingError("training ended before its first batch; raise collector.total_frames.")
+    curves = pd.DataFrame(state.curves)
+    last = state.curves[-1]
+    signature = make_signature(cfg.env.n_max, cfg.env.masked, cfg.model,
+                               section_dict(cfg.route))
+    with writer:
+        (writer.path / POLICY_FILE).write_bytes(policy_bytes(actor_net, critic_net))
+        writer.write_json(SIGNATURE_FILE, signature)
+        writer.write_table(CURVES_FILE, curves)
+        writer.summary = {
+            "airports": [a.label for a in arts],
+            "graph_fingerprints": {a.label: a.fingerprint for a in arts},
+            "env_steps": state.frames, "batches": state.batches,
+            "wall_s": round(state.wall_s, 3), "tables_s": round(tables_s, 3),
+            "eval_delta_mean": state.eval_delta_mean,
+            "eval_success_rate": last.get("eval/success_rate"),
+            "frames_to_eval_target": state.frames_to_target,
+            "eval_target": cfg.train.stop_at_eval_delta or 98.0,
+            "final_alpha": last["train/alpha"], "model_kind": cfg.model.kind,
+            "masked": cfg.env.masked, "seed": cfg.train.seed,
+            "training_pairs": tables.n_pairs, "destinations": tables.n_destinations,
+        }
+        return writer.commit()

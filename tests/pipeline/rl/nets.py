@@ -1,0 +1,36 @@
+"""Small hand-made graphs for the RL tests (metres east, north; see tests/graphs.py)."""
+
+from __future__ import annotations
+
+from pipeline.cost_model import StateGraph
+from tests.graphs import make_network
+
+#   3 ---- 5        1 -> 2 -> 3 -> 5 is optimal (one 90 degree turn at 3);
+#   |      |        1 -> 2 -> 4 -> 5 turns 90 degrees twice.
+#   2 ---- 4
+#   |
+#   1
+LOOP_NODES = {1: (0, 0), 2: (0, 100), 3: (0, 200), 4: (100, 100), 5: (100, 200)}
+LOOP_SEGMENTS = [(1, 2), (2, 3), (2, 4), (4, 5), (3, 5)]
+
+
+def loop_graph() -> StateGraph:
+    """The five-node picture above (every segment 100 m)."""
+    return StateGraph.build(make_network(LOOP_NODES, LOOP_SEGMENTS))
+
+
+def grid_graph(rows: int = 4, cols: int = 4, spacing: float = 100.0) -> StateGraph:
+    """A rows x cols grid with slightly uneven spacing (so optimal routes rarely tie)."""
+    nodes, segments = {}, []
+    for i in range(rows):
+        for j in range(cols):
+            nodes[i * cols + j + 1] = (spacing * j + 7.0 * (i % 2) * j,
+                                       spacing * i + 5.0 * (j % 3) * i)
+    for i in range(rows):
+        for j in range(cols):
+            n = i * cols + j + 1
+            if j < cols - 1:
+                segments.append((n, n + 1))
+            if i < rows - 1:
+                segments.append((n, n + cols))
+    return StateGraph.build(make_network(nodes, segments))

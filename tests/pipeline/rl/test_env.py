@@ -1,0 +1,122 @@
+"""The batched taxi env: specs, a hand-checked scripted walk, agreement with the reference."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from torchrl.envs.utils import check_env_specs
+
+from pipeline.cost_model import KNOT_M_S, StateGraph
+from pipeline.errors import GraphError, TrainingError
+from pipeline.rl.env import TaxiEnv
+from pipeline.rl.reference_env import ReferenceTaxiEnv
+from pipeline.rl.scenarios import build_tables
+from tests.graphs import make_network
+from tests.pipeline.rl.nets import grid_graph, loop_graph
+
+STRAIGHT = 100 / (30 * KNOT_M_S)          # 100 m at 30 kt
+TURN = 100 / (10 * KNOT_M_S) + 0.1 * 90   # 100 m at 10 kt after a 90 degree turn
+
+
+def _loop_env(alpha: float = 1.0) -> TaxiEnv:
+    graph = loop_graph()
+    tables = build_tables([("LOOP", graph)], 5, destinations=[np.array([4])],
+                          departures_per_destination=0)
+    tables = tables.with_pairs([tables.airports[0].departure_state(0)], [0])
+    return TaxiEnv(tables, 1, alpha=alpha)
+
+
+def _step(env: TaxiEnv, td, action: int):
+    td["action"] = torch.tensor([action])
+    return env.step(td)["next"]
+
+
+def test_specs_hold_for_a_batch() -> None:
+    tables = build_tables([("GRID", grid_graph())], 5, departures_per_destination=8)
+    check_env_specs(TaxiEnv(tables, 7, alpha=2.0, seed=3))
+
+
+def test_scripted_walk_value_by_value() -> None:
+    env = _loop_env()
+    td = env.reset()
+    # At node 1 (no incoming segment): one departure, north to node 2.
+    assert td["observation"].tolist() == [[1.0, -1.0, -1.0, -1.0, -1.0]]
+    assert td["sp_nodes"].item() == 4          # 1, 2, 3, 5
+    td = _step(env, td, 0)
+    assert td["reward"].item() == -0.5
+    # At node 2 heading north: straight on to 3 (optimal), right to 4, the reverse.
+    ctg = STRAIGHT + TURN
+    expected = [1.0, ctg / (TURN + TURN), -1.0, -1.0, -1.0]
+    np.testing.assert_allclose(td["observation"][0].numpy(), expected, rtol=1e-6)
+    assert td["action_mask"][0].tolist() == [True, True, False, False, False]
+    td = _step(env, td, 2)                      # the reverse: invalid, the aircraft stays
+    assert td["reward"].item() == -5.0
+    np.testing.assert_allclose(td["observation"][0].numpy(), expected, rtol=1e-6)
+    assert not td["done"].item()
+    td = _step(env, td, 1)                      # the worst of two viable slots
+    assert td["reward"].item() == -1.5
+    assert td["observation"][0].tolist() == [1.0, -1.0, -1.0, -1.0, -1.0]
+    td = _step(env, td, 0)                      # node 5: arrived on step 4 = ceil(1 * 4)
+    assert td["reward"].item() == -0.5
+    assert td["terminated"].item() and not td["truncated"].item()
+    assert td["episode_reward"].item() == pytest.approx(-7.5)
+    assert td["step_count"].item() == 4
+
+
+def test_truncated_after_alpha_times_sp_nodes() -> None:
+    env = _loop_env(alpha=1.5)                  # ceil(1.5 * 4) = 6 steps
+    td = env.reset()
+    for k in range(6):
+        td = _step(env, td, 4)                  # always an empty slot
+        assert td["reward"].item() == -5.0
+        assert td["truncated"].item() == (k == 5)
+    assert not td["terminated"].item()
+
+
+def test_batched_env_agrees_with_the_reference_step_by_step() -> None:
+    graph = grid_graph(4, 5)
+    tables = build_tables([("GRID", graph)], 5, departures_per_destination=6, seed=2)
+    env = TaxiEnv(tables, 32, alpha=1.5, seed=5)
+    td = env.reset()
+    refs = []
+    for i in range(32):
+        ref = ReferenceTaxiEnv(graph, 5)
+        departure = int(env._state[i]) - graph.n_states
+        destination = int(tables.dest_node[env._dest[i]])
+        obs = ref.reset(departure, destination, alpha=1.5)
+        np.testing.assert_allclose(td["observation"][i].numpy(), obs, rtol=1e-5)
+        assert ref.sp_nodes == td["sp_nodes"][i].item()
+        refs.append(ref)
+    gen = torch.Generator().manual_seed(0)
+    alive = np.ones(32, bool)
+    for _ in range(12):
+        # Mostly valid actions, some invalid ones.
+        mask = td["action_mask"].float() + 0.15
+        td["action"] = torch.multinomial(mask, 1, generator=gen)[:, 0]
+        out = env.step(td)["next"]
+        for i in np.flatnonzero(alive):
+            obs, reward, term, trunc = refs[i].step(int(td["action"][i]))
+            assert out["reward"][i].item() == reward
+            assert (out["terminated"][i].item(), out["truncated"][i].item()) == (term, trunc)
+            np.testing.assert_allclose(out["observation"][i].numpy(), obs, rtol=1e-5, atol=1e-6)
+            alive[i] = not (term or trunc)
+        td = out
+    assert not alive.all()
+
+
+def test_n_max_too_small_is_named() -> None:
+    with pytest.raises(GraphError, match=r"GRID: .*set env.n_max to at least 3"):
+        build_tables([("GRID", grid_graph())], 2)
+
+
+def test_graph_without_reachable_pairs() -> None:
+    # Two nodes, one one-way segment: node 1 -> node 2 only; node 2 cannot depart anywhere,
+    # and 1 can reach 2 ... keep only the reverse: nothing reachable from a departure.
+    net = make_network({1: (0, 0), 2: (0, 100)}, [(1, 2)], oneway=[0])
+    graph = StateGraph.build(net)
+    tables = build_tables([("ONE", graph)], 5, departures_per_destination=4)
+    assert tables.n_pairs == 1                 # 1 -> 2 is the only pair
+    with pytest.raises(TrainingError, match="no reachable departure/destination pair"):
+        build_tables([("ONE", graph)], 5, destinations=[np.array([0])],
+                     departures_per_destination=4)
