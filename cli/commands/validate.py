@@ -1,0 +1,77 @@
+"""``airground validate``: a policy against the optimal router on seeded scenarios, per airport."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from cli.common import (
+    ConfigOpt,
+    ForceOpt,
+    JsonOpt,
+    SetOpt,
+    config_from,
+    console,
+    frame_table,
+    print_json,
+    progress,
+    state_of,
+)
+from pipeline.validate import check_thresholds, graph_targets, run_validate
+
+# Columns of the per-airport table, in reading order (all figures are in summary.parquet).
+SHOWN = ("airport", "scenarios", "delta_mean", "delta_std", "delta_min", "cost_ratio_mean",
+         "exact_match_rate", "success_rate")
+JSON_FIGURES = (*SHOWN[1:], "delta_median", "delta_hist", "delta_hist_edges",
+                "invalid_actions_mean", "plain_sharp_turn_rate")
+
+
+def validate_command(
+    ctx: typer.Context,
+    targets: list[str] | None = typer.Argument(
+        None, metavar="[ICAO_OR_OSM]...",
+        help="Airports to validate on: ICAO codes (mirror or Overpass) or .osm files; their "
+             "graphs are built (or reused when up to date)."),
+    policy: str = typer.Option("latest", "--policy", "-p", metavar="latest|ID|PATH",
+                               help="The train artifact (policy) to validate."),
+    graphs: list[str] | None = typer.Option(
+        None, "--graph", "-g", metavar="latest|ID|PATH",
+        help="An annotate-segments artifact; repeatable (default: latest, when no airport "
+             "is named)."),
+    mirror: Path | None = typer.Option(None, "--mirror", help="Folder of <ICAO>.osm files."),
+    config: Path | None = ConfigOpt,
+    sets: list[str] | None = SetOpt,
+    json_out: bool = JsonOpt,
+    force: bool = ForceOpt,
+) -> None:
+    """Validate a policy against the optimal router; exit 1 when a threshold is missed.
+
+    The validation artifact is written before the thresholds are checked, so a
+    failed run still leaves its evidence.
+    """
+    state = state_of(ctx)
+    cfg = config_from(config, sets)
+    refs = list(graphs or [])
+    with progress(state, enabled=not json_out) as callback:
+        if targets:
+            refs += graph_targets(state.store, cfg, targets, mirror=mirror, progress=callback)
+        result = run_validate(state.store, cfg, policy, refs or ["latest"], force=force,
+                              progress=callback)
+    if json_out:
+        records = result.summary.set_index("airport").to_dict("index")
+        print_json({"artifact": str(result.artifact.path), "reused": result.reused,
+                    "passed": not any(result.missed.values()), "missed": result.missed,
+                    "airports": {k: {f: v[f] for f in JSON_FIGURES if f in v}
+                                 for k, v in records.items()}})
+    else:
+        frame = result.summary[[c for c in SHOWN if c in result.summary]].copy()
+        frame["thresholds"] = [", ".join(result.missed.get(a, [])) or "ok"
+                               for a in frame["airport"]]
+        verb = "up to date (--force to redo)" if result.reused else "wrote"
+        console.print(frame_table(f"validate: {verb} {result.artifact.path}", frame))
+    check_thresholds(result)
+
+
+def register(app: typer.Typer) -> None:
+    app.command("validate")(validate_command)
