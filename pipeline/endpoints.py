@@ -10,8 +10,8 @@ An endpoint is given as
 - a node name (``name:V06``).
 
 Matching is case-insensitive and ignores spaces; runway designators also
-ignore leading zeros (``09L`` = ``9L``). An unprefixed name is looked up as a
-node id first, then in every category: one node is the answer, several are
+ignore leading zeros (``09L`` = ``9L``). An unprefixed name is looked up in
+every category, node ids included: one node is the answer, several are
 ambiguous (the message lists the prefixed choices), none is unknown (the
 message lists close matches).
 
@@ -144,14 +144,12 @@ class EndpointIndex:
         category = PREFIXES.get(prefix.lower()) if sep else None
         if category is None:
             prefix, rest = "", text
-        if category in (None, "node") and re.fullmatch(r"-?\d+", rest.strip()):
-            hits = np.flatnonzero(self.net.node_ids == int(rest))
-            if len(hits):
-                return Endpoint(int(hits[0]), int(rest), f"node {int(rest)}")
-            if category == "node":
-                raise RoutingError(f"{what} {text!r}: node {rest} is not in the graph; "
-                                   "pass an OSM node id of this graph.")
-        matches = self._matches(rest, category)
+        matches = [] if category not in (None, "node") else self._node_id(rest)
+        if category == "node" and not matches:
+            raise RoutingError(f"{what} {text!r}: node {rest} is not in the graph; "
+                               "pass an OSM node id of this graph.")
+        if category != "node":
+            matches += self._matches(rest, category)
         nodes = sorted({n for _, _, n in matches})
         if len(nodes) == 1:
             cat, key, node = matches[0]
@@ -162,6 +160,12 @@ class EndpointIndex:
             raise RoutingError(f"{what} {text!r} is ambiguous: {choices}; pass one of these "
                                "(a prefix or the node id).")
         raise RoutingError(self._unknown(text, rest, category, what))
+
+    def _node_id(self, rest: str) -> list[tuple[str, str, int]]:
+        if not re.fullmatch(r"-?\d+", rest.strip()):
+            return []
+        hits = np.flatnonzero(self.net.node_ids == int(rest))
+        return [("node", str(int(rest)), int(hits[0]))] if len(hits) else []
 
     def _matches(self, rest: str, category: str | None) -> list[tuple[str, str, int]]:
         found = []
