@@ -1,0 +1,77 @@
+"""``airground simulate``: many aircraft sharing one policy, in time, with conflicts."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from cli.common import (
+    ConfigOpt,
+    ForceOpt,
+    JsonOpt,
+    SetOpt,
+    config_from,
+    console,
+    frame_table,
+    print_json,
+    progress,
+    state_of,
+    summary_table,
+)
+from pipeline.traffic.simulate import run_simulate
+
+_AIRCRAFT_COLUMNS = ("aircraft", "origin", "destination", "reached", "n_nodes", "n_optimal",
+                     "delta", "scheduled_s", "arrival_s", "taxi_time_s",
+                     "reservation_arrival_s", "reservation_delay_s")
+
+
+def simulate_command(
+    ctx: typer.Context,
+    policy: str = typer.Option("latest", "--policy", "-p",
+                               help="Train artifact (latest, id or path), or 'router' for "
+                                    "the optimal router's routes."),
+    graph: str = typer.Option("latest", "--graph", "-g",
+                              help="Graph (annotate-segments artifact): latest, id or path."),
+    aircraft: int | None = typer.Option(None, "--aircraft", "-n",
+                                        help="Aircraft in the sample (simulate.n_aircraft)."),
+    schedule: Path | None = typer.Option(
+        None, "--schedule", exists=True, dir_okay=False,
+        help="CSV/Parquet with departure, destination[, start_s] instead of random pairs."),
+    seed: int | None = typer.Option(None, "--seed", help="Seed of the draw (simulate.seed)."),
+    samples: int | None = typer.Option(
+        None, "--samples",
+        help="Also run the experiment table: this many samples per size in simulate.sizes."),
+    config: Path | None = ConfigOpt,
+    sets: list[str] | None = SetOpt,
+    json_out: bool = JsonOpt,
+    force: bool = ForceOpt,
+) -> None:
+    """Fly N aircraft with one shared policy, time-stamp them, count conflicts, and compare
+    with the conflict-free reservation baseline."""
+    state = state_of(ctx)
+    cfg = config_from(config, sets)
+    with progress(state, enabled=not json_out) as callback:
+        result = run_simulate(state.store, cfg, policy, graph, n_aircraft=aircraft,
+                              schedule=schedule, seed=seed, samples=samples, force=force,
+                              progress=callback)
+    artifact = result.artifact
+    aircraft_frame = artifact.read_table("aircraft.parquet")
+    if json_out:
+        print_json({"artifact": str(artifact.path), "reused": result.reused,
+                    "summary": artifact.summary,
+                    "aircraft": aircraft_frame[list(_AIRCRAFT_COLUMNS)].to_dict("records")})
+        return
+    verb = "reused (up to date; --force to redo)" if result.reused else "wrote"
+    console.print(summary_table(f"simulate {artifact.label}: {verb} {artifact.path}",
+                                artifact.summary))
+    console.print(frame_table("aircraft", aircraft_frame[list(_AIRCRAFT_COLUMNS)]))
+    if "experiment.parquet" in artifact.manifest["outputs"]:
+        table = artifact.read_table("experiment.parquet")
+        shown = ["aircraft", "method", "samples", "node_per_100", "head_on_per_100",
+                 "closing_per_100", "conflicts_per_100", "taxi_time_mean_s", "delay_mean_s"]
+        console.print(frame_table("experiment", table[shown]))
+
+
+def register(app: typer.Typer) -> None:
+    app.command("simulate")(simulate_command)

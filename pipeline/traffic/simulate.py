@@ -1,0 +1,309 @@
+"""The ``simulate`` stage: many aircraft with one shared policy, in time, with conflicts.
+
+Reads the graph (an annotate-segments artifact) and a policy (a ``train``
+artifact; ``policy_ref="router"`` flies the optimal router's routes instead,
+which an optimal policy reproduces). The traffic is a schedule file, else
+``simulate.n_aircraft`` seeded random pairs with start times in
+``[0, simulate.horizon_s)`` (:func:`pipeline.traffic.experiment.draw_traffic`).
+
+Schedule file (CSV or Parquet): one row per aircraft, columns ``departure``
+and ``destination`` (any endpoint name :mod:`pipeline.endpoints` resolves:
+OSM node id, stand/gate ref, ``hold:...``, runway designator) and optional
+``start_s`` (seconds, default 0).
+
+Artifact (stage ``simulate``, schema 1):
+
+- ``aircraft.parquet``: per aircraft, endpoints, reached, nodes of its route
+  and of the optimal one, ``delta`` (validation's success coefficient),
+  scheduled/arrival times, taxi time; the reservation baseline's start,
+  arrival, taxi time and delay beside it;
+- ``trajectories.parquet``: the time-stamped legs (``method`` shared or
+  reservation);
+- ``conflicts.parquet``: every conflict (``method`` shared or reservation;
+  the latter is empty by construction), with time, place, aircraft, type;
+- ``routes.json``: each aircraft's route as OSM node ids;
+- ``experiment.parquet`` when ``samples`` is given: the conflicts / delay
+  table of :func:`pipeline.traffic.experiment.traffic_experiment`.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from pipeline.artifacts import Artifact, ArtifactStore, sha256_file
+from pipeline.config import Config, SimulateConfig, section_dict
+from pipeline.cost_model import StateGraph
+from pipeline.errors import InputDataError, UsageError
+from pipeline.network import load_network
+from pipeline.progress import ProgressCallback, no_progress
+from pipeline.traffic.conflicts import CONFLICT_TYPES, detect_conflicts, summarize_conflicts
+from pipeline.traffic.experiment import (
+    RouteTable,
+    Traffic,
+    draw_traffic,
+    traffic_experiment,
+)
+from pipeline.traffic.reservation import reserve_routes
+from pipeline.traffic.trajectory import Trajectories, build_trajectories
+
+log = logging.getLogger(__name__)
+
+STAGE = "simulate"
+STAGE_VERSION = 1
+SCHEMA_VERSION = 1
+ROUTER = "router"
+
+
+@dataclass(frozen=True)
+class SimulateResult:
+    """The artifact written (or reused) by :func:`run_simulate`."""
+
+    artifact: Artifact
+    reused: bool
+
+
+@dataclass(frozen=True)
+class Flight:
+    """One simulated traffic sample: routes, trajectories and conflicts of both methods."""
+
+    traffic: Traffic
+    aircraft: pd.DataFrame
+    shared: Trajectories
+    reservation: Trajectories
+    conflicts: pd.DataFrame
+    summary: dict[str, Any]
+
+
+def run_simulate(store: ArtifactStore, config: Config, policy_ref: str = "latest",
+                 graph_ref: str = "latest", *, n_aircraft: int | None = None,
+                 schedule: Path | None = None, seed: int | None = None,
+                 samples: int | None = None, force: bool = False,
+                 progress: ProgressCallback = no_progress) -> SimulateResult:
+    """Simulate one traffic sample (and optionally the experiment table) into an artifact.
+
+    Parameters
+    ----------
+    policy_ref
+        ``latest``, a train artifact id or path, or ``"router"`` for optimal routes.
+    n_aircraft, seed
+        Override ``simulate.n_aircraft`` and ``simulate.seed``.
+    schedule
+        CSV or Parquet schedule (see the module doc); replaces the random draw.
+    samples
+        Also run the experiment table with this many samples per size in
+        ``simulate.sizes``.
+
+    Raises
+    ------
+    ArtifactError
+        Missing or stale graph or policy.
+    InputDataError
+        An unreadable schedule, or endpoints it names that the graph lacks.
+    """
+    sim = _section(config.simulate, n_aircraft, seed, samples)
+    net, graph_art = load_network(store, graph_ref)
+    graph = StateGraph.build(net, config.route)
+    policy = None if policy_ref == ROUTER else _load_policy(store, policy_ref)
+    inputs = [graph_art] + ([policy.artifact] if policy is not None and policy.artifact else [])
+    extra = {"schedule": sha256_file(schedule)} if schedule is not None else {}
+    read = {"simulate": section_dict(sim), "route": section_dict(config.route),
+            "routes_from": ROUTER if policy is None else "policy",
+            "experiment": samples is not None}
+    writer = store.writer(STAGE, graph_art.label, stage_version=STAGE_VERSION,
+                          schema_version=SCHEMA_VERSION, config=read, inputs=inputs,
+                          extra_inputs=extra)
+    existing = store.find(STAGE, writer.fingerprint)
+    if existing is not None and not force:
+        log.info("simulate is up to date: %s (use --force to redo)", existing.path)
+        return SimulateResult(existing, reused=True)
+    progress("simulate", 0, 3, step="routes")
+    routes = RouteTable(graph)
+    traffic = (read_schedule(schedule, graph) if schedule is not None
+               else draw_traffic(routes, sim.n_aircraft, 1, sim))
+    flight = simulate_traffic(graph, traffic, routes, sim, policy)
+    progress("simulate", 1, 3, step="experiment" if samples else "writing")
+    with writer:
+        writer.write_table("aircraft.parquet", flight.aircraft)
+        legs = pd.concat([flight.shared.legs_frame(graph).assign(method="shared"),
+                          flight.reservation.legs_frame(graph).assign(method="reservation")],
+                         ignore_index=True)
+        writer.write_table("trajectories.parquet", legs)
+        writer.write_table("conflicts.parquet", flight.conflicts)
+        writer.write_json("routes.json", {
+            "aircraft": [{"aircraft": int(i), "nodes": [int(x) for x in
+                                                        graph.net.node_ids[_nodes(graph, r)]]}
+                         for i, r in enumerate(flight.shared.routes())]})
+        summary = dict(flight.summary)
+        if samples is not None:
+            table = traffic_experiment(graph, sim, route_fn=_route_fn(graph, policy, routes),
+                                       route_source=_source(policy), routes=routes,
+                                       progress=progress)
+            writer.write_table("experiment.parquet", table)
+            summary["experiment_rows"] = len(table)
+        writer.summary = summary
+        artifact = writer.commit()
+    progress("simulate", 3, 3, step="done")
+    return SimulateResult(artifact, reused=False)
+
+
+def simulate_traffic(graph: StateGraph, traffic: Traffic, routes: RouteTable,
+                     sim: SimulateConfig, policy: Any = None) -> Flight:
+    """Fly one sample with the shared policy (or the router) and with reservations."""
+    origin, dest = traffic.origin[0], traffic.destination[0]
+    start = traffic.scheduled_s[0]
+    optimal = routes.routes(origin, dest)
+    if policy is None:
+        flown, reached = optimal, np.ones(len(origin), bool)
+    else:
+        flown, reached = policy_routes(graph, policy, origin, dest)
+    shared = build_trajectories(graph, flown, start, sim)
+    booked = reserve_routes(graph, origin, dest, start,
+                            {int(d): routes.ctg(int(d)) for d in np.unique(dest)}, sim)
+    conflicts = pd.concat([detect_conflicts(graph, shared, sim).assign(method="shared"),
+                           detect_conflicts(graph, booked, sim).assign(method="reservation")],
+                          ignore_index=True)
+    aircraft = _aircraft_table(graph, traffic, optimal, flown, reached, shared, booked)
+    summary = _summary(aircraft, conflicts, _source(policy))
+    log.info("Simulated %d aircraft: %d reached, %d conflicts (shared), %d (reservation)",
+             len(origin), int(reached.sum()), summary["conflicts"],
+             summary["reservation_conflicts"])
+    return Flight(traffic, aircraft, shared, booked, conflicts, summary)
+
+
+def policy_routes(graph: StateGraph, policy: Any, origins: np.ndarray, destinations: np.ndarray
+                  ) -> tuple[list[np.ndarray], np.ndarray]:
+    """The shared policy's greedy routes (batched rollout) and whether each reached."""
+    from pipeline.rl.policy import rollout
+
+    pairs = np.column_stack([origins, destinations])
+    frame = rollout(policy, graph, pairs, greedy=True, alpha=1.0)
+    routes, reached = [], frame["reached"].to_numpy(bool)
+    for path in frame["state_path"]:
+        states = np.asarray(path, np.int64)
+        routes.append(states)
+    if any(len(r) == 0 for r in routes):
+        raise InputDataError("the policy made no valid move for an aircraft; validate the "
+                             "policy first (`airground validate`).")
+    return routes, reached
+
+
+def read_schedule(path: Path, graph: StateGraph) -> Traffic:
+    """A schedule file as one traffic sample (see the module doc).
+
+    Raises
+    ------
+    InputDataError
+        Unreadable file, missing columns, unknown endpoints or negative start times.
+    """
+    from pipeline.endpoints import EndpointIndex
+
+    try:
+        frame = (pd.read_parquet(path) if path.suffix.lower() in {".parquet", ".pq"}
+                 else pd.read_csv(path, dtype={"departure": str, "destination": str}))
+    except (OSError, ValueError) as exc:
+        raise InputDataError(f"schedule {path} cannot be read ({exc}); pass a CSV or Parquet "
+                             "file with columns departure, destination[, start_s].") from None
+    missing = [c for c in ("departure", "destination") if c not in frame]
+    if missing or frame.empty:
+        raise InputDataError(f"schedule {path} lacks {missing or 'rows'}; expected columns "
+                             "departure, destination and optionally start_s.")
+    index = EndpointIndex(graph.net)
+    try:
+        origin = [index.resolve(str(x), "departure").node for x in frame["departure"]]
+        dest = [index.resolve(str(x), "destination").node for x in frame["destination"]]
+    except Exception as exc:  # RoutingError / GraphError from the endpoint index
+        raise InputDataError(f"schedule {path}: {exc}") from None
+    start = (frame["start_s"].to_numpy(float) if "start_s" in frame
+             else np.zeros(len(frame)))
+    if (start < 0).any() or not np.isfinite(start).all():
+        raise InputDataError(f"schedule {path}: start_s must be finite and >= 0.")
+    return Traffic(np.array([origin], np.int64), np.array([dest], np.int64), start[None, :])
+
+
+def _aircraft_table(graph: StateGraph, traffic: Traffic, optimal: list[np.ndarray],
+                    flown: list[np.ndarray], reached: np.ndarray, shared: Trajectories,
+                    booked: Trajectories) -> pd.DataFrame:
+    from pipeline.metrics import success_coefficient
+
+    frame = shared.aircraft_frame(graph).drop(columns=["sample", "delay_s"])
+    n_opt = np.array([len(r) + 1 for r in optimal])
+    n_agent = np.array([len(r) + 1 for r in flown])
+    frame["reached"] = reached & (shared.destination == traffic.destination[0])
+    frame["n_optimal"] = n_opt
+    frame["delta"] = success_coefficient(n_opt, n_agent, frame["reached"].to_numpy())
+    frame["cost_s"] = [graph.route_cost(r) for r in flown]
+    frame["cost_optimal_s"] = [graph.route_cost(r) for r in optimal]
+    free = build_trajectories(graph, optimal).taxi_time_s
+    frame["reservation_start_s"] = booked.start_s
+    frame["reservation_arrival_s"] = booked.arrival_s
+    frame["reservation_taxi_time_s"] = booked.taxi_time_s
+    frame["reservation_delay_s"] = booked.arrival_s - booked.scheduled_s - free
+    return frame
+
+
+def _summary(aircraft: pd.DataFrame, conflicts: pd.DataFrame, source: str) -> dict[str, Any]:
+    shared = conflicts[conflicts["method"] == "shared"]
+    booked = conflicts[conflicts["method"] == "reservation"]
+    counts = summarize_conflicts(shared, len(aircraft))
+    out: dict[str, Any] = {
+        "aircraft": len(aircraft), "routes_from": source,
+        "reached": int(aircraft["reached"].sum()),
+        "delta_mean": float(aircraft["delta"].mean()),
+        "optimal_routes": int((aircraft["cost_s"] - aircraft["cost_optimal_s"]).abs()
+                              .lt(1e-6).sum()),
+        "conflicts": int(counts["conflicts"]),
+        **{f"{k}_conflicts": int(counts[f"{k}_conflicts"]) for k in CONFLICT_TYPES},
+        "conflicting_pairs": int(counts["conflicting_pairs"]),
+        "taxi_time_total_s": float(aircraft["taxi_time_s"].sum()),
+        "last_arrival_s": float(aircraft["arrival_s"].max()),
+        "reservation_conflicts": len(booked),
+        "reservation_taxi_time_total_s": float(aircraft["reservation_taxi_time_s"].sum()),
+        "reservation_delay_total_s": float(aircraft["reservation_delay_s"].sum()),
+        "reservation_last_arrival_s": float(aircraft["reservation_arrival_s"].max()),
+    }
+    return out
+
+
+def _section(sim: SimulateConfig, n_aircraft: int | None, seed: int | None,
+             samples: int | None) -> SimulateConfig:
+    update: dict[str, Any] = {}
+    if n_aircraft is not None:
+        if n_aircraft < 1:
+            raise UsageError(f"--aircraft {n_aircraft}: expected at least 1 aircraft.")
+        update["n_aircraft"] = n_aircraft
+    if seed is not None:
+        update["seed"] = seed
+    if samples is not None:
+        if samples < 1:
+            raise UsageError(f"--samples {samples}: expected at least 1 sample.")
+        update["samples"] = samples
+    return SimulateConfig.model_validate({**sim.model_dump(), **update})
+
+
+def _load_policy(store: ArtifactStore, ref: str) -> Any:
+    from pipeline.rl.policy import load_policy
+
+    return load_policy(store, ref)
+
+
+def _source(policy: Any) -> str:
+    if policy is None:
+        return ROUTER
+    return f"policy:{policy.artifact.id}" if policy.artifact is not None else "policy"
+
+
+def _route_fn(graph: StateGraph, policy: Any, routes: RouteTable):
+    if policy is None:
+        return routes.routes
+    return lambda o, d: policy_routes(graph, policy, o, d)[0]
+
+
+def _nodes(graph: StateGraph, states: np.ndarray) -> np.ndarray:
+    return np.concatenate([[graph.tail[states[0]]], graph.head[states]])
+

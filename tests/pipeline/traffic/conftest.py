@@ -1,0 +1,41 @@
+"""The real LFPO graph in an artifact store, built once per session from the OSM mirror."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import pytest
+
+from pipeline.annotate_segments import run_annotate_segments
+from pipeline.artifacts import ArtifactStore
+from pipeline.build_graph import run_build_graph
+from pipeline.config import Config
+from pipeline.cost_model import StateGraph
+from pipeline.fetch_osm import fetch_osm
+from pipeline.network import load_network
+
+
+@pytest.fixture(scope="session")
+def lfpo_root(osm_mirror: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """An artifacts folder holding LFPO's fetch-osm, build-graph and annotate-segments."""
+    root = tmp_path_factory.mktemp("lfpo-artifacts")
+    store, cfg = ArtifactStore(root), Config()
+    fetch_osm("LFPO", store, cfg.fetch_osm, mirror=osm_mirror, environ={})
+    run_build_graph(store, "LFPO", cfg.build_graph)
+    run_annotate_segments(store, "latest", cfg.annotate_segments)
+    return root
+
+
+@pytest.fixture()
+def lfpo_store(lfpo_root: Path, tmp_path: Path) -> ArtifactStore:
+    """A private copy of the LFPO store (tests may write simulate artifacts into it)."""
+    root = tmp_path / "artifacts"
+    shutil.copytree(lfpo_root, root)
+    return ArtifactStore(root)
+
+
+@pytest.fixture(scope="session")
+def lfpo_graph(lfpo_root: Path) -> StateGraph:
+    net, _ = load_network(ArtifactStore(lfpo_root))
+    return StateGraph.build(net)
