@@ -1,0 +1,180 @@
+"""``airground route`` through typer's CliRunner on a hand-made graph artifact (and LFPO)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pandas as pd
+import pyarrow.parquet as pq
+import pytest
+from typer.testing import CliRunner, Result
+
+from cli.main import app
+from pipeline.artifacts import ArtifactStore
+from pipeline.network import GRAPH_SCHEMA_VERSION, GRAPH_STAGE
+from tests.graphs import make_frames
+from tests.pipeline.test_router import DETOUR, DETOUR_SEGS
+
+runner = CliRunner()
+
+
+def write_graph(root: Path, label: str = "TEST") -> Path:
+    """An annotate-segments artifact made from the DETOUR graph, with stand S1 at node 3."""
+    nodes, segments = make_frames(DETOUR, DETOUR_SEGS)
+    nodes.loc[nodes["node_id"] == 3, ["kind", "ref"]] = ["stand", "S1"]
+    writer = ArtifactStore(root).writer(GRAPH_STAGE, label, stage_version=1,
+                                        schema_version=GRAPH_SCHEMA_VERSION, config={})
+    with writer:
+        writer.write_table("nodes.parquet", nodes)
+        writer.write_table("segments.parquet", segments)
+        return writer.commit().path
+
+
+@pytest.fixture
+def root(tmp_path: Path) -> Path:
+    write_graph(tmp_path)
+    return tmp_path
+
+
+def invoke(root: Path, *args: str) -> Result:
+    return runner.invoke(app, ["--artifacts", str(root), "-q", "route", *args])
+
+
+def one_error(result: Result, code: int, fragment: str) -> None:
+    errors = [line for line in result.stderr.splitlines() if line.startswith("error:")]
+    assert result.exit_code == code, result.output
+    assert len(errors) == 1 and fragment in result.stderr, result.stderr
+    assert "Traceback" not in result.output
+
+
+def test_help_lists_the_options() -> None:
+    result = runner.invoke(app, ["route", "--help"])
+    assert result.exit_code == 0
+    for option in ("--from", "--to", "--graph", "--json", "--geojson", "--pairs", "--plain"):
+        assert option in result.stdout
+
+
+def test_table_and_totals(root: Path) -> None:
+    result = invoke(root, "--from", "1", "--to", "S1")
+    assert result.exit_code == 0, result.output
+    assert "optimal route node 1 -> stand S1" in result.stdout
+    for label in ("cost (s)", "taxi time (s)", "length (m)", "largest turn (deg)"):
+        assert label in result.stdout
+    assert "300.0" in result.stdout  # length of the detour
+
+
+def test_json_prints_only_the_documented_object(root: Path) -> None:
+    result = invoke(root, "--from", "1", "--to", "S1", "--json")
+    assert result.exit_code == 0, result.output
+    data = json.loads(result.stdout)
+    assert data["nodes"] == [1, 2, 4, 5, 3]
+    assert data["segments"] == [{"segment_id": k, "forward": True} for k in (0, 2, 3, 4)]
+    assert data["length_m"] == pytest.approx(300.0)
+    assert data["n_nodes"] == 5 and data["max_turn_deg"] == pytest.approx(90.0)
+    assert data["cost_s"] > data["taxi_time_s"] > 0
+    assert Path(data["artifact"]).is_dir()
+
+
+def test_plain_route_takes_the_sharp_turn(root: Path) -> None:
+    result = invoke(root, "--from", "1", "--to", "3", "--plain", "--json")
+    data = json.loads(result.stdout)
+    assert data["nodes"] == [1, 2, 3] and data["sharp_turns"] == 1
+    assert data["max_turn_deg"] == pytest.approx(135.0)
+
+
+def test_geojson_file(root: Path, tmp_path: Path) -> None:
+    out = tmp_path / "r" / "route.geojson"
+    result = invoke(root, "--from", "1", "--to", "3", "--geojson", str(out))
+    assert result.exit_code == 0, result.output
+    doc = json.loads(out.read_text())
+    whole, *segments = doc["features"]
+    assert whole["geometry"]["type"] == "LineString"
+    assert len(whole["geometry"]["coordinates"]) == 5 and len(segments) == 4
+    assert doc["meta"]["route"]["max_turn_deg"] == 90.0
+
+
+def test_batch_parquet_and_csv(root: Path, tmp_path: Path) -> None:
+    pairs = tmp_path / "pairs.csv"
+    pd.DataFrame({"from": ["1", "1", "2", "S1"], "to": ["S1", "4", "2", "1"]}).to_csv(
+        pairs, index=False)
+    result = invoke(root, "--pairs", str(pairs), "--json")
+    assert result.exit_code == 0, result.output
+    data = json.loads(result.stdout)
+    assert data["pairs"] == 4 and data["routed"] == 3 and data["without_route"] == 1
+    table = pq.read_table(data["output"])
+    meta = json.loads(table.schema.metadata[b"airground"])
+    assert meta["route"]["max_turn_deg"] == 90.0 and meta["graph_artifact"].startswith("TEST-")
+    frame = table.to_pandas()
+    assert list(frame.loc[0, "nodes"]) == [1, 2, 4, 5, 3]
+    assert frame.loc[0, "segments"][0] == {"segment_id": 0, "forward": True}
+    assert "same node" in frame.loc[2, "error"]
+    assert list(root.glob("cache/route-table-*.npy"))  # the cost-to-go table was cached
+    csv = tmp_path / "out.csv"
+    assert invoke(root, "--pairs", str(pairs), "--out", str(csv)).exit_code == 0
+    again = pd.read_csv(csv)
+    assert json.loads(again.loc[0, "nodes"]) == [1, 2, 4, 5, 3]
+    assert json.loads((tmp_path / "out.csv.json").read_text())["plain"] is False
+
+
+def test_unknown_endpoint_lists_close_matches(root: Path) -> None:
+    one_error(invoke(root, "--from", "1", "--to", "S2"), 1, "close matches: S1")
+
+
+def test_unknown_names_in_pairs_are_all_reported(root: Path, tmp_path: Path) -> None:
+    pairs = tmp_path / "pairs.csv"
+    pairs.write_text("from,to\n1,S1\nX9,S1\n1,Y7\n")
+    one_error(invoke(root, "--pairs", str(pairs)), 1, "2 endpoint name(s)")
+
+
+def test_pairs_without_the_columns(root: Path, tmp_path: Path) -> None:
+    pairs = tmp_path / "pairs.csv"
+    pairs.write_text("a,b\n1,2\n")
+    one_error(invoke(root, "--pairs", str(pairs)), 1, "lacks column(s) from, to")
+
+
+def test_same_departure_and_destination(root: Path) -> None:
+    one_error(invoke(root, "--from", "3", "--to", "S1"), 1, "are the same node 3")
+
+
+def test_unreachable_pair_says_why(root: Path) -> None:
+    # standing at 2 heading north, 1 is straight behind and no loop leads back to it
+    result = invoke(root, "--from", "2", "--to", "1", "--heading", "0")
+    one_error(result, 1, "respects max_turn_deg=90")
+
+
+def test_graph_of_an_older_schema(root: Path) -> None:
+    (art,) = (root / GRAPH_STAGE).iterdir()
+    manifest = json.loads((art / "manifest.json").read_text())
+    manifest["schema_version"] = 0
+    (art / "manifest.json").write_text(json.dumps(manifest))
+    one_error(invoke(root, "--from", "1", "--to", "3"), 1, "schema version 0")
+
+
+def test_max_turn_out_of_range(root: Path) -> None:
+    result = invoke(root, "--from", "1", "--to", "3", "--set", "route.max_turn_deg=200")
+    one_error(result, 2, "route.max_turn_deg")
+
+
+def test_missing_endpoints_or_both_modes(root: Path, tmp_path: Path) -> None:
+    one_error(invoke(root, "--from", "1"), 2, "pass --from and --to")
+    one_error(invoke(root, "--from", "1", "--to", "3", "--pairs", str(tmp_path / "p.csv")), 2,
+              "not both")
+
+
+def test_no_graph_yet(tmp_path: Path) -> None:
+    one_error(invoke(tmp_path, "--from", "1", "--to", "3"), 1, "annotate-segments")
+
+
+@pytest.mark.airports
+def test_lfpo_stand_to_runway(osm_mirror: Path, tmp_path: Path) -> None:
+    base = ["--artifacts", str(tmp_path), "-q"]
+    for args in (["fetch-osm", "LFPO", "--mirror", str(osm_mirror)], ["build-graph", "LFPO"],
+                 ["annotate-segments"]):
+        assert runner.invoke(app, base + args).exit_code == 0
+    optimal = json.loads(invoke(tmp_path, "--from", "K30", "--to", "24", "--json").stdout)
+    plain = json.loads(invoke(tmp_path, "--from", "K30", "--to", "24", "--plain",
+                              "--json").stdout)
+    assert optimal["from"] == "stand K30" and optimal["to"] == "runway 24"
+    assert optimal["max_turn_deg"] <= 90.0
+    assert plain["length_m"] <= optimal["length_m"] + 1e-6
