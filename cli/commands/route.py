@@ -84,8 +84,9 @@ def route_command(
     steps = route_steps(router, result.route)
     console.print(frame_table(title, steps[list(SHOWN_STEPS)], max_rows=1000))
     r = result.route
-    totals = {"cost (s)": r.cost_s, "taxi time (s)": r.taxi_time_s, "length (m)": r.length_m,
-              "nodes": r.n_nodes, "largest turn (deg)": r.max_turn_deg}
+    totals: dict[str, object] = {
+        "cost (s)": r.cost_s, "taxi time (s)": r.taxi_time_s, "length (m)": r.length_m,
+        "nodes": r.n_nodes, "largest turn (deg)": r.max_turn_deg}
     if plain:
         totals[f"turns over {cfg.max_turn_deg:g} deg"] = result.sharp_turns
         totals["one-way segments driven backwards"] = result.wrong_way
