@@ -50,7 +50,10 @@ def render_graph(path: str | Path, nodes: pd.DataFrame, lines: list[NDArray],
     from matplotlib.collections import LineCollection
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(10, 10), dpi=110)
+    lat0 = float(nodes["lat"].mean())
+    wide = max(float(np.ptp(nodes["lon"])) * np.cos(np.radians(lat0)), 1e-6)
+    height = float(np.clip(8.5 * float(np.ptp(nodes["lat"])) / wide / 0.89, 5.0, 14.0))
+    fig = Figure(figsize=(12, height), dpi=100)
     ax = fig.add_subplot()
     for kind, (colour, width, label) in SEGMENT_STYLE.items():
         chosen = [line for line, a in zip(lines, aeroway, strict=True) if a == kind]
@@ -68,13 +71,13 @@ def render_graph(path: str | Path, nodes: pd.DataFrame, lines: list[NDArray],
             ax.scatter(chosen["lon"], chosen["lat"], s=size, marker=marker, c=colour,
                        linewidths=0, zorder=3, label=f"{label} ({len(chosen)})")
     ax.autoscale()
-    ax.set_aspect(1.0 / np.cos(np.radians(float(nodes["lat"].mean()))))
+    ax.set_aspect(1.0 / np.cos(np.radians(lat0)))
     ax.set_title(title)
     ax.set_xlabel("longitude")
     ax.set_ylabel("latitude")
-    ax.legend(loc="upper left", fontsize=8, markerscale=2)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, markerscale=2)
     ax.text(0.99, 0.01, "© OpenStreetMap contributors", transform=ax.transAxes, ha="right",
             va="bottom", fontsize=7, color="#444444")
-    fig.subplots_adjust(left=0.08, right=0.98, bottom=0.06, top=0.95)
+    fig.subplots_adjust(left=0.08, right=0.78, bottom=0.07, top=0.94)
     fig.savefig(path, pil_kwargs={"compress_level": 1})
     return Path(path)
