@@ -1,0 +1,64 @@
+"""The many-aircraft table: conflicts per 100 movements (shared routes, no conflict
+management) and taxi time / delay of the reservation baseline, at 5, 20 and 50 aircraft.
+
+    python benchmarks/traffic_table.py [--artifacts DIR] [--graph latest] [--policy router]
+        [--samples 1000] [--out table.csv]
+
+Uses ``simulate`` defaults (one-hour schedule, 60 m separation, seed 0). With
+``--policy`` a train artifact id, the shared rows fly the policy's greedy routes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import time
+
+import pandas as pd
+
+from pipeline.artifacts import ArtifactStore
+from pipeline.config import load_config
+from pipeline.cost_model import StateGraph
+from pipeline.network import load_network
+from pipeline.traffic.experiment import RouteTable, traffic_experiment
+from pipeline.traffic.simulate import ROUTER, _route_fn, _source
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--artifacts", default="artifacts")
+    parser.add_argument("--graph", default="latest")
+    parser.add_argument("--policy", default=ROUTER)
+    parser.add_argument("--samples", type=int, default=None)
+    parser.add_argument("--out", default=None)
+    parser.add_argument("--set", action="append", default=[], dest="sets")
+    args = parser.parse_args()
+    logging.basicConfig(level=logging.INFO, format="%(message)s")
+    cfg = load_config(overrides=args.sets)
+    store = ArtifactStore(args.artifacts)
+    net, art = load_network(store, args.graph)
+    graph = StateGraph.build(net, cfg.route)
+    policy = None
+    if args.policy != ROUTER:
+        from pipeline.rl.policy import load_policy
+        policy = load_policy(store, args.policy)
+    tic = time.perf_counter()
+    routes = RouteTable(graph)
+    table = traffic_experiment(graph, cfg.simulate, samples=args.samples,
+                               route_fn=_route_fn(graph, policy, routes),
+                               route_source=_source(policy), routes=routes)
+    pd.set_option("display.width", 200)
+    pd.set_option("display.max_columns", 30)
+    shown = ["aircraft", "method", "route_source", "samples", "movements", "conflicts",
+             "node_per_100", "head_on_per_100", "closing_per_100", "conflicts_per_100",
+             "conflicting_pairs", "taxi_time_mean_s", "taxi_time_total_s_per_sample",
+             "delay_mean_s", "delay_total_s_per_sample", "delayed_share", "seconds"]
+    print(f"graph {art.label} {art.id}: {net.n_nodes} nodes, {net.n_segments} segments")
+    print(table[shown].round(3).to_string(index=False))
+    print(f"total {time.perf_counter() - tic:.1f} s")
+    if args.out:
+        table.to_csv(args.out, index=False)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,86 @@
+"""The simulate stage on a hand-made grid: artifact files, reuse, schedules, a policy."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from pipeline.artifacts import ArtifactStore
+from pipeline.config import load_config
+from pipeline.errors import InputDataError, UsageError
+from pipeline.traffic.simulate import run_simulate
+from tests.pipeline.test_validate import hand_policy, write_graph
+
+N = 4
+GRID_NODES = {1 + i * N + j: (j * 200.0, i * 200.0) for i in range(N) for j in range(N)}
+GRID_SEGMENTS = ([(1 + i * N + j, 2 + i * N + j) for i in range(N) for j in range(N - 1)]
+                 + [(1 + i * N + j, 1 + (i + 1) * N + j) for i in range(N - 1) for j in range(N)])
+
+
+@pytest.fixture
+def store(tmp_path: Path) -> ArtifactStore:
+    store = ArtifactStore(tmp_path / "artifacts")
+    write_graph(store, "GRID", GRID_NODES, GRID_SEGMENTS)
+    return store
+
+
+def test_router_run_writes_trajectories_conflicts_and_is_reused(store: ArtifactStore):
+    cfg = load_config(overrides=["simulate.horizon_s=60"])
+    result = run_simulate(store, cfg, "router", n_aircraft=8, seed=3)
+    art = result.artifact
+    assert not result.reused
+    assert {"aircraft.parquet", "trajectories.parquet", "conflicts.parquet",
+            "routes.json"} <= set(art.manifest["outputs"])
+    aircraft = art.read_table("aircraft.parquet")
+    assert len(aircraft) == 8 and aircraft["reached"].all()
+    assert (aircraft["delta"] == 100.0).all()
+    legs = art.read_table("trajectories.parquet")
+    assert set(legs["method"]) == {"shared", "reservation"}
+    conflicts = art.read_table("conflicts.parquet")
+    assert (conflicts["method"] == "shared").all()  # none for the reservation baseline
+    summary = art.summary
+    assert summary["conflicts"] == len(conflicts)
+    assert summary["reservation_conflicts"] == 0
+    again = run_simulate(store, cfg, "router", n_aircraft=8, seed=3)
+    assert again.reused and again.artifact.id == art.id
+
+
+def test_schedule_file_sets_pairs_and_start_times(store: ArtifactStore, tmp_path: Path):
+    # two aircraft crossing the grid's middle in opposite directions, 1 s apart
+    schedule = tmp_path / "schedule.csv"
+    pd.DataFrame({"departure": [5, 8], "destination": [8, 5], "start_s": [0.0, 1.0]}).to_csv(
+        schedule, index=False)
+    art = run_simulate(store, load_config(), "router", schedule=schedule).artifact
+    aircraft = art.read_table("aircraft.parquet")
+    assert aircraft["origin"].tolist() == [5, 8]
+    assert aircraft["scheduled_s"].tolist() == [0.0, 1.0]
+    conflicts = art.read_table("conflicts.parquet")
+    assert "head_on" in set(conflicts["type"])
+    # the reservation baseline holds the second one back until the row is clear
+    assert aircraft["reservation_delay_s"].iloc[1] > 0
+
+
+def test_bad_schedule_and_counts_are_refused(store: ArtifactStore, tmp_path: Path):
+    bad = tmp_path / "bad.csv"
+    pd.DataFrame({"departure": [5], "arrival": [8]}).to_csv(bad, index=False)
+    with pytest.raises(InputDataError, match="departure, destination"):
+        run_simulate(store, load_config(), "router", schedule=bad)
+    unknown = tmp_path / "unknown.csv"
+    pd.DataFrame({"departure": [5], "destination": [999]}).to_csv(unknown, index=False)
+    with pytest.raises(InputDataError, match="999"):
+        run_simulate(store, load_config(), "router", schedule=unknown)
+    with pytest.raises(UsageError, match="--aircraft 0"):
+        run_simulate(store, load_config(), "router", n_aircraft=0)
+
+
+def test_an_optimal_policy_flies_optimal_routes(store: ArtifactStore):
+    policy = hand_policy(store, "oracle")
+    art = run_simulate(store, load_config(), policy.id, n_aircraft=5, seed=1).artifact
+    aircraft = art.read_table("aircraft.parquet")
+    assert aircraft["reached"].all()
+    assert np.allclose(aircraft["cost_s"], aircraft["cost_optimal_s"])
+    assert art.summary["routes_from"] == f"policy:{policy.id}"
+    assert [i["stage"] for i in art.manifest["inputs"]] == ["annotate-segments", "train"]
