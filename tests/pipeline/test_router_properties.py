@@ -46,10 +46,11 @@ def small_graphs(draw: st.DrawFn) -> tuple[StateGraph, int, int]:
     return graph, origin, other + (other >= origin)
 
 
-def brute_force(graph: StateGraph, origin: int, destination: int) -> float:
+def brute_force(graph: StateGraph, origin: int, destination: int,
+                heading_deg: float | None = None) -> float:
     """Cheapest legal route by enumerating every route that repeats no state."""
     best = math.inf
-    first, first_cost = graph.departure_costs(origin)
+    first, first_cost = graph.departure_costs(origin, heading_deg)
     stack = [(int(s), float(c), frozenset([int(s)])) for s, c in
              zip(first, first_cost, strict=True)]
     while stack:
@@ -63,13 +64,14 @@ def brute_force(graph: StateGraph, origin: int, destination: int) -> float:
     return best
 
 
-def check_route(graph: StateGraph, route, origin: int, destination: int) -> None:
+def check_route(graph: StateGraph, route, origin: int, destination: int,
+                heading_deg: float | None = None) -> None:
     assert route.nodes[0] == origin and route.nodes[-1] == destination
     assert (graph.head[route.states[:-1]] == graph.tail[route.states[1:]]).all()
     assert not (route.states[1:] == np.bitwise_xor(route.states[:-1], 1)).any()  # no U-turn
     assert (route.theta_deg <= graph.params.max_turn_deg + 1e-9).all()
     assert graph.enabled[route.states].all()
-    assert route.cost_s == pytest.approx(graph.route_cost(route.states), abs=1e-9)
+    assert route.cost_s == pytest.approx(graph.route_cost(route.states, heading_deg), abs=1e-9)
     assert route.cost_s == pytest.approx(float(route.seconds.sum()), abs=1e-9)
     assert route.n_nodes == len(route.states) + 1
 
@@ -98,3 +100,22 @@ def test_astar_cost_to_go_and_brute_force_agree(case: tuple[StateGraph, int, int
     by_ctg = route_from_cost_to_go(graph, ctg, origin, destination=destination)
     assert by_ctg.cost_s == pytest.approx(expected, rel=1e-9)
     check_route(graph, by_ctg, origin, destination)
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(small_graphs(), st.floats(0.0, 359.0))
+def test_with_a_departure_heading_the_three_still_agree(case: tuple[StateGraph, int, int],
+                                                         heading: float) -> None:
+    graph, origin, destination = case
+    expected = brute_force(graph, origin, destination, heading)
+    ctg = cost_to_go(graph, destination)
+    if math.isinf(expected):
+        with pytest.raises(RoutingError, match="no route"):
+            astar(graph, origin, destination, heading)
+        with pytest.raises(RoutingError, match="no route"):
+            route_from_cost_to_go(graph, ctg, origin, heading, destination=destination)
+        return
+    for route in (astar(graph, origin, destination, heading),
+                  route_from_cost_to_go(graph, ctg, origin, heading, destination=destination)):
+        assert route.cost_s == pytest.approx(expected, rel=1e-9)
+        check_route(graph, route, origin, destination, heading)
