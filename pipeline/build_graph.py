@@ -30,13 +30,14 @@ from typing import Any
 import numpy as np
 import pandas as pd
 import pyarrow as pa
+import pyarrow.parquet as pq
 from numpy.typing import NDArray
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from pipeline import geo
-from pipeline.artifacts import Artifact, ArtifactStore, sha256_file
+from pipeline.artifacts import Artifact, ArtifactStore, ArtifactWriter, sha256_file
 from pipeline.config import BuildGraphConfig, section_dict
 from pipeline.errors import ArtifactError, InputDataError
 from pipeline.osm_reader import OsmData, read_osm
@@ -66,12 +67,14 @@ class BuiltGraph:
 
 @dataclass
 class _Net:
-    """Working state: node arrays (index = row) and the fine edge list."""
+    """Working state: node arrays (index = row), the fine edge list, node attributes."""
 
     osm_id: NDArray[np.int64]
     lat: NDArray[np.float64]
     lon: NDArray[np.float64]
     xy: NDArray[np.float64]
+    frame_lat: float  # origin of the local metric frame ``xy``
+    frame_lon: float
     ea: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
     eb: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
     ew: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, np.int64))
@@ -83,19 +86,13 @@ class _Net:
         """Append a node at local ``xy``; a synthetic negative id unless one is given."""
         if osm_id is None:
             osm_id, self.next_id = self.next_id, self.next_id - 1
-        lat0, lon0, k = self._frame
+        k = np.pi / 180.0 * geo.EARTH_RADIUS_M
         self.osm_id = np.append(self.osm_id, osm_id)
-        self.lat = np.append(self.lat, lat0 + xy[1] / k)
-        self.lon = np.append(self.lon, lon0 + xy[0] / (k * np.cos(np.radians(lat0))))
+        self.lat = np.append(self.lat, self.frame_lat + xy[1] / k)
+        self.lon = np.append(self.lon, self.frame_lon
+                             + xy[0] / (k * np.cos(np.radians(self.frame_lat))))
         self.xy = np.vstack([self.xy, xy])
         return len(self.osm_id) - 1
-
-    @property
-    def _frame(self) -> tuple[float, float, float]:
-        return self.frame_lat, self.frame_lon, np.pi / 180.0 * geo.EARTH_RADIUS_M
-
-    frame_lat: float = 0.0
-    frame_lon: float = 0.0
 
 
 @dataclass
@@ -144,7 +141,7 @@ def build_graph(osm: OsmData, cfg: BuildGraphConfig | None = None,
     progress("build-graph", 1, len(steps), step="crossings")
     _crossings(net, osm, ways, cfg, counts)
     progress("build-graph", 2, len(steps), step="components")
-    dropped = _components(net, ways, cfg, counts, problems)
+    dropped = _components(net, osm, ways, cfg, counts, problems)
     progress("build-graph", 3, len(steps), step="attach")
     links = _attach(net, osm, ways, vertex_node, tagged_node, cfg, counts)
     progress("build-graph", 4, len(steps), step="contract")
@@ -189,10 +186,8 @@ def run_build_graph(store: ArtifactStore, source: str | Path, cfg: BuildGraphCon
         return writer.commit(), False
 
 
-def write_arrow(writer: Any, name: str, table: pa.Table) -> None:
+def write_arrow(writer: ArtifactWriter, name: str, table: pa.Table) -> None:
     """Write an Arrow table as Parquet into an artifact writer (keeps nested list types)."""
-    import pyarrow.parquet as pq
-
     pq.write_table(table, writer.path / name)
     writer.record_rows(name, table.num_rows)
 
@@ -302,7 +297,7 @@ def _make_nodes(osm: OsmData, ways: _Ways) -> tuple[_Net, NDArray, NDArray]:
     lat_u, lon_u = lat[keep][first], lon[keep][first]
     lat0, lon0 = float(np.nanmean(lat_u)), float(np.nanmean(lon_u))
     net = _Net(uniq.astype(np.int64), lat_u, lon_u, geo.local_xy(lat_u, lon_u, lat0, lon0),
-               frame_lat=lat0, frame_lon=lon0)
+               lat0, lon0)
     return net, node_of[: len(osm.ref)], node_of[len(osm.ref):]
 
 
@@ -415,8 +410,8 @@ def _split_edges(net: _Net, cuts: list[tuple[int, float, int]]) -> None:
     net.ew = np.concatenate([net.ew[keep], np.asarray(new_w, np.int64)])
 
 
-def _components(net: _Net, ways: _Ways, cfg: BuildGraphConfig, counts: dict[str, Any],
-                problems: list[str]) -> pd.DataFrame:
+def _components(net: _Net, osm: OsmData, ways: _Ways, cfg: BuildGraphConfig,
+                counts: dict[str, Any], problems: list[str]) -> pd.DataFrame:
     """Label connected components; keep the largest (by nodes) unless ``keep_components=all``."""
     n = len(net.osm_id)
     graph = coo_matrix((np.ones(len(net.ea)), (net.ea, net.eb)), shape=(n, n))
@@ -433,7 +428,7 @@ def _components(net: _Net, ways: _Ways, cfg: BuildGraphConfig, counts: dict[str,
     a, b = net.ea[drop], net.eb[drop]
     dropped = pd.DataFrame({
         "component": rank[edge_comp[drop]], "aeroway": ways.aeroway[net.ew[drop]],
-        "way_id": np.zeros(int(drop.sum()), np.int64),
+        "way_id": osm.way_id[net.ew[drop]],
         "a_lon": net.lon[a], "a_lat": net.lat[a], "b_lon": net.lon[b], "b_lat": net.lat[b]})
     counts.update(components=len(comps), components_dropped=len(comps) - len(kept),
                   nodes_dropped=int(nodes_per[~np.isin(comps, kept)].sum()),
@@ -799,7 +794,7 @@ def _node_table(net: _Net, ways: _Ways, chains: list[list[int]],
     return pd.DataFrame({
         "node_id": net.osm_id[rows].astype(np.int64), "lat": net.lat[rows],
         "lon": net.lon[rows], "kind": kind.astype(str),
-        "ref": pd.array(columns["ref"], dtype=object), "holding_type": columns["holding_type"],
+        "ref": columns["ref"], "holding_type": columns["holding_type"],
         "name": columns["name"], "degree": degree.astype(np.int64), "snap_m": snap,
         "osm_way_id": way,
     })
