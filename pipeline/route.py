@@ -52,6 +52,11 @@ class Router:
     def __post_init__(self) -> None:
         self.endpoints = EndpointIndex(self.net)
 
+    def table(self, destinations: np.ndarray) -> np.ndarray:
+        """Cost-to-go table float32 [D, 2S] to these dense node indices, cached on disk."""
+        return cached_cost_to_go_table(self.graph, destinations, self.cache_dir,
+                                       self.artifact.fingerprint)
+
     @property
     def meta(self) -> dict[str, Any]:
         """What results depend on: the graph artifact and the route config."""
@@ -226,8 +231,7 @@ def _resolve_all(router: Router, pairs: pd.DataFrame) -> tuple[np.ndarray, np.nd
 def _optimal_batch(router: Router, origins: np.ndarray, destinations: np.ndarray,
                    progress: ProgressCallback) -> list[Route | str]:
     unique = np.unique(destinations)
-    table = cached_cost_to_go_table(router.graph, unique, router.cache_dir,
-                                    router.artifact.fingerprint)
+    table = router.table(unique)
     row_of = {int(d): i for i, d in enumerate(unique)}
     results: list[Route | str] = []
     for i, (o, d) in enumerate(zip(origins.tolist(), destinations.tolist(), strict=True)):

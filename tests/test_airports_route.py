@@ -18,7 +18,7 @@ from pipeline.cost_model import StateGraph
 from pipeline.network import Network
 from pipeline.osm_reader import read_osm
 from pipeline.plain_route import plain_routes, sharp_turns, wrong_way
-from pipeline.router import astar, cost_to_go_table, route_from_cost_to_go
+from pipeline.router import astar, cost_to_go_table, heuristic, route_from_cost_to_go
 from tests.conftest import airport_params
 
 PAIRS = 200
@@ -83,6 +83,10 @@ def test_random_pairs_respect_the_rules_and_agree(osm_mirror: Path, icao: str,
             check_legal(graph, by_astar, o, d)
             assert by_astar.cost_s == pytest.approx(best, rel=1e-5)
             astar_done += 1
+    for d in unique[:5].tolist():  # the A* heuristic never overestimates (admissible)
+        row = table[row_of[d]].astype(float)
+        finite = np.isfinite(row)
+        assert (heuristic(graph, d)[finite] <= row[finite] * (1 + 1e-6) + 1e-6).all()
     rate = plain_sharp / max(plain_paths, 1)
     record_property("reachable_pairs", reachable)
     record_property("plain_over_max_turn_rate", round(rate, 3))
