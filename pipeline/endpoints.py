@@ -76,6 +76,7 @@ class EndpointIndex:
     def __init__(self, net: Network):
         self.net = net
         self.names: dict[str, dict[str, list[int]]] = defaultdict(lambda: defaultdict(list))
+        self.shown: dict[tuple[str, str], str] = {}  # (category, key) -> name as in the data
         self._index_nodes()
         self._index_runways()
 
@@ -91,6 +92,7 @@ class EndpointIndex:
                 cat = category or (str(kinds[i]) if kinds is not None else "ref")
                 if cat in ("stand", "gate", "holding_position", "name"):
                     self.names[cat][normalise(value)].append(i)
+                    self.shown.setdefault((cat, normalise(value)), str(value).strip())
 
     def _index_runways(self) -> None:
         segments = self.net.segments
@@ -108,6 +110,7 @@ class EndpointIndex:
                 threshold = self._threshold(part, ends)
                 if threshold is not None:
                     self.names["runway"][normalise_designator(part)].append(threshold)
+                    self.shown.setdefault(("runway", normalise_designator(part)), part)
 
     def _runway_ends(self, seg: np.ndarray) -> tuple[int, int]:
         net = self.net
@@ -153,7 +156,8 @@ class EndpointIndex:
         nodes = sorted({n for _, _, n in matches})
         if len(nodes) == 1:
             cat, key, node = matches[0]
-            return Endpoint(node, int(self.net.node_ids[node]), f"{_SHOWN.get(cat, cat)} {key}")
+            shown = self.shown.get((cat, key), key)
+            return Endpoint(node, int(self.net.node_ids[node]), f"{_SHOWN.get(cat, cat)} {shown}")
         if nodes:
             choices = ", ".join(f"{_SHOWN.get(c, c)}:{k} (node {self.net.node_ids[n]})"
                                 for c, k, n in matches[:12])

@@ -41,7 +41,7 @@ from pathlib import Path
 
 import numpy as np
 from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import dijkstra
+from scipy.sparse.csgraph import connected_components, dijkstra
 
 from pipeline.config import section_dict
 from pipeline.cost_model import KNOT_M_S, StateGraph, heading_change
@@ -363,8 +363,6 @@ def _unreachable_reason(graph: StateGraph, origin: int, destination: int,
 
 
 def _undirected_reachable(graph: StateGraph, origin: int, destination: int) -> bool:
-    from scipy.sparse.csgraph import connected_components
-
     n = graph.net.n_nodes
     adj = csr_matrix((np.ones(len(graph.net.seg_u)), (graph.net.seg_u, graph.net.seg_v)),
                      shape=(n, n))

@@ -68,6 +68,7 @@ def test_runway_designator_is_the_threshold_where_departures_enter(index: Endpoi
     assert node_id_of(index, "6") == 101
     assert node_id_of(index, "runway:24") == 103
     assert index.resolve("24").label == "runway 24"
+    assert index.resolve("6").label == "runway 06"  # as in the runway's ref
 
 
 def test_parallel_runway_designators_with_spaces_in_the_ref() -> None:
