@@ -172,9 +172,15 @@ def test_lfpo_stand_to_runway(osm_mirror: Path, tmp_path: Path) -> None:
     for args in (["fetch-osm", "LFPO", "--mirror", str(osm_mirror)], ["build-graph", "LFPO"],
                  ["annotate-segments"]):
         assert runner.invoke(app, base + args).exit_code == 0
-    optimal = json.loads(invoke(tmp_path, "--from", "K30", "--to", "24", "--json").stdout)
+    geojson = tmp_path / "route.geojson"
+    optimal = json.loads(invoke(tmp_path, "--from", "K30", "--to", "24", "--json", "--geojson",
+                                str(geojson)).stdout)
     plain = json.loads(invoke(tmp_path, "--from", "K30", "--to", "24", "--plain",
                               "--json").stdout)
     assert optimal["from"] == "stand K30" and optimal["to"] == "runway 24"
     assert optimal["max_turn_deg"] <= 90.0
     assert plain["length_m"] <= optimal["length_m"] + 1e-6
+    _, *lines = json.loads(geojson.read_text())["features"]
+    assert not all(s["forward"] for s in optimal["segments"])  # some driven v -> u
+    for a, b in zip(lines, lines[1:], strict=False):  # each segment starts where the last ended
+        assert a["geometry"]["coordinates"][-1] == b["geometry"]["coordinates"][0]
