@@ -11,9 +11,10 @@ from pathlib import Path
 from typing import Any
 
 import typer
-from rich.console import Console
+from rich.console import Console, Group
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
+from rich.text import Text
 
 from pipeline.artifacts import ArtifactStore
 from pipeline.config import Config, load_config
@@ -70,24 +71,24 @@ def _jsonable(value: Any) -> Any:
     return str(value)
 
 
-def summary_table(title: str, rows: Mapping[str, Any]) -> Table:
-    """A two-column key/value table for a stage's key figures."""
-    table = Table(title=title, show_header=False, title_justify="left")
+def summary_table(title: str, rows: Mapping[str, Any]) -> Group:
+    """A title line (never wrapped into the table's width) over a key/value table."""
+    table = Table(show_header=False)
     table.add_column("figure", style="bold")
     table.add_column("value", justify="right")
     for key, value in rows.items():
         table.add_row(key, _fmt(value))
-    return table
+    return Group(Text(title, style="bold"), table)
 
 
-def frame_table(title: str, frame: Any, max_rows: int = 60) -> Table:
-    """A rich table of a pandas DataFrame (first ``max_rows`` rows)."""
-    table = Table(title=title, title_justify="left")
+def frame_table(title: str, frame: Any, max_rows: int = 60) -> Group:
+    """A title line over a rich table of a pandas DataFrame (first ``max_rows`` rows)."""
+    table = Table()
     for column in frame.columns:
         table.add_column(str(column), justify="right")
     for row in frame.head(max_rows).itertuples(index=False):
         table.add_row(*(_fmt(v) for v in row))
-    return table
+    return Group(Text(title, style="bold"), table)
 
 
 def _fmt(value: Any) -> str:
