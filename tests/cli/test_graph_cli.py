@@ -154,3 +154,16 @@ def test_icao_reads_the_fetched_extract(tmp_path: Path) -> None:
     assert result.exit_code == 0, result.output
     built = store.resolve("build-graph", json.loads(result.stdout)["artifact"])
     assert built.label == "ZZZZ" and built.manifest["inputs"][0]["artifact_id"] == fetched.id
+
+
+def test_annotate_picks_the_graph_by_id_or_path(tmp_path: Path) -> None:
+    root = tmp_path / "artifacts"
+    first = json.loads(invoke(root, "build-graph", str(write(tmp_path, "aaaa.osm", TINY_XML)),
+                              "--json").stdout)["artifact"]
+    invoke(root, "build-graph", str(write(tmp_path, "bbbb.osm", TINY_XML)), "--json")
+    by_id = invoke(root, "annotate-segments", "--graph", Path(first).name, "--json")
+    assert by_id.exit_code == 0 and "/AAAA-" in json.loads(by_id.stdout)["artifact"]
+    latest = invoke(root, "annotate-segments", "--json")
+    assert "/BBBB-" in json.loads(latest.stdout)["artifact"]
+    by_path = invoke(root, "annotate-segments", "--graph", first, "--json")
+    assert json.loads(by_path.stdout)["skipped"] is True
