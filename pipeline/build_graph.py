@@ -139,7 +139,7 @@ def build_graph(osm: OsmData, cfg: BuildGraphConfig | None = None,
     _merge_duplicates(net, osm, ways, vertex_node, tagged_node, cfg, counts)
     _fine_edges(net, osm, ways, vertex_node, counts)
     progress("build-graph", 1, len(steps), step="crossings")
-    _crossings(net, osm, ways, cfg, counts)
+    _crossings(net, osm, ways, cfg, counts, problems)
     progress("build-graph", 2, len(steps), step="components")
     dropped = _components(net, osm, ways, cfg, counts, problems)
     progress("build-graph", 3, len(steps), step="attach")
@@ -344,10 +344,22 @@ def _fine_edges(net: _Net, osm: OsmData, ways: _Ways, vertex_node: NDArray,
 
 
 def _crossings(net: _Net, osm: OsmData, ways: _Ways, cfg: BuildGraphConfig,
-               counts: dict[str, Any]) -> None:
+               counts: dict[str, Any], problems: list[str]) -> None:
     """Count (and optionally connect) movement edges that cross without a shared node."""
     e1, e2, t1, t2 = _crossing_pairs(net)
     same = ways.level[net.ew[e1]] == ways.level[net.ew[e2]]
+    if same.any():
+        a, b = net.ea[e1[same]], net.eb[e1[same]]
+        t = t1[same]
+        lat = net.lat[a] + t * (net.lat[b] - net.lat[a])
+        lon = net.lon[a] + t * (net.lon[b] - net.lon[a])
+        where = [f"way {osm.way_id[net.ew[i]]} x way {osm.way_id[net.ew[j]]} at "
+                 f"{y:.6f},{x:.6f}" for i, j, y, x in zip(e1[same][:5], e2[same][:5], lat[:5],
+                                                           lon[:5], strict=True)]
+        action = "connected" if cfg.connect_crossings else (
+            "not connected (build_graph.connect_crossings=true connects them)")
+        problems.append(f"{int(same.sum())} crossings without a shared node, {action}: "
+                        + "; ".join(where))
     runway = ways.aeroway[net.ew] == "runway"
     rwy_twy = runway[e1] != runway[e2]
     counts.update(crossings_without_node=int(same.sum()),

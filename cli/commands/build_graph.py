@@ -51,6 +51,8 @@ def build_graph_command(
     rows = {key: summary[key] for key in SHOWN if key in summary}
     rows.update({f"kind {k}": v for k, v in summary.get("kinds", {}).items()})
     console.print(summary_table(f"build-graph {artifact.label}: {verb} {artifact.path}", rows))
+    for problem in artifact.read_json("report.json")["problems"]:
+        console.print(f"[yellow]note:[/] {problem}", highlight=False, soft_wrap=True)
 
 
 def register(app: typer.Typer) -> None:

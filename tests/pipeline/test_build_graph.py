@@ -144,6 +144,7 @@ def test_runway_crossing_without_shared_node_is_reported_not_connected(tmp_path:
     assert (s["crossings_without_node"], s["runway_crossings_without_node"],
             s["crossings_connected"]) == (1, 1, 0)
     assert s["components"] == 2 and ends(built) == {frozenset((1, 2)), frozenset((3, 4))}
+    assert "way 10 x way 11 at 0.000000,0.001000" in built.problems[0]
 
 
 def test_runway_crossing_connected_when_configured(tmp_path: Path) -> None:
