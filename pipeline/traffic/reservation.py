@@ -158,12 +158,11 @@ def plan_aircraft(graph: StateGraph, res: Reservations, origin: int, destination
     ptr, dst, theta = graph.trans_ptr, graph.trans_dst, graph.trans_theta
     while search.heap:
         _, _, lid = heapq.heappop(search.heap)
-        state, t_arr, g, _, _ = search.labels[lid]
+        state, t_arr, g, _, _, w = search.labels[lid]
         v = int(graph.head[state])
         if v == destination:
             return _unwind(search.labels, lid, scheduled_s, graph, res.sim.turn_delay_s)
-        starts, ends = res.windows(v)
-        w = bisect.bisect_right(starts, t_arr) - 1
+        _, ends = res.windows(v)
         lo, hi = ptr[state], ptr[state + 1]
         search.expand(lid, t_arr, t_arr, ends[w], g, dst[lo:hi], theta[lo:hi])
     raise RoutingError(f"no reservation-respecting route from node {graph.net.node_ids[origin]} "
@@ -178,8 +177,10 @@ class _Search:
                  ctg: np.ndarray):
         self.graph, self.res, self.destination, self.ctg = graph, res, destination, ctg
         self.heap: list[tuple[float, int, int]] = []
-        # label: state, arrival at its head, cost so far, parent label, departure time
-        self.labels: list[tuple[int, float, float, int, float]] = []
+        # label: state, arrival at its head, cost so far, parent label, departure time,
+        # free window of the head it arrived in (kept: recomputing it by bisection can fall
+        # a rounding error before the window's start)
+        self.labels: list[tuple[int, float, float, int, float, int]] = []
         self.best: dict[tuple[int, int], float] = {}
 
     def expand(self, parent: int, t_arr: float, t_from: float, w_end: float, g: float,
@@ -208,13 +209,15 @@ class _Search:
             if head == self.destination:
                 margin = INF if sim.after_arrival == "stay" else sim.separation_m / speed
             forbidden = res.forbidden(b // 2, b % 2 == 0, speed, length)
-            for t_dep, w in _departures(t_lo, t_hi, dur, forbidden, res.windows(head), margin):
+            windows = res.windows(head)
+            for t_dep, w in _departures(t_lo, t_hi, dur, forbidden, windows, margin):
                 key = (b, w)
                 g_new = g + (t_dep - t_arr) + dur + params.turn_penalty_s_per_deg * th
                 if g_new >= self.best.get(key, INF):
                     continue
                 self.best[key] = g_new
-                self.labels.append((b, t_dep + dur, g_new, parent, t_dep))
+                arrive = max(t_dep + dur, windows[0][w])
+                self.labels.append((b, arrive, g_new, parent, t_dep, w))
                 lid = len(self.labels) - 1
                 heapq.heappush(self.heap, (g_new + float(self.ctg[b]), lid, lid))
 
@@ -261,7 +264,7 @@ def _unwind(labels: list, lid: int, scheduled: float, graph: StateGraph, delay: 
     first[0] = True
     theta, _ = leg_speeds(graph, np.asarray(states, np.int64), first)
     waits, t_prev = [], scheduled
-    for (_, t_arr, _, _, t_dep), th in zip(chain, theta.tolist(), strict=True):
+    for (_, t_arr, _, _, t_dep, _), th in zip(chain, theta.tolist(), strict=True):
         turn = delay if th > graph.params.turn_threshold_deg else 0.0
         waits.append(max(t_dep - t_prev - turn, 0.0))
         t_prev = t_arr

@@ -1,0 +1,195 @@
+"""The multi-aircraft taxi environment (the study's multi-agent part) in TorchRL's conventions.
+
+``E`` independent airport episodes (batch size ``[E]``), each with ``N``
+aircraft (``multi.n_agents``, default 5) that share one policy. Per-aircraft
+data lives under the ``"agents"`` group (shape ``[E, N]``), as in TorchRL's
+MARL tutorials:
+
+- ``("agents", "observation")`` ``[E, N, n_max]``: the single-aircraft
+  observation (:func:`pipeline.rl.env.observe`, ``ctg_ratio_v1``), and
+  ``("agents", "action_mask")``, ``("agents", "state")`` (global state
+  index: where the aircraft is), ``("agents", "step_count")``,
+  ``("agents", "episode_reward")``;
+- ``("agents", "action")`` ``[E, N]``: a slot per aircraft;
+- ``("agents", "reward")`` ``[E, N, 1]``: the paper's Table 1 reward
+  (:func:`pipeline.rl.env.transition`), 0 once the aircraft is done;
+- ``("agents", "done" | "terminated" | "truncated")`` ``[E, N, 1]``: an
+  aircraft terminates on reaching its destination and is truncated after
+  ``ceil(alpha * SP_nodes)`` steps. A done aircraft stays where it is (the
+  study: "it does not move and remains in this position") and ignores its
+  actions;
+- root ``done`` / ``terminated`` / ``truncated`` ``[E, 1]``: every aircraft of
+  the episode is done; the episode is then reset as a whole (TorchRL only
+  uses the root ``_reset`` when one exists).
+
+Each aircraft has its own departure and destination, drawn from the tables'
+training pair pool. As in the study the observation does not see the other
+aircraft, so training here is the single-aircraft task with N aircraft per
+episode; conflicts are measured by timing the routes
+(:mod:`pipeline.traffic.trajectory`, :mod:`pipeline.traffic.conflicts`).
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Bounded, Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+from pipeline.rl.env import Rewards, observe, step_limit, transition
+from pipeline.rl.scenarios import TaxiTables
+
+AGENTS = "agents"
+
+
+class MultiTaxiEnv(EnvBase):
+    """N aircraft per episode sharing one policy (see the module doc).
+
+    Parameters
+    ----------
+    tables
+        From :func:`pipeline.rl.scenarios.build_tables`, with a training pair pool.
+    n_agents
+        Aircraft per episode.
+    num_envs
+        Independent episodes stepped together (batch size ``[num_envs]``).
+    rewards, alpha, seed
+        Reward values, difficulty coefficient, seed of the pair draws.
+    """
+
+    def __init__(self, tables: TaxiTables, n_agents: int = 5, num_envs: int = 1, *,
+                 rewards: Rewards | None = None, alpha: float = 1.0, seed: int = 0):
+        super().__init__(batch_size=torch.Size([num_envs]), device="cpu")
+        if tables.n_pairs == 0:
+            raise ValueError("MultiTaxiEnv needs tables with a training pair pool.")
+        if n_agents < 1:
+            raise ValueError(f"n_agents={n_agents}: expected at least 1 aircraft.")
+        self.tables, self.n_agents = tables, n_agents
+        self.rewards = rewards or Rewards()
+        self.alpha = float(alpha)
+        self.rng = torch.Generator().manual_seed(seed)
+        e, n, k = num_envs, n_agents, tables.n_max
+        shape = (e, n)
+        self._state = torch.zeros(shape, dtype=torch.int64)
+        self._dest = torch.zeros(shape, dtype=torch.int64)
+        self._dest_node = torch.zeros(shape, dtype=torch.int64)
+        self._sp = torch.ones(shape, dtype=torch.int64)
+        self._limit = torch.ones(shape, dtype=torch.int64)
+        self._steps = torch.zeros(shape, dtype=torch.int64)
+        self._ep_reward = torch.zeros(shape)
+        self._terminated = torch.zeros(shape, dtype=torch.bool)
+        self._truncated = torch.zeros(shape, dtype=torch.bool)
+        self._obs = torch.zeros(e, n, k)
+        self._make_specs(e, n, k)
+
+    def _make_specs(self, e: int, n: int, k: int) -> None:
+        agents = Composite(
+            observation=Bounded(-1.0, 1.0, shape=(e, n, k), dtype=torch.float32),
+            action_mask=Categorical(2, shape=(e, n, k), dtype=torch.bool),
+            state=Unbounded(shape=(e, n, 1), dtype=torch.int64),
+            step_count=Unbounded(shape=(e, n, 1), dtype=torch.int64),
+            episode_reward=Unbounded(shape=(e, n, 1), dtype=torch.float32),
+            shape=(e, n))
+        self.observation_spec = Composite({AGENTS: agents}, shape=(e,))
+        self.action_spec = Composite(
+            {AGENTS: Composite(action=Categorical(k, shape=(e, n), dtype=torch.int64),
+                               shape=(e, n))}, shape=(e,))
+        self.reward_spec = Composite(
+            {AGENTS: Composite(reward=Unbounded(shape=(e, n, 1), dtype=torch.float32),
+                               shape=(e, n))}, shape=(e,))
+        flag = Categorical(2, shape=(e, 1), dtype=torch.bool)
+        agent_flag = Categorical(2, shape=(e, n, 1), dtype=torch.bool)
+        self.done_spec = Composite(
+            done=flag, terminated=flag.clone(), truncated=flag.clone(),
+            **{AGENTS: Composite(done=agent_flag, terminated=agent_flag.clone(),
+                                 truncated=agent_flag.clone(), shape=(e, n))},
+            shape=(e,))
+
+    def set_alpha(self, alpha: float) -> None:
+        """Set the difficulty coefficient (applies to running episodes)."""
+        self.alpha = float(alpha)
+        self._limit = step_limit(self._sp, self.alpha)
+
+    def set_pairs(self, states: torch.Tensor, dests: torch.Tensor) -> TensorDictBase:
+        """Start every episode on given ``[E, N]`` departure states and destination rows."""
+        self._start(torch.ones(self.batch_size, dtype=torch.bool), states, dests)
+        return self._reset_out()
+
+    def _set_seed(self, seed: int | None) -> None:
+        self.rng.manual_seed(int(seed or 0))
+
+    def _draw(self, which: torch.Tensor) -> None:
+        k = int(which.sum())
+        if k == 0:
+            return
+        pick = torch.randint(self.tables.n_pairs, (k, self.n_agents), generator=self.rng)
+        self._start(which, self.tables.pair_state[pick], self.tables.pair_dest[pick])
+
+    def _start(self, which: torch.Tensor, states: torch.Tensor, dests: torch.Tensor) -> None:
+        self._state[which] = states
+        self._dest[which] = dests
+        self._dest_node[which] = self.tables.dest_node[dests]
+        sp = self.tables.sp_nodes(dests, states)
+        self._sp[which] = sp
+        self._limit[which] = step_limit(sp, self.alpha)
+        self._steps[which] = 0
+        self._ep_reward[which] = 0.0
+        self._terminated[which] = False
+        self._truncated[which] = False
+        n_max = self.tables.n_max
+        obs = observe(self.tables, states.reshape(-1), dests.reshape(-1))
+        self._obs[which] = obs.reshape(-1, self.n_agents, n_max)
+
+    def _agents(self, reward: torch.Tensor | None = None) -> TensorDict:
+        done = self._terminated | self._truncated
+        fields = {"observation": self._obs.clone(), "action_mask": self._obs > 0,
+                  "state": self._state[..., None].clone(),
+                  "step_count": self._steps[..., None].clone(),
+                  "episode_reward": self._ep_reward[..., None].clone(),
+                  "done": done[..., None], "terminated": self._terminated[..., None].clone(),
+                  "truncated": self._truncated[..., None].clone()}
+        if reward is not None:
+            fields["reward"] = reward[..., None]
+        return TensorDict(fields, batch_size=(*self.batch_size, self.n_agents))
+
+    def _root(self, agents: TensorDict) -> dict[str, torch.Tensor]:
+        done = agents["done"].all(dim=1)
+        return {"done": done, "terminated": agents["terminated"].all(dim=1),
+                "truncated": done & ~agents["terminated"].all(dim=1)}
+
+    def _reset_out(self) -> TensorDictBase:
+        agents = self._agents()
+        return TensorDict({AGENTS: agents, **self._root(agents)}, batch_size=self.batch_size)
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        which = torch.ones(self.batch_size, dtype=torch.bool)
+        if tensordict is not None and "_reset" in tensordict:
+            which = tensordict["_reset"].reshape(self.batch_size)
+        self._draw(which)
+        return self._reset_out()
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        action = tensordict[AGENTS, "action"].reshape(self._state.shape)
+        active = ~(self._terminated | self._truncated)
+        flat = active.reshape(-1)
+        state = self._state.reshape(-1).clone()
+        reward = torch.zeros(state.shape)
+        obs_flat = self._obs.reshape(-1, self.tables.n_max)
+        new, r, _ = transition(self.tables, state[flat], obs_flat[flat],
+                               action.reshape(-1)[flat], self.rewards)
+        state[flat] = new
+        reward[flat] = r
+        self._state = state.reshape(self._state.shape)
+        reward = reward.reshape(self._state.shape)
+        self._steps += active.long()
+        self._ep_reward += reward
+        dests = self._dest.reshape(-1)
+        obs = observe(self.tables, state[flat], dests[flat])
+        obs_flat = obs_flat.clone()
+        obs_flat[flat] = obs
+        self._obs = obs_flat.reshape(self._obs.shape)
+        arrived = self.tables.head_node[self._state] == self._dest_node
+        self._terminated |= active & arrived
+        self._truncated |= active & ~arrived & (self._steps >= self._limit)
+        agents = self._agents(reward)
+        return TensorDict({AGENTS: agents, **self._root(agents)}, batch_size=self.batch_size)
