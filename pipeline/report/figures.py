@@ -1,0 +1,216 @@
+"""The report's figures: matplotlib's object API (``Figure``, Agg canvas), PNG files.
+
+No pyplot: each function builds one :class:`~matplotlib.figure.Figure`, draws
+on it and writes a PNG, so nothing depends on a display or global state. Every
+map carries the OpenStreetMap attribution.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from matplotlib.collections import LineCollection
+from matplotlib.figure import Figure
+
+OSM_ATTRIBUTION = "© OpenStreetMap contributors, ODbL"
+AGENT, OPTIMAL, PLAIN, NETWORK = "#d62728", "#2ca02c", "#7f7f7f", "#c7c7c7"
+# Curves columns written by the train stage, with older/plain spellings as fallbacks.
+CURVE_COLUMNS = {
+    "steps": ("frames", "steps"),
+    "length": ("train/episode_length", "episode_length"),
+    "reward": ("train/episode_reward", "episode_reward"),
+    "alpha": ("train/alpha", "alpha"),
+    "success": ("train/success_rate", "success"),
+    "eval_delta": ("eval/delta_mean", "eval_delta_mean"),
+}
+
+
+def curve(curves: pd.DataFrame, name: str) -> pd.Series | None:
+    """A curves column by its role (see :data:`CURVE_COLUMNS`), or None when absent."""
+    for column in CURVE_COLUMNS[name]:
+        if column in curves:
+            return curves[column].astype(float)
+    return None
+
+
+def save(fig: Figure, path: Path, dpi: int) -> Path:
+    """Write a figure as PNG (parents made) and return the path."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=dpi, bbox_inches="tight")
+    return path
+
+
+def training_curves(curves: pd.DataFrame, title: str, path: Path, dpi: int = 110) -> Path:
+    """Paper Fig. 6 in kind: episode length and total reward against steps, with alpha."""
+    steps = curve(curves, "steps")
+    fig = Figure(figsize=(11, 3.8), layout="constrained")
+    axes = fig.subplots(1, 2)
+    for ax, name, label in ((axes[0], "length", "steps per episode"),
+                            (axes[1], "reward", "total reward per episode")):
+        values = curve(curves, name)
+        if steps is not None and values is not None:
+            ax.plot(steps, values, color="#1f77b4", lw=1.5)
+        ax.set_xlabel("training steps (aircraft-steps)")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+        alpha = curve(curves, "alpha")
+        if steps is not None and alpha is not None:
+            twin = ax.twinx()
+            twin.plot(steps, alpha, color="#ff7f0e", lw=1, ls="--")
+            twin.set_ylabel("alpha (difficulty)", color="#ff7f0e")
+    axes[0].set_title("(a) episode length")
+    axes[1].set_title("(b) total reward")
+    fig.suptitle(title)
+    return save(fig, path, dpi)
+
+
+def learning_progress(runs: Sequence[tuple[str, pd.DataFrame]], path: Path, dpi: int = 110
+                      ) -> Path:
+    """Held-back evaluation delta and training success against steps, one line per run."""
+    fig = Figure(figsize=(11, 3.6), layout="constrained")
+    axes = fig.subplots(1, 2)
+    for name, curves in runs:
+        steps = curve(curves, "steps")
+        if steps is None:
+            continue
+        delta = curve(curves, "eval_delta")
+        if delta is not None and delta.notna().any():
+            ok = delta.notna()
+            axes[0].plot(steps[ok], delta[ok], marker="o", ms=3, label=name)
+        success = curve(curves, "success")
+        if success is not None:
+            axes[1].plot(steps, 100 * success if success.max() <= 1 else success, label=name)
+    axes[0].set_ylabel("eval mean delta (%)")
+    axes[1].set_ylabel("training success (%)")
+    for ax in axes:
+        ax.set_xlabel("training steps")
+        ax.grid(alpha=0.3)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=8)
+    return save(fig, path, dpi)
+
+
+def success_per_scenario(delta: np.ndarray, title: str, path: Path, dpi: int = 110) -> Path:
+    """Paper Fig. 8 in kind: delta of each scenario, with its mean and std."""
+    delta = np.asarray(delta, float)
+    fig = Figure(figsize=(11, 3.4), layout="constrained")
+    ax = fig.subplots()
+    ax.plot(np.arange(1, len(delta) + 1), delta, marker="o", ms=2.5, lw=0.6, color="#1f77b4")
+    ax.axhline(delta.mean(), color=AGENT, lw=1,
+               label=f"mean {delta.mean():.2f} %, std {delta.std():.2f} %")
+    ax.set_xlabel("scenario")
+    ax.set_ylabel("success coefficient delta (%)")
+    ax.set_ylim(min(75.0, float(delta.min()) - 5), 102)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="lower right")
+    ax.set_title(title)
+    return save(fig, path, dpi)
+
+
+def delta_histogram(counts: Sequence[int], edges: Sequence[float], title: str, path: Path,
+                    dpi: int = 110) -> Path:
+    """Histogram of delta (the validation summary's bins), log count axis."""
+    edges = np.asarray(edges, float)
+    counts = np.asarray(counts, float)
+    fig = Figure(figsize=(5.5, 3.4), layout="constrained")
+    ax = fig.subplots()
+    ax.bar(edges[:-1], counts, width=np.diff(edges), align="edge", color="#1f77b4",
+           edgecolor="white")
+    ax.set_yscale("symlog", linthresh=1)
+    ax.set_xlabel("delta (%)")
+    ax.set_ylabel("scenarios")
+    ax.set_title(title)
+    ax.grid(alpha=0.3, axis="y")
+    return save(fig, path, dpi)
+
+
+def cross_airport(summary: pd.DataFrame, training: Sequence[str], path: Path, dpi: int = 110
+                  ) -> Path:
+    """Mean delta (bars, std as error) and exact-match rate (dots) per airport."""
+    frame = summary.sort_values("delta_mean")
+    x = np.arange(len(frame))
+    fig = Figure(figsize=(max(6.0, 0.55 * len(frame) + 2), 3.8), layout="constrained")
+    ax = fig.subplots()
+    colors = ["#ff7f0e" if a in training else "#1f77b4" for a in frame["airport"]]
+    ax.bar(x, frame["delta_mean"], yerr=frame["delta_std"], color=colors, capsize=2,
+           label="mean delta (± std)")
+    ax.plot(x, frame["exact_match_rate"], "k.", label="exact match rate")
+    ax.set_xticks(x, frame["airport"], rotation=60)
+    low = float(np.nanmin(np.r_[frame["delta_mean"] - frame["delta_std"],
+                                frame["exact_match_rate"]]))
+    ax.set_ylim(max(0.0, min(90.0, low - 2)), 100.5)
+    ax.set_ylabel("%")
+    ax.grid(alpha=0.3, axis="y")
+    ax.legend(loc="lower right", fontsize=8)
+    ax.set_title("zero-shot validation per airport (orange: trained there)")
+    return save(fig, path, dpi)
+
+
+def plain_comparison(frame: pd.DataFrame, path: Path, dpi: int = 110) -> Path:
+    """Per airport: share of plain shortest paths with a >90° turn, and their extra cost."""
+    x = np.arange(len(frame))
+    fig = Figure(figsize=(max(6.0, 0.55 * len(frame) + 2), 3.6), layout="constrained")
+    axes = fig.subplots(1, 2)
+    axes[0].bar(x, frame["plain_sharp_turn_rate"], color=PLAIN)
+    axes[0].set_ylabel("plain routes with a turn > 90° (%)")
+    axes[1].bar(x, frame["optimal_extra_length_pct"], color=OPTIMAL)
+    axes[1].set_ylabel("optimal route length over plain (%)")
+    for ax in axes:
+        ax.set_xticks(x, frame["airport"], rotation=60)
+        ax.grid(alpha=0.3, axis="y")
+    return save(fig, path, dpi)
+
+
+def route_map(nodes: pd.DataFrame, geometry: Sequence[np.ndarray], agent: Sequence[int],
+              optimal: Sequence[int], departure: int, destination: int, title: str,
+              path: Path, dpi: int = 110) -> Path:
+    """Paper Fig. 7 in kind: the airport graph, the optimal and the agent's route.
+
+    ``geometry`` holds every segment's ``[k, 2]`` (lon, lat) polyline by segment id;
+    ``agent`` and ``optimal`` are segment ids in driving order; ``departure`` and
+    ``destination`` are row indices of ``nodes`` (orange and green squares).
+    """
+    fig = Figure(figsize=(7.5, 7.5), layout="constrained")
+    ax = fig.subplots()
+    scale = np.cos(np.radians(float(nodes["lat"].mean())))
+    ax.add_collection(LineCollection([g * [scale, 1] for g in geometry], colors=NETWORK,
+                                     linewidths=0.6))
+    for ids, color, width, style, label in ((optimal, OPTIMAL, 4.5, "-", "optimal (router)"),
+                                            (agent, AGENT, 1.8, "--", "agent (policy)")):
+        lines = [geometry[k] * [scale, 1] for k in ids]
+        ax.add_collection(LineCollection(lines, colors=color, linewidths=width, linestyles=style,
+                                         label=label, capstyle="round"))
+    for node, color, label in ((departure, "#ff7f0e", "departure"),
+                               (destination, OPTIMAL, "destination")):
+        ax.plot(nodes["lon"].iloc[node] * scale, nodes["lat"].iloc[node], "s", ms=11,
+                color=color, mec="black", label=label, zorder=5)
+    ax.autoscale()
+    ax.set_aspect("equal")
+    ax.set_xticks([])
+    ax.set_yticks([])
+    ax.legend(loc="upper right", fontsize=8)
+    ax.set_title(title, fontsize=10)
+    ax.text(0.99, 0.01, OSM_ATTRIBUTION, transform=ax.transAxes, ha="right", va="bottom",
+            fontsize=7, color="#555555")
+    return save(fig, path, dpi)
+
+
+def taxi_fuel(frame: pd.DataFrame, path: Path, dpi: int = 110) -> Path:
+    """Mean fuel per taxi (kg) per airport: agent, optimal and plain shortest path."""
+    x = np.arange(len(frame))
+    fig = Figure(figsize=(max(6.0, 0.6 * len(frame) + 2), 3.6), layout="constrained")
+    ax = fig.subplots()
+    width = 0.27
+    for k, (column, color, label) in enumerate((("fuel_agent_kg", AGENT, "agent"),
+                                                ("fuel_optimal_kg", OPTIMAL, "optimal"),
+                                                ("fuel_plain_kg", PLAIN, "plain shortest"))):
+        if column in frame:
+            ax.bar(x + (k - 1) * width, frame[column], width, color=color, label=label)
+    ax.set_xticks(x, frame["airport"], rotation=60)
+    ax.set_ylabel("mean fuel per taxi (kg)")
+    ax.grid(alpha=0.3, axis="y")
+    ax.legend(fontsize=8)
+    return save(fig, path, dpi)
