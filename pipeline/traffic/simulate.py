@@ -21,7 +21,9 @@ Artifact (stage ``simulate``, schema 1):
   reservation);
 - ``conflicts.parquet``: every conflict (``method`` shared or reservation;
   the latter is empty by construction), with time, place, aircraft, type;
-- ``routes.json``: each aircraft's route as OSM node ids;
+- ``routes.json``: each aircraft's route as OSM node ids; ``routes.geojson``:
+  the same as lon/lat LineStrings (``method`` shared or reservation), for
+  QGIS and the report's figures (:mod:`pipeline.traffic.figures`);
 - ``experiment.parquet`` when ``samples`` is given: the conflicts / delay
   table of :func:`pipeline.traffic.experiment.traffic_experiment`.
 """
@@ -49,6 +51,7 @@ from pipeline.traffic.experiment import (
     draw_traffic,
     traffic_experiment,
 )
+from pipeline.traffic.figures import routes_geojson
 from pipeline.traffic.reservation import reserve_routes
 from pipeline.traffic.trajectory import Trajectories, build_trajectories
 
@@ -108,8 +111,9 @@ def run_simulate(store: ArtifactStore, config: Config, policy_ref: str = "latest
     """
     sim = _section(config.simulate, n_aircraft, seed, samples)
     net, graph_art = load_network(store, graph_ref)
-    graph = StateGraph.build(net, config.route)
     policy = None if policy_ref == ROUTER else _load_policy(store, policy_ref)
+    graph = (StateGraph.build(net, config.route) if policy is None
+             else policy.prepare_graph(net, config.route, graph_art.label))
     inputs = [graph_art] + ([policy.artifact] if policy is not None and policy.artifact else [])
     extra = {"schedule": sha256_file(schedule)} if schedule is not None else {}
     read = {"simulate": section_dict(sim), "route": section_dict(config.route),
@@ -139,6 +143,9 @@ def run_simulate(store: ArtifactStore, config: Config, policy_ref: str = "latest
             "aircraft": [{"aircraft": int(i), "nodes": [int(x) for x in
                                                         graph.net.node_ids[_nodes(graph, r)]]}
                          for i, r in enumerate(flight.shared.routes())]})
+        writer.write_json("routes.geojson", routes_geojson(
+            graph.net.segments, graph.net.node_ids,
+            {"shared": flight.shared.routes(), "reservation": flight.reservation.routes()}))
         summary = dict(flight.summary)
         if samples is not None:
             table = traffic_experiment(graph, sim, route_fn=_route_fn(graph, policy, routes),

@@ -84,3 +84,24 @@ def test_an_optimal_policy_flies_optimal_routes(store: ArtifactStore):
     assert np.allclose(aircraft["cost_s"], aircraft["cost_optimal_s"])
     assert art.summary["routes_from"] == f"policy:{policy.id}"
     assert [i["stage"] for i in art.manifest["inputs"]] == ["annotate-segments", "train"]
+
+
+def test_figures_and_routes_geojson(store: ArtifactStore, tmp_path: Path):
+    import matplotlib.image as mpimg
+
+    from pipeline.traffic.figures import aircraft_routes_figure, time_distance_figure
+
+    art = run_simulate(store, load_config(), "router", n_aircraft=4, seed=5).artifact
+    features = art.read_json("routes.geojson")["features"]
+    assert sorted({f["properties"]["method"] for f in features}) == ["reservation", "shared"]
+    aircraft = art.read_table("aircraft.parquet")
+    graph = store.resolve("annotate-segments", "latest").read_table("nodes.parquet")
+    where = graph.set_index("node_id")
+    for f, (_, row) in zip(features[:4], aircraft.iterrows(), strict=True):
+        first, last = f["geometry"]["coordinates"][0], f["geometry"]["coordinates"][-1]
+        assert first == pytest.approx([where.lon[row.origin], where.lat[row.origin]])
+        assert last == pytest.approx([where.lon[row.destination], where.lat[row.destination]])
+    for draw in (aircraft_routes_figure, time_distance_figure):
+        png = draw(art, tmp_path / "figs" / f"{draw.__name__}.png", dpi=60)
+        height, width = mpimg.imread(png).shape[:2]
+        assert width > 300 and height > 200
