@@ -237,6 +237,9 @@ class ValidateConfig(Section):
     scenarios: int = Field(400, ge=1, le=1_000_000,
                            description="Scenarios (departure, destination) per airport.")
     seed: int = Field(2024, description="Seed of the scenario draws (and of sampled actions).")
+    destination_pool: int | None = Field(
+        100, ge=1, description="Distinct destinations the scenarios share, drawn first (like "
+        "the RL sampler's pool; bounds the tables the rollout builds); null: one per scenario.")
     greedy: bool = Field(True, description="Greedy actions (arg-max); false: sampled.")
     step_limit_alpha: float = Field(
         3.0, ge=1, le=100, description="An episode fails after ceil(alpha * N_optimal) steps.")
@@ -285,6 +288,24 @@ class ReportConfig(Section):
 warnings.filterwarnings("ignore", message='Field name "validate" in "Config" shadows',
                         category=UserWarning)
 
+class MultiConfig(Section):
+    """``multi``: continue a single-aircraft policy's PPO in the multi-aircraft env (the study).
+
+    PPO itself reads the ``loss``, ``optim``, ``env`` (rewards, masked) and
+    ``train`` (seed, eval) sections; ``collector.frames_per_batch`` sets the
+    aircraft-steps per update.
+    """
+
+    policy: str = Field("latest", description="Single-aircraft train artifact to start from.")
+    n_agents: int = Field(5, ge=1, le=1024, description="Aircraft per episode (study: 5).")
+    num_envs: int = Field(64, ge=1, le=65536, description="Episodes stepped together.")
+    total_frames: int = Field(120_000, ge=1,
+                              description="Aircraft-steps of continued training (done "
+                                          "aircraft waiting for the others included).")
+    alpha: float = Field(1.0, ge=1, description="Difficulty coefficient (step budget "
+                                                "ceil(alpha * SP_nodes) per aircraft).")
+
+
 class Config(Section):
     """The whole configuration, one section per stage."""
 
@@ -300,6 +321,7 @@ class Config(Section):
     curriculum: CurriculumConfig = CurriculumConfig()
     train: TrainConfig = TrainConfig()
     simulate: SimulateConfig = SimulateConfig()
+    multi: MultiConfig = MultiConfig()
     validate: ValidateConfig = ValidateConfig()
     report: ReportConfig = ReportConfig()
 
