@@ -7,7 +7,9 @@ flag, cost model), ``curves.parquet`` and the resolved config in its manifest.
 Public API (validation, multi-aircraft):
 
 - :func:`load_policy` ``(store, ref="latest") -> Policy``
-- :meth:`Policy.check_compatible` ``(graph | tables | n_max)`` raises TrainingError;
+- :meth:`Policy.prepare_graph` ``(network, route=None) -> StateGraph`` (the policy's cost
+  model and ``env.oversize`` rule), :meth:`Policy.check_compatible`
+  ``(graph | tables | n_max)`` raises TrainingError naming both signatures;
 - :func:`rollout` ``(policy, graph_or_tables, pairs [K, 2], greedy=True, alpha=1.0,
   seed=0) -> DataFrame``, all scenarios stepped together.
 """
@@ -24,12 +26,13 @@ import torch
 from torch import nn
 
 from pipeline.artifacts import Artifact, ArtifactStore
-from pipeline.config import ModelConfig
+from pipeline.config import ModelConfig, RouteConfig
 from pipeline.cost_model import StateGraph
 from pipeline.errors import GraphError, RoutingError, TrainingError
+from pipeline.network import Network
 from pipeline.rl.env import OBS_NORMALISATION, Rewards, observe, step_limit, transition
 from pipeline.rl.models import make_networks
-from pipeline.rl.scenarios import TaxiTables, build_tables
+from pipeline.rl.scenarios import TaxiTables, build_tables, candidates_needed, fit_graph
 
 STAGE = "train"
 SCHEMA_VERSION = 1
@@ -39,8 +42,8 @@ SIGNATURE_FILE = "signature.json"
 CURVES_FILE = "curves.parquet"
 
 
-def make_signature(n_max: int, masked: bool, model: ModelConfig, route: dict[str, Any]
-                   ) -> dict[str, Any]:
+def make_signature(n_max: int, masked: bool, model: ModelConfig, route: dict[str, Any],
+                   oversize: str = "error") -> dict[str, Any]:
     """The observation/action signature recorded with a policy (MLmodel-like)."""
     return {
         "signature_version": SIGNATURE_VERSION,
@@ -48,6 +51,7 @@ def make_signature(n_max: int, masked: bool, model: ModelConfig, route: dict[str
                         "normalisation": OBS_NORMALISATION, "invalid_value": -1.0},
         "action": {"key": "action", "kind": "categorical", "n": n_max, "dtype": "int64"},
         "masked": bool(masked),
+        "oversize": oversize,
         "model": {"kind": model.kind, "hidden": model.hidden},
         "cost_model": dict(route),
     }
@@ -79,6 +83,25 @@ class Policy:
         return bool(self.signature["masked"])
 
     @property
+    def slot_free(self) -> bool:
+        """True for ``candidate_scorer``: the actor scores each slot alone, any n_max works."""
+        return self.signature["model"]["kind"] == "candidate_scorer"
+
+    def slots_for(self, graph: StateGraph) -> int:
+        """Slots to build observations with on ``graph`` (more than n_max if slot-free)."""
+        if self.slot_free:
+            return max(self.n_max, int(candidates_needed(graph).max(initial=1)))
+        return self.n_max
+
+    def prepare_graph(self, net: Network, route: RouteConfig | None = None,
+                      label: str = "the graph") -> StateGraph:
+        """The StateGraph this policy runs on: its cost model, its ``env.oversize`` rule."""
+        route = route or RouteConfig(**self.signature["cost_model"])
+        if self.slot_free:
+            return StateGraph.build(net, route)
+        return fit_graph(net, route, self.n_max, self.signature.get("oversize", "error"), label)
+
+    @property
     def name(self) -> str:
         return f"policy {self.artifact.id}" if self.artifact else "policy"
 
@@ -94,6 +117,8 @@ class Policy:
         if self.signature.get("observation", {}).get("normalisation") != OBS_NORMALISATION:
             raise TrainingError(f"{self.name} has {describe_signature(self.signature)}; this "
                                 f"airground builds {OBS_NORMALISATION} observations; retrain.")
+        if self.slot_free:
+            return
         if isinstance(target, TaxiTables):
             target = target.n_max
         if isinstance(target, int):
@@ -235,7 +260,7 @@ def rollout(policy: Policy, graph_or_tables: StateGraph | TaxiTables, pairs: np.
     pairs = np.asarray(pairs, np.int64).reshape(-1, 2)
     policy.check_compatible(graph_or_tables, label)
     if isinstance(graph_or_tables, StateGraph):
-        tables = build_tables([(label, graph_or_tables)], policy.n_max,
+        tables = build_tables([(label, graph_or_tables)], policy.slots_for(graph_or_tables),
                               destinations=[np.unique(pairs[:, 1])], departures_per_destination=0)
     else:
         tables = graph_or_tables

@@ -122,7 +122,8 @@ def make_collector(env: TaxiEnv, actor: Any, cfg: Config, remaining: int) -> Col
     """A single-process TorchRL Collector over the batched env."""
     fpb = frames_per_batch(cfg)
     total = fpb * max(1, math.ceil(remaining / fpb))
-    return Collector(env, actor, frames_per_batch=fpb, total_frames=total)
+    return Collector(env, actor, frames_per_batch=fpb, total_frames=total,
+                     auto_register_policy_transforms=False)
 
 
 def make_loss(actor: Any, critic: Any, cfg: Config) -> tuple[ClipPPOLoss, GAE]:
@@ -219,7 +220,8 @@ def ppo_update(data: TensorDictBase, loss_module: ClipPPOLoss, gae: GAE,
             count += 1
     target, value = flat["value_target"], flat["state_value"]
     var = float(target.var())
-    names = {"kl_approx": "approx_kl"}
+    names = {"kl_approx": "approx_kl", "loss_objective": "objective", "loss_critic": "critic",
+             "loss_entropy": "entropy_bonus"}
     result = {f"loss/{names.get(k, k)}": v / max(count, 1) for k, v in sums.items()}
     result["loss/explained_variance"] = (1.0 - float((target - value).var()) / var
                                          if var > 0 else float("nan"))
@@ -440,7 +442,7 @@ def _write(writer: Any, cfg: Config, actor_net: nn.Module, critic_net: nn.Module
     curves = pd.DataFrame(state.curves)
     last = state.curves[-1]
     signature = make_signature(cfg.env.n_max, cfg.env.masked, cfg.model,
-                               section_dict(cfg.route))
+                               section_dict(cfg.route), cfg.env.oversize)
     with writer:
         (writer.path / POLICY_FILE).write_bytes(policy_bytes(actor_net, critic_net))
         writer.write_json(SIGNATURE_FILE, signature)

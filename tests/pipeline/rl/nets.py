@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pipeline.cost_model import StateGraph
-from tests.graphs import make_network
+from tests.graphs import make_frames, make_network
 
 #   3 ---- 5        1 -> 2 -> 3 -> 5 is optimal (one 90 degree turn at 3);
 #   |      |        1 -> 2 -> 4 -> 5 turns 90 degrees twice.
@@ -21,16 +21,33 @@ def loop_graph() -> StateGraph:
 
 def grid_graph(rows: int = 4, cols: int = 4, spacing: float = 100.0) -> StateGraph:
     """A rows x cols grid with slightly uneven spacing (so optimal routes rarely tie)."""
+    return StateGraph.build(make_network(*_grid_layout(rows, cols, spacing)))
+
+
+def grid_frames(rows: int = 4, cols: int = 4, spacing: float = 100.0):
+    """Nodes and segments tables of :func:`grid_graph` (annotate-segments format)."""
+    return make_frames(*_grid_layout(rows, cols, spacing))
+
+
+def _grid_layout(rows: int, cols: int, spacing: float):
     nodes, segments = {}, []
     for i in range(rows):
         for j in range(cols):
             nodes[i * cols + j + 1] = (spacing * j + 7.0 * (i % 2) * j,
                                        spacing * i + 5.0 * (j % 3) * i)
-    for i in range(rows):
-        for j in range(cols):
             n = i * cols + j + 1
             if j < cols - 1:
                 segments.append((n, n + 1))
             if i < rows - 1:
                 segments.append((n, n + cols))
-    return StateGraph.build(make_network(nodes, segments))
+    return nodes, segments
+
+
+def write_graph_artifact(store, label: str, nodes_frame, segments_frame):
+    """A minimal annotate-segments artifact holding the two tables."""
+    writer = store.writer("annotate-segments", label, stage_version=1, schema_version=1,
+                          config={"test": label})
+    with writer:
+        writer.write_table("nodes.parquet", nodes_frame)
+        writer.write_table("segments.parquet", segments_frame)
+        return writer.commit()

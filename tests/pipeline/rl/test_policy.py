@@ -1,0 +1,109 @@
+"""The train stage end to end on a grid artifact: artifact files, reuse, rollout, Ctrl-C."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from pipeline.artifacts import ArtifactStore
+from pipeline.config import load_config
+from pipeline.cost_model import StateGraph
+from pipeline.errors import TrainingError
+from pipeline.rl.policy import load_policy, rollout
+from pipeline.rl.train import checkpoint_path, run_train
+from tests.graphs import make_network
+from tests.pipeline.rl.nets import grid_frames, grid_graph, write_graph_artifact
+
+FAST = ["env.airports=[GRID]", "env.num_aircraft=128", "collector.frames_per_batch=1024",
+        "collector.total_frames=6144", "model.kind=candidate_scorer", "env.masked=true",
+        "optim.lr_actor=0.003", "optim.lr_critic=0.003", "loss.mini_batch_size=512",
+        "curriculum.kind=linear", "curriculum.decay_frames=4000",
+        "train.eval_interval_frames=2048", "train.eval_pairs=50"]
+
+
+@pytest.fixture()
+def store(tmp_path) -> ArtifactStore:
+    store = ArtifactStore(tmp_path / "artifacts")
+    write_graph_artifact(store, "GRID", *grid_frames(4, 5))
+    return store
+
+
+def test_train_writes_a_policy_artifact_and_reuses_it(store: ArtifactStore) -> None:
+    cfg = load_config(overrides=FAST)
+    result = run_train(cfg, store)
+    art = result.artifact
+    assert not result.reused and art.stage == "train" and art.label == "GRID"
+    assert {"policy.pt", "signature.json", "curves.parquet"} <= set(art.manifest["outputs"])
+    assert set(art.config) == {"route", "env", "model", "collector", "loss", "optim",
+                               "curriculum", "train"}
+    assert art.manifest["inputs"][0]["stage"] == "annotate-segments"
+    signature = art.read_json("signature.json")
+    assert signature["observation"] == {"key": "observation", "shape": [5], "dtype": "float32",
+                                        "normalisation": "ctg_ratio_v1", "invalid_value": -1.0}
+    assert signature["action"]["n"] == 5 and signature["masked"] is True
+    curves = art.read_table("curves.parquet")
+    assert len(curves) == 6 and curves["frames"].iloc[-1] == 6144
+    assert {"train/alpha", "train/success_rate", "eval/delta_mean"} <= set(curves.columns)
+    assert result.summary["env_steps"] == 6144
+    again = run_train(cfg, store)
+    assert again.reused and again.artifact.id == art.id
+
+
+def test_rollout_of_a_loaded_policy(store: ArtifactStore) -> None:
+    run_train(load_config(overrides=FAST), store)
+    policy = load_policy(store)
+    graph = grid_graph(4, 5)
+    pairs = np.array([[0, 19], [5, 3], [19, 0], [12, 7]])
+    frame = rollout(policy, graph, pairs)
+    assert list(frame["departure"]) == [0, 5, 19, 12]
+    assert frame["reached"].all()
+    for row in frame.itertuples():
+        assert row.node_path[0] == row.departure and row.node_path[-1] == row.destination
+        assert row.node_ids_path[0] == graph.net.node_ids[row.departure]
+        assert row.N_agent == len(row.node_path) == len(row.state_path) + 1
+        assert row.cost_agent_s >= row.cost_optimal_s - 1e-6
+        assert row.N_optimal <= row.N_agent or row.cost_agent_s == pytest.approx(
+            row.cost_optimal_s)
+
+
+def test_paper_policy_refuses_a_graph_it_cannot_observe(store: ArtifactStore) -> None:
+    run_train(load_config(overrides=[*FAST, "model.kind=paper_mlp"]), store)
+    policy = load_policy(store)
+    # A fan: from the south arm, six ways on within 75 degrees (> n_max = 5).
+    fan = {k + 3: (100 * np.sin(np.radians(a)), 100 * np.cos(np.radians(a)))
+           for k, a in enumerate(range(-75, 76, 30))}
+    star = StateGraph.build(make_network({1: (0, 0), 2: (0, -100), **fan},
+                                         [(2, 1)] + [(1, k) for k in fan]))
+    with pytest.raises(TrainingError, match=r"expects observation \[5\] ctg_ratio_v1.*n_max"):
+        policy.check_compatible(star, "STAR")
+    with pytest.raises(TrainingError, match=r"env\.n_max=5"):
+        policy.check_compatible(7)
+
+
+def test_ctrl_c_leaves_a_checkpoint_and_resume_finishes(store: ArtifactStore) -> None:
+    cfg = load_config(overrides=[*FAST, "train.checkpoint_interval_batches=100"])
+    calls = []
+
+    def interrupt(description: str, completed: float, total: float | None = None,
+                  **fields: object) -> None:
+        calls.append(completed)
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run_train(cfg, store, progress=interrupt)
+    assert store.list("train") == []
+    assert [p.name for p in (store.root / ".tmp").iterdir()] == ["checkpoints"] or all(
+        not p.name.startswith("train-GRID") for p in (store.root / ".tmp").iterdir())
+    writer_fp = None
+    ckpts = list((store.root / ".tmp" / "checkpoints").glob("train-*.pt"))
+    assert len(ckpts) == 1
+    result = run_train(cfg, store, resume=True)
+    curves = result.artifact.read_table("curves.parquet")
+    assert list(curves["batch"]) == [1, 2, 3, 4, 5, 6]
+    writer_fp = result.artifact.fingerprint
+    assert not checkpoint_path(store, writer_fp).exists()
+    assert json.loads((result.artifact.path / "manifest.json").read_text())["summary"][
+        "env_steps"] == 6144
