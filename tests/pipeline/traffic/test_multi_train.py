@@ -1,0 +1,46 @@
+"""Continuing a single-aircraft policy in the multi-aircraft env gives a train artifact."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import torch
+
+from pipeline.artifacts import ArtifactStore
+from pipeline.config import load_config
+from pipeline.rl.policy import load_policy
+from pipeline.traffic.multi_train import run_multi_train
+from tests.pipeline.test_validate import hand_policy, write_graph
+from tests.pipeline.traffic.test_simulate import GRID_NODES, GRID_SEGMENTS
+
+
+@pytest.fixture
+def store(tmp_path: Path) -> ArtifactStore:
+    store = ArtifactStore(tmp_path / "artifacts")
+    write_graph(store, "GRID", GRID_NODES, GRID_SEGMENTS)
+    return store
+
+
+def test_continued_training_writes_a_policy_artifact_from_the_parent(store: ArtifactStore):
+    parent = hand_policy(store, "oracle")
+    cfg = load_config(overrides=[
+        "multi.n_agents=5", "multi.num_envs=4", "multi.total_frames=800",
+        "collector.frames_per_batch=400", "loss.mini_batch_size=100", "loss.ppo_epochs=1",
+        "train.eval_pairs=20", "env.destinations_per_airport=16",
+        "env.departures_per_destination=8"])
+    art, reused = run_multi_train(store, cfg, policy_ref=parent.id)
+    assert not reused
+    assert art.stage == "train"
+    assert [i["artifact_id"] for i in art.manifest["inputs"]][1] == parent.id
+    curves = art.read_table("curves.parquet")
+    assert len(curves) == 2 and curves["frames"].iloc[-1] > 0
+    summary = art.summary
+    assert summary["started_from"] == parent.id and summary["multi_agents"] == 5
+    assert summary["eval_delta_mean_start"] == 100.0  # the oracle starts optimal
+    child = load_policy(store, art.id)
+    assert child.signature == load_policy(store, parent.id).signature
+    obs = torch.tensor([[1.0, 0.5, -1.0, -1.0, -1.0]])
+    assert int(child.actor_net(obs).argmax()) == 0
+    again, reused = run_multi_train(store, cfg, policy_ref=parent.id)
+    assert reused and again.id == art.id
