@@ -108,10 +108,19 @@ simulate:
   samples: 1000  # Traffic samples per size (experiment).
   sizes: [5, 20, 50]  # Aircraft per sample in the experiment table.
 
+# multi: continue a single-aircraft policy's PPO in the multi-aircraft env (the study).
+multi:
+  policy: latest  # Single-aircraft train artifact to start from.
+  n_agents: 5  # Aircraft per episode (study: 5).
+  num_envs: 64  # Episodes stepped together.
+  total_frames: 120000  # Aircraft-steps of continued training (done aircraft waiting for the others included).
+  alpha: 1.0  # Difficulty coefficient (step budget ceil(alpha * SP_nodes) per aircraft).
+
 # validate: seeded scenarios against the optimal router, and the CI thresholds.
 validate:
   scenarios: 400  # Scenarios (departure, destination) per airport.
   seed: 2024  # Seed of the scenario draws (and of sampled actions).
+  destination_pool: 100  # Distinct destinations the scenarios share, drawn first (like the RL sampler's pool; bounds the tables the rollout builds); null: one per scenario.
   greedy: true  # Greedy actions (arg-max); false: sampled.
   step_limit_alpha: 3.0  # An episode fails after ceil(alpha * N_optimal) steps.
   thresholds:  # Minimums every airport must meet.

@@ -120,20 +120,22 @@ def exact_cost_to_go(graph: StateGraph, destinations: np.ndarray) -> np.ndarray:
     return np.atleast_2d(rows)[:, :graph.n_states]
 
 
-def draw_scenarios(graph: StateGraph, label: str, n: int, seed: int, n_max: int) -> Scenarios:
+def draw_scenarios(graph: StateGraph, label: str, n: int, seed: int, n_max: int,
+                   pool_size: int | None = None) -> Scenarios:
     """``n`` reachable (departure, destination) pairs, seeded.
 
     The population is the RL sampler's (:mod:`pipeline.rl.scenarios`): a
     destination is any node a state arrives at, a departure any node whose
     first moves fit ``n_max`` slots, with a finite cost-to-go and departure !=
-    destination. The draw is: ``n`` destinations uniformly (with replacement),
-    one exact float64 reverse Dijkstra per distinct destination (the optimal
-    routes need it anyway), then each scenario's departure uniformly among the
-    departures that reach its destination. A destination that no departure
-    reaches is redrawn (up to 20 rounds). The RL helper's ``eval_pairs`` is
-    not used because it builds the env tables (hop counts) for a 512-node
-    destination pool first, which alone takes longer than the whole
-    validation at the largest airports.
+    destination. The draw is: a pool of ``pool_size`` destinations (all of
+    them when ``None`` or fewer), ``n`` destinations uniformly from it (with
+    replacement), one exact float64 reverse Dijkstra per distinct destination
+    (the optimal routes need it anyway), then each scenario's departure
+    uniformly among the departures that reach its destination. A destination
+    that no departure reaches is redrawn (up to 20 rounds). The RL helper's
+    ``eval_pairs`` is not used because it builds the env tables (hop counts)
+    for a 512-node destination pool first, which alone takes longer than the
+    whole validation at the largest airports.
 
     Raises
     ------
@@ -148,6 +150,8 @@ def draw_scenarios(graph: StateGraph, label: str, n: int, seed: int, n_max: int)
     pool = np.flatnonzero(arrivable)
     if len(pool) == 0 or not departure_ok.any():
         raise GraphError(_no_scenario(label, graph, n_max, departure_ok))
+    if pool_size is not None and len(pool) > pool_size:
+        pool = np.sort(rng.choice(pool, pool_size, replace=False))
     chosen = np.zeros(0, np.int64)
     ctg_of: dict[int, np.ndarray] = {}
     reach_of: dict[int, np.ndarray] = {}
@@ -218,20 +222,21 @@ def plain_routes(graph: StateGraph, pairs: np.ndarray) -> pd.DataFrame:
     """The plain shortest path (by length, turns ignored) of every pair, priced by the model.
 
     Columns: ``n_plain``, ``cost_plain_s`` (U-turns and sharp turns priced too),
-    ``length_plain_m``, ``max_turn_plain_deg``, ``sharp_turns_plain`` (turns over
-    ``max_turn_deg``) and ``sharp_turn_plain`` (at least one).
+    ``length_plain_m``, ``taxi_time_plain_s``, ``max_turn_plain_deg``,
+    ``sharp_turns_plain`` (turns over ``max_turn_deg``) and ``sharp_turn_plain`` (at
+    least one).
     """
     limit = graph.params.max_turn_deg
     rows = []
     for route in plain(graph, pairs[:, 0], pairs[:, 1]):
         if route is None:
             rows.append({"n_plain": 0, "cost_plain_s": math.inf, "length_plain_m": math.inf,
-                         "max_turn_plain_deg": math.nan, "sharp_turns_plain": 0,
-                         "sharp_turn_plain": False})
+                         "taxi_time_plain_s": math.inf, "max_turn_plain_deg": math.nan,
+                         "sharp_turns_plain": 0, "sharp_turn_plain": False})
             continue
         turns = sharp_turns(route, limit)
         rows.append({"n_plain": route.n_nodes, "cost_plain_s": route.cost_s,
-                     "length_plain_m": route.length_m,
+                     "length_plain_m": route.length_m, "taxi_time_plain_s": route.taxi_time_s,
                      "max_turn_plain_deg": float(route.theta_deg[1:].max(initial=0.0)),
                      "sharp_turns_plain": turns, "sharp_turn_plain": turns > 0})
     return pd.DataFrame(rows)
@@ -240,17 +245,26 @@ def plain_routes(graph: StateGraph, pairs: np.ndarray) -> pd.DataFrame:
 # ------------------------------------------------------------------------------ the agent
 
 
-def agent_routes(graph: StateGraph, policy: Policy, pairs: np.ndarray, *, label: str,
+def agent_routes(graph: StateGraph, policy: Policy, scenarios: Scenarios, *, label: str,
                  greedy: bool, alpha: float, seed: int) -> pd.DataFrame:
-    """Run the policy on every pair at once and price each route with the cost model.
+    """Run the policy on every scenario at once and price each route with the cost model.
+
+    The env tables are built for the scenarios' destinations from their exact
+    cost-to-go (no second Dijkstra), then :func:`pipeline.rl.policy.rollout`.
 
     Columns: ``reached``, ``steps``, ``invalid_actions``, ``n_agent``,
     ``cost_agent_s`` (inf when not reached), ``taxi_time_agent_s``,
     ``length_agent_m``, ``agent_nodes``, ``agent_states``, ``reward``.
     """
     from pipeline.rl.policy import rollout
+    from pipeline.rl.scenarios import build_tables
 
-    raw = rollout(policy, graph, pairs, greedy=greedy, alpha=alpha, seed=seed, label=label)
+    ctg = scenarios.ctg.astype(np.float32)
+    tables = build_tables([(label, graph)], policy.slots_for(graph),
+                          destinations=[scenarios.destinations], departures_per_destination=0,
+                          ctg_fn=lambda _graph, _dest: ctg)
+    raw = rollout(policy, tables, scenarios.pairs, greedy=greedy, alpha=alpha, seed=seed,
+                  label=label)
     rows = []
     for rec in raw.to_dict("records"):
         states = [int(x) for x in rec["state_path"]]
@@ -290,26 +304,39 @@ def summarize_airport(label: str, frame: pd.DataFrame) -> dict[str, Any]:
     return {"airport": label, **summary}
 
 
-def validate_airport(label: str, net: Network, policy: Policy, config: Config,
+def validate_airport(label: str, graph: StateGraph, policy: Policy, config: Config,
                      progress: ProgressCallback = no_progress) -> pd.DataFrame:
-    """All scenarios of one airport, scored: one row per scenario (see the module doc)."""
+    """All scenarios of one airport, scored: one row per scenario (see the module doc).
+
+    ``graph`` is the one the policy runs on (:meth:`Policy.prepare_graph`).
+    """
     cfg = config.validate
-    graph = StateGraph.build(net, config.route)
-    scenarios = draw_scenarios(graph, label, cfg.scenarios, cfg.seed, policy.n_max)
+    net = graph.net
+    scenarios = draw_scenarios(graph, label, cfg.scenarios, cfg.seed, policy.slots_for(graph),
+                               cfg.destination_pool)
     pairs = scenarios.pairs
     progress("validate", 0, 3, airport=label, step="optimal routes")
     optimal = optimal_routes(graph, scenarios)
     progress("validate", 1, 3, airport=label, step="agent")
-    agent = agent_routes(graph, policy, pairs, label=label, greedy=cfg.greedy,
+    agent = agent_routes(graph, policy, scenarios, label=label, greedy=cfg.greedy,
                          alpha=cfg.step_limit_alpha, seed=cfg.seed)
     progress("validate", 2, 3, airport=label, step="baseline")
     frame = pd.concat([_pair_columns(label, net, pairs), optimal, agent], axis=1)
     frame = pd.concat([frame, plain_routes(graph, pairs)], axis=1)
+    frame["agent_segment_ids"] = _segment_ids(net, frame["agent_states"])
+    frame["optimal_segment_ids"] = _segment_ids(net, frame["optimal_states"])
     frame = score(frame)
     progress("validate", 3, 3, airport=label, step="done")
     log.info("%s: %d scenarios, delta mean %.2f %%, %d reached", label, len(frame),
              frame["delta"].mean(), int(frame["reached"].sum()))
     return frame
+
+
+def _segment_ids(net: Network, states: pd.Series) -> list[list[int]]:
+    """Segment ids of the graph artifact (``orig_segment_id`` when the policy dropped some)."""
+    column = "orig_segment_id" if "orig_segment_id" in net.segments else "segment_id"
+    ids = net.segments[column].to_numpy(np.int64)
+    return [ids[np.asarray(s, np.int64) // 2].tolist() for s in states]
 
 
 def _pair_columns(label: str, net: Network, pairs: np.ndarray) -> pd.DataFrame:
@@ -352,8 +379,14 @@ def run_validate(store: ArtifactStore, config: Config, policy_ref: str = "latest
 
     policy = load_policy(store, policy_ref)
     graphs = _load_graphs(store, graph_refs)
+    if section_dict(config.route) != policy.signature.get("cost_model"):
+        log.warning("validating with route %s, the policy was trained with %s",
+                    section_dict(config.route), policy.signature.get("cost_model"))
+    prepared = []
     for label, net, _ in graphs:
-        policy.check_compatible(StateGraph.build(net, config.route), label=label)
+        graph = policy.prepare_graph(net, config.route, label)
+        policy.check_compatible(graph, label=label)
+        prepared.append(graph)
     arts = [art for _, _, art in graphs]
     labels = [label for label, _, _ in graphs]
     writer = store.writer(STAGE, _label(labels), stage_version=STAGE_VERSION,
@@ -364,8 +397,8 @@ def run_validate(store: ArtifactStore, config: Config, policy_ref: str = "latest
         log.info("validate %s is up to date (%s); use --force to redo", writer.label,
                  existing.id)
         return _result(existing, config, reused=True)
-    frames = [validate_airport(label, net, policy, config, progress)
-              for label, net, _ in graphs]
+    frames = [validate_airport(label, graph, policy, config, progress)
+              for label, graph in zip(labels, prepared, strict=True)]
     scenarios = pd.concat(frames, ignore_index=True)
     summary = pd.DataFrame([summarize_airport(label, f) for label, f in
                             zip(labels, frames, strict=True)])

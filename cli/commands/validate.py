@@ -23,6 +23,9 @@ from pipeline.validate import check_thresholds, graph_targets, run_validate
 # Columns of the per-airport table, in reading order (all figures are in summary.parquet).
 SHOWN = ("airport", "scenarios", "delta_mean", "delta_std", "delta_min", "cost_ratio_mean",
          "exact_match_rate", "success_rate")
+HEADERS = {"scenarios": "n", "delta_mean": "δ mean", "delta_std": "δ std", "delta_min": "δ min",
+           "cost_ratio_mean": "cost %", "exact_match_rate": "exact %",
+           "success_rate": "reached %"}
 JSON_FIGURES = (*SHOWN[1:], "delta_median", "delta_hist", "delta_hist_edges",
                 "invalid_actions_mean", "plain_sharp_turn_rate")
 
@@ -59,15 +62,15 @@ def validate_command(
         result = run_validate(state.store, cfg, policy, refs or ["latest"], force=force,
                               progress=callback)
     if json_out:
-        records = result.summary.set_index("airport").to_dict("index")
+        records = result.artifact.summary["airports"]  # plain JSON (the manifest's copy)
         print_json({"artifact": str(result.artifact.path), "reused": result.reused,
                     "passed": not any(result.missed.values()), "missed": result.missed,
                     "airports": {k: {f: v[f] for f in JSON_FIGURES if f in v}
                                  for k, v in records.items()}})
     else:
-        frame = result.summary[[c for c in SHOWN if c in result.summary]].copy()
+        frame = result.summary[list(SHOWN)].rename(columns=HEADERS)
         frame["thresholds"] = [", ".join(result.missed.get(a, [])) or "ok"
-                               for a in frame["airport"]]
+                               for a in result.summary["airport"]]
         verb = "up to date (--force to redo)" if result.reused else "wrote"
         console.print(frame_table(f"validate: {verb} {result.artifact.path}", frame))
     check_thresholds(result)

@@ -74,14 +74,20 @@ def write_graph(store: ArtifactStore, label: str, nodes: dict, segments: list,
 
 def hand_policy(store: ArtifactStore, kind: str = "oracle", n_max: int = 5,
                 label: str = "HAND") -> Artifact:
-    """A train artifact written through the RL API with hand-set scorer weights."""
-    model = ModelConfig(kind="candidate_scorer", hidden=1)
+    """A train artifact written through the RL API with hand-set scorer weights.
+
+    ``kind="paper"`` is an untrained paper MLP (seed 0), whose signature fixes ``n_max``.
+    """
+    torch.manual_seed(0)
+    model = ModelConfig(kind="paper_mlp" if kind == "paper" else "candidate_scorer",
+                        hidden=15 if kind == "paper" else 1)
     actor, critic = make_networks(model, n_max)
-    with torch.no_grad():
-        actor.net[0].weight[:] = torch.tensor([HAND_WEIGHTS[kind]])
-        actor.net[0].bias.zero_()
-        actor.net[2].weight.fill_(1.0)
-        actor.net[2].bias.zero_()
+    if kind != "paper":
+        with torch.no_grad():
+            actor.net[0].weight[:] = torch.tensor([HAND_WEIGHTS[kind]])
+            actor.net[0].bias.zero_()
+            actor.net[2].weight.fill_(1.0)
+            actor.net[2].bias.zero_()
     writer = store.writer("train", label, stage_version=1, schema_version=1,
                           config={"hand_set": kind, "n_max": n_max})
     with writer:
@@ -145,7 +151,7 @@ def test_worst_policy_takes_the_detour_by_hand(store: ArtifactStore, detour: Art
     scen = Scenarios.of_pairs(graph, np.array([[a, c]]))
     policy = load_policy(store, str(hand_policy(store, "worst").path))
     frame = pd.concat([optimal_routes(graph, scen),
-                       agent_routes(graph, policy, scen.pairs, label="DTR", greedy=True,
+                       agent_routes(graph, policy, scen, label="DTR", greedy=True,
                                     alpha=3.0, seed=0)], axis=1)
     row = score(frame).iloc[0]
     assert net.node_ids[row["optimal_nodes"]].tolist() == [A, B, C]
@@ -229,8 +235,8 @@ def test_per_airport_override(store: ArtifactStore, detour: Artifact) -> None:
 
 
 def test_signature_that_does_not_fit_the_graph(store: ArtifactStore, detour: Artifact) -> None:
-    # n_max = 1 cannot hold B's two allowed moves (to C and to D).
-    policy = hand_policy(store, "oracle", n_max=1)
+    # A paper MLP with n_max = 1 cannot see B's two allowed moves (to C and to D).
+    policy = hand_policy(store, "paper", n_max=1)
     with pytest.raises(TrainingError, match=r"does not fit.*n_max"):
         run_validate(store, small_config(), str(policy.path), [str(detour.path)])
     assert not (store.root / "validate").exists()

@@ -1,0 +1,200 @@
+"""The report stage: sections, tables behind the figures, provenance, and a real headless browser.
+
+The browser test serves the page from 127.0.0.1 and loads it in Debian's
+chromium (``--dump-dom``); the page's own ``load`` handler records how many
+images it has and which failed to decode. Under CI=true a missing chromium is
+a failure (``.ci/run`` installs it), elsewhere the test skips.
+"""
+
+from __future__ import annotations
+
+import functools
+import http.server
+import os
+import re
+import shutil
+import subprocess
+import threading
+from collections.abc import Iterator
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from pipeline.artifacts import Artifact, ArtifactStore
+from pipeline.config import load_config
+from pipeline.errors import ArtifactError
+from pipeline.report import run_report
+from pipeline.report.build import FUEL_SOURCE
+from pipeline.validate import run_validate
+from tests.pipeline.test_validate import DETOUR_NODES, DETOUR_SEGMENTS, hand_policy, write_graph
+
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+CHROMIUM_NAMES = ("chromium", "chromium-browser", "google-chrome")
+
+
+@pytest.fixture(scope="module")
+def validated(tmp_path_factory: pytest.TempPathFactory) -> tuple[ArtifactStore, Artifact]:
+    store = ArtifactStore(tmp_path_factory.mktemp("report") / "artifacts")
+    graph = write_graph(store, "DTR", DETOUR_NODES, DETOUR_SEGMENTS)
+    policy = hand_policy(store, "worst", label="DTR")
+    result = run_validate(store, load_config(overrides=["validate.scenarios=40"]),
+                          str(policy.path), [str(graph.path)])
+    return store, result.artifact
+
+
+@pytest.fixture(scope="module")
+def report(validated: tuple[ArtifactStore, Artifact]) -> Artifact:
+    store, _ = validated
+    return run_report(store, load_config(overrides=["report.route_maps=2"])).artifact
+
+
+def test_every_section_and_figure_is_written(report: Artifact) -> None:
+    sections = report.summary["sections"]
+    assert sections == {"training": "ok", "scenarios": "ok", "maps": "ok", "airports": "ok",
+                        "baseline": "ok", "fuel": "ok", "models": "ok", "simulation": "missing"}
+    pngs = sorted(p.name for p in (report.path / "figures").glob("*.png"))
+    assert pngs == ["cross_airport.png", "delta_DTR.png", "delta_hist_DTR.png",
+                    *sorted(n for n in pngs if n.startswith("map_DTR_")), "models.png",
+                    "plain_baseline.png", "taxi_fuel.png", "training_curves.png"]
+    assert len([n for n in pngs if n.startswith("map_")]) == 2
+    for png in (report.path / "figures").glob("*.png"):
+        assert png.read_bytes()[:8] == PNG_MAGIC and png.stat().st_size > 5000
+    assert report.summary["figures"] == len(pngs)
+
+
+def test_page_names_inputs_and_attribution(validated: tuple[ArtifactStore, Artifact],
+                                           report: Artifact) -> None:
+    _, validation = validated
+    page = (report.path / "index.html").read_text(encoding="utf-8")
+    assert "© OpenStreetMap contributors, ODbL" in page
+    for ref in report.manifest["inputs"]:  # every input by id and fingerprint
+        assert ref["artifact_id"] in page and ref["fingerprint"] in page
+    assert validation.id in {r["artifact_id"] for r in report.manifest["inputs"]}
+    assert "No simulate artifact yet" in page
+    assert page.count("<img ") == report.summary["figures"]
+    assert "ICAO Aircraft Engine Emissions Databank" in page and FUEL_SOURCE[:40] in page
+
+
+def test_tables_are_the_figures_numbers(validated: tuple[ArtifactStore, Artifact],
+                                        report: Artifact) -> None:
+    _, validation = validated
+    summary = validation.read_table("summary.parquet")
+    scenarios = validation.read_table("scenarios.parquet")
+    cross = pd.read_csv(report.path / "tables" / "cross_airport.csv")
+    assert cross["delta_mean"].tolist() == pytest.approx(summary["delta_mean"].tolist())
+    fuel = pd.read_csv(report.path / "tables" / "taxi_fuel.csv").iloc[0]
+    reached = scenarios[scenarios["reached"]]
+    # 2 engines x 0.10 kg/s each, CO2 3.16 kg per kg of fuel
+    assert fuel["fuel_agent_kg"] == pytest.approx(reached["taxi_time_agent_s"].mean() * 0.2)
+    assert fuel["co2_optimal_kg"] == pytest.approx(
+        reached["taxi_time_optimal_s"].mean() * 0.2 * 3.16)
+    assert fuel["fuel_agent_kg"] >= fuel["fuel_optimal_kg"]
+    rows = pd.read_csv(report.path / "tables" / "scenarios.csv")
+    assert len(rows) == len(scenarios) and "delta" in rows
+
+
+def test_fuel_figures_are_configurable(validated: tuple[ArtifactStore, Artifact]) -> None:
+    store, _ = validated
+    cfg = load_config(overrides=["report.engines=4", "report.fuel_flow_kg_s_per_engine=0.25",
+                                 "report.route_maps=0"])
+    art = run_report(store, cfg).artifact
+    fuel = pd.read_csv(art.path / "tables" / "taxi_fuel.csv").iloc[0]
+    assert fuel["fuel_optimal_kg"] == pytest.approx(fuel["taxi_optimal_s"] * 1.0)
+    assert art.summary["sections"]["maps"] == "missing"
+
+
+def test_reused_when_up_to_date(validated: tuple[ArtifactStore, Artifact],
+                                report: Artifact) -> None:
+    store, _ = validated
+    again = run_report(store, load_config(overrides=["report.route_maps=2"]))
+    assert again.reused and again.artifact.id == report.id
+
+
+def test_only_a_policy_degrades_gracefully(tmp_path: Path) -> None:
+    store = ArtifactStore(tmp_path)
+    hand_policy(store, "oracle")
+    result = run_report(store, load_config())
+    assert result.sections["training"] == "ok"
+    assert result.sections["validation"] == "missing"
+    page = result.page.read_text(encoding="utf-8")
+    assert "No validate artifact yet" in page and "No simulate artifact yet" in page
+
+
+def test_nothing_to_report(tmp_path: Path) -> None:
+    with pytest.raises(ArtifactError, match=r"nothing to report.*airground train"):
+        run_report(ArtifactStore(tmp_path), load_config())
+
+
+def test_a_named_artifact_that_does_not_exist(validated: tuple[ArtifactStore, Artifact]) -> None:
+    store, _ = validated
+    with pytest.raises(ArtifactError, match=r"no artifact 'NOPE' of stage validate"):
+        run_report(store, load_config(), validation_ref="NOPE")
+
+
+# ---------------------------------------------------------------------- headless browser
+
+
+def chromium() -> str:
+    for name in CHROMIUM_NAMES:
+        if found := shutil.which(name):
+            return found
+    reason = "no chromium on PATH (apt-get install chromium; `make browser`)"
+    if os.environ.get("CI", "").lower() in {"1", "true", "yes"}:
+        pytest.fail(reason)
+    pytest.skip(reason)
+
+
+@pytest.fixture
+def served(report: Artifact) -> Iterator[str]:
+    yield from _serve(report.path)
+
+
+def _serve(folder: Path) -> Iterator[str]:
+    handler = functools.partial(_QuietHandler, directory=str(folder))
+    server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), handler)
+    thread = threading.Thread(target=server.serve_forever, daemon=True)
+    thread.start()
+    try:
+        yield f"http://127.0.0.1:{server.server_address[1]}/index.html"
+    finally:
+        server.shutdown()
+        server.server_close()
+
+
+class _QuietHandler(http.server.SimpleHTTPRequestHandler):
+    def log_message(self, format: str, *args: object) -> None:
+        pass
+
+
+def load_in_browser(url: str, profile: Path) -> dict[str, str]:
+    """The ``data-*`` attributes the page's load handler set on <body>."""
+    out = subprocess.run(
+        [chromium(), "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
+         "--no-first-run", "--disable-background-networking", "--disable-component-update",
+         "--disable-sync", f"--user-data-dir={profile}", "--virtual-time-budget=10000",
+         "--dump-dom", url],
+        capture_output=True, text=True, timeout=120, check=False)
+    body = re.search(r"<body([^>]*)>", out.stdout)
+    assert body, f"chromium printed no page (exit {out.returncode}): {out.stderr[-500:]}"
+    return dict(re.findall(r'data-([a-z-]+)="([^"]*)"', body.group(1)))
+
+
+def test_every_figure_loads_in_a_real_browser(report: Artifact, served: str,
+                                              tmp_path: Path) -> None:
+    marks = load_in_browser(served, tmp_path / "profile")
+    assert marks.get("checked") == "yes"
+    assert int(marks["images-total"]) == report.summary["figures"] > 5
+    assert marks["images-broken"] == ""
+
+
+def test_the_browser_check_sees_a_broken_figure(report: Artifact, tmp_path: Path) -> None:
+    copy = tmp_path / "page"
+    shutil.copytree(report.path, copy)
+    page = (copy / "index.html").read_text(encoding="utf-8")
+    page = page.replace('data-name="taxi_fuel" alt="taxi_fuel" src="data:image/png;base64,',
+                        'data-name="taxi_fuel" alt="taxi_fuel" src="data:image/png;base64,AAAA', 1)
+    (copy / "index.html").write_text(page, encoding="utf-8")
+    for url in _serve(copy):
+        marks = load_in_browser(url, tmp_path / "profile")
+        assert marks["images-broken"] == "taxi_fuel"
