@@ -415,6 +415,10 @@ def _traffic_figures(art: Artifact, out: Path, cfg: ReportConfig) -> dict[str, P
             made[name] = draw(art, out / "figures" / f"sim_{name}.png", dpi=cfg.dpi)
         except Exception as exc:  # a figure of another stage must not sink the report
             log.warning("report: traffic figure %s failed: %s", name, exc)
+    experiment = getattr(traffic_figures, "experiment_figure", None)
+    if experiment is not None and "experiment.parquet" in art.manifest["outputs"]:
+        made["experiment"] = experiment(art.read_table("experiment.parquet"),
+                                        out / "figures" / "sim_experiment.png", dpi=cfg.dpi)
     return made
 
 

@@ -198,3 +198,17 @@ def test_the_browser_check_sees_a_broken_figure(report: Artifact, tmp_path: Path
     for url in _serve(copy):
         marks = load_in_browser(url, tmp_path / "profile")
         assert marks["images-broken"] == "taxi_fuel"
+
+
+def test_simulation_section_uses_the_traffic_figures(tmp_path: Path) -> None:
+    from pipeline.traffic.simulate import run_simulate
+
+    store = ArtifactStore(tmp_path)
+    graph = write_graph(store, "DTR", DETOUR_NODES, DETOUR_SEGMENTS)
+    run_simulate(store, load_config(), "router", str(graph.path), n_aircraft=3)
+    result = run_report(store, load_config())
+    assert result.sections["simulation"] == "ok"
+    assert result.sections["validation"] == "missing" and result.sections["training"] == "missing"
+    names = {p.name for p in (result.artifact.path / "figures").glob("sim_*.png")}
+    assert names == {"sim_aircraft_routes.png", "sim_time_distance.png"}
+    assert "Many aircraft" in result.page.read_text(encoding="utf-8")
