@@ -8,7 +8,7 @@ MIRROR ?= $(or $(AIRGROUND_OSM_MIRROR),$(wildcard ../shared/osm))
 MIRROR_OPT := $(if $(MIRROR),--mirror $(MIRROR),)
 AG := $(BIN)/airground
 
-.PHONY: install demo test lint validate configs clean-artifacts
+.PHONY: install demo test lint validate browser configs clean-artifacts
 
 install: $(VENV)/.installed
 
@@ -23,12 +23,33 @@ demo: install
 	$(AG) fetch-osm $(AIRPORT) $(MIRROR_OPT)
 	$(AG) build-graph $(AIRPORT)
 	$(AG) annotate-segments
+	$(AG) train configs/ppo.yaml
 
 test: install
 	$(BIN)/python -m pytest -q
 
 lint: install
 	$(BIN)/ruff check cli pipeline tests benchmarks
+
+# CI batch validation: the policy of $(TRAIN_CONFIG) trained at $(AIRPORT) (skipped when up
+# to date), then validated zero-shot on every airport of the mirror (graphs built or reused);
+# one table; exit 1 naming the airport and figure when a validate.thresholds minimum is missed.
+TRAIN_CONFIG ?= configs/ppo.yaml
+AIRPORTS ?= $(sort $(basename $(notdir $(wildcard $(MIRROR)/*.osm))))
+JSON_ARTIFACT := $(BIN)/python -c 'import json, sys; print(json.load(sys.stdin)["artifact"])'
+validate: install
+	@out=$$(mktemp) && trap 'rm -f $$out' EXIT && \
+	  $(AG) -q fetch-osm $(AIRPORT) $(MIRROR_OPT) --json > $$out && \
+	  $(AG) -q build-graph $(AIRPORT) --json > $$out && \
+	  $(AG) -q annotate-segments --graph "$$($(JSON_ARTIFACT) < $$out)" --json > $$out && \
+	  $(AG) -q train $(TRAIN_CONFIG) --json > $$out && \
+	  $(AG) validate --policy "$$($(JSON_ARTIFACT) < $$out)" $(or $(AIRPORTS),$(AIRPORT)) \
+	    $(MIRROR_OPT)
+
+# Debian's chromium for the report's headless-browser test (.ci/run calls it).
+browser:
+	@command -v chromium > /dev/null || { apt-get update -q && \
+	  DEBIAN_FRONTEND=noninteractive apt-get install -y -q chromium; }
 
 clean-artifacts:
 	find artifacts -mindepth 1 -maxdepth 1 ! -name README.md -exec rm -rf {} +

@@ -37,6 +37,7 @@ route:
 env:
   airports: [LFPO]  # ICAO labels of the graphs to train on (latest annotate-segments each).
   n_max: 5  # Candidate slots per step (paper: 5).
+  obs_power: 1.0  # Observation sharpening: obs = (ctg(a) / q_i) ** power (1: the plain ratio; optimal slots stay 1.0).
   masked: false  # Mask invalid slots (MaskedCategorical); false = paper mode (-5).
   oversize: error  # A node with more than n_max candidates: error, or drop its segments (its stands become unreachable; logged).
   num_aircraft: 1024  # Aircraft stepped together (batch size of the env).
@@ -59,7 +60,7 @@ collector:
 
 # train: GAE and ClipPPOLoss.
 loss:
-  gamma: 0.99  # Discount factor.
+  gamma: 0.99  # Discount factor (0: myopic).
   lmbda: 0.95  # GAE lambda.
   clip_epsilon: 0.2  # PPO ratio clip.
   entropy_coef: 0.01  # Entropy bonus coefficient.

@@ -95,6 +95,9 @@ class EnvConfig(Section):
         ["LFPO"], min_length=1,
         description="ICAO labels of the graphs to train on (latest annotate-segments each).")
     n_max: int = Field(5, ge=2, le=16, description="Candidate slots per step (paper: 5).")
+    obs_power: float = Field(
+        1.0, ge=1, le=100, description="Observation sharpening: obs = (ctg(a) / q_i) ** power "
+                                       "(1: the plain ratio; optimal slots stay 1.0).")
     masked: bool = Field(
         False, description="Mask invalid slots (MaskedCategorical); false = paper mode (-5).")
     oversize: Literal["error", "drop"] = Field(
@@ -131,7 +134,7 @@ class CollectorConfig(Section):
 class LossConfig(Section):
     """``train``: GAE and ClipPPOLoss."""
 
-    gamma: float = Field(0.99, gt=0, le=1, description="Discount factor.")
+    gamma: float = Field(0.99, ge=0, le=1, description="Discount factor (0: myopic).")
     lmbda: float = Field(0.95, ge=0, le=1, description="GAE lambda.")
     clip_epsilon: float = Field(0.2, gt=0, le=1, description="PPO ratio clip.")
     entropy_coef: float = Field(0.01, ge=0, description="Entropy bonus coefficient.")

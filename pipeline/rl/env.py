@@ -12,7 +12,10 @@ candidate next state ``b_i`` with transition cost ``c_i`` (see
                                         cannot reach d (ctg inf), empty slot
 
 The ratio does not depend on the airport's size or units, so a policy trained
-at one airport runs at another unchanged. ``action_mask`` is ``obs > 0``.
+at one airport runs at another unchanged. ``env.obs_power`` (p, default 1)
+sharpens it: ``obs_i = (ctg(a) / q_i) ** p``, still 1.0 for optimal slots, so
+that a flat MLP separates a 1 %-worse slot (0.99 ** 10 = 0.90) more easily.
+``action_mask`` is ``obs > 0``.
 
 Rewards (paper Table 1, values from ``env.reward_*``): optimal (obs within
 1e-6 of the best) -0.5; the worst viable slot, when at least two are viable and
@@ -68,6 +71,8 @@ def observe(tables: TaxiTables, state: torch.Tensor, dest: torch.Tensor) -> torc
     finite = torch.isfinite(total)
     best = total.min(dim=-1, keepdim=True).values
     ratio = torch.where(total > 0, best / total, torch.ones_like(total))
+    if tables.obs_power != 1.0:
+        ratio = ratio.pow(tables.obs_power)
     return torch.where(finite, ratio, torch.full_like(total, -1.0))
 
 

@@ -43,12 +43,13 @@ CURVES_FILE = "curves.parquet"
 
 
 def make_signature(n_max: int, masked: bool, model: ModelConfig, route: dict[str, Any],
-                   oversize: str = "error") -> dict[str, Any]:
+                   oversize: str = "error", obs_power: float = 1.0) -> dict[str, Any]:
     """The observation/action signature recorded with a policy (MLmodel-like)."""
     return {
         "signature_version": SIGNATURE_VERSION,
         "observation": {"key": "observation", "shape": [n_max], "dtype": "float32",
-                        "normalisation": OBS_NORMALISATION, "invalid_value": -1.0},
+                        "normalisation": OBS_NORMALISATION, "power": float(obs_power),
+                        "invalid_value": -1.0},
         "action": {"key": "action", "kind": "categorical", "n": n_max, "dtype": "int64"},
         "masked": bool(masked),
         "oversize": oversize,
@@ -81,6 +82,10 @@ class Policy:
     @property
     def masked(self) -> bool:
         return bool(self.signature["masked"])
+
+    @property
+    def obs_power(self) -> float:
+        return float(self.signature["observation"].get("power", 1.0))
 
     @property
     def slot_free(self) -> bool:
@@ -261,9 +266,13 @@ def rollout(policy: Policy, graph_or_tables: StateGraph | TaxiTables, pairs: np.
     policy.check_compatible(graph_or_tables, label)
     if isinstance(graph_or_tables, StateGraph):
         tables = build_tables([(label, graph_or_tables)], policy.slots_for(graph_or_tables),
-                              destinations=[np.unique(pairs[:, 1])], departures_per_destination=0)
+                              destinations=[np.unique(pairs[:, 1])], departures_per_destination=0,
+                              obs_power=policy.obs_power)
     else:
         tables = graph_or_tables
+        if tables.obs_power != policy.obs_power:
+            raise TrainingError(f"{policy.name} observes with power {policy.obs_power}, the "
+                                f"tables with {tables.obs_power}; build them with the policy's.")
     ap = tables.airports[0]
     graph = ap.graph
     rows = np.searchsorted(ap.destinations, pairs[:, 1])

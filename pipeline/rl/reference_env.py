@@ -18,8 +18,10 @@ from pipeline.router import cost_to_go, route_from_cost_to_go
 class ReferenceTaxiEnv:
     """One aircraft, one episode at a time, Python lists and loops."""
 
-    def __init__(self, graph: StateGraph, n_max: int = 5, rewards: Rewards | None = None):
+    def __init__(self, graph: StateGraph, n_max: int = 5, rewards: Rewards | None = None,
+                 obs_power: float = 1.0):
         self.graph = graph
+        self.obs_power = obs_power
         self.n_max = n_max
         self.rewards = rewards or Rewards()
         self.slot_state, self.slot_cost = graph.candidates(n_max)
@@ -49,13 +51,14 @@ class ReferenceTaxiEnv:
         return [(int(s), float(c)) for s, c in zip(states, costs, strict=True)]
 
     def observation(self) -> list[float]:
-        """ctg(a) / (cost_i + ctg(b_i)) for viable slots, -1 otherwise."""
+        """(ctg(a) / (cost_i + ctg(b_i))) ** power for viable slots, -1 otherwise."""
         totals = []
         for nxt, cost in self._slots():
             ok = nxt >= 0 and math.isfinite(cost) and math.isfinite(self.ctg[nxt])
             totals.append(cost + float(self.ctg[nxt]) if ok else math.inf)
         best = min(totals)
-        return [(best / t if t > 0 else 1.0) if math.isfinite(t) else -1.0 for t in totals]
+        return [(best / t if t > 0 else 1.0) ** self.obs_power if math.isfinite(t) else -1.0
+                for t in totals]
 
     def step(self, action: int) -> tuple[list[float], float, bool, bool]:
         """Take slot ``action``; returns ``(observation, reward, terminated, truncated)``."""

@@ -108,6 +108,7 @@ class TaxiTables:
     pair_dest: torch.Tensor
     pair_sp_nodes: torch.Tensor
     airports: list[AirportTables] = field(default_factory=list)
+    obs_power: float = 1.0
 
     @property
     def n_states(self) -> int:
@@ -146,7 +147,7 @@ class TaxiTables:
 def build_tables(graphs: Sequence[tuple[str, StateGraph]], n_max: int, *,
                  destinations_per_airport: int = 512, departures_per_destination: int = 64,
                  seed: int = 0, destinations: Sequence[np.ndarray] | None = None,
-                 ctg_fn: CtgFn | None = None) -> TaxiTables:
+                 ctg_fn: CtgFn | None = None, obs_power: float = 1.0) -> TaxiTables:
     """Precompute slots, cost-to-go, hops and the training pair pool for some airports.
 
     Parameters
@@ -162,6 +163,8 @@ def build_tables(graphs: Sequence[tuple[str, StateGraph]], n_max: int, *,
     ctg_fn
         ``(graph, destinations) -> [D, 2S]`` cost-to-go; default
         :func:`pipeline.router.cost_to_go_table`.
+    obs_power
+        Observation sharpening exponent (see :func:`pipeline.rl.env.observe`).
 
     Raises
     ------
@@ -186,7 +189,9 @@ def build_tables(graphs: Sequence[tuple[str, StateGraph]], n_max: int, *,
         node_off += graph.net.n_nodes
         dest_off += len(part["dest"])
         flat_off += part["ctg"].size
-    return _concat(parts, airports, n_max)
+    tables = _concat(parts, airports, n_max)
+    tables.obs_power = float(obs_power)
+    return tables
 
 
 def _router_ctg(graph: StateGraph, destinations: np.ndarray) -> np.ndarray:

@@ -94,7 +94,7 @@ def make_tables(graphs: list[tuple[str, StateGraph]], cfg: Config,
     env = cfg.env
     return build_tables(graphs, env.n_max, destinations_per_airport=env.destinations_per_airport,
                         departures_per_destination=env.departures_per_destination,
-                        seed=cfg.train.seed, ctg_fn=ctg_fn)
+                        seed=cfg.train.seed, ctg_fn=ctg_fn, obs_power=env.obs_power)
 
 
 def make_env(tables: TaxiTables, cfg: Config, alpha: float) -> TaxiEnv:
@@ -442,7 +442,7 @@ def _write(writer: Any, cfg: Config, actor_net: nn.Module, critic_net: nn.Module
     curves = pd.DataFrame(state.curves)
     last = state.curves[-1]
     signature = make_signature(cfg.env.n_max, cfg.env.masked, cfg.model,
-                               section_dict(cfg.route), cfg.env.oversize)
+                               section_dict(cfg.route), cfg.env.oversize, cfg.env.obs_power)
     with writer:
         (writer.path / POLICY_FILE).write_bytes(policy_bytes(actor_net, critic_net))
         writer.write_json(SIGNATURE_FILE, signature)

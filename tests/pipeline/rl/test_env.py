@@ -74,14 +74,16 @@ def test_truncated_after_alpha_times_sp_nodes() -> None:
     assert not td["terminated"].item()
 
 
-def test_batched_env_agrees_with_the_reference_step_by_step() -> None:
+@pytest.mark.parametrize("power", [1.0, 8.0])
+def test_batched_env_agrees_with_the_reference_step_by_step(power: float) -> None:
     graph = grid_graph(4, 5)
-    tables = build_tables([("GRID", graph)], 5, departures_per_destination=6, seed=2)
+    tables = build_tables([("GRID", graph)], 5, departures_per_destination=6, seed=2,
+                          obs_power=power)
     env = TaxiEnv(tables, 32, alpha=1.5, seed=5)
     td = env.reset()
     refs = []
     for i in range(32):
-        ref = ReferenceTaxiEnv(graph, 5)
+        ref = ReferenceTaxiEnv(graph, 5, obs_power=power)
         departure = int(env._state[i]) - graph.n_states
         destination = int(tables.dest_node[env._dest[i]])
         obs = ref.reset(departure, destination, alpha=1.5)

@@ -41,7 +41,8 @@ def test_train_writes_a_policy_artifact_and_reuses_it(store: ArtifactStore) -> N
     assert art.manifest["inputs"][0]["stage"] == "annotate-segments"
     signature = art.read_json("signature.json")
     assert signature["observation"] == {"key": "observation", "shape": [5], "dtype": "float32",
-                                        "normalisation": "ctg_ratio_v1", "invalid_value": -1.0}
+                                        "normalisation": "ctg_ratio_v1", "power": 1.0,
+                                        "invalid_value": -1.0}
     assert signature["action"]["n"] == 5 and signature["masked"] is True
     curves = art.read_table("curves.parquet")
     assert len(curves) == 6 and curves["frames"].iloc[-1] == 6144
