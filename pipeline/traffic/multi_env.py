@@ -7,8 +7,9 @@ MARL tutorials:
 
 - ``("agents", "observation")`` ``[E, N, n_max]``: the single-aircraft
   observation (:func:`pipeline.rl.env.observe`, ``ctg_ratio_v1``), and
-  ``("agents", "action_mask")``, ``("agents", "state")`` (global state
-  index: where the aircraft is), ``("agents", "step_count")``,
+  ``("agents", "action_mask")`` (every slot for a done aircraft),
+  ``("agents", "state")`` (global state index: where the aircraft is),
+  ``("agents", "step_count")``,
   ``("agents", "episode_reward")``;
 - ``("agents", "action")`` ``[E, N]``: a slot per aircraft;
 - ``("agents", "reward")`` ``[E, N, 1]``: the paper's Table 1 reward
@@ -142,7 +143,11 @@ class MultiTaxiEnv(EnvBase):
 
     def _agents(self, reward: torch.Tensor | None = None) -> TensorDict:
         done = self._terminated | self._truncated
-        fields = {"observation": self._obs.clone(), "action_mask": self._obs > 0,
+        mask = self._obs > 0
+        # a done aircraft (or one with no valid slot) ignores its action: let it pick any slot,
+        # so a masked distribution never sees an empty mask
+        mask = mask | (done | ~mask.any(dim=-1))[..., None]
+        fields = {"observation": self._obs.clone(), "action_mask": mask,
                   "state": self._state[..., None].clone(),
                   "step_count": self._steps[..., None].clone(),
                   "episode_reward": self._ep_reward[..., None].clone(),

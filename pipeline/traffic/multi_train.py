@@ -31,7 +31,7 @@ from torchrl.data.replay_buffers.samplers import SamplerWithoutReplacement
 from torchrl.modules import MaskedCategorical, ProbabilisticActor
 
 from pipeline.artifacts import Artifact, ArtifactStore
-from pipeline.config import Config, ModelConfig, section_dict
+from pipeline.config import Config, ModelConfig, RouteConfig, section_dict
 from pipeline.errors import TrainingError
 from pipeline.network import load_network
 from pipeline.progress import ProgressCallback, no_progress
@@ -177,12 +177,13 @@ def run_multi_train(store: ArtifactStore, cfg: Config, *, policy_ref: str | None
     )
 
     policy = load_policy(store, policy_ref or cfg.multi.policy)
-    net, graph_art = load_network(store, graph_ref)
+    _, graph_art = load_network(store, graph_ref)
     sig = policy.signature
     cfg = cfg.model_copy(update={
-        "model": ModelConfig(**sig["model"]),
+        "model": ModelConfig(**sig["model"]), "route": RouteConfig(**sig["cost_model"]),
         "env": cfg.env.model_copy(update={"n_max": int(sig["action"]["n"]),
-                                          "masked": bool(sig["masked"])})})
+                                          "masked": bool(sig["masked"]),
+                                          "oversize": sig.get("oversize", "error")})})
     read = {name: section_dict(getattr(cfg, name)) for name in SECTIONS}
     read["model"] = section_dict(cfg.model)
     inputs = [graph_art] + ([policy.artifact] if policy.artifact is not None else [])
@@ -192,8 +193,8 @@ def run_multi_train(store: ArtifactStore, cfg: Config, *, policy_ref: str | None
     existing = None if force else store.find(STAGE, writer.fingerprint)
     if existing is not None:
         return existing, True
-    graph = policy.prepare_graph(net, None, graph_art.label)
-    policy.check_compatible(graph, graph_art.label)
+    # as the policy was trained: its n_max slots and oversize rule (the critic needs n_max)
+    graph = single.load_state_graph(graph_art, cfg)
     tables = single.make_tables([(graph_art.label, graph)], cfg)
     if tables.n_pairs == 0:
         raise TrainingError(f"{graph_art.label} has no reachable training pair; check the graph.")

@@ -250,7 +250,8 @@ def _aircraft_table(graph: StateGraph, traffic: Traffic, optimal: list[np.ndarra
     frame["reservation_start_s"] = booked.start_s
     frame["reservation_arrival_s"] = booked.arrival_s
     frame["reservation_taxi_time_s"] = booked.taxi_time_s
-    frame["reservation_delay_s"] = booked.arrival_s - booked.scheduled_s - free
+    delay = booked.arrival_s - booked.scheduled_s - free
+    frame["reservation_delay_s"] = np.where(np.abs(delay) < 1e-6, 0.0, delay)
     return frame
 
 

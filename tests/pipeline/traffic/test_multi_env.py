@@ -42,6 +42,8 @@ def test_arrived_aircraft_stay_put_until_all_are_done():
         still = td["agents", "state"] == before
         assert still[was_done].all()  # a done aircraft never moves
         assert (td["agents", "reward"][was_done] == 0).all()
+        done = td["agents", "done"][..., 0]
+        assert td["agents", "action_mask"][done].all()  # never an empty mask to sample from
         partial = td["agents", "done"].any(dim=1) & ~td["agents", "done"].all(dim=1)
         seen_partial |= bool(partial.any())
         if td["done"].all():
