@@ -16,6 +16,7 @@ Public API (validation, multi-aircraft):
 
 from __future__ import annotations
 
+import dataclasses
 import io
 from dataclasses import dataclass
 from typing import Any
@@ -269,10 +270,8 @@ def rollout(policy: Policy, graph_or_tables: StateGraph | TaxiTables, pairs: np.
                               destinations=[np.unique(pairs[:, 1])], departures_per_destination=0,
                               obs_power=policy.obs_power)
     else:
-        tables = graph_or_tables
-        if tables.obs_power != policy.obs_power:
-            raise TrainingError(f"{policy.name} observes with power {policy.obs_power}, the "
-                                f"tables with {tables.obs_power}; build them with the policy's.")
+        # The policy's observation sharpening applies whatever the tables were built with.
+        tables = dataclasses.replace(graph_or_tables, obs_power=policy.obs_power)
     ap = tables.airports[0]
     graph = ap.graph
     rows = np.searchsorted(ap.destinations, pairs[:, 1])
