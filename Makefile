@@ -36,15 +36,17 @@ lint: install
 # one table; exit 1 naming the airport and figure when a validate.thresholds minimum is missed.
 TRAIN_CONFIG ?= configs/ppo.yaml
 AIRPORTS ?= $(sort $(basename $(notdir $(wildcard $(MIRROR)/*.osm))))
-JSON_ARTIFACT := $(BIN)/python -c 'import json, sys; print(json.load(sys.stdin)["artifact"])'
+# The "artifact" of a command's --json output (anything a library logs before it skipped).
+JSON_ARTIFACT := $(BIN)/python -c 'import json, sys; s = sys.stdin.read(); \
+  print(json.loads(s[s.find("{"):])["artifact"])'
 validate: install
 	@out=$$(mktemp) && trap 'rm -f $$out' EXIT && \
 	  $(AG) -q fetch-osm $(AIRPORT) $(MIRROR_OPT) --json > $$out && \
 	  $(AG) -q build-graph $(AIRPORT) --json > $$out && \
 	  $(AG) -q annotate-segments --graph "$$($(JSON_ARTIFACT) < $$out)" --json > $$out && \
 	  $(AG) -q train $(TRAIN_CONFIG) --json > $$out && \
-	  $(AG) validate --policy "$$($(JSON_ARTIFACT) < $$out)" $(or $(AIRPORTS),$(AIRPORT)) \
-	    $(MIRROR_OPT)
+	  policy=$$($(JSON_ARTIFACT) < $$out) && \
+	  $(AG) validate --policy "$$policy" $(or $(AIRPORTS),$(AIRPORT)) $(MIRROR_OPT)
 
 # Debian's chromium for the report's headless-browser test (.ci/run calls it).
 browser:

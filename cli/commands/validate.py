@@ -68,7 +68,10 @@ def validate_command(
                     "airports": {k: {f: v[f] for f in JSON_FIGURES if f in v}
                                  for k, v in records.items()}})
     else:
-        frame = result.summary[list(SHOWN)].rename(columns=HEADERS)
+        frame = result.summary[list(SHOWN)].copy()
+        for column in SHOWN[2:]:  # two decimals keep the table within 80 columns
+            frame[column] = [f"{v:.2f}" for v in frame[column]]
+        frame = frame.rename(columns=HEADERS)
         frame["thresholds"] = [", ".join(result.missed.get(a, [])) or "ok"
                                for a in result.summary["airport"]]
         verb = "up to date (--force to redo)" if result.reused else "wrote"

@@ -66,7 +66,7 @@ def test_table_output(root: Path, store: ArtifactStore) -> None:
     result = invoke(root, *SMALL)
     assert result.exit_code == 0, result.output
     assert "DTR" in result.stdout and "δ mean" in result.stdout and "ok" in result.stdout
-    assert "100.000" in result.stdout
+    assert "100.00" in result.stdout
 
 
 def test_missed_threshold_exits_1_naming_airport_and_figure(root: Path,
