@@ -1,0 +1,114 @@
+"""Seconds to simulate and check 50 aircraft over one hour at the largest shared airport.
+
+    python benchmarks/simulate.py [--airport LFPG] [--aircraft 50] [--repeat 5]
+
+The graph is built in memory from the OSM mirror (../shared/osm or
+$AIRGROUND_OSM_MIRROR). Baseline, measured in the same process: the
+single-aircraft validation of the same routes (exact cost-to-go per
+destination and the optimal route of every pair, as ``validate`` does).
+Measured: the multi-aircraft simulation of those routes (time-stamped
+trajectories, conflict detection with locations) and the reservation
+baseline (routing every aircraft through reservations, then the same
+detector on its schedule). Target: under 5 s for simulate + check.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import time
+from pathlib import Path
+
+import numpy as np
+
+from pipeline.annotate_segments import annotate
+from pipeline.build_graph import build_graph
+from pipeline.config import SimulateConfig
+from pipeline.cost_model import StateGraph
+from pipeline.network import Network
+from pipeline.osm_reader import read_osm
+from pipeline.router import cost_to_go, route_from_cost_to_go
+from pipeline.traffic.conflicts import detect_conflicts
+from pipeline.traffic.reservation import reserve_routes
+from pipeline.traffic.trajectory import build_trajectories
+
+MIRROR = Path(os.environ.get("AIRGROUND_OSM_MIRROR",
+                             Path(__file__).resolve().parents[2] / "shared" / "osm"))
+
+
+def load(icao: str) -> StateGraph:
+    built = build_graph(read_osm(MIRROR / f"{icao}.osm"))
+    nodes, segments = annotate(built.nodes, built.segments)
+    return StateGraph.build(Network.from_frames(nodes, segments.to_pandas()))
+
+
+def draw_pairs(graph: StateGraph, n: int, seed: int) -> np.ndarray:
+    """n random reachable (origin, destination) pairs (not timed)."""
+    rng = np.random.default_rng(seed)
+    firsts = [graph.departure_costs(v) for v in range(graph.net.n_nodes)]
+    pairs: list[tuple[int, int]] = []
+    while len(pairs) < n:
+        dest = int(rng.integers(graph.net.n_nodes))
+        ctg = cost_to_go(graph, dest)
+        reach = [v for v, (s, c) in enumerate(firsts)
+                 if v != dest and len(s) and np.isfinite(c + ctg[s]).any()]
+        if reach:
+            pairs.append((int(rng.choice(reach)), dest))
+    return np.array(pairs)
+
+
+def validation(graph: StateGraph, pairs: np.ndarray):
+    """The single-aircraft validation of the pairs' optimal routes (the baseline)."""
+    ctgs = {int(d): cost_to_go(graph, int(d)) for d in np.unique(pairs[:, 1])}
+    routes = [route_from_cost_to_go(graph, ctgs[int(d)], int(o), destination=int(d)).states
+              for o, d in pairs]
+    return routes, ctgs
+
+
+def timed(fn, repeat: int) -> tuple[float, object]:
+    times, out = [], None
+    for _ in range(repeat):
+        tic = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - tic)
+    return statistics.median(times), out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--airport", default="LFPG")
+    parser.add_argument("--aircraft", type=int, default=50)
+    parser.add_argument("--repeat", type=int, default=5)
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+    graph = load(args.airport)
+    sim = SimulateConfig(n_aircraft=args.aircraft)
+    print(f"{args.airport}: {graph.net.n_nodes:,} nodes, {graph.net.n_segments:,} segments, "
+          f"{args.aircraft} aircraft over {sim.horizon_s:.0f} s")
+    pairs = draw_pairs(graph, args.aircraft, args.seed)
+    t_val, (routes, ctgs) = timed(lambda: validation(graph, pairs), args.repeat)
+    start = np.random.default_rng(args.seed).uniform(0, sim.horizon_s, args.aircraft)
+
+    def simulate():
+        traj = build_trajectories(graph, routes, start, sim)
+        return detect_conflicts(graph, traj, sim)
+
+    def reserve():
+        booked = reserve_routes(graph, pairs[:, 0], pairs[:, 1], start, ctgs, sim)
+        return detect_conflicts(graph, booked, sim)
+
+    t_sim, found = timed(simulate, args.repeat)
+    t_res, booked = timed(reserve, args.repeat)
+    print(f"single-aircraft validation of the {args.aircraft} routes (baseline): {t_val:8.3f} s")
+    print(f"simulate + check (trajectories, {len(found)} conflicts located): {t_sim:8.3f} s"
+          f"  ratio {t_sim / t_val:6.3f}")
+    print(f"reservation baseline + check ({len(booked)} conflicts):          {t_res:8.3f} s"
+          f"  ratio {t_res / t_val:6.3f}")
+    total = t_sim + t_res
+    print(f"simulate + check + baseline:                              {total:8.3f} s"
+          f"  ratio {total / t_val:6.3f}  (target < 5 s: {'met' if total < 5 else 'MISSED'})")
+
+
+if __name__ == "__main__":
+    main()
