@@ -183,7 +183,9 @@ def run_multi_train(store: ArtifactStore, cfg: Config, *, policy_ref: str | None
         "model": ModelConfig(**sig["model"]), "route": RouteConfig(**sig["cost_model"]),
         "env": cfg.env.model_copy(update={"n_max": int(sig["action"]["n"]),
                                           "masked": bool(sig["masked"]),
-                                          "oversize": sig.get("oversize", "error")})})
+                                          "oversize": sig.get("oversize", "error"),
+                                          "obs_power": float(sig["observation"].get("power",
+                                                                                    1.0))})})
     read = {name: section_dict(getattr(cfg, name)) for name in SECTIONS}
     read["model"] = section_dict(cfg.model)
     inputs = [graph_art] + ([policy.artifact] if policy.artifact is not None else [])
