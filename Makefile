@@ -24,6 +24,7 @@ demo: install
 	$(AG) build-graph $(AIRPORT)
 	$(AG) annotate-segments
 	$(AG) train configs/ppo.yaml
+	$(AG) simulate --policy latest --aircraft 5
 
 test: install
 	$(BIN)/python -m pytest -q
