@@ -113,8 +113,8 @@ def test_n_max_too_small_is_named() -> None:
 
 
 def test_graph_without_reachable_pairs() -> None:
-    # Two nodes, one one-way segment: node 1 -> node 2 only; node 2 cannot depart anywhere,
-    # and 1 can reach 2 ... keep only the reverse: nothing reachable from a departure.
+    # Two nodes, one one-way segment 1 -> 2: the only pair is 1 -> 2; with node 1 as the
+    # only destination nothing can reach it.
     net = make_network({1: (0, 0), 2: (0, 100)}, [(1, 2)], oneway=[0])
     graph = StateGraph.build(net)
     tables = build_tables([("ONE", graph)], 5, departures_per_destination=4)
@@ -122,3 +122,20 @@ def test_graph_without_reachable_pairs() -> None:
     with pytest.raises(TrainingError, match="no reachable departure/destination pair"):
         build_tables([("ONE", graph)], 5, destinations=[np.array([0])],
                      departures_per_destination=4)
+
+
+def test_oversize_drop_removes_the_fan_and_keeps_the_rest() -> None:
+    from pipeline.config import RouteConfig
+    from pipeline.rl.scenarios import candidates_needed, fit_graph
+
+    # A line 1 - 2 - 3 - 4 - 5 east and, at node 5, a fan of six stands ahead (> n_max = 5).
+    fan = {k + 10: (400 + 100 * np.sin(np.radians(a)), 100 * np.cos(np.radians(a)))
+           for k, a in enumerate(range(15, 166, 30))}
+    nodes = {k: (100 * (k - 1), 0) for k in range(1, 6)} | fan
+    net = make_network(nodes, [(k, k + 1) for k in range(1, 5)] + [(5, k) for k in fan])
+    assert int(candidates_needed(StateGraph.build(net)).max()) == 7     # departures at 5
+    with pytest.raises(GraphError, match=r"node 5 has 6 candidate segments.*at least 6"):
+        build_tables([("FAN", StateGraph.build(net))], 5)
+    graph = fit_graph(net, RouteConfig(), 5, "drop", "FAN")
+    assert list(graph.net.segments["orig_segment_id"]) == [0, 1, 2]
+    assert build_tables([("FAN", graph)], 5).n_pairs > 0
