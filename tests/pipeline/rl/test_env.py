@@ -139,3 +139,20 @@ def test_oversize_drop_removes_the_fan_and_keeps_the_rest() -> None:
     graph = fit_graph(net, RouteConfig(), 5, "drop", "FAN")
     assert list(graph.net.segments["orig_segment_id"]) == [0, 1, 2]
     assert build_tables([("FAN", graph)], 5).n_pairs > 0
+
+
+def test_two_airports_share_one_table() -> None:
+    grid, loop = grid_graph(3, 4), loop_graph()
+    tables = build_tables([("GRID", grid), ("LOOP", loop)], 5, departures_per_destination=4)
+    first, second = tables.airports
+    assert second.state_offset == grid.n_states + grid.net.n_nodes
+    assert second.node_offset == grid.net.n_nodes
+    assert tables.n_states == first.n_states + second.n_states
+    # Every pair stays inside its airport: departure state and destination node agree.
+    airport = tables.airport_of_state(tables.pair_state.numpy())
+    dest_airport = (tables.dest_node.numpy()[tables.pair_dest.numpy()] >= grid.net.n_nodes)
+    assert (airport == dest_airport).all() and set(airport) == {0, 1}
+    env = TaxiEnv(tables, 64, alpha=3.0)
+    check_env_specs(env)
+    td = env.rollout(30, break_when_any_done=False)
+    assert td["next", "terminated"].any()
