@@ -356,7 +356,7 @@ def models_section(inputs: ReportInputs, out: Path, cfg: ReportConfig) -> Sectio
         curves = art.read_table("curves.parquet")
         runs.append((f"{kind} ({art.id})", curves))
         row: dict[str, Any] = {"model": kind, "policy": art.id,
-                               "frames": art.summary.get("frames"),
+                               "frames": art.summary.get("env_steps", art.summary.get("frames")),
                                "wall_s": art.summary.get("wall_s"),
                                "eval_delta_mean": art.summary.get("eval_delta_mean")}
         val = inputs.model_validations.get(kind)
