@@ -10,16 +10,31 @@ multi:
   total_frames: 120000  # aircraft-steps of continued training
   alpha: 1.0            # step budget ceil(alpha * SP_nodes): the curriculum's end
 
+# PPO as configs/ppo.yaml (the default single-aircraft policy was trained with it);
+# the model, n_max, masking, oversize rule and cost model come from the policy's signature.
 collector:
-  frames_per_batch: 12000   # aircraft-steps per PPO update (paper)
+  frames_per_batch: 16384   # aircraft-steps per PPO update
 
 loss:
-  mini_batch_size: 6000     # paper batch
+  gamma: 0.9
+  lmbda: 0.95
+  clip_epsilon: 0.2
+  entropy_coef: 0.01
   ppo_epochs: 4
+  mini_batch_size: 4096
 
 optim:
-  lr_actor: 4.0e-5          # paper
-  lr_critic: 4.0e-5
+  lr_actor: 0.003
+  lr_critic: 0.003
+  max_grad_norm: 0.5
+
+env:
+  destinations_per_airport: 1024
+  departures_per_destination: 64
+
+train:
+  seed: 0
+  eval_pairs: 400
 
 simulate:
   n_aircraft: 5
