@@ -265,3 +265,21 @@ def test_several_airports_in_one_artifact(store: ArtifactStore, detour: Artifact
     frame = result.artifact.read_table("scenarios.parquet")
     assert frame.groupby("airport").size().to_dict() == {"DTR": 40, "SQR": 40}
     assert result.artifact.label == "DTR_SQR"
+
+
+@pytest.mark.airports
+def test_ppo_policy_trained_at_lfpo_passes_zero_shot(tmp_path: Path, osm_mirror: Path) -> None:
+    """configs/ppo.yaml at LFPO, validated at LFPO (>= 99.5 %) and KJFK, EHLE (>= 99 %)."""
+    from pipeline.rl.train import run_train
+    from pipeline.validate import graph_targets
+
+    store = ArtifactStore(tmp_path)
+    cfg = load_config(Path(__file__).resolve().parents[2] / "configs" / "ppo.yaml")
+    graphs = graph_targets(store, cfg, ["LFPO", "KJFK", "EHLE"], mirror=osm_mirror)
+    trained = run_train(cfg, store, graph_ref=graphs[0])
+    result = run_validate(store, cfg, str(trained.artifact.path), graphs)
+    figures = result.summary.set_index("airport")
+    assert figures.loc["LFPO", "delta_mean"] >= 99.5
+    assert (figures["delta_mean"] >= 99.0).all() and (figures["success_rate"] == 100).all()
+    assert result.missed == {"LFPO": [], "KJFK": [], "EHLE": []}
+    check_thresholds(result)
