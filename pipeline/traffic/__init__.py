@@ -13,5 +13,8 @@ Modules, in the order the data flows:
 - :mod:`~pipeline.traffic.experiment`: seeded traffic samples and the
   conflicts / delay table;
 - :mod:`~pipeline.traffic.simulate`: the ``simulate`` stage;
-- :mod:`~pipeline.traffic.figures`: the report's multi-aircraft figures.
+- :mod:`~pipeline.traffic.figures`: the report's multi-aircraft figures;
+- :mod:`~pipeline.traffic.multi_env`: N aircraft sharing one policy as a
+  TorchRL multi-agent env, and :mod:`~pipeline.traffic.multi_train`: the
+  study's continued PPO training in it (``airground train-multi``).
 """
