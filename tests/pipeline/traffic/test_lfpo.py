@@ -64,3 +64,16 @@ def test_experiment_table_has_both_methods_and_zero_baseline_conflicts(lfpo_grap
     assert (booked["delay_mean_s"] >= 0).all()
     shared = table[table["method"] == "shared"].set_index("aircraft")
     assert shared.loc[20, "conflicts_per_100"] > shared.loc[5, "conflicts_per_100"]
+
+
+def test_operational_pairs_join_stands_and_the_runway_side(lfpo_graph, routes):
+    sim = SimulateConfig(pairs="operational")
+    traffic = draw_traffic(routes, 10, 20, sim)
+    kinds = lfpo_graph.net.nodes["kind"].to_numpy()
+    origin, dest = kinds[traffic.origin], kinds[traffic.destination]
+    gate, runway = {"stand", "gate"}, {"holding_position", "runway_end"}
+    out = np.isin(origin, list(gate)) & np.isin(dest, list(runway))
+    back = np.isin(origin, list(runway)) & np.isin(dest, list(gate))
+    assert (out | back).all()
+    assert out.any() and back.any()
+    assert np.isfinite(routes.reach_cost[traffic.origin, traffic.destination]).all()
