@@ -21,7 +21,7 @@ from pipeline.config import load_config
 from pipeline.cost_model import StateGraph
 from pipeline.network import load_network
 from pipeline.traffic.experiment import RouteTable, traffic_experiment
-from pipeline.traffic.simulate import ROUTER, _route_fn, _source
+from pipeline.traffic.simulate import ROUTER, route_function, route_source_name
 
 
 def main() -> None:
@@ -45,8 +45,9 @@ def main() -> None:
     tic = time.perf_counter()
     routes = RouteTable(graph)
     table = traffic_experiment(graph, cfg.simulate, samples=args.samples,
-                               route_fn=_route_fn(graph, policy, routes),
-                               route_source=_source(policy), routes=routes)
+                               route_fn=route_function(graph, policy, routes,
+                                                       cfg.simulate.step_limit_alpha),
+                               route_source=route_source_name(policy), routes=routes)
     pd.set_option("display.width", 200)
     pd.set_option("display.max_columns", 30)
     shown = ["aircraft", "method", "route_source", "samples", "movements", "conflicts",

@@ -106,6 +106,7 @@ simulate:
   separation_m: 60.0  # Ground separation (Nottingham benchmark: 60 m). A node is held from arrival until the aircraft is this far along its next segment.
   turn_delay_s: 0.0  # Seconds spent at a node before a turn over route.turn_threshold_deg (Nottingham uses 5); 0 keeps taxi time = cost-model time.
   after_arrival: vacate  # vacate: an arrived aircraft leaves the movement area (holds its destination for separation_m only); stay: it holds its destination to the end.
+  step_limit_alpha: 3.0  # A policy's aircraft stops after ceil(alpha * N_optimal) moves (as validate.step_limit_alpha); it then counts as not reached.
   samples: 1000  # Traffic samples per size (experiment).
   sizes: [5, 20, 50]  # Aircraft per sample in the experiment table.
 

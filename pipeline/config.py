@@ -208,6 +208,9 @@ class SimulateConfig(Section):
     after_arrival: Literal["vacate", "stay"] = Field(
         "vacate", description="vacate: an arrived aircraft leaves the movement area (holds "
         "its destination for separation_m only); stay: it holds its destination to the end.")
+    step_limit_alpha: float = Field(
+        3.0, ge=1, le=100, description="A policy's aircraft stops after ceil(alpha * "
+        "N_optimal) moves (as validate.step_limit_alpha); it then counts as not reached.")
     samples: int = Field(1000, ge=1, description="Traffic samples per size (experiment).")
     sizes: list[int] = Field([5, 20, 50], min_length=1,
                              description="Aircraft per sample in the experiment table.")

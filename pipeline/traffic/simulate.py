@@ -148,8 +148,9 @@ def run_simulate(store: ArtifactStore, config: Config, policy_ref: str = "latest
             {"shared": flight.shared.routes(), "reservation": flight.reservation.routes()}))
         summary = dict(flight.summary)
         if samples is not None:
-            table = traffic_experiment(graph, sim, route_fn=_route_fn(graph, policy, routes),
-                                       route_source=_source(policy), routes=routes,
+            route_fn = route_function(graph, policy, routes, sim.step_limit_alpha)
+            table = traffic_experiment(graph, sim, route_fn=route_fn,
+                                       route_source=route_source_name(policy), routes=routes,
                                        progress=progress)
             writer.write_table("experiment.parquet", table)
             summary["experiment_rows"] = len(table)
@@ -168,7 +169,7 @@ def simulate_traffic(graph: StateGraph, traffic: Traffic, routes: RouteTable,
     if policy is None:
         flown, reached = optimal, np.ones(len(origin), bool)
     else:
-        flown, reached = policy_routes(graph, policy, origin, dest)
+        flown, reached = policy_routes(graph, policy, origin, dest, sim.step_limit_alpha)
     shared = build_trajectories(graph, flown, start, sim)
     booked = reserve_routes(graph, origin, dest, start,
                             {int(d): routes.ctg(int(d)) for d in np.unique(dest)}, sim)
@@ -176,20 +177,24 @@ def simulate_traffic(graph: StateGraph, traffic: Traffic, routes: RouteTable,
                            detect_conflicts(graph, booked, sim).assign(method="reservation")],
                           ignore_index=True)
     aircraft = _aircraft_table(graph, traffic, optimal, flown, reached, shared, booked)
-    summary = _summary(aircraft, conflicts, _source(policy))
+    summary = _summary(aircraft, conflicts, route_source_name(policy))
     log.info("Simulated %d aircraft: %d reached, %d conflicts (shared), %d (reservation)",
              len(origin), int(reached.sum()), summary["conflicts"],
              summary["reservation_conflicts"])
     return Flight(traffic, aircraft, shared, booked, conflicts, summary)
 
 
-def policy_routes(graph: StateGraph, policy: Any, origins: np.ndarray, destinations: np.ndarray
-                  ) -> tuple[list[np.ndarray], np.ndarray]:
-    """The shared policy's greedy routes (batched rollout) and whether each reached."""
+def policy_routes(graph: StateGraph, policy: Any, origins: np.ndarray, destinations: np.ndarray,
+                  alpha: float = 3.0) -> tuple[list[np.ndarray], np.ndarray]:
+    """The shared policy's greedy routes (batched rollout) and whether each reached.
+
+    An aircraft that has not arrived after ``ceil(alpha * N_optimal)`` moves stops
+    where it is (its trajectory ends there) and is not reached.
+    """
     from pipeline.rl.policy import rollout
 
     pairs = np.column_stack([origins, destinations])
-    frame = rollout(policy, graph, pairs, greedy=True, alpha=1.0)
+    frame = rollout(policy, graph, pairs, greedy=True, alpha=alpha)
     routes, reached = [], frame["reached"].to_numpy(bool)
     for path in frame["state_path"]:
         states = np.asarray(path, np.int64)
@@ -300,16 +305,19 @@ def _load_policy(store: ArtifactStore, ref: str) -> Any:
     return load_policy(store, ref)
 
 
-def _source(policy: Any) -> str:
+def route_source_name(policy: Any) -> str:
+    """``router``, or ``policy:<artifact id>``."""
     if policy is None:
         return ROUTER
     return f"policy:{policy.artifact.id}" if policy.artifact is not None else "policy"
 
 
-def _route_fn(graph: StateGraph, policy: Any, routes: RouteTable):
+def route_function(graph: StateGraph, policy: Any, routes: RouteTable, alpha: float = 3.0
+                   ) -> Any:
+    """``(origins, destinations) -> routes``: the policy's rollout, or the router's routes."""
     if policy is None:
         return routes.routes
-    return lambda o, d: policy_routes(graph, policy, o, d)[0]
+    return lambda o, d: policy_routes(graph, policy, o, d, alpha)[0]
 
 
 def _nodes(graph: StateGraph, states: np.ndarray) -> np.ndarray:
