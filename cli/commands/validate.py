@@ -72,8 +72,8 @@ def validate_command(
         for column in SHOWN[2:]:  # two decimals keep the table within 80 columns
             frame[column] = [f"{v:.2f}" for v in frame[column]]
         frame = frame.rename(columns=HEADERS)
-        frame["thresholds"] = [", ".join(result.missed.get(a, [])) or "ok"
-                               for a in result.summary["airport"]]
+        frame["gate"] = ["missed" if result.missed.get(a) else "ok"
+                         for a in result.summary["airport"]]  # details: the error line
         verb = "up to date (--force to redo)" if result.reused else "wrote"
         console.print(frame_table(f"validate: {verb} {result.artifact.path}", frame))
     check_thresholds(result)
