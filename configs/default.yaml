@@ -52,6 +52,7 @@ env:
 model:
   kind: paper_mlp  # paper_mlp: n_max-hidden-n_max MLP; candidate_scorer: one MLP per slot (permutation-equivariant).
   hidden: 15  # Hidden units of each network.
+  shuffle_slots: false  # Training augmentation for paper_mlp: the actor sees the slots in a random order each step (mapped back); greedy use is unshuffled.
 
 # train: TorchRL Collector budget.
 collector:

@@ -122,6 +122,9 @@ class ModelConfig(Section):
         "paper_mlp", description="paper_mlp: n_max-hidden-n_max MLP; candidate_scorer: one "
                                  "MLP per slot (permutation-equivariant).")
     hidden: int = Field(15, ge=1, le=1024, description="Hidden units of each network.")
+    shuffle_slots: bool = Field(
+        False, description="Training augmentation for paper_mlp: the actor sees the slots in a "
+                           "random order each step (mapped back); greedy use is unshuffled.")
 
 
 class CollectorConfig(Section):

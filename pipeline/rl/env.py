@@ -117,16 +117,21 @@ class TaxiEnv(EnvBase):
         ``action_mask`` and the policy decides whether to use it.
     rewards, alpha, seed
         Reward values, initial difficulty coefficient, seed of the scenario draws.
+    shuffle_slots
+        Publish a fresh random permutation per aircraft and step as ``slot_perm`` (a
+        training augmentation for order-sensitive models); otherwise the identity.
     """
 
     def __init__(self, tables: TaxiTables, num_aircraft: int, *, rewards: Rewards | None = None,
-                 alpha: float = 1.0, seed: int = 0, masked: bool = False):
+                 alpha: float = 1.0, seed: int = 0, masked: bool = False,
+                 shuffle_slots: bool = False):
         super().__init__(batch_size=torch.Size([num_aircraft]), device="cpu")
         if tables.n_pairs == 0:
             raise ValueError("TaxiEnv needs tables with a training pair pool.")
         self.tables = tables
         self.rewards = rewards or Rewards()
         self.masked = masked
+        self.shuffle_slots = shuffle_slots
         self.alpha = float(alpha)
         self.n_max = tables.n_max
         self.rng = torch.Generator().manual_seed(seed)
@@ -145,7 +150,9 @@ class TaxiEnv(EnvBase):
             sp_nodes=Unbounded(shape=(b, 1), dtype=torch.int64),
             step_count=Unbounded(shape=(b, 1), dtype=torch.int64),
             episode_reward=Unbounded(shape=(b, 1), dtype=torch.float32),
+            slot_perm=Bounded(0, n - 1, shape=(b, n), dtype=torch.int64),
             shape=(b,))
+        self._identity = torch.arange(n).expand(b, n)
         self.action_spec = Categorical(n, shape=(b,), dtype=torch.int64)
         self.reward_spec = Unbounded(shape=(b, 1), dtype=torch.float32)
         flag = Categorical(2, shape=(b, 1), dtype=torch.bool)
@@ -179,7 +186,13 @@ class TaxiEnv(EnvBase):
     def _out(self) -> dict[str, torch.Tensor]:
         return {"observation": self._obs.clone(), "action_mask": self._obs > 0,
                 "sp_nodes": self._sp[:, None].clone(), "step_count": self._steps[:, None].clone(),
-                "episode_reward": self._ep_reward[:, None].clone()}
+                "episode_reward": self._ep_reward[:, None].clone(),
+                "slot_perm": self._perm()}
+
+    def _perm(self) -> torch.Tensor:
+        if not self.shuffle_slots:
+            return self._identity.clone()
+        return torch.argsort(torch.rand(self._identity.shape, generator=self.rng), dim=-1)
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         which = torch.ones(self.batch_size, dtype=torch.bool)

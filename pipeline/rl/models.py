@@ -77,9 +77,29 @@ def make_networks(cfg: ModelConfig, n_max: int) -> tuple[nn.Module, nn.Module]:
     raise ConfigError(f"model.kind {cfg.kind!r} is unknown; use one of {', '.join(KINDS)}.")
 
 
-def make_actor(net: nn.Module, masked: bool) -> ProbabilisticActor:
-    """A ProbabilisticActor over slot indices (MaskedCategorical in masked mode)."""
-    logits = TensorDictModule(net, in_keys=["observation"], out_keys=["logits"])
+class Permuted(nn.Module):
+    """``net`` applied to the slots in ``perm`` order, logits mapped back to slot order."""
+
+    def __init__(self, net: nn.Module):
+        super().__init__()
+        self.net = net
+
+    def forward(self, obs: torch.Tensor, perm: torch.Tensor) -> torch.Tensor:
+        scores = self.net(obs.gather(-1, perm))
+        return torch.empty_like(scores).scatter_(-1, perm, scores)
+
+
+def make_actor(net: nn.Module, masked: bool, shuffle: bool = False) -> ProbabilisticActor:
+    """A ProbabilisticActor over slot indices (MaskedCategorical in masked mode).
+
+    ``shuffle``: training augmentation: ``net`` sees the slots in the env's random
+    ``slot_perm`` order (see :class:`pipeline.rl.env.TaxiEnv`); ``net`` itself is unchanged.
+    """
+    if shuffle:
+        logits = TensorDictModule(Permuted(net), in_keys=["observation", "slot_perm"],
+                                  out_keys=["logits"])
+    else:
+        logits = TensorDictModule(net, in_keys=["observation"], out_keys=["logits"])
     if masked:
         return ProbabilisticActor(logits, in_keys={"logits": "logits", "mask": "action_mask"},
                                   out_keys=["action"], distribution_class=MaskedCategorical,
@@ -97,7 +117,7 @@ def make_models(cfg: ModelConfig, n_max: int, masked: bool
                 ) -> tuple[ProbabilisticActor, ValueOperator]:
     """Actor and critic modules for ``model.kind``."""
     actor_net, critic_net = make_networks(cfg, n_max)
-    return make_actor(actor_net, masked), make_critic(critic_net)
+    return make_actor(actor_net, masked, cfg.shuffle_slots), make_critic(critic_net)
 
 
 def greedy_action(actor_net: nn.Module, obs: torch.Tensor, masked: bool) -> torch.Tensor:

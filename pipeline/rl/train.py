@@ -102,14 +102,14 @@ def make_env(tables: TaxiTables, cfg: Config, alpha: float) -> TaxiEnv:
     env = cfg.env
     rewards = Rewards(env.reward_optimal, env.reward_viable, env.reward_worst, env.reward_invalid)
     return TaxiEnv(tables, env.num_aircraft, rewards=rewards, alpha=alpha, seed=cfg.train.seed,
-                   masked=env.masked)
+                   masked=env.masked, shuffle_slots=cfg.model.shuffle_slots)
 
 
 def make_models(cfg: Config) -> tuple[nn.Module, nn.Module, Any, Any]:
     """``(actor_net, critic_net, actor, critic)``: plain networks and their TorchRL wrappers."""
     actor_net, critic_net = models.make_networks(cfg.model, cfg.env.n_max)
-    return (actor_net, critic_net, models.make_actor(actor_net, cfg.env.masked),
-            models.make_critic(critic_net))
+    actor = models.make_actor(actor_net, cfg.env.masked, cfg.model.shuffle_slots)
+    return actor_net, critic_net, actor, models.make_critic(critic_net)
 
 
 def frames_per_batch(cfg: Config) -> int:
