@@ -514,8 +514,32 @@ def render(sections: list[Section], inputs: ReportInputs, store: ArtifactStore,
 def provenance(inputs: ReportInputs, store: ArtifactStore) -> pd.DataFrame:
     """Stage, id, fingerprint, creation time and state of every input artifact."""
     return pd.DataFrame([{"stage": a.stage, "artifact": a.id, "fingerprint": a.fingerprint,
-                          "created_at": a.manifest.get("created_at"), "state": store.state(a)}
-                         for a in inputs.all()])
+                          "created_at": a.manifest.get("created_at"),
+                          "state": artifact_state(store, a)} for a in inputs.all()])
+
+
+def artifact_state(store: ArtifactStore, art: Artifact) -> str:
+    """``ok``, ``corrupt``, ``input gone`` or ``input superseded`` (by a newer one of its label).
+
+    Unlike :meth:`ArtifactStore.state` it compares each input with the artifacts of
+    the input's own label, so a validation at KJFK of a policy trained at LFPO (or
+    one artifact over many airports) is not reported stale; a policy is never
+    "superseded" (policies of several configs coexist at one airport).
+    """
+    if store.state(art) == "corrupt":
+        return "corrupt"
+    for ref in art.manifest.get("inputs", []):
+        if ref["stage"] == "file":
+            continue
+        same = [a for a in store.list(ref["stage"]) if a.id == ref["artifact_id"]]
+        if not same:
+            return "input gone"
+        if ref["stage"] == "train":  # policies of several configs coexist at one airport
+            continue
+        newest = store.list(ref["stage"], same[0].label)
+        if newest and newest[-1].id != ref["artifact_id"]:
+            return "input superseded"
+    return "ok"
 
 
 def _figure(name: str, path: Path) -> str:

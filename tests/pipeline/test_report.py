@@ -27,7 +27,13 @@ from pipeline.errors import ArtifactError
 from pipeline.report import run_report
 from pipeline.report.build import FUEL_SOURCE
 from pipeline.validate import run_validate
-from tests.pipeline.test_validate import DETOUR_NODES, DETOUR_SEGMENTS, hand_policy, write_graph
+from tests.pipeline.test_validate import (
+    DETOUR_NODES,
+    DETOUR_SEGMENTS,
+    hand_policy,
+    write_graph,
+)
+from tests.pipeline.test_validate import A as A_NODE
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 CHROMIUM_NAMES = ("chromium", "chromium-browser", "google-chrome")
@@ -212,3 +218,13 @@ def test_simulation_section_uses_the_traffic_figures(tmp_path: Path) -> None:
     names = {p.name for p in (result.artifact.path / "figures").glob("sim_*.png")}
     assert names == {"sim_aircraft_routes.png", "sim_time_distance.png"}
     assert "Many aircraft" in result.page.read_text(encoding="utf-8")
+
+
+def test_provenance_states(validated: tuple[ArtifactStore, Artifact]) -> None:
+    from pipeline.report.build import artifact_state
+
+    store, validation = validated
+    assert artifact_state(store, validation) == "ok"
+    # A graph rebuilt since (same label, new fingerprint) supersedes the validation's input.
+    write_graph(store, "DTR", DETOUR_NODES, [*DETOUR_SEGMENTS, (A_NODE, 5)], version=2)
+    assert artifact_state(store, validation) == "input superseded"

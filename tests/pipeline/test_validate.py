@@ -61,11 +61,11 @@ HAND_WEIGHTS = {  # first layer of the one-hidden-unit scorer on (obs, valid, ga
 
 
 def write_graph(store: ArtifactStore, label: str, nodes: dict, segments: list,
-                **kwargs: object) -> Artifact:
+                version: int = 1, **kwargs: object) -> Artifact:
     """An annotate-segments artifact from a hand-made graph (tests/graphs.py)."""
     node_frame, seg_frame = make_frames(nodes, segments, **kwargs)
     writer = store.writer("annotate-segments", label, stage_version=1, schema_version=1,
-                          config={"hand_made": label})
+                          config={"hand_made": label, "version": version})
     with writer:
         writer.write_table("nodes.parquet", node_frame)
         writer.write_table("segments.parquet", seg_frame)
