@@ -222,8 +222,8 @@ def scenario_section(inputs: ReportInputs, scenarios: pd.DataFrame, summary: pd.
             out / "figures" / f"{name}.png", cfg.dpi)
         hist = f"delta_hist_{airport}"
         sec.figures[hist] = figures.delta_histogram(
-            list(info["delta_hist"]), list(info["delta_hist_edges"]),
-            f"{airport}: histogram of delta", out / "figures" / f"{hist}.png", cfg.dpi)
+            rows["delta"].to_numpy(), f"{airport}: histogram of delta (mean "
+            f"{info['delta_mean']:.2f} %)", out / "figures" / f"{hist}.png", cfg.dpi)
     sec.tables["scenarios"] = scenarios.drop(
         columns=[c for c in scenarios.columns if c.endswith(("_nodes", "_states", "_ids"))])
     return sec

@@ -110,16 +110,30 @@ def success_per_scenario(delta: np.ndarray, title: str, path: Path, dpi: int = 1
     return save(fig, path, dpi)
 
 
-def delta_histogram(counts: Sequence[int], edges: Sequence[float], title: str, path: Path,
-                    dpi: int = 110) -> Path:
-    """Histogram of delta (the validation summary's bins), log count axis."""
-    edges = np.asarray(edges, float)
-    counts = np.asarray(counts, float)
+# Histogram classes of the report: coarse below 90 %, fine near 100 %, and 100 exactly apart.
+DELTA_CLASSES = ((0.0, 50.0, "<50"), (50.0, 80.0, "50-80"), (80.0, 90.0, "80-90"),
+                 (90.0, 95.0, "90-95"), (95.0, 98.0, "95-98"), (98.0, 100.0, "98-<100"),
+                 (100.0, 100.0, "100"))
+
+
+def delta_classes(delta: np.ndarray) -> list[int]:
+    """Scenarios per :data:`DELTA_CLASSES` class (``[lo, hi)``; the last: exactly 100).
+
+    >>> delta_classes(np.array([100.0, 99.0, 96.0, 96.0, 0.0]))
+    [1, 0, 0, 0, 2, 1, 1]
+    """
+    delta = np.asarray(delta, float)
+    return [int(np.sum(delta == 100.0)) if lo == hi else int(np.sum((delta >= lo) & (delta < hi)))
+            for lo, hi, _ in DELTA_CLASSES]
+
+
+def delta_histogram(delta: np.ndarray, title: str, path: Path, dpi: int = 110) -> Path:
+    """Histogram of delta in :data:`DELTA_CLASSES`, each bar labelled with its count."""
+    counts = delta_classes(delta)
     fig = Figure(figsize=(5.5, 3.4), layout="constrained")
     ax = fig.subplots()
-    ax.bar(edges[:-1], counts, width=np.diff(edges), align="edge", color="#1f77b4",
-           edgecolor="white")
-    ax.set_yscale("symlog", linthresh=1)
+    bars = ax.bar([c[2] for c in DELTA_CLASSES], counts, color="#1f77b4")
+    ax.bar_label(bars, fontsize=8)
     ax.set_xlabel("delta (%)")
     ax.set_ylabel("scenarios")
     ax.set_title(title)
