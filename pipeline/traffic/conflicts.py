@@ -128,7 +128,8 @@ def detect_conflicts(graph: StateGraph, traj: Trajectories, sim: SimulateConfig 
     -------
     DataFrame
         One row per conflict: ``sample, type, time_s, aircraft_a, aircraft_b,
-        node_id`` (-1 on a segment), ``segment_id`` (-1 at a node),
+        node_id`` (nullable Int64: NA on a segment; OSM-derived ids may be negative),
+        ``segment_id`` (-1 at a node),
         ``fraction`` (0 at u, 1 at v), and the location columns when asked.
         ``aircraft_a`` is the one that was there first (leader).
     """
@@ -178,8 +179,7 @@ def _head_on(traj: Trajectories, i: np.ndarray, j: np.ndarray) -> pd.DataFrame:
     lead_first = traj.t_enter[i] <= traj.t_enter[j]
     a = np.where(lead_first, traj.leg_aircraft[i], traj.leg_aircraft[j])
     b = np.where(lead_first, traj.leg_aircraft[j], traj.leg_aircraft[i])
-    return _frame(traj.sample[a], "head_on", t_meet, a, b, np.full(len(i), -1),
-                  traj.segment[i], frac)
+    return _frame(traj.sample[a], "head_on", t_meet, a, b, None, traj.segment[i], frac)
 
 
 def _closing(traj: Trajectories, i: np.ndarray, j: np.ndarray, sim: SimulateConfig
@@ -199,16 +199,20 @@ def _closing(traj: Trajectories, i: np.ndarray, j: np.ndarray, sim: SimulateConf
     along = v_f * (t_hit - t_f) / np.maximum(traj.length_m[foll], 1e-12)
     frac = np.where(traj.forward[foll], along, 1.0 - along)
     a, b = traj.leg_aircraft[lead], traj.leg_aircraft[foll]
-    return _frame(traj.sample[a], "closing", t_hit, a, b, np.full(len(a), -1),
-                  traj.segment[foll], frac)
+    return _frame(traj.sample[a], "closing", t_hit, a, b, None, traj.segment[foll], frac)
 
 
 def _frame(sample: np.ndarray, kind: str, time_s: np.ndarray, a: np.ndarray, b: np.ndarray,
-           node_id: np.ndarray, segment: np.ndarray, fraction: np.ndarray) -> pd.DataFrame:
+           node_id: np.ndarray | None, segment: np.ndarray, fraction: np.ndarray
+           ) -> pd.DataFrame:
+    n = len(a)
+    node = (pd.arrays.IntegerArray(np.zeros(n, np.int64), np.ones(n, bool)) if node_id is None
+            else pd.arrays.IntegerArray(np.asarray(node_id, np.int64), np.zeros(n, bool)))
     return pd.DataFrame({
         "sample": np.asarray(sample, np.int64), "type": np.full(len(a), kind, dtype=object),
         "time_s": np.asarray(time_s, float), "aircraft_a": np.asarray(a, np.int64),
-        "aircraft_b": np.asarray(b, np.int64), "node_id": np.asarray(node_id, np.int64),
+        "aircraft_b": np.asarray(b, np.int64),
+        "node_id": node,
         "segment_id": np.asarray(segment, np.int64), "fraction": np.asarray(fraction, float),
     })
 
@@ -216,10 +220,11 @@ def _frame(sample: np.ndarray, kind: str, time_s: np.ndarray, a: np.ndarray, b: 
 def _locate(graph: StateGraph, conflicts: pd.DataFrame) -> pd.DataFrame:
     out = conflicts.copy()
     xy = np.zeros((len(out), 2))
-    at_node = out["node_id"].to_numpy() >= 0
+    at_node = out["segment_id"].to_numpy() < 0
     lines = Polylines.of(graph)
     if at_node.any():
-        dense = pd.Index(graph.net.node_ids).get_indexer(out.loc[at_node, "node_id"])
+        dense = pd.Index(graph.net.node_ids).get_indexer(
+            out.loc[at_node, "node_id"].to_numpy(np.int64))
         xy[at_node] = local_xy(graph.net.lat[dense], graph.net.lon[dense], lines.lat0,
                                lines.lon0)
     if (~at_node).any():

@@ -156,3 +156,15 @@ def test_positions_interpolate_the_polyline():
     at = positions_at(traj, Polylines.of(g), 300 / V30)
     assert float(at.y[0]) == pytest.approx(0.0, abs=0.5)  # halfway, the mean latitude
     assert bool(at.moving[0])
+
+
+def test_negative_node_ids_are_located_at_their_node():
+    # build-graph gives made-up nodes (stand snaps) negative ids
+    nodes = {-1: (-300, 0), -2: (0, 0), -3: (300, 0), -4: (0, -300), -5: (0, 300)}
+    g = StateGraph.build(make_network(nodes, [(-1, -2), (-2, -3), (-4, -2), (-2, -5)]))
+    hit = detect_conflicts(g, build_trajectories(g, [[0, 2], [4, 6]], [0.0, 2.0]))
+    assert hit["type"].tolist() == ["node"]
+    assert int(hit.iloc[0].node_id) == -2
+    assert (hit.iloc[0].x_m, hit.iloc[0].y_m) == pytest.approx((0.0, 0.0), abs=0.5)
+    on_segment = detect_conflicts(g, build_trajectories(g, [[0], [1]], [0.0, 5.0]))
+    assert on_segment["type"].tolist() == ["head_on"] and on_segment["node_id"].isna().all()
