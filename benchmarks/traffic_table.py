@@ -43,7 +43,7 @@ def main() -> None:
         from pipeline.rl.policy import load_policy
         policy = load_policy(store, args.policy)
     tic = time.perf_counter()
-    routes = RouteTable(graph)
+    routes = RouteTable(graph, n_max=5 if policy is None else policy.slots_for(graph))
     table = traffic_experiment(graph, cfg.simulate, samples=args.samples,
                                route_fn=route_function(graph, policy, routes,
                                                        cfg.simulate.step_limit_alpha),

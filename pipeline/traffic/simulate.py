@@ -127,7 +127,7 @@ def run_simulate(store: ArtifactStore, config: Config, policy_ref: str = "latest
         log.info("simulate is up to date: %s (use --force to redo)", existing.path)
         return SimulateResult(existing, reused=True)
     progress("simulate", 0, 3, step="routes")
-    routes = RouteTable(graph)
+    routes = RouteTable(graph, n_max=_departure_slots(graph, policy))
     traffic = (read_schedule(schedule, graph) if schedule is not None
                else draw_traffic(routes, sim.n_aircraft, 1, sim))
     flight = simulate_traffic(graph, traffic, routes, sim, policy)
@@ -323,3 +323,10 @@ def route_function(graph: StateGraph, policy: Any, routes: RouteTable, alpha: fl
 def _nodes(graph: StateGraph, states: np.ndarray) -> np.ndarray:
     return np.concatenate([[graph.tail[states[0]]], graph.head[states]])
 
+
+
+def _departure_slots(graph: StateGraph, policy: Any) -> int:
+    """Slots a departure must fit in: the policy's (5 for the router, as validation)."""
+    if policy is None:
+        return 5
+    return int(policy.slots_for(graph)) if hasattr(policy, "slots_for") else int(policy.n_max)
