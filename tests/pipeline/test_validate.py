@@ -283,3 +283,14 @@ def test_ppo_policy_trained_at_lfpo_passes_zero_shot(tmp_path: Path, osm_mirror:
     assert (figures["delta_mean"] >= 99.0).all() and (figures["success_rate"] == 100).all()
     assert result.missed == {"LFPO": [], "KJFK": [], "EHLE": []}
     check_thresholds(result)
+
+
+def test_sampled_mode_is_seeded(store: ArtifactStore, detour: Artifact) -> None:
+    policy = hand_policy(store, "oracle")
+    runs = [run_validate(store, small_config(greedy="false", seed=seed), str(policy.path),
+                         [str(detour.path)]).artifact.read_table("scenarios.parquet")
+            for seed in (5, 5, 6)]
+    assert [list(x) for x in runs[0]["agent_nodes"]] == [list(x) for x in runs[1]["agent_nodes"]]
+    assert runs[0]["delta"].tolist() != runs[2]["delta"].tolist()  # other seed, other draws
+    # the oracle's logits are 1 (best slot) against 0 (others): sampling strays sometimes
+    assert (runs[0]["delta"] < 100).any() and (runs[0]["delta"] == 100).any()
