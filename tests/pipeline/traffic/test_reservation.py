@@ -93,3 +93,52 @@ def test_random_schedules_on_a_grid_are_conflict_free(seed, n, delay, after):
     assert detect_conflicts(g, traj, sim, locate=False).empty
     assert (traj.start_s >= starts - 1e-9).all()
     assert (traj.destination == dests).all()
+
+
+def brute_force_counts(traj, sim):
+    """Every pair of holds and legs checked one by one (the definitions, no sorting)."""
+    from pipeline.traffic.conflicts import node_holds
+
+    holds = node_holds(traj, sim)
+    counts = {"node": 0, "head_on": 0, "closing": 0}
+    n = len(holds.node)
+    for i in range(n):
+        for j in range(i + 1, n):
+            if (holds.aircraft[i] != holds.aircraft[j] and holds.node[i] == holds.node[j]
+                    and holds.t0[i] < holds.t1[j] and holds.t0[j] < holds.t1[i]):
+                counts["node"] += 1
+    d = sim.separation_m
+    for i in range(len(traj.state)):
+        for j in range(i + 1, len(traj.state)):
+            if (traj.leg_aircraft[i] == traj.leg_aircraft[j] or traj.segment[i] != traj.segment[j]
+                    or not (traj.t_enter[i] < traj.t_exit[j] and traj.t_enter[j] < traj.t_exit[i])):
+                continue
+            if traj.forward[i] != traj.forward[j]:
+                counts["head_on"] += 1
+                continue
+            lead, foll = (i, j) if traj.t_enter[i] <= traj.t_enter[j] else (j, i)
+            vl, vf = traj.speed_m_s[lead], traj.speed_m_s[foll]
+            t_end = min(traj.t_exit[lead], traj.t_exit[foll])
+            gap0 = vl * (traj.t_enter[foll] - traj.t_enter[lead])
+            gap1 = (min(vl * (t_end - traj.t_enter[lead]), traj.length_m[lead])
+                    - vf * (t_end - traj.t_enter[foll]))
+            counts["closing"] += int(gap0 >= d and gap1 < d and vf > vl)
+    return counts
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 10_000), st.integers(2, 10), st.sampled_from(["vacate", "stay"]))
+def test_sorted_detection_equals_brute_force(seed, n, after):
+    g = grid()
+    rng = np.random.default_rng(seed)
+    origins = rng.choice(16, n)
+    dests = (origins + rng.integers(1, 16, n)) % 16
+    routes = [astar(g, int(o), int(d)).states for o, d in zip(origins, dests, strict=True)]
+    sim = SimulateConfig(after_arrival=after)
+    from pipeline.traffic.trajectory import build_trajectories
+
+    traj = build_trajectories(g, routes, rng.uniform(0, 60, n), sim)
+    found = detect_conflicts(g, traj, sim, locate=False)
+    counts = found["type"].value_counts().to_dict()
+    assert {k: counts.get(k, 0) for k in ("node", "head_on", "closing")} == \
+        brute_force_counts(traj, sim)
