@@ -17,11 +17,14 @@
 
 from __future__ import annotations
 
+import logging
 from collections import deque
 from collections.abc import Iterable
 from typing import Any
 
 from pipeline.config import CurriculumConfig
+
+log = logging.getLogger(__name__)
 
 
 class Curriculum:
@@ -45,7 +48,9 @@ class Curriculum:
             self._window.extend(bool(s) for s in successes)
             full = len(self._window) == cfg.window
             if full and self.alpha > cfg.alpha_end and self.success_rate() >= cfg.threshold:
-                self.alpha = max(cfg.alpha_end, self.alpha * cfg.factor)
+                old, self.alpha = self.alpha, max(cfg.alpha_end, self.alpha * cfg.factor)
+                log.info("Success rate %.3f over %d episodes: alpha %.2f -> %.2f at %s frames",
+                         self.success_rate(), cfg.window, old, self.alpha, f"{frames:,}")
                 self._window.clear()
         return self.alpha
 

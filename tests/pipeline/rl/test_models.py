@@ -50,3 +50,24 @@ def test_unknown_kind_is_a_config_error() -> None:
     cfg = ModelConfig.model_construct(kind="transformer", hidden=4)
     with pytest.raises(ConfigError, match="paper_mlp, candidate_scorer"):
         make_networks(cfg, 5)
+
+
+def test_curriculum_schedules_and_performance_rule() -> None:
+    from pipeline.config import CurriculumConfig
+    from pipeline.rl.curriculum import Curriculum
+
+    exp = Curriculum(CurriculumConfig(kind="exponential", decay_frames=100))
+    assert exp.update(50, []) == pytest.approx(10 ** 0.5)
+    perf = Curriculum(CurriculumConfig(kind="performance", window=4, threshold=0.75,
+                                       factor=0.5))
+    assert perf.update(10, [True, False, True]) == 10.0       # window not full yet
+    assert perf.update(20, [True]) == 5.0                     # 3/4 successes: lowered
+    assert perf.update(30, [False] * 4) == 5.0
+    assert perf.update(40, [True] * 4) == 2.5
+    for _ in range(3):
+        perf.update(50, [True] * 4)
+    assert perf.alpha == 1.0                                  # never below alpha_end
+    state = perf.state_dict()
+    again = Curriculum(perf.cfg)
+    again.load_state_dict(state)
+    assert again.alpha == 1.0
