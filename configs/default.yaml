@@ -32,6 +32,7 @@ route:
   straight_speed_kt: 30.0  # Speed on straight segments.
   turn_speed_kt: 10.0  # Speed on turning segments.
   turn_penalty_s_per_deg: 0.1  # Seconds of cost per degree of heading change.
+  free_turns_at_stands: true  # Pushback off a stand and the turn onto it ignore max_turn_deg (apron manoeuvres; their heading change is still priced).
 
 # train: the single-aircraft taxi environment (DESIGN §5).
 env:

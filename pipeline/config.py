@@ -83,6 +83,10 @@ class RouteConfig(Section):
     turn_penalty_s_per_deg: float = Field(
         0.1, ge=0, le=10, description="Seconds of cost per degree of heading change."
     )
+    free_turns_at_stands: bool = Field(
+        True, description="Pushback off a stand and the turn onto it ignore max_turn_deg "
+        "(apron manoeuvres; their heading change is still priced)."
+    )
 
 
 # --- train (issue 4): one section per component, in build order (env, model, collector,

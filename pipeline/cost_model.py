@@ -13,6 +13,15 @@ turns by ``theta = |wrap(bearing_start(b) - bearing_end(a))|`` and is
 
 The first segment from a departure node has ``theta = 0`` unless a departure
 heading is given.
+
+Apron manoeuvres (``free_turns_at_stands``, on by default): a move off a stand
+(the state leaving a ``stand``/``gate`` node, i.e. the pushback, then the next
+segment) and the turn onto a stand's last segment are not limited by
+``max_turn_deg`` (the U-turn rule and the turn penalty still apply). A tug
+pushes the aircraft back onto the taxilane facing either way, and stands meet
+their taxilane at about 90 degrees, so without this a stand could be left or
+entered from one side only. With ``free_turns_at_stands: false`` the cost
+model is exactly DESIGN §4 everywhere.
 """
 
 from __future__ import annotations
@@ -26,6 +35,7 @@ from pipeline.errors import GraphError
 from pipeline.network import Network
 
 KNOT_M_S = 1852.0 / 3600.0
+STAND_KINDS = ("stand", "gate")
 
 
 def heading_change(bearing_from: np.ndarray | float, bearing_to: np.ndarray | float) -> np.ndarray:
@@ -55,6 +65,8 @@ class StateGraph:
         In the state's driving direction.
     enabled : bool [2S]
         False for a one-way segment driven backwards.
+    off_stand, onto_stand : bool [2S]
+        The state leaves / reaches a stand or gate node (apron manoeuvres, see module doc).
     start_cost : float64 [2S]
         Cost of driving the state first from its tail node (theta = 0); inf if disabled.
     trans_ptr : int64 [2S + 1]; trans_dst : int64 [T]; trans_theta, trans_cost : float64 [T]
@@ -72,6 +84,8 @@ class StateGraph:
     length_m: np.ndarray
     curvature_deg: np.ndarray
     enabled: np.ndarray
+    off_stand: np.ndarray
+    onto_stand: np.ndarray
     start_cost: np.ndarray
     trans_ptr: np.ndarray
     trans_dst: np.ndarray
@@ -98,6 +112,10 @@ class StateGraph:
         curvature = np.repeat(net.curvature_deg, 2)
         enabled = np.ones(2 * s, bool)
         enabled[1::2] = ~net.oneway
+        stand = np.zeros(net.n_nodes, bool)
+        if params.free_turns_at_stands and "kind" in net.nodes:
+            stand = net.nodes["kind"].isin(STAND_KINDS).to_numpy()
+        off_stand, onto_stand = stand[tail], stand[head]
 
         out_states = np.argsort(tail, kind="stable").astype(np.int64)
         out_ptr = np.zeros(net.n_nodes + 1, np.int64)
@@ -109,7 +127,8 @@ class StateGraph:
         offsets = np.arange(len(src)) - np.repeat(np.cumsum(n_out) - n_out, n_out)
         dst = out_states[out_ptr[head[src]] + offsets]
         theta = heading_change(b_end[src], b_start[dst])
-        ok = (dst != reverse_state(src)) & enabled[dst] & (theta <= params.max_turn_deg + 1e-9)
+        limited = ~(off_stand[src] | onto_stand[dst])
+        ok = _allowed(src, dst, theta, limited, enabled, params)
         src, dst, theta = src[ok], dst[ok], theta[ok]
         cost = _drive_cost(length[dst], curvature[dst], theta, params)
 
@@ -118,11 +137,16 @@ class StateGraph:
         start_cost = np.where(enabled, _drive_cost(length, curvature, np.zeros(2 * s), params),
                               np.inf)
         return cls(net, params, tail, head, b_start, b_end, length, curvature, enabled,
-                   start_cost, trans_ptr, dst.astype(np.int64), theta, cost, out_ptr, out_states)
+                   off_stand, onto_stand, start_cost, trans_ptr, dst.astype(np.int64), theta,
+                   cost, out_ptr, out_states)
 
     @property
     def n_states(self) -> int:
         return len(self.tail)
+
+    def turn_limited(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """Whether ``max_turn_deg`` applies to ``a -> b`` (False for apron manoeuvres)."""
+        return ~(self.off_stand[a] | self.onto_stand[b])
 
     def successors(self, state: int) -> tuple[np.ndarray, np.ndarray]:
         """Allowed next states of ``state`` and their transition costs."""
@@ -141,7 +165,7 @@ class StateGraph:
         if heading_deg is None:
             return states, self.start_cost[states]
         theta = heading_change(heading_deg, self.bearing_start[states])
-        ok = theta <= self.params.max_turn_deg + 1e-9
+        ok = (theta <= self.params.max_turn_deg + 1e-9) | self.off_stand[states]
         states, theta = states[ok], theta[ok]
         return states, _drive_cost(self.length_m[states], self.curvature_deg[states], theta,
                                    self.params)
@@ -189,8 +213,8 @@ class StateGraph:
         offsets = np.arange(len(src)) - np.repeat(np.cumsum(n_out) - n_out, n_out)
         dst = self.out_states[self.out_ptr[self.head[src]] + offsets]
         theta = heading_change(self.bearing_end[src], self.bearing_start[dst])
-        allowed = ((dst != reverse_state(src)) & self.enabled[dst]
-                   & (theta <= self.params.max_turn_deg + 1e-9))
+        allowed = _allowed(src, dst, theta, self.turn_limited(src, dst), self.enabled,
+                           self.params)
         cost = np.where(allowed, _drive_cost(self.length_m[dst], self.curvature_deg[dst], theta,
                                              self.params), np.inf)
         return _pack_slots(src, dst, cost, theta, self.bearing_start[dst], n, n_max,
@@ -213,6 +237,13 @@ class StateGraph:
         slot_state, slot_cost = _pack_slots(node, dst, cost, zeros, self.bearing_start[dst],
                                             n_nodes, n_max, allowed, self, None)
         return slot_state, slot_cost, fits
+
+
+def _allowed(src: np.ndarray, dst: np.ndarray, theta: np.ndarray, limited: np.ndarray,
+             enabled: np.ndarray, params: RouteConfig) -> np.ndarray:
+    """No U-turn, no one-way backwards, and ``theta <= max_turn_deg`` where limited."""
+    within = theta <= params.max_turn_deg + 1e-9
+    return (dst != reverse_state(src)) & enabled[dst] & (within | ~limited)
 
 
 def _drive_cost(length: np.ndarray, curvature: np.ndarray, theta: np.ndarray,

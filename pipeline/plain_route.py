@@ -93,8 +93,8 @@ def plain_routes(graph: StateGraph, origins: np.ndarray, destinations: np.ndarra
 
 
 def sharp_turns(route: Route, max_turn_deg: float) -> int:
-    """Number of heading changes over ``max_turn_deg`` along a route."""
-    return int(np.sum(route.theta_deg[1:] > max_turn_deg + 1e-9))
+    """Number of heading changes over ``max_turn_deg`` where the limit applies (not at stands)."""
+    return int(np.sum((route.theta_deg[1:] > max_turn_deg + 1e-9) & route.turn_limited[1:]))
 
 
 def wrong_way(graph: StateGraph, route: Route) -> int:

@@ -84,6 +84,9 @@ class Route:
         Nodes of the route including departure and destination (``K + 1``).
     max_turn_deg : float
         Largest heading change along the route.
+    turn_limited : bool [K]
+        Whether ``max_turn_deg`` applies to the move into each state (False for the
+        first move and for apron manoeuvres off or onto a stand).
     """
 
     states: np.ndarray
@@ -100,6 +103,7 @@ class Route:
     length_m: float
     n_nodes: int
     max_turn_deg: float
+    turn_limited: np.ndarray
 
     def to_dict(self) -> dict:
         """The JSON form printed by ``airground route --json``."""
@@ -143,9 +147,12 @@ def make_route(graph: StateGraph, states: list[int] | np.ndarray,
     theta = heading_change(prev_bearing, graph.bearing_start[states])
     theta[0] = 0.0 if heading_deg is None else heading_change(heading_deg,
                                                               graph.bearing_start[states[0]])
+    first_limited = heading_deg is not None and not graph.off_stand[states[0]]
+    limited = np.concatenate([[first_limited],
+                              graph.turn_limited(states[:-1], states[1:])])
     if not allow_forbidden:
         uturn = states[1:] == np.bitwise_xor(states[:-1], 1)
-        if (theta > graph.params.max_turn_deg + 1e-9).any() or uturn.any():
+        if ((theta > graph.params.max_turn_deg + 1e-9) & limited).any() or uturn.any():
             raise RoutingError("route has a U-turn or a turn over max_turn_deg.")
     params = graph.params
     turning = (theta > params.turn_threshold_deg) | (
@@ -159,7 +166,7 @@ def make_route(graph: StateGraph, states: list[int] | np.ndarray,
         segment_ids=states // 2, forward=states % 2 == 0, theta_deg=theta, speed_kt=speed_kt,
         drive_s=drive_s, seconds=seconds, cost_s=float(seconds.sum()),
         taxi_time_s=float(drive_s.sum()), length_m=float(graph.length_m[states].sum()),
-        n_nodes=len(nodes), max_turn_deg=float(theta.max()),
+        n_nodes=len(nodes), max_turn_deg=float(theta.max()), turn_limited=limited,
     )
 
 

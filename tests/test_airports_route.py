@@ -47,7 +47,7 @@ def check_legal(graph: StateGraph, route, origin: int, destination: int) -> None
     assert route.nodes[0] == origin and route.nodes[-1] == destination
     assert (graph.head[states[:-1]] == graph.tail[states[1:]]).all()
     assert not (states[1:] == np.bitwise_xor(states[:-1], 1)).any()
-    assert (route.theta_deg <= graph.params.max_turn_deg + 1e-9).all()
+    assert (route.theta_deg[route.turn_limited] <= graph.params.max_turn_deg + 1e-9).all()
     assert graph.enabled[states].all()
     assert route.cost_s == pytest.approx(graph.route_cost(states), rel=1e-12)
 

@@ -38,7 +38,10 @@ def root(tmp_path: Path) -> Path:
 
 
 def invoke(root: Path, *args: str) -> Result:
-    return runner.invoke(app, ["--artifacts", str(root), "-q", "route", *args])
+    """``airground route`` on the hand-made graph; stand S1 is a plain end point here, so the
+    DESIGN turn rule applies to it too (no apron manoeuvres)."""
+    return runner.invoke(app, ["--artifacts", str(root), "-q", "route",
+                               "--set", "route.free_turns_at_stands=false", *args])
 
 
 def one_error(result: Result, code: int, fragment: str) -> None:

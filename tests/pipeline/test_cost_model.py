@@ -94,3 +94,37 @@ def test_departure_candidates_flag_nodes_that_do_not_fit() -> None:
     centre = graph.net.node_index(2)
     assert not fits[centre] and fits.sum() == 5
     assert (slot_state[centre] >= 0).all()
+
+
+def _stand_graph(free: bool) -> StateGraph:
+    """A taxilane 1 - 2 - 3 (west to east), a stand 9 north of 2 on a link 2 - 9.
+
+    The link leaves the lane at 91 degrees from one side and 89 from the other,
+    as snapped stand links do.
+    """
+    x_stand = 100 * np.tan(np.radians(1.0))
+    nodes = {1: (-100, 0), 2: (0, 0), 3: (100, 0), 9: (x_stand, 100)}
+    net = make_network(nodes, [(1, 2), (2, 3), (2, 9)])
+    net.nodes.loc[net.nodes["node_id"] == 9, "kind"] = "stand"
+    return StateGraph.build(net, RouteConfig(free_turns_at_stands=free))
+
+
+def test_stand_manoeuvres_ignore_max_turn_but_are_priced() -> None:
+    strict, free = _stand_graph(False), _stand_graph(True)
+    east_into_2, west_into_2 = 0, 3  # 1 -> 2 heading east; 3 -> 2 heading west
+    east_from_2, west_from_2 = 2, 1  # 2 -> 3 and 2 -> 1
+    onto_stand, off_stand = 4, 5  # 2 -> 9 (bearing 1 deg) and 9 -> 2 (bearing 181 deg)
+    # strict DESIGN rule: the 91-degree sides cannot reach or leave the stand
+    assert np.isfinite(strict.transition_cost(east_into_2, onto_stand))  # 89 deg
+    assert strict.transition_cost(west_into_2, onto_stand) == float("inf")  # 91 deg
+    assert np.isfinite(strict.transition_cost(off_stand, west_from_2))  # 89 deg
+    assert strict.transition_cost(off_stand, east_from_2) == float("inf")  # 91 deg
+    # apron manoeuvres: both sides, the heading change still priced
+    cost = free.transition_cost(west_into_2, onto_stand)
+    theta = heading_change(free.bearing_end[west_into_2], free.bearing_start[onto_stand])
+    assert theta == pytest.approx(91.0, abs=0.01)
+    assert cost == pytest.approx(free.length_m[onto_stand] / TURN + 0.1 * theta)
+    assert np.isfinite(free.transition_cost(off_stand, east_from_2))  # pushback, then east
+    assert free.transition_cost(onto_stand, off_stand) == float("inf")  # still no U-turn
+    # elsewhere the limit holds: 1 -> 2 -> 1 is a U-turn, taxilane turns unchanged
+    assert free.transition_cost(east_into_2, west_from_2) == float("inf")

@@ -69,7 +69,7 @@ def check_route(graph: StateGraph, route, origin: int, destination: int,
     assert route.nodes[0] == origin and route.nodes[-1] == destination
     assert (graph.head[route.states[:-1]] == graph.tail[route.states[1:]]).all()
     assert not (route.states[1:] == np.bitwise_xor(route.states[:-1], 1)).any()  # no U-turn
-    assert (route.theta_deg <= graph.params.max_turn_deg + 1e-9).all()
+    assert (route.theta_deg[route.turn_limited] <= graph.params.max_turn_deg + 1e-9).all()
     assert graph.enabled[route.states].all()
     assert route.cost_s == pytest.approx(graph.route_cost(route.states, heading_deg), abs=1e-9)
     assert route.cost_s == pytest.approx(float(route.seconds.sum()), abs=1e-9)
