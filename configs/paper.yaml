@@ -6,8 +6,9 @@
 # - loss.mini_batch_size 256 (the paper's "batch size 6000"): with 6000-step minibatches
 #   lr 4e-5 makes ~1000 Adam steps in 600k frames and the greedy policy never moves
 #   (eval delta 5.7 %); with 256, 10 epochs, it learns;
-# - env.masked true (invalid slots masked, MaskedCategorical) and env.obs_power 30: the
-#   flat MLP plateaued at 86-87 % unmasked with the plain ratio;
+# - env.obs_power 30 (sharper ctg ratio): with the plain ratio the flat MLP plateaued at
+#   86-87 %; paper mode is kept (env.masked false: an invalid slot costs -5, aircraft stays;
+#   --set env.masked=true is steadier early on and ends at 98.7 %);
 # - model.shuffle_slots true: the MLP sees the slots in a random order while training
 #   (mapped back), so a rarely optimal third slot is learned as well as the first;
 # - gamma 0.9, no entropy bonus, alpha linear from 10 to 1 over 300 000 steps.
@@ -16,7 +17,7 @@ env:
   airports: [LFPO]
   n_max: 5
   obs_power: 30.0
-  masked: true
+  masked: false           # paper mode
   oversize: drop          # LFPO has two stand-fan nodes with 11 and 17 ways on (logged)
   num_aircraft: 1000      # 12 frames per aircraft per batch: 12 000 steps per update
 

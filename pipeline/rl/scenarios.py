@@ -69,9 +69,9 @@ class AirportTables:
     def n_segment_states(self) -> int:
         return self.graph.n_states
 
-    def departure_state(self, node: np.ndarray | int) -> np.ndarray | int:
-        """Global index of the departure state of a dense node index."""
-        return self.state_offset + self.graph.n_states + np.asarray(node)
+    def departure_state(self, node: np.ndarray | int) -> np.ndarray:
+        """Global index of the departure state of dense node indices."""
+        return self.state_offset + self.graph.n_states + np.asarray(node, np.int64)
 
 
 @dataclass

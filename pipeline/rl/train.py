@@ -145,7 +145,11 @@ def make_optimizer(actor_net: nn.Module, critic_net: nn.Module, cfg: Config
 
 
 def seed_everything(cfg: Config) -> None:
-    """The one seeding block: torch, numpy, threads (the env takes its own seed)."""
+    """The one seeding block: torch, numpy, threads (the env takes its own seed).
+
+    Also quiets torchrl's own logger, which prints INFO lines on stdout (``--json``).
+    """
+    logging.getLogger("torchrl").setLevel(logging.WARNING)
     torch.manual_seed(cfg.train.seed)
     np.random.seed(cfg.train.seed)
     torch.set_num_threads(cfg.train.torch_threads)

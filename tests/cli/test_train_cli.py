@@ -25,7 +25,7 @@ def test_train_json(tmp_path) -> None:
     result = CliRunner().invoke(app, ["--artifacts", str(tmp_path), "train", *_sets(FAST),
                                       "--json"])
     assert result.exit_code == 0, result.output
-    out = json.loads(result.stdout)
+    out = json.loads(result.stdout)      # stdout holds the JSON object and nothing else
     assert out["env_steps"] == 1024 and out["reused"] is False
     assert {"artifact", "wall_s", "eval_delta_mean", "airports"} <= set(out)
     again = CliRunner().invoke(app, ["--artifacts", str(tmp_path), "train", *_sets(FAST),
