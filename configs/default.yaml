@@ -96,7 +96,7 @@ train:
   eval_interval_frames: 60000  # Greedy evaluation every this many frames (0: at the end).
   eval_pairs: 400  # Held-back pairs per evaluation (total).
   eval_seed: 1  # Seed of the held-back evaluation pairs.
-  stop_at_eval_delta: null  # Stop once eval delta mean reaches this (% ; null: no).
+  stop_at_eval_delta: null  # Stop once alpha is at its end and the eval delta mean reaches this (%; null: never).
   checkpoint_interval_batches: 10  # Save a checkpoint every N batches.
 
 # simulate: many aircraft in time, conflict detection and the reservation baseline.

@@ -190,7 +190,8 @@ class TrainConfig(Section):
     eval_pairs: int = Field(400, ge=1, description="Held-back pairs per evaluation (total).")
     eval_seed: int = Field(1, description="Seed of the held-back evaluation pairs.")
     stop_at_eval_delta: float | None = Field(
-        None, gt=0, le=100, description="Stop once eval delta mean reaches this (% ; null: no).")
+        None, gt=0, le=100, description="Stop once alpha is at its end and the eval delta mean "
+                                         "reaches this (%; null: never).")
     checkpoint_interval_batches: int = Field(10, ge=1,
                                              description="Save a checkpoint every N batches.")
 

@@ -190,6 +190,7 @@ class Rollout:
     invalid: np.ndarray    # int64 [K]
     reward: np.ndarray     # float [K]
     sp_nodes: np.ndarray   # int64 [K]
+    cost: np.ndarray       # float64 [K]: cost of the moves made (cost model, seconds)
 
 
 @torch.no_grad()
@@ -207,13 +208,19 @@ def run_batch(act, tables: TaxiTables, states: torch.Tensor, dests: torch.Tensor
     steps = torch.zeros(k, dtype=torch.int64)
     invalid = torch.zeros(k, dtype=torch.int64)
     total = torch.zeros(k)
+    cost = torch.zeros(k, dtype=torch.float64)
+    cost64 = (torch.from_numpy(tables.slot_cost64) if tables.slot_cost64 is not None
+              else tables.slot_cost.double())
     dest_node = tables.dest_node[dests]
     for t in range(horizon):
         live = torch.nonzero(~done)[:, 0]
         if len(live) == 0:
             break
         obs = observe(tables, state[live], dests[live])
-        new, reward, valid = transition(tables, state[live], obs, act(obs), rewards)
+        action = act(obs)
+        new, reward, valid = transition(tables, state[live], obs, action, rewards)
+        step_cost = cost64[state[live], action]
+        cost[live] += torch.where(valid, step_cost, torch.zeros_like(step_cost))
         state[live] = new
         moved[live, t] = torch.where(valid, new, torch.full_like(new, -1))
         steps[live] += 1
@@ -223,7 +230,7 @@ def run_batch(act, tables: TaxiTables, states: torch.Tensor, dests: torch.Tensor
         reached[live] = arrived
         done[live] = arrived | (steps[live] >= limit[live])
     return Rollout(moved.numpy(), reached.numpy(), steps.numpy(), invalid.numpy(),
-                   total.numpy(), sp.numpy())
+                   total.numpy(), sp.numpy(), cost.numpy())
 
 
 def oracle_act(obs: torch.Tensor) -> torch.Tensor:
@@ -253,8 +260,8 @@ def rollout(policy: Policy, graph_or_tables: StateGraph | TaxiTables, pairs: np.
     DataFrame
         One row per scenario: departure, destination (dense) and their OSM ids, reached,
         steps, invalid_actions, node_path (dense), node_ids_path (OSM), state_path,
-        N_agent (nodes incl. departure), N_optimal, cost_agent_s (route driven),
-        cost_optimal_s, reward.
+        N_agent (nodes incl. departure), N_optimal, cost_agent_s (the moves made, priced
+        by the cost model in float64; the whole route when reached), cost_optimal_s, reward.
 
     Raises
     ------
@@ -282,8 +289,13 @@ def rollout(policy: Policy, graph_or_tables: StateGraph | TaxiTables, pairs: np.
     states = torch.as_tensor(ap.departure_state(pairs[:, 0]), dtype=torch.int64)
     dests = torch.as_tensor(ap.dest_offset + rows, dtype=torch.int64)
     gen = torch.Generator().manual_seed(seed)
-    run = run_batch(lambda obs: policy.act(obs, greedy, gen), tables, states, dests, alpha)
-    best = run_batch(oracle_act, tables, states, dests, 1.0)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)   # small tensors: one thread is faster and deterministic
+    try:
+        run = run_batch(lambda obs: policy.act(obs, greedy, gen), tables, states, dests, alpha)
+        best = run_batch(oracle_act, tables, states, dests, 1.0)
+    finally:
+        torch.set_num_threads(threads)
     return _frame(graph, ap.state_offset, pairs, run, best)
 
 
@@ -308,7 +320,6 @@ def _frame(graph: StateGraph, state_offset: int, pairs: np.ndarray, run: Rollout
     records = []
     for i, (dep, dest) in enumerate(pairs):
         states = run.moved[i][run.moved[i] >= 0] - state_offset
-        optimal = best.moved[i][best.moved[i] >= 0] - state_offset
         nodes = [int(dep), *(int(n) for n in graph.head[states])]
         records.append({
             "departure": int(dep), "destination": int(dest),
@@ -318,7 +329,7 @@ def _frame(graph: StateGraph, state_offset: int, pairs: np.ndarray, run: Rollout
             "node_ids_path": [int(node_ids[n]) for n in nodes],
             "state_path": [int(s) for s in states], "N_agent": len(nodes),
             "N_optimal": int(best.sp_nodes[i]),
-            "cost_agent_s": graph.route_cost(states) if len(states) else 0.0,
-            "cost_optimal_s": graph.route_cost(optimal), "reward": float(run.reward[i]),
+            "cost_agent_s": float(run.cost[i]), "cost_optimal_s": float(best.cost[i]),
+            "reward": float(run.reward[i]),
         })
     return pd.DataFrame.from_records(records)

@@ -84,6 +84,8 @@ class TaxiTables:
         Next global state per slot, -1 for an empty slot.
     slot_cost : float32 [T, n_max]
         Transition cost (s); inf for the reverse segment, a forbidden turn, an empty slot.
+    slot_cost64 : numpy float64 [T, n_max]
+        The same in float64 (route costs of rollouts, exactly as the cost model prices them).
     head_node : int64 [T]
         Global node index where each state stands.
     ctg, hops : float32 / int32 [sum_k D_k * T_k]
@@ -109,6 +111,7 @@ class TaxiTables:
     pair_sp_nodes: torch.Tensor
     airports: list[AirportTables] = field(default_factory=list)
     obs_power: float = 1.0
+    slot_cost64: np.ndarray | None = None
 
     @property
     def n_states(self) -> int:
@@ -216,7 +219,7 @@ def _airport_part(label: str, graph: StateGraph, n_max: int, rng: np.random.Gene
     dep_slots = np.where(fits[:, None], dep_slots, -1)
     dep_cost = np.where(fits[:, None], dep_cost, np.inf)
     slots = np.concatenate([seg_slots, dep_slots])           # local next states
-    cost = np.concatenate([seg_cost, dep_cost]).astype(np.float32)
+    cost = np.concatenate([seg_cost, dep_cost])
     head = np.concatenate([graph.head, np.arange(n_nodes)])
     arrivable = np.zeros(n_nodes, bool)
     arrivable[graph.head[graph.enabled]] = True
@@ -309,7 +312,8 @@ def _concat(parts: list[dict], airports: list[AirportTables], n_max: int) -> Tax
     cat = np.concatenate
     t = torch.as_tensor
     return TaxiTables(
-        n_max=n_max, slots=t(cat(slots)), slot_cost=t(cat(cost)), head_node=t(cat(head)),
+        n_max=n_max, slots=t(cat(slots)), slot_cost=t(cat(cost).astype(np.float32)),
+        slot_cost64=cat(cost), head_node=t(cat(head)),
         ctg=t(cat([p["ctg"].ravel() for p in parts])),
         hops=t(cat([p["hops"].ravel() for p in parts])),
         dest_node=t(cat(dest_node)), dest_base=t(cat(dest_base)),

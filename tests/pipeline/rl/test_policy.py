@@ -65,6 +65,7 @@ def test_rollout_of_a_loaded_policy(store: ArtifactStore) -> None:
         assert row.node_ids_path[0] == graph.net.node_ids[row.departure]
         assert row.N_agent == len(row.node_path) == len(row.state_path) + 1
         assert row.cost_agent_s >= row.cost_optimal_s - 1e-6
+        assert row.cost_agent_s == pytest.approx(graph.route_cost(row.state_path), rel=1e-12)
         assert row.N_optimal <= row.N_agent or row.cost_agent_s == pytest.approx(
             row.cost_optimal_s)
 
