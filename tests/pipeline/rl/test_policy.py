@@ -109,3 +109,16 @@ def test_ctrl_c_leaves_a_checkpoint_and_resume_finishes(store: ArtifactStore) ->
     assert not checkpoint_path(store, writer_fp).exists()
     assert json.loads((result.artifact.path / "manifest.json").read_text())["summary"][
         "env_steps"] == 6144
+
+
+def test_two_airports_train_one_policy(store: ArtifactStore) -> None:
+    from tests.graphs import make_frames
+    from tests.pipeline.rl.nets import LOOP_NODES, LOOP_SEGMENTS
+
+    write_graph_artifact(store, "LOOP", *make_frames(LOOP_NODES, LOOP_SEGMENTS))
+    cfg = load_config(overrides=[*FAST, "env.airports=[grid, LOOP]"])
+    result = run_train(cfg, store)
+    assert result.artifact.label == "GRID_LOOP"
+    assert result.summary["airports"] == ["GRID", "LOOP"]
+    assert {i["stage"] for i in result.artifact.manifest["inputs"]} == {"annotate-segments"}
+    assert len(result.artifact.manifest["inputs"]) == 2
