@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from matplotlib.axes import Axes
 from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 
@@ -201,15 +202,30 @@ def route_map(nodes: pd.DataFrame, geometry: Sequence[np.ndarray], agent: Sequen
                                (destination, OPTIMAL, "destination")):
         ax.plot(nodes["lon"].iloc[node] * scale, nodes["lat"].iloc[node], "s", ms=11,
                 color=color, mec="black", label=label, zorder=5)
-    ax.autoscale()
+    _zoom(ax, [geometry[k] * [scale, 1] for k in [*agent, *optimal]])
     ax.set_aspect("equal")
     ax.set_xticks([])
     ax.set_yticks([])
-    ax.legend(loc="upper right", fontsize=8)
+    ax.legend(loc="best", fontsize=8, framealpha=0.85)
     ax.set_title(title, fontsize=10)
     ax.text(0.99, 0.01, OSM_ATTRIBUTION, transform=ax.transAxes, ha="right", va="bottom",
             fontsize=7, color="#555555")
     return save(fig, path, dpi)
+
+
+def _zoom(ax: Axes, lines: Sequence[np.ndarray], pad: float = 0.25,
+          min_span_deg: float = 0.006) -> None:
+    """Frame the routes (with a margin) rather than the whole airport."""
+    if not lines:
+        ax.autoscale()
+        return
+    points = np.concatenate(lines)
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    half = np.maximum((hi - lo) * (0.5 + pad), min_span_deg / 2)
+    half = np.maximum(half, 0.6 * half.max())  # no thinner than 0.6 : 1
+    mid = (lo + hi) / 2
+    ax.set_xlim(mid[0] - half[0], mid[0] + half[0])
+    ax.set_ylim(mid[1] - half[1], mid[1] + half[1])
 
 
 def taxi_fuel(frame: pd.DataFrame, path: Path, dpi: int = 110) -> Path:
