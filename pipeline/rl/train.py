@@ -327,11 +327,14 @@ def _snapshot(actor_net: nn.Module, critic_net: nn.Module, optimizer: torch.opti
 
 def _report(progress: ProgressCallback, state: LoopState, row: dict[str, float],
             total: int) -> None:
-    fields = {"steps/s": round(row["time/frames_per_s"]), "alpha": round(row["train/alpha"], 2)}
-    for key, name in (("train/success_rate", "success"), ("train/episode_length", "ep_len"),
-                      ("train/episode_reward", "ep_reward"), ("eval/delta_mean", "eval_delta")):
+    fields: dict[str, Any] = {"steps/s": round(row["time/frames_per_s"]),
+                              "alpha": round(row["train/alpha"], 2)}
+    for key, name, digits in (("train/success_rate", "success", 2),
+                              ("train/episode_length", "len", 1),
+                              ("train/episode_reward", "reward", 1),
+                              ("eval/delta_mean", "eval", 2)):
         if key in row:
-            fields[name] = round(row[key], 3)
+            fields[name] = round(row[key], digits)
     progress("train", state.frames, total, **fields)
 
 
