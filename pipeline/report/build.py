@@ -191,7 +191,8 @@ def training_section(inputs: ReportInputs, out: Path, cfg: ReportConfig) -> Sect
         curves, f"{inputs.policy.id} ({kind})", out / "figures" / "training_curves.png", cfg.dpi)
     sec.tables["training_curves"] = curves
     last = curves.iloc[-1].to_dict() if len(curves) else {}
-    shown = {k: v for k, v in last.items() if isinstance(v, float | int) and np.isfinite(v)}
+    shown = {k: v for k, v in last.items() if isinstance(v, float | int) and np.isfinite(v)
+             and (k.startswith(("train/", "eval/")) or k in ("frames", "time/wall_s"))}
     sec.parts.append(f"<p>Policy <code>{html.escape(inputs.policy.id)}</code>, model "
                      f"<code>{html.escape(kind)}</code>, {len(curves)} PPO batches. Episode "
                      "length and total reward per episode against training steps (paper Fig. 6), "
@@ -543,8 +544,11 @@ def artifact_state(store: ArtifactStore, art: Artifact) -> str:
 
 
 def _figure(name: str, path: Path) -> str:
-    data = base64.b64encode(path.read_bytes()).decode("ascii")
-    return (f'<figure><img data-name="{html.escape(name)}" alt="{html.escape(name)}" '
+    raw = path.read_bytes()
+    width, height = int.from_bytes(raw[16:20], "big"), int.from_bytes(raw[20:24], "big")
+    wide = ' class="wide"' if width > 2 * height else ""  # PNG IHDR: full-width row
+    data = base64.b64encode(raw).decode("ascii")
+    return (f'<figure{wide}><img data-name="{html.escape(name)}" alt="{html.escape(name)}" '
             f'src="data:image/png;base64,{data}"><figcaption>figures/{html.escape(path.name)}'
             "</figcaption></figure>")
 
