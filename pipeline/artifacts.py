@@ -10,6 +10,7 @@ message that names the stage to re-run.
 
 from __future__ import annotations
 
+import dataclasses
 import datetime as dt
 import functools
 import hashlib
@@ -35,6 +36,10 @@ log = logging.getLogger(__name__)
 
 MANIFEST = "manifest.json"
 MANIFEST_VERSION = 1
+# Stages that derive data from data: a newer artifact of the same label supersedes the
+# older one (the OSM file or a build option changed). Experiment stages (train, validate,
+# simulate, report) keep several artifacts per label side by side.
+SUPERSEDING_STAGES = frozenset({"fetch-osm", "build-graph", "annotate-segments"})
 _PACKAGES = ("numpy", "pandas", "pyarrow", "osmium", "networkx", "scipy", "torch", "torchrl",
              "tensordict", "pydantic", "pyyaml")
 
@@ -67,6 +72,7 @@ class Artifact:
 
     path: Path
     manifest: dict[str, Any]
+    by_latest: bool = False  # found as ``latest`` (not named by id or path)
 
     @property
     def stage(self) -> str:
@@ -277,7 +283,7 @@ class ArtifactStore:
                 scope = f" for {label}" if label else ""
                 raise ArtifactError(f"{which} of stage {stage}{scope} in {self.root}; run "
                                     f"`airground {stage}` first (or pass --artifacts DIR).")
-            artifact = candidates[-1]
+            artifact = dataclasses.replace(candidates[-1], by_latest=ref == "latest")
         if artifact.manifest.get("stage") != stage:
             raise ArtifactError(f"{artifact.path} is a {artifact.manifest.get('stage')} artifact, "
                                 f"not {stage}; pass a {stage} artifact.")
@@ -308,8 +314,13 @@ class ArtifactStore:
                                     f"`airground {stage} --force`.")
         return artifact
 
-    def state(self, artifact: Artifact) -> str:
-        """``ok``, ``corrupt`` or ``stale`` (an input is gone or superseded)."""
+    def state(self, artifact: Artifact, *, superseded: bool = True) -> str:
+        """``ok``, ``corrupt`` or ``stale``.
+
+        Stale: an input is gone, corrupt or stale itself, or (with ``superseded``) an
+        input of a data stage (:data:`SUPERSEDING_STAGES`) has a newer artifact of the
+        same label, i.e. the data it was made from was rebuilt since.
+        """
         try:
             self.verify(artifact)
         except ArtifactError:
@@ -317,17 +328,22 @@ class ArtifactStore:
         for ref in artifact.manifest.get("inputs", []):
             if ref["stage"] == "file":
                 continue
-            current = self.list(ref["stage"], artifact.label)
-            ids = {a.id for a in current}
-            if ref["artifact_id"] not in ids:
+            label = str(ref["artifact_id"]).rsplit("-", 1)[0]
+            current = self.list(ref["stage"], label)
+            found = [a for a in current if a.id == ref["artifact_id"]]
+            if not found or self.state(found[0], superseded=superseded) != "ok":
                 return "stale"
-            if current and current[-1].id != ref["artifact_id"]:
+            if superseded and ref["stage"] in SUPERSEDING_STAGES and current[-1].id != found[0].id:
                 return "stale"
         return "ok"
 
     def require_fresh(self, artifact: Artifact) -> Artifact:
-        """Refuse an artifact whose inputs were rebuilt since, naming the stage to re-run."""
-        if self.state(artifact) == "stale":
+        """Refuse an artifact whose inputs are gone or were rebuilt, naming the stage to re-run.
+
+        An artifact named by id or path is refused only when an input is gone or broken;
+        one found as ``latest`` also when its input data has been rebuilt since.
+        """
+        if self.state(artifact, superseded=artifact.by_latest) == "stale":
             raise ArtifactError(
                 f"artifact {artifact.stage}/{artifact.id} is stale: an input it was made from "
                 f"has been rebuilt or removed; re-run `airground {artifact.stage}`.")

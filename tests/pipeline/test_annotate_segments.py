@@ -132,4 +132,5 @@ def test_up_to_date_graph_is_skipped_and_stale_graph_refused(tmp_path: Path) -> 
     assert skipped and again.id == first.id
     run_build_graph(store, source, BuildGraphConfig(keep_components="all"))
     with pytest.raises(ArtifactError, match="stale"):
-        load_graph(store, first.id)
+        load_graph(store, "latest")  # the graph it was made from has been rebuilt
+    assert load_graph(store, first.id).artifact.id == first.id  # named by id: still usable

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import pandas as pd
@@ -107,7 +108,7 @@ def test_rebuilt_input_makes_downstream_stale(tmp_path: Path) -> None:
     _write(store, config={"k": 2})  # build-graph re-run with another config: newer input
     assert store.state(annotated) == "stale"
     with pytest.raises(ArtifactError, match=r"stale.*re-run `airground annotate-segments`"):
-        store.require_fresh(annotated)
+        store.require_fresh(store.resolve("annotate-segments"))
 
 
 def test_force_rewrite_replaces_in_place(tmp_path: Path) -> None:
@@ -133,3 +134,22 @@ def test_table_round_trip(tmp_path_factory: pytest.TempPathFactory, values: list
     back = store.resolve("x").read_table("f.parquet")
     pd.testing.assert_frame_equal(back, frame, check_dtype=False)
     assert art.manifest["outputs"]["f.parquet"]["rows"] == n
+
+
+def test_explicit_ids_stay_usable_and_experiments_coexist(tmp_path: Path) -> None:
+    store = ArtifactStore(tmp_path)
+    graph = _write(store, config={"k": 1})
+    annotated = _write(store, stage="annotate-segments", inputs=[graph])
+    policy = _write(store, stage="train", inputs=[annotated], config={"model": "a"})
+    zero_shot = _write(store, stage="validate", label="kjfk", inputs=[policy])
+    _write(store, stage="train", inputs=[annotated], config={"model": "b"})  # another policy
+    assert store.state(zero_shot) == "ok"  # other label, and a second policy supersedes nothing
+    _write(store, config={"k": 2})  # the graph is rebuilt
+    by_id = store.resolve("annotate-segments", annotated.id)
+    assert store.require_fresh(by_id) is by_id  # named explicitly: still usable
+    with pytest.raises(ArtifactError, match="stale"):
+        store.require_fresh(store.resolve("annotate-segments"))  # found as latest: refused
+    shutil.rmtree(graph.path)
+    assert store.state(zero_shot) == "stale"  # an input of an input is gone
+    with pytest.raises(ArtifactError, match="stale"):
+        store.require_fresh(by_id)
