@@ -138,7 +138,7 @@ class Policy:
         except GraphError as exc:
             raise TrainingError(
                 f"{self.name} expects {describe_signature(self.signature)}, but {label} does "
-                f"not fit: {exc} Retrain with that env.n_max.") from None
+                f"not fit: {exc} Retrain with that env.n_max (or env.oversize: drop).") from None
 
     @torch.no_grad()
     def act(self, obs: torch.Tensor, greedy: bool = True,
