@@ -19,12 +19,16 @@ $(VENV)/.installed: pyproject.toml
 	$(BIN)/python -m pip install -q -e '.[dev]'
 	@touch $@
 
+# The whole pipeline on one real airport; stages already up to date are skipped.
 demo: install
 	$(AG) fetch-osm $(AIRPORT) $(MIRROR_OPT)
 	$(AG) build-graph $(AIRPORT)
 	$(AG) annotate-segments
-	$(AG) train configs/ppo.yaml
+	$(AG) train configs/ppo.yaml --set 'env.airports=[$(AIRPORT)]'
+	$(AG) validate $(AIRPORT) $(MIRROR_OPT)
 	$(AG) simulate --policy latest --aircraft 5
+	$(AG) report
+	@echo "report: $$(ls -td $${AIRGROUND_ARTIFACTS:-artifacts}/report/*/ | head -1)index.html"
 
 test: install
 	$(BIN)/python -m pytest -q
