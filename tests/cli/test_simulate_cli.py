@@ -10,8 +10,8 @@ from typer.testing import CliRunner
 
 from cli.main import app
 from pipeline.artifacts import ArtifactStore
-from tests.pipeline.test_validate import write_graph
 from tests.pipeline.traffic.test_simulate import GRID_NODES, GRID_SEGMENTS
+from tests.policies import write_graph
 
 runner = CliRunner()
 

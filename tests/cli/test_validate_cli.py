@@ -10,7 +10,7 @@ from typer.testing import CliRunner, Result
 
 from cli.main import app
 from pipeline.artifacts import ArtifactStore
-from tests.pipeline.test_validate import DETOUR_NODES, DETOUR_SEGMENTS, hand_policy, write_graph
+from tests.policies import DETOUR_NODES, DETOUR_SEGMENTS, hand_policy, write_graph
 
 runner = CliRunner()
 SMALL = ["--set", "validate.scenarios=30"]

@@ -27,13 +27,13 @@ from pipeline.errors import ArtifactError
 from pipeline.report import run_report
 from pipeline.report.build import FUEL_SOURCE
 from pipeline.validate import run_validate
-from tests.pipeline.test_validate import (
+from tests.policies import (
     DETOUR_NODES,
     DETOUR_SEGMENTS,
     hand_policy,
     write_graph,
 )
-from tests.pipeline.test_validate import A as A_NODE
+from tests.policies import A as A_NODE
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 CHROMIUM_NAMES = ("chromium", "chromium-browser", "google-chrome")

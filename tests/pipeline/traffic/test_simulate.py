@@ -12,7 +12,7 @@ from pipeline.artifacts import ArtifactStore
 from pipeline.config import load_config
 from pipeline.errors import InputDataError, UsageError
 from pipeline.traffic.simulate import run_simulate
-from tests.pipeline.test_validate import hand_policy, write_graph
+from tests.policies import hand_policy, write_graph
 
 N = 4
 GRID_NODES = {1 + i * N + j: (j * 200.0, i * 200.0) for i in range(N) for j in range(N)}
