@@ -196,7 +196,12 @@ def training_section(inputs: ReportInputs, out: Path, cfg: ReportConfig) -> Sect
     sec.parts.append(f"<p>Policy <code>{html.escape(inputs.policy.id)}</code>, model "
                      f"<code>{html.escape(kind)}</code>, {len(curves)} PPO batches. Episode "
                      "length and total reward per episode against training steps (paper Fig. 6), "
-                     "with the difficulty coefficient alpha (dashed).</p>")
+                     "with the difficulty coefficient alpha (dashed). Every aircraft starts at "
+                     "step 0, so the first batches only hold the episodes short enough to end "
+                     "inside them: their mean length first grows with the batch horizon "
+                     "(frames per batch / aircraft) whatever the policy does. The held-back "
+                     "greedy evaluation (<code>eval/delta_mean</code> below, and the models "
+                     "section) is the measure of learning.</p>")
     sec.parts.append(_table(pd.DataFrame([shown]).T.reset_index().set_axis(
         ["last batch", "value"], axis=1)))
     return sec
