@@ -41,9 +41,8 @@ lint: install
 # one table; exit 1 naming the airport and figure when a validate.thresholds minimum is missed.
 TRAIN_CONFIG ?= configs/ppo.yaml
 AIRPORTS ?= $(sort $(basename $(notdir $(wildcard $(MIRROR)/*.osm))))
-# The "artifact" of a command's --json output (anything a library logs before it skipped).
-JSON_ARTIFACT := $(BIN)/python -c 'import json, sys; s = sys.stdin.read(); \
-  print(json.loads(s[s.find("{"):])["artifact"])'
+# The "artifact" of a command's --json output (stdout holds only the JSON object).
+JSON_ARTIFACT := $(BIN)/python -c 'import json, sys; print(json.load(sys.stdin)["artifact"])'
 validate: install
 	@out=$$(mktemp) && trap 'rm -f $$out' EXIT && \
 	  $(AG) -q fetch-osm $(AIRPORT) $(MIRROR_OPT) --json > $$out && \
