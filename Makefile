@@ -8,7 +8,7 @@ MIRROR ?= $(or $(AIRGROUND_OSM_MIRROR),$(wildcard ../shared/osm))
 MIRROR_OPT := $(if $(MIRROR),--mirror $(MIRROR),)
 AG := $(BIN)/airground
 
-.PHONY: install demo test lint validate browser configs clean-artifacts
+.PHONY: install demo test lint validate paper browser configs clean-artifacts
 
 install: $(VENV)/.installed
 
@@ -51,6 +51,19 @@ validate: install
 	  $(AG) -q train $(TRAIN_CONFIG) --json > $$out && \
 	  policy=$$($(JSON_ARTIFACT) < $$out) && \
 	  $(AG) validate --policy "$$policy" $(or $(AIRPORTS),$(AIRPORT)) $(MIRROR_OPT)
+
+# The paper's agent (configs/paper.yaml: 5-15-5 MLP, 600 000 steps, paper mode) trained at
+# $(AIRPORT), then validated on every mirror airport against the paper's figure: mean delta
+# at least 98 % everywhere (exit 1 otherwise).
+paper: install
+	@out=$$(mktemp) && trap 'rm -f $$out' EXIT && \
+	  $(AG) -q fetch-osm $(AIRPORT) $(MIRROR_OPT) --json > $$out && \
+	  $(AG) -q build-graph $(AIRPORT) --json > $$out && \
+	  $(AG) -q annotate-segments --graph "$$($(JSON_ARTIFACT) < $$out)" --json > $$out && \
+	  $(AG) -q train configs/paper.yaml --set 'env.airports=[$(AIRPORT)]' --json > $$out && \
+	  policy=$$($(JSON_ARTIFACT) < $$out) && \
+	  $(AG) validate --policy "$$policy" $(or $(AIRPORTS),$(AIRPORT)) $(MIRROR_OPT) \
+	    --set validate.thresholds.delta_mean=98 --set 'validate.airport_thresholds={}'
 
 # Debian's chromium for the report's headless-browser test (.ci/run calls it).
 browser:
