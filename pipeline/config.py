@@ -17,7 +17,14 @@ from pathlib import Path
 from typing import Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 
 from pipeline.errors import ConfigError
 
@@ -179,6 +186,14 @@ class CurriculumConfig(Section):
     factor: float = Field(0.7, gt=0, lt=1,
                           description="Performance: alpha <- max(end, alpha * factor).")
 
+    @model_validator(mode="after")
+    def _alpha_decreases(self) -> CurriculumConfig:
+        if self.kind != "constant" and self.alpha_start < self.alpha_end:
+            raise ValueError(f"alpha_start {self.alpha_start:g} < alpha_end {self.alpha_end:g}: "
+                             "alpha decreases from start to end; swap them, or use "
+                             "kind: constant")
+        return self
+
 
 class TrainConfig(Section):
     """``train``: seeds, evaluation, early stop and checkpoints."""
@@ -272,6 +287,10 @@ class ValidateConfig(Section):
             if unknown:
                 raise ValueError(f"{icao}: unknown figure(s) {unknown}; allowed: "
                                  f"{', '.join(THRESHOLD_FIGURES)}")
+            for name, minimum in figures.items():  # percentages, as in ThresholdsConfig
+                if minimum is not None and not 0 <= minimum <= 100:
+                    raise ValueError(f"{icao}.{name} = {minimum:g}: expected a percentage in "
+                                     "[0, 100] (or null: not checked)")
         return {k.upper(): v for k, v in value.items()}
 
     def minimums(self, airport: str) -> dict[str, float | None]:
