@@ -24,8 +24,9 @@ and the sink edges rely on it), but sums duplicate entries, so every
 Tables are cached on disk by :func:`cached_cost_to_go_table`: the file
 ``<cache_dir>/route-table-<key>.npy`` (float32 ``[D, 2S]``) with a sidecar
 ``.json`` holding its sha256, the key's ingredients (graph artifact
-fingerprint, route config, destinations' sha256, table format version) and
-its shape; a file whose sha256 does not match is rebuilt.
+fingerprint, route config, a hash of the state graph's arrays, destinations'
+sha256, table format version) and its shape; a file whose sha256 does not
+match is rebuilt.
 """
 
 from __future__ import annotations
@@ -380,10 +381,34 @@ def _undirected_reachable(graph: StateGraph, origin: int, destination: int) -> b
 # ---------------------------------------------------------------------------- cache on disk
 
 
+def state_graph_sha256(graph: StateGraph) -> str:
+    """Hash of the arrays a cost-to-go table is computed from.
+
+    Covers ``tail``, ``head``, ``enabled`` and the transitions (``trans_ptr``,
+    ``trans_dst``, ``trans_cost``), each with its dtype and shape, so two state
+    graphs built from the same artifact but modified differently (e.g. training's
+    ``fit_graph`` dropping oversize nodes) never share a cached table.
+    """
+    digest = hashlib.sha256()
+    for name in _GRAPH_ARRAYS:
+        array = np.ascontiguousarray(getattr(graph, name))
+        digest.update(f"{name}:{array.dtype.str}:{array.shape};".encode())
+        digest.update(array.tobytes())
+    return digest.hexdigest()
+
+
+_GRAPH_ARRAYS = ("tail", "head", "enabled", "trans_ptr", "trans_dst", "trans_cost")
+
+
 def table_key(graph_fingerprint: str, graph: StateGraph, destinations: np.ndarray) -> dict:
-    """What a cached table depends on (hashed into its file name)."""
+    """What a cached table depends on (hashed into its file name).
+
+    The graph artifact's fingerprint and the route config say where the graph
+    came from; :func:`state_graph_sha256` pins the state graph itself.
+    """
     dest = np.ascontiguousarray(np.asarray(destinations, np.int64))
     return {"graph_fingerprint": graph_fingerprint, "route": section_dict(graph.params),
+            "state_graph_sha256": state_graph_sha256(graph),
             "destinations_sha256": hashlib.sha256(dest.tobytes()).hexdigest(),
             "n_destinations": len(dest), "n_states": graph.n_states,
             "table_version": TABLE_VERSION}

@@ -202,3 +202,20 @@ def test_table_cache_is_reused_and_rebuilt_when_corrupt(tmp_path) -> None:
     np.testing.assert_array_equal(cached_cost_to_go_table(graph, dest, tmp_path, "fp-1"), first)
     cached_cost_to_go_table(graph, dest, tmp_path, "fp-2")  # another graph: another file
     assert len(list(tmp_path.glob("route-table-*.npy"))) == 2
+
+
+def test_table_cache_tells_apart_graphs_with_the_same_states_count(tmp_path) -> None:
+    # Same artifact fingerprint, route config and number of states, but J-T turns 135 deg
+    # in one graph and 45 deg in the other: its transitions differ, so must its cache entry
+    # (training builds such a modified graph with fit_graph(oversize="drop")).
+    sharp = build(DETOUR, DETOUR_SEGS)
+    mild = build({**DETOUR, 3: (-60, 160)}, DETOUR_SEGS)
+    assert sharp.n_states == mild.n_states
+    assert not np.array_equal(sharp.trans_dst, mild.trans_dst)
+    dest = np.arange(sharp.net.n_nodes)
+    first = cached_cost_to_go_table(sharp, dest, tmp_path, "fp-1")
+    second = cached_cost_to_go_table(mild, dest, tmp_path, "fp-1")
+    assert len(list(tmp_path.glob("route-table-*.npy"))) == 2
+    np.testing.assert_array_equal(second, cost_to_go_table(mild, dest))
+    assert not np.array_equal(first, second, equal_nan=True)
+    np.testing.assert_array_equal(cached_cost_to_go_table(sharp, dest, tmp_path, "fp-1"), first)
