@@ -34,8 +34,8 @@ import numpy as np
 
 from pipeline.cost_model import heading_change
 from pipeline.errors import RoutingError
+from pipeline.geo import haversine_m
 from pipeline.network import Network
-from pipeline.router import great_circle_m
 
 PREFIXES = {"node": "node", "stand": "stand", "gate": "gate", "hold": "holding_position",
             "holding": "holding_position", "runway": "runway", "rwy": "runway", "name": "name"}
@@ -116,7 +116,7 @@ class EndpointIndex:
         net = self.net
         nodes = np.unique(np.concatenate([net.seg_u[seg], net.seg_v[seg]]))
         lat, lon = net.lat[nodes], net.lon[nodes]
-        dist = great_circle_m(lat[:, None], lon[:, None], lat[None, :], lon[None, :])
+        dist = haversine_m(lat[:, None], lon[:, None], lat[None, :], lon[None, :])
         i, j = np.unravel_index(np.argmax(dist), dist.shape)
         a, b = sorted((int(nodes[i]), int(nodes[j])))
         return a, b

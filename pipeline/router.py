@@ -44,13 +44,14 @@ import numpy as np
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import connected_components, dijkstra
 
+from pipeline.artifacts import sha256_file
 from pipeline.config import section_dict
 from pipeline.cost_model import KNOT_M_S, StateGraph, heading_change
 from pipeline.errors import RoutingError
+from pipeline.geo import haversine_m
 
 log = logging.getLogger(__name__)
 
-EARTH_RADIUS_M = 6_371_008.8
 # The heuristic is scaled down by 1 % so that it stays admissible even when the
 # graph's lengths were measured with a slightly different earth model or projection.
 HEURISTIC_SCALE = 0.99
@@ -171,19 +172,6 @@ def make_route(graph: StateGraph, states: list[int] | np.ndarray,
     )
 
 
-def great_circle_m(lat1: np.ndarray | float, lon1: np.ndarray | float,
-                   lat2: np.ndarray | float, lon2: np.ndarray | float) -> np.ndarray:
-    """Haversine distance in metres.
-
-    >>> round(float(great_circle_m(0.0, 0.0, 0.0, 1.0)))
-    111195
-    """
-    p1, p2 = np.radians(lat1), np.radians(lat2)
-    dp, dl = p2 - p1, np.radians(np.subtract(lon2, lon1))
-    h = np.sin(dp / 2) ** 2 + np.cos(p1) * np.cos(p2) * np.sin(dl / 2) ** 2
-    return 2 * EARTH_RADIUS_M * np.arcsin(np.sqrt(np.clip(h, 0.0, 1.0)))
-
-
 def heuristic(graph: StateGraph, destination: int) -> np.ndarray:
     """Admissible lower bound of the cost-to-go of every state, float64 [2S].
 
@@ -191,7 +179,7 @@ def heuristic(graph: StateGraph, destination: int) -> np.ndarray:
     fastest speed of the model, scaled by :data:`HEURISTIC_SCALE`.
     """
     net = graph.net
-    dist = great_circle_m(net.lat, net.lon, net.lat[destination], net.lon[destination])
+    dist = haversine_m(net.lat, net.lon, net.lat[destination], net.lon[destination])
     v_max = max(graph.params.straight_speed_kt, graph.params.turn_speed_kt) * KNOT_M_S
     per_node = HEURISTIC_SCALE * dist / v_max
     per_node[destination] = 0.0
@@ -434,7 +422,7 @@ def cached_cost_to_go_table(graph: StateGraph, destinations: np.ndarray, cache_d
     npy.parent.mkdir(parents=True, exist_ok=True)
     tmp = npy.with_name(f".{npy.stem}-{uuid.uuid4().hex[:8]}.npy")
     np.save(tmp, table)
-    sha = _sha256(tmp)
+    sha = sha256_file(tmp)
     os.replace(tmp, npy)
     tmp_meta = meta.with_name(f".{meta.stem}-{uuid.uuid4().hex[:8]}.json")
     tmp_meta.write_text(json.dumps({"key": key, "sha256": sha, "shape": list(table.shape)},
@@ -450,15 +438,8 @@ def _read_cached(npy: Path, meta: Path, key: dict) -> np.ndarray | None:
         info = json.loads(meta.read_text(encoding="utf-8"))
     except ValueError:
         return None
-    if info.get("key") != key or info.get("sha256") != _sha256(npy):
+    if info.get("key") != key or info.get("sha256") != sha256_file(npy):
         log.warning("Cached table %s does not match its record; rebuilding it", npy.name)
         return None
     return np.load(npy)
 
-
-def _sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    with path.open("rb") as handle:
-        for block in iter(lambda: handle.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
