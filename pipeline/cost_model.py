@@ -15,8 +15,9 @@ The first segment from a departure node has ``theta = 0`` unless a departure
 heading is given.
 
 Apron manoeuvres (``free_turns_at_stands``, on by default): a move off a stand
-(the state leaving a ``stand``/``gate`` node, i.e. the pushback, then the next
-segment) and the turn onto a stand's last segment are not limited by
+(the state leaving a ``stand``/``gate`` node of degree 1, i.e. the pushback,
+then the next segment) and the turn onto such a stand's last segment are not
+limited by
 ``max_turn_deg`` (the U-turn rule and the turn penalty still apply). A tug
 pushes the aircraft back onto the taxilane facing either way, and stands meet
 their taxilane at about 90 degrees, so without this a stand could be left or
@@ -66,7 +67,8 @@ class StateGraph:
     enabled : bool [2S]
         False for a one-way segment driven backwards.
     off_stand, onto_stand : bool [2S]
-        The state leaves / reaches a stand or gate node (apron manoeuvres, see module doc).
+        The state leaves / reaches a stand or gate node of degree 1 (apron manoeuvres,
+        see module doc); a stand that other segments pass through is an ordinary node.
     start_cost : float64 [2S]
         Cost of driving the state first from its tail node (theta = 0); inf if disabled.
     trans_ptr : int64 [2S + 1]; trans_dst : int64 [T]; trans_theta, trans_cost : float64 [T]
@@ -114,7 +116,7 @@ class StateGraph:
         enabled[1::2] = ~net.oneway
         stand = np.zeros(net.n_nodes, bool)
         if params.free_turns_at_stands and "kind" in net.nodes:
-            stand = net.nodes["kind"].isin(STAND_KINDS).to_numpy()
+            stand = net.nodes["kind"].isin(STAND_KINDS).to_numpy() & (net.degree() == 1)
         off_stand, onto_stand = stand[tail], stand[head]
 
         out_states = np.argsort(tail, kind="stable").astype(np.int64)
@@ -223,19 +225,19 @@ class StateGraph:
     def departure_candidates(self, n_max: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Candidate slots at each node for the first move (theta = 0), ordered by bearing.
 
+        Only enabled states depart (a one-way segment driven backwards takes no slot).
         Returns ``(slot_state [N, n_max], slot_cost [N, n_max], fits [N])``; a node
-        whose enabled departures do not fit in ``n_max`` slots has ``fits`` False
-        and its slots hold the first ``n_max`` only.
+        whose departures do not fit in ``n_max`` slots has ``fits`` False and its
+        slots hold the first ``n_max`` only.
         """
         n_nodes = self.net.n_nodes
-        node = self.tail[self.out_states]
-        dst = self.out_states
-        allowed = self.enabled[dst]
-        cost = np.where(allowed, self.start_cost[dst], np.inf)
-        zeros = np.zeros(len(dst))
-        fits = np.bincount(node[allowed], minlength=n_nodes) <= n_max
-        slot_state, slot_cost = _pack_slots(node, dst, cost, zeros, self.bearing_start[dst],
-                                            n_nodes, n_max, allowed, self, None)
+        dst = self.out_states[self.enabled[self.out_states]]  # one-way backwards never departs
+        node = self.tail[dst]
+        allowed = np.ones(len(dst), bool)
+        fits = np.bincount(node, minlength=n_nodes) <= n_max
+        slot_state, slot_cost = _pack_slots(node, dst, self.start_cost[dst], np.zeros(len(dst)),
+                                            self.bearing_start[dst], n_nodes, n_max, allowed,
+                                            self, None)
         return slot_state, slot_cost, fits
 
 

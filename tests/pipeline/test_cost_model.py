@@ -128,3 +128,27 @@ def test_stand_manoeuvres_ignore_max_turn_but_are_priced() -> None:
     assert free.transition_cost(onto_stand, off_stand) == float("inf")  # still no U-turn
     # elsewhere the limit holds: 1 -> 2 -> 1 is a U-turn, taxilane turns unchanged
     assert free.transition_cost(east_into_2, west_from_2) == float("inf")
+
+
+def test_a_oneway_segment_into_a_node_takes_no_departure_slot() -> None:
+    # Six spokes at node 0; the spoke from 6 is one-way into 0, so 5 departures remain.
+    spokes = {k: (100 * np.sin(np.radians(60 * k)), 100 * np.cos(np.radians(60 * k)))
+              for k in range(1, 7)}
+    nodes = {0: (0, 0), **spokes}
+    graph = StateGraph.build(make_network(nodes, [(k, 0) for k in range(1, 7)], oneway=[5]))
+    slot_state, slot_cost, fits = graph.departure_candidates(n_max=5)
+    centre = graph.net.node_index(0)
+    departures = graph.departure_costs(centre)[0]
+    assert fits[centre] and len(departures) == 5
+    assert sorted(slot_state[centre].tolist()) == sorted(departures.tolist())
+    assert np.isfinite(slot_cost[centre]).all()
+
+
+def test_a_stand_on_a_through_route_is_an_ordinary_node() -> None:
+    # Stand 2 sits between 1 and 3 (degree 2): the turn rule applies around it.
+    nodes = {1: (0, 0), 2: (0, 100), 3: (50, 20)}
+    net = make_network(nodes, [(1, 2), (2, 3)])
+    net.nodes.loc[net.nodes["node_id"] == 2, "kind"] = "stand"
+    graph = StateGraph.build(net)
+    assert not graph.off_stand.any() and not graph.onto_stand.any()
+    assert graph.transition_cost(0, 2) == float("inf")  # the 148-degree turn stays forbidden
