@@ -54,15 +54,18 @@ def sha256_file(path: Path) -> str:
 
 
 def fingerprint(stage: str, stage_version: int, config: Mapping[str, Any],
-                inputs: Sequence[str]) -> str:
-    """Hash of a stage's config section, its inputs' fingerprints and its version.
+                inputs: Sequence[str], schema_version: int = 1) -> str:
+    """Hash of a stage's config section, its inputs' fingerprints, its version and schema.
 
     >>> a = fingerprint("route", 1, {"k": 1}, ["x"])
     >>> a == fingerprint("route", 1, {"k": 1}, ["x"]) != fingerprint("route", 2, {"k": 1}, ["x"])
     True
+    >>> a != fingerprint("route", 1, {"k": 1}, ["x"], schema_version=2)
+    True
     """
     payload = json.dumps({"stage": stage, "stage_version": stage_version, "config": config,
-                          "inputs": list(inputs)}, sort_keys=True, default=str)
+                          "inputs": list(inputs), "schema_version": schema_version},
+                         sort_keys=True, default=str)
     return hashlib.sha256(payload.encode()).hexdigest()
 
 
@@ -145,6 +148,7 @@ class ArtifactWriter:
             stage, stage_version, self.config,
             [a.fingerprint for a in self.inputs] + [f"{k}:{v}" for k, v in
                                                      sorted(self.extra_inputs.items())],
+            schema_version,
         )
         self.artifact_id = f"{self.label}-{self.fingerprint[:10]}"
         self.path = store.root / ".tmp" / f"{stage}-{self.artifact_id}-{uuid.uuid4().hex[:8]}"
@@ -209,11 +213,20 @@ class ArtifactWriter:
             json.dumps(manifest, indent=2, sort_keys=True, default=str) + "\n", encoding="utf-8")
         final = self.store.root / self.stage / self.artifact_id
         final.parent.mkdir(parents=True, exist_ok=True)
-        if final.exists():
+        trash = None
+        if final.exists():  # --force: set the old one aside, put it back if the move fails
             trash = self.store.root / ".tmp" / f"old-{uuid.uuid4().hex[:8]}"
             final.rename(trash)
+        try:
+            os.replace(self.path, final)
+        except OSError as exc:
+            if trash is not None:
+                trash.rename(final)
+            raise ArtifactError(f"could not move {self.path} into place at {final} ({exc}); "
+                                f"the previous artifact is unchanged. Re-run "
+                                f"`airground {self.stage}`.") from None
+        if trash is not None:
             shutil.rmtree(trash, ignore_errors=True)
-        os.replace(self.path, final)
         self._committed = Artifact(final, manifest)
         log.info("Wrote artifact %s/%s (%d files)", self.stage, self.artifact_id, len(outputs))
         return self._committed

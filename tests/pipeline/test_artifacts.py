@@ -153,3 +153,20 @@ def test_explicit_ids_stay_usable_and_experiments_coexist(tmp_path: Path) -> Non
     assert store.state(zero_shot) == "stale"  # an input of an input is gone
     with pytest.raises(ArtifactError, match="stale"):
         store.require_fresh(by_id)
+
+
+def test_a_failed_move_keeps_the_previous_artifact(tmp_path: Path, monkeypatch) -> None:
+    store = ArtifactStore(tmp_path)
+    first = _write(store)
+    before = (first.path / "t.parquet").read_bytes()
+
+    def refuse(src: object, dst: object) -> None:
+        raise OSError("injected: disk full")
+
+    monkeypatch.setattr("pipeline.artifacts.os.replace", refuse)
+    with pytest.raises(ArtifactError, match="previous artifact is unchanged"):
+        _write(store)
+    monkeypatch.undo()
+    assert store.resolve("build-graph").path == first.path
+    assert (first.path / "t.parquet").read_bytes() == before
+    assert not any((tmp_path / ".tmp").iterdir())
