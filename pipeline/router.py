@@ -41,6 +41,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from numpy.typing import DTypeLike
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import connected_components, dijkstra
 
@@ -255,13 +256,21 @@ def cost_to_go(graph: StateGraph, destination: int) -> np.ndarray:
     return _dijkstra_rows(graph, reverse_line_graph(graph), np.array([destination]))[0]
 
 
-def cost_to_go_table(graph: StateGraph, destinations: np.ndarray) -> np.ndarray:
-    """Cost-to-go to each destination from every state, float32 [D, 2S] (inf: unreachable)."""
+def cost_to_go_table(graph: StateGraph, destinations: np.ndarray,
+                     dtype: DTypeLike = np.float32) -> np.ndarray:
+    """Cost-to-go to each destination from every state, ``[D, 2S]`` (inf: unreachable).
+
+    Parameters
+    ----------
+    dtype
+        Of the table: float32 (the default, half the memory; what the cache and the
+        env store) or float64 (exact, as :func:`cost_to_go`; what validation uses).
+    """
     destinations = np.asarray(destinations, np.int64).reshape(-1)
     for d in np.unique(destinations):
         _check_node(graph, int(d), "destination")
     matrix = reverse_line_graph(graph)
-    table = np.empty((len(destinations), graph.n_states), np.float32)
+    table = np.empty((len(destinations), graph.n_states), dtype)
     for lo in range(0, len(destinations), _CHUNK):
         chunk = destinations[lo:lo + _CHUNK]
         table[lo:lo + len(chunk)] = _dijkstra_rows(graph, matrix, chunk)

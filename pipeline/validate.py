@@ -35,7 +35,6 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pandas as pd
-from scipy.sparse.csgraph import dijkstra
 
 from pipeline import metrics
 from pipeline.artifacts import Artifact, ArtifactStore
@@ -46,7 +45,7 @@ from pipeline.network import Network, load_network
 from pipeline.plain_route import plain_routes as plain
 from pipeline.plain_route import sharp_turns
 from pipeline.progress import ProgressCallback, no_progress
-from pipeline.router import make_route, reverse_line_graph, route_from_cost_to_go
+from pipeline.router import cost_to_go_table, make_route, route_from_cost_to_go
 
 if TYPE_CHECKING:
     from pipeline.rl.policy import Policy
@@ -109,15 +108,8 @@ class Scenarios:
         """Given ``[K, 2]`` (departure, destination) dense node indices, with their cost-to-go."""
         pairs = np.asarray(pairs, np.int64).reshape(-1, 2)
         destinations, row = np.unique(pairs[:, 1], return_inverse=True)
-        return cls(pairs, destinations, row.astype(np.int64), exact_cost_to_go(graph, destinations))
-
-
-def exact_cost_to_go(graph: StateGraph, destinations: np.ndarray) -> np.ndarray:
-    """Float64 ``[D, 2S]`` cost-to-go (the router's reversed line graph, scipy Dijkstra)."""
-    destinations = np.asarray(destinations, np.int64)
-    rows = dijkstra(reverse_line_graph(graph), directed=True,
-                    indices=graph.n_states + destinations)
-    return np.atleast_2d(rows)[:, :graph.n_states]
+        ctg = cost_to_go_table(graph, destinations, np.float64)
+        return cls(pairs, destinations, row.astype(np.int64), ctg)
 
 
 def draw_scenarios(graph: StateGraph, label: str, n: int, seed: int, n_max: int,
@@ -162,7 +154,8 @@ def draw_scenarios(graph: StateGraph, label: str, n: int, seed: int, n_max: int,
         draw = rng.choice(pool, need)
         fresh = np.setdiff1d(np.unique(draw), np.fromiter(ctg_of, np.int64, len(ctg_of)))
         if len(fresh):
-            for d, row in zip(fresh.tolist(), exact_cost_to_go(graph, fresh), strict=True):
+            rows = cost_to_go_table(graph, fresh, np.float64)
+            for d, row in zip(fresh.tolist(), rows, strict=True):
                 ctg_of[d] = row
                 reach_of[d] = _reaching_departures(graph, row, departure_ok, d)
         chosen = np.concatenate([chosen, draw[[len(reach_of[int(d)]) > 0 for d in draw]]])

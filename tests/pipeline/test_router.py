@@ -186,6 +186,10 @@ def test_cost_to_go_is_zero_at_the_destination_and_inf_when_unreachable() -> Non
     assert table.dtype == np.float32 and table.shape == (5, graph.n_states)
     for d in range(graph.net.n_nodes):
         np.testing.assert_allclose(table[d], cost_to_go(graph, d), rtol=1e-6)
+    exact = cost_to_go_table(graph, np.arange(graph.net.n_nodes), np.float64)
+    assert exact.dtype == np.float64
+    for d in range(graph.net.n_nodes):
+        np.testing.assert_array_equal(exact[d], cost_to_go(graph, d))
 
 
 def test_table_cache_is_reused_and_rebuilt_when_corrupt(tmp_path) -> None:
