@@ -183,8 +183,12 @@ def evaluate(actor_net: nn.Module, tables: TaxiTables, pairs: tuple[np.ndarray, 
             "eval/invalid_per_episode": float(run.invalid.mean())}
 
 
-def episode_metrics(data: TensorDictBase) -> tuple[dict[str, float], np.ndarray]:
-    """Metrics of the episodes that ended in a batch, and their success flags."""
+def episode_metrics(data: TensorDictBase, invalid_reward: float = Rewards.invalid
+                    ) -> tuple[dict[str, float], np.ndarray]:
+    """Metrics of the episodes that ended in a batch, and their success flags.
+
+    ``train/invalid_rate`` counts the steps rewarded ``invalid_reward`` (``env.reward_invalid``).
+    """
     done = data["next", "done"][..., 0]
     success = data["next", "terminated"][..., 0][done].numpy()
     out = {"train/episodes": float(done.sum())}
@@ -193,7 +197,8 @@ def episode_metrics(data: TensorDictBase) -> tuple[dict[str, float], np.ndarray]
         out["train/episode_length"] = float(data["next", "step_count"][done].float().mean())
         out["train/episode_reward"] = float(data["next", "episode_reward"][done].mean())
     out["train/reward_per_step"] = float(data["next", "reward"].mean())
-    out["train/invalid_rate"] = float((data["next", "reward"] <= -5.0 + 1e-9).float().mean())
+    invalid = (data["next", "reward"] - invalid_reward).abs() <= 1e-6
+    out["train/invalid_rate"] = float(invalid.float().mean())
     return out, success
 
 
@@ -272,7 +277,7 @@ def train_loop(cfg: Config, tables: TaxiTables, *, state: LoopState | None = Non
             t_batch = time.perf_counter()
             state.frames += data.numel()
             state.batches += 1
-            row, success = episode_metrics(data)
+            row, success = episode_metrics(data, cfg.env.reward_invalid)
             alpha = curriculum.update(state.frames, success)
             env.set_alpha(alpha)
             if cfg.optim.anneal_lr:
@@ -284,7 +289,7 @@ def train_loop(cfg: Config, tables: TaxiTables, *, state: LoopState | None = Non
                 row.update(evaluate(actor_net, tables, held_back, cfg.env.masked))
                 next_eval = _next_eval(state.frames, cfg)
                 state.eval_delta_mean = row["eval/delta_mean"]
-                target = cfg.train.stop_at_eval_delta or 98.0
+                target = eval_target(cfg)
                 if state.frames_to_target is None and state.eval_delta_mean >= target:
                     state.frames_to_target = state.frames
             state.wall_s = time.perf_counter() - start
@@ -309,6 +314,15 @@ def train_loop(cfg: Config, tables: TaxiTables, *, state: LoopState | None = Non
     finally:
         collector.shutdown()
     return actor_net, critic_net, state
+
+
+def eval_target(cfg: Config) -> float:
+    """The eval delta ``frames_to_eval_target`` waits for.
+
+    ``train.stop_at_eval_delta``; 98 % (the paper's mean) when that is null.
+    """
+    stop = cfg.train.stop_at_eval_delta
+    return 98.0 if stop is None else float(stop)
 
 
 def _next_eval(frames: int, cfg: Config) -> int:
@@ -462,7 +476,7 @@ def _write(writer: Any, cfg: Config, actor_net: nn.Module, critic_net: nn.Module
             "eval_delta_mean": state.eval_delta_mean,
             "eval_success_rate": last.get("eval/success_rate"),
             "frames_to_eval_target": state.frames_to_target,
-            "eval_target": cfg.train.stop_at_eval_delta or 98.0,
+            "eval_target": eval_target(cfg),
             "final_alpha": last["train/alpha"], "model_kind": cfg.model.kind,
             "masked": cfg.env.masked, "seed": cfg.train.seed,
             "training_pairs": tables.n_pairs, "destinations": tables.n_destinations,

@@ -52,3 +52,24 @@ def test_same_config_same_curves() -> None:
     keys = sorted(k for k in set().union(*a) if not k.startswith("time/"))
     assert [[r.get(k) for k in keys] for r in a] == [[r.get(k) for k in keys] for r in b]
     assert np.isfinite(a[-1]["loss/objective"])
+
+
+def test_invalid_rate_counts_the_configured_invalid_reward() -> None:
+    from tensordict import TensorDict
+
+    from pipeline.rl.train import episode_metrics
+
+    reward = torch.tensor([[-0.5], [-3.0], [-5.0], [-1.0]])
+    flag = torch.tensor([[False], [False], [False], [True]])
+    data = TensorDict({"next": {"reward": reward, "done": flag, "terminated": flag,
+                                "step_count": torch.tensor([[1], [2], [3], [4]]),
+                                "episode_reward": reward}}, batch_size=[4])
+    assert episode_metrics(data, invalid_reward=-3.0)[0]["train/invalid_rate"] == 0.25
+    assert episode_metrics(data)[0]["train/invalid_rate"] == 0.25     # the paper's -5
+
+
+def test_eval_target_is_the_configured_stop_or_98() -> None:
+    from pipeline.rl.train import eval_target
+
+    assert eval_target(load_config()) == 98.0
+    assert eval_target(load_config(overrides=["train.stop_at_eval_delta=50"])) == 50.0
