@@ -25,7 +25,7 @@ from pipeline.cost_model import StateGraph
 from pipeline.errors import AirgroundError
 from pipeline.network import Network, load_network
 from pipeline.rl.env import TaxiEnv
-from pipeline.rl.models import make_models
+from pipeline.rl.models import make_actor, make_networks
 from pipeline.rl.reference_env import ReferenceTaxiEnv
 from pipeline.rl.scenarios import build_tables, fit_graph
 
@@ -82,8 +82,9 @@ def reference_rate(graph: StateGraph, tables, seconds: float = 3.0) -> float:
 
 
 def collector_rate(tables, aircraft: int, batches: int) -> float:
-    env = TaxiEnv(tables, aircraft, alpha=2.0, seed=0, masked=True)
-    actor, _ = make_models(ModelConfig(kind="candidate_scorer", hidden=16), 5, masked=True)
+    env = TaxiEnv(tables, aircraft, alpha=2.0, seed=0)
+    actor_net, _ = make_networks(ModelConfig(kind="candidate_scorer", hidden=16), 5)
+    actor = make_actor(actor_net, masked=True)
     collector = Collector(env, actor, frames_per_batch=aircraft * 16,
                           total_frames=aircraft * 16 * (batches + 1),
                           auto_register_policy_transforms=False)

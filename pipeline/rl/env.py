@@ -111,10 +111,8 @@ class TaxiEnv(EnvBase):
     tables
         From :func:`pipeline.rl.scenarios.build_tables` (with a training pair pool).
     num_aircraft
-        Batch size B.
-    masked
-        Only documents the mode in the specs; the mask is always published as
-        ``action_mask`` and the policy decides whether to use it.
+        Batch size B. The env is the same in paper and masked mode: it always
+        publishes ``action_mask`` and the policy decides whether to use it.
     rewards, alpha, seed
         Reward values, initial difficulty coefficient, seed of the scenario draws.
     shuffle_slots
@@ -123,14 +121,12 @@ class TaxiEnv(EnvBase):
     """
 
     def __init__(self, tables: TaxiTables, num_aircraft: int, *, rewards: Rewards | None = None,
-                 alpha: float = 1.0, seed: int = 0, masked: bool = False,
-                 shuffle_slots: bool = False):
+                 alpha: float = 1.0, seed: int = 0, shuffle_slots: bool = False):
         super().__init__(batch_size=torch.Size([num_aircraft]), device="cpu")
         if tables.n_pairs == 0:
             raise ValueError("TaxiEnv needs tables with a training pair pool.")
         self.tables = tables
         self.rewards = rewards or Rewards()
-        self.masked = masked
         self.shuffle_slots = shuffle_slots
         self.alpha = float(alpha)
         self.n_max = tables.n_max

@@ -113,13 +113,6 @@ def make_critic(net: nn.Module) -> ValueOperator:
     return ValueOperator(net, in_keys=["observation"])
 
 
-def make_models(cfg: ModelConfig, n_max: int, masked: bool
-                ) -> tuple[ProbabilisticActor, ValueOperator]:
-    """Actor and critic modules for ``model.kind``."""
-    actor_net, critic_net = make_networks(cfg, n_max)
-    return make_actor(actor_net, masked, cfg.shuffle_slots), make_critic(critic_net)
-
-
 def greedy_action(actor_net: nn.Module, obs: torch.Tensor, masked: bool) -> torch.Tensor:
     """Arg-max slot of the actor's logits (invalid slots excluded in masked mode)."""
     logits = actor_net(obs)

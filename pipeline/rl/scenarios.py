@@ -141,11 +141,6 @@ class TaxiTables:
         return dataclasses.replace(self, pair_state=states, pair_dest=dests,
                                    pair_sp_nodes=self.sp_nodes(dests, states))
 
-    def airport_of_state(self, state: np.ndarray) -> np.ndarray:
-        """Index into ``airports`` of global states."""
-        offsets = np.array([a.state_offset for a in self.airports])
-        return np.searchsorted(offsets, np.asarray(state), side="right") - 1
-
 
 def build_tables(graphs: Sequence[tuple[str, StateGraph]], n_max: int, *,
                  destinations_per_airport: int = 512, departures_per_destination: int = 64,

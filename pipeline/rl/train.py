@@ -102,7 +102,7 @@ def make_env(tables: TaxiTables, cfg: Config, alpha: float) -> TaxiEnv:
     env = cfg.env
     rewards = Rewards(env.reward_optimal, env.reward_viable, env.reward_worst, env.reward_invalid)
     return TaxiEnv(tables, env.num_aircraft, rewards=rewards, alpha=alpha, seed=cfg.train.seed,
-                   masked=env.masked, shuffle_slots=cfg.model.shuffle_slots)
+                   shuffle_slots=cfg.model.shuffle_slots)
 
 
 def make_models(cfg: Config) -> tuple[nn.Module, nn.Module, Any, Any]:

@@ -149,7 +149,7 @@ def test_two_airports_share_one_table() -> None:
     assert second.node_offset == grid.net.n_nodes
     assert tables.n_states == first.n_states + second.n_states
     # Every pair stays inside its airport: departure state and destination node agree.
-    airport = tables.airport_of_state(tables.pair_state.numpy())
+    airport = (tables.pair_state.numpy() >= second.state_offset).astype(int)
     dest_airport = (tables.dest_node.numpy()[tables.pair_dest.numpy()] >= grid.net.n_nodes)
     assert (airport == dest_airport).all() and set(airport) == {0, 1}
     env = TaxiEnv(tables, 64, alpha=3.0)

@@ -9,7 +9,7 @@ from torch import nn
 
 from pipeline.config import ModelConfig
 from pipeline.errors import ConfigError
-from pipeline.rl.models import Permuted, make_models, make_networks, slot_features
+from pipeline.rl.models import Permuted, make_actor, make_networks, slot_features
 
 OBS = torch.tensor([[1.0, 0.62, -1.0, -1.0, -1.0], [0.3, -1.0, 1.0, 0.9, -1.0]])
 PERM = torch.tensor([[4, 2, 0, 1, 3], [1, 0, 3, 4, 2]])
@@ -40,7 +40,7 @@ def test_permuted_maps_scores_back_to_slot_order() -> None:
 
 
 def test_masked_actor_never_picks_an_invalid_slot() -> None:
-    actor, _ = make_models(ModelConfig(kind="paper_mlp"), 5, masked=True)
+    actor = make_actor(make_networks(ModelConfig(kind="paper_mlp"), 5)[0], masked=True)
     obs = OBS.repeat(200, 1)
     td = actor(TensorDict({"observation": obs, "action_mask": obs > 0}, batch_size=[400]))
     assert (obs.gather(1, td["action"][:, None]) > 0).all()
