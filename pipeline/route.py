@@ -11,8 +11,12 @@ sidecar next to a CSV).
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
+import os
+import uuid
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -172,12 +176,23 @@ def read_pairs(path: str | Path) -> pd.DataFrame:
     Raises
     ------
     InputDataError
-        Missing file or columns.
+        Missing, empty, non-UTF-8 or unparsable file, or missing columns.
     """
     path = Path(path)
     if not path.is_file():
         raise InputDataError(f"pairs file {path} does not exist; pass a CSV with columns from,to.")
-    frame = pd.read_csv(path, dtype=str, keep_default_na=False)
+    try:
+        frame = pd.read_csv(path, dtype=str, keep_default_na=False, encoding="utf-8")
+    except pd.errors.EmptyDataError:
+        raise InputDataError(f"pairs file {path} is empty; pass a CSV with a header line "
+                             "from,to and one pair per line.") from None
+    except UnicodeDecodeError as exc:
+        raise InputDataError(f"pairs file {path} is not UTF-8 text (byte {exc.start}); save it "
+                             "as a UTF-8 CSV with columns from,to.") from None
+    except pd.errors.ParserError as exc:
+        reason = str(exc).strip().splitlines()[-1] if str(exc).strip() else "parse error"
+        raise InputDataError(f"pairs file {path} is not a readable CSV ({reason}); pass a CSV "
+                             "with columns from,to.") from None
     missing = [c for c in ("from", "to") if c not in frame.columns]
     if missing:
         raise InputDataError(f"pairs file {path} lacks column(s) {', '.join(missing)} (has "
@@ -265,8 +280,11 @@ def _row(router: Router, name_from: str, name_to: str, o: int, d: int,
             "wrong_way": wrong_way(router.graph, result), "error": None}
 
 
-def write_routes(frame: pd.DataFrame, path: str | Path, meta: dict[str, Any]) -> Path:
-    """Write a batch as Parquet (nested lists) or CSV (lists as JSON text, ``.json`` sidecar).
+OUTPUT_SUFFIXES = (".parquet", ".csv")
+
+
+def check_output(path: str | Path) -> Path:
+    """The batch output path, checked before any routing is done.
 
     Raises
     ------
@@ -274,21 +292,51 @@ def write_routes(frame: pd.DataFrame, path: str | Path, meta: dict[str, Any]) ->
         The file name ends in neither ``.parquet`` nor ``.csv``.
     """
     path = Path(path)
+    if path.suffix not in OUTPUT_SUFFIXES:
+        raise UsageError(f"output {path} must end in .parquet or .csv (got "
+                         f"{path.suffix or 'no suffix'}); pass --out FILE.parquet or FILE.csv.")
+    return path
+
+
+def write_routes(frame: pd.DataFrame, path: str | Path, meta: dict[str, Any]) -> Path:
+    """Write a batch as Parquet (nested lists) or CSV (lists as JSON text, ``.json`` sidecar).
+
+    Each file is written to a temporary file in the same folder and then renamed
+    over the target (``os.replace``), so a reader never sees a half-written
+    file and an interrupted run leaves the previous output intact.
+
+    Raises
+    ------
+    UsageError
+        The file name ends in neither ``.parquet`` nor ``.csv``.
+    """
+    path = check_output(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     if path.suffix == ".parquet":
         table = pa.Table.from_pandas(frame, schema=_schema(), preserve_index=False)
         table = table.replace_schema_metadata({"airground": json.dumps(meta, sort_keys=True)})
-        pq.write_table(table, path)
-    elif path.suffix == ".csv":
+        with _atomic(path) as tmp:
+            pq.write_table(table, tmp)
+    else:
         out = frame.copy()
         for column in ("nodes", "segments"):
             out[column] = [json.dumps(v) for v in out[column]]
-        out.to_csv(path, index=False)
-        Path(f"{path}.json").write_text(json.dumps(meta, indent=2, sort_keys=True) + "\n",
-                                        encoding="utf-8")
-    else:
-        raise UsageError(f"output {path} must end in .parquet or .csv.")
+        with _atomic(path) as tmp:
+            out.to_csv(tmp, index=False)
+        with _atomic(Path(f"{path}.json")) as tmp:
+            tmp.write_text(json.dumps(meta, indent=2, sort_keys=True) + "\n", encoding="utf-8")
     return path
+
+
+@contextlib.contextmanager
+def _atomic(path: Path) -> Iterator[Path]:
+    """A temporary path next to ``path``, renamed onto it on success, removed on failure."""
+    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp")
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
 
 
 def _schema() -> pa.Schema:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import pandas as pd
 import typer
 
 from cli.common import (
@@ -23,6 +24,7 @@ from cli.common import (
 from pipeline.errors import UsageError
 from pipeline.route import (
     Router,
+    check_output,
     load_router,
     read_pairs,
     route_geojson,
@@ -67,10 +69,13 @@ def route_command(
         raise UsageError("pass --from and --to (or --pairs FILE for a batch).")
     if pairs is not None and (origin is not None or destination is not None):
         raise UsageError("pass either --from/--to or --pairs, not both.")
-    router = load_router(state.store, graph, cfg, airport=airport)
-    if pairs is not None:
-        _batch(state, router, pairs, out, plain, json_out)
+    if pairs is not None:  # check the output name and read the pairs before any routing
+        target = check_output(out or pairs.with_name(f"{pairs.stem}-routes.parquet"))
+        frame = read_pairs(pairs)
+        router = load_router(state.store, graph, cfg, airport=airport)
+        _batch(state, router, frame, target, plain, json_out)
         return
+    router = load_router(state.store, graph, cfg, airport=airport)
     result = route_pair(router, str(origin), str(destination), heading_deg=heading,
                         plain=plain)
     if geojson is not None:
@@ -95,10 +100,8 @@ def route_command(
     console.print(summary_table("totals", totals))
 
 
-def _batch(state: State, router: Router, pairs: Path, out: Path | None, plain: bool,
+def _batch(state: State, router: Router, frame: pd.DataFrame, target: Path, plain: bool,
            json_out: bool) -> None:
-    frame = read_pairs(pairs)
-    target = out or pairs.with_name(f"{pairs.stem}-routes.parquet")
     with progress(state, enabled=not json_out) as callback:
         routes = route_pairs(router, frame, plain=plain, progress=callback)
     meta = {**router.meta, "plain": plain}

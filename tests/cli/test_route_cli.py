@@ -136,6 +136,23 @@ def test_pairs_without_the_columns(root: Path, tmp_path: Path) -> None:
     one_error(invoke(root, "--pairs", str(pairs)), 1, "lacks column(s) from, to")
 
 
+def test_empty_or_non_utf8_pairs_file(root: Path, tmp_path: Path) -> None:
+    pairs = tmp_path / "pairs.csv"
+    pairs.write_bytes(b"")
+    one_error(invoke(root, "--pairs", str(pairs)), 1, "is empty")
+    pairs.write_bytes("from,to\n1,Stand \xe91\n".encode("latin-1"))
+    one_error(invoke(root, "--pairs", str(pairs)), 1, "is not UTF-8 text")
+
+
+def test_bad_output_suffix_is_refused_before_routing(root: Path, tmp_path: Path) -> None:
+    pairs = tmp_path / "pairs.csv"
+    pairs.write_text("from,to\n1,S1\n")
+    one_error(invoke(root, "--pairs", str(pairs), "--out", str(tmp_path / "r.txt")), 2,
+              "must end in .parquet or .csv")
+    assert not (root / "cache").exists()  # no cost-to-go table was built
+    assert not (tmp_path / "r.txt").exists()
+
+
 def test_same_departure_and_destination(root: Path) -> None:
     one_error(invoke(root, "--from", "3", "--to", "S1"), 1, "are the same node 3")
 
