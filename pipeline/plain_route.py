@@ -1,5 +1,9 @@
 """The plain baseline: shortest path by length on the undirected graph, turns ignored.
 
+The undirected simple graph is built with networkx (:func:`plain_graph`), the
+shortest paths come from scipy's csgraph Dijkstra, for one pair and for a
+batch alike, so all callers break ties between equally long paths the same way.
+
 Priced with the same cost model (:func:`pipeline.router.make_route` with
 ``allow_forbidden=True``), so its heading changes, cost and taxi time compare
 directly with the optimal route; :func:`sharp_turns` counts its turns over
@@ -35,9 +39,12 @@ def plain_graph(graph: StateGraph) -> nx.Graph:
     return g
 
 
-def plain_route(graph: StateGraph, origin: int, destination: int,
-                g: nx.Graph | None = None) -> Route:
-    """Shortest path by length (networkx Dijkstra), priced by the cost model.
+def plain_route(graph: StateGraph, origin: int, destination: int) -> Route:
+    """Shortest path by length, priced by the cost model.
+
+    The one-pair case of :func:`plain_routes` (same Dijkstra, same tie-breaking),
+    so ``route --plain`` gives exactly the path the batch and the validation
+    baseline give for that pair.
 
     Raises
     ------
@@ -47,23 +54,22 @@ def plain_route(graph: StateGraph, origin: int, destination: int,
     if origin == destination:
         raise RoutingError(f"departure and destination are the same node "
                            f"{int(graph.net.node_ids[origin])}; pick two different ends.")
-    g = plain_graph(graph) if g is None else g
-    try:
-        path = nx.dijkstra_path(g, origin, destination, weight="length_m")
-    except nx.NetworkXNoPath:
+    (route,) = plain_routes(graph, np.array([origin]), np.array([destination]))
+    if route is None:
         a, b = graph.net.node_ids[origin], graph.net.node_ids[destination]
         raise RoutingError(f"no path at all from node {a} to node {b}: they are in different "
-                           "connected components of the graph.") from None
-    segments = [g.edges[a, b]["segment"] for a, b in zip(path, path[1:], strict=False)]
-    return make_route(graph, _states(graph, path, segments), allow_forbidden=True)
+                           "connected components of the graph.")
+    return route
 
 
 def plain_routes(graph: StateGraph, origins: np.ndarray, destinations: np.ndarray
                  ) -> list[Route | None]:
     """Plain routes for many pairs at once (scipy's Dijkstra, one run per origin).
 
-    Same lengths as :func:`plain_route` (ties between equally long paths may be
-    broken differently). ``None`` for a pair with no path or origin == destination.
+    Between equally long paths the choice is scipy's, and it depends only on
+    the graph and the origin (each origin is a separate run), so a pair gets
+    the same path alone (:func:`plain_route`) or in any batch. ``None`` for a
+    pair with no path or origin == destination.
     """
     net = graph.net
     g = plain_graph(graph)
@@ -77,9 +83,11 @@ def plain_routes(graph: StateGraph, origins: np.ndarray, destinations: np.ndarra
                       (np.concatenate([u, v]), np.concatenate([v, u]))), shape=(n, n))
     seg_of = {(int(a), int(b)): int(k) for a, b, k in zip(u, v, seg, strict=True)}
     seg_of.update({(b, a): k for (a, b), k in list(seg_of.items())})
-    origins, destinations = np.asarray(origins), np.asarray(destinations)
+    origins = np.asarray(origins, np.int64).reshape(-1)
+    destinations = np.asarray(destinations, np.int64).reshape(-1)
     unique = np.unique(origins)
     _, pred = dijkstra(adj, directed=False, indices=unique, return_predecessors=True)
+    pred = np.atleast_2d(pred)
     row_of = {int(o): i for i, o in enumerate(unique)}
     routes: list[Route | None] = []
     for o, d in zip(origins.tolist(), destinations.tolist(), strict=True):

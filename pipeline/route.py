@@ -3,7 +3,7 @@
 One pair uses A* (:func:`pipeline.router.astar`); a batch groups pairs by
 destination and follows rows of a cost-to-go table cached under
 ``<artifacts>/cache/`` (:func:`pipeline.router.cached_cost_to_go_table`).
-``plain=True`` gives the networkx shortest path by length instead.
+``plain=True`` gives the plain shortest path by length instead (:mod:`pipeline.plain_route`).
 Batch outputs record the graph artifact and the ``route`` config they were
 computed with (Parquet key-value metadata ``airground``, or a ``.json``
 sidecar next to a CSV).
