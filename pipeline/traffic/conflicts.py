@@ -59,19 +59,20 @@ class NodeHolds:
 def node_holds(traj: Trajectories, sim: SimulateConfig) -> NodeHolds:
     """Every node hold of every aircraft: one per leg (its tail) plus the destination."""
     d = sim.separation_m
+    moved = np.flatnonzero(traj.moved)  # an aircraft that never moved holds nothing
     first = np.zeros(len(traj.state), bool)
-    first[traj.first_leg] = True
+    first[traj.first_leg[moved]] = True
     prev_exit = np.concatenate([[0.0], traj.t_exit[:-1]])
     # the tail hold starts at arrival there, or at the start for an origin (gate delay excluded)
     t0 = np.where(first, traj.t_enter, prev_exit)
     t1 = traj.t_enter + d / traj.speed_m_s
-    last = traj.first_leg + traj.n_legs - 1
+    last = (traj.first_leg + traj.n_legs - 1)[moved]
     arr = traj.t_exit[last]
-    end = (np.full(traj.n_aircraft, FAR_S) if sim.after_arrival == "stay"
+    end = (np.full(len(moved), FAR_S) if sim.after_arrival == "stay"
            else arr + d / traj.speed_m_s[last])
     return NodeHolds(
-        aircraft=np.concatenate([traj.leg_aircraft, np.arange(traj.n_aircraft)]),
-        node=np.concatenate([traj.tail, traj.destination]),
+        aircraft=np.concatenate([traj.leg_aircraft, moved]),
+        node=np.concatenate([traj.tail, traj.destination[moved]]),
         t0=np.concatenate([t0, arr]), t1=np.concatenate([t1, end]))
 
 

@@ -203,7 +203,8 @@ def concat_trajectories(graph: StateGraph, parts: list[Trajectories],
              for p in parts for f, n in zip(p.first_leg, p.n_legs, strict=True)]
     return build_trajectories(graph, routes, np.concatenate([p.scheduled_s for p in parts]),
                               sim, waits=waits,
-                              sample=np.concatenate([p.sample for p in parts]))
+                              sample=np.concatenate([p.sample for p in parts]),
+                              origins=np.concatenate([p.origin for p in parts]))
 
 
 def _turn_delays(graph: StateGraph, traj: Trajectories, first: int, n: int,
@@ -221,19 +222,26 @@ def free_flow_s(routes: RouteTable, traffic: Traffic) -> np.ndarray:
 
 def summarize_flight(graph: StateGraph, traj: Trajectories, reference_s: np.ndarray,
                      sim: SimulateConfig) -> dict[str, float]:
-    """Conflicts by type per 100 movements, taxi time and delay of one way of flying."""
+    """Conflicts by type per 100 movements, taxi time and delay of one way of flying.
+
+    Taxi time and delay are over the aircraft that moved; ``not_routed`` counts
+    the others (no reservation-respecting route, or no valid policy move).
+    """
     conflicts = detect_conflicts(graph, traj, sim, locate=False)
     out = summarize_conflicts(conflicts, traj.n_aircraft)
-    delay = traj.arrival_s - traj.scheduled_s - reference_s
+    moved = traj.moved
+    delay = (traj.arrival_s - traj.scheduled_s - reference_s)[moved]
+    taxi = traj.taxi_time_s[moved]
     n_samples = max(int(traj.sample.max()) + 1 if traj.n_aircraft else 1, 1)
     out.update({
-        "taxi_time_mean_s": float(traj.taxi_time_s.mean()),
-        "taxi_time_total_s_per_sample": float(traj.taxi_time_s.sum() / n_samples),
-        "delay_mean_s": float(delay.mean()),
+        "not_routed": int((~moved).sum()),
+        "taxi_time_mean_s": float(taxi.mean()) if len(taxi) else float("nan"),
+        "taxi_time_total_s_per_sample": float(taxi.sum() / n_samples),
+        "delay_mean_s": float(delay.mean()) if len(delay) else float("nan"),
         "delay_total_s_per_sample": float(delay.sum() / n_samples),
-        "delay_max_s": float(delay.max()),
-        "delayed_share": float((delay > 1e-6).mean()),
-        "wait_mean_s": float(traj.delay_s.mean()),
+        "delay_max_s": float(delay.max()) if len(delay) else float("nan"),
+        "delayed_share": float((delay > 1e-6).mean()) if len(delay) else float("nan"),
+        "wait_mean_s": float(traj.delay_s[moved].mean()) if len(delay) else float("nan"),
     })
     return out
 

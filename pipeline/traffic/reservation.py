@@ -273,7 +273,8 @@ def _unwind(labels: list, lid: int, scheduled: float, graph: StateGraph, delay: 
 
 def reserve_routes(graph: StateGraph, origins: Sequence[int], destinations: Sequence[int],
                    scheduled_s: Sequence[float], ctg_of: dict[int, np.ndarray] | None = None,
-                   sim: SimulateConfig | None = None, *, sample: int = 0) -> Trajectories:
+                   sim: SimulateConfig | None = None, *, sample: int = 0,
+                   unrouted: dict[int, str] | None = None) -> Trajectories:
     """Route aircraft of one traffic sample one after another through reservations.
 
     Parameters
@@ -284,6 +285,11 @@ def reserve_routes(graph: StateGraph, origins: Sequence[int], destinations: Sequ
         Earliest start of each aircraft (it may be held at its gate).
     ctg_of
         Cost-to-go vector per destination (computed with the router when missing).
+    unrouted
+        Filled with ``{aircraft: reason}`` for every aircraft no plan exists for
+        (in ``after_arrival="stay"`` mode an aircraft parked earlier can block
+        a later one's only way); such an aircraft is not routable: it gets no
+        legs (it never enters the movement area) and the others go on.
 
     Returns
     -------
@@ -297,16 +303,25 @@ def reserve_routes(graph: StateGraph, origins: Sequence[int], destinations: Sequ
     res = Reservations(sim)
     order = sorted(range(len(origins)), key=lambda i: (float(scheduled_s[i]), i))
     plans: dict[int, Plan] = {}
+    blocked = {} if unrouted is None else unrouted
     for i in order:
         dest = int(destinations[i])
         if dest not in ctg_of:
             ctg_of[dest] = cost_to_go(graph, dest)
-        plan = plan_aircraft(graph, res, int(origins[i]), dest, float(scheduled_s[i]),
-                             ctg_of[dest])
+        try:
+            plan = plan_aircraft(graph, res, int(origins[i]), dest, float(scheduled_s[i]),
+                                 ctg_of[dest])
+        except RoutingError as exc:
+            blocked[i] = str(exc)
+            plans[i] = Plan([], [], INF)
+            continue
         plans[i] = plan
         res.add(build_trajectories(graph, [plan.states], [scheduled_s[i]], sim,
                                    waits=[np.asarray(plan.waits)]))
+    if blocked:
+        log.info("Reserved routes for %d of %d aircraft (%d not routable)",
+                 len(origins) - len(blocked), len(origins), len(blocked))
     idx = range(len(origins))
     return build_trajectories(graph, [plans[i].states for i in idx], scheduled_s, sim,
-                              waits=[np.asarray(plans[i].waits) for i in idx],
-                              sample=np.full(len(origins), sample))
+                              waits=[np.asarray(plans[i].waits, float) for i in idx],
+                              sample=np.full(len(origins), sample), origins=origins)

@@ -140,9 +140,9 @@ def run_simulate(store: ArtifactStore, config: Config, policy_ref: str = "latest
         writer.write_table("trajectories.parquet", legs)
         writer.write_table("conflicts.parquet", flight.conflicts)
         writer.write_json("routes.json", {
-            "aircraft": [{"aircraft": int(i), "nodes": [int(x) for x in
-                                                        graph.net.node_ids[_nodes(graph, r)]]}
-                         for i, r in enumerate(flight.shared.routes())]})
+            "aircraft": [{"aircraft": int(i), "nodes": [int(x) for x in graph.net.node_ids[
+                _nodes(graph, r, o)]]} for i, (r, o) in enumerate(
+                zip(flight.shared.routes(), flight.shared.origin, strict=True))]})
         writer.write_json("routes.geojson", routes_geojson(
             graph.net.segments, graph.net.node_ids,
             {"shared": flight.shared.routes(), "reservation": flight.reservation.routes()}))
@@ -170,17 +170,21 @@ def simulate_traffic(graph: StateGraph, traffic: Traffic, routes: RouteTable,
         flown, reached = optimal, np.ones(len(origin), bool)
     else:
         flown, reached = policy_routes(graph, policy, origin, dest, sim.step_limit_alpha)
-    shared = build_trajectories(graph, flown, start, sim)
+    shared = build_trajectories(graph, flown, start, sim, origins=origin)
+    unrouted: dict[int, str] = {}
     booked = reserve_routes(graph, origin, dest, start,
-                            {int(d): routes.ctg(int(d)) for d in np.unique(dest)}, sim)
+                            {int(d): routes.ctg(int(d)) for d in np.unique(dest)}, sim,
+                            unrouted=unrouted)
     conflicts = pd.concat([detect_conflicts(graph, shared, sim).assign(method="shared"),
                            detect_conflicts(graph, booked, sim).assign(method="reservation")],
                           ignore_index=True)
-    aircraft = _aircraft_table(graph, traffic, optimal, flown, reached, shared, booked)
+    aircraft = _aircraft_table(graph, traffic, optimal, flown, reached, shared, booked,
+                               unrouted)
     summary = _summary(aircraft, conflicts, route_source_name(policy))
-    log.info("Simulated %d aircraft: %d reached, %d conflicts (shared), %d (reservation)",
-             len(origin), int(reached.sum()), summary["conflicts"],
-             summary["reservation_conflicts"])
+    log.info("Simulated %d aircraft: %d reached (%d made no move), %d conflicts (shared), "
+             "%d (reservation, %d not routable)", len(origin), summary["reached"],
+             summary["no_move"], summary["conflicts"], summary["reservation_conflicts"],
+             summary["reservation_not_routable"])
     return Flight(traffic, aircraft, shared, booked, conflicts, summary)
 
 
@@ -189,19 +193,19 @@ def policy_routes(graph: StateGraph, policy: Any, origins: np.ndarray, destinati
     """The shared policy's greedy routes (batched rollout) and whether each reached.
 
     An aircraft that has not arrived after ``ceil(alpha * N_optimal)`` moves stops
-    where it is (its trajectory ends there) and is not reached.
+    where it is (its trajectory ends there) and is not reached; one whose policy
+    makes no valid move gets an empty route (it stays at its departure, not reached).
     """
     from pipeline.rl.policy import rollout
 
     pairs = np.column_stack([origins, destinations])
     frame = rollout(policy, graph, pairs, greedy=True, alpha=alpha)
-    routes, reached = [], frame["reached"].to_numpy(bool)
-    for path in frame["state_path"]:
-        states = np.asarray(path, np.int64)
-        routes.append(states)
-    if any(len(r) == 0 for r in routes):
-        raise InputDataError("the policy made no valid move for an aircraft; validate the "
-                             "policy first (`airground validate`).")
+    routes = [np.asarray(path, np.int64) for path in frame["state_path"]]
+    reached = frame["reached"].to_numpy(bool) & np.array([len(r) > 0 for r in routes], bool)
+    stuck = sum(len(r) == 0 for r in routes)
+    if stuck:
+        log.warning("The policy made no valid move for %d of %d aircraft (not reached); "
+                    "validate the policy (`airground validate`).", stuck, len(routes))
     return routes, reached
 
 
@@ -240,16 +244,21 @@ def read_schedule(path: Path, graph: StateGraph) -> Traffic:
 
 def _aircraft_table(graph: StateGraph, traffic: Traffic, optimal: list[np.ndarray],
                     flown: list[np.ndarray], reached: np.ndarray, shared: Trajectories,
-                    booked: Trajectories) -> pd.DataFrame:
+                    booked: Trajectories, unrouted: dict[int, str]) -> pd.DataFrame:
     from pipeline.metrics import success_coefficient
 
     frame = shared.aircraft_frame(graph).drop(columns=["sample", "delay_s"])
+    frame["destination"] = graph.net.node_ids[traffic.destination[0]]  # asked, not reached
     n_opt = np.array([len(r) + 1 for r in optimal])
     n_agent = np.array([len(r) + 1 for r in flown])
     frame["reached"] = reached & (shared.destination == traffic.destination[0])
+    frame["no_move"] = ~shared.moved
     frame["n_optimal"] = n_opt
     frame["delta"] = success_coefficient(n_opt, n_agent, frame["reached"].to_numpy())
-    frame["cost_s"] = [graph.route_cost(r) for r in flown]
+    frame["not_reached_reason"] = [
+        None if ok else "no valid move" if len(r) == 0 else "step limit"
+        for ok, r in zip(frame["reached"], flown, strict=True)]
+    frame["cost_s"] = [graph.route_cost(r) if len(r) else np.nan for r in flown]
     frame["cost_optimal_s"] = [graph.route_cost(r) for r in optimal]
     free = build_trajectories(graph, optimal).taxi_time_s
     frame["reservation_start_s"] = booked.start_s
@@ -257,6 +266,8 @@ def _aircraft_table(graph: StateGraph, traffic: Traffic, optimal: list[np.ndarra
     frame["reservation_taxi_time_s"] = booked.taxi_time_s
     delay = booked.arrival_s - booked.scheduled_s - free
     frame["reservation_delay_s"] = np.where(np.abs(delay) < 1e-6, 0.0, delay)
+    frame["reservation_routed"] = booked.moved
+    frame["reservation_reason"] = [unrouted.get(i) for i in range(len(frame))]
     return frame
 
 
@@ -267,6 +278,7 @@ def _summary(aircraft: pd.DataFrame, conflicts: pd.DataFrame, source: str) -> di
     out: dict[str, Any] = {
         "aircraft": len(aircraft), "routes_from": source,
         "reached": int(aircraft["reached"].sum()),
+        "no_move": int(aircraft["no_move"].sum()),
         "delta_mean": float(aircraft["delta"].mean()),
         "optimal_routes": int((aircraft["cost_s"] - aircraft["cost_optimal_s"]).abs()
                               .lt(1e-6).sum()),
@@ -276,6 +288,7 @@ def _summary(aircraft: pd.DataFrame, conflicts: pd.DataFrame, source: str) -> di
         "taxi_time_total_s": float(aircraft["taxi_time_s"].sum()),
         "last_arrival_s": float(aircraft["arrival_s"].max()),
         "reservation_conflicts": len(booked),
+        "reservation_not_routable": int((~aircraft["reservation_routed"]).sum()),
         "reservation_taxi_time_total_s": float(aircraft["reservation_taxi_time_s"].sum()),
         "reservation_delay_total_s": float(aircraft["reservation_delay_s"].sum()),
         "reservation_last_arrival_s": float(aircraft["reservation_arrival_s"].max()),
@@ -320,8 +333,8 @@ def route_function(graph: StateGraph, policy: Any, routes: RouteTable, alpha: fl
     return lambda o, d: policy_routes(graph, policy, o, d, alpha)[0]
 
 
-def _nodes(graph: StateGraph, states: np.ndarray) -> np.ndarray:
-    return np.concatenate([[graph.tail[states[0]]], graph.head[states]])
+def _nodes(graph: StateGraph, states: np.ndarray, origin: int) -> np.ndarray:
+    return np.concatenate([[origin], graph.head[states]]).astype(np.int64)
 
 
 

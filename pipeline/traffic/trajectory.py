@@ -79,14 +79,24 @@ class Trajectories:
         return len(self.scheduled_s)
 
     @property
+    def moved(self) -> np.ndarray:
+        """Aircraft with at least one leg (the others never enter the movement area)."""
+        return self.n_legs > 0
+
+    @property
     def start_s(self) -> np.ndarray:
-        """When each aircraft enters the movement area (after any gate delay)."""
-        return self.t_enter[self.first_leg]
+        """When each aircraft enters the movement area (after any gate delay; NaN: never)."""
+        return self._per_aircraft(self.t_enter, self.first_leg)
 
     @property
     def arrival_s(self) -> np.ndarray:
-        """When each aircraft reaches its destination node."""
-        return self.t_exit[self.first_leg + self.n_legs - 1]
+        """When each aircraft reaches the end of its route (NaN: it never moved)."""
+        return self._per_aircraft(self.t_exit, self.first_leg + self.n_legs - 1)
+
+    def _per_aircraft(self, legs: np.ndarray, index: np.ndarray) -> np.ndarray:
+        out = np.full(self.n_aircraft, np.nan)
+        out[self.moved] = legs[index[self.moved]]
+        return out
 
     @property
     def taxi_time_s(self) -> np.ndarray:
@@ -155,7 +165,8 @@ def build_trajectories(graph: StateGraph, routes: Sequence[Sequence[int] | np.nd
                        scheduled_s: Sequence[float] | np.ndarray | None = None,
                        sim: SimulateConfig | None = None, *,
                        waits: Sequence[np.ndarray] | None = None,
-                       sample: Sequence[int] | np.ndarray | None = None) -> Trajectories:
+                       sample: Sequence[int] | np.ndarray | None = None,
+                       origins: Sequence[int] | np.ndarray | None = None) -> Trajectories:
     """Time-stamp routes with the cost model's speeds.
 
     Parameters
@@ -163,7 +174,9 @@ def build_trajectories(graph: StateGraph, routes: Sequence[Sequence[int] | np.nd
     graph
         The state graph the routes' states belong to.
     routes
-        One list of consecutive states per aircraft (at least one state each).
+        One list of consecutive states per aircraft; an empty one is an aircraft
+        that never enters the movement area (no legs, NaN times, holds nothing,
+        ends at its origin).
     scheduled_s
         Scheduled start of each aircraft (default: all at 0).
     sim
@@ -174,11 +187,13 @@ def build_trajectories(graph: StateGraph, routes: Sequence[Sequence[int] | np.nd
     sample
         Traffic sample of each aircraft (default: all 0); conflicts are only
         looked for within a sample.
+    origins
+        Dense origin of each aircraft; needed when a route is empty.
 
     Raises
     ------
     RoutingError
-        An empty route or states that do not chain head to tail.
+        An empty route without ``origins``, or states that do not chain head to tail.
 
     Examples
     --------
@@ -187,9 +202,9 @@ def build_trajectories(graph: StateGraph, routes: Sequence[Sequence[int] | np.nd
     sim = sim or SimulateConfig()
     n_air = len(routes)
     n_legs = np.array([len(r) for r in routes], np.int64)
-    if n_air and n_legs.min() == 0:
-        raise RoutingError(f"aircraft {int(np.argmin(n_legs))} has an empty route; every "
-                           "aircraft needs at least one segment.")
+    if n_air and n_legs.min() == 0 and origins is None:
+        raise RoutingError(f"aircraft {int(np.argmin(n_legs))} has an empty route; pass "
+                           "origins= for aircraft that never move.")
     states = (np.concatenate([np.asarray(r, np.int64) for r in routes]) if n_air
               else np.zeros(0, np.int64))
     first_leg = np.concatenate([[0], np.cumsum(n_legs)[:-1]]).astype(np.int64)
@@ -213,6 +228,12 @@ def build_trajectories(graph: StateGraph, routes: Sequence[Sequence[int] | np.nd
     before = np.concatenate([[0.0], done])[first_leg]  # cumulative sum before each aircraft
     t_exit = scheduled[leg_aircraft] + done - before[leg_aircraft]
     t_enter = t_exit - length / speed
+    moved = n_legs > 0
+    origin = (np.asarray(origins, np.int64).reshape(n_air).copy() if origins is not None
+              else np.zeros(n_air, np.int64))
+    origin[moved] = graph.tail[states[first_leg[moved]]]
+    destination = origin.copy()  # where each one ends: its origin if it never moved
+    destination[moved] = graph.head[states[(first_leg + n_legs - 1)[moved]]]
     return Trajectories(
         leg_aircraft=leg_aircraft, state=states, segment=states // 2,
         tail=graph.tail[states], head=graph.head[states], forward=states % 2 == 0,
@@ -221,10 +242,7 @@ def build_trajectories(graph: StateGraph, routes: Sequence[Sequence[int] | np.nd
         sample=(np.zeros(n_air, np.int64) if sample is None
                 else np.asarray(sample, np.int64).reshape(n_air)),
         scheduled_s=scheduled,
-        origin=graph.tail[states[first_leg]] if n_air else np.zeros(0, np.int64),
-        destination=graph.head[states[first_leg + n_legs - 1]] if n_air
-        else np.zeros(0, np.int64),
-        first_leg=first_leg, n_legs=n_legs,
+        origin=origin, destination=destination, first_leg=first_leg, n_legs=n_legs,
     )
 
 
@@ -290,7 +308,7 @@ def positions_at(traj: Trajectories, lines: Polylines, t: float) -> pd.DataFrame
     destination, one waiting at a node at that node.
     """
     rows = []
-    for a in range(traj.n_aircraft):
+    for a in np.flatnonzero(traj.moved).tolist():  # one that never moved is not out there
         lo, n = traj.first_leg[a], traj.n_legs[a]
         legs = slice(lo, lo + n)
         t_in, t_out = traj.t_enter[legs], traj.t_exit[legs]

@@ -35,23 +35,41 @@ def test_five_aircraft_reach_their_destinations_on_optimal_routes(lfpo_graph, ro
     assert flight.summary["reservation_conflicts"] == 0
 
 
-@pytest.mark.parametrize(("n", "after"), [(20, "vacate"), (50, "vacate"), (20, "stay")])
-def test_reservation_schedules_have_no_conflict(lfpo_graph, routes, n, after):
+@pytest.mark.parametrize(("n", "after", "blocked"),
+                         [(20, "vacate", 0), (50, "vacate", 0), (20, "stay", 7)])
+def test_reservation_schedules_have_no_conflict(lfpo_graph, routes, n, after, blocked):
     sim = SimulateConfig(after_arrival=after, turn_delay_s=5.0 if n == 20 else 0.0)
     traffic = draw_traffic(routes, n, 3, sim, seed=n)
-    try:
-        booked = fly_reservation(lfpo_graph, traffic, routes, sim)
-    except Exception as exc:  # a parked aircraft can block a later one's only way
-        assert after == "stay" and "no reservation-respecting route" in str(exc)
-        return
+    booked = fly_reservation(lfpo_graph, traffic, routes, sim)
+    # stay: an aircraft parked on another's only way blocks it (2, 2 and 3 of the three
+    # samples of 20); it is not routable, the others are still routed without conflict
+    moved = booked.moved
+    assert int((~moved).sum()) == blocked
+    assert booked.n_aircraft == 3 * n and (booked.n_legs[~moved] == 0).all()
     assert detect_conflicts(lfpo_graph, booked, sim, locate=False).empty
-    assert (booked.destination == traffic.destination.ravel()).all()
-    assert (booked.start_s >= traffic.scheduled_s.ravel() - 1e-9).all()
+    assert (booked.destination[moved] == traffic.destination.ravel()[moved]).all()
+    assert (booked.start_s[moved] >= traffic.scheduled_s.ravel()[moved] - 1e-9).all()
     shared = fly_shared(lfpo_graph, traffic, routes.routes, sim)
     # cost model + waiting: never below the optimal cost (a route may be quicker in time)
-    booked_cost = np.array([lfpo_graph.route_cost(r) for r in booked.routes()]) + booked.delay_s
-    best_cost = np.array([lfpo_graph.route_cost(r) for r in shared.routes()])
+    booked_cost = (np.array([lfpo_graph.route_cost(r) for r in booked.routes() if len(r)])
+                   + booked.delay_s[moved])
+    best_cost = np.array([lfpo_graph.route_cost(r) for r in shared.routes()])[moved]
     assert (booked_cost >= best_cost - 1e-6).all()
+
+
+def test_stay_mode_records_why_an_aircraft_is_not_routable(lfpo_graph, routes):
+    sim = SimulateConfig(after_arrival="stay", turn_delay_s=5.0)
+    traffic = draw_traffic(routes, 20, 1, sim, seed=20)
+    flight = simulate_traffic(lfpo_graph, traffic, routes, sim)
+    table = flight.aircraft
+    blocked = [1, 5, 6, 9, 11, 19]
+    assert table.index[~table["reservation_routed"]].tolist() == blocked
+    assert table.loc[blocked, "reservation_reason"].str.startswith(
+        "no reservation-respecting route").all()
+    assert table["reservation_reason"].isna().sum() == 14
+    assert table.loc[blocked, "reservation_arrival_s"].isna().all()
+    assert flight.summary["reservation_not_routable"] == 6
+    assert flight.summary["reservation_conflicts"] == 0
 
 
 def test_experiment_table_has_both_methods_and_zero_baseline_conflicts(lfpo_graph, routes):

@@ -85,14 +85,17 @@ def test_random_schedules_on_a_grid_are_conflict_free(seed, n, delay, after):
     dests = (origins + rng.integers(1, 16, n)) % 16
     starts = rng.uniform(0, 120, n)
     sim = SimulateConfig(turn_delay_s=delay, after_arrival=after)
-    try:
-        traj = reserve_routes(g, origins, dests, starts, sim=sim)
-    except Exception as exc:  # stay mode may block a destination for ever
-        assert after == "stay" and "no reservation-respecting route" in str(exc)
-        return
+    unrouted: dict[int, str] = {}
+    traj = reserve_routes(g, origins, dests, starts, sim=sim, unrouted=unrouted)
+    moved = traj.moved
+    # only stay mode can block an aircraft (one parked on its only way); vacate routes all
+    assert sorted(unrouted) == np.flatnonzero(~moved).tolist()
+    assert after == "stay" or not unrouted
+    assert all(r.startswith("no reservation-respecting route") for r in unrouted.values())
     assert detect_conflicts(g, traj, sim, locate=False).empty
-    assert (traj.start_s >= starts - 1e-9).all()
-    assert (traj.destination == dests).all()
+    assert (traj.start_s[moved] >= starts[moved] - 1e-9).all()
+    assert (traj.destination[moved] == dests[moved]).all()
+    assert (traj.destination[~moved] == origins[~moved]).all()  # it never left
 
 
 def brute_force_counts(traj, sim):

@@ -105,3 +105,21 @@ def test_figures_and_routes_geojson(store: ArtifactStore, tmp_path: Path):
         png = draw(art, tmp_path / "figs" / f"{draw.__name__}.png", dpi=60)
         height, width = mpimg.imread(png).shape[:2]
         assert width > 300 and height > 200
+
+
+def test_aircraft_whose_policy_never_moves_is_not_reached_and_the_run_goes_on(
+        store: ArtifactStore):
+    policy = hand_policy(store, "stuck")  # scores an invalid slot highest: no valid move
+    art = run_simulate(store, load_config(), policy.id, n_aircraft=3, seed=2).artifact
+    aircraft = art.read_table("aircraft.parquet")
+    assert not aircraft["reached"].any() and aircraft["no_move"].all()
+    assert aircraft["not_reached_reason"].tolist() == ["no valid move"] * 3
+    assert (aircraft["delta"] == 0).all() and (aircraft["n_nodes"] == 1).all()
+    assert aircraft["arrival_s"].isna().all() and aircraft["cost_s"].isna().all()
+    summary = art.summary
+    assert (summary["reached"], summary["no_move"], summary["conflicts"]) == (0, 3, 0)
+    # the reservation baseline beside it still routes every aircraft
+    assert aircraft["reservation_routed"].all() and summary["reservation_not_routable"] == 0
+    assert (art.read_table("trajectories.parquet")["method"] == "reservation").all()
+    nodes = [a["nodes"] for a in art.read_json("routes.json")["aircraft"]]
+    assert nodes == [[o] for o in aircraft["origin"]]
