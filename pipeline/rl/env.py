@@ -7,7 +7,7 @@ candidate next state ``b_i`` with transition cost ``c_i`` (see
 :mod:`pipeline.rl.scenarios` for the slot order and the departure states). With
 ``q_i = c_i + ctg(b_i)`` and ``ctg(a) = min_i q_i``::
 
-    obs_i = ctg(a) / q_i  in (0, 1]     (exactly 1.0 for an optimal slot)
+    obs_i = ctg(a) / q_i  in [0, 1]     (exactly 1.0 for an optimal slot)
     obs_i = -1                          reverse segment, forbidden turn, dead end that
                                         cannot reach d (ctg inf), empty slot
 
@@ -15,7 +15,14 @@ The ratio does not depend on the airport's size or units, so a policy trained
 at one airport runs at another unchanged. ``env.obs_power`` (p, default 1)
 sharpens it: ``obs_i = (ctg(a) / q_i) ** p``, still 1.0 for optimal slots, so
 that a flat MLP separates a 1 %-worse slot (0.99 ** 10 = 0.90) more easily.
-``action_mask`` is ``obs > 0``.
+
+A slot is valid when its ``q_i`` is finite (the slot table and the cost-to-go
+say so), and ``action_mask`` is exactly that. A valid slot's observation may be
+0: ``ctg(a) = 0`` (a zero-length segment onto the destination) makes every
+other slot 0, and a far-off slot's ``ratio ** p`` underflows to 0 in float32
+(0.01 ** 30). So validity is never read from ``obs > 0``: an invalid slot is
+the exact value -1 (``obs >= 0`` is the same test), and :func:`observe_slots`
+returns the mask beside the observation.
 
 Rewards (paper Table 1, values from ``env.reward_*``): optimal (obs within
 1e-6 of the best) -0.5; the worst viable slot, when at least two are viable and
@@ -58,35 +65,53 @@ class Rewards:
     invalid: float = -5.0
 
 
-def observe(tables: TaxiTables, state: torch.Tensor, dest: torch.Tensor) -> torch.Tensor:
-    """Observation ``[B, n_max]`` (``ctg_ratio_v1``) of aircraft in ``state`` going to ``dest``.
+INVALID_OBS = -1.0
 
-    ``dest`` holds destination rows of the tables (not node indices).
+
+def observe_slots(tables: TaxiTables, state: torch.Tensor, dest: torch.Tensor
+                  ) -> tuple[torch.Tensor, torch.Tensor]:
+    """Observation ``[B, n_max]`` (``ctg_ratio_v1``) and valid slots ``[B, n_max]`` (bool).
+
+    For aircraft in ``state`` going to ``dest`` (destination rows of the tables, not node
+    indices). A slot is valid when ``q_i = cost_i + ctg(b_i)`` is finite.
     """
     nxt = tables.slots[state]                                   # [B, n]
     ok = nxt >= 0
     idx = tables.flat_index(dest[:, None], nxt.clamp(min=0))
     idx = torch.where(ok, idx, tables.dest_base[dest][:, None])
     total = tables.slot_cost[state] + tables.ctg[idx]           # inf where invalid
-    finite = torch.isfinite(total)
+    valid = ok & torch.isfinite(total)
     best = total.min(dim=-1, keepdim=True).values
     ratio = torch.where(total > 0, best / total, torch.ones_like(total))
     if tables.obs_power != 1.0:
         ratio = ratio.pow(tables.obs_power)
-    return torch.where(finite, ratio, torch.full_like(total, -1.0))
+    return torch.where(valid, ratio, torch.full_like(total, INVALID_OBS)), valid
+
+
+def observe(tables: TaxiTables, state: torch.Tensor, dest: torch.Tensor) -> torch.Tensor:
+    """The observation of :func:`observe_slots` alone (invalid slots are exactly -1)."""
+    return observe_slots(tables, state, dest)[0]
+
+
+def valid_slots(obs: torch.Tensor) -> torch.Tensor:
+    """The valid slots of an observation: every slot not marked -1 (``obs >= 0``)."""
+    return obs >= 0
 
 
 def transition(tables: TaxiTables, state: torch.Tensor, obs: torch.Tensor,
-               action: torch.Tensor, rewards: Rewards) -> tuple[torch.Tensor, torch.Tensor,
-                                                                  torch.Tensor]:
+               action: torch.Tensor, rewards: Rewards, viable: torch.Tensor | None = None
+               ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Apply slot ``action`` [B]; returns ``(new_state, reward [B], valid [B])``.
 
-    An invalid slot leaves the aircraft where it is.
+    ``viable`` is the valid-slot mask of :func:`observe_slots` (default
+    :func:`valid_slots` of ``obs``, the same thing). An invalid slot leaves the
+    aircraft where it is.
     """
+    if viable is None:
+        viable = valid_slots(obs)
     chosen = obs.gather(1, action[:, None])[:, 0]
-    valid = chosen > 0
-    viable = obs > 0
-    best = obs.max(dim=-1).values
+    valid = viable.gather(1, action[:, None])[:, 0]
+    best = torch.where(viable, obs, torch.full_like(obs, -2.0)).max(dim=-1).values
     worst = torch.where(viable, obs, torch.full_like(obs, 2.0)).min(dim=-1).values
     optimal = chosen >= best - OPTIMAL_TOL
     is_worst = (viable.sum(-1) >= 2) & ~optimal & (chosen <= worst + OPTIMAL_TOL)
@@ -140,6 +165,7 @@ class TaxiEnv(EnvBase):
         self._steps = torch.zeros(b, dtype=torch.int64)
         self._ep_reward = torch.zeros(b)
         self._obs = torch.zeros(b, n)
+        self._valid = torch.zeros(b, n, dtype=torch.bool)
         self.observation_spec = Composite(
             observation=Bounded(-1.0, 1.0, shape=(b, n), dtype=torch.float32),
             action_mask=Categorical(2, shape=(b, n), dtype=torch.bool),
@@ -177,10 +203,11 @@ class TaxiEnv(EnvBase):
         self._limit[which] = step_limit(sp, self.alpha)
         self._steps[which] = 0
         self._ep_reward[which] = 0.0
-        self._obs[which] = observe(self.tables, self._state[which], dest)
+        self._obs[which], self._valid[which] = observe_slots(self.tables, self._state[which],
+                                                             dest)
 
     def _out(self) -> dict[str, torch.Tensor]:
-        return {"observation": self._obs.clone(), "action_mask": self._obs > 0,
+        return {"observation": self._obs.clone(), "action_mask": self._valid.clone(),
                 "sp_nodes": self._sp[:, None].clone(), "step_count": self._steps[:, None].clone(),
                 "episode_reward": self._ep_reward[:, None].clone(),
                 "slot_perm": self._perm()}
@@ -201,11 +228,12 @@ class TaxiEnv(EnvBase):
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = tensordict["action"].reshape(-1)
-        state, reward, _ = transition(self.tables, self._state, self._obs, action, self.rewards)
+        state, reward, _ = transition(self.tables, self._state, self._obs, action, self.rewards,
+                                      self._valid)
         self._state = state
         self._steps += 1
         self._ep_reward += reward
-        self._obs = observe(self.tables, state, self._dest)
+        self._obs, self._valid = observe_slots(self.tables, state, self._dest)
         terminated = self.tables.head_node[state] == self._dest_node
         truncated = (self._steps >= self._limit) & ~terminated
         return TensorDict({**self._out(), "reward": reward[:, None],

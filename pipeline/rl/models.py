@@ -5,7 +5,7 @@
 - ``paper_mlp`` (the paper): actor ``n_max -> hidden (ReLU) -> n_max`` logits, critic
   ``n_max -> hidden (ReLU) -> 1`` on the raw observation vector.
 - ``candidate_scorer``: one small MLP applied to each slot's features
-  ``(obs_i, valid_i, obs_i - max_j obs_j)`` gives that slot's logit, so the actor is
+  ``(obs_i, valid_i, obs_i - max_j obs_j)`` (valid: not -1) gives that slot's logit, so the actor is
   permutation-equivariant and works for any ``n_max``; the critic is a small MLP on the
   observation sorted in decreasing order (permutation-invariant).
 
@@ -24,13 +24,14 @@ from torchrl.modules import MaskedCategorical, ProbabilisticActor, ValueOperator
 
 from pipeline.config import ModelConfig
 from pipeline.errors import ConfigError
+from pipeline.rl.env import valid_slots
 
 KINDS = ("paper_mlp", "candidate_scorer")
 
 
 def slot_features(obs: torch.Tensor) -> torch.Tensor:
     """``[..., n_max, 3]``: the slot observation, its valid flag, its gap to the best slot."""
-    valid = (obs > 0).to(obs.dtype)
+    valid = valid_slots(obs).to(obs.dtype)
     best = obs.max(dim=-1, keepdim=True).values
     return torch.stack([obs, valid, obs - best], dim=-1)
 
@@ -117,5 +118,5 @@ def greedy_action(actor_net: nn.Module, obs: torch.Tensor, masked: bool) -> torc
     """Arg-max slot of the actor's logits (invalid slots excluded in masked mode)."""
     logits = actor_net(obs)
     if masked:
-        logits = logits.masked_fill(obs <= 0, float("-inf"))
+        logits = logits.masked_fill(~valid_slots(obs), float("-inf"))
     return logits.argmax(dim=-1)

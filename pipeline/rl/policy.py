@@ -31,7 +31,14 @@ from pipeline.config import ModelConfig, RouteConfig
 from pipeline.cost_model import StateGraph
 from pipeline.errors import GraphError, RoutingError, TrainingError
 from pipeline.network import Network
-from pipeline.rl.env import OBS_NORMALISATION, Rewards, observe, step_limit, transition
+from pipeline.rl.env import (
+    OBS_NORMALISATION,
+    Rewards,
+    observe_slots,
+    step_limit,
+    transition,
+    valid_slots,
+)
 from pipeline.rl.models import make_networks
 from pipeline.rl.scenarios import TaxiTables, build_tables, candidates_needed, fit_graph
 
@@ -146,7 +153,7 @@ class Policy:
         """Slot per row of ``obs`` ``[B, n_max]``: arg-max, or a sample of the policy."""
         logits = self.actor_net(obs)
         if self.masked:
-            logits = logits.masked_fill(obs <= 0, float("-inf"))
+            logits = logits.masked_fill(~valid_slots(obs), float("-inf"))
         if greedy:
             return logits.argmax(dim=-1)
         probs = torch.softmax(logits, dim=-1)
@@ -216,9 +223,9 @@ def run_batch(act, tables: TaxiTables, states: torch.Tensor, dests: torch.Tensor
         live = torch.nonzero(~done)[:, 0]
         if len(live) == 0:
             break
-        obs = observe(tables, state[live], dests[live])
+        obs, viable = observe_slots(tables, state[live], dests[live])
         action = act(obs)
-        new, reward, valid = transition(tables, state[live], obs, action, rewards)
+        new, reward, valid = transition(tables, state[live], obs, action, rewards, viable)
         step_cost = cost64[state[live], action]
         cost[live] += torch.where(valid, step_cost, torch.zeros_like(step_cost))
         state[live] = new

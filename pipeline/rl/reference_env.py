@@ -50,22 +50,31 @@ class ReferenceTaxiEnv:
             states, costs = self.slot_state[self.state], self.slot_cost[self.state]
         return [(int(s), float(c)) for s, c in zip(states, costs, strict=True)]
 
-    def observation(self) -> list[float]:
-        """(ctg(a) / (cost_i + ctg(b_i))) ** power for viable slots, -1 otherwise."""
+    def totals(self) -> list[float]:
+        """``q_i = cost_i + ctg(b_i)`` per slot, inf for an invalid slot."""
         totals = []
         for nxt, cost in self._slots():
             ok = nxt >= 0 and math.isfinite(cost) and math.isfinite(self.ctg[nxt])
             totals.append(cost + float(self.ctg[nxt]) if ok else math.inf)
+        return totals
+
+    def valid(self) -> list[bool]:
+        """A slot is valid when its q is finite (never read from the observation)."""
+        return [math.isfinite(t) for t in self.totals()]
+
+    def observation(self) -> list[float]:
+        """(ctg(a) / (cost_i + ctg(b_i))) ** power for viable slots, -1 otherwise."""
+        totals = self.totals()
         best = min(totals)
         return [(best / t if t > 0 else 1.0) ** self.obs_power if math.isfinite(t) else -1.0
                 for t in totals]
 
     def step(self, action: int) -> tuple[list[float], float, bool, bool]:
         """Take slot ``action``; returns ``(observation, reward, terminated, truncated)``."""
-        obs = self.observation()
-        viable = [o for o in obs if o > 0]
+        obs, valid = self.observation(), self.valid()
+        viable = [o for o, ok in zip(obs, valid, strict=True) if ok]
         chosen = obs[action]
-        if chosen <= 0:
+        if not valid[action]:
             reward = self.rewards.invalid
         elif chosen >= max(viable) - OPTIMAL_TOL:
             reward = self.rewards.optimal
@@ -73,7 +82,7 @@ class ReferenceTaxiEnv:
             reward = self.rewards.worst
         else:
             reward = self.rewards.viable
-        if chosen > 0:
+        if valid[action]:
             self.state = self._slots()[action][0]
             self.node = int(self.graph.head[self.state])
         self.steps += 1

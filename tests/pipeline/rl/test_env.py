@@ -156,3 +156,46 @@ def test_two_airports_share_one_table() -> None:
     check_env_specs(env)
     td = env.rollout(30, break_when_any_done=False)
     assert td["next", "terminated"].any()
+
+
+def _one_aircraft(graph: StateGraph, departure: int, destination: int, power: float = 1.0
+                  ) -> TaxiEnv:
+    """A one-aircraft env from OSM node ``departure`` to ``destination``."""
+    dep, dest = graph.net.node_index(departure), graph.net.node_index(destination)
+    tables = build_tables([("HAND", graph)], 5, destinations=[np.array([dest])],
+                          departures_per_destination=0, obs_power=power)
+    tables = tables.with_pairs([tables.airports[0].departure_state(dep)], [0])
+    return TaxiEnv(tables, 1)
+
+
+def test_a_far_off_slot_whose_power_underflows_stays_valid() -> None:
+    # From 1: north to the destination 2 (100 m), or east to 3 and back by a 40 km loop.
+    # (6.48 / 7,800) ** 30 underflows to 0 in float32; the slot is still a valid move.
+    nodes = {1: (0, 0), 2: (0, 100), 3: (100, 0)}
+    loop = [(20_000, 0), (20_000, 100)]
+    graph = StateGraph.build(make_network(nodes, [(1, 2), (1, 3), (3, 2, loop)]))
+    env = _one_aircraft(graph, 1, 2, power=30.0)
+    td = env.reset()
+    assert td["observation"][0].tolist() == [1.0, 0.0, -1.0, -1.0, -1.0]
+    assert td["action_mask"][0].tolist() == [True, True, False, False, False]
+    td = _step(env, td, 1)
+    assert td["reward"].item() == -1.5          # the worst of two viable slots, and it moves
+    assert int(env._state[0]) == 2              # state 2 drives segment 1 (1 -> 3)
+    assert td["observation"][0].tolist() == [1.0, -1.0, -1.0, -1.0, -1.0]   # loop, reverse
+
+
+def test_a_zero_length_segment_onto_the_destination_keeps_the_others_valid() -> None:
+    # 1 -> 2 north; at 2 a zero-length segment to the destination 3 (q = 0, so every other
+    # slot observes 0 / q = 0), or east to 4 and round by 5, 6 back to 3.
+    nodes = {1: (0, 0), 2: (0, 100), 3: (0, 100), 4: (100, 100), 5: (100, 200),
+             6: (0, 200)}
+    segments = [(1, 2), (2, 3), (2, 4), (4, 5), (5, 6), (6, 3)]
+    graph = StateGraph.build(make_network(nodes, segments))
+    env = _one_aircraft(graph, 1, 3)
+    td = _step(env, env.reset(), 0)
+    obs, mask = td["observation"][0].tolist(), td["action_mask"][0].tolist()
+    assert obs[:2] == [1.0, 0.0] and mask[:2] == [True, True]
+    assert obs[2:] == [-1.0] * 3 and mask[2:] == [False] * 3
+    td = _step(env, td, 1)                      # east to 4: a valid, worst move
+    assert td["reward"].item() == -1.5
+    assert graph.net.node_ids[graph.head[env._state[0]]] == 4
