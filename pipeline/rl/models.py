@@ -114,9 +114,14 @@ def make_critic(net: nn.Module) -> ValueOperator:
     return ValueOperator(net, in_keys=["observation"])
 
 
-def greedy_action(actor_net: nn.Module, obs: torch.Tensor, masked: bool) -> torch.Tensor:
-    """Arg-max slot of the actor's logits (invalid slots excluded in masked mode)."""
+def action_logits(actor_net: nn.Module, obs: torch.Tensor, masked: bool) -> torch.Tensor:
+    """The actor's logits ``[B, n_max]``; invalid slots at -inf in masked mode."""
     logits = actor_net(obs)
     if masked:
         logits = logits.masked_fill(~valid_slots(obs), float("-inf"))
-    return logits.argmax(dim=-1)
+    return logits
+
+
+def greedy_action(actor_net: nn.Module, obs: torch.Tensor, masked: bool) -> torch.Tensor:
+    """Arg-max slot of :func:`action_logits` (the first one on ties)."""
+    return action_logits(actor_net, obs, masked).argmax(dim=-1)

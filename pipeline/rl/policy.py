@@ -11,13 +11,15 @@ Public API (validation, multi-aircraft):
   model and ``env.oversize`` rule), :meth:`Policy.check_compatible`
   ``(graph | tables | n_max)`` raises TrainingError naming both signatures;
 - :func:`rollout` ``(policy, graph_or_tables, pairs [K, 2], greedy=True, alpha=1.0,
-  seed=0) -> DataFrame``, all scenarios stepped together.
+  seed=0, optimal=None) -> DataFrame``, all scenarios stepped together; ``optimal``
+  (``n_optimal`` and ``cost_optimal_s`` per scenario) spares the cost-to-go batch.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import io
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -31,15 +33,8 @@ from pipeline.config import ModelConfig, RouteConfig
 from pipeline.cost_model import StateGraph
 from pipeline.errors import GraphError, RoutingError, TrainingError
 from pipeline.network import Network
-from pipeline.rl.env import (
-    OBS_NORMALISATION,
-    Rewards,
-    observe_slots,
-    step_limit,
-    transition,
-    valid_slots,
-)
-from pipeline.rl.models import make_networks
+from pipeline.rl.env import OBS_NORMALISATION, Rewards, observe_slots, step_limit, transition
+from pipeline.rl.models import action_logits, greedy_action, make_networks
 from pipeline.rl.scenarios import TaxiTables, build_tables, candidates_needed, fit_graph
 
 STAGE = "train"
@@ -151,12 +146,9 @@ class Policy:
     def act(self, obs: torch.Tensor, greedy: bool = True,
             generator: torch.Generator | None = None) -> torch.Tensor:
         """Slot per row of ``obs`` ``[B, n_max]``: arg-max, or a sample of the policy."""
-        logits = self.actor_net(obs)
-        if self.masked:
-            logits = logits.masked_fill(~valid_slots(obs), float("-inf"))
         if greedy:
-            return logits.argmax(dim=-1)
-        probs = torch.softmax(logits, dim=-1)
+            return greedy_action(self.actor_net, obs, self.masked)
+        probs = torch.softmax(action_logits(self.actor_net, obs, self.masked), dim=-1)
         return torch.multinomial(probs, 1, generator=generator)[:, 0]
 
 
@@ -202,11 +194,17 @@ class Rollout:
 
 @torch.no_grad()
 def run_batch(act, tables: TaxiTables, states: torch.Tensor, dests: torch.Tensor,
-              alpha: float = 1.0, rewards: Rewards | None = None) -> Rollout:
-    """Step K aircraft together with ``act(obs) -> actions`` until each ends."""
+              alpha: float = 1.0, rewards: Rewards | None = None,
+              sp_nodes: torch.Tensor | None = None) -> Rollout:
+    """Step K aircraft together with ``act(obs) -> actions`` until each ends.
+
+    Each runs at most ``ceil(alpha * sp_nodes)`` steps; ``sp_nodes`` defaults to the
+    tables' optimal node counts (``TaxiTables.sp_nodes``).
+    """
     rewards = rewards or Rewards()
     state = states.clone()
-    sp = tables.sp_nodes(dests, state)
+    sp = (tables.sp_nodes(dests, state) if sp_nodes is None
+          else torch.as_tensor(sp_nodes, dtype=torch.int64).reshape(-1))
     limit = step_limit(sp, alpha)
     k, horizon = len(state), int(limit.max()) if len(state) else 0
     moved = torch.full((k, max(horizon, 1)), -1, dtype=torch.int64)
@@ -246,9 +244,9 @@ def oracle_act(obs: torch.Tensor) -> torch.Tensor:
 
 
 def rollout(policy: Policy, graph_or_tables: StateGraph | TaxiTables, pairs: np.ndarray, *,
-            greedy: bool = True, alpha: float = 1.0, seed: int = 0, label: str = "the graph"
-            ) -> pd.DataFrame:
-    """Run the policy on K scenarios of one airport at once, and the optimal router beside it.
+            greedy: bool = True, alpha: float = 1.0, seed: int = 0, label: str = "the graph",
+            optimal: pd.DataFrame | Mapping[str, Any] | None = None) -> pd.DataFrame:
+    """Run the policy on K scenarios of one airport at once (the optimal route's figures beside).
 
     Parameters
     ----------
@@ -261,6 +259,12 @@ def rollout(policy: Policy, graph_or_tables: StateGraph | TaxiTables, pairs: np.
         Arg-max actions; else sampled from the policy with ``seed``.
     alpha
         Episode limit ``ceil(alpha * N_optimal)`` steps.
+    optimal
+        The caller's exact optimal routes, ``K`` values per key: ``n_optimal`` (node
+        counts: the step limits and ``N_optimal``) and optionally ``cost_optimal_s``
+        (e.g. the frame of :func:`pipeline.validate.optimal_routes`). Without it
+        ``N_optimal`` is the tables' optimal hop count + 1, and ``cost_optimal_s`` (when
+        not given) comes from a second batch that follows the cost-to-go.
 
     Returns
     -------
@@ -276,8 +280,11 @@ def rollout(policy: Policy, graph_or_tables: StateGraph | TaxiTables, pairs: np.
         The graph does not fit the policy's signature.
     RoutingError
         A departure does not fit n_max, equals its destination, or cannot reach it.
+    ValueError
+        ``optimal`` lacks ``n_optimal`` or does not hold K values.
     """
     pairs = np.asarray(pairs, np.int64).reshape(-1, 2)
+    n_optimal, cost_optimal = _optimal_columns(optimal, len(pairs))
     policy.check_compatible(graph_or_tables, label)
     if isinstance(graph_or_tables, StateGraph):
         tables = build_tables([(label, graph_or_tables)], policy.slots_for(graph_or_tables),
@@ -299,11 +306,27 @@ def rollout(policy: Policy, graph_or_tables: StateGraph | TaxiTables, pairs: np.
     threads = torch.get_num_threads()
     torch.set_num_threads(1)   # small tensors: one thread is faster and deterministic
     try:
-        run = run_batch(lambda obs: policy.act(obs, greedy, gen), tables, states, dests, alpha)
-        best = run_batch(oracle_act, tables, states, dests, 1.0)
+        run = run_batch(lambda obs: policy.act(obs, greedy, gen), tables, states, dests, alpha,
+                        sp_nodes=None if n_optimal is None else torch.as_tensor(n_optimal))
+        if cost_optimal is None:
+            cost_optimal = run_batch(oracle_act, tables, states, dests, 1.0).cost
     finally:
         torch.set_num_threads(threads)
-    return _frame(graph, ap.state_offset, pairs, run, best)
+    return _frame(graph, ap.state_offset, pairs, run, cost_optimal)
+
+
+def _optimal_columns(optimal: pd.DataFrame | Mapping[str, Any] | None, k: int
+                     ) -> tuple[np.ndarray | None, np.ndarray | None]:
+    if optimal is None:
+        return None, None
+    if "n_optimal" not in optimal:
+        raise ValueError("rollout(optimal=...) needs an n_optimal column.")
+    n_optimal = np.asarray(optimal["n_optimal"], np.int64).reshape(-1)
+    cost = (np.asarray(optimal["cost_optimal_s"], np.float64).reshape(-1)
+            if "cost_optimal_s" in optimal else None)
+    if len(n_optimal) != k or (cost is not None and len(cost) != k):
+        raise ValueError(f"rollout(optimal=...) holds {len(n_optimal)} scenarios, the pairs {k}.")
+    return n_optimal, cost
 
 
 def _check_pairs(tables: TaxiTables, ap: Any, pairs: np.ndarray, rows: np.ndarray) -> None:
@@ -322,7 +345,7 @@ def _check_pairs(tables: TaxiTables, ap: Any, pairs: np.ndarray, rows: np.ndarra
 
 
 def _frame(graph: StateGraph, state_offset: int, pairs: np.ndarray, run: Rollout,
-           best: Rollout) -> pd.DataFrame:
+           cost_optimal: np.ndarray) -> pd.DataFrame:
     node_ids = graph.net.node_ids
     records = []
     for i, (dep, dest) in enumerate(pairs):
@@ -335,8 +358,8 @@ def _frame(graph: StateGraph, state_offset: int, pairs: np.ndarray, run: Rollout
             "invalid_actions": int(run.invalid[i]), "node_path": nodes,
             "node_ids_path": [int(node_ids[n]) for n in nodes],
             "state_path": [int(s) for s in states], "N_agent": len(nodes),
-            "N_optimal": int(best.sp_nodes[i]),
-            "cost_agent_s": float(run.cost[i]), "cost_optimal_s": float(best.cost[i]),
+            "N_optimal": int(run.sp_nodes[i]),
+            "cost_agent_s": float(run.cost[i]), "cost_optimal_s": float(cost_optimal[i]),
             "reward": float(run.reward[i]),
         })
     return pd.DataFrame.from_records(records)

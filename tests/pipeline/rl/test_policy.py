@@ -68,6 +68,17 @@ def test_rollout_of_a_loaded_policy(store: ArtifactStore) -> None:
         assert row.cost_agent_s == pytest.approx(graph.route_cost(row.state_path), rel=1e-12)
         assert row.N_optimal <= row.N_agent or row.cost_agent_s == pytest.approx(
             row.cost_optimal_s)
+    # The caller's exact optimal figures replace the cost-to-go batch; n_optimal sets the limit.
+    given = rollout(policy, graph, pairs, optimal={"n_optimal": frame["N_optimal"],
+                                                   "cost_optimal_s": [1.0, 2.0, 3.0, 4.0]})
+    assert list(given["cost_optimal_s"]) == [1.0, 2.0, 3.0, 4.0]
+    columns = [c for c in frame.columns if c != "cost_optimal_s"]
+    assert given[columns].equals(frame[columns])
+    short = rollout(policy, graph, pairs, optimal={"n_optimal": [2, 2, 2, 2]})
+    assert list(short["N_optimal"]) == [2] * 4 and (short["steps"] <= 2).all()
+    assert list(short["cost_optimal_s"]) == list(frame["cost_optimal_s"])
+    with pytest.raises(ValueError, match="n_optimal"):
+        rollout(policy, graph, pairs, optimal={"cost_optimal_s": [1.0] * 4})
 
 
 def test_paper_policy_refuses_a_graph_it_cannot_observe(store: ArtifactStore) -> None:
