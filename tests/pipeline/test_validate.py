@@ -40,6 +40,7 @@ from tests.policies import (
     B,
     C,
     D,
+    E,
     hand_policy,
     write_graph,
 )
@@ -127,12 +128,20 @@ def test_oracle_policy_scores_100_everywhere(store: ArtifactStore, detour: Artif
     check_thresholds(result)  # does not raise
 
 
-def test_cost_ratio_never_above_100(store: ArtifactStore, detour: Artifact) -> None:
+def test_worst_policy_cost_ratio_below_100_and_delta_by_hand(store: ArtifactStore,
+                                                             detour: Artifact) -> None:
     policy = hand_policy(store, "worst")
     result = run_validate(store, small_config(), str(policy.path), [str(detour.path)])
     frame = result.artifact.read_table("scenarios.parquet")
     assert (frame["cost_ratio"] <= 100 + 1e-9).all()
-    assert (frame["delta"] <= 100).all()
+    # by hand: the worst policy takes the detour B-D-C wherever the optimal route drives
+    # B-C (one end in {A, B}, the other in {C, E}): one node more; elsewhere it is optimal
+    south, north = frame["departure_id"].isin([A, B]), frame["destination_id"].isin([C, E])
+    crosses = (south & north) | (frame["departure_id"].isin([C, E])
+                                 & frame["destination_id"].isin([A, B]))
+    n = frame["n_optimal"]
+    np.testing.assert_allclose(frame["delta"], np.where(crosses, 100 * n / (n + 1), 100.0))
+    assert crosses.any() and not crosses.all()
     reached = frame[frame["reached"]]
     assert (reached["cost_agent_s"] >= reached["cost_optimal_s"] * (1 - 1e-9)).all()
 
