@@ -34,12 +34,18 @@ def test_continued_training_writes_a_policy_artifact_from_the_parent(store: Arti
     assert art.stage == "train"
     assert [i["artifact_id"] for i in art.manifest["inputs"]][1] == parent.id
     curves = art.read_table("curves.parquet")
-    assert len(curves) == 2 and curves["frames"].iloc[-1] > 0
+    assert curves["frames"].tolist() == [400, 800]  # two batches of 400 aircraft-steps
     summary = art.summary
     assert summary["started_from"] == parent.id and summary["multi_agents"] == 5
     assert summary["eval_delta_mean_start"] == 100.0  # the oracle starts optimal
-    child = load_policy(store, art.id)
-    assert child.signature == load_policy(store, parent.id).signature
+    # two small PPO batches move the weights but keep it optimal on the grid
+    assert summary["eval_delta_mean"] == 100.0 and summary["eval_success_rate"] == 1.0
+    child, start = load_policy(store, art.id), load_policy(store, parent.id)
+    assert child.signature == start.signature
+    moved = [not torch.equal(a, b) for a, b in zip(child.actor_net.state_dict().values(),
+                                                    start.actor_net.state_dict().values(),
+                                                    strict=True)]
+    assert all(moved)
     obs = torch.tensor([[1.0, 0.5, -1.0, -1.0, -1.0]])
     assert int(child.actor_net(obs).argmax()) == 0
     again, reused = run_multi_train(store, cfg, policy_ref=parent.id)
