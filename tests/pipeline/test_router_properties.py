@@ -1,8 +1,16 @@
-"""Property tests: A*, cost-to-go and brute force agree on random small graphs."""
+"""Property tests: A*, cost-to-go and brute force agree on random small graphs.
+
+The brute force prices every move itself, straight from DESIGN §4 and the
+documented apron rule of :mod:`pipeline.cost_model`, reading only the
+Network's lengths, bearings, curvature, one-way flags and node kinds and the
+RouteConfig; it never calls the StateGraph, so it checks the cost model as
+well as the searches.
+"""
 
 from __future__ import annotations
 
 import math
+from collections import Counter
 
 import numpy as np
 import pytest
@@ -12,14 +20,20 @@ from hypothesis import strategies as st
 from pipeline.config import RouteConfig
 from pipeline.cost_model import StateGraph
 from pipeline.errors import RoutingError
+from pipeline.network import Network
 from pipeline.router import astar, cost_to_go, cost_to_go_table, route_from_cost_to_go
-from tests.graphs import make_network
+from tests.graphs import make_frames
+
+KNOT = 1852.0 / 3600.0  # m/s
+EPS_DEG = 1e-9  # bearings of exact right angles come out of atan2 a hair over 90
 
 
 @st.composite
 def small_graphs(draw: st.DrawFn) -> tuple[StateGraph, int, int]:
     """A random connected multigraph of 4-7 nodes: a path-like tree plus up to 4 more
-    segments (some curved through via points, so parallels and loops occur)."""
+    segments (some curved through via points, so parallels and loops occur). Some
+    nodes are stands or gates: often the degree-1 ones (apron manoeuvres apply),
+    sometimes others (the rule must ignore them)."""
     n = draw(st.integers(4, 7))
     points = draw(st.lists(st.tuples(st.integers(-30, 30), st.integers(-30, 30)),
                            min_size=n, max_size=n, unique=True))
@@ -37,8 +51,15 @@ def small_graphs(draw: st.DrawFn) -> tuple[StateGraph, int, int]:
         max_turn_deg=draw(st.sampled_from([60.0, 90.0, 90.0, 120.0, 180.0])),
         turn_penalty_s_per_deg=draw(st.sampled_from([0.0, 0.1, 1.0])),
         turn_speed_kt=draw(st.sampled_from([10.0, 10.0, 40.0])),  # faster than straight too
+        free_turns_at_stands=draw(st.sampled_from([True, True, True, False])),
     )
-    graph = StateGraph.build(make_network(nodes, segments, oneway=oneway), params)
+    node_frame, segment_frame = make_frames(nodes, segments, oneway=oneway)
+    degree = Counter(end for seg in pairs for end in seg)  # a loop counts twice
+    kinds = ["junction", "stand", "gate", "holding_position"]
+    node_frame["kind"] = [
+        draw(st.sampled_from(kinds if degree[i] == 1 else [*["junction"] * 6, *kinds]))
+        for i in node_frame["node_id"]]
+    graph = StateGraph.build(Network.from_frames(node_frame, segment_frame), params)
     if draw(st.booleans()):  # the two ends of the path: long routes
         return graph, 0, n - 1
     origin = draw(st.integers(0, n - 1))
@@ -46,22 +67,93 @@ def small_graphs(draw: st.DrawFn) -> tuple[StateGraph, int, int]:
     return graph, origin, other + (other >= origin)
 
 
+# ------------------------------------------------------------ brute force, priced on its own
+
+
+def _turn(bearing_from: float, bearing_to: float) -> float:
+    """|wrap(to - from)| in [0, 180]."""
+    d = (bearing_to - bearing_from) % 360.0
+    return min(d, 360.0 - d)
+
+
+def _moves(net: Network) -> list[tuple[int, int, int, float, float]]:
+    """Every drivable directed segment: (state, from node, to node, start, end bearing).
+
+    The state number ``2k`` (u -> v) / ``2k + 1`` (v -> u) only names it; a one-way
+    segment cannot be driven v -> u.
+    """
+    moves = []
+    for k in range(net.n_segments):
+        u, v = int(net.seg_u[k]), int(net.seg_v[k])
+        b0, b1 = float(net.bearing_start_deg[k]), float(net.bearing_end_deg[k])
+        moves.append((2 * k, u, v, b0, b1))
+        if not net.oneway[k]:
+            moves.append((2 * k + 1, v, u, (b1 + 180.0) % 360.0, (b0 + 180.0) % 360.0))
+    return moves
+
+
+def _apron_nodes(net: Network, params: RouteConfig) -> set[int]:
+    """Stands and gates with one segment end (free_turns_at_stands, cost_model docstring)."""
+    if not params.free_turns_at_stands:
+        return set()
+    ends = Counter(int(x) for x in [*net.seg_u, *net.seg_v])
+    kinds = net.nodes["kind"].tolist()
+    return {i for i in range(net.n_nodes) if kinds[i] in ("stand", "gate") and ends[i] == 1}
+
+
+def _price(net: Network, params: RouteConfig, k: int, theta: float) -> float:
+    """DESIGN §4: length / speed (turn speed over the threshold) + penalty * theta."""
+    turning = theta > params.turn_threshold_deg or \
+        float(net.curvature_deg[k]) > params.turn_threshold_deg
+    speed = (params.turn_speed_kt if turning else params.straight_speed_kt) * KNOT
+    return float(net.length_m[k]) / speed + params.turn_penalty_s_per_deg * theta
+
+
 def brute_force(graph: StateGraph, origin: int, destination: int,
                 heading_deg: float | None = None) -> float:
-    """Cheapest legal route by enumerating every route that repeats no state."""
+    """Cheapest legal route by enumerating every route that repeats no directed segment.
+
+    Reads ``graph.net`` and ``graph.params`` only. A move ``a -> b`` is forbidden
+    when ``b`` drives ``a``'s segment back (U-turn) or turns more than
+    ``max_turn_deg`` unless ``a`` leaves an apron node (pushback, then the next
+    segment) or ``b`` ends at one; the first move turns 0 degrees, or from
+    ``heading_deg``, limited unless it leaves an apron node.
+    """
+    net, params = graph.net, graph.params
+    moves = _moves(net)
+    apron = _apron_nodes(net, params)
+    limit = params.max_turn_deg + EPS_DEG
     best = math.inf
-    first, first_cost = graph.departure_costs(origin, heading_deg)
-    stack = [(int(s), float(c), frozenset([int(s)])) for s, c in
-             zip(first, first_cost, strict=True)]
+    stack = []
+    for state, u, v, b0, b1 in moves:
+        if u != origin:
+            continue
+        theta = 0.0 if heading_deg is None else _turn(heading_deg, b0)
+        if heading_deg is not None and theta > limit and u not in apron:
+            continue
+        stack.append((state, u, v, b1, _price(net, params, state // 2, theta),
+                      frozenset([state])))
     while stack:
-        s, cost, seen = stack.pop()
-        if graph.head[s] == destination:
+        state, tail, node, bearing, cost, seen = stack.pop()
+        if node == destination:
             best = min(best, cost)
             continue
-        for b, c in zip(*graph.successors(s), strict=True):
-            if int(b) not in seen:
-                stack.append((int(b), cost + float(c), seen | {int(b)}))
+        for nxt, u, v, b0, b1 in moves:
+            if u != node or nxt in seen or (nxt // 2 == state // 2 and nxt != state):
+                continue  # not from here, repeated, or the U-turn onto the same segment
+            theta = _turn(bearing, b0)
+            if theta > limit and tail not in apron and v not in apron:
+                continue
+            stack.append((nxt, u, v, b1, cost + _price(net, params, nxt // 2, theta),
+                          seen | {nxt}))
     return best
+
+
+def event_apron(graph: StateGraph, route) -> None:
+    """Label examples whose optimal route uses an apron manoeuvre over max_turn_deg."""
+    free = route.theta_deg[~route.turn_limited] > graph.params.max_turn_deg + EPS_DEG
+    event("route turns over max_turn_deg at a stand" if free.any() else
+          "stand in the graph" if graph.off_stand.any() else "no apron node")
 
 
 def check_route(graph: StateGraph, route, origin: int, destination: int,
@@ -97,6 +189,7 @@ def test_astar_cost_to_go_and_brute_force_agree(case: tuple[StateGraph, int, int
     assert by_astar.cost_s == pytest.approx(expected, rel=1e-9)
     check_route(graph, by_astar, origin, destination)
     event(f"route of {min(len(by_astar.states), 4)}+ segments")
+    event_apron(graph, by_astar)
     by_ctg = route_from_cost_to_go(graph, ctg, origin, destination=destination)
     assert by_ctg.cost_s == pytest.approx(expected, rel=1e-9)
     check_route(graph, by_ctg, origin, destination)
@@ -119,3 +212,4 @@ def test_with_a_departure_heading_the_three_still_agree(case: tuple[StateGraph, 
                   route_from_cost_to_go(graph, ctg, origin, heading, destination=destination)):
         assert route.cost_s == pytest.approx(expected, rel=1e-9)
         check_route(graph, route, origin, destination, heading)
+        event_apron(graph, route)
