@@ -26,12 +26,13 @@ from typing import Any
 import numpy as np
 import pandas as pd
 import torch
+from pydantic import ValidationError
 from torch import nn
 
 from pipeline.artifacts import Artifact, ArtifactStore
 from pipeline.config import ModelConfig, RouteConfig
 from pipeline.cost_model import StateGraph
-from pipeline.errors import GraphError, RoutingError, TrainingError
+from pipeline.errors import ArtifactError, GraphError, RoutingError, TrainingError
 from pipeline.network import Network
 from pipeline.rl.env import OBS_NORMALISATION, Rewards, observe_slots, step_limit, transition
 from pipeline.rl.models import action_logits, greedy_action, make_networks
@@ -165,18 +166,75 @@ def load_policy(store: ArtifactStore, ref: str = "latest", *, label: str | None 
     Raises
     ------
     ArtifactError
-        Missing, corrupt or of another schema version.
+        Missing, corrupt (a malformed ``signature.json`` or ``policy.pt``, named) or of
+        another schema version.
     """
     artifact = store.resolve(STAGE, ref, label=label, schema_version=SCHEMA_VERSION)
-    signature = artifact.read_json(SIGNATURE_FILE)
-    state = torch.load(artifact.file(POLICY_FILE), map_location="cpu", weights_only=True)
-    model = ModelConfig(**signature["model"])
-    actor, critic = make_networks(model, int(signature["action"]["n"]))
-    actor.load_state_dict(state["actor"])
-    critic.load_state_dict(state["critic"])
+    signature = read_signature(artifact)
+    path = artifact.file(POLICY_FILE)
+    actor, critic = make_networks(ModelConfig(**signature["model"]),
+                                  int(signature["action"]["n"]))
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+        actor.load_state_dict(state["actor"])
+        critic.load_state_dict(state["critic"])
+    except Exception as exc:  # pickle, zip, missing key, shape mismatch: all mean corrupt
+        reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise ArtifactError(f"{path} does not hold the networks its signature describes "
+                            f"({reason}); re-run `airground train`.") from None
     actor.eval()
     critic.eval()
     return Policy(actor, critic, signature, artifact.config, artifact)
+
+
+def read_signature(artifact: Artifact) -> dict[str, Any]:
+    """The artifact's ``signature.json``, checked (keys, model and cost-model fields).
+
+    Raises
+    ------
+    ArtifactError
+        Naming the file, what is wrong, and ``re-run `airground train```.
+    """
+    path = artifact.file(SIGNATURE_FILE)
+    try:
+        signature = artifact.read_json(SIGNATURE_FILE)
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise _bad_signature(path, f"not JSON ({exc})") from None
+    problem = _signature_problem(signature)
+    if problem is not None:
+        raise _bad_signature(path, problem)
+    return signature
+
+
+def _bad_signature(path: Any, problem: str) -> ArtifactError:
+    return ArtifactError(f"{path} is not a valid policy signature: {problem}; re-run "
+                         "`airground train`.")
+
+
+def _signature_problem(sig: Any) -> str | None:
+    if not isinstance(sig, dict):
+        return f"expected a JSON object, got {type(sig).__name__}"
+    for key, kind in (("observation", dict), ("action", dict), ("masked", bool),
+                      ("model", dict), ("cost_model", dict)):
+        if key not in sig:
+            return f"missing key {key!r}"
+        if not isinstance(sig[key], kind):
+            return f"{key!r} should be a {kind.__name__}, got {sig[key]!r}"
+    if "normalisation" not in sig["observation"]:
+        return "missing key 'observation.normalisation'"
+    n = sig["action"].get("n")
+    if not isinstance(n, int) or isinstance(n, bool) or n < 1:
+        return f"'action.n' should be a positive integer, got {n!r}"
+    if not isinstance(sig["observation"].get("power", 1.0), int | float):
+        return f"'observation.power' should be a number, got {sig['observation']['power']!r}"
+    for key, section in (("model", ModelConfig), ("cost_model", RouteConfig)):
+        try:
+            section(**sig[key])
+        except ValidationError as exc:
+            err = exc.errors()[0]
+            where = ".".join(str(p) for p in (key, *err["loc"]))
+            return f"{where}: {err['msg']}"
+    return None
 
 
 @dataclass

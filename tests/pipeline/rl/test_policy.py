@@ -133,3 +133,64 @@ def test_two_airports_train_one_policy(store: ArtifactStore) -> None:
     assert result.summary["airports"] == ["GRID", "LOOP"]
     assert {i["stage"] for i in result.artifact.manifest["inputs"]} == {"annotate-segments"}
     assert len(result.artifact.manifest["inputs"]) == 2
+
+
+def _signed(store: ArtifactStore, text: str, policy: bytes | None = None):
+    """A train artifact with a given signature.json text (and a real small policy.pt)."""
+    from pipeline.config import ModelConfig
+    from pipeline.rl.models import make_networks
+    from pipeline.rl.policy import policy_bytes
+
+    actor, critic = make_networks(ModelConfig(kind="candidate_scorer", hidden=4), 5)
+    writer = store.writer("train", "GRID", stage_version=1, schema_version=1,
+                          config={"signature": text})
+    with writer:
+        (writer.path / "policy.pt").write_bytes(policy or policy_bytes(actor, critic))
+        (writer.path / "signature.json").write_text(text)
+        return writer.commit()
+
+
+def _signature(**change) -> dict:
+    from pipeline.config import ModelConfig
+    from pipeline.rl.policy import make_signature
+
+    sig = make_signature(5, True, ModelConfig(kind="candidate_scorer", hidden=4), {})
+    for key, value in change.items():
+        if value is None:
+            del sig[key]
+        else:
+            sig[key] = value
+    return sig
+
+
+@pytest.mark.parametrize(("change", "problem"), [
+    ({"model": None}, "missing key 'model'"),
+    ({"model": {"kind": "candidate_scorer", "hidden": 4, "layers": 2}},
+     "model.layers: Extra inputs are not permitted"),
+    ({"model": {"kind": "transformer", "hidden": 4}}, "model.kind: Input should be"),
+    ({"action": {"kind": "categorical"}}, "'action.n' should be a positive integer"),
+    ({"cost_model": {"max_turn": 90}}, "cost_model.max_turn: Extra inputs"),
+    ({"observation": {"shape": [5]}}, "missing key 'observation.normalisation'"),
+])
+def test_a_malformed_signature_is_an_artifact_error(tmp_path, change, problem) -> None:
+    from pipeline.errors import ArtifactError
+
+    store = ArtifactStore(tmp_path)
+    art = _signed(store, json.dumps(_signature(**change)))
+    with pytest.raises(ArtifactError, match=r"signature\.json is not a valid policy signature"
+                       ) as info:
+        load_policy(store, art.id)
+    assert problem in str(info.value) and str(art.path) in str(info.value)
+    assert str(info.value).endswith("re-run `airground train`.")
+    assert "\n" not in str(info.value)
+
+
+def test_a_corrupt_signature_or_policy_file_is_an_artifact_error(tmp_path) -> None:
+    from pipeline.errors import ArtifactError
+
+    store = ArtifactStore(tmp_path)
+    assert load_policy(store, _signed(store, json.dumps(_signature())).id).n_max == 5
+    with pytest.raises(ArtifactError, match=r"signature\.json .*not JSON.*airground train"):
+        load_policy(store, _signed(store, "{'model': ").id)
+    with pytest.raises(ArtifactError, match=r"policy\.pt does not hold the networks.*train"):
+        load_policy(store, _signed(store, json.dumps(_signature()), b"not a torch file").id)
