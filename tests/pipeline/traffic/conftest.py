@@ -10,7 +10,7 @@ import pytest
 from pipeline.annotate_segments import run_annotate_segments
 from pipeline.artifacts import ArtifactStore
 from pipeline.build_graph import run_build_graph
-from pipeline.config import Config
+from pipeline.config import Config, load_config
 from pipeline.cost_model import StateGraph
 from pipeline.fetch_osm import fetch_osm
 from pipeline.network import load_network
@@ -39,3 +39,20 @@ def lfpo_store(lfpo_root: Path, tmp_path: Path) -> ArtifactStore:
 def lfpo_graph(lfpo_root: Path) -> StateGraph:
     net, _ = load_network(ArtifactStore(lfpo_root))
     return StateGraph.build(net)
+
+
+@pytest.fixture(scope="session")
+def lfpo_trained_root(lfpo_root: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The LFPO store plus a policy trained there with configs/ppo.yaml (10-20 s).
+
+    Returns the store's folder; its latest ``train`` artifact is the policy.
+    """
+    from pipeline.rl.train import run_train
+
+    root = tmp_path_factory.mktemp("lfpo-trained") / "artifacts"
+    shutil.copytree(lfpo_root, root)
+    store = ArtifactStore(root)
+    cfg = load_config(Path(__file__).resolve().parents[3] / "configs" / "ppo.yaml")
+    graph = store.resolve("annotate-segments", "latest")
+    run_train(cfg, store, graph_ref=str(graph.path))
+    return root

@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline.config import SimulateConfig
+from pipeline.artifacts import ArtifactStore
+from pipeline.config import SimulateConfig, load_config
 from pipeline.cost_model import StateGraph
 from pipeline.traffic.conflicts import detect_conflicts
 from pipeline.traffic.experiment import (
@@ -15,7 +16,7 @@ from pipeline.traffic.experiment import (
     fly_shared,
     traffic_experiment,
 )
-from pipeline.traffic.simulate import simulate_traffic
+from pipeline.traffic.simulate import run_simulate, simulate_traffic
 
 pytestmark = pytest.mark.airports
 
@@ -25,14 +26,19 @@ def routes(lfpo_graph: StateGraph) -> RouteTable:
     return RouteTable(lfpo_graph)
 
 
-def test_five_aircraft_reach_their_destinations_on_optimal_routes(lfpo_graph, routes):
-    sim = SimulateConfig(horizon_s=0.0)  # the study: all five start together
-    flight = simulate_traffic(lfpo_graph, draw_traffic(routes, 5, 1, sim), routes, sim)
-    table = flight.aircraft
-    assert table["reached"].all()
-    assert (table["delta"] == 100.0).all()
+def test_five_aircraft_flown_by_a_trained_policy_reach_on_optimal_routes(lfpo_trained_root):
+    """configs/ppo.yaml trained at LFPO: the study's five aircraft starting together."""
+    store = ArtifactStore(lfpo_trained_root)
+    policy = store.resolve("train", "latest")
+    cfg = load_config(overrides=["simulate.horizon_s=0"])
+    art = run_simulate(store, cfg, policy.id, n_aircraft=5, seed=0).artifact
+    table = art.read_table("aircraft.parquet")
+    assert art.summary["routes_from"] == f"policy:{policy.id}"
+    assert table["reached"].all() and not table["no_move"].any()
+    assert (table["delta"] == 100.0).all()  # as few nodes as the optimal route
     assert np.allclose(table["cost_s"], table["cost_optimal_s"])
-    assert flight.summary["reservation_conflicts"] == 0
+    assert (table["scheduled_s"] == 0).all()
+    assert art.summary["reservation_conflicts"] == 0
 
 
 @pytest.mark.parametrize(("n", "after", "blocked"),

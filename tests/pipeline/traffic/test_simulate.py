@@ -36,7 +36,10 @@ def test_router_run_writes_trajectories_conflicts_and_is_reused(store: ArtifactS
             "routes.json"} <= set(art.manifest["outputs"])
     aircraft = art.read_table("aircraft.parquet")
     assert len(aircraft) == 8 and aircraft["reached"].all()
-    assert (aircraft["delta"] == 100.0).all()
+    # by hand: on the grid a shortest route is a staircase of |rows| + |columns| segments
+    row, col = np.divmod(np.array([aircraft["origin"], aircraft["destination"]]) - 1, N)
+    hops = np.abs(row[0] - row[1]) + np.abs(col[0] - col[1])
+    assert aircraft["n_nodes"].tolist() == (hops + 1).tolist()
     legs = art.read_table("trajectories.parquet")
     assert set(legs["method"]) == {"shared", "reservation"}
     conflicts = art.read_table("conflicts.parquet")
