@@ -56,9 +56,9 @@ def check_legal(graph: StateGraph, route, origin: int, destination: int) -> None
 # stand rule): 97-100 % at CYHZ, EDDF, EHAM, EHLE, KATL, KCLT, KDFW, KIAH, KJFK, KLAS, KLAX,
 # KPHL, KPHX, LFPG, LFPO; 95 % LFBO, 94.5 % LIRF, 91.5 % LLBG. Every graph is one connected
 # component, so a pair is lost only to the turn rules: below 90 % the router or the cost
-# model has lost legal routes. EGCC reaches only 61 % (122): its junctions need turns of
-# 90-120 deg (with max_turn_deg=120 all 200 pairs are reachable), a property of its graph,
-# not of the search; its own bound keeps it from getting worse.
+# model has lost legal routes. EGCC reaches only 61 % (122): many of its junctions meet at
+# 90 deg plus a fraction (max_turn_deg=90.5 reaches 184 pairs, 95 all 200), a property of
+# its graph's bearings, not of the search; its own bound keeps it from getting worse.
 MIN_REACHABLE = 0.90
 MIN_REACHABLE_AT = {"EGCC": 0.55}
 # Plain shortest paths with a turn over max_turn_deg (not at a stand), measured the same day:
