@@ -103,7 +103,7 @@ train:
 simulate:
   n_aircraft: 5  # Aircraft per traffic sample.
   horizon_s: 3600.0  # Schedule window: start times are drawn uniformly in [0, horizon_s); 0 starts every aircraft at t = 0 (the study).
-  pairs: random  # random: uniform reachable node pairs (as validation); operational: stand <-> runway-side nodes, half departures, half arrivals.
+  pairs: random  # random: uniform over reachable node pairs (validation instead draws a destination pool first); operational: stand <-> runway-side nodes, half departures, half arrivals.
   seed: 0  # Seed of the traffic draws (pairs and start times).
   separation_m: 60.0  # Ground separation (Nottingham benchmark: 60 m). A node is held from arrival until the aircraft is this far along its next segment.
   turn_delay_s: 0.0  # Seconds spent at a node before a turn over route.turn_threshold_deg (Nottingham uses 5); 0 keeps taxi time = cost-model time.

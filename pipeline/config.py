@@ -219,7 +219,8 @@ class SimulateConfig(Section):
         3600.0, ge=0, description="Schedule window: start times are drawn uniformly in "
         "[0, horizon_s); 0 starts every aircraft at t = 0 (the study).")
     pairs: Literal["random", "operational"] = Field(
-        "random", description="random: uniform reachable node pairs (as validation); "
+        "random", description="random: uniform over reachable node pairs (validation "
+        "instead draws a destination pool first); "
         "operational: stand <-> runway-side nodes, half departures, half arrivals.")
     seed: int = Field(0, description="Seed of the traffic draws (pairs and start times).")
     separation_m: float = Field(

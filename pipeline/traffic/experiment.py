@@ -2,11 +2,12 @@
 
 A traffic sample is ``N`` aircraft, each with a departure node, a destination
 node and a scheduled start drawn uniformly in ``[0, simulate.horizon_s)``.
-``pairs="random"`` draws departure and destination uniformly among nodes
-(as validation does), ``"operational"`` draws half departures (stand or gate
--> holding position or runway end) and half arrivals (the reverse). Every
-pair is reachable under the cost model, and every departure fits ``n_max``
-candidate slots (so a policy can fly it).
+``pairs="random"`` draws (departure, destination) uniformly among all
+reachable node pairs (unlike validation, which draws a pool of destinations
+first, then departures for them), ``"operational"`` draws half departures
+(stand or gate -> holding position or runway end) and half arrivals (the
+reverse). Every pair is reachable under the cost model, and every departure
+fits ``n_max`` candidate slots (so a policy can fly it).
 
 Two ways to fly a sample:
 
@@ -96,7 +97,14 @@ class RouteTable:
         return self.table[destination].astype(np.float64)
 
     def routes(self, origins: np.ndarray, destinations: np.ndarray) -> list[np.ndarray]:
-        """Optimal state lists of many pairs (followed together, vectorised)."""
+        """Optimal state lists of many pairs (followed together, vectorised).
+
+        The same routes as :func:`pipeline.router.route_from_cost_to_go` on the
+        table's rows (same rule: the first cheapest move), which is kept per pair
+        there: following all pairs at once is 10-16x faster (LFPO, 20,000 pairs:
+        0.4-0.7 s against 6.5-6.7 s on the shared 2-core machine),
+        and the experiment flies 75,000 routes.
+        """
         origins = np.asarray(origins, np.int64).ravel()
         destinations = np.asarray(destinations, np.int64).ravel()
         if not np.isfinite(self.reach_cost[origins, destinations]).all():
@@ -125,21 +133,23 @@ class RouteTable:
 
 
 def _departures(graph: StateGraph) -> tuple[np.ndarray, np.ndarray]:
-    n = graph.net.n_nodes
-    counts = np.diff(graph.out_ptr)
-    width = max(int(counts.max()) if n else 1, 1)
-    dep_state = np.zeros((n, width), np.int64)
-    dep_cost = np.full((n, width), np.inf)
-    rank = np.arange(len(graph.out_states)) - np.repeat(graph.out_ptr[:-1], counts)
-    node = np.repeat(np.arange(n), counts)
-    dep_state[node, rank] = graph.out_states
-    dep_cost[node, rank] = graph.start_cost[graph.out_states]
+    """First states allowed from every node and their costs, padded ``[N, width]`` (inf)."""
+    firsts = [graph.departure_costs(v) for v in range(graph.net.n_nodes)]
+    width = max([len(states) for states, _ in firsts] + [1])
+    dep_state = np.zeros((graph.net.n_nodes, width), np.int64)
+    dep_cost = np.full((graph.net.n_nodes, width), np.inf)
+    for v, (states, cost) in enumerate(firsts):
+        dep_state[v, :len(states)] = states
+        dep_cost[v, :len(states)] = cost
     return dep_state, dep_cost
 
 
 def draw_traffic(routes: RouteTable, n_aircraft: int, n_samples: int,
                  sim: SimulateConfig, seed: int | None = None) -> Traffic:
     """Seeded samples of reachable pairs and start times (see module doc).
+
+    ``random`` pairs are uniform over every reachable (departure, destination)
+    pair, not validation's destination-first pool (``validate.destination_pool``).
 
     Raises
     ------

@@ -90,6 +90,20 @@ def test_experiment_table_has_both_methods_and_zero_baseline_conflicts(lfpo_grap
     assert shared.loc[20, "conflicts_per_100"] > shared.loc[5, "conflicts_per_100"]
 
 
+def test_route_table_follows_the_table_as_the_router_does(lfpo_graph, routes):
+    from pipeline.router import route_from_cost_to_go
+
+    traffic = draw_traffic(routes, 50, 4, SimulateConfig(), seed=7)
+    origin, dest = traffic.origin.ravel(), traffic.destination.ravel()
+    for states, o, d in zip(routes.routes(origin, dest), origin, dest, strict=True):
+        one = route_from_cost_to_go(lfpo_graph, routes.ctg(int(d)), int(o), destination=int(d))
+        assert states.tolist() == list(one.states)
+    first, cost = lfpo_graph.departure_costs(int(origin[0]))
+    assert routes.dep_state[origin[0], :len(first)].tolist() == first.tolist()
+    assert routes.dep_cost[origin[0], :len(first)].tolist() == cost.tolist()
+    assert np.isinf(routes.dep_cost[origin[0], len(first):]).all()
+
+
 def test_operational_pairs_join_stands_and_the_runway_side(lfpo_graph, routes):
     sim = SimulateConfig(pairs="operational")
     traffic = draw_traffic(routes, 10, 20, sim)
