@@ -73,9 +73,9 @@ def reference_rate(graph: StateGraph, tables, seconds: float = 3.0) -> float:
     while time.perf_counter() - start < seconds:
         if done:
             k = rng.integers(len(pairs))
-            obs = env.reset(int(pairs[k]), int(dests[k]), alpha=2.0)
-        valid = [i for i, o in enumerate(obs) if o > 0]
-        obs, _, term, trunc = env.step(int(rng.choice(valid)))
+            env.reset(int(pairs[k]), int(dests[k]), alpha=2.0)
+        valid = [i for i, ok in enumerate(env.valid()) if ok]
+        _, _, term, trunc = env.step(int(rng.choice(valid)))
         done = term or trunc
         steps += 1
     return steps / (time.perf_counter() - start)

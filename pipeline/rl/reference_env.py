@@ -1,18 +1,33 @@
-"""A plain single-aircraft taxi env written straight from DESIGN §5 (no tensors).
+"""A plain single-aircraft taxi env written straight from DESIGN §4-§5 (no tensors).
 
 It is the yardstick of the batched :class:`pipeline.rl.env.TaxiEnv`: the
 equivalence test drives both with the same actions and compares every
 observation, reward and ending, and ``benchmarks/env.py`` measures the speed-up.
-Observation normalisation ``ctg_ratio_v1`` (see :mod:`pipeline.rl.env`).
+So it shares none of the batched slot code: it builds each step's candidate
+slots itself, in Python, from the per-state arrays of the StateGraph (tail,
+head, bearings, length, curvature, the apron-manoeuvre flags) and the
+Network's one-way flags. Only the cost-to-go comes from the router (tested
+against brute force on its own).
+
+Slots, after arriving at node v by state ``a``: every state ``b`` leaving v, in
+the order (heading change theta, bearing at the start of b, state index), at
+most ``n_max``. ``b`` is invalid when it is ``a``'s reverse (the U-turn), drives
+a one-way segment backwards, turns by more than ``max_turn_deg`` (unless it is
+an apron manoeuvre: ``a`` leaves a stand or ``b`` reaches one), or cannot reach
+the destination. Slots for the first move (no ``a``): the states that may be
+driven from the node (one-way backwards never departs), by bearing, at
+theta = 0. Observation normalisation ``ctg_ratio_v1`` (see :mod:`pipeline.rl.env`).
 """
 
 from __future__ import annotations
 
 import math
 
-from pipeline.cost_model import StateGraph
+from pipeline.cost_model import KNOT_M_S, StateGraph
 from pipeline.rl.env import OPTIMAL_TOL, Rewards
 from pipeline.router import cost_to_go, route_from_cost_to_go
+
+EMPTY = (-1, math.inf)
 
 
 class ReferenceTaxiEnv:
@@ -24,14 +39,74 @@ class ReferenceTaxiEnv:
         self.obs_power = obs_power
         self.n_max = n_max
         self.rewards = rewards or Rewards()
-        self.slot_state, self.slot_cost = graph.candidates(n_max)
-        self.dep_state, self.dep_cost, self.fits = graph.departure_candidates(n_max)
+        self.out: dict[int, list[int]] = {}
+        for s in range(graph.n_states):
+            self.out.setdefault(int(graph.tail[s]), []).append(s)
         self.state: int | None = None
         self.node = -1
         self.destination = -1
         self.steps = 0
         self.limit = 0
         self.sp_nodes = 0
+
+    # ------------------------------------------------------------------ the cost model
+
+    def one_way_backwards(self, s: int) -> bool:
+        """State ``s`` drives its segment v -> u although the segment is one-way u -> v."""
+        return s % 2 == 1 and bool(self.graph.net.oneway[s // 2])
+
+    @staticmethod
+    def heading_change(bearing_from: float, bearing_to: float) -> float:
+        """``|wrap(to - from)|`` in [0, 180] degrees."""
+        diff = (bearing_to - bearing_from) % 360.0
+        return min(diff, 360.0 - diff)
+
+    def drive_cost(self, b: int, theta: float) -> float:
+        """Seconds to drive ``b`` after turning by ``theta`` (DESIGN §4)."""
+        p = self.graph.params
+        turning = theta > p.turn_threshold_deg or self.graph.curvature_deg[b] > p.turn_threshold_deg
+        speed = (p.turn_speed_kt if turning else p.straight_speed_kt) * KNOT_M_S
+        return float(self.graph.length_m[b]) / speed + p.turn_penalty_s_per_deg * theta
+
+    def allowed(self, a: int, b: int, theta: float) -> bool:
+        """No U-turn, no one-way backwards, no turn over ``max_turn_deg`` off the apron."""
+        if b // 2 == a // 2 and b != a:
+            return False
+        if self.one_way_backwards(b):
+            return False
+        apron = bool(self.graph.off_stand[a]) or bool(self.graph.onto_stand[b])
+        return apron or theta <= self.graph.params.max_turn_deg + 1e-9
+
+    # ------------------------------------------------------------------ slots
+
+    def slots(self) -> list[tuple[int, float]]:
+        """``(next state, transition cost)`` per slot; ``(-1, inf)`` for an empty slot.
+
+        Raises
+        ------
+        ValueError
+            An allowed move would not fit in ``n_max`` slots.
+        """
+        g = self.graph
+        if self.state is None:
+            leaving = [b for b in self.out.get(self.node, []) if not self.one_way_backwards(b)]
+            leaving.sort(key=lambda b: (float(g.bearing_start[b]), b))
+            moves = [(b, self.drive_cost(b, 0.0)) for b in leaving]
+        else:
+            a = self.state
+            ranked = []
+            for b in self.out.get(self.node, []):
+                theta = self.heading_change(float(g.bearing_end[a]), float(g.bearing_start[b]))
+                cost = self.drive_cost(b, theta) if self.allowed(a, b, theta) else math.inf
+                ranked.append((theta, float(g.bearing_start[b]), b, cost))
+            ranked.sort()
+            moves = [(b, cost) for _, _, b, cost in ranked]
+        if any(math.isfinite(cost) for _, cost in moves[self.n_max:]):
+            raise ValueError(f"node {self.node} has an allowed move beyond n_max={self.n_max}.")
+        moves = moves[:self.n_max]
+        return moves + [EMPTY] * (self.n_max - len(moves))
+
+    # ------------------------------------------------------------------ the episode
 
     def reset(self, departure: int, destination: int, alpha: float = 1.0) -> list[float]:
         """Start at dense node ``departure`` (no incoming segment) towards ``destination``."""
@@ -43,17 +118,10 @@ class ReferenceTaxiEnv:
         self.limit = math.ceil(alpha * self.sp_nodes - 1e-9)
         return self.observation()
 
-    def _slots(self) -> list[tuple[int, float]]:
-        if self.state is None:
-            states, costs = self.dep_state[self.node], self.dep_cost[self.node]
-        else:
-            states, costs = self.slot_state[self.state], self.slot_cost[self.state]
-        return [(int(s), float(c)) for s, c in zip(states, costs, strict=True)]
-
     def totals(self) -> list[float]:
         """``q_i = cost_i + ctg(b_i)`` per slot, inf for an invalid slot."""
         totals = []
-        for nxt, cost in self._slots():
+        for nxt, cost in self.slots():
             ok = nxt >= 0 and math.isfinite(cost) and math.isfinite(self.ctg[nxt])
             totals.append(cost + float(self.ctg[nxt]) if ok else math.inf)
         return totals
@@ -83,7 +151,7 @@ class ReferenceTaxiEnv:
         else:
             reward = self.rewards.viable
         if valid[action]:
-            self.state = self._slots()[action][0]
+            self.state = self.slots()[action][0]
             self.node = int(self.graph.head[self.state])
         self.steps += 1
         terminated = self.node == self.destination

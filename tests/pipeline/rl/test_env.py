@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 import torch
@@ -74,25 +76,24 @@ def test_truncated_after_alpha_times_sp_nodes() -> None:
     assert not td["terminated"].item()
 
 
-@pytest.mark.parametrize("power", [1.0, 8.0])
-def test_batched_env_agrees_with_the_reference_step_by_step(power: float) -> None:
-    graph = grid_graph(4, 5)
-    tables = build_tables([("GRID", graph)], 5, departures_per_destination=6, seed=2,
-                          obs_power=power)
-    env = TaxiEnv(tables, 32, alpha=1.5, seed=5)
+def _agree_step_by_step(graph: StateGraph, tables, n: int, power: float, steps: int = 12
+                        ) -> int:
+    """Drive the batched env and n reference envs with the same actions; episodes ended."""
+    env = TaxiEnv(tables, n, alpha=1.5, seed=5)
     td = env.reset()
     refs = []
-    for i in range(32):
-        ref = ReferenceTaxiEnv(graph, 5, obs_power=power)
+    for i in range(n):
+        ref = ReferenceTaxiEnv(graph, tables.n_max, obs_power=power)
         departure = int(env._state[i]) - graph.n_states
         destination = int(tables.dest_node[env._dest[i]])
         obs = ref.reset(departure, destination, alpha=1.5)
         np.testing.assert_allclose(td["observation"][i].numpy(), obs, rtol=1e-5)
+        assert td["action_mask"][i].tolist() == ref.valid()
         assert ref.sp_nodes == td["sp_nodes"][i].item()
         refs.append(ref)
     gen = torch.Generator().manual_seed(0)
-    alive = np.ones(32, bool)
-    for _ in range(12):
+    alive = np.ones(n, bool)
+    for _ in range(steps):
         # Mostly valid actions, some invalid ones.
         mask = td["action_mask"].float() + 0.15
         td["action"] = torch.multinomial(mask, 1, generator=gen)[:, 0]
@@ -102,9 +103,66 @@ def test_batched_env_agrees_with_the_reference_step_by_step(power: float) -> Non
             assert out["reward"][i].item() == reward
             assert (out["terminated"][i].item(), out["truncated"][i].item()) == (term, trunc)
             np.testing.assert_allclose(out["observation"][i].numpy(), obs, rtol=1e-5, atol=1e-6)
+            if not (term or trunc):
+                assert out["action_mask"][i].tolist() == refs[i].valid()
             alive[i] = not (term or trunc)
         td = out
-    assert not alive.all()
+    return int((~alive).sum())
+
+
+@pytest.mark.parametrize("power", [1.0, 8.0])
+def test_batched_env_agrees_with_the_reference_step_by_step(power: float) -> None:
+    graph = grid_graph(4, 5)
+    tables = build_tables([("GRID", graph)], 5, departures_per_destination=6, seed=2,
+                          obs_power=power)
+    assert _agree_step_by_step(graph, tables, 32, power) > 0
+
+
+def _star_with_a_one_way_spoke() -> StateGraph:
+    """Centre 0 with spokes to 1..6 at bearings 50, 125, 185, 240, 300, 0 (no tied turns),
+    a ring 1-2-...-6-1 round them, and the spoke 6 -> 0 one-way into the centre."""
+    bearings = dict(zip(range(1, 7), (50, 125, 185, 240, 300, 0), strict=True))
+    spokes = {k: (100 * np.sin(np.radians(b)), 100 * np.cos(np.radians(b)))
+              for k, b in bearings.items()}
+    ring = [(k, k % 6 + 1) for k in range(1, 7)]
+    return StateGraph.build(make_network({0: (0, 0), **spokes},
+                                         [(k, 0) for k in range(1, 7)] + ring, oneway=[5]))
+
+
+def test_reference_slots_by_hand_with_a_one_way_segment_into_the_departure() -> None:
+    graph = _star_with_a_one_way_spoke()
+    ref = ReferenceTaxiEnv(graph, 5)
+    ref.reset(graph.net.node_index(0), graph.net.node_index(5))
+    # Departures from the centre by bearing 50, 125, 185, 240, 300 (segment k-1 driven
+    # 0 -> k is state 2k - 1); 0 -> 6 (bearing 0) drives the one-way spoke backwards and takes
+    # no slot, so the departure to 5 keeps its slot (a packer that kept 0 -> 6 lost it).
+    assert [s for s, _ in ref.slots()] == [1, 3, 5, 7, 9]
+    assert ref.observation()[4] == 1.0
+    # Arrived at the centre from 1 (heading 230): to 4 turns 10 degrees, to 3 45, to 5 70,
+    # to 2 105 (forbidden), to 6 130 (forbidden, one-way backwards too), back to 1 180 (the
+    # reverse, sixth: it falls off).
+    ref.state, ref.node = 0, graph.net.node_index(0)
+    assert [s for s, _ in ref.slots()] == [7, 5, 9, 3, 11]
+    assert [math.isfinite(c) for _, c in ref.slots()] == [True, True, True, False, False]
+    tables = build_tables([("STAR", graph)], 5, departures_per_destination=0)
+    np.testing.assert_array_equal(tables.slots[0].numpy(), [7, 5, 9, 3, 11])
+    centre = tables.airports[0].departure_state(graph.net.node_index(0))
+    np.testing.assert_array_equal(tables.slots[centre].numpy(), [1, 3, 5, 7, 9])
+
+
+def test_batched_env_agrees_with_the_reference_on_a_one_way_star() -> None:
+    graph = _star_with_a_one_way_spoke()
+    tables = build_tables([("STAR", graph)], 5, departures_per_destination=6, seed=1)
+    ap = tables.airports[0]
+    centre = int(ap.departure_state(graph.net.node_index(0)))
+    # Every destination the centre can reach, plus the pool.
+    rows = [r for r in range(tables.n_destinations)
+            if int(tables.dest_node[r]) != graph.net.node_index(0)
+            and tables.sp_nodes(torch.tensor(r), torch.tensor(centre)) > 0]
+    assert len(rows) >= 4
+    tables = tables.with_pairs(np.r_[[centre] * len(rows), tables.pair_state.numpy()],
+                               np.r_[rows, tables.pair_dest.numpy()])
+    assert _agree_step_by_step(graph, tables, 48, 1.0, steps=10) > 0
 
 
 def test_n_max_too_small_is_named() -> None:
