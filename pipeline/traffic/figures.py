@@ -128,7 +128,9 @@ def experiment_figure(table: pd.DataFrame, path: str | Path, *, dpi: int = 120) 
 
 def _routes(art: Artifact, method: str) -> list[dict]:
     features = art.read_json("routes.geojson")["features"]
-    return [f for f in features if f["properties"].get("method") == method]
+    # an aircraft that never moved (no valid move, not routable) has an empty line
+    return [f for f in features if f["properties"].get("method") == method
+            and len(f["geometry"]["coordinates"]) >= 2]
 
 
 def _background(art: Artifact, ax: plt.Axes) -> None:

@@ -111,7 +111,7 @@ def test_figures_and_routes_geojson(store: ArtifactStore, tmp_path: Path):
 
 
 def test_aircraft_whose_policy_never_moves_is_not_reached_and_the_run_goes_on(
-        store: ArtifactStore):
+        store: ArtifactStore, tmp_path: Path):
     policy = hand_policy(store, "stuck")  # scores an invalid slot highest: no valid move
     art = run_simulate(store, load_config(), policy.id, n_aircraft=3, seed=2).artifact
     aircraft = art.read_table("aircraft.parquet")
@@ -126,3 +126,7 @@ def test_aircraft_whose_policy_never_moves_is_not_reached_and_the_run_goes_on(
     assert (art.read_table("trajectories.parquet")["method"] == "reservation").all()
     nodes = [a["nodes"] for a in art.read_json("routes.json")["aircraft"]]
     assert nodes == [[o] for o in aircraft["origin"]]
+    from pipeline.traffic.figures import aircraft_routes_figure, time_distance_figure
+
+    for draw in (aircraft_routes_figure, time_distance_figure):  # nobody moved: empty plots
+        assert draw(art, tmp_path / f"{draw.__name__}.png", dpi=40).is_file()
