@@ -8,7 +8,8 @@ Public API (validation, multi-aircraft):
 
 - :func:`load_policy` ``(store, ref="latest") -> Policy``
 - :meth:`Policy.prepare_graph` ``(network, route=None) -> StateGraph`` (the policy's cost
-  model and ``env.oversize`` rule), :meth:`Policy.check_compatible`
+  model; the ``env.oversize`` rule for ``paper_mlp`` only, the full graph for the
+  slot-free candidate scorer), :meth:`Policy.check_compatible`
   ``(graph | tables | n_max)`` raises TrainingError naming both signatures;
 - :func:`rollout` ``(policy, graph_or_tables, pairs [K, 2], greedy=True, alpha=1.0,
   seed=0, optimal=None) -> DataFrame``, all scenarios stepped together; ``optimal``
@@ -104,7 +105,16 @@ class Policy:
 
     def prepare_graph(self, net: Network, route: RouteConfig | None = None,
                       label: str = "the graph") -> StateGraph:
-        """The StateGraph this policy runs on: its cost model, its ``env.oversize`` rule."""
+        """The StateGraph this policy runs on, built with its cost model (or ``route``).
+
+        A ``paper_mlp`` policy sees exactly ``n_max`` slots, so its signature's
+        ``env.oversize`` rule applies (``drop``: the segments at nodes needing more
+        slots are removed, as in training). A slot-free ``candidate_scorer`` does
+        not need ``n_max``: it runs on the full graph, with as many slots as the
+        graph needs (:meth:`slots_for`), even when it was trained with ``oversize:
+        drop`` on the reduced one, so validation covers the stand fans training
+        left out.
+        """
         route = route or RouteConfig(**self.signature["cost_model"])
         if self.slot_free:
             return StateGraph.build(net, route)

@@ -194,3 +194,24 @@ def test_a_corrupt_signature_or_policy_file_is_an_artifact_error(tmp_path) -> No
         load_policy(store, _signed(store, "{'model': ").id)
     with pytest.raises(ArtifactError, match=r"policy\.pt does not hold the networks.*train"):
         load_policy(store, _signed(store, json.dumps(_signature()), b"not a torch file").id)
+
+
+@pytest.mark.parametrize(("kind", "segments"), [("candidate_scorer", 10), ("paper_mlp", 3)])
+def test_prepare_graph_drops_oversize_nodes_for_the_paper_mlp_only(tmp_path, kind, segments
+                                                                   ) -> None:
+    from pipeline.config import ModelConfig
+    from pipeline.rl.models import make_networks
+    from pipeline.rl.policy import make_signature, policy_bytes
+
+    # A line 1-2-3-4-5 east and a fan of six stands at 5 (7 slots > n_max = 5): drop
+    # removes the 7 segments at 5, the scorer keeps all 10.
+    fan = {k + 10: (400 + 100 * np.sin(np.radians(a)), 100 * np.cos(np.radians(a)))
+           for k, a in enumerate(range(15, 166, 30))}
+    nodes = {k: (100 * (k - 1), 0) for k in range(1, 6)} | fan
+    net = make_network(nodes, [(k, k + 1) for k in range(1, 5)] + [(5, k) for k in fan])
+    model = ModelConfig(kind=kind, hidden=4)
+    sig = make_signature(5, True, model, {}, oversize="drop")
+    store = ArtifactStore(tmp_path)
+    art = _signed(store, json.dumps(sig), policy_bytes(*make_networks(model, 5)))
+    graph = load_policy(store, art.id).prepare_graph(net)
+    assert graph.net.n_segments == segments
