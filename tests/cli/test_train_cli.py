@@ -4,19 +4,44 @@ from __future__ import annotations
 
 import json
 
+import torch
 from typer.testing import CliRunner
 
 from cli.main import app
 from pipeline.artifacts import ArtifactStore
+from pipeline.config import load_config
+from pipeline.metrics import success_coefficient
+from pipeline.rl.policy import run_batch
+from pipeline.rl.scenarios import eval_pairs
+from pipeline.rl.train import evaluate, load_state_graph, make_models, make_tables, seed_everything
 from tests.pipeline.rl.nets import grid_frames, write_graph_artifact
 
 FAST = ["env.airports=[GRID]", "env.num_aircraft=64", "collector.frames_per_batch=512",
-        "collector.total_frames=1024", "model.kind=candidate_scorer",
-        "train.eval_interval_frames=512", "train.eval_pairs=20", "loss.mini_batch_size=256"]
+        "collector.total_frames=4096", "model.kind=candidate_scorer", "env.masked=true",
+        "optim.lr_actor=0.003", "optim.lr_critic=0.003", "curriculum.kind=linear",
+        "curriculum.decay_frames=2048", "train.eval_interval_frames=1024",
+        "train.eval_pairs=50", "loss.mini_batch_size=256", "train.seed=1"]
 
 
 def _sets(values: list[str]) -> list[str]:
     return [arg for v in values for arg in ("--set", v)]
+
+
+def _baselines(store: ArtifactStore) -> tuple[float, float]:
+    """Mean delta on training's held-back pairs of a uniformly random valid slot, and of
+    the untrained network (seed 1: its initial scorer prefers bad slots)."""
+    cfg = load_config(overrides=FAST)
+    art = store.resolve("annotate-segments", "latest", label="GRID")
+    tables = make_tables([("GRID", load_state_graph(art, cfg))], cfg)
+    states, dests = eval_pairs(tables, cfg.train.eval_pairs, cfg.train.eval_seed)
+    gen = torch.Generator().manual_seed(0)
+    run = run_batch(lambda obs: torch.multinomial((obs >= 0).float(), 1, generator=gen)[:, 0],
+                    tables, torch.as_tensor(states), torch.as_tensor(dests))
+    random = float(success_coefficient(run.sp_nodes, (run.moved >= 0).sum(1) + 1,
+                                       run.reached).mean())
+    seed_everything(cfg)
+    untrained = make_models(cfg)[0]
+    return random, evaluate(untrained, tables, (states, dests), True)["eval/delta_mean"]
 
 
 def test_train_json(tmp_path) -> None:
@@ -26,8 +51,17 @@ def test_train_json(tmp_path) -> None:
                                       "--json"])
     assert result.exit_code == 0, result.output
     out = json.loads(result.stdout)      # stdout holds the JSON object and nothing else
-    assert out["env_steps"] == 1024 and out["reused"] is False
+    assert out["env_steps"] == 4096 and out["reused"] is False
     assert {"artifact", "wall_s", "eval_delta_mean", "airports"} <= set(out)
+    # It learned: on the held-back pairs a random valid slot scores 32 % and the untrained
+    # network 0 %; training ends at >= 90 % (100 % measured); the last eval is the figure.
+    random_delta, untrained_delta = _baselines(store)
+    assert random_delta < 50.0 and untrained_delta < 50.0
+    assert out["eval_delta_mean"] >= 90.0
+    assert out["eval_delta_mean"] > max(random_delta, untrained_delta) + 40.0
+    curves = store.resolve("train", "latest").read_table("curves.parquet")
+    assert curves["eval/delta_mean"].dropna().iloc[-1] == out["eval_delta_mean"]
+    assert curves["train/alpha"].iloc[-1] == 1.0
     again = CliRunner().invoke(app, ["--artifacts", str(tmp_path), "train", *_sets(FAST),
                                      "--json"])
     assert json.loads(again.stdout)["reused"] is True
