@@ -355,10 +355,19 @@ def _split(total: int, parts: int) -> list[int]:
 
 
 def candidates_needed(graph: StateGraph) -> np.ndarray:
-    """Slots each node needs: most allowed transitions after arriving, or its departures."""
+    """Slots each node needs: its departures, or after arriving, up to the last allowed slot.
+
+    After arriving, forbidden candidates (a one-way segment driven backwards, a
+    sharp turn) keep their place in the slot order, so the need is the rank of the
+    last allowed one + 1, which can exceed the number of allowed transitions.
+    """
     n_nodes = graph.net.n_nodes
+    width = max(1, int(np.diff(graph.out_ptr).max(initial=1)))
+    _, cost = graph.candidates(width)                          # every state leaving fits
+    allowed = np.isfinite(cost)
+    last = np.where(allowed.any(axis=1), width - np.argmax(allowed[:, ::-1], axis=1), 0)
     need = np.zeros(n_nodes, np.int64)
-    np.maximum.at(need, graph.head, np.diff(graph.trans_ptr))
+    np.maximum.at(need, graph.head, last)
     return np.maximum(need, np.bincount(graph.tail[graph.enabled], minlength=n_nodes))
 
 

@@ -257,3 +257,24 @@ def test_a_zero_length_segment_onto_the_destination_keeps_the_others_valid() -> 
     td = _step(env, td, 1)                      # east to 4: a valid, worst move
     assert td["reward"].item() == -1.5
     assert graph.net.node_ids[graph.head[env._state[0]]] == 4
+
+
+def test_slots_needed_count_forbidden_slots_ahead_of_allowed_ones() -> None:
+    from pipeline.config import RouteConfig
+    from pipeline.rl.scenarios import candidates_needed, fit_graph
+
+    # Arriving at 0 from the south (1): two one-way spokes into 0 straight ahead (bearings
+    # 0 and 10, driven backwards: forbidden) take slots 0 and 1, so the allowed ways to 4
+    # (bearing 25) and 5 (335) sit in slots 2 and 3: 4 slots, though only 2 moves are
+    # allowed and 3 states depart from 0 (to 1, 4, 5).
+    at = {2: 0, 3: 10, 4: 25, 5: 335}
+    nodes = {0: (0, 0), 1: (0, -100)} | {
+        k: (100 * np.sin(np.radians(b)), 100 * np.cos(np.radians(b))) for k, b in at.items()}
+    net = make_network(nodes, [(1, 0), (2, 0), (3, 0), (0, 4), (0, 5)], oneway=[1, 2])
+    graph = StateGraph.build(net)
+    assert candidates_needed(graph)[graph.net.node_index(0)] == 4
+    with pytest.raises(GraphError, match=r"set env\.n_max to at least 4"):
+        build_tables([("ONEWAY", graph)], 3)
+    # oversize: drop now removes node 0's segments (all five) instead of keeping a node
+    # that build_tables refuses.
+    assert fit_graph(net, RouteConfig(), 3, "drop", "ONEWAY").net.n_segments == 0
