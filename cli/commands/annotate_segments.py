@@ -18,7 +18,6 @@ from cli.common import (
     state_of,
     summary_table,
 )
-from pipeline.annotate_segments import run_annotate_segments
 
 
 def annotate_segments_command(
@@ -31,6 +30,7 @@ def annotate_segments_command(
     force: bool = ForceOpt,
 ) -> None:
     """Add length, bearings, curvature, speed limit and turning flag; write GeoJSON and PNG."""
+    from pipeline.annotate_segments import run_annotate_segments
     state = state_of(ctx)
     section = config_from(config, sets).annotate_segments
     with progress(state, enabled=not json_out) as callback:

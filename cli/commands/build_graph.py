@@ -18,7 +18,6 @@ from cli.common import (
     state_of,
     summary_table,
 )
-from pipeline.build_graph import run_build_graph
 
 # Figures shown in the table, in reading order (all of them are in the manifest summary).
 SHOWN = ("movement_ways", "stand_ways", "ways_missing_nodes", "duplicate_nodes_merged",
@@ -38,6 +37,7 @@ def build_graph_command(
     force: bool = ForceOpt,
 ) -> None:
     """Build the taxi network graph: repairs, components, stands, junction graph."""
+    from pipeline.build_graph import run_build_graph
     state = state_of(ctx)
     section = config_from(config, sets).build_graph
     with progress(state, enabled=not json_out) as callback:

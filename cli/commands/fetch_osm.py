@@ -18,7 +18,6 @@ from cli.common import (
     state_of,
     summary_table,
 )
-from pipeline.fetch_osm import fetch_osm
 
 _SHOWN = ("icao", "source_kind", "source", "osm_base", "aerodrome", "bytes", "nodes", "ways",
           "taxiways", "relations", "sha256")
@@ -39,6 +38,7 @@ def fetch_osm_command(
     force: bool = ForceOpt,
 ) -> None:
     """Fetch an aerodrome's taxiways, runways, stands and gates as OSM XML into an artifact."""
+    from pipeline.fetch_osm import fetch_osm
     state = state_of(ctx)
     section = config_from(config, sets).fetch_osm
     with progress(state, enabled=not json_out) as callback:

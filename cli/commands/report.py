@@ -18,7 +18,6 @@ from cli.common import (
     state_of,
     summary_table,
 )
-from pipeline.report import run_report
 
 
 def report_command(
@@ -40,6 +39,7 @@ def report_command(
     Sections whose artifacts do not exist yet say so; with no validate, train
     or simulate artifact at all the command fails.
     """
+    from pipeline.report import run_report
     state = state_of(ctx)
     cfg = config_from(config, sets)
     with progress(state, enabled=not json_out) as callback:

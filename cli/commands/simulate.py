@@ -19,7 +19,6 @@ from cli.common import (
     state_of,
     summary_table,
 )
-from pipeline.traffic.simulate import run_simulate
 
 _AIRCRAFT_COLUMNS = ("aircraft", "origin", "destination", "reached", "n_nodes", "n_optimal",
                      "delta", "scheduled_s", "arrival_s", "taxi_time_s",
@@ -49,6 +48,7 @@ def simulate_command(
 ) -> None:
     """Fly N aircraft with one shared policy, time-stamp them, count conflicts, and compare
     with the conflict-free reservation baseline."""
+    from pipeline.traffic.simulate import run_simulate
     state = state_of(ctx)
     cfg = config_from(config, sets)
     with progress(state, enabled=not json_out) as callback:

@@ -18,7 +18,6 @@ from cli.common import (
     summary_table,
 )
 from pipeline.errors import UsageError
-from pipeline.rl.train import run_train
 
 _SHOWN = ("airports", "model_kind", "masked", "env_steps", "batches", "wall_s", "tables_s",
           "eval_delta_mean", "eval_success_rate", "frames_to_eval_target", "final_alpha",
@@ -41,6 +40,7 @@ def train_command(
     force: bool = ForceOpt,
 ) -> None:
     """Train a PPO taxi agent with the curriculum from YAML; write a policy artifact."""
+    from pipeline.rl.train import run_train
     if config_arg is not None and config is not None and config_arg != config:
         raise UsageError(f"two configs given ({config_arg} and --config {config}); pass one.")
     state = state_of(ctx)

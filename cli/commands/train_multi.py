@@ -17,7 +17,6 @@ from cli.common import (
     state_of,
     summary_table,
 )
-from pipeline.traffic.multi_train import run_multi_train
 
 
 def train_multi_command(
@@ -32,6 +31,7 @@ def train_multi_command(
     force: bool = ForceOpt,
 ) -> None:
     """Continue PPO in the multi-aircraft env (the study's strategy) into a train artifact."""
+    from pipeline.traffic.multi_train import run_multi_train
     state = state_of(ctx)
     cfg = config_from(config, sets)
     with progress(state, enabled=not json_out) as callback:

@@ -18,7 +18,6 @@ from cli.common import (
     progress,
     state_of,
 )
-from pipeline.validate import check_thresholds, graph_targets, run_validate
 
 # Columns of the per-airport table, in reading order (all figures are in summary.parquet).
 SHOWN = ("airport", "scenarios", "delta_mean", "delta_std", "delta_min", "cost_ratio_mean",
@@ -53,6 +52,7 @@ def validate_command(
     The validation artifact is written before the thresholds are checked, so a
     failed run still leaves its evidence.
     """
+    from pipeline.validate import check_thresholds, graph_targets, run_validate
     state = state_of(ctx)
     cfg = config_from(config, sets)
     refs = list(graphs or [])
