@@ -107,14 +107,20 @@ def progress(state: State, enabled: bool = True) -> Iterator[ProgressCallback]:
         return
     columns = (TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
                TextColumn("{task.fields[info]}"), TimeElapsedColumn())
-    with Progress(*columns, console=err_console, transient=False) as bar:
-        tasks: dict[str, Any] = {}
+    bar = Progress(*columns, console=err_console, transient=False)
+    tasks: dict[str, Any] = {}
 
-        def update(description: str, completed: float, total: float | None = None,
-                   **fields: Any) -> None:
-            info = "  ".join(f"{k} {_fmt(v)}" for k, v in fields.items())
-            if description not in tasks:
-                tasks[description] = bar.add_task(description, total=total, info=info)
-            bar.update(tasks[description], completed=completed, total=total, info=info)
+    def update(description: str, completed: float, total: float | None = None,
+               **fields: Any) -> None:
+        info = "  ".join(f"{k} {_fmt(v)}" for k, v in fields.items())
+        if description not in tasks:
+            if not tasks:
+                bar.start()  # only once there is something to show: no blank line otherwise
+            tasks[description] = bar.add_task(description, total=total, info=info)
+        bar.update(tasks[description], completed=completed, total=total, info=info)
 
+    try:
         yield update
+    finally:
+        if tasks:
+            bar.stop()

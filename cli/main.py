@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 import typer
+from pydantic import ValidationError
 from rich.logging import RichHandler
 from typer.core import TyperGroup
 
@@ -37,6 +38,15 @@ class AirgroundGroup(TyperGroup):
                 raise
             err_console.print(f"[bold red]error:[/] {exc}", highlight=False, soft_wrap=True)
             raise typer.Exit(exc.exit_code) from None
+        except ValidationError as exc:  # a value that reached a model without load_config
+            state = ctx.obj if isinstance(ctx.obj, State) else None
+            if state is not None and state.debug:
+                raise
+            problems = "; ".join(f"{'.'.join(map(str, e['loc']))}: {e['msg']} (got {e['input']!r})"
+                                 for e in exc.errors())
+            err_console.print(f"[bold red]error:[/] invalid value: {problems}", highlight=False,
+                              soft_wrap=True)
+            raise typer.Exit(2) from None
         except KeyboardInterrupt:
             err_console.print("[bold red]interrupted[/]: no artifact was left half-written.")
             raise typer.Exit(130) from None

@@ -13,8 +13,9 @@ from __future__ import annotations
 
 import difflib
 import warnings
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, TypeVar
 
 import yaml
 from pydantic import (
@@ -27,6 +28,8 @@ from pydantic import (
 )
 
 from pipeline.errors import ConfigError
+
+ModelT = TypeVar("ModelT", bound=BaseModel)
 
 
 class Section(BaseModel):
@@ -198,12 +201,12 @@ class CurriculumConfig(Section):
 class TrainConfig(Section):
     """``train``: seeds, evaluation, early stop and checkpoints."""
 
-    seed: int = Field(0, description="Seed of torch, numpy and the env's scenario draws.")
+    seed: int = Field(0, ge=0, description="Seed of torch, numpy and the env's scenario draws.")
     torch_threads: int = Field(1, ge=1, le=64, description="torch.set_num_threads (determinism).")
     eval_interval_frames: int = Field(
         60_000, ge=0, description="Greedy evaluation every this many frames (0: at the end).")
     eval_pairs: int = Field(400, ge=1, description="Held-back pairs per evaluation (total).")
-    eval_seed: int = Field(1, description="Seed of the held-back evaluation pairs.")
+    eval_seed: int = Field(1, ge=0, description="Seed of the held-back evaluation pairs.")
     stop_at_eval_delta: float | None = Field(
         None, gt=0, le=100, description="Stop once alpha is at its end and the eval delta mean "
                                          "reaches this (%; null: never).")
@@ -222,7 +225,7 @@ class SimulateConfig(Section):
         "random", description="random: uniform over reachable node pairs (validation "
         "instead draws a destination pool first); "
         "operational: stand <-> runway-side nodes, half departures, half arrivals.")
-    seed: int = Field(0, description="Seed of the traffic draws (pairs and start times).")
+    seed: int = Field(0, ge=0, description="Seed of the traffic draws (pairs and start times).")
     separation_m: float = Field(
         60.0, gt=0, description="Ground separation (Nottingham benchmark: 60 m). A node is "
         "held from arrival until the aircraft is this far along its next segment.")
@@ -266,7 +269,8 @@ class ValidateConfig(Section):
 
     scenarios: int = Field(400, ge=1, le=1_000_000,
                            description="Scenarios (departure, destination) per airport.")
-    seed: int = Field(2024, description="Seed of the scenario draws (and of sampled actions).")
+    seed: int = Field(2024, ge=0,
+                      description="Seed of the scenario draws (and of sampled actions).")
     destination_pool: int | None = Field(
         100, ge=1, description="Distinct destinations the scenarios share, drawn first (like "
         "the RL sampler's pool; bounds the tables the rollout builds); null: one per scenario.")
@@ -375,14 +379,18 @@ def load_config(path: str | Path | None = None, overrides: list[str] | None = No
     ConfigError
         Unreadable file, unknown key or invalid value, naming the file and key path.
     """
-    source = str(path) if path is not None else "defaults"
     data: dict[str, Any] = _read_yaml(Path(path)) if path is not None else {}
+    if path is not None:
+        validate_config(Config, data, str(path))  # blame the file for its own mistakes
     for item in overrides or []:
         _apply_override(data, item)
-        if path is None:
-            source = "--set"
+    return validate_config(Config, data, "--set" if overrides else "defaults")
+
+
+def validate_config(model: type[ModelT], data: Mapping[str, Any], source: str) -> ModelT:
+    """``model.model_validate(data)``, with errors as one ConfigError line naming ``source``."""
     try:
-        return Config.model_validate(data)
+        return model.model_validate(data)
     except ValidationError as exc:
         raise ConfigError(_describe(exc, source)) from None
 
@@ -398,7 +406,10 @@ def _read_yaml(path: Path) -> dict[str, Any]:
     try:
         data = yaml.safe_load(path.read_text(encoding="utf-8"))
     except yaml.YAMLError as exc:
-        raise ConfigError(f"{path}: not valid YAML ({exc}); fix the syntax.") from None
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        problem = getattr(exc, "problem", None) or type(exc).__name__
+        raise ConfigError(f"{path}: not valid YAML{where} ({problem}); fix the syntax.") from None
     if data is None:
         return {}
     if not isinstance(data, dict):

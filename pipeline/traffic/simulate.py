@@ -39,7 +39,7 @@ import numpy as np
 import pandas as pd
 
 from pipeline.artifacts import Artifact, ArtifactStore, sha256_file
-from pipeline.config import Config, SimulateConfig, section_dict
+from pipeline.config import Config, SimulateConfig, section_dict, validate_config
 from pipeline.cost_model import StateGraph
 from pipeline.errors import InputDataError, UsageError
 from pipeline.network import load_network
@@ -309,7 +309,7 @@ def _section(sim: SimulateConfig, n_aircraft: int | None, seed: int | None,
         if samples < 1:
             raise UsageError(f"--samples {samples}: expected at least 1 sample.")
         update["samples"] = samples
-    return SimulateConfig.model_validate({**sim.model_dump(), **update})
+    return validate_config(SimulateConfig, {**sim.model_dump(), **update}, "simulate options")
 
 
 def _load_policy(store: ArtifactStore, ref: str) -> Any:

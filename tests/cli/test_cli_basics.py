@@ -49,3 +49,16 @@ def test_status_on_an_empty_store(tmp_path) -> None:
     result = runner.invoke(app, ["--artifacts", str(tmp_path), "status", "--json"])
     assert result.exit_code == 0
     assert json.loads(result.stdout) == {"artifacts": [], "root": str(tmp_path)}
+
+
+@pytest.mark.parametrize("args", [
+    ["simulate", "--policy", "router", "--aircraft", "100000"],
+    ["simulate", "--policy", "router", "--seed", "-1"],
+    ["train", "configs/ppo.yaml", "--set", "train.seed=-1"],
+])
+def test_out_of_range_options_are_one_line_exit_2(tmp_path, args: list[str]) -> None:
+    result = runner.invoke(app, ["--artifacts", str(tmp_path), *args])
+    assert result.exit_code == 2, result.output
+    errors = [line for line in result.stderr.splitlines() if line.startswith("error:")]
+    assert len(errors) == 1 and "Traceback" not in result.output
+    assert not any(tmp_path.iterdir()) or not any((tmp_path / ".tmp").glob("*"))

@@ -62,3 +62,28 @@ def test_default_yaml_is_current() -> None:
 @pytest.mark.parametrize("path", sorted((REPO / "configs").glob("*.yaml")), ids=lambda p: p.name)
 def test_shipped_configs_load(path: Path) -> None:
     load_config(path)
+
+
+def test_a_bad_override_is_blamed_on_set_not_the_file(tmp_path: Path) -> None:
+    path = tmp_path / "ok.yaml"
+    path.write_text("route:\n  max_turn_deg: 80\n")
+    with pytest.raises(ConfigError, match=r"^--set: route\.turn_speed_kt"):
+        load_config(path, ["route.turn_speed_kt=-1"])
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("route:\n  turn_speed_kt: -1\n")
+    with pytest.raises(ConfigError, match=rf"^{bad}: route\.turn_speed_kt"):
+        load_config(bad, ["route.max_turn_deg=80"])
+
+
+def test_yaml_syntax_error_is_one_line_with_its_position(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("route:\n  max_turn_deg: [80\n")
+    with pytest.raises(ConfigError) as info:
+        load_config(bad)
+    assert "\n" not in str(info.value) and "line 3" in str(info.value)
+
+
+def test_negative_seeds_are_config_errors() -> None:
+    for key in ("train.seed", "validate.seed", "simulate.seed"):
+        with pytest.raises(ConfigError, match=rf"{key}: Input should be greater than or equal"):
+            load_config(overrides=[f"{key}=-1"])
