@@ -319,12 +319,11 @@ class ArtifactStore:
         for name, info in manifest.get("outputs", {}).items():
             file = artifact.path / name
             if not file.is_file():
-                raise ArtifactError(f"artifact {stage}/{artifact.id} is missing {name}; re-run "
-                                    f"`airground {stage} --force`.")
+                raise ArtifactError(f"artifact {stage}/{artifact.id} is missing {name}; "
+                                    f"{_rerun_hint(artifact)}.")
             if file.stat().st_size != info["bytes"] or sha256_file(file) != info["sha256"]:
                 raise ArtifactError(f"artifact {stage}/{artifact.id} is corrupt: {name} does not "
-                                    f"match its sha256 in {MANIFEST}; re-run "
-                                    f"`airground {stage} --force`.")
+                                    f"match its sha256 in {MANIFEST}; {_rerun_hint(artifact)}.")
         return artifact
 
     def state(self, artifact: Artifact, *, superseded: bool = True) -> str:
@@ -361,6 +360,15 @@ class ArtifactStore:
                 f"artifact {artifact.stage}/{artifact.id} is stale: an input it was made from "
                 f"has been rebuilt or removed; re-run `airground {artifact.stage}`.")
         return artifact
+
+
+def _rerun_hint(artifact: Artifact) -> str:
+    """How to remake an artifact: its stage, forced, on the inputs it was made from."""
+    stage = artifact.manifest.get("stage", "?")
+    inputs = [f"{r['stage']} {r['artifact_id']}" for r in artifact.manifest.get("inputs", [])
+              if r.get("stage") != "file"]
+    made_from = f" on the input it was made from ({', '.join(inputs)})" if inputs else ""
+    return f"re-run `airground {stage} --force`{made_from}"
 
 
 def _read_manifest(path: Path) -> dict[str, Any] | None:

@@ -73,6 +73,11 @@ def test_a_flipped_byte_is_refused_naming_the_stage(tmp_path: Path) -> None:
     (art.path / "t.parquet").write_bytes(bytes(data))
     with pytest.raises(ArtifactError, match=r"corrupt: t\.parquet .*airground build-graph"):
         store.resolve("build-graph")
+    downstream = _write(store, stage="annotate-segments", label="lfpo", inputs=[art])
+    (downstream.path / "extra.json").write_text("{}")
+    with pytest.raises(ArtifactError, match=rf"--force` on the input it was made from "
+                                            rf"\(build-graph {art.id}\)"):
+        store.resolve("annotate-segments")
     assert store.state(art) == "corrupt"
     assert store.find("build-graph", art.fingerprint) is None
 
