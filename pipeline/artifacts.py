@@ -54,8 +54,8 @@ def sha256_file(path: Path) -> str:
 
 
 def fingerprint(stage: str, stage_version: int, config: Mapping[str, Any],
-                inputs: Sequence[str], schema_version: int = 1) -> str:
-    """Hash of a stage's config section, its inputs' fingerprints, its version and schema.
+                inputs: Sequence[str], schema_version: int = 1, label: str = "") -> str:
+    """Hash of a stage's config section, its inputs' fingerprints, version, schema and label.
 
     >>> a = fingerprint("route", 1, {"k": 1}, ["x"])
     >>> a == fingerprint("route", 1, {"k": 1}, ["x"]) != fingerprint("route", 2, {"k": 1}, ["x"])
@@ -64,7 +64,8 @@ def fingerprint(stage: str, stage_version: int, config: Mapping[str, Any],
     True
     """
     payload = json.dumps({"stage": stage, "stage_version": stage_version, "config": config,
-                          "inputs": list(inputs), "schema_version": schema_version},
+                          "inputs": list(inputs), "schema_version": schema_version,
+                          "label": label},
                          sort_keys=True, default=str)
     return hashlib.sha256(payload.encode()).hexdigest()
 
@@ -146,9 +147,9 @@ class ArtifactWriter:
         self.extra_inputs = dict(extra_inputs or {})
         self.fingerprint = fingerprint(
             stage, stage_version, self.config,
-            [a.fingerprint for a in self.inputs] + [f"{k}:{v}" for k, v in
-                                                     sorted(self.extra_inputs.items())],
-            schema_version,
+            # files enter by their content hash, not by the path they were read from
+            [a.fingerprint for a in self.inputs] + sorted(self.extra_inputs.values()),
+            schema_version, self.label,
         )
         self.artifact_id = f"{self.label}-{self.fingerprint[:10]}"
         self.path = store.root / ".tmp" / f"{stage}-{self.artifact_id}-{uuid.uuid4().hex[:8]}"

@@ -260,9 +260,10 @@ def _from_file(source: Source, store: ArtifactStore, force: bool) -> FetchResult
         raise InputDataError(f"{source.path} is empty (0 bytes); pass a non-empty OSM XML "
                              f"extract.")
     digest = sha256_file(source.path)
-    config = {"mirror": source.mirror} if source.kind == "mirror" else {}
+    # The bytes are the input (extra inputs enter the fingerprint by their hash only): the
+    # same extract read as a file or from a mirror is one artifact, so nothing goes stale.
     writer = store.writer(STAGE, source.code, stage_version=STAGE_VERSION,
-                          schema_version=SCHEMA_VERSION, config=config,
+                          schema_version=SCHEMA_VERSION, config={},
                           extra_inputs={source.location: digest})
     existing = None if force else store.find(STAGE, writer.fingerprint)
     if existing is not None:

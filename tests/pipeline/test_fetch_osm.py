@@ -284,3 +284,11 @@ def test_overpass_runtime_error_remark_is_reported(store: ArtifactStore) -> None
     with OverpassServer([Reply(200, body)]) as server, \
             pytest.raises(FetchError, match="runtime error: Query timed out"):
         fetch_osm("LFPO", store, fast(server.url), environ={})
+
+
+def test_the_same_bytes_by_file_or_mirror_are_one_artifact(osm_mirror: Path,
+                                                          store: ArtifactStore) -> None:
+    by_mirror = fetch_osm("EHLE", store, FetchOsmConfig(), mirror=osm_mirror, environ={})
+    by_file = fetch_osm(str(osm_mirror / "EHLE.osm"), store, FetchOsmConfig(), environ={})
+    assert by_file.reused and by_file.artifact.id == by_mirror.artifact.id
+    assert len(store.list("fetch-osm")) == 1
