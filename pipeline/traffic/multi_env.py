@@ -37,7 +37,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from pipeline.rl.env import Rewards, observe, step_limit, transition
+from pipeline.rl.env import Rewards, observe, step_limit, transition, valid_slots
 from pipeline.rl.scenarios import TaxiTables
 
 AGENTS = "agents"
@@ -143,7 +143,7 @@ class MultiTaxiEnv(EnvBase):
 
     def _agents(self, reward: torch.Tensor | None = None) -> TensorDict:
         done = self._terminated | self._truncated
-        mask = self._obs > 0
+        mask = valid_slots(self._obs)  # a viable slot may observe 0 (obs_power underflow)
         # a done aircraft (or one with no valid slot) ignores its action: let it pick any slot,
         # so a masked distribution never sees an empty mask
         mask = mask | (done | ~mask.any(dim=-1))[..., None]

@@ -126,7 +126,7 @@ def multi_train_loop(cfg: Config, tables: Any, actor_net: torch.nn.Module,
                 gae(flat)
             moving = flat[live]
             frames += int(live.numel())
-            row, _ = single.episode_metrics(moving)
+            row, _ = single.episode_metrics(moving, env_cfg.reward_invalid)
             row.update(single.ppo_update(moving, loss_module, lambda td: td, optimizer,
                                          buffer, cfg))
             collector.update_policy_weights_()
