@@ -61,9 +61,12 @@ def validate_command(
             refs += graph_targets(state.store, cfg, targets, mirror=mirror, progress=callback)
         result = run_validate(state.store, cfg, policy, refs or ["latest"], force=force,
                               progress=callback)
+    policy_id = next((r["artifact_id"] for r in result.artifact.manifest["inputs"]
+                      if r["stage"] == "train"), None)
     if json_out:
         records = result.artifact.summary["airports"]  # plain JSON (the manifest's copy)
         print_json({"artifact": str(result.artifact.path), "reused": result.reused,
+                    "policy": policy_id,
                     "passed": not any(result.missed.values()), "missed": result.missed,
                     "airports": {k: {f: v[f] for f in JSON_FIGURES if f in v}
                                  for k, v in records.items()}})
@@ -75,7 +78,8 @@ def validate_command(
         frame["gate"] = ["missed" if result.missed.get(a) else "ok"
                          for a in result.summary["airport"]]  # details: the error line
         verb = "up to date (--force to redo)" if result.reused else "wrote"
-        console.print(frame_table(f"validate: {verb} {result.artifact.path}", frame))
+        console.print(frame_table(f"validate policy {policy_id}: {verb} {result.artifact.path}",
+                                  frame))
     check_thresholds(result)
 
 
