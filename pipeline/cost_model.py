@@ -248,10 +248,22 @@ def _allowed(src: np.ndarray, dst: np.ndarray, theta: np.ndarray, limited: np.nd
     return (dst != reverse_state(src)) & enabled[dst] & (within | ~limited)
 
 
+def drive_speed_kt(theta: np.ndarray | float, curvature: np.ndarray | float,
+                   params: RouteConfig) -> np.ndarray:
+    """Speed a segment is driven at: turn speed after a turn or on a curved segment.
+
+    >>> cfg = RouteConfig()
+    >>> float(drive_speed_kt(45.0, 0.0, cfg)), float(drive_speed_kt(0.0, 0.0, cfg))
+    (10.0, 30.0)
+    """
+    turning = ((np.asarray(theta) > params.turn_threshold_deg)
+               | (np.asarray(curvature) > params.turn_threshold_deg))
+    return np.where(turning, params.turn_speed_kt, params.straight_speed_kt).astype(float)
+
+
 def _drive_cost(length: np.ndarray, curvature: np.ndarray, theta: np.ndarray,
                 params: RouteConfig) -> np.ndarray:
-    turning = (theta > params.turn_threshold_deg) | (curvature > params.turn_threshold_deg)
-    speed = np.where(turning, params.turn_speed_kt, params.straight_speed_kt) * KNOT_M_S
+    speed = drive_speed_kt(theta, curvature, params) * KNOT_M_S
     return length / speed + params.turn_penalty_s_per_deg * theta
 
 

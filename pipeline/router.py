@@ -47,7 +47,7 @@ from scipy.sparse.csgraph import connected_components, dijkstra
 
 from pipeline.artifacts import sha256_file
 from pipeline.config import section_dict
-from pipeline.cost_model import KNOT_M_S, StateGraph, heading_change
+from pipeline.cost_model import KNOT_M_S, StateGraph, drive_speed_kt, heading_change
 from pipeline.errors import RoutingError
 from pipeline.geo import haversine_m
 
@@ -158,9 +158,7 @@ def make_route(graph: StateGraph, states: list[int] | np.ndarray,
         if ((theta > graph.params.max_turn_deg + 1e-9) & limited).any() or uturn.any():
             raise RoutingError("route has a U-turn or a turn over max_turn_deg.")
     params = graph.params
-    turning = (theta > params.turn_threshold_deg) | (
-        graph.curvature_deg[states] > params.turn_threshold_deg)
-    speed_kt = np.where(turning, params.turn_speed_kt, params.straight_speed_kt).astype(float)
+    speed_kt = drive_speed_kt(theta, graph.curvature_deg[states], params)
     drive_s = graph.length_m[states] / (speed_kt * KNOT_M_S)
     seconds = drive_s + params.turn_penalty_s_per_deg * theta
     nodes = np.concatenate([[graph.tail[states[0]]], graph.head[states]]).astype(np.int64)

@@ -39,7 +39,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from pipeline.config import SimulateConfig
-from pipeline.cost_model import StateGraph
+from pipeline.cost_model import KNOT_M_S, StateGraph
 from pipeline.errors import RoutingError
 from pipeline.traffic.conflicts import FAR_S, node_holds
 from pipeline.traffic.trajectory import Trajectories, build_trajectories, leg_speeds
@@ -246,10 +246,11 @@ def _departures(t_lo: float, t_hi: float, dur: float, forbidden: list[tuple[floa
 
 
 def _speed(graph: StateGraph, state: int, turning: bool) -> float:
+    """Scalar form of :func:`pipeline.cost_model.drive_speed_kt` (m/s) for the label loop."""
     params = graph.params
     curved = graph.curvature_deg[state] > params.turn_threshold_deg
     kt = params.turn_speed_kt if (turning or curved) else params.straight_speed_kt
-    return kt * 1852.0 / 3600.0
+    return kt * KNOT_M_S
 
 
 def _unwind(labels: list, lid: int, scheduled: float, graph: StateGraph, delay: float

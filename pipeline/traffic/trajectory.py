@@ -25,7 +25,7 @@ import numpy as np
 import pandas as pd
 
 from pipeline.config import SimulateConfig
-from pipeline.cost_model import KNOT_M_S, StateGraph, heading_change
+from pipeline.cost_model import KNOT_M_S, StateGraph, drive_speed_kt, heading_change
 from pipeline.errors import RoutingError
 from pipeline.geo import local_xy
 
@@ -155,10 +155,7 @@ def leg_speeds(graph: StateGraph, states: np.ndarray, first: np.ndarray
     prev = np.concatenate([[0], states[:-1]])
     theta = heading_change(graph.bearing_end[prev], graph.bearing_start[states])
     theta = np.where(first, 0.0, theta)
-    turning = (theta > params.turn_threshold_deg) | (
-        graph.curvature_deg[states] > params.turn_threshold_deg)
-    speed_kt = np.where(turning, params.turn_speed_kt, params.straight_speed_kt)
-    return theta, speed_kt * KNOT_M_S
+    return theta, drive_speed_kt(theta, graph.curvature_deg[states], params) * KNOT_M_S
 
 
 def build_trajectories(graph: StateGraph, routes: Sequence[Sequence[int] | np.ndarray],
