@@ -27,7 +27,8 @@ from pipeline.network import GRAPH_STAGE, Network, load_network
 from pipeline.rl.env import TaxiEnv
 from pipeline.rl.models import make_actor, make_networks
 from pipeline.rl.reference_env import ReferenceTaxiEnv
-from pipeline.rl.scenarios import build_tables, fit_graph
+from pipeline.rl.scenarios import build_tables
+from pipeline.rl.slots import fit_graph
 
 
 def load_graph(artifacts: Path, airport: str = "LFPO") -> tuple[str, StateGraph]:

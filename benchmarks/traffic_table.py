@@ -20,8 +20,9 @@ from pipeline.artifacts import ArtifactStore
 from pipeline.config import load_config
 from pipeline.cost_model import StateGraph
 from pipeline.network import load_network
-from pipeline.traffic.experiment import RouteTable, traffic_experiment
-from pipeline.traffic.simulate import ROUTER, route_function, route_source_name
+from pipeline.router import RouteTable
+from pipeline.traffic.experiment import traffic_experiment
+from pipeline.traffic.simulate import ROUTER, departure_mask, route_function, route_source_name
 
 
 def main() -> None:
@@ -43,11 +44,12 @@ def main() -> None:
         from pipeline.rl.policy import load_policy
         policy = load_policy(store, args.policy)
     tic = time.perf_counter()
-    routes = RouteTable(graph, n_max=5 if policy is None else policy.slots_for(graph))
+    routes = RouteTable(graph)
     table = traffic_experiment(graph, cfg.simulate, samples=args.samples,
                                route_fn=route_function(graph, policy, routes,
                                                        cfg.simulate.step_limit_alpha),
-                               route_source=route_source_name(policy), routes=routes)
+                               route_source=route_source_name(policy), routes=routes,
+                               departure_ok=departure_mask(graph, policy))
     pd.set_option("display.width", 200)
     pd.set_option("display.max_columns", 30)
     shown = ["aircraft", "method", "route_source", "samples", "movements", "conflicts",

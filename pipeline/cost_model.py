@@ -8,8 +8,17 @@ turns by ``theta = |wrap(bearing_start(b) - bearing_end(a))|`` and is
 - forbidden if ``theta > max_turn_deg`` or ``b`` is the reverse of ``a``
   (or ``b`` drives a one-way segment backwards);
 - driven at ``turn_speed_kt`` if ``theta > turn_threshold_deg`` or
-  ``curvature(b) > turn_threshold_deg``, else at ``straight_speed_kt``;
-- priced ``length(b) / speed + turn_penalty_s_per_deg * theta`` seconds.
+  ``curvature(b) > turn_threshold_deg``, else at ``straight_speed_kt``, and never
+  faster than ``b``'s own speed limit (``speed_limit_kt`` of annotate-segments:
+  taxiway, taxilane, stand link, runway) -- :func:`drive_speed_kt`;
+- priced ``length(b) / speed + turn_penalty_s_per_deg * theta`` seconds --
+  :func:`transition_cost`.
+
+These two functions are the cost rule: the state graph's transition table, the
+router's :func:`~pipeline.router.make_route`, the reservation search and the
+trajectory timing all call them (directly, or through the speed and cost arrays
+of :class:`StateGraph`). Only the deliberately independent checks (the tests'
+brute force, :mod:`pipeline.rl.reference_env`) keep their own copies.
 
 The first segment from a departure node has ``theta = 0`` unless a departure
 heading is given.
@@ -32,7 +41,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from pipeline.config import RouteConfig
-from pipeline.errors import GraphError
 from pipeline.network import Network
 
 KNOT_M_S = 1852.0 / 3600.0
@@ -64,15 +72,20 @@ class StateGraph:
         Dense node index where each state starts and ends.
     bearing_start, bearing_end, length_m, curvature_deg : float64 [2S]
         In the state's driving direction.
+    speed_limit_kt : float64 [2S]
+        The segment's own limit (inf: none).
     enabled : bool [2S]
         False for a one-way segment driven backwards.
     off_stand, onto_stand : bool [2S]
         The state leaves / reaches a stand or gate node of degree 1 (apron manoeuvres,
         see module doc); a stand that other segments pass through is an ordinary node.
-    start_cost : float64 [2S]
-        Cost of driving the state first from its tail node (theta = 0); inf if disabled.
-    trans_ptr : int64 [2S + 1]; trans_dst : int64 [T]; trans_theta, trans_cost : float64 [T]
+    start_cost, start_speed_kt : float64 [2S]
+        Cost of driving the state first from its tail node (theta = 0; inf if disabled)
+        and the speed it is then driven at.
+    trans_ptr : int64 [2S + 1]; trans_dst : int64 [T]
         Allowed transitions ``a -> trans_dst[trans_ptr[a]:trans_ptr[a + 1]]``.
+    trans_theta, trans_speed_kt, trans_cost : float64 [T]
+        Heading change, the speed the next state is driven at, and the transition cost.
     out_ptr : int64 [N + 1]; out_states : int64 [2S]
         Enabled-or-not states leaving each node, grouped by tail node.
     """
@@ -85,13 +98,16 @@ class StateGraph:
     bearing_end: np.ndarray
     length_m: np.ndarray
     curvature_deg: np.ndarray
+    speed_limit_kt: np.ndarray
     enabled: np.ndarray
     off_stand: np.ndarray
     onto_stand: np.ndarray
     start_cost: np.ndarray
+    start_speed_kt: np.ndarray
     trans_ptr: np.ndarray
     trans_dst: np.ndarray
     trans_theta: np.ndarray
+    trans_speed_kt: np.ndarray
     trans_cost: np.ndarray
     out_ptr: np.ndarray
     out_states: np.ndarray
@@ -112,6 +128,7 @@ class StateGraph:
         b_end[1::2] = (net.bearing_start_deg + 180.0) % 360.0
         length = np.repeat(net.length_m, 2)
         curvature = np.repeat(net.curvature_deg, 2)
+        limit = np.repeat(net.speed_limit_kt, 2)
         enabled = np.ones(2 * s, bool)
         enabled[1::2] = ~net.oneway
         stand = np.zeros(net.n_nodes, bool)
@@ -123,24 +140,23 @@ class StateGraph:
         out_ptr = np.zeros(net.n_nodes + 1, np.int64)
         np.cumsum(np.bincount(tail, minlength=net.n_nodes), out=out_ptr[1:])
 
-        # Every (a, b) with head(a) == tail(b): a repeated once per state leaving head(a).
-        n_out = out_ptr[head + 1] - out_ptr[head]
-        src = np.repeat(np.arange(2 * s), n_out)
-        offsets = np.arange(len(src)) - np.repeat(np.cumsum(n_out) - n_out, n_out)
-        dst = out_states[out_ptr[head[src]] + offsets]
+        src, dst = _adjacent_pairs(head, out_ptr, out_states)
         theta = heading_change(b_end[src], b_start[dst])
         limited = ~(off_stand[src] | onto_stand[dst])
         ok = _allowed(src, dst, theta, limited, enabled, params)
         src, dst, theta = src[ok], dst[ok], theta[ok]
-        cost = _drive_cost(length[dst], curvature[dst], theta, params)
+        speed = drive_speed_kt(theta, curvature[dst], params, limit[dst])
+        cost = transition_cost(length[dst], curvature[dst], theta, params, limit[dst])
 
         trans_ptr = np.zeros(2 * s + 1, np.int64)
         np.cumsum(np.bincount(src, minlength=2 * s), out=trans_ptr[1:])
-        start_cost = np.where(enabled, _drive_cost(length, curvature, np.zeros(2 * s), params),
+        zero = np.zeros(2 * s)
+        start_speed = drive_speed_kt(zero, curvature, params, limit)
+        start_cost = np.where(enabled, transition_cost(length, curvature, zero, params, limit),
                               np.inf)
-        return cls(net, params, tail, head, b_start, b_end, length, curvature, enabled,
-                   off_stand, onto_stand, start_cost, trans_ptr, dst.astype(np.int64), theta,
-                   cost, out_ptr, out_states)
+        return cls(net, params, tail, head, b_start, b_end, length, curvature, limit, enabled,
+                   off_stand, onto_stand, start_cost, start_speed, trans_ptr,
+                   dst.astype(np.int64), theta, speed, cost, out_ptr, out_states)
 
     @property
     def n_states(self) -> int:
@@ -169,8 +185,33 @@ class StateGraph:
         theta = heading_change(heading_deg, self.bearing_start[states])
         ok = (theta <= self.params.max_turn_deg + 1e-9) | self.off_stand[states]
         states, theta = states[ok], theta[ok]
-        return states, _drive_cost(self.length_m[states], self.curvature_deg[states], theta,
-                                   self.params)
+        return states, self.drive_cost(states, theta)
+
+    def speed_kt(self, states: np.ndarray, theta: np.ndarray) -> np.ndarray:
+        """Speed of each state driven after heading change ``theta`` (:func:`drive_speed_kt`)."""
+        return drive_speed_kt(theta, self.curvature_deg[states], self.params,
+                              self.speed_limit_kt[states])
+
+    def drive_cost(self, states: np.ndarray, theta: np.ndarray) -> np.ndarray:
+        """Cost of each state driven after heading change ``theta`` (:func:`transition_cost`)."""
+        return transition_cost(self.length_m[states], self.curvature_deg[states], theta,
+                               self.params, self.speed_limit_kt[states])
+
+    def price(self, src: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Heading change and cost of moves ``src -> dst`` between adjacent states.
+
+        The cost is inf for a forbidden move (U-turn, one-way backwards, a turn over
+        ``max_turn_deg`` where it applies): callers that list every state leaving a node
+        (the RL slots) apply the same rule as the transition table.
+        """
+        theta = heading_change(self.bearing_end[src], self.bearing_start[dst])
+        allowed = _allowed(src, dst, theta, self.turn_limited(src, dst), self.enabled,
+                           self.params)
+        return theta, np.where(allowed, self.drive_cost(dst, theta), np.inf)
+
+    def adjacent_pairs(self) -> tuple[np.ndarray, np.ndarray]:
+        """Every ``(a, b)`` with ``head(a) == tail(b)``, forbidden moves included, by ``a``."""
+        return _adjacent_pairs(self.head, self.out_ptr, self.out_states)
 
     def transition_cost(self, a: int, b: int) -> float:
         """Cost of ``a -> b``; inf when forbidden or not adjacent."""
@@ -191,55 +232,6 @@ class StateGraph:
             total += self.transition_cost(a, b)
         return total
 
-    def candidates(self, n_max: int) -> tuple[np.ndarray, np.ndarray]:
-        """Ordered candidate slots after each state, for the RL observation.
-
-        All states leaving ``head(a)`` (the reverse of ``a`` and forbidden turns
-        included), ordered by heading change then bearing, padded to ``n_max``.
-
-        Returns
-        -------
-        slot_state : int64 [2S, n_max]
-            Candidate state per slot, -1 for an empty slot.
-        slot_cost : float64 [2S, n_max]
-            Transition cost, inf for the reverse, a forbidden turn or an empty slot.
-
-        Raises
-        ------
-        GraphError
-            When an allowed transition would not fit in ``n_max`` slots.
-        """
-        n = self.n_states
-        n_out = self.out_ptr[self.head + 1] - self.out_ptr[self.head]
-        src = np.repeat(np.arange(n), n_out)
-        offsets = np.arange(len(src)) - np.repeat(np.cumsum(n_out) - n_out, n_out)
-        dst = self.out_states[self.out_ptr[self.head[src]] + offsets]
-        theta = heading_change(self.bearing_end[src], self.bearing_start[dst])
-        allowed = _allowed(src, dst, theta, self.turn_limited(src, dst), self.enabled,
-                           self.params)
-        cost = np.where(allowed, _drive_cost(self.length_m[dst], self.curvature_deg[dst], theta,
-                                             self.params), np.inf)
-        return _pack_slots(src, dst, cost, theta, self.bearing_start[dst], n, n_max,
-                           allowed, self, "after arriving by state")
-
-    def departure_candidates(self, n_max: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Candidate slots at each node for the first move (theta = 0), ordered by bearing.
-
-        Only enabled states depart (a one-way segment driven backwards takes no slot).
-        Returns ``(slot_state [N, n_max], slot_cost [N, n_max], fits [N])``; a node
-        whose departures do not fit in ``n_max`` slots has ``fits`` False and its
-        slots hold the first ``n_max`` only.
-        """
-        n_nodes = self.net.n_nodes
-        dst = self.out_states[self.enabled[self.out_states]]  # one-way backwards never departs
-        node = self.tail[dst]
-        allowed = np.ones(len(dst), bool)
-        fits = np.bincount(node, minlength=n_nodes) <= n_max
-        slot_state, slot_cost = _pack_slots(node, dst, self.start_cost[dst], np.zeros(len(dst)),
-                                            self.bearing_start[dst], n_nodes, n_max, allowed,
-                                            self, None)
-        return slot_state, slot_cost, fits
-
 
 def _allowed(src: np.ndarray, dst: np.ndarray, theta: np.ndarray, limited: np.ndarray,
              enabled: np.ndarray, params: RouteConfig) -> np.ndarray:
@@ -249,45 +241,46 @@ def _allowed(src: np.ndarray, dst: np.ndarray, theta: np.ndarray, limited: np.nd
 
 
 def drive_speed_kt(theta: np.ndarray | float, curvature: np.ndarray | float,
-                   params: RouteConfig) -> np.ndarray:
-    """Speed a segment is driven at: turn speed after a turn or on a curved segment.
+                   params: RouteConfig, limit_kt: np.ndarray | float = np.inf) -> np.ndarray:
+    """Speed a segment is driven at (the one speed rule).
+
+    The turn speed after a heading change over ``turn_threshold_deg`` or on a segment
+    curving more than that, else the straight speed; never above the segment's own
+    limit ``limit_kt`` (inf: none).
 
     >>> cfg = RouteConfig()
     >>> float(drive_speed_kt(45.0, 0.0, cfg)), float(drive_speed_kt(0.0, 0.0, cfg))
     (10.0, 30.0)
+    >>> float(drive_speed_kt(0.0, 0.0, cfg, limit_kt=5.0))  # a stand link
+    5.0
     """
     turning = ((np.asarray(theta) > params.turn_threshold_deg)
                | (np.asarray(curvature) > params.turn_threshold_deg))
-    return np.where(turning, params.turn_speed_kt, params.straight_speed_kt).astype(float)
+    speed = np.where(turning, params.turn_speed_kt, params.straight_speed_kt)
+    return np.minimum(speed, limit_kt).astype(float)
 
 
-def _drive_cost(length: np.ndarray, curvature: np.ndarray, theta: np.ndarray,
-                params: RouteConfig) -> np.ndarray:
-    speed = drive_speed_kt(theta, curvature, params) * KNOT_M_S
-    return length / speed + params.turn_penalty_s_per_deg * theta
+def transition_cost(length_m: np.ndarray | float, curvature: np.ndarray | float,
+                    theta: np.ndarray | float, params: RouteConfig,
+                    limit_kt: np.ndarray | float = np.inf) -> np.ndarray:
+    """Cost in seconds of driving a segment after heading change ``theta`` (the cost rule).
+
+    ``length / drive_speed_kt(...) + turn_penalty_s_per_deg * theta``.
+
+    >>> cfg = RouteConfig()
+    >>> round(float(transition_cost(100.0, 0.0, 0.0, cfg)), 3)  # 100 m at 30 kt
+    6.48
+    >>> round(float(transition_cost(100.0, 0.0, 90.0, cfg)), 3)  # at 10 kt, plus 9 s
+    28.438
+    """
+    speed = drive_speed_kt(theta, curvature, params, limit_kt) * KNOT_M_S
+    return np.asarray(length_m) / speed + params.turn_penalty_s_per_deg * np.asarray(theta)
 
 
-def _pack_slots(src: np.ndarray, dst: np.ndarray, cost: np.ndarray, theta: np.ndarray,
-                bearing: np.ndarray, n_rows: int, n_max: int, allowed: np.ndarray,
-                graph: StateGraph, what: str | None) -> tuple[np.ndarray, np.ndarray]:
-    # Order within each row: allowed first is NOT applied; DESIGN orders by heading change,
-    # then bearing, so forbidden turns (large theta) naturally fall to the end.
-    order = np.lexsort((dst, bearing, theta, src))
-    src, dst, cost, allowed = src[order], dst[order], cost[order], allowed[order]
-    starts = np.searchsorted(src, np.arange(n_rows))
-    rank = np.arange(len(src)) - starts[src]
-    if what is not None:
-        lost = allowed & (rank >= n_max)
-        if lost.any():
-            i = int(np.flatnonzero(lost)[0])
-            need = int(rank[allowed & (src == src[i])].max() + 1)
-            node = int(graph.net.node_ids[graph.head[src[i]]])
-            raise GraphError(
-                f"node {node} has {need} candidate segments {what} {int(src[i])}, more than "
-                f"n_max={n_max}; set env.n_max to at least {need}.")
-    keep = rank < n_max
-    slot_state = np.full((n_rows, n_max), -1, np.int64)
-    slot_cost = np.full((n_rows, n_max), np.inf)
-    slot_state[src[keep], rank[keep]] = dst[keep]
-    slot_cost[src[keep], rank[keep]] = cost[keep]
-    return slot_state, slot_cost
+def _adjacent_pairs(head: np.ndarray, out_ptr: np.ndarray, out_states: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """Every (a, b) with head(a) == tail(b): a repeated once per state leaving head(a)."""
+    n_out = out_ptr[head + 1] - out_ptr[head]
+    src = np.repeat(np.arange(len(head)), n_out)
+    offsets = np.arange(len(src)) - np.repeat(np.cumsum(n_out) - n_out, n_out)
+    return src, out_states[out_ptr[head[src]] + offsets]

@@ -35,6 +35,9 @@ class Network:
         In the u -> v direction.
     oneway : bool [S]
         Only u -> v may be driven.
+    speed_limit_kt : float64 [S]
+        The segment's own speed limit (``speed_limit_kt`` of annotate-segments: taxiway,
+        taxilane, stand link, runway); inf where the table has none.
     nodes, segments : DataFrame
         The tables it was made from (refs, names, kinds, geometry).
     """
@@ -49,6 +52,7 @@ class Network:
     bearing_end_deg: np.ndarray
     curvature_deg: np.ndarray
     oneway: np.ndarray
+    speed_limit_kt: np.ndarray
     nodes: pd.DataFrame
     segments: pd.DataFrame
 
@@ -80,6 +84,9 @@ class Network:
                              "re-run `airground annotate-segments`.")
         oneway = (segments["oneway"].fillna(False).to_numpy(bool) if "oneway" in segments
                   else np.zeros(len(segments), bool))
+        limit = (segments["speed_limit_kt"].to_numpy(float) if "speed_limit_kt" in segments
+                 else np.full(len(segments), np.inf))
+        limit = np.where(np.isfinite(limit) & (limit > 0), limit, np.inf)
         return cls(
             node_ids=node_ids, lat=nodes["lat"].to_numpy(float), lon=nodes["lon"].to_numpy(float),
             seg_u=seg_u.astype(np.int64), seg_v=seg_v.astype(np.int64),
@@ -87,7 +94,8 @@ class Network:
             bearing_start_deg=segments["bearing_start_deg"].to_numpy(float) % 360.0,
             bearing_end_deg=segments["bearing_end_deg"].to_numpy(float) % 360.0,
             curvature_deg=segments["curvature_deg"].to_numpy(float),
-            oneway=oneway, nodes=nodes.reset_index(drop=True), segments=segments,
+            oneway=oneway, speed_limit_kt=limit, nodes=nodes.reset_index(drop=True),
+            segments=segments,
         )
 
     @property

@@ -34,7 +34,14 @@ from pipeline.errors import InputDataError, RoutingError, UsageError
 from pipeline.network import GRAPH_SCHEMA_VERSION, GRAPH_STAGE, Network
 from pipeline.plain_route import plain_route, plain_routes, sharp_turns, wrong_way
 from pipeline.progress import ProgressCallback, no_progress
-from pipeline.router import Route, astar, cached_cost_to_go_table, route_from_cost_to_go
+from pipeline.router import (
+    Route,
+    astar,
+    cached_cost_to_go_table,
+    follow_table,
+    make_route,
+    no_route_reason,
+)
 
 log = logging.getLogger(__name__)
 
@@ -245,16 +252,14 @@ def _resolve_all(router: Router, pairs: pd.DataFrame) -> tuple[np.ndarray, np.nd
 
 def _optimal_batch(router: Router, origins: np.ndarray, destinations: np.ndarray,
                    progress: ProgressCallback) -> list[Route | str]:
-    unique = np.unique(destinations)
-    table = router.table(unique)
-    row_of = {int(d): i for i, d in enumerate(unique)}
+    unique, rows = np.unique(destinations, return_inverse=True)
+    graph = router.graph
+    found = follow_table(graph, router.table(unique), rows, origins, destinations)
     results: list[Route | str] = []
-    for i, (o, d) in enumerate(zip(origins.tolist(), destinations.tolist(), strict=True)):
-        try:
-            results.append(route_from_cost_to_go(router.graph, table[row_of[d]], o,
-                                                 destination=d))
-        except RoutingError as exc:
-            results.append(str(exc))
+    for i, (o, d, states) in enumerate(zip(origins.tolist(), destinations.tolist(), found,
+                                           strict=True)):
+        results.append(make_route(graph, states) if len(states)
+                       else no_route_reason(graph, o, d))
         if i % 500 == 0 or i == len(origins) - 1:
             progress("route", i + 1, len(origins))
     return results

@@ -7,7 +7,7 @@ For each airport (an annotate-segments artifact) the stage
    departures whose moves fit the policy's ``n_max`` only);
 2. routes every pair optimally: one float64 reverse Dijkstra per destination
    over the router's reversed line graph, then
-   :func:`pipeline.router.route_from_cost_to_go` (exact, equal to ``astar``);
+   :func:`pipeline.router.follow_table` (exact, equal to ``astar``);
 3. runs the policy on all pairs at once (:func:`pipeline.rl.policy.rollout`,
    greedy by default), an episode failing after
    ``ceil(validate.step_limit_alpha * N_optimal)`` steps;
@@ -45,7 +45,8 @@ from pipeline.network import Network, load_network
 from pipeline.plain_route import plain_routes as plain
 from pipeline.plain_route import sharp_turns
 from pipeline.progress import ProgressCallback, no_progress
-from pipeline.router import cost_to_go_table, make_route, route_from_cost_to_go
+from pipeline.rl import slots
+from pipeline.router import cost_to_go_table, follow_table, make_route
 
 if TYPE_CHECKING:
     from pipeline.rl.policy import Policy
@@ -135,11 +136,8 @@ def draw_scenarios(graph: StateGraph, label: str, n: int, seed: int, n_max: int,
         No scenario can be drawn at this airport.
     """
     rng = np.random.default_rng(seed)
-    arrivable = np.zeros(graph.net.n_nodes, bool)
-    arrivable[graph.head[graph.enabled]] = True
-    dep_slots, _, fits = graph.departure_candidates(n_max)
-    departure_ok = fits & (dep_slots >= 0).any(axis=1)
-    pool = np.flatnonzero(arrivable)
+    departure_ok = slots.departure_ok(graph, n_max)
+    pool = np.flatnonzero(slots.arrival_ok(graph))
     if len(pool) == 0 or not departure_ok.any():
         raise GraphError(_no_scenario(label, graph, n_max, departure_ok))
     if pool_size is not None and len(pool) > pool_size:
@@ -201,8 +199,10 @@ def optimal_routes(graph: StateGraph, scenarios: Scenarios) -> pd.DataFrame:
     ``optimal_states``.
     """
     rows = []
-    for (origin, dest), k in zip(scenarios.pairs.tolist(), scenarios.row.tolist(), strict=True):
-        route = route_from_cost_to_go(graph, scenarios.ctg[k], origin, destination=dest)
+    found = follow_table(graph, scenarios.ctg, scenarios.row, scenarios.pairs[:, 0],
+                         scenarios.pairs[:, 1])
+    for states in found:
+        route = make_route(graph, states)
         rows.append({"n_optimal": route.n_nodes, "cost_optimal_s": route.cost_s,
                      "taxi_time_optimal_s": route.taxi_time_s,
                      "length_optimal_m": route.length_m,

@@ -37,7 +37,8 @@ from pipeline.errors import ArtifactError, GraphError, RoutingError, TrainingErr
 from pipeline.network import Network
 from pipeline.rl.env import OBS_NORMALISATION, Rewards, observe_slots, step_limit, transition
 from pipeline.rl.models import action_logits, greedy_action, make_networks
-from pipeline.rl.scenarios import TaxiTables, build_tables, candidates_needed, fit_graph
+from pipeline.rl.scenarios import TaxiTables, build_tables
+from pipeline.rl.slots import candidates, candidates_needed, fit_graph
 
 STAGE = "train"
 SCHEMA_VERSION = 1
@@ -147,7 +148,7 @@ class Policy:
                     f"observations [{target}]; use env.n_max={self.n_max} or retrain.")
             return
         try:
-            target.candidates(self.n_max)
+            candidates(target, self.n_max)
         except GraphError as exc:
             raise TrainingError(
                 f"{self.name} expects {describe_signature(self.signature)}, but {label} does "

@@ -62,11 +62,20 @@ class ReferenceTaxiEnv:
         return min(diff, 360.0 - diff)
 
     def drive_cost(self, b: int, theta: float) -> float:
-        """Seconds to drive ``b`` after turning by ``theta`` (DESIGN §4)."""
+        """Seconds to drive ``b`` after turning by ``theta`` (docs/design.md §4).
+
+        Deliberately its own copy of the cost rule (the independent check of
+        :func:`pipeline.cost_model.transition_cost`): the turn speed over the threshold,
+        else the straight speed, capped by the segment's ``speed_limit_kt`` column.
+        """
         p = self.graph.params
         turning = theta > p.turn_threshold_deg or self.graph.curvature_deg[b] > p.turn_threshold_deg
-        speed = (p.turn_speed_kt if turning else p.straight_speed_kt) * KNOT_M_S
-        return float(self.graph.length_m[b]) / speed + p.turn_penalty_s_per_deg * theta
+        speed_kt = p.turn_speed_kt if turning else p.straight_speed_kt
+        segments = self.graph.net.segments
+        if "speed_limit_kt" in segments:
+            speed_kt = min(speed_kt, float(segments["speed_limit_kt"].iloc[b // 2]))
+        drive_s = float(self.graph.length_m[b]) / (speed_kt * KNOT_M_S)
+        return drive_s + p.turn_penalty_s_per_deg * theta
 
     def allowed(self, a: int, b: int, theta: float) -> bool:
         """No U-turn, no one-way backwards, no turn over ``max_turn_deg`` off the apron."""

@@ -6,7 +6,7 @@ Each airport contributes its :class:`~pipeline.cost_model.StateGraph` states
 (directed segments, local index ``0 .. 2S-1``) plus one virtual *departure
 state* per node (local index ``2S + node``): the aircraft at its departure node
 with no incoming segment. A departure state's slots are
-``StateGraph.departure_candidates(n_max)`` (theta = 0). A node whose departures
+:func:`pipeline.rl.slots.departure_candidates` (theta = 0). A node whose departures
 do not fit in ``n_max`` slots (``fits`` False, e.g. a degree-6 node with
 ``n_max=5``) is never used as a departure (it is counted in the log).
 Several airports are concatenated with state and node offsets, so one
@@ -41,10 +41,10 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from pipeline.config import RouteConfig
 from pipeline.cost_model import StateGraph
 from pipeline.errors import GraphError, TrainingError
-from pipeline.network import Network
+from pipeline.rl.slots import arrival_ok, candidates, departure_candidates
+from pipeline.rl.slots import departure_ok as may_depart
 
 log = logging.getLogger(__name__)
 
@@ -202,12 +202,12 @@ def _airport_part(label: str, graph: StateGraph, n_max: int, rng: np.random.Gene
                   n_dest: int, destinations: np.ndarray | None, per_dest: int,
                   ctg_fn: CtgFn) -> dict:
     try:
-        seg_slots, seg_cost = graph.candidates(n_max)
+        seg_slots, seg_cost = candidates(graph, n_max)
     except GraphError as exc:
         raise GraphError(f"{label}: {exc}") from None
-    dep_slots, dep_cost, fits = graph.departure_candidates(n_max)
+    dep_slots, dep_cost, fits = departure_candidates(graph, n_max)
     n_seg, n_nodes = graph.n_states, graph.net.n_nodes
-    departure_ok = fits & (dep_slots >= 0).any(axis=1)
+    departure_ok = may_depart(graph, n_max)
     if (~fits).any():
         log.info("%s: %d nodes have more than n_max=%d departures and are not used as "
                  "departures", label, int((~fits).sum()), n_max)
@@ -216,8 +216,7 @@ def _airport_part(label: str, graph: StateGraph, n_max: int, rng: np.random.Gene
     slots = np.concatenate([seg_slots, dep_slots])           # local next states
     cost = np.concatenate([seg_cost, dep_cost])
     head = np.concatenate([graph.head, np.arange(n_nodes)])
-    arrivable = np.zeros(n_nodes, bool)
-    arrivable[graph.head[graph.enabled]] = True
+    arrivable = arrival_ok(graph)
     if destinations is None:
         pool = np.flatnonzero(arrivable)
         if len(pool) > n_dest:
@@ -352,47 +351,3 @@ def eval_pairs(tables: TaxiTables, n_pairs: int, seed: int) -> tuple[np.ndarray,
 
 def _split(total: int, parts: int) -> list[int]:
     return [len(x) for x in np.array_split(np.arange(total), parts)]
-
-
-def candidates_needed(graph: StateGraph) -> np.ndarray:
-    """Slots each node needs: its departures, or after arriving, up to the last allowed slot.
-
-    After arriving, forbidden candidates (a one-way segment driven backwards, a
-    sharp turn) keep their place in the slot order, so the need is the rank of the
-    last allowed one + 1, which can exceed the number of allowed transitions.
-    """
-    n_nodes = graph.net.n_nodes
-    width = max(1, int(np.diff(graph.out_ptr).max(initial=1)))
-    _, cost = graph.candidates(width)                          # every state leaving fits
-    allowed = np.isfinite(cost)
-    last = np.where(allowed.any(axis=1), width - np.argmax(allowed[:, ::-1], axis=1), 0)
-    need = np.zeros(n_nodes, np.int64)
-    np.maximum.at(need, graph.head, last)
-    return np.maximum(need, np.bincount(graph.tail[graph.enabled], minlength=n_nodes))
-
-
-def fit_graph(net: Network, params: RouteConfig, n_max: int, oversize: str = "error",
-              label: str = "the graph") -> StateGraph:
-    """The StateGraph the env uses for ``n_max`` slots.
-
-    ``oversize="error"``: as built (``build_tables`` then names a node that does not fit).
-    ``oversize="drop"``: every segment touching a node that needs more than ``n_max``
-    slots is removed first (segment ids renumbered; ``orig_segment_id`` keeps the old
-    one), so what hangs off such a node (stand fans) is not used. One pass suffices:
-    removing segments never raises another node's need.
-    """
-    graph = StateGraph.build(net, params)
-    if oversize != "drop":
-        return graph
-    big = np.flatnonzero(candidates_needed(graph) > n_max)
-    if len(big) == 0:
-        return graph
-    keep = ~(np.isin(net.seg_u, big) | np.isin(net.seg_v, big))
-    segments = net.segments.loc[keep].copy()
-    if "orig_segment_id" not in segments:
-        segments["orig_segment_id"] = segments["segment_id"]
-    segments["segment_id"] = np.arange(len(segments))
-    log.info("%s: dropped %d segments at %d nodes needing more than n_max=%d slots (node ids "
-             "%s)", label, int((~keep).sum()), len(big), n_max,
-             ", ".join(str(int(i)) for i in net.node_ids[big][:5]))
-    return StateGraph.build(Network.from_frames(net.nodes, segments), params)

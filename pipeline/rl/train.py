@@ -59,7 +59,8 @@ from pipeline.rl.policy import (
     policy_bytes,
     run_batch,
 )
-from pipeline.rl.scenarios import TaxiTables, build_tables, eval_pairs, fit_graph
+from pipeline.rl.scenarios import TaxiTables, build_tables, eval_pairs
+from pipeline.rl.slots import fit_graph
 
 log = logging.getLogger(__name__)
 

@@ -34,9 +34,10 @@ from pipeline.config import SimulateConfig
 from pipeline.cost_model import StateGraph
 from pipeline.errors import GraphError
 from pipeline.progress import ProgressCallback, no_progress
+from pipeline.router import RouteTable
 from pipeline.traffic.conflicts import CONFLICT_TYPES, detect_conflicts, summarize_conflicts
 from pipeline.traffic.reservation import reserve_routes
-from pipeline.traffic.trajectory import Trajectories, build_trajectories
+from pipeline.traffic.trajectory import Trajectories, build_trajectories, turn_delay_s
 
 log = logging.getLogger(__name__)
 
@@ -63,93 +64,15 @@ class Traffic:
         return self.origin.shape[1]
 
 
-class RouteTable:
-    """Optimal routes for many pairs at once, from a cost-to-go table of every node."""
-
-    def __init__(self, graph: StateGraph, n_max: int = 5):
-        from pipeline.router import cost_to_go_table
-
-        self.graph = graph
-        self.table = cost_to_go_table(graph, np.arange(graph.net.n_nodes))
-        _, _, fits = graph.departure_candidates(n_max)
-        counts = np.diff(graph.trans_ptr)
-        width = max(int(counts.max()) if len(counts) else 1, 1)
-        self.next_state = np.full((graph.n_states, width), -1, np.int64)
-        self.next_cost = np.full((graph.n_states, width), np.inf)
-        rank = np.arange(len(graph.trans_dst)) - np.repeat(graph.trans_ptr[:-1], counts)
-        src = np.repeat(np.arange(graph.n_states), counts)
-        self.next_state[src, rank] = graph.trans_dst
-        self.next_cost[src, rank] = graph.trans_cost
-        self.dep_state, self.dep_cost = _departures(graph)
-        # best first state of every (origin, destination), by chunks of destinations
-        n = graph.net.n_nodes
-        self.best_first = np.zeros((n, n), np.int64)  # [destination, origin]
-        self.reach_cost = np.full((n, n), np.inf)  # [origin, destination]
-        for lo in range(0, n, 256):
-            total = self.dep_cost[None, :, :] + self.table[lo:lo + 256][:, self.dep_state]
-            self.best_first[lo:lo + 256] = np.argmin(total, axis=2)
-            self.reach_cost[:, lo:lo + 256] = np.min(total, axis=2).T
-        np.fill_diagonal(self.reach_cost, np.inf)
-        self.reach_cost[~fits, :] = np.inf
-
-    def ctg(self, destination: int) -> np.ndarray:
-        """Cost-to-go vector to one destination (float64)."""
-        return self.table[destination].astype(np.float64)
-
-    def routes(self, origins: np.ndarray, destinations: np.ndarray) -> list[np.ndarray]:
-        """Optimal state lists of many pairs (followed together, vectorised).
-
-        The same routes as :func:`pipeline.router.route_from_cost_to_go` on the
-        table's rows (same rule: the first cheapest move), which is kept per pair
-        there: following all pairs at once is 10-16x faster (LFPO, 20,000 pairs:
-        0.4-0.7 s against 6.5-6.7 s on the shared 2-core machine),
-        and the experiment flies 75,000 routes.
-        """
-        origins = np.asarray(origins, np.int64).ravel()
-        destinations = np.asarray(destinations, np.int64).ravel()
-        if not np.isfinite(self.reach_cost[origins, destinations]).all():
-            raise GraphError("a pair is unreachable; draw pairs with draw_traffic.")
-        pick = self.best_first[destinations, origins]
-        state = self.dep_state[origins, pick]
-        steps = [state.copy()]
-        live = np.flatnonzero(self.graph.head[state] != destinations)
-        guard = 0
-        while len(live):
-            guard += 1
-            if guard > self.graph.n_states:
-                raise GraphError("following the cost-to-go table loops; rebuild it.")
-            s, d = state[live], destinations[live]
-            nxt = self.next_state[s]
-            total = self.next_cost[s] + np.where(nxt >= 0, self.table[d[:, None],
-                                                                      np.maximum(nxt, 0)], np.inf)
-            state = state.copy()
-            state[live] = nxt[np.arange(len(live)), np.argmin(total, axis=1)]
-            step = np.full(len(origins), -1, np.int64)
-            step[live] = state[live]
-            steps.append(step)
-            live = live[self.graph.head[state[live]] != d]
-        matrix = np.stack(steps, axis=1)
-        return [row[row >= 0] for row in matrix]
-
-
-def _departures(graph: StateGraph) -> tuple[np.ndarray, np.ndarray]:
-    """First states allowed from every node and their costs, padded ``[N, width]`` (inf)."""
-    firsts = [graph.departure_costs(v) for v in range(graph.net.n_nodes)]
-    width = max([len(states) for states, _ in firsts] + [1])
-    dep_state = np.zeros((graph.net.n_nodes, width), np.int64)
-    dep_cost = np.full((graph.net.n_nodes, width), np.inf)
-    for v, (states, cost) in enumerate(firsts):
-        dep_state[v, :len(states)] = states
-        dep_cost[v, :len(states)] = cost
-    return dep_state, dep_cost
-
-
 def draw_traffic(routes: RouteTable, n_aircraft: int, n_samples: int,
-                 sim: SimulateConfig, seed: int | None = None) -> Traffic:
+                 sim: SimulateConfig, seed: int | None = None,
+                 departure_ok: np.ndarray | None = None) -> Traffic:
     """Seeded samples of reachable pairs and start times (see module doc).
 
     ``random`` pairs are uniform over every reachable (departure, destination)
     pair, not validation's destination-first pool (``validate.destination_pool``).
+    ``departure_ok`` restricts departures (a policy whose slots a node's first moves
+    do not fit, :func:`pipeline.rl.slots.departure_ok`); the router departs anywhere.
 
     Raises
     ------
@@ -158,6 +81,8 @@ def draw_traffic(routes: RouteTable, n_aircraft: int, n_samples: int,
     """
     rng = np.random.default_rng(sim.seed if seed is None else seed)
     reach = np.isfinite(routes.reach_cost)
+    if departure_ok is not None:
+        reach &= np.asarray(departure_ok, bool)[:, None]
     if sim.pairs == "operational":
         kinds = routes.graph.net.nodes.get("kind", pd.Series([""] * routes.graph.net.n_nodes))
         gate = kinds.isin(DEPARTURE_KINDS).to_numpy()
@@ -219,8 +144,7 @@ def concat_trajectories(graph: StateGraph, parts: list[Trajectories],
 
 def _turn_delays(graph: StateGraph, traj: Trajectories, first: int, n: int,
                  sim: SimulateConfig) -> np.ndarray:
-    theta = traj.theta_deg[first:first + n]
-    return np.where(theta > graph.params.turn_threshold_deg, sim.turn_delay_s, 0.0)
+    return turn_delay_s(graph, traj.theta_deg[first:first + n], sim)
 
 
 def free_flow_s(routes: RouteTable, traffic: Traffic) -> np.ndarray:
@@ -260,6 +184,7 @@ def traffic_experiment(graph: StateGraph, sim: SimulateConfig, *,
                        sizes: list[int] | None = None, samples: int | None = None,
                        route_fn: RouteFn | None = None, route_source: str = "router",
                        reservation: bool = True, routes: RouteTable | None = None,
+                       departure_ok: np.ndarray | None = None,
                        progress: ProgressCallback = no_progress) -> pd.DataFrame:
     """The conflicts / delay table: one row per (aircraft count, way of flying).
 
@@ -274,6 +199,8 @@ def traffic_experiment(graph: StateGraph, sim: SimulateConfig, *,
         What ``route_fn`` is, recorded in the table (``router`` or a policy id).
     reservation
         Also fly the reservation baseline.
+    departure_ok
+        Nodes aircraft may depart from (:func:`draw_traffic`).
 
     Returns
     -------
@@ -285,7 +212,8 @@ def traffic_experiment(graph: StateGraph, sim: SimulateConfig, *,
     route_fn = route_fn or routes.routes
     rows = []
     for n in sizes or sim.sizes:
-        traffic = draw_traffic(routes, n, samples or sim.samples, sim, seed=sim.seed + n)
+        traffic = draw_traffic(routes, n, samples or sim.samples, sim, seed=sim.seed + n,
+                               departure_ok=departure_ok)
         reference = free_flow_s(routes, traffic)
         tic = time.perf_counter()
         shared = fly_shared(graph, traffic, route_fn, sim)

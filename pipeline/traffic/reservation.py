@@ -42,7 +42,12 @@ from pipeline.config import SimulateConfig
 from pipeline.cost_model import KNOT_M_S, StateGraph
 from pipeline.errors import RoutingError
 from pipeline.traffic.conflicts import FAR_S, node_holds
-from pipeline.traffic.trajectory import Trajectories, build_trajectories, leg_speeds
+from pipeline.traffic.trajectory import (
+    Trajectories,
+    build_trajectories,
+    leg_speeds,
+    turn_delay_s,
+)
 
 log = logging.getLogger(__name__)
 
@@ -59,6 +64,19 @@ class Reservations:
     segments: dict[int, list[tuple[float, float, bool, float]]] = field(
         default_factory=lambda: defaultdict(list))
     _windows: dict[int, tuple[list[float], list[float]]] = field(default_factory=dict)
+    _moves: dict[str, np.ndarray] = field(default_factory=dict)
+
+    def trans_speed_m_s(self, graph: StateGraph) -> np.ndarray:
+        """Speed of every transition of the state graph in m/s (the cost model's, cached)."""
+        if "speed" not in self._moves:
+            self._moves["speed"] = graph.trans_speed_kt * KNOT_M_S
+        return self._moves["speed"]
+
+    def trans_delay_s(self, graph: StateGraph) -> np.ndarray:
+        """Turn delay of every transition (:func:`~pipeline.traffic.trajectory.turn_delay_s`)."""
+        if "delay" not in self._moves:
+            self._moves["delay"] = turn_delay_s(graph, graph.trans_theta, self.sim)
+        return self._moves["delay"]
 
     def add(self, traj: Trajectories) -> None:
         """Reserve everything one (or more) aircraft's trajectory uses."""
@@ -149,22 +167,25 @@ def plan_aircraft(graph: StateGraph, res: Reservations, origin: int, destination
         ``after_arrival="stay"`` mode).
     """
     search = _Search(graph, res, destination, ctg)
-    first, _ = graph.departure_costs(origin)
+    first, first_cost = graph.departure_costs(origin)
+    first_speed = graph.start_speed_kt[first] * KNOT_M_S
     starts, ends = res.windows(origin)
     for ws, we in zip(starts, ends, strict=True):
         if we > scheduled_s:  # every origin window after the schedule: a gate delay
-            search.expand(-1, scheduled_s, max(ws, scheduled_s), we, 0.0, first,
-                          np.zeros(len(first)))
-    ptr, dst, theta = graph.trans_ptr, graph.trans_dst, graph.trans_theta
+            search.expand(-1, scheduled_s, max(ws, scheduled_s), we, 0.0, first, first_speed,
+                          first_cost, np.zeros(len(first)))
+    ptr, dst = graph.trans_ptr, graph.trans_dst
+    speed, cost, delay = res.trans_speed_m_s(graph), graph.trans_cost, res.trans_delay_s(graph)
     while search.heap:
         _, _, lid = heapq.heappop(search.heap)
         state, t_arr, g, _, _, w = search.labels[lid]
         v = int(graph.head[state])
         if v == destination:
-            return _unwind(search.labels, lid, scheduled_s, graph, res.sim.turn_delay_s)
+            return _unwind(search.labels, lid, scheduled_s, graph, res.sim)
         _, ends = res.windows(v)
         lo, hi = ptr[state], ptr[state + 1]
-        search.expand(lid, t_arr, t_arr, ends[w], g, dst[lo:hi], theta[lo:hi])
+        search.expand(lid, t_arr, t_arr, ends[w], g, dst[lo:hi], speed[lo:hi], cost[lo:hi],
+                      delay[lo:hi])
     raise RoutingError(f"no reservation-respecting route from node {graph.net.node_ids[origin]} "
                        f"to node {graph.net.node_ids[destination]}; check the pair is "
                        "reachable (and use simulate.after_arrival=vacate).")
@@ -184,23 +205,24 @@ class _Search:
         self.best: dict[tuple[int, int], float] = {}
 
     def expand(self, parent: int, t_arr: float, t_from: float, w_end: float, g: float,
-               nxt: np.ndarray, theta: np.ndarray) -> None:
+               nxt: np.ndarray, speed_m_s: np.ndarray, cost: np.ndarray, delay: np.ndarray
+               ) -> None:
         """Push one label per (next state, reachable free window of its head).
 
         ``t_arr`` is when the aircraft reached the node (its schedule at the
         gate), ``t_from`` the earliest it can hold the node, ``w_end`` the end
-        of the node's free window its hold must fit in.
+        of the node's free window its hold must fit in. ``speed_m_s``, ``cost`` and
+        ``delay`` are each move's speed, transition cost (the cost model's arrays)
+        and turn delay.
         """
         graph, res, sim = self.graph, self.res, self.res.sim
-        params = graph.params
-        for b, th in zip(nxt.tolist(), theta.tolist(), strict=True):
+        for b, speed, c, turn_delay in zip(nxt.tolist(), speed_m_s.tolist(), cost.tolist(),
+                                           delay.tolist(), strict=True):
             if not np.isfinite(self.ctg[b]):
                 continue
-            turning = th > params.turn_threshold_deg
-            speed = _speed(graph, b, turning)
             length = float(graph.length_m[b])
             dur = length / speed
-            t_lo = t_from + (sim.turn_delay_s if turning else 0.0)
+            t_lo = t_from + turn_delay
             t_hi = w_end - sim.separation_m / speed  # the hold here ends inside the window
             if t_lo > t_hi:
                 continue
@@ -212,7 +234,7 @@ class _Search:
             windows = res.windows(head)
             for t_dep, w in _departures(t_lo, t_hi, dur, forbidden, windows, margin):
                 key = (b, w)
-                g_new = g + (t_dep - t_arr) + dur + params.turn_penalty_s_per_deg * th
+                g_new = g + (t_dep - t_arr) + c
                 if g_new >= self.best.get(key, INF):
                     continue
                 self.best[key] = g_new
@@ -245,15 +267,7 @@ def _departures(t_lo: float, t_hi: float, dur: float, forbidden: list[tuple[floa
     return out
 
 
-def _speed(graph: StateGraph, state: int, turning: bool) -> float:
-    """Scalar form of :func:`pipeline.cost_model.drive_speed_kt` (m/s) for the label loop."""
-    params = graph.params
-    curved = graph.curvature_deg[state] > params.turn_threshold_deg
-    kt = params.turn_speed_kt if (turning or curved) else params.straight_speed_kt
-    return kt * KNOT_M_S
-
-
-def _unwind(labels: list, lid: int, scheduled: float, graph: StateGraph, delay: float
+def _unwind(labels: list, lid: int, scheduled: float, graph: StateGraph, sim: SimulateConfig
             ) -> Plan:
     chain = []
     while lid >= 0:
@@ -265,8 +279,8 @@ def _unwind(labels: list, lid: int, scheduled: float, graph: StateGraph, delay: 
     first[0] = True
     theta, _ = leg_speeds(graph, np.asarray(states, np.int64), first)
     waits, t_prev = [], scheduled
-    for (_, t_arr, _, _, t_dep, _), th in zip(chain, theta.tolist(), strict=True):
-        turn = delay if th > graph.params.turn_threshold_deg else 0.0
+    for (_, t_arr, _, _, t_dep, _), turn in zip(chain, turn_delay_s(graph, theta, sim).tolist(),
+                                                strict=True):
         waits.append(max(t_dep - t_prev - turn, 0.0))
         t_prev = t_arr
     return Plan(states, waits, chain[-1][2])

@@ -44,9 +44,9 @@ from pipeline.cost_model import StateGraph
 from pipeline.errors import InputDataError, UsageError
 from pipeline.network import load_network
 from pipeline.progress import ProgressCallback, no_progress
+from pipeline.router import RouteTable
 from pipeline.traffic.conflicts import CONFLICT_TYPES, detect_conflicts, summarize_conflicts
 from pipeline.traffic.experiment import (
-    RouteTable,
     Traffic,
     draw_traffic,
     traffic_experiment,
@@ -127,9 +127,10 @@ def run_simulate(store: ArtifactStore, config: Config, policy_ref: str = "latest
         log.info("simulate is up to date: %s (use --force to redo)", existing.path)
         return SimulateResult(existing, reused=True)
     progress("simulate", 0, 3, step="routes")
-    routes = RouteTable(graph, n_max=_departure_slots(graph, policy))
+    routes = RouteTable(graph)
+    departs = departure_mask(graph, policy)
     traffic = (read_schedule(schedule, graph) if schedule is not None
-               else draw_traffic(routes, sim.n_aircraft, 1, sim))
+               else draw_traffic(routes, sim.n_aircraft, 1, sim, departure_ok=departs))
     flight = simulate_traffic(graph, traffic, routes, sim, policy)
     progress("simulate", 1, 3, step="experiment" if samples else "writing")
     with writer:
@@ -151,7 +152,7 @@ def run_simulate(store: ArtifactStore, config: Config, policy_ref: str = "latest
             route_fn = route_function(graph, policy, routes, sim.step_limit_alpha)
             table = traffic_experiment(graph, sim, route_fn=route_fn,
                                        route_source=route_source_name(policy), routes=routes,
-                                       progress=progress)
+                                       departure_ok=departs, progress=progress)
             writer.write_table("experiment.parquet", table)
             summary["experiment_rows"] = len(table)
         writer.summary = summary
@@ -338,8 +339,11 @@ def _nodes(graph: StateGraph, states: np.ndarray, origin: int) -> np.ndarray:
 
 
 
-def _departure_slots(graph: StateGraph, policy: Any) -> int:
-    """Slots a departure must fit in: the policy's (5 for the router, as validation)."""
+def departure_mask(graph: StateGraph, policy: Any) -> np.ndarray | None:
+    """Nodes a policy can depart from (its slots must fit); None for the router."""
     if policy is None:
-        return 5
-    return int(policy.slots_for(graph)) if hasattr(policy, "slots_for") else int(policy.n_max)
+        return None
+    from pipeline.rl.slots import departure_ok
+
+    n = int(policy.slots_for(graph)) if hasattr(policy, "slots_for") else int(policy.n_max)
+    return departure_ok(graph, n)

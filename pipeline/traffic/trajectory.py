@@ -25,7 +25,7 @@ import numpy as np
 import pandas as pd
 
 from pipeline.config import SimulateConfig
-from pipeline.cost_model import KNOT_M_S, StateGraph, drive_speed_kt, heading_change
+from pipeline.cost_model import KNOT_M_S, StateGraph, heading_change
 from pipeline.errors import RoutingError
 from pipeline.geo import local_xy
 
@@ -151,11 +151,18 @@ def leg_speeds(graph: StateGraph, states: np.ndarray, first: np.ndarray
     first
         True where a leg is the first of its route (heading change 0).
     """
-    params = graph.params
     prev = np.concatenate([[0], states[:-1]])
     theta = heading_change(graph.bearing_end[prev], graph.bearing_start[states])
     theta = np.where(first, 0.0, theta)
-    return theta, drive_speed_kt(theta, graph.curvature_deg[states], params) * KNOT_M_S
+    return theta, graph.speed_kt(states, theta) * KNOT_M_S
+
+
+def turn_delay_s(graph: StateGraph, theta: np.ndarray, sim: SimulateConfig) -> np.ndarray:
+    """Seconds spent at the node before a move turning by ``theta`` (``simulate.turn_delay_s``).
+
+    A move turns when ``theta > route.turn_threshold_deg`` (the cost model's threshold).
+    """
+    return np.where(np.asarray(theta) > graph.params.turn_threshold_deg, sim.turn_delay_s, 0.0)
 
 
 def build_trajectories(graph: StateGraph, routes: Sequence[Sequence[int] | np.ndarray],
@@ -214,7 +221,7 @@ def build_trajectories(graph: StateGraph, routes: Sequence[Sequence[int] | np.nd
         raise RoutingError(f"route of aircraft {bad} does not chain head to tail; pass "
                            "consecutive states.")
     theta, speed = leg_speeds(graph, states, first)
-    wait = np.where(theta > graph.params.turn_threshold_deg, sim.turn_delay_s, 0.0)
+    wait = turn_delay_s(graph, theta, sim)
     if waits is not None:
         wait = wait + np.concatenate([np.asarray(w, float) for w in waits])
     length = graph.length_m[states]

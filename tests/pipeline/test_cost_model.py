@@ -7,7 +7,7 @@ import pytest
 
 from pipeline.config import RouteConfig
 from pipeline.cost_model import KNOT_M_S, StateGraph, heading_change
-from pipeline.errors import GraphError
+from pipeline.network import Network
 from tests.graphs import make_network
 
 STRAIGHT = 30 * KNOT_M_S  # m/s
@@ -67,33 +67,29 @@ def test_oneway_segment_cannot_be_driven_backwards() -> None:
     assert 3 not in graph.departure_costs(graph.net.node_index(3))[0]
 
 
+def test_segment_speed_limit_caps_the_straight_and_turn_speeds() -> None:
+    # 1 -> 2 -> 3 straight north, 2 -> 4 east; segment 2 -> 3 is a 5 kt stand link and
+    # 2 -> 4 a 15 kt taxilane (annotate-segments' speed_limit_kt column).
+    nodes = {1: (0, -100), 2: (0, 0), 3: (0, 100), 4: (100, 0)}
+    net = make_network(nodes, [(1, 2), (2, 3), (2, 4)])
+    net.segments["speed_limit_kt"] = [30.0, 5.0, 15.0]
+    graph = StateGraph.build(Network.from_frames(net.nodes, net.segments))
+    dst, cost = graph.successors(0)
+    by_target = {int(graph.net.node_ids[graph.head[b]]): c for b, c in zip(dst, cost, strict=True)}
+    assert by_target[3] == pytest.approx(100 / (5 * KNOT_M_S))  # straight, but at 5 kt
+    assert by_target[4] == pytest.approx(100 / TURN + 9.0)  # the turn speed is already lower
+    fast = RouteConfig(turn_speed_kt=25.0)
+    faster = StateGraph.build(Network.from_frames(net.nodes, net.segments), fast)
+    _, cost = faster.successors(0)
+    assert sorted(cost) == pytest.approx(sorted([100 / (5 * KNOT_M_S), 100 / (15 * KNOT_M_S) + 9]))
+    assert graph.start_speed_kt[2] == 5.0 and graph.start_cost[2] == pytest.approx(
+        100 / (5 * KNOT_M_S))
+
+
 def test_route_cost_sums_departure_and_transitions() -> None:
     graph = StateGraph.build(make_network(CROSS, CROSS_SEGS))
     assert graph.route_cost([0, 2]) == pytest.approx(100 / STRAIGHT + 100 / STRAIGHT)
     assert graph.route_cost([0, 1]) == float("inf")  # the U-turn
-
-
-def test_candidate_slots_are_ordered_by_heading_change_then_bearing() -> None:
-    graph = StateGraph.build(make_network(CROSS, CROSS_SEGS))
-    slot_state, slot_cost = graph.candidates(n_max=5)
-    targets = [int(graph.net.node_ids[graph.head[s]]) for s in slot_state[0]]
-    # straight (0), north-east (45), east (90, bearing 90), west (90, bearing 270), back (180)
-    assert targets == [3, 6, 4, 5, 1]
-    assert np.isinf(slot_cost[0, 4]) and np.isfinite(slot_cost[0, :4]).all()
-
-
-def test_too_small_n_max_is_reported_with_the_fix() -> None:
-    graph = StateGraph.build(make_network(CROSS, CROSS_SEGS))
-    with pytest.raises(GraphError, match=r"set env\.n_max to at least 4"):
-        graph.candidates(n_max=3)
-
-
-def test_departure_candidates_flag_nodes_that_do_not_fit() -> None:
-    graph = StateGraph.build(make_network(CROSS, CROSS_SEGS))
-    slot_state, _, fits = graph.departure_candidates(n_max=4)
-    centre = graph.net.node_index(2)
-    assert not fits[centre] and fits.sum() == 5
-    assert (slot_state[centre] >= 0).all()
 
 
 def _stand_graph(free: bool) -> StateGraph:
@@ -128,20 +124,6 @@ def test_stand_manoeuvres_ignore_max_turn_but_are_priced() -> None:
     assert free.transition_cost(onto_stand, off_stand) == float("inf")  # still no U-turn
     # elsewhere the limit holds: 1 -> 2 -> 1 is a U-turn, taxilane turns unchanged
     assert free.transition_cost(east_into_2, west_from_2) == float("inf")
-
-
-def test_a_oneway_segment_into_a_node_takes_no_departure_slot() -> None:
-    # Six spokes at node 0; the spoke from 6 is one-way into 0, so 5 departures remain.
-    spokes = {k: (100 * np.sin(np.radians(60 * k)), 100 * np.cos(np.radians(60 * k)))
-              for k in range(1, 7)}
-    nodes = {0: (0, 0), **spokes}
-    graph = StateGraph.build(make_network(nodes, [(k, 0) for k in range(1, 7)], oneway=[5]))
-    slot_state, slot_cost, fits = graph.departure_candidates(n_max=5)
-    centre = graph.net.node_index(0)
-    departures = graph.departure_costs(centre)[0]
-    assert fits[centre] and len(departures) == 5
-    assert sorted(slot_state[centre].tolist()) == sorted(departures.tolist())
-    assert np.isfinite(slot_cost[centre]).all()
 
 
 def test_a_stand_on_a_through_route_is_an_ordinary_node() -> None:

@@ -54,6 +54,9 @@ def small_graphs(draw: st.DrawFn) -> tuple[StateGraph, int, int]:
         free_turns_at_stands=draw(st.sampled_from([True, True, True, False])),
     )
     node_frame, segment_frame = make_frames(nodes, segments, oneway=oneway)
+    # segment speed limits: none (the table's 30 kt), a stand link's 5 kt, a taxilane's 15 kt
+    segment_frame["speed_limit_kt"] = [draw(st.sampled_from([30.0, 30.0, 5.0, 15.0, 50.0]))
+                                       for _ in range(len(segment_frame))]
     degree = Counter(end for seg in pairs for end in seg)  # a loop counts twice
     kinds = ["junction", "stand", "gate", "holding_position"]
     node_frame["kind"] = [
@@ -102,11 +105,13 @@ def _apron_nodes(net: Network, params: RouteConfig) -> set[int]:
 
 
 def _price(net: Network, params: RouteConfig, k: int, theta: float) -> float:
-    """DESIGN §4: length / speed (turn speed over the threshold) + penalty * theta."""
+    """length / speed + penalty * theta; the speed is the turn speed over the threshold,
+    else the straight one, never above the segment's ``speed_limit_kt`` (its table column)."""
     turning = theta > params.turn_threshold_deg or \
         float(net.curvature_deg[k]) > params.turn_threshold_deg
-    speed = (params.turn_speed_kt if turning else params.straight_speed_kt) * KNOT
-    return float(net.length_m[k]) / speed + params.turn_penalty_s_per_deg * theta
+    speed_kt = params.turn_speed_kt if turning else params.straight_speed_kt
+    speed_kt = min(speed_kt, float(net.segments["speed_limit_kt"].iloc[k]))
+    return float(net.length_m[k]) / (speed_kt * KNOT) + params.turn_penalty_s_per_deg * theta
 
 
 def brute_force(graph: StateGraph, origin: int, destination: int,

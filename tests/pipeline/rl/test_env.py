@@ -184,7 +184,7 @@ def test_graph_without_reachable_pairs() -> None:
 
 def test_oversize_drop_removes_the_fan_and_keeps_the_rest() -> None:
     from pipeline.config import RouteConfig
-    from pipeline.rl.scenarios import candidates_needed, fit_graph
+    from pipeline.rl.slots import candidates_needed, fit_graph
 
     # A line 1 - 2 - 3 - 4 - 5 east and, at node 5, a fan of six stands ahead (> n_max = 5).
     fan = {k + 10: (400 + 100 * np.sin(np.radians(a)), 100 * np.cos(np.radians(a)))
@@ -261,7 +261,7 @@ def test_a_zero_length_segment_onto_the_destination_keeps_the_others_valid() -> 
 
 def test_slots_needed_count_forbidden_slots_ahead_of_allowed_ones() -> None:
     from pipeline.config import RouteConfig
-    from pipeline.rl.scenarios import candidates_needed, fit_graph
+    from pipeline.rl.slots import candidates_needed, fit_graph
 
     # Arriving at 0 from the south (1): two one-way spokes into 0 straight ahead (bearings
     # 0 and 10, driven backwards: forbidden) take slots 0 and 1, so the allowed ways to 4
