@@ -23,7 +23,7 @@ from pipeline.artifacts import ArtifactStore
 from pipeline.config import ModelConfig, RouteConfig
 from pipeline.cost_model import StateGraph
 from pipeline.errors import AirgroundError
-from pipeline.network import GRAPH_STAGE, Network, load_network
+from pipeline.network import Network, load_network
 from pipeline.rl.env import TaxiEnv
 from pipeline.rl.models import make_actor, make_networks
 from pipeline.rl.reference_env import ReferenceTaxiEnv
@@ -33,8 +33,7 @@ from pipeline.rl.slots import fit_graph
 
 def load_graph(artifacts: Path, airport: str = "LFPO") -> tuple[str, StateGraph]:
     try:
-        art = ArtifactStore(artifacts).resolve(GRAPH_STAGE, label=airport)
-        net, _ = load_network(ArtifactStore(artifacts), str(art.path))
+        net, art = load_network(ArtifactStore(artifacts), label=airport)
         return art.label, fit_graph(net, RouteConfig(), 5, "drop", art.label)
     except AirgroundError:
         return "GRID30", grid(30)

@@ -30,11 +30,8 @@ from pathlib import Path
 import networkx as nx
 import numpy as np
 
-from pipeline.annotate_segments import annotate
-from pipeline.build_graph import build_graph
+from pipeline.annotate_segments import graph_from_osm
 from pipeline.cost_model import StateGraph
-from pipeline.network import Network
-from pipeline.osm_reader import read_osm
 from pipeline.plain_route import plain_graph, plain_routes
 from pipeline.router import astar, cost_to_go, cost_to_go_table
 
@@ -43,9 +40,7 @@ PAIRS, SEED = 200, 20240611  # the same pairs as tests/test_airports_route.py
 
 
 def airport_graph(mirror: Path, icao: str) -> StateGraph:
-    built = build_graph(read_osm(mirror / f"{icao}.osm"))
-    nodes, segments = annotate(built.nodes, built.segments)
-    return StateGraph.build(Network.from_frames(nodes, segments.to_pandas()))
+    return StateGraph.build(graph_from_osm(mirror / f"{icao}.osm"))
 
 
 def random_pairs(n_nodes: int) -> tuple[np.ndarray, np.ndarray]:

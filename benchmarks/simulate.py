@@ -22,12 +22,9 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.annotate_segments import annotate
-from pipeline.build_graph import build_graph
+from pipeline.annotate_segments import graph_from_osm
 from pipeline.config import SimulateConfig
 from pipeline.cost_model import StateGraph
-from pipeline.network import Network
-from pipeline.osm_reader import read_osm
 from pipeline.router import cost_to_go, route_from_cost_to_go
 from pipeline.traffic.conflicts import detect_conflicts
 from pipeline.traffic.reservation import reserve_routes
@@ -38,9 +35,7 @@ MIRROR = Path(os.environ.get("AIRGROUND_OSM_MIRROR",
 
 
 def load(icao: str) -> StateGraph:
-    built = build_graph(read_osm(MIRROR / f"{icao}.osm"))
-    nodes, segments = annotate(built.nodes, built.segments)
-    return StateGraph.build(Network.from_frames(nodes, segments.to_pandas()))
+    return StateGraph.build(graph_from_osm(MIRROR / f"{icao}.osm"))
 
 
 def draw_pairs(graph: StateGraph, n: int, seed: int) -> np.ndarray:

@@ -32,13 +32,11 @@ import numpy as np
 import pandas as pd
 import torch
 
-from pipeline.annotate_segments import annotate
+from pipeline.annotate_segments import graph_from_osm
 from pipeline.artifacts import ArtifactStore
-from pipeline.build_graph import build_graph
 from pipeline.config import Config, ModelConfig, RouteConfig, section_dict
 from pipeline.cost_model import StateGraph
 from pipeline.network import Network
-from pipeline.osm_reader import read_osm
 from pipeline.rl.models import make_networks
 from pipeline.rl.policy import (
     CURVES_FILE,
@@ -62,9 +60,7 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def airport_network(mirror: Path, icao: str) -> Network:
-    built = build_graph(read_osm(mirror / f"{icao}.osm"))
-    nodes, segments = annotate(built.nodes, built.segments)
-    return Network.from_frames(nodes, segments.to_pandas())
+    return graph_from_osm(mirror / f"{icao}.osm")
 
 
 def oracle_policy(root: Path) -> Policy:

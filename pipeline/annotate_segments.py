@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import json
 import logging
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -22,9 +21,9 @@ from numpy.typing import NDArray
 from pipeline import build_graph as bg
 from pipeline import geo
 from pipeline.artifacts import Artifact, ArtifactStore
-from pipeline.config import AnnotateSegmentsConfig, section_dict
-from pipeline.errors import ArtifactError
+from pipeline.config import AnnotateSegmentsConfig, Config, section_dict
 from pipeline.graph_figure import render_graph
+from pipeline.network import Network
 from pipeline.progress import ProgressCallback, no_progress
 
 log = logging.getLogger(__name__)
@@ -37,15 +36,6 @@ SEGMENT_COLUMNS = ["segment_id", "u", "v", "length_m", "bearing_start_deg", "bea
                    "oneway", "way_id", "geometry"]
 NODE_COLUMNS = ["node_id", "lat", "lon", "kind", "ref", "holding_type", "name", "degree",
                 "snap_m", "osm_way_id"]
-
-
-@dataclass
-class Graph:
-    """The graph everyone downstream reads: node and segment tables, and their artifact."""
-
-    nodes: pd.DataFrame
-    segments: pd.DataFrame
-    artifact: Artifact | None = None
 
 
 def polyline_arrays(geometry: pa.ChunkedArray | pa.ListArray) -> tuple[NDArray, NDArray]:
@@ -190,26 +180,16 @@ def _write_geojson(path: Path, nodes: pd.DataFrame, table: pa.Table, points: NDA
     path.write_text(json.dumps(doc, separators=(",", ":")), encoding="utf-8")
 
 
-def load_graph(store: ArtifactStore, ref: str = "latest", *, label: str | None = None) -> Graph:
-    """The node and segment tables of an annotate-segments artifact (checked and fresh).
+def graph_from_osm(path: str | Path, config: Config | None = None) -> Network:
+    """The annotated graph of an OSM file, in memory (no artifact): build-graph + annotate.
 
-    Parameters
-    ----------
-    store
-        The artifact store.
-    ref
-        ``latest``, an artifact id (or prefix), or an artifact folder.
-    label
-        Restrict ``latest`` to one airport (ICAO).
+    For benchmarks and tests that need a real airport's :class:`~pipeline.network.Network`
+    without an artifact store; the stages write the same tables as artifacts.
     """
-    art = store.require_fresh(store.resolve(STAGE, ref, label=label,
-                                            schema_version=SCHEMA_VERSION))
-    return read_graph(art)
+    from pipeline.build_graph import build_graph
+    from pipeline.osm_reader import read_osm
 
-
-def read_graph(art: Artifact) -> Graph:
-    """Read an annotate-segments artifact into a :class:`Graph`."""
-    if art.stage != STAGE:
-        raise ArtifactError(f"{art.path} is a {art.stage} artifact, not {STAGE}; pass the "
-                            f"output of `airground {STAGE}`.")
-    return Graph(art.read_table("nodes.parquet"), art.read_table("segments.parquet"), art)
+    config = config or Config()
+    built = build_graph(read_osm(Path(path)), config.build_graph)
+    nodes, segments = annotate(built.nodes, built.segments, config.annotate_segments)
+    return Network.from_frames(nodes, segments.to_pandas())

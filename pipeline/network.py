@@ -126,8 +126,19 @@ GRAPH_STAGE = "annotate-segments"
 GRAPH_SCHEMA_VERSION = 1
 
 
-def load_network(store: ArtifactStore, ref: str = "latest") -> tuple[Network, Artifact]:
+def load_network(store: ArtifactStore, ref: str = "latest", *, label: str | None = None
+                 ) -> tuple[Network, Artifact]:
     """Load "the graph" (an annotate-segments artifact) by ``latest``, id or path.
+
+    The one graph loader: route, train, validate, simulate, train-multi and the tests
+    all read the graph through it.
+
+    Parameters
+    ----------
+    ref
+        ``latest``, an artifact id (or prefix) or an artifact folder.
+    label
+        Restrict ``latest`` (or an id prefix) to one airport (ICAO).
 
     Raises
     ------
@@ -135,7 +146,7 @@ def load_network(store: ArtifactStore, ref: str = "latest") -> tuple[Network, Ar
         Missing, corrupt, stale or of another schema version, naming the stage to re-run.
     """
     artifact = store.require_fresh(
-        store.resolve(GRAPH_STAGE, ref, schema_version=GRAPH_SCHEMA_VERSION))
+        store.resolve(GRAPH_STAGE, ref, label=label, schema_version=GRAPH_SCHEMA_VERSION))
     net = Network.from_frames(artifact.read_table("nodes.parquet"),
                               artifact.read_table("segments.parquet"))
     return net, artifact

@@ -31,7 +31,7 @@ from pipeline.config import RouteConfig, section_dict
 from pipeline.cost_model import StateGraph
 from pipeline.endpoints import Endpoint, EndpointIndex
 from pipeline.errors import InputDataError, RoutingError, UsageError
-from pipeline.network import GRAPH_SCHEMA_VERSION, GRAPH_STAGE, Network
+from pipeline.network import Network, load_network
 from pipeline.plain_route import plain_route, plain_routes, sharp_turns, wrong_way
 from pipeline.progress import ProgressCallback, no_progress
 from pipeline.router import (
@@ -101,10 +101,7 @@ def load_router(store: ArtifactStore, graph_ref: str = "latest", cfg: RouteConfi
     ArtifactError
         No such graph, corrupt, stale, or written with another schema version.
     """
-    artifact = store.require_fresh(store.resolve(GRAPH_STAGE, graph_ref, label=airport,
-                                                 schema_version=GRAPH_SCHEMA_VERSION))
-    net = Network.from_frames(artifact.read_table("nodes.parquet"),
-                              artifact.read_table("segments.parquet"))
+    net, artifact = load_network(store, graph_ref, label=airport)
     graph = StateGraph.build(net, cfg or RouteConfig())
     log.info("Loaded graph %s: %s nodes, %s states, %s allowed transitions", artifact.id,
              f"{net.n_nodes:,}", f"{graph.n_states:,}", f"{len(graph.trans_dst):,}")

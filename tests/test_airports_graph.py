@@ -52,10 +52,11 @@ from typing import Any
 import numpy as np
 import pytest
 
-from pipeline.annotate_segments import load_graph, run_annotate_segments
+from pipeline.annotate_segments import run_annotate_segments
 from pipeline.artifacts import ArtifactStore
 from pipeline.build_graph import MOVEMENT, run_build_graph
 from pipeline.config import load_config
+from pipeline.network import load_network
 from tests.conftest import airport_params
 
 pytestmark = pytest.mark.airports
@@ -74,7 +75,7 @@ def test_airport_builds_and_annotates(icao: str, osm_mirror: Path, tmp_path: Pat
     store = ArtifactStore(tmp_path)
     built, _ = run_build_graph(store, osm_mirror / f"{icao}.osm", cfg.build_graph)
     art, _ = run_annotate_segments(store, "latest", cfg.annotate_segments)
-    graph = load_graph(store, art.id)
+    graph, _ = load_network(store, art.id)
     s, nodes, seg = built.summary, graph.nodes, graph.segments
     src = {k: int(v) for k, v in sources(osm_mirror)[icao].items()
            if k in ("gate", "parking_position_nodes", "parking_position_ways",

@@ -12,11 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline.annotate_segments import annotate
-from pipeline.build_graph import build_graph
+from pipeline.annotate_segments import graph_from_osm
 from pipeline.cost_model import StateGraph
-from pipeline.network import Network
-from pipeline.osm_reader import read_osm
 from pipeline.plain_route import plain_routes, sharp_turns, wrong_way
 from pipeline.router import astar, cost_to_go_table, heuristic, route_from_cost_to_go
 from tests.conftest import airport_params
@@ -30,9 +27,7 @@ pytestmark = pytest.mark.airports
 
 @functools.cache
 def airport_graph(mirror: Path, icao: str) -> StateGraph:
-    built = build_graph(read_osm(mirror / f"{icao}.osm"))
-    nodes, segments = annotate(built.nodes, built.segments)
-    return StateGraph.build(Network.from_frames(nodes, segments.to_pandas()))
+    return StateGraph.build(graph_from_osm(mirror / f"{icao}.osm"))
 
 
 def random_pairs(n_nodes: int, seed: int = SEED) -> tuple[np.ndarray, np.ndarray]:

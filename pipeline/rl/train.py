@@ -44,7 +44,7 @@ from pipeline.config import Config, section_dict
 from pipeline.cost_model import StateGraph
 from pipeline.errors import TrainingError
 from pipeline.metrics import success_coefficient
-from pipeline.network import GRAPH_SCHEMA_VERSION, GRAPH_STAGE, Network
+from pipeline.network import Network, load_network
 from pipeline.progress import ProgressCallback, no_progress
 from pipeline.rl import models
 from pipeline.rl.curriculum import Curriculum
@@ -355,22 +355,17 @@ def _report(progress: ProgressCallback, state: LoopState, row: dict[str, float],
 
 # ----------------------------------------------------------------------------- the stage
 
-def resolve_graphs(store: ArtifactStore, airports: list[str], graph_ref: str | None
-                   ) -> list[Artifact]:
-    """Graph artifacts to train on: ``graph_ref`` alone, else the latest of each airport."""
+def load_graphs(store: ArtifactStore, airports: list[str], graph_ref: str | None
+                ) -> list[tuple[Network, Artifact]]:
+    """Graphs to train on: ``graph_ref`` alone, else the latest of each airport."""
     if graph_ref is not None and graph_ref != "latest":
-        arts = [store.resolve(GRAPH_STAGE, graph_ref, schema_version=GRAPH_SCHEMA_VERSION)]
-    else:
-        arts = [store.resolve(GRAPH_STAGE, "latest", label=code.upper(),
-                              schema_version=GRAPH_SCHEMA_VERSION) for code in airports]
-    return [store.require_fresh(a) for a in arts]
+        return [load_network(store, graph_ref)]
+    return [load_network(store, "latest", label=code.upper()) for code in airports]
 
 
-def load_state_graph(artifact: Artifact, cfg: Config) -> StateGraph:
-    """The graph of an artifact as the env sees it (``env.oversize`` applied)."""
-    net = Network.from_frames(artifact.read_table("nodes.parquet"),
-                              artifact.read_table("segments.parquet"))
-    return fit_graph(net, cfg.route, cfg.env.n_max, cfg.env.oversize, artifact.label)
+def env_graph(net: Network, label: str, cfg: Config) -> StateGraph:
+    """A graph as the env sees it (``env.n_max`` and ``env.oversize`` applied)."""
+    return fit_graph(net, cfg.route, cfg.env.n_max, cfg.env.oversize, label)
 
 
 def stage_config(cfg: Config) -> dict[str, Any]:
@@ -413,7 +408,8 @@ def run_train(cfg: Config, store: ArtifactStore, *, graph_ref: str | None = None
     KeyboardInterrupt
         After writing the checkpoint of the last complete batch (no artifact).
     """
-    arts = resolve_graphs(store, cfg.env.airports, graph_ref)
+    loaded = load_graphs(store, cfg.env.airports, graph_ref)
+    arts = [art for _, art in loaded]
     label = "+".join(a.label for a in arts)
     writer = store.writer(STAGE, label, stage_version=STAGE_VERSION,
                           schema_version=SCHEMA_VERSION, config=stage_config(cfg), inputs=arts)
@@ -422,7 +418,7 @@ def run_train(cfg: Config, store: ArtifactStore, *, graph_ref: str | None = None
         log.info("train: %s is up to date (--force to retrain)", existing.id)
         return TrainResult(existing, True, existing.summary)
     t0 = time.perf_counter()
-    graphs = [(a.label, load_state_graph(a, cfg)) for a in arts]
+    graphs = [(art.label, env_graph(net, art.label, cfg)) for net, art in loaded]
     tables = make_tables(graphs, cfg, (store.root / ".tmp" / "route-tables",
                                        [a.fingerprint for a in arts]))
     tables_s = time.perf_counter() - t0

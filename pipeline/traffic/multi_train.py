@@ -177,7 +177,7 @@ def run_multi_train(store: ArtifactStore, cfg: Config, *, policy_ref: str | None
     )
 
     policy = load_policy(store, policy_ref or cfg.multi.policy)
-    _, graph_art = load_network(store, graph_ref)
+    net, graph_art = load_network(store, graph_ref)
     sig = policy.signature
     cfg = cfg.model_copy(update={
         "model": ModelConfig(**sig["model"]), "route": RouteConfig(**sig["cost_model"]),
@@ -196,7 +196,7 @@ def run_multi_train(store: ArtifactStore, cfg: Config, *, policy_ref: str | None
     if existing is not None:
         return existing, True
     # as the policy was trained: its n_max slots and oversize rule (the critic needs n_max)
-    graph = single.load_state_graph(graph_art, cfg)
+    graph = single.env_graph(net, graph_art.label, cfg)
     tables = single.make_tables([(graph_art.label, graph)], cfg)
     if tables.n_pairs == 0:
         raise TrainingError(f"{graph_art.label} has no reachable training pair; check the graph.")

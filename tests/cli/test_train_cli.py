@@ -11,9 +11,10 @@ from cli.main import app
 from pipeline.artifacts import ArtifactStore
 from pipeline.config import load_config
 from pipeline.metrics import success_coefficient
+from pipeline.network import load_network
 from pipeline.rl.policy import run_batch
 from pipeline.rl.scenarios import eval_pairs
-from pipeline.rl.train import evaluate, load_state_graph, make_models, make_tables, seed_everything
+from pipeline.rl.train import env_graph, evaluate, make_models, make_tables, seed_everything
 from tests.pipeline.rl.nets import grid_frames, write_graph_artifact
 
 FAST = ["env.airports=[GRID]", "env.num_aircraft=64", "collector.frames_per_batch=512",
@@ -31,8 +32,8 @@ def _baselines(store: ArtifactStore) -> tuple[float, float]:
     """Mean delta on training's held-back pairs of a uniformly random valid slot, and of
     the untrained network (seed 1: its initial scorer prefers bad slots)."""
     cfg = load_config(overrides=FAST)
-    art = store.resolve("annotate-segments", "latest", label="GRID")
-    tables = make_tables([("GRID", load_state_graph(art, cfg))], cfg)
+    net, _ = load_network(store, "latest", label="GRID")
+    tables = make_tables([("GRID", env_graph(net, "GRID", cfg))], cfg)
     states, dests = eval_pairs(tables, cfg.train.eval_pairs, cfg.train.eval_seed)
     gen = torch.Generator().manual_seed(0)
     run = run_batch(lambda obs: torch.multinomial((obs >= 0).float(), 1, generator=gen)[:, 0],

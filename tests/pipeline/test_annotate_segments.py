@@ -12,7 +12,6 @@ import pytest
 
 from pipeline.annotate_segments import (
     annotate,
-    load_graph,
     run_annotate_segments,
     segment_measures,
 )
@@ -20,6 +19,7 @@ from pipeline.artifacts import ArtifactStore
 from pipeline.build_graph import run_build_graph
 from pipeline.config import AnnotateSegmentsConfig, BuildGraphConfig
 from pipeline.errors import ArtifactError
+from pipeline.network import load_network
 from tests.pipeline.test_build_graph import STEP_M, T_JUNCTION, build
 
 CURVE = """
@@ -103,8 +103,8 @@ def test_graph_artifact_follows_the_contract(tmp_path: Path) -> None:
     assert not skipped and art.label == "TINY"
     assert {"nodes.parquet", "segments.parquet", "graph.geojson", "graph.png"} <= set(
         art.manifest["outputs"])
-    graph = load_graph(store)
-    seg, nodes = graph.segments, graph.nodes
+    net, _ = load_network(store)
+    seg, nodes = net.segments, net.nodes
     assert list(seg.columns[:15]) == [
         "segment_id", "u", "v", "length_m", "bearing_start_deg", "bearing_end_deg",
         "curvature_deg", "aeroway", "ref", "name", "speed_limit_kt", "turning", "oneway",
@@ -132,5 +132,5 @@ def test_up_to_date_graph_is_skipped_and_stale_graph_refused(tmp_path: Path) -> 
     assert skipped and again.id == first.id
     run_build_graph(store, source, BuildGraphConfig(keep_components="all"))
     with pytest.raises(ArtifactError, match="stale"):
-        load_graph(store, "latest")  # the graph it was made from has been rebuilt
-    assert load_graph(store, first.id).artifact.id == first.id  # named by id: still usable
+        load_network(store, "latest")  # the graph it was made from has been rebuilt
+    assert load_network(store, first.id)[1].id == first.id  # named by id: still usable

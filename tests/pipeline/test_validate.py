@@ -19,7 +19,7 @@ from pipeline.artifacts import Artifact, ArtifactStore
 from pipeline.config import Config, RouteConfig, load_config, section_dict
 from pipeline.cost_model import KNOT_M_S, StateGraph
 from pipeline.errors import ArtifactError, GraphError, TrainingError, ValidationFailed
-from pipeline.network import Network
+from pipeline.network import Network, load_network
 from pipeline.rl.policy import (
     load_policy,
 )
@@ -62,7 +62,7 @@ def small_config(**validate: object) -> Config:
 
 
 def state_graph(art: Artifact) -> tuple[Network, StateGraph]:
-    net = Network.from_frames(art.read_table("nodes.parquet"), art.read_table("segments.parquet"))
+    net, _ = load_network(ArtifactStore(art.path.parents[1]), str(art.path))
     return net, StateGraph.build(net)
 
 
