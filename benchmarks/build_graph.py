@@ -51,9 +51,9 @@ def pipeline_run(store: ArtifactStore, path: Path) -> tuple[float, float, float,
     cfg = load_config()
     cpu = time.process_time()
     start = time.perf_counter()
-    run_build_graph(store, path, cfg.build_graph, force=True)
+    run_build_graph(store, cfg, path, force=True)
     middle = time.perf_counter()
-    art, _ = run_annotate_segments(store, "latest", cfg.annotate_segments, force=True)
+    art = run_annotate_segments(store, cfg, "latest", force=True).artifact
     end = time.perf_counter()
     return middle - start, end - middle, time.process_time() - cpu, art.summary
 

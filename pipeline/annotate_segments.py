@@ -20,17 +20,15 @@ from numpy.typing import NDArray
 
 from pipeline import build_graph as bg
 from pipeline import geo
-from pipeline.artifacts import Artifact, ArtifactStore
+from pipeline.artifacts import Artifact, ArtifactStore, StageResult
 from pipeline.config import AnnotateSegmentsConfig, Config, section_dict
 from pipeline.graph_figure import render_graph
 from pipeline.network import Network
 from pipeline.progress import ProgressCallback, no_progress
+from pipeline.stages import ANNOTATE_SEGMENTS, BUILD_GRAPH
 
 log = logging.getLogger(__name__)
 
-STAGE = "annotate-segments"
-STAGE_VERSION = 1
-SCHEMA_VERSION = 1
 SEGMENT_COLUMNS = ["segment_id", "u", "v", "length_m", "bearing_start_deg", "bearing_end_deg",
                    "curvature_deg", "aeroway", "ref", "name", "speed_limit_kt", "turning",
                    "oneway", "way_id", "geometry"]
@@ -106,31 +104,29 @@ def annotate(nodes: pd.DataFrame, segments: pa.Table,
     return nodes[NODE_COLUMNS].reset_index(drop=True), table
 
 
-def run_annotate_segments(store: ArtifactStore, graph_ref: str, cfg: AnnotateSegmentsConfig,
+def run_annotate_segments(store: ArtifactStore, cfg: Config, graph_ref: str = "latest",
                           *, force: bool = False, progress: ProgressCallback = no_progress
-                          ) -> tuple[Artifact, bool]:
+                          ) -> StageResult:
     """Annotate a build-graph artifact and write the graph artifact (skips when up to date).
+
+    Reads the ``annotate_segments`` section of ``cfg``.
 
     Raises
     ------
     ArtifactError
         No build-graph artifact matches ``graph_ref``, or it is corrupt or stale.
     """
-    built = store.require_fresh(store.resolve(bg.STAGE, graph_ref,
-                                              schema_version=bg.SCHEMA_VERSION))
-    writer = store.writer(STAGE, built.label, stage_version=STAGE_VERSION,
-                          schema_version=SCHEMA_VERSION, config=section_dict(cfg),
-                          inputs=[built])
-    existing = None if force else store.find(STAGE, writer.fingerprint)
-    if existing is not None:
-        log.info("annotate-segments %s is up to date (%s); use --force to redo", built.label,
-                 existing.id)
-        return existing, True
+    built = store.require_fresh(store.resolve(BUILD_GRAPH, graph_ref))
+    writer, done = store.begin(ANNOTATE_SEGMENTS, built.label,
+                               config=section_dict(cfg.annotate_segments), inputs=[built],
+                               force=force)
+    if done is not None:
+        return done
     progress("annotate-segments", 0, 3, step="measure")
     nodes = built.read_table("nodes.parquet")
     segments = pq.read_table(built.file("segments.parquet"))
     dropped = built.read_table("dropped.parquet")
-    nodes, table = annotate(nodes, segments, cfg)
+    nodes, table = annotate(nodes, segments, cfg.annotate_segments)
     with writer:
         writer.write_table("nodes.parquet", nodes)
         bg.write_arrow(writer, "segments.parquet", table)
@@ -142,10 +138,9 @@ def run_annotate_segments(store: ArtifactStore, graph_ref: str, cfg: AnnotateSeg
         render_graph(writer.path / "graph.png", nodes, lines,
                      np.asarray(table.column("aeroway").to_pylist()), dropped,
                      f"{built.label}: {len(nodes):,} nodes, {table.num_rows:,} segments")
-        writer.summary = _summary(built, nodes, table)
-        art = writer.commit()
+        result = store.finish(writer, _summary(built, nodes, table))
     progress("annotate-segments", 3, 3, step="done")
-    return art, False
+    return result
 
 
 def _summary(built: Artifact, nodes: pd.DataFrame, table: pa.Table) -> dict[str, Any]:

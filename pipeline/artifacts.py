@@ -29,17 +29,16 @@ from typing import Any
 
 import pandas as pd
 
-from pipeline import __version__
+from pipeline import __version__, stages
 from pipeline.errors import ArtifactError
+from pipeline.stages import Stage
 
 log = logging.getLogger(__name__)
 
 MANIFEST = "manifest.json"
 MANIFEST_VERSION = 1
-# Stages that derive data from data: a newer artifact of the same label supersedes the
-# older one (the OSM file or a build option changed). Experiment stages (train, validate,
-# simulate, report) keep several artifacts per label side by side.
-SUPERSEDING_STAGES = frozenset({"fetch-osm", "build-graph", "annotate-segments"})
+# Data stages: a newer artifact of the same label supersedes the older one (see stages.py).
+SUPERSEDING_STAGES = frozenset(s.name for s in stages.SUPERSEDING)
 _PACKAGES = ("numpy", "pandas", "pyarrow", "osmium", "networkx", "scipy", "torch", "torchrl",
              "tensordict", "pydantic", "pyyaml")
 
@@ -233,14 +232,58 @@ class ArtifactWriter:
         return self._committed
 
 
+@dataclass(frozen=True)
+class StageResult:
+    """What every stage's ``run_<stage>`` returns: its artifact, and whether it was reused."""
+
+    artifact: Artifact
+    reused: bool
+
+    @property
+    def summary(self) -> dict[str, Any]:
+        """The manifest's summary of the artifact (the stage's headline figures)."""
+        return self.artifact.summary
+
+
 class ArtifactStore:
     """All artifacts under one root folder."""
 
     def __init__(self, root: str | Path):
         self.root = Path(root)
 
-    def writer(self, stage: str, label: str, **kwargs: Any) -> ArtifactWriter:
+    def writer(self, stage: str | Stage, label: str, **kwargs: Any) -> ArtifactWriter:
+        """A writer for one artifact; a :class:`~pipeline.stages.Stage` gives its versions."""
+        if isinstance(stage, Stage):
+            kwargs = {"stage_version": stage.version, "schema_version": stage.schema_version,
+                      **kwargs}
+            stage = stage.name
         return ArtifactWriter(self, stage, label, **kwargs)
+
+    def begin(self, stage: Stage, label: str, *, config: Mapping[str, Any],
+              inputs: Sequence[Artifact] = (), extra_inputs: Mapping[str, str] | None = None,
+              force: bool = False) -> tuple[ArtifactWriter, StageResult | None]:
+        """Start a stage's artifact: its writer, and the up-to-date artifact when one exists.
+
+        The one find / skip-if-up-to-date step of every stage: when an intact artifact
+        with the writer's fingerprint exists (and not ``force``), it is returned as a
+        reused :class:`StageResult` and the stage does no work; otherwise the stage
+        writes into the writer and ends with :meth:`finish`.
+        """
+        writer = self.writer(stage, label, config=config, inputs=inputs,
+                             extra_inputs=extra_inputs)
+        existing = None if force else self.find(stage.name, writer.fingerprint)
+        if existing is None:
+            return writer, None
+        log.info("%s %s is up to date (%s); use --force to redo it", stage.name, writer.label,
+                 existing.id)
+        return writer, StageResult(existing, reused=True)
+
+    @staticmethod
+    def finish(writer: ArtifactWriter, summary: Mapping[str, Any] | None = None) -> StageResult:
+        """Commit a writer (with its manifest summary) into a new :class:`StageResult`."""
+        if summary is not None:
+            writer.summary = dict(summary)
+        return StageResult(writer.commit(), reused=False)
 
     def iter_stage(self, stage: str) -> Iterator[Path]:
         folder = self.root / stage
@@ -272,15 +315,20 @@ class ArtifactStore:
                     return None
         return None
 
-    def resolve(self, stage: str, ref: str = "latest", *, label: str | None = None,
+    def resolve(self, stage: str | Stage, ref: str = "latest", *, label: str | None = None,
                 schema_version: int | None = None) -> Artifact:
         """Find an artifact by ``latest``, id or path, and verify it.
+
+        With a :class:`~pipeline.stages.Stage`, its schema version is required.
 
         Raises
         ------
         ArtifactError
             Nothing matches, or the match is corrupt or of another schema.
         """
+        if isinstance(stage, Stage):
+            schema_version = stage.schema_version if schema_version is None else schema_version
+            stage = stage.name
         path = Path(ref)
         if ref != "latest" and path.is_dir():
             manifest = _read_manifest(path)

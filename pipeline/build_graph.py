@@ -37,17 +37,15 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from pipeline import geo
-from pipeline.artifacts import Artifact, ArtifactStore, ArtifactWriter, sha256_file
-from pipeline.config import BuildGraphConfig, section_dict
+from pipeline.artifacts import Artifact, ArtifactStore, ArtifactWriter, StageResult, sha256_file
+from pipeline.config import BuildGraphConfig, Config, section_dict
 from pipeline.errors import ArtifactError, InputDataError
 from pipeline.osm_reader import OsmData, read_osm
 from pipeline.progress import ProgressCallback, no_progress
+from pipeline.stages import BUILD_GRAPH, FETCH_OSM
 
 log = logging.getLogger(__name__)
 
-STAGE = "build-graph"
-STAGE_VERSION = 1
-SCHEMA_VERSION = 1
 MOVEMENT = ("taxiway", "taxilane", "runway")
 STAND_LINK = "stand_link"
 _STEP_M = 10.0  # sample spacing of the spatial searches (crossings, snapping)
@@ -153,12 +151,12 @@ def build_graph(osm: OsmData, cfg: BuildGraphConfig | None = None,
     return BuiltGraph(nodes, segments, dropped, counts, problems)
 
 
-def run_build_graph(store: ArtifactStore, source: str | Path, cfg: BuildGraphConfig,
+def run_build_graph(store: ArtifactStore, cfg: Config, source: str | Path,
                     *, force: bool = False,
-                    progress: ProgressCallback = no_progress) -> tuple[Artifact, bool]:
+                    progress: ProgressCallback = no_progress) -> StageResult:
     """Read a path or a fetched ICAO extract, build the graph, write the artifact.
 
-    Returns the artifact and whether it was skipped as up to date.
+    Reads the ``build_graph`` section of ``cfg``.
 
     Raises
     ------
@@ -168,22 +166,18 @@ def run_build_graph(store: ArtifactStore, source: str | Path, cfg: BuildGraphCon
         The extract cannot make a graph (see :func:`build_graph`).
     """
     path, label, inputs, extra = _resolve_source(store, source)
-    writer = store.writer(STAGE, label, stage_version=STAGE_VERSION,
-                          schema_version=SCHEMA_VERSION, config=section_dict(cfg),
-                          inputs=inputs, extra_inputs=extra)
-    existing = None if force else store.find(STAGE, writer.fingerprint)
-    if existing is not None:
-        log.info("build-graph %s is up to date (%s); use --force to rebuild", label, existing.id)
-        return existing, True
-    built = build_graph(read_osm(path), cfg, progress)
+    writer, done = store.begin(BUILD_GRAPH, label, config=section_dict(cfg.build_graph),
+                               inputs=inputs, extra_inputs=extra, force=force)
+    if done is not None:
+        return done
+    built = build_graph(read_osm(path), cfg.build_graph, progress)
     with writer:
         writer.write_table("nodes.parquet", built.nodes)
         write_arrow(writer, "segments.parquet", built.segments)
         writer.write_table("dropped.parquet", built.dropped)
         writer.write_json("report.json", {"problems": built.problems, "source": str(path),
                                           "counts": built.summary})
-        writer.summary = dict(built.summary)
-        return writer.commit(), False
+        return store.finish(writer, built.summary)
 
 
 def write_arrow(writer: ArtifactWriter, name: str, table: pa.Table) -> None:
@@ -202,7 +196,7 @@ def _resolve_source(store: ArtifactStore, source: str | Path
         raise InputDataError(f"OSM file {source} does not exist; pass an existing .osm file "
                              "or a 4-letter ICAO code fetched with `airground fetch-osm`.")
     try:
-        fetched = store.resolve("fetch-osm", label=icao, schema_version=1)
+        fetched = store.resolve(FETCH_OSM, label=icao)
     except ArtifactError as exc:
         if "no artifact" in str(exc):
             raise ArtifactError(f"no fetched extract for {icao} in {store.root}; run "

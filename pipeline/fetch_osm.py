@@ -31,17 +31,15 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import IO, Any
 
-from pipeline.artifacts import Artifact, ArtifactStore, sha256_file
-from pipeline.config import FetchOsmConfig, section_dict
+from pipeline.artifacts import Artifact, ArtifactStore, StageResult, sha256_file
+from pipeline.config import Config, FetchOsmConfig, section_dict
 from pipeline.errors import AirgroundError, FetchError, InputDataError, UsageError
 from pipeline.overpass import RetryPolicy, aerodrome_query, post_query
 from pipeline.progress import ProgressCallback, no_progress
+from pipeline.stages import FETCH_OSM
 
 log = logging.getLogger(__name__)
 
-STAGE = "fetch-osm"
-STAGE_VERSION = 1
-SCHEMA_VERSION = 1
 DATA_FILE = "extract.osm"
 MIRROR_ENV = "AIRGROUND_OSM_MIRROR"
 CODE_PATTERN = re.compile(r"^[A-Z0-9]{3,4}$")
@@ -72,29 +70,21 @@ class Source:
     mirror: str | None = None
 
 
-@dataclass(frozen=True)
-class FetchResult:
-    """The artifact written (or reused) by :func:`fetch_osm`."""
-
-    artifact: Artifact
-    reused: bool
-
-
-def fetch_osm(target: str, store: ArtifactStore, config: FetchOsmConfig, *,
-              mirror: str | Path | None = None, force: bool = False,
-              environ: Mapping[str, str] | None = None,
-              progress: ProgressCallback = no_progress) -> FetchResult:
+def run_fetch_osm(store: ArtifactStore, cfg: Config, target: str, *,
+                  mirror: str | Path | None = None, force: bool = False,
+                  environ: Mapping[str, str] | None = None,
+                  progress: ProgressCallback = no_progress) -> StageResult:
     """Read or download one aerodrome's OSM XML into a ``fetch-osm`` artifact.
 
     Parameters
     ----------
+    store
+        Where the artifact goes.
+    cfg
+        The configuration (its ``fetch_osm`` section is read).
     target
         An ICAO (4 characters) or IATA (3 characters) code, any case; or the
         path of an existing ``.osm`` file.
-    store
-        Where the artifact goes.
-    config
-        The ``fetch_osm`` section.
     mirror
         A mirror folder; wins over ``config.mirror`` and ``$AIRGROUND_OSM_MIRROR``.
     force
@@ -115,6 +105,7 @@ def fetch_osm(target: str, store: ArtifactStore, config: FetchOsmConfig, *,
         The mirror lacks the code, Overpass knows no such aerodrome, or the
         download failed after its retries.
     """
+    config = cfg.fetch_osm
     source = resolve_source(target, config, mirror=mirror, environ=environ)
     if source.kind == "overpass":
         return _from_overpass(source, store, config, force, progress)
@@ -254,7 +245,7 @@ def _mirror_file(folder: Path, code: str, origin: str) -> Path:
                      f"it has {listing or 'no .osm files'}. Pass another code or mirror.")
 
 
-def _from_file(source: Source, store: ArtifactStore, force: bool) -> FetchResult:
+def _from_file(source: Source, store: ArtifactStore, force: bool) -> StageResult:
     assert source.path is not None
     if source.path.stat().st_size == 0:
         raise InputDataError(f"{source.path} is empty (0 bytes); pass a non-empty OSM XML "
@@ -262,13 +253,10 @@ def _from_file(source: Source, store: ArtifactStore, force: bool) -> FetchResult
     digest = sha256_file(source.path)
     # The bytes are the input (extra inputs enter the fingerprint by their hash only): the
     # same extract read as a file or from a mirror is one artifact, so nothing goes stale.
-    writer = store.writer(STAGE, source.code, stage_version=STAGE_VERSION,
-                          schema_version=SCHEMA_VERSION, config={},
-                          extra_inputs={source.location: digest})
-    existing = None if force else store.find(STAGE, writer.fingerprint)
-    if existing is not None:
-        log.info("Reused %s/%s: %s is unchanged", STAGE, existing.id, source.location)
-        return FetchResult(existing, reused=True)
+    writer, done = store.begin(FETCH_OSM, source.code, config={},
+                               extra_inputs={source.location: digest}, force=force)
+    if done is not None:
+        return done
     with source.path.open("rb") as handle:
         scan = scan_osm(handle, str(source.path))
     _require_taxiways(scan, str(source.path), InputDataError)
@@ -276,19 +264,18 @@ def _from_file(source: Source, store: ArtifactStore, force: bool) -> FetchResult
         shutil.copyfile(source.path, writer.path / DATA_FILE)
         if sha256_file(writer.path / DATA_FILE) != digest:
             raise InputDataError(f"{source.path} changed while it was read; run again.")
-        writer.summary = _summary(source, scan, digest, source.path.stat().st_size)
-        artifact = writer.commit()
+        result = store.finish(writer, _summary(source, scan, digest, source.path.stat().st_size))
     _log_scan(scan, source.location)
-    return FetchResult(artifact, reused=False)
+    return result
 
 
 def _from_overpass(source: Source, store: ArtifactStore, config: FetchOsmConfig, force: bool,
-                   progress: ProgressCallback) -> FetchResult:
+                   progress: ProgressCallback) -> StageResult:
     assert source.query is not None
     if not force and (existing := _previous_download(store, source)) is not None:
-        log.info("Reused %s/%s from %s (pass --force to download again)", STAGE, existing.id,
-                 source.location)
-        return FetchResult(existing, reused=True)
+        log.info("Reused %s/%s from %s (pass --force to download again)", FETCH_OSM.name,
+                 existing.id, source.location)
+        return StageResult(existing, reused=True)
     body = post_query(source.location, source.query, timeout_s=config.timeout_s,
                       policy=RetryPolicy(config.retries, config.backoff_s), progress=progress)
     what = f"the answer from {source.location}"
@@ -306,23 +293,21 @@ def _from_overpass(source: Source, store: ArtifactStore, config: FetchOsmConfig,
     _require_taxiways(scan, f"{what} for {source.code}", InputDataError)
     digest = hashlib.sha256(body).hexdigest()
     query_sha = hashlib.sha256(source.query.encode()).hexdigest()
-    writer = store.writer(STAGE, source.code, stage_version=STAGE_VERSION,
-                          schema_version=SCHEMA_VERSION, config=section_dict(config),
+    writer = store.writer(FETCH_OSM, source.code, config=section_dict(config),
                           extra_inputs={"overpass-query": query_sha, "overpass-answer": digest})
     with writer:
         (writer.path / DATA_FILE).write_bytes(body)
-        writer.summary = _summary(source, scan, digest, len(body))
-        artifact = writer.commit()
+        result = store.finish(writer, _summary(source, scan, digest, len(body)))
     _log_scan(scan, source.location)
-    return FetchResult(artifact, reused=False)
+    return result
 
 
 def _previous_download(store: ArtifactStore, source: Source) -> Artifact | None:
-    for artifact in reversed(store.list(STAGE, source.code)):
+    for artifact in reversed(store.list(FETCH_OSM.name, source.code)):
         summary = artifact.summary
         if (summary.get("source_kind") == "overpass" and summary.get("source") == source.location
                 and summary.get("query") == source.query
-                and artifact.manifest.get("stage_version") == STAGE_VERSION):
+                and artifact.manifest.get("stage_version") == FETCH_OSM.version):
             try:
                 return store.verify(artifact)
             except AirgroundError:

@@ -14,6 +14,7 @@ import pandas as pd
 
 from pipeline.artifacts import Artifact, ArtifactStore
 from pipeline.errors import GraphError
+from pipeline.stages import ANNOTATE_SEGMENTS
 
 SEGMENT_COLUMNS = ("segment_id", "u", "v", "length_m", "bearing_start_deg", "bearing_end_deg",
                    "curvature_deg")
@@ -122,10 +123,6 @@ class Network:
         return np.bincount(np.concatenate([self.seg_u, self.seg_v]), minlength=self.n_nodes)
 
 
-GRAPH_STAGE = "annotate-segments"
-GRAPH_SCHEMA_VERSION = 1
-
-
 def load_network(store: ArtifactStore, ref: str = "latest", *, label: str | None = None
                  ) -> tuple[Network, Artifact]:
     """Load "the graph" (an annotate-segments artifact) by ``latest``, id or path.
@@ -146,7 +143,7 @@ def load_network(store: ArtifactStore, ref: str = "latest", *, label: str | None
         Missing, corrupt, stale or of another schema version, naming the stage to re-run.
     """
     artifact = store.require_fresh(
-        store.resolve(GRAPH_STAGE, ref, label=label, schema_version=GRAPH_SCHEMA_VERSION))
+        store.resolve(ANNOTATE_SEGMENTS, ref, label=label))
     net = Network.from_frames(artifact.read_table("nodes.parquet"),
                               artifact.read_table("segments.parquet"))
     return net, artifact

@@ -230,6 +230,14 @@ def route_pairs(router: Router, pairs: pd.DataFrame, *, plain: bool = False,
     return frame
 
 
+def batch_summary(routes: pd.DataFrame) -> dict[str, Any]:
+    """Headline figures of a :func:`route_pairs` table (what ``route --pairs`` prints)."""
+    ok = routes["error"].isna()
+    return {"pairs": len(routes), "routed": int(ok.sum()), "without_route": int((~ok).sum()),
+            "mean_cost_s": float(routes.loc[ok, "cost_s"].mean()) if ok.any() else None,
+            "with_sharp_turns": int((routes.loc[ok, "sharp_turns"] > 0).sum())}
+
+
 def _resolve_all(router: Router, pairs: pd.DataFrame) -> tuple[np.ndarray, np.ndarray]:
     names = pd.unique(pd.concat([pairs["from"], pairs["to"]]).astype(str))
     node_of: dict[str, int] = {}

@@ -37,7 +37,7 @@ import numpy as np
 import pandas as pd
 
 from pipeline import metrics
-from pipeline.artifacts import Artifact, ArtifactStore
+from pipeline.artifacts import Artifact, ArtifactStore, StageResult
 from pipeline.config import Config, section_dict
 from pipeline.cost_model import StateGraph
 from pipeline.errors import GraphError, ValidationFailed
@@ -47,37 +47,35 @@ from pipeline.plain_route import sharp_turns
 from pipeline.progress import ProgressCallback, no_progress
 from pipeline.rl import slots
 from pipeline.router import cost_to_go_table, follow_table, make_route
+from pipeline.stages import TRAIN, VALIDATE
 
 if TYPE_CHECKING:
     from pipeline.rl.policy import Policy
 
 log = logging.getLogger(__name__)
 
-STAGE = "validate"
-STAGE_VERSION = 1
-SCHEMA_VERSION = 1
 
 
 @dataclass(frozen=True)
-class ValidationResult:
-    """What :func:`run_validate` wrote (or found up to date).
+class ValidationResult(StageResult):
+    """What :func:`run_validate` wrote (or found up to date): a stage result plus its table.
 
     Attributes
     ----------
-    artifact : Artifact
-        The validation artifact.
-    summary : DataFrame
+    table : DataFrame
         One row per airport (the figures of :func:`pipeline.metrics.summarize`).
     missed : dict[str, list[str]]
         Per airport, the thresholds it missed (``"delta_mean 98.1 < 99"``).
-    reused : bool
-        True when an up-to-date artifact was found and nothing was computed.
     """
 
-    artifact: Artifact
-    summary: pd.DataFrame
+    table: pd.DataFrame
     missed: dict[str, list[str]]
-    reused: bool
+
+    @property
+    def policy_id(self) -> str | None:
+        """Id of the policy (train artifact) that was validated."""
+        return next((r["artifact_id"] for r in self.artifact.manifest.get("inputs", [])
+                     if r["stage"] == TRAIN.name), None)
 
 
 # ------------------------------------------------------------------------------- scenarios
@@ -382,14 +380,10 @@ def run_validate(store: ArtifactStore, config: Config, policy_ref: str = "latest
         prepared.append(graph)
     arts = [art for _, _, art in graphs]
     labels = [label for label, _, _ in graphs]
-    writer = store.writer(STAGE, _label(labels), stage_version=STAGE_VERSION,
-                          schema_version=SCHEMA_VERSION, config=_config_read(config),
-                          inputs=[policy.artifact, *arts])
-    existing = None if force else store.find(STAGE, writer.fingerprint)
-    if existing is not None:
-        log.info("validate %s is up to date (%s); use --force to redo", writer.label,
-                 existing.id)
-        return _result(existing, config, reused=True)
+    writer, done = store.begin(VALIDATE, _label(labels), config=_config_read(config),
+                               inputs=[policy.artifact, *arts], force=force)
+    if done is not None:
+        return _result(done.artifact, config, reused=True)
     frames = [validate_airport(label, graph, policy, config, progress)
               for label, graph in zip(labels, prepared, strict=True)]
     scenarios = pd.concat(frames, ignore_index=True)
@@ -399,11 +393,10 @@ def run_validate(store: ArtifactStore, config: Config, policy_ref: str = "latest
     with writer:
         writer.write_table("scenarios.parquet", scenarios)
         writer.write_table("summary.parquet", summary)
-        writer.summary = {"airports": summary.set_index("airport").to_dict("index"),
-                          "missed": missed, "policy": policy.artifact.id,
-                          "greedy": config.validate.greedy}
-        art = writer.commit()
-    return ValidationResult(art, summary, missed, reused=False)
+        done = store.finish(writer, {"airports": summary.set_index("airport").to_dict("index"),
+                                     "missed": missed, "policy": policy.artifact.id,
+                                     "greedy": config.validate.greedy})
+    return ValidationResult(done.artifact, False, summary, missed)
 
 
 def check_thresholds(result: ValidationResult) -> None:
@@ -445,12 +438,12 @@ def _missed(summary: pd.DataFrame, config: Config) -> dict[str, list[str]]:
 
 def _result(art: Artifact, config: Config, *, reused: bool) -> ValidationResult:
     summary = art.read_table("summary.parquet")
-    return ValidationResult(art, summary, _missed(summary, config), reused)
+    return ValidationResult(art, reused, summary, _missed(summary, config))
 
 
 def load_validation(store: ArtifactStore, ref: str = "latest") -> Artifact:
     """A validation artifact by ``latest``, id or folder (checked)."""
-    return store.resolve(STAGE, ref, schema_version=SCHEMA_VERSION)
+    return store.resolve(VALIDATE, ref)
 
 
 def graph_targets(store: ArtifactStore, config: Config, targets: Sequence[str], *,
@@ -463,18 +456,17 @@ def graph_targets(store: ArtifactStore, config: Config, targets: Sequence[str], 
     """
     from pipeline.annotate_segments import run_annotate_segments
     from pipeline.build_graph import run_build_graph
-    from pipeline.fetch_osm import fetch_osm
+    from pipeline.fetch_osm import run_fetch_osm
 
     ids = []
     for target in targets:
-        fetched = fetch_osm(target, store, config.fetch_osm, mirror=mirror).artifact
-        built, _ = run_build_graph(store, fetched.label, config.build_graph, progress=progress)
-        graph, _ = run_annotate_segments(store, built.id, config.annotate_segments,
-                                         progress=progress)
+        fetched = run_fetch_osm(store, config, target, mirror=mirror).artifact
+        built = run_build_graph(store, config, fetched.label, progress=progress).artifact
+        graph = run_annotate_segments(store, config, built.id, progress=progress).artifact
         ids.append(str(graph.path))
     return ids
 
 
-__all__ = ["STAGE", "Scenarios", "ValidationResult", "agent_routes", "check_thresholds",
+__all__ = ["Scenarios", "ValidationResult", "agent_routes", "check_thresholds",
            "draw_scenarios", "graph_targets", "load_validation", "optimal_routes",
            "run_validate", "score", "summarize_airport", "validate_airport"]

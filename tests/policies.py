@@ -22,6 +22,7 @@ from pipeline.rl.policy import (
     make_signature,
     policy_bytes,
 )
+from pipeline.stages import ANNOTATE_SEGMENTS
 from tests.graphs import make_frames
 
 # A straight line A-B-C (north) with a detour B-D-C, and a spur C-E further north.
@@ -46,8 +47,7 @@ def write_graph(store: ArtifactStore, label: str, nodes: dict, segments: list,
                 version: int = 1, **kwargs: object) -> Artifact:
     """An annotate-segments artifact from a hand-made graph (tests/graphs.py)."""
     node_frame, seg_frame = make_frames(nodes, segments, **kwargs)
-    writer = store.writer("annotate-segments", label, stage_version=1, schema_version=1,
-                          config={"hand_made": label, "version": version})
+    writer = store.writer(ANNOTATE_SEGMENTS, label, config={"hand_made": label, "version": version})
     with writer:
         writer.write_table("nodes.parquet", node_frame)
         writer.write_table("segments.parquet", seg_frame)

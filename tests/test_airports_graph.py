@@ -73,8 +73,8 @@ def test_airport_builds_and_annotates(icao: str, osm_mirror: Path, tmp_path: Pat
     caplog.set_level(logging.WARNING)
     cfg = load_config()
     store = ArtifactStore(tmp_path)
-    built, _ = run_build_graph(store, osm_mirror / f"{icao}.osm", cfg.build_graph)
-    art, _ = run_annotate_segments(store, "latest", cfg.annotate_segments)
+    built = run_build_graph(store, cfg, osm_mirror / f"{icao}.osm").artifact
+    art = run_annotate_segments(store, cfg, "latest").artifact
     graph, _ = load_network(store, art.id)
     s, nodes, seg = built.summary, graph.nodes, graph.segments
     src = {k: int(v) for k, v in sources(osm_mirror)[icao].items()

@@ -32,15 +32,14 @@ def annotate_segments_command(
     """Add length, bearings, curvature, speed limit and turning flag; write GeoJSON and PNG."""
     from pipeline.annotate_segments import run_annotate_segments
     state = state_of(ctx)
-    section = config_from(config, sets).annotate_segments
+    cfg = config_from(config, sets)
     with progress(state, enabled=not json_out) as callback:
-        artifact, skipped = run_annotate_segments(state.store, graph, section, force=force,
-                                                  progress=callback)
-    summary = artifact.summary
+        result = run_annotate_segments(state.store, cfg, graph, force=force, progress=callback)
+    artifact, summary = result.artifact, result.summary
     if json_out:
-        print_json({"artifact": str(artifact.path), "skipped": skipped, **summary})
+        print_json({"artifact": str(artifact.path), "reused": result.reused, **summary})
         return
-    verb = "up to date (--force to redo)" if skipped else "wrote"
+    verb = "up to date (--force to redo)" if result.reused else "wrote"
     rows = {k: v for k, v in summary.items() if not isinstance(v, dict)}
     rows.update({f"kind {k}": v for k, v in summary["kinds"].items()})
     rows.update({f"segments {k}": v for k, v in summary["segment_types"].items()})

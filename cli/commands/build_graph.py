@@ -39,15 +39,14 @@ def build_graph_command(
     """Build the taxi network graph: repairs, components, stands, junction graph."""
     from pipeline.build_graph import run_build_graph
     state = state_of(ctx)
-    section = config_from(config, sets).build_graph
+    cfg = config_from(config, sets)
     with progress(state, enabled=not json_out) as callback:
-        artifact, skipped = run_build_graph(state.store, source, section, force=force,
-                                            progress=callback)
-    summary = artifact.summary
+        result = run_build_graph(state.store, cfg, source, force=force, progress=callback)
+    artifact, summary = result.artifact, result.summary
     if json_out:
-        print_json({"artifact": str(artifact.path), "skipped": skipped, **summary})
+        print_json({"artifact": str(artifact.path), "reused": result.reused, **summary})
         return
-    verb = "up to date (--force to rebuild)" if skipped else "wrote"
+    verb = "up to date (--force to rebuild)" if result.reused else "wrote"
     rows = {key: summary[key] for key in SHOWN if key in summary}
     rows.update({f"kind {k}": v for k, v in summary.get("kinds", {}).items()})
     console.print(summary_table(f"build-graph {artifact.label}: {verb} {artifact.path}", rows))

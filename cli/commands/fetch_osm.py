@@ -38,12 +38,12 @@ def fetch_osm_command(
     force: bool = ForceOpt,
 ) -> None:
     """Fetch an aerodrome's taxiways, runways, stands and gates as OSM XML into an artifact."""
-    from pipeline.fetch_osm import fetch_osm
+    from pipeline.fetch_osm import run_fetch_osm
     state = state_of(ctx)
-    section = config_from(config, sets).fetch_osm
+    cfg = config_from(config, sets)
     with progress(state, enabled=not json_out) as callback:
-        result = fetch_osm(icao_or_path, state.store, section, mirror=mirror, force=force,
-                           progress=callback)
+        result = run_fetch_osm(state.store, cfg, icao_or_path, mirror=mirror, force=force,
+                               progress=callback)
     artifact = result.artifact
     if json_out:
         print_json({"artifact": str(artifact.path), "reused": result.reused,

@@ -24,6 +24,7 @@ from cli.common import (
 from pipeline.errors import UsageError
 from pipeline.route import (
     Router,
+    batch_summary,
     check_output,
     load_router,
     read_pairs,
@@ -106,10 +107,7 @@ def _batch(state: State, router: Router, frame: pd.DataFrame, target: Path, plai
         routes = route_pairs(router, frame, plain=plain, progress=callback)
     meta = {**router.meta, "plain": plain}
     write_routes(routes, target, meta)
-    ok = routes["error"].isna()
-    summary = {"pairs": len(routes), "routed": int(ok.sum()), "without_route": int((~ok).sum()),
-               "mean_cost_s": float(routes.loc[ok, "cost_s"].mean()) if ok.any() else None,
-               "with_sharp_turns": int((routes.loc[ok, "sharp_turns"] > 0).sum())}
+    summary = batch_summary(routes)
     if json_out:
         print_json({"artifact": str(router.artifact.path), "output": str(target),
                     **summary})

@@ -46,7 +46,7 @@ def train_command(
     state = state_of(ctx)
     cfg = config_from(config_arg or config, sets)
     with progress(state, enabled=not json_out) as callback:
-        result = run_train(cfg, state.store, graph_ref=None if graph == "latest" else graph,
+        result = run_train(state.store, cfg, graph_ref=None if graph == "latest" else graph,
                            force=force, resume=resume, progress=callback)
     summary = result.summary
     if json_out:

@@ -31,12 +31,13 @@ def train_multi_command(
     force: bool = ForceOpt,
 ) -> None:
     """Continue PPO in the multi-aircraft env (the study's strategy) into a train artifact."""
-    from pipeline.traffic.multi_train import run_multi_train
+    from pipeline.traffic.multi_train import run_train_multi
     state = state_of(ctx)
     cfg = config_from(config, sets)
     with progress(state, enabled=not json_out) as callback:
-        artifact, reused = run_multi_train(state.store, cfg, policy_ref=policy, graph_ref=graph,
-                                           force=force, progress=callback)
+        result = run_train_multi(state.store, cfg, policy_ref=policy, graph_ref=graph,
+                                 force=force, progress=callback)
+    artifact, reused = result.artifact, result.reused
     if json_out:
         print_json({"artifact": str(artifact.path), "reused": reused,
                     "summary": artifact.summary})

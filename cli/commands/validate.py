@@ -61,8 +61,7 @@ def validate_command(
             refs += graph_targets(state.store, cfg, targets, mirror=mirror, progress=callback)
         result = run_validate(state.store, cfg, policy, refs or ["latest"], force=force,
                               progress=callback)
-    policy_id = next((r["artifact_id"] for r in result.artifact.manifest["inputs"]
-                      if r["stage"] == "train"), None)
+    policy_id = result.policy_id
     if json_out:
         records = result.artifact.summary["airports"]  # plain JSON (the manifest's copy)
         print_json({"artifact": str(result.artifact.path), "reused": result.reused,
@@ -71,12 +70,12 @@ def validate_command(
                     "airports": {k: {f: v[f] for f in JSON_FIGURES if f in v}
                                  for k, v in records.items()}})
     else:
-        frame = result.summary[list(SHOWN)].copy()
+        frame = result.table[list(SHOWN)].copy()
         for column in SHOWN[2:]:  # two decimals keep the table within 80 columns
             frame[column] = [f"{v:.2f}" for v in frame[column]]
         frame = frame.rename(columns=HEADERS)
         frame["gate"] = ["missed" if result.missed.get(a) else "ok"
-                         for a in result.summary["airport"]]  # details: the error line
+                         for a in result.table["airport"]]  # details: the error line
         verb = "up to date (--force to redo)" if result.reused else "wrote"
         console.print(frame_table(f"validate policy {policy_id}: {verb} {result.artifact.path}",
                                   frame))

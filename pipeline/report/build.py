@@ -38,17 +38,15 @@ import numpy as np
 import pandas as pd
 
 from pipeline import __version__
-from pipeline.artifacts import Artifact, ArtifactStore
+from pipeline.artifacts import Artifact, ArtifactStore, StageResult
 from pipeline.config import Config, ReportConfig, section_dict
 from pipeline.errors import ArtifactError
 from pipeline.progress import ProgressCallback, no_progress
 from pipeline.report import figures
+from pipeline.stages import ANNOTATE_SEGMENTS, REPORT, SIMULATE, TRAIN, VALIDATE, Stage
 
 log = logging.getLogger(__name__)
 
-STAGE = "report"
-STAGE_VERSION = 1
-SCHEMA_VERSION = 1
 MODEL_KINDS = ("paper_mlp", "candidate_scorer")
 FUEL_SOURCE = ("ICAO Aircraft Engine Emissions Databank (idle, 7 % thrust); default "
                "0.10 kg/s per engine for a CFM56-5B (A320 class). CO2: 3.16 kg per kg of fuel "
@@ -93,12 +91,10 @@ class ReportInputs:
 
 
 @dataclass(frozen=True)
-class ReportResult:
-    """The report artifact, the status of each section and whether it was reused."""
+class ReportResult(StageResult):
+    """The report artifact, whether it was reused, and the status of each section."""
 
-    artifact: Artifact
     sections: dict[str, str]
-    reused: bool
 
     @property
     def page(self) -> Path:
@@ -117,13 +113,13 @@ def collect_inputs(store: ArtifactStore, *, validation_ref: str = "latest",
     ArtifactError
         A named artifact is missing or corrupt, or there is nothing at all to report.
     """
-    validation = _optional(store, "validate", validation_ref)
+    validation = _optional(store, VALIDATE, validation_ref)
     policy = None
     if policy_ref == "latest" and validation is not None:
-        policy = _input_of(store, validation, "train")
+        policy = _input_of(store, validation, TRAIN)
     if policy is None:
-        policy = _optional(store, "train", policy_ref)
-    simulation = _optional(store, "simulate", simulation_ref)
+        policy = _optional(store, TRAIN, policy_ref)
+    simulation = _optional(store, SIMULATE, simulation_ref)
     if validation is None and policy is None and simulation is None:
         raise ArtifactError(f"nothing to report in {store.root}: no validate, train or simulate "
                             "artifact; run `airground train` and `airground validate` first.")
@@ -133,14 +129,14 @@ def collect_inputs(store: ArtifactStore, *, validation_ref: str = "latest",
     graphs = {}
     if validation is not None:
         for ref in validation.manifest.get("inputs", []):
-            if ref["stage"] == "annotate-segments":
-                art = _optional(store, "annotate-segments", ref["artifact_id"], quiet=True)
+            if ref["stage"] == ANNOTATE_SEGMENTS.name:
+                art = _optional(store, ANNOTATE_SEGMENTS, ref["artifact_id"], quiet=True)
                 if art is not None:
                     graphs[art.label] = art
     return ReportInputs(validation, policy, simulation, models, model_validations, graphs)
 
 
-def _optional(store: ArtifactStore, stage: str, ref: str, quiet: bool = False
+def _optional(store: ArtifactStore, stage: Stage, ref: str, quiet: bool = False
               ) -> Artifact | None:
     try:
         return store.resolve(stage, ref)
@@ -153,16 +149,16 @@ def _optional(store: ArtifactStore, stage: str, ref: str, quiet: bool = False
         raise
 
 
-def _input_of(store: ArtifactStore, art: Artifact, stage: str) -> Artifact | None:
+def _input_of(store: ArtifactStore, art: Artifact, stage: Stage) -> Artifact | None:
     for ref in art.manifest.get("inputs", []):
-        if ref["stage"] == stage:
+        if ref["stage"] == stage.name:
             return _optional(store, stage, ref["artifact_id"], quiet=True)
     return None
 
 
 def _latest_per_kind(store: ArtifactStore) -> dict[str, Artifact]:
     found: dict[str, Artifact] = {}
-    for art in store.list("train"):  # oldest first: later ones win
+    for art in store.list(TRAIN.name):  # oldest first: later ones win
         try:
             kind = art.read_json("signature.json")["model"]["kind"]
         except (ArtifactError, KeyError, OSError, ValueError):
@@ -172,7 +168,7 @@ def _latest_per_kind(store: ArtifactStore) -> dict[str, Artifact]:
 
 
 def _validation_of(store: ArtifactStore, policy: Artifact) -> Artifact | None:
-    hits = [v for v in store.list("validate")
+    hits = [v for v in store.list(VALIDATE.name)
             if any(r["artifact_id"] == policy.id for r in v.manifest.get("inputs", []))]
     return hits[-1] if hits else None
 
@@ -445,13 +441,10 @@ def run_report(store: ArtifactStore, config: Config, *, validation_ref: str = "l
                             simulation_ref=simulation_ref)
     used = inputs.all()
     label = (inputs.validation or inputs.policy or inputs.simulation).label  # type: ignore[union-attr]
-    writer = store.writer(STAGE, label, stage_version=STAGE_VERSION,
-                          schema_version=SCHEMA_VERSION, config=section_dict(config.report),
-                          inputs=used)
-    existing = None if force else store.find(STAGE, writer.fingerprint)
-    if existing is not None:
-        log.info("report %s is up to date (%s); use --force to redo", label, existing.id)
-        return ReportResult(existing, existing.summary.get("sections", {}), reused=True)
+    writer, done = store.begin(REPORT, label, config=section_dict(config.report), inputs=used,
+                               force=force)
+    if done is not None:
+        return ReportResult(done.artifact, True, done.summary.get("sections", {}))
     with writer:
         sections = _sections(inputs, writer.path, config.report, progress)
         for sec in sections:
@@ -461,12 +454,11 @@ def run_report(store: ArtifactStore, config: Config, *, validation_ref: str = "l
         (writer.path / "index.html").write_text(page, encoding="utf-8")
         status = {s.key: ("missing" if any('class="missing"' in p for p in s.parts)
                           and not s.figures else "ok") for s in sections}
-        writer.summary = {"sections": status,
-                          "figures": sum(len(s.figures) for s in sections),
-                          "inputs": [f"{a.stage}/{a.id}" for a in used]}
-        art = writer.commit()
+        art = store.finish(writer, {"sections": status,
+                                    "figures": sum(len(s.figures) for s in sections),
+                                    "inputs": [f"{a.stage}/{a.id}" for a in used]}).artifact
     log.info("Wrote report with %d figures: %s", art.summary["figures"], art.path / "index.html")
-    return ReportResult(art, status, reused=False)
+    return ReportResult(art, False, status)
 
 
 def _sections(inputs: ReportInputs, out: Path, cfg: ReportConfig,
@@ -540,7 +532,7 @@ def artifact_state(store: ArtifactStore, art: Artifact) -> str:
         same = [a for a in store.list(ref["stage"]) if a.id == ref["artifact_id"]]
         if not same:
             return "input gone"
-        if ref["stage"] == "train":  # policies of several configs coexist at one airport
+        if ref["stage"] == TRAIN.name:  # policies of several configs coexist at one airport
             continue
         newest = store.list(ref["stage"], same[0].label)
         if newest and newest[-1].id != ref["artifact_id"]:

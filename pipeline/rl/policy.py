@@ -39,9 +39,8 @@ from pipeline.rl.env import OBS_NORMALISATION, Rewards, observe_slots, step_limi
 from pipeline.rl.models import action_logits, greedy_action, make_networks
 from pipeline.rl.scenarios import TaxiTables, build_tables
 from pipeline.rl.slots import candidates, candidates_needed, fit_graph
+from pipeline.stages import TRAIN
 
-STAGE = "train"
-SCHEMA_VERSION = 1
 SIGNATURE_VERSION = 1
 POLICY_FILE = "policy.pt"
 SIGNATURE_FILE = "signature.json"
@@ -180,7 +179,7 @@ def load_policy(store: ArtifactStore, ref: str = "latest", *, label: str | None 
         Missing, corrupt (a malformed ``signature.json`` or ``policy.pt``, named) or of
         another schema version.
     """
-    artifact = store.resolve(STAGE, ref, label=label, schema_version=SCHEMA_VERSION)
+    artifact = store.resolve(TRAIN, ref, label=label)
     signature = read_signature(artifact)
     path = artifact.file(POLICY_FILE)
     actor, critic = make_networks(ModelConfig(**signature["model"]),

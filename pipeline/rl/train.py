@@ -39,7 +39,7 @@ from torchrl.data.replay_buffers.samplers import SamplerWithoutReplacement
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
-from pipeline.artifacts import Artifact, ArtifactStore
+from pipeline.artifacts import Artifact, ArtifactStore, ArtifactWriter, StageResult
 from pipeline.config import Config, section_dict
 from pipeline.cost_model import StateGraph
 from pipeline.errors import TrainingError
@@ -52,29 +52,18 @@ from pipeline.rl.env import Rewards, TaxiEnv
 from pipeline.rl.policy import (
     CURVES_FILE,
     POLICY_FILE,
-    SCHEMA_VERSION,
     SIGNATURE_FILE,
-    STAGE,
     make_signature,
     policy_bytes,
     run_batch,
 )
 from pipeline.rl.scenarios import TaxiTables, build_tables, eval_pairs
 from pipeline.rl.slots import fit_graph
+from pipeline.stages import TRAIN
 
 log = logging.getLogger(__name__)
 
-STAGE_VERSION = 1
 SECTIONS = ("route", "env", "model", "collector", "loss", "optim", "curriculum", "train")
-
-
-@dataclass
-class TrainResult:
-    """What ``run_train`` did: the artifact, whether it was reused, and key figures."""
-
-    artifact: Artifact
-    reused: bool
-    summary: dict[str, Any]
 
 
 # ----------------------------------------------------------------------------- factories
@@ -385,9 +374,9 @@ def save_checkpoint(path: Path, snapshot: dict[str, Any]) -> None:
     os.replace(tmp, path)
 
 
-def run_train(cfg: Config, store: ArtifactStore, *, graph_ref: str | None = None,
+def run_train(store: ArtifactStore, cfg: Config, *, graph_ref: str | None = None,
               force: bool = False, resume: bool = False,
-              progress: ProgressCallback = no_progress) -> TrainResult:
+              progress: ProgressCallback = no_progress) -> StageResult:
     """The ``train`` stage: PPO on the configured airports into a policy artifact.
 
     Parameters
@@ -411,12 +400,9 @@ def run_train(cfg: Config, store: ArtifactStore, *, graph_ref: str | None = None
     loaded = load_graphs(store, cfg.env.airports, graph_ref)
     arts = [art for _, art in loaded]
     label = "+".join(a.label for a in arts)
-    writer = store.writer(STAGE, label, stage_version=STAGE_VERSION,
-                          schema_version=SCHEMA_VERSION, config=stage_config(cfg), inputs=arts)
-    existing = None if force else store.find(STAGE, writer.fingerprint)
-    if existing is not None:
-        log.info("train: %s is up to date (--force to retrain)", existing.id)
-        return TrainResult(existing, True, existing.summary)
+    writer, done = store.begin(TRAIN, label, config=stage_config(cfg), inputs=arts, force=force)
+    if done is not None:
+        return done
     t0 = time.perf_counter()
     graphs = [(art.label, env_graph(net, art.label, cfg)) for net, art in loaded]
     tables = make_tables(graphs, cfg, (store.root / ".tmp" / "route-tables",
@@ -447,14 +433,14 @@ def run_train(cfg: Config, store: ArtifactStore, *, graph_ref: str | None = None
             log.warning("Interrupted: checkpoint of batch %d written to %s; no artifact "
                         "(re-run with --resume)", last["snapshot"]["loop"].batches, ckpt)
         raise
-    artifact = _write(writer, cfg, actor_net, critic_net, state, tables, tables_s, arts)
+    result = _write(store, writer, cfg, actor_net, critic_net, state, tables, tables_s, arts)
     ckpt.unlink(missing_ok=True)
-    return TrainResult(artifact, False, artifact.summary)
+    return result
 
 
-def _write(writer: Any, cfg: Config, actor_net: nn.Module, critic_net: nn.Module,
-           state: LoopState, tables: TaxiTables, tables_s: float, arts: list[Artifact]
-           ) -> Artifact:
+def _write(store: ArtifactStore, writer: ArtifactWriter, cfg: Config, actor_net: nn.Module,
+           critic_net: nn.Module, state: LoopState, tables: TaxiTables, tables_s: float,
+           arts: list[Artifact]) -> StageResult:
     if not state.curves:
         raise TrainingError("training ended before its first batch; raise collector.total_frames.")
     curves = pd.DataFrame(state.curves)
@@ -465,7 +451,7 @@ def _write(writer: Any, cfg: Config, actor_net: nn.Module, critic_net: nn.Module
         (writer.path / POLICY_FILE).write_bytes(policy_bytes(actor_net, critic_net))
         writer.write_json(SIGNATURE_FILE, signature)
         writer.write_table(CURVES_FILE, curves)
-        writer.summary = {
+        return store.finish(writer, {
             "airports": [a.label for a in arts],
             "graph_fingerprints": {a.label: a.fingerprint for a in arts},
             "env_steps": state.frames, "batches": state.batches,
@@ -477,5 +463,4 @@ def _write(writer: Any, cfg: Config, actor_net: nn.Module, critic_net: nn.Module
             "final_alpha": last["train/alpha"], "model_kind": cfg.model.kind,
             "masked": cfg.env.masked, "seed": cfg.train.seed,
             "training_pairs": tables.n_pairs, "destinations": tables.n_destinations,
-        }
-        return writer.commit()
+        })

@@ -24,6 +24,7 @@ import pandas as pd
 
 from pipeline.artifacts import Artifact, ArtifactStore
 from pipeline.errors import AirgroundError
+from pipeline.stages import ANNOTATE_SEGMENTS
 
 TYPE_STYLE = {"node": ("o", "tab:red"), "head_on": ("X", "black"), "closing": ("^", "tab:purple")}
 MAX_AIRCRAFT_DRAWN = 60
@@ -136,12 +137,12 @@ def _routes(art: Artifact, method: str) -> list[dict]:
 def _background(art: Artifact, ax: plt.Axes) -> None:
     """The graph's segments in grey, when its artifact is still in the same store."""
     graph_ref = next((i for i in art.manifest.get("inputs", [])
-                      if i.get("stage") == "annotate-segments"), None)
+                      if i.get("stage") == ANNOTATE_SEGMENTS.name), None)
     if graph_ref is None:
         return
     try:
         store = ArtifactStore(art.path.parents[1])
-        graph = store.resolve("annotate-segments", graph_ref["artifact_id"])
+        graph = store.resolve(ANNOTATE_SEGMENTS, graph_ref["artifact_id"])
         segments = graph.read_table("segments.parquet")
     except AirgroundError:
         return

@@ -30,17 +30,17 @@ from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.data.replay_buffers.samplers import SamplerWithoutReplacement
 from torchrl.modules import MaskedCategorical, ProbabilisticActor
 
-from pipeline.artifacts import Artifact, ArtifactStore
+from pipeline.artifacts import ArtifactStore, StageResult
 from pipeline.config import Config, ModelConfig, RouteConfig, section_dict
 from pipeline.errors import TrainingError
 from pipeline.network import load_network
 from pipeline.progress import ProgressCallback, no_progress
 from pipeline.rl.env import Rewards
+from pipeline.stages import TRAIN
 from pipeline.traffic.multi_env import AGENTS, MultiTaxiEnv
 
 log = logging.getLogger(__name__)
 
-STAGE_VERSION = 1
 SECTIONS = ("route", "env", "collector", "loss", "optim", "train", "multi")
 
 
@@ -149,12 +149,10 @@ def multi_train_loop(cfg: Config, tables: Any, actor_net: torch.nn.Module,
     return rows
 
 
-def run_multi_train(store: ArtifactStore, cfg: Config, *, policy_ref: str | None = None,
+def run_train_multi(store: ArtifactStore, cfg: Config, *, policy_ref: str | None = None,
                     graph_ref: str = "latest", force: bool = False,
-                    progress: ProgressCallback = no_progress) -> tuple[Artifact, bool]:
+                    progress: ProgressCallback = no_progress) -> StageResult:
     """Load a single-aircraft policy, continue PPO with N aircraft, write a ``train`` artifact.
-
-    Returns the artifact and whether it was reused (same fingerprint, not forced).
 
     Raises
     ------
@@ -169,9 +167,7 @@ def run_multi_train(store: ArtifactStore, cfg: Config, *, policy_ref: str | None
     from pipeline.rl.policy import (
         CURVES_FILE,
         POLICY_FILE,
-        SCHEMA_VERSION,
         SIGNATURE_FILE,
-        STAGE,
         load_policy,
         policy_bytes,
     )
@@ -189,12 +185,10 @@ def run_multi_train(store: ArtifactStore, cfg: Config, *, policy_ref: str | None
     read = {name: section_dict(getattr(cfg, name)) for name in SECTIONS}
     read["model"] = section_dict(cfg.model)
     inputs = [graph_art] + ([policy.artifact] if policy.artifact is not None else [])
-    writer = store.writer(STAGE, graph_art.label, stage_version=STAGE_VERSION,
-                          schema_version=SCHEMA_VERSION, config={"multi_train": read},
-                          inputs=inputs)
-    existing = None if force else store.find(STAGE, writer.fingerprint)
-    if existing is not None:
-        return existing, True
+    writer, done = store.begin(TRAIN, graph_art.label, config={"multi_train": read},
+                               inputs=inputs, force=force)
+    if done is not None:
+        return done
     # as the policy was trained: its n_max slots and oversize rule (the critic needs n_max)
     graph = single.env_graph(net, graph_art.label, cfg)
     tables = single.make_tables([(graph_art.label, graph)], cfg)
@@ -208,7 +202,7 @@ def run_multi_train(store: ArtifactStore, cfg: Config, *, policy_ref: str | None
                                                              policy.critic_net))
         writer.write_json(SIGNATURE_FILE, sig)
         writer.write_table(CURVES_FILE, pd.DataFrame(rows))
-        writer.summary = {
+        result = store.finish(writer, {
             "airports": [graph_art.label], "started_from": policy.artifact.id
             if policy.artifact else None, "multi_agents": cfg.multi.n_agents,
             "env_steps": int(last["frames"]), "batches": len(rows),
@@ -217,9 +211,8 @@ def run_multi_train(store: ArtifactStore, cfg: Config, *, policy_ref: str | None
             "eval_success_rate": last.get("eval/success_rate"),
             "eval_delta_mean_start": rows[0].get("eval/delta_mean_start"),
             "model_kind": cfg.model.kind, "masked": cfg.env.masked, "seed": cfg.train.seed,
-        }
-        artifact = writer.commit()
+        })
     log.info("Continued %s with %d aircraft per episode for %s aircraft-steps: eval delta "
              "%.2f %%", writer.summary["started_from"], cfg.multi.n_agents,
              f"{int(last['frames']):,}", last.get("eval/delta_mean") or float("nan"))
-    return artifact, False
+    return result

@@ -38,13 +38,14 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from pipeline.artifacts import Artifact, ArtifactStore, sha256_file
+from pipeline.artifacts import ArtifactStore, StageResult, sha256_file
 from pipeline.config import Config, SimulateConfig, section_dict, validate_config
 from pipeline.cost_model import StateGraph
 from pipeline.errors import InputDataError, UsageError
 from pipeline.network import load_network
 from pipeline.progress import ProgressCallback, no_progress
 from pipeline.router import RouteTable
+from pipeline.stages import SIMULATE
 from pipeline.traffic.conflicts import CONFLICT_TYPES, detect_conflicts, summarize_conflicts
 from pipeline.traffic.experiment import (
     Traffic,
@@ -57,18 +58,7 @@ from pipeline.traffic.trajectory import Trajectories, build_trajectories
 
 log = logging.getLogger(__name__)
 
-STAGE = "simulate"
-STAGE_VERSION = 1
-SCHEMA_VERSION = 1
 ROUTER = "router"
-
-
-@dataclass(frozen=True)
-class SimulateResult:
-    """The artifact written (or reused) by :func:`run_simulate`."""
-
-    artifact: Artifact
-    reused: bool
 
 
 @dataclass(frozen=True)
@@ -87,7 +77,7 @@ def run_simulate(store: ArtifactStore, config: Config, policy_ref: str = "latest
                  graph_ref: str = "latest", *, n_aircraft: int | None = None,
                  schedule: Path | None = None, seed: int | None = None,
                  samples: int | None = None, force: bool = False,
-                 progress: ProgressCallback = no_progress) -> SimulateResult:
+                 progress: ProgressCallback = no_progress) -> StageResult:
     """Simulate one traffic sample (and optionally the experiment table) into an artifact.
 
     Parameters
@@ -119,13 +109,10 @@ def run_simulate(store: ArtifactStore, config: Config, policy_ref: str = "latest
     read = {"simulate": section_dict(sim), "route": section_dict(config.route),
             "routes_from": ROUTER if policy is None else "policy",
             "experiment": samples is not None}
-    writer = store.writer(STAGE, graph_art.label, stage_version=STAGE_VERSION,
-                          schema_version=SCHEMA_VERSION, config=read, inputs=inputs,
-                          extra_inputs=extra)
-    existing = store.find(STAGE, writer.fingerprint)
-    if existing is not None and not force:
-        log.info("simulate is up to date: %s (use --force to redo)", existing.path)
-        return SimulateResult(existing, reused=True)
+    writer, done = store.begin(SIMULATE, graph_art.label, config=read, inputs=inputs,
+                               extra_inputs=extra, force=force)
+    if done is not None:
+        return done
     progress("simulate", 0, 3, step="routes")
     routes = RouteTable(graph)
     departs = departure_mask(graph, policy)
@@ -155,10 +142,9 @@ def run_simulate(store: ArtifactStore, config: Config, policy_ref: str = "latest
                                        departure_ok=departs, progress=progress)
             writer.write_table("experiment.parquet", table)
             summary["experiment_rows"] = len(table)
-        writer.summary = summary
-        artifact = writer.commit()
+        result = store.finish(writer, summary)
     progress("simulate", 3, 3, step="done")
-    return SimulateResult(artifact, reused=False)
+    return result
 
 
 def simulate_traffic(graph: StateGraph, traffic: Traffic, routes: RouteTable,

@@ -64,7 +64,7 @@ def test_build_and_annotate_print_json(tmp_path: Path) -> None:
     assert out["segments"] == 3 and out["length_km"] == pytest.approx(0.334, abs=1e-3)
     assert (Path(out["artifact"]) / "graph.png").is_file()
     again = invoke(root, "build-graph", str(osm), "--json")
-    assert json.loads(again.stdout)["skipped"] is True
+    assert json.loads(again.stdout)["reused"] is True
 
 
 def test_tables_name_the_figures(tmp_path: Path) -> None:
@@ -166,4 +166,4 @@ def test_annotate_picks_the_graph_by_id_or_path(tmp_path: Path) -> None:
     latest = invoke(root, "annotate-segments", "--json")
     assert "/BBBB-" in json.loads(latest.stdout)["artifact"]
     by_path = invoke(root, "annotate-segments", "--graph", first, "--json")
-    assert json.loads(by_path.stdout)["skipped"] is True
+    assert json.loads(by_path.stdout)["reused"] is True

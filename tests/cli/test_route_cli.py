@@ -12,7 +12,7 @@ from typer.testing import CliRunner, Result
 
 from cli.main import app
 from pipeline.artifacts import ArtifactStore
-from pipeline.network import GRAPH_SCHEMA_VERSION, GRAPH_STAGE
+from pipeline.stages import ANNOTATE_SEGMENTS
 from tests.graphs import make_frames
 from tests.pipeline.test_router import DETOUR, DETOUR_SEGS
 
@@ -23,8 +23,7 @@ def write_graph(root: Path, label: str = "TEST") -> Path:
     """An annotate-segments artifact made from the DETOUR graph, with stand S1 at node 3."""
     nodes, segments = make_frames(DETOUR, DETOUR_SEGS)
     nodes.loc[nodes["node_id"] == 3, ["kind", "ref"]] = ["stand", "S1"]
-    writer = ArtifactStore(root).writer(GRAPH_STAGE, label, stage_version=1,
-                                        schema_version=GRAPH_SCHEMA_VERSION, config={})
+    writer = ArtifactStore(root).writer(ANNOTATE_SEGMENTS, label, config={})
     with writer:
         writer.write_table("nodes.parquet", nodes)
         writer.write_table("segments.parquet", segments)
@@ -164,7 +163,7 @@ def test_unreachable_pair_says_why(root: Path) -> None:
 
 
 def test_graph_of_an_older_schema(root: Path) -> None:
-    (art,) = (root / GRAPH_STAGE).iterdir()
+    (art,) = (root / ANNOTATE_SEGMENTS.name).iterdir()
     manifest = json.loads((art / "manifest.json").read_text())
     manifest["schema_version"] = 0
     (art / "manifest.json").write_text(json.dumps(manifest))

@@ -17,7 +17,7 @@ from pipeline.annotate_segments import (
 )
 from pipeline.artifacts import ArtifactStore
 from pipeline.build_graph import run_build_graph
-from pipeline.config import AnnotateSegmentsConfig, BuildGraphConfig
+from pipeline.config import AnnotateSegmentsConfig, BuildGraphConfig, Config
 from pipeline.errors import ArtifactError
 from pipeline.network import load_network
 from tests.pipeline.test_build_graph import STEP_M, T_JUNCTION, build
@@ -93,14 +93,15 @@ def _store_with_graph(tmp_path: Path) -> tuple[ArtifactStore, Path]:
     lines.sort(key=lambda line: line[0] != "n")  # pyosmium needs nodes before their ways
     source.write_text("\n".join(lines) + "\n", encoding="utf-8")
     store = ArtifactStore(tmp_path / "artifacts")
-    run_build_graph(store, source, BuildGraphConfig())
+    run_build_graph(store, Config(), source)
     return store, source
 
 
 def test_graph_artifact_follows_the_contract(tmp_path: Path) -> None:
     store, _ = _store_with_graph(tmp_path)
-    art, skipped = run_annotate_segments(store, "latest", AnnotateSegmentsConfig())
-    assert not skipped and art.label == "TINY"
+    result = run_annotate_segments(store, Config(), "latest")
+    art = result.artifact
+    assert not result.reused and art.label == "TINY"
     assert {"nodes.parquet", "segments.parquet", "graph.geojson", "graph.png"} <= set(
         art.manifest["outputs"])
     net, _ = load_network(store)
@@ -127,10 +128,10 @@ def test_graph_artifact_follows_the_contract(tmp_path: Path) -> None:
 
 def test_up_to_date_graph_is_skipped_and_stale_graph_refused(tmp_path: Path) -> None:
     store, source = _store_with_graph(tmp_path)
-    first, _ = run_annotate_segments(store, "latest", AnnotateSegmentsConfig())
-    again, skipped = run_annotate_segments(store, "latest", AnnotateSegmentsConfig())
-    assert skipped and again.id == first.id
-    run_build_graph(store, source, BuildGraphConfig(keep_components="all"))
+    first = run_annotate_segments(store, Config(), "latest").artifact
+    again = run_annotate_segments(store, Config(), "latest")
+    assert again.reused and again.artifact.id == first.id
+    run_build_graph(store, Config(build_graph=BuildGraphConfig(keep_components="all")), source)
     with pytest.raises(ArtifactError, match="stale"):
         load_network(store, "latest")  # the graph it was made from has been rebuilt
     assert load_network(store, first.id)[1].id == first.id  # named by id: still usable

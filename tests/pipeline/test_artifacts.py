@@ -175,3 +175,28 @@ def test_a_failed_move_keeps_the_previous_artifact(tmp_path: Path, monkeypatch) 
     assert store.resolve("build-graph").path == first.path
     assert (first.path / "t.parquet").read_bytes() == before
     assert not any((tmp_path / ".tmp").iterdir())
+
+
+def test_begin_reuses_an_up_to_date_artifact_unless_forced(tmp_path: Path) -> None:
+    from pipeline.stages import Stage
+
+    store = ArtifactStore(tmp_path)
+    stage = Stage("demo", version=3, schema_version=2)
+    writer, done = store.begin(stage, "lfpo", config={"k": 1})
+    assert done is None
+    with writer:
+        writer.write_json("data.json", {"x": 1})
+        made = store.finish(writer, {"rows": 1})
+    assert not made.reused and made.summary == {"rows": 1}
+    assert made.artifact.manifest["stage_version"] == 3
+    assert made.artifact.manifest["schema_version"] == 2
+    again_writer, again = store.begin(stage, "lfpo", config={"k": 1})
+    assert again is not None and again.reused and again.artifact.id == made.artifact.id
+    assert again_writer.fingerprint == made.artifact.fingerprint
+    _, forced = store.begin(stage, "lfpo", config={"k": 1}, force=True)
+    assert forced is None
+    _, other = store.begin(stage, "lfpo", config={"k": 2})
+    assert other is None  # another config: another fingerprint
+    assert store.resolve(stage).id == made.artifact.id  # the record's schema version matches
+    with pytest.raises(ArtifactError, match="schema version 2"):
+        store.resolve(Stage("demo", schema_version=5))

@@ -9,9 +9,9 @@ from pathlib import Path
 import pytest
 
 from pipeline.artifacts import ArtifactStore, sha256_file
-from pipeline.config import FetchOsmConfig
+from pipeline.config import Config, FetchOsmConfig
 from pipeline.errors import FetchError, InputDataError, UsageError
-from pipeline.fetch_osm import DATA_FILE, fetch_osm, resolve_source, scan_osm
+from pipeline.fetch_osm import DATA_FILE, resolve_source, run_fetch_osm, scan_osm
 from pipeline.overpass import USER_AGENT, RetryPolicy, aerodrome_query, post_query
 from tests.overpass_server import OverpassServer, Reply
 
@@ -79,7 +79,7 @@ def test_scan_refuses_what_is_not_osm(data: bytes, problem: str) -> None:
 # -- mirror and file sources ---------------------------------------------------------------------
 
 def test_mirror_lfpo_records_source_base_and_hash(osm_mirror: Path, store: ArtifactStore) -> None:
-    result = fetch_osm("lfpo", store, FetchOsmConfig(), mirror=osm_mirror, environ={})
+    result = run_fetch_osm(store, Config(), "lfpo", mirror=osm_mirror, environ={})
     art, original = result.artifact, osm_mirror / "LFPO.osm"
     assert not result.reused
     assert (art.stage, art.label) == ("fetch-osm", "LFPO")
@@ -102,12 +102,12 @@ def test_unchanged_file_is_reused_and_changed_file_is_not(tmp_path: Path,
                                                           store: ArtifactStore) -> None:
     mirror = tmp_path / "mirror"
     write(mirror / "ABCD.osm", TINY)
-    first = fetch_osm("ABCD", store, FetchOsmConfig(), mirror=mirror, environ={})
-    again = fetch_osm("ABCD", store, FetchOsmConfig(), mirror=mirror, environ={})
-    forced = fetch_osm("ABCD", store, FetchOsmConfig(), mirror=mirror, force=True, environ={})
+    first = run_fetch_osm(store, Config(), "ABCD", mirror=mirror, environ={})
+    again = run_fetch_osm(store, Config(), "ABCD", mirror=mirror, environ={})
+    forced = run_fetch_osm(store, Config(), "ABCD", mirror=mirror, force=True, environ={})
     assert (again.reused, again.artifact.path, forced.reused) == (True, first.artifact.path, False)
     write(mirror / "ABCD.osm", TINY.replace(b"2024-01-02", b"2024-02-02"))
-    changed = fetch_osm("ABCD", store, FetchOsmConfig(), mirror=mirror, environ={})
+    changed = run_fetch_osm(store, Config(), "ABCD", mirror=mirror, environ={})
     assert not changed.reused
     assert changed.artifact.fingerprint != first.artifact.fingerprint
     assert changed.artifact.summary["osm_base"] == "2024-02-02T03:04:05Z"
@@ -115,7 +115,7 @@ def test_unchanged_file_is_reused_and_changed_file_is_not(tmp_path: Path,
 
 def test_mirror_finds_lower_case_file_names(tmp_path: Path, store: ArtifactStore) -> None:
     write(tmp_path / "m" / "abcd.osm", TINY)
-    art = fetch_osm("ABCD", store, FetchOsmConfig(), mirror=tmp_path / "m", environ={}).artifact
+    art = run_fetch_osm(store, Config(), "ABCD", mirror=tmp_path / "m", environ={}).artifact
     assert art.label == "ABCD" and art.summary["nodes"] == 3
 
 
@@ -138,7 +138,7 @@ def test_mirror_precedence_option_config_env(tmp_path: Path) -> None:
 def test_existing_path_is_a_file_source_labelled_by_its_stem(tmp_path: Path,
                                                              store: ArtifactStore) -> None:
     path = write(tmp_path / "cyul.osm", TINY)
-    art = fetch_osm(str(path), store, FetchOsmConfig(), mirror=tmp_path, environ={}).artifact
+    art = run_fetch_osm(store, Config(), str(path), mirror=tmp_path, environ={}).artifact
     assert (art.label, art.summary["icao"], art.summary["source_kind"]) == ("CYUL", "CYUL", "file")
     assert art.summary["source"] == str(path.resolve())
 
@@ -146,7 +146,7 @@ def test_existing_path_is_a_file_source_labelled_by_its_stem(tmp_path: Path,
 def test_mirror_without_the_code_lists_close_matches(osm_mirror: Path,
                                                      store: ArtifactStore) -> None:
     with pytest.raises(FetchError, match=r"has no LFPX\.osm; close matches: LFPO") as info:
-        fetch_osm("LFPX", store, FetchOsmConfig(), mirror=osm_mirror, environ={})
+        run_fetch_osm(store, Config(), "LFPX", mirror=osm_mirror, environ={})
     assert "EDDF" in str(info.value)
     assert no_artifact_left(store)
 
@@ -162,7 +162,7 @@ def test_bad_files_fail_with_the_path_and_leave_no_artifact(
         tmp_path: Path, store: ArtifactStore, data: bytes, problem: str) -> None:
     path = write(tmp_path / "bad.osm", data)
     with pytest.raises(InputDataError) as info:
-        fetch_osm(str(path), store, FetchOsmConfig(), environ={})
+        run_fetch_osm(store, Config(), str(path), environ={})
     message = str(info.value)
     assert str(path) in message and problem in message and "\n" not in message
     assert no_artifact_left(store)
@@ -170,11 +170,11 @@ def test_bad_files_fail_with_the_path_and_leave_no_artifact(
 
 def test_bad_code_and_missing_path_are_refused(tmp_path: Path, store: ArtifactStore) -> None:
     with pytest.raises(UsageError, match="'LF-PO' is neither an existing file nor an airport"):
-        fetch_osm("LF-PO", store, FetchOsmConfig(), environ={})
+        run_fetch_osm(store, Config(), "LF-PO", environ={})
     with pytest.raises(InputDataError, match="does not exist"):
-        fetch_osm(str(tmp_path / "nope.osm"), store, FetchOsmConfig(), environ={})
+        run_fetch_osm(store, Config(), str(tmp_path / "nope.osm"), environ={})
     with pytest.raises(UsageError, match="is not a folder"):
-        fetch_osm("LFPO", store, FetchOsmConfig(), mirror=tmp_path / "none", environ={})
+        run_fetch_osm(store, Config(), "LFPO", mirror=tmp_path / "none", environ={})
 
 
 # -- Overpass: the real client against a local server --------------------------------------------
@@ -192,10 +192,10 @@ def test_overpass_download_is_recorded_and_reused(osm_mirror: Path, store: Artif
     body = (osm_mirror / "LFPO.osm").read_bytes()
     with OverpassServer([Reply(200, body)]) as server:
         config = fast(server.url)
-        result = fetch_osm("LFPO", store, config, environ={})
-        again = fetch_osm("LFPO", store, config, environ={})
+        result = run_fetch_osm(store, Config(fetch_osm=config), "LFPO", environ={})
+        again = run_fetch_osm(store, Config(fetch_osm=config), "LFPO", environ={})
         assert len(server.requests) == 1  # the second call reused the artifact
-        forced = fetch_osm("LFPO", store, config, force=True, environ={})
+        forced = run_fetch_osm(store, Config(fetch_osm=config), "LFPO", force=True, environ={})
         assert len(server.requests) == 2
     sent = server.requests[0]
     assert sent.method == "POST" and sent.headers["User-Agent"] == USER_AGENT
@@ -214,7 +214,7 @@ def test_overpass_download_is_recorded_and_reused(osm_mirror: Path, store: Artif
 def test_429_then_200_succeeds(store: ArtifactStore) -> None:
     script = [Reply(429, b"rate limited", {"Retry-After": "0"}), Reply(200, TINY)]
     with OverpassServer(script) as server:
-        art = fetch_osm("ABCD", store, fast(server.url), environ={}).artifact
+        art = run_fetch_osm(store, Config(fetch_osm=fast(server.url)), "ABCD", environ={}).artifact
     assert len(server.requests) == 2
     assert (art.path / DATA_FILE).read_bytes() == TINY
 
@@ -232,7 +232,7 @@ def test_retry_after_is_honoured_and_backoff_doubles() -> None:
 def test_504_forever_fails_after_the_retries(store: ArtifactStore) -> None:
     with OverpassServer([Reply(504, b"Gateway Timeout")]) as server, \
             pytest.raises(FetchError) as info:
-        fetch_osm("LFPO", store, fast(server.url), environ={})
+        run_fetch_osm(store, Config(fetch_osm=fast(server.url)), "LFPO", environ={})
     assert len(server.requests) == 3
     assert f"{server.url} failed after 3 attempt(s): HTTP 504" in str(info.value)
     assert no_artifact_left(store)
@@ -241,7 +241,8 @@ def test_504_forever_fails_after_the_retries(store: ArtifactStore) -> None:
 def test_slow_answer_times_out_after_the_retries(store: ArtifactStore) -> None:
     with OverpassServer([Reply(200, TINY, delay_s=5.0)]) as server, \
             pytest.raises(FetchError) as info:
-        fetch_osm("LFPO", store, fast(server.url, timeout_s=0.2, retries=1), environ={})
+        slow = Config(fetch_osm=fast(server.url, timeout_s=0.2, retries=1))
+        run_fetch_osm(store, slow, "LFPO", environ={})
     assert len(server.requests) == 2
     assert f"{server.url} failed after 2 attempt(s): timeout after 0.2 s" in str(info.value)
     assert no_artifact_left(store)
@@ -252,7 +253,7 @@ def test_unreachable_endpoint_fails_after_the_retries(store: ArtifactStore) -> N
         sock.bind(("127.0.0.1", 0))
         url = f"http://127.0.0.1:{sock.getsockname()[1]}/api/interpreter"
     with pytest.raises(FetchError, match=r"failed after 2 attempt\(s\): connection failed"):
-        fetch_osm("LFPO", store, fast(url, retries=1), environ={})
+        run_fetch_osm(store, Config(fetch_osm=fast(url, retries=1)), "LFPO", environ={})
 
 
 @pytest.mark.parametrize(("reply", "error", "problem"), [
@@ -265,7 +266,7 @@ def test_unreachable_endpoint_fails_after_the_retries(store: ArtifactStore) -> N
 def test_unusable_answers_fail_at_once(store: ArtifactStore, reply: Reply,
                                        error: type[Exception], problem: str) -> None:
     with OverpassServer([reply]) as server, pytest.raises(error) as info:
-        fetch_osm("ZZZZ", store, fast(server.url), environ={})
+        run_fetch_osm(store, Config(fetch_osm=fast(server.url)), "ZZZZ", environ={})
     assert problem.format(url=server.url) in str(info.value)
     assert len(server.requests) == 1
     assert no_artifact_left(store)
@@ -274,7 +275,7 @@ def test_unusable_answers_fail_at_once(store: ArtifactStore, reply: Reply,
 def test_three_letter_codes_are_looked_up_as_iata(store: ArtifactStore) -> None:
     with OverpassServer([Reply(200, EMPTY_OSM)]) as server, \
             pytest.raises(FetchError, match=f"no aerodrome with IATA code ORY on {server.url}"):
-        fetch_osm("ory", store, fast(server.url), environ={})
+        run_fetch_osm(store, Config(fetch_osm=fast(server.url)), "ory", environ={})
     assert '["iata"="ORY"]' in server.requests[0].form["data"][0]
 
 
@@ -283,12 +284,12 @@ def test_overpass_runtime_error_remark_is_reported(store: ArtifactStore) -> None
                                         b"at line 3 after 2 seconds. </remark></osm>")
     with OverpassServer([Reply(200, body)]) as server, \
             pytest.raises(FetchError, match="runtime error: Query timed out"):
-        fetch_osm("LFPO", store, fast(server.url), environ={})
+        run_fetch_osm(store, Config(fetch_osm=fast(server.url)), "LFPO", environ={})
 
 
 def test_the_same_bytes_by_file_or_mirror_are_one_artifact(osm_mirror: Path,
                                                           store: ArtifactStore) -> None:
-    by_mirror = fetch_osm("EHLE", store, FetchOsmConfig(), mirror=osm_mirror, environ={})
-    by_file = fetch_osm(str(osm_mirror / "EHLE.osm"), store, FetchOsmConfig(), environ={})
+    by_mirror = run_fetch_osm(store, Config(), "EHLE", mirror=osm_mirror, environ={})
+    by_file = run_fetch_osm(store, Config(), str(osm_mirror / "EHLE.osm"), environ={})
     assert by_file.reused and by_file.artifact.id == by_mirror.artifact.id
     assert len(store.list("fetch-osm")) == 1

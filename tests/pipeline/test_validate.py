@@ -122,7 +122,7 @@ def test_oracle_policy_scores_100_everywhere(store: ArtifactStore, detour: Artif
     assert len(frame) == 40 and frame["reached"].all()
     assert (frame["delta"] == 100).all() and frame["exact_match"].all()
     np.testing.assert_allclose(frame["cost_ratio"], 100.0)
-    row = result.summary.iloc[0]
+    row = result.table.iloc[0]
     assert row["airport"] == "DTR" and row["delta_mean"] == 100 and row["delta_std"] == 0
     assert result.missed == {"DTR": []}
     check_thresholds(result)  # does not raise
@@ -169,7 +169,7 @@ def test_missed_threshold_raises_after_writing(store: ArtifactStore, detour: Art
     policy = hand_policy(store, "stuck")
     result = run_validate(store, small_config(), str(policy.path), [str(detour.path)])
     assert result.artifact.path.is_dir()  # the evidence exists before the gate
-    assert result.summary.iloc[0]["success_rate"] == 0
+    assert result.table.iloc[0]["success_rate"] == 0
     with pytest.raises(ValidationFailed, match=r"DTR: delta_mean 0 < 99") as info:
         check_thresholds(result)
     assert str(result.artifact.path) in str(info.value) and info.value.exit_code == 1
@@ -178,7 +178,7 @@ def test_missed_threshold_raises_after_writing(store: ArtifactStore, detour: Art
 def test_per_airport_override(store: ArtifactStore, detour: Artifact) -> None:
     policy = hand_policy(store, "worst")
     base = run_validate(store, small_config(), str(policy.path), [str(detour.path)])
-    mean = float(base.summary.iloc[0]["delta_mean"])
+    mean = float(base.table.iloc[0]["delta_mean"])
     assert mean < 100
     lenient = small_config(**{"thresholds.delta_mean": 0, "thresholds.success_rate": 0,
                               "thresholds.cost_ratio_mean": 0,
@@ -214,7 +214,7 @@ def test_several_airports_in_one_artifact(store: ArtifactStore, detour: Artifact
     policy = hand_policy(store, "oracle")
     result = run_validate(store, small_config(), str(policy.path),
                           [str(detour.path), str(square.path)])
-    assert result.summary["airport"].tolist() == ["DTR", "SQR"]
+    assert result.table["airport"].tolist() == ["DTR", "SQR"]
     frame = result.artifact.read_table("scenarios.parquet")
     assert frame.groupby("airport").size().to_dict() == {"DTR": 40, "SQR": 40}
     assert result.artifact.label == "DTR_SQR"
@@ -229,9 +229,9 @@ def test_ppo_policy_trained_at_lfpo_passes_zero_shot(tmp_path: Path, osm_mirror:
     store = ArtifactStore(tmp_path)
     cfg = load_config(Path(__file__).resolve().parents[2] / "configs" / "ppo.yaml")
     graphs = graph_targets(store, cfg, ["LFPO", "KJFK", "EHLE"], mirror=osm_mirror)
-    trained = run_train(cfg, store, graph_ref=graphs[0])
+    trained = run_train(store, cfg, graph_ref=graphs[0])
     result = run_validate(store, cfg, str(trained.artifact.path), graphs)
-    figures = result.summary.set_index("airport")
+    figures = result.table.set_index("airport")
     assert figures.loc["LFPO", "delta_mean"] >= 99.5
     assert (figures["delta_mean"] >= 99.0).all() and (figures["success_rate"] == 100).all()
     assert result.missed == {"LFPO": [], "KJFK": [], "EHLE": []}

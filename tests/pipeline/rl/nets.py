@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pipeline.cost_model import StateGraph
+from pipeline.stages import ANNOTATE_SEGMENTS
 from tests.graphs import make_frames, make_network
 
 #   3 ---- 5        1 -> 2 -> 3 -> 5 is optimal (one 90 degree turn at 3);
@@ -45,8 +46,7 @@ def _grid_layout(rows: int, cols: int, spacing: float):
 
 def write_graph_artifact(store, label: str, nodes_frame, segments_frame):
     """A minimal annotate-segments artifact holding the two tables."""
-    writer = store.writer("annotate-segments", label, stage_version=1, schema_version=1,
-                          config={"test": label})
+    writer = store.writer(ANNOTATE_SEGMENTS, label, config={"test": label})
     with writer:
         writer.write_table("nodes.parquet", nodes_frame)
         writer.write_table("segments.parquet", segments_frame)

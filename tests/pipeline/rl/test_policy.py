@@ -13,6 +13,7 @@ from pipeline.cost_model import StateGraph
 from pipeline.errors import TrainingError
 from pipeline.rl.policy import load_policy, rollout
 from pipeline.rl.train import checkpoint_path, run_train
+from pipeline.stages import TRAIN
 from tests.graphs import make_network
 from tests.pipeline.rl.nets import grid_frames, grid_graph, write_graph_artifact
 
@@ -32,7 +33,7 @@ def store(tmp_path) -> ArtifactStore:
 
 def test_train_writes_a_policy_artifact_and_reuses_it(store: ArtifactStore) -> None:
     cfg = load_config(overrides=FAST)
-    result = run_train(cfg, store)
+    result = run_train(store, cfg)
     art = result.artifact
     assert not result.reused and art.stage == "train" and art.label == "GRID"
     assert {"policy.pt", "signature.json", "curves.parquet"} <= set(art.manifest["outputs"])
@@ -48,12 +49,12 @@ def test_train_writes_a_policy_artifact_and_reuses_it(store: ArtifactStore) -> N
     assert len(curves) == 6 and curves["frames"].iloc[-1] == 6144
     assert {"train/alpha", "train/success_rate", "eval/delta_mean"} <= set(curves.columns)
     assert result.summary["env_steps"] == 6144
-    again = run_train(cfg, store)
+    again = run_train(store, cfg)
     assert again.reused and again.artifact.id == art.id
 
 
 def test_rollout_of_a_loaded_policy(store: ArtifactStore) -> None:
-    run_train(load_config(overrides=FAST), store)
+    run_train(store, load_config(overrides=FAST))
     policy = load_policy(store)
     graph = grid_graph(4, 5)
     pairs = np.array([[0, 19], [5, 3], [19, 0], [12, 7]])
@@ -82,7 +83,7 @@ def test_rollout_of_a_loaded_policy(store: ArtifactStore) -> None:
 
 
 def test_paper_policy_refuses_a_graph_it_cannot_observe(store: ArtifactStore) -> None:
-    run_train(load_config(overrides=[*FAST, "model.kind=paper_mlp"]), store)
+    run_train(store, load_config(overrides=[*FAST, "model.kind=paper_mlp"]))
     policy = load_policy(store)
     # A fan: from the south arm, six ways on within 75 degrees (> n_max = 5).
     fan = {k + 3: (100 * np.sin(np.radians(a)), 100 * np.cos(np.radians(a)))
@@ -106,14 +107,14 @@ def test_ctrl_c_leaves_a_checkpoint_and_resume_finishes(store: ArtifactStore) ->
             raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):
-        run_train(cfg, store, progress=interrupt)
+        run_train(store, cfg, progress=interrupt)
     assert store.list("train") == []
     assert [p.name for p in (store.root / ".tmp").iterdir()] == ["checkpoints"] or all(
         not p.name.startswith("train-GRID") for p in (store.root / ".tmp").iterdir())
     writer_fp = None
     ckpts = list((store.root / ".tmp" / "checkpoints").glob("train-*.pt"))
     assert len(ckpts) == 1
-    result = run_train(cfg, store, resume=True)
+    result = run_train(store, cfg, resume=True)
     curves = result.artifact.read_table("curves.parquet")
     assert list(curves["batch"]) == [1, 2, 3, 4, 5, 6]
     writer_fp = result.artifact.fingerprint
@@ -128,7 +129,7 @@ def test_two_airports_train_one_policy(store: ArtifactStore) -> None:
 
     write_graph_artifact(store, "LOOP", *make_frames(LOOP_NODES, LOOP_SEGMENTS))
     cfg = load_config(overrides=[*FAST, "env.airports=[grid, LOOP]"])
-    result = run_train(cfg, store)
+    result = run_train(store, cfg)
     assert result.artifact.label == "GRID_LOOP"
     assert result.summary["airports"] == ["GRID", "LOOP"]
     assert {i["stage"] for i in result.artifact.manifest["inputs"]} == {"annotate-segments"}
@@ -142,8 +143,7 @@ def _signed(store: ArtifactStore, text: str, policy: bytes | None = None):
     from pipeline.rl.policy import policy_bytes
 
     actor, critic = make_networks(ModelConfig(kind="candidate_scorer", hidden=4), 5)
-    writer = store.writer("train", "GRID", stage_version=1, schema_version=1,
-                          config={"signature": text})
+    writer = store.writer(TRAIN, "GRID", config={"signature": text})
     with writer:
         (writer.path / "policy.pt").write_bytes(policy or policy_bytes(actor, critic))
         (writer.path / "signature.json").write_text(text)

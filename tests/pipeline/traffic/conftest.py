@@ -12,7 +12,7 @@ from pipeline.artifacts import ArtifactStore
 from pipeline.build_graph import run_build_graph
 from pipeline.config import Config, load_config
 from pipeline.cost_model import StateGraph
-from pipeline.fetch_osm import fetch_osm
+from pipeline.fetch_osm import run_fetch_osm
 from pipeline.network import load_network
 
 
@@ -21,9 +21,9 @@ def lfpo_root(osm_mirror: Path, tmp_path_factory: pytest.TempPathFactory) -> Pat
     """An artifacts folder holding LFPO's fetch-osm, build-graph and annotate-segments."""
     root = tmp_path_factory.mktemp("lfpo-artifacts")
     store, cfg = ArtifactStore(root), Config()
-    fetch_osm("LFPO", store, cfg.fetch_osm, mirror=osm_mirror, environ={})
-    run_build_graph(store, "LFPO", cfg.build_graph)
-    run_annotate_segments(store, "latest", cfg.annotate_segments)
+    run_fetch_osm(store, cfg, "LFPO", mirror=osm_mirror, environ={})
+    run_build_graph(store, cfg, "LFPO")
+    run_annotate_segments(store, cfg, "latest")
     return root
 
 
@@ -54,5 +54,5 @@ def lfpo_trained_root(lfpo_root: Path, tmp_path_factory: pytest.TempPathFactory)
     store = ArtifactStore(root)
     cfg = load_config(Path(__file__).resolve().parents[3] / "configs" / "ppo.yaml")
     graph = store.resolve("annotate-segments", "latest")
-    run_train(cfg, store, graph_ref=str(graph.path))
+    run_train(store, cfg, graph_ref=str(graph.path))
     return root

@@ -10,7 +10,7 @@ import torch
 from pipeline.artifacts import ArtifactStore
 from pipeline.config import load_config
 from pipeline.rl.policy import load_policy
-from pipeline.traffic.multi_train import run_multi_train
+from pipeline.traffic.multi_train import run_train_multi
 from tests.pipeline.traffic.test_simulate import GRID_NODES, GRID_SEGMENTS
 from tests.policies import hand_policy, write_graph
 
@@ -29,8 +29,9 @@ def test_continued_training_writes_a_policy_artifact_from_the_parent(store: Arti
         "collector.frames_per_batch=400", "loss.mini_batch_size=100", "loss.ppo_epochs=1",
         "train.eval_pairs=20", "env.destinations_per_airport=16",
         "env.departures_per_destination=8"])
-    art, reused = run_multi_train(store, cfg, policy_ref=parent.id)
-    assert not reused
+    result = run_train_multi(store, cfg, policy_ref=parent.id)
+    art = result.artifact
+    assert not result.reused
     assert art.stage == "train"
     assert [i["artifact_id"] for i in art.manifest["inputs"]][1] == parent.id
     curves = art.read_table("curves.parquet")
@@ -48,5 +49,5 @@ def test_continued_training_writes_a_policy_artifact_from_the_parent(store: Arti
     assert all(moved)
     obs = torch.tensor([[1.0, 0.5, -1.0, -1.0, -1.0]])
     assert int(child.actor_net(obs).argmax()) == 0
-    again, reused = run_multi_train(store, cfg, policy_ref=parent.id)
-    assert reused and again.id == art.id
+    again = run_train_multi(store, cfg, policy_ref=parent.id)
+    assert again.reused and again.artifact.id == art.id
