@@ -49,6 +49,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
+from pipeline.rl.episode import Episodes
 from pipeline.rl.scenarios import TaxiTables
 
 OBS_NORMALISATION = "ctg_ratio_v1"
@@ -123,11 +124,6 @@ def transition(tables: TaxiTables, state: torch.Tensor, obs: torch.Tensor,
     return torch.where(valid, nxt, state), reward, valid
 
 
-def step_limit(sp_nodes: torch.Tensor, alpha: float) -> torch.Tensor:
-    """``ceil(alpha * SP_nodes)``: the episode's step budget."""
-    return torch.ceil(alpha * sp_nodes.to(torch.float64) - 1e-9).to(torch.int64)
-
-
 class TaxiEnv(EnvBase):
     """Many aircraft taxiing at once, one independent episode each (batch size ``[B]``).
 
@@ -157,13 +153,8 @@ class TaxiEnv(EnvBase):
         self.n_max = tables.n_max
         self.rng = torch.Generator().manual_seed(seed)
         b, n = num_aircraft, tables.n_max
-        self._state = torch.zeros(b, dtype=torch.int64)
-        self._dest = torch.zeros(b, dtype=torch.int64)
-        self._dest_node = torch.zeros(b, dtype=torch.int64)
-        self._sp = torch.ones(b, dtype=torch.int64)
-        self._limit = torch.ones(b, dtype=torch.int64)
-        self._steps = torch.zeros(b, dtype=torch.int64)
-        self._ep_reward = torch.zeros(b)
+        self.episodes = Episodes.empty((b,))
+        self._rows = torch.arange(b)
         self._obs = torch.zeros(b, n)
         self._valid = torch.zeros(b, n, dtype=torch.bool)
         self.observation_spec = Composite(
@@ -172,6 +163,7 @@ class TaxiEnv(EnvBase):
             sp_nodes=Unbounded(shape=(b, 1), dtype=torch.int64),
             step_count=Unbounded(shape=(b, 1), dtype=torch.int64),
             episode_reward=Unbounded(shape=(b, 1), dtype=torch.float32),
+            clock_s=Unbounded(shape=(b, 1), dtype=torch.float64),
             slot_perm=Bounded(0, n - 1, shape=(b, n), dtype=torch.int64),
             shape=(b,))
         self._identity = torch.arange(n).expand(b, n)
@@ -184,7 +176,7 @@ class TaxiEnv(EnvBase):
     def set_alpha(self, alpha: float) -> None:
         """Set the difficulty coefficient; applies to running episodes at once."""
         self.alpha = float(alpha)
-        self._limit = step_limit(self._sp, self.alpha)
+        self.episodes.set_alpha(self.alpha)
 
     def _set_seed(self, seed: int | None) -> None:
         self.rng.manual_seed(int(seed or 0))
@@ -194,23 +186,17 @@ class TaxiEnv(EnvBase):
         if k == 0:
             return
         pick = torch.randint(self.tables.n_pairs, (k,), generator=self.rng)
-        self._state[which] = self.tables.pair_state[pick]
-        dest = self.tables.pair_dest[pick]
-        self._dest[which] = dest
-        self._dest_node[which] = self.tables.dest_node[dest]
-        sp = self.tables.pair_sp_nodes[pick]
-        self._sp[which] = sp
-        self._limit[which] = step_limit(sp, self.alpha)
-        self._steps[which] = 0
-        self._ep_reward[which] = 0.0
-        self._obs[which], self._valid[which] = observe_slots(self.tables, self._state[which],
-                                                             dest)
+        state, dest = self.tables.pair_state[pick], self.tables.pair_dest[pick]
+        self.episodes.start(which, self.tables, state, dest, self.alpha,
+                            self.tables.pair_sp_nodes[pick])
+        self._obs[which], self._valid[which] = observe_slots(self.tables, state, dest)
 
     def _out(self) -> dict[str, torch.Tensor]:
+        ep = self.episodes
         return {"observation": self._obs.clone(), "action_mask": self._valid.clone(),
-                "sp_nodes": self._sp[:, None].clone(), "step_count": self._steps[:, None].clone(),
-                "episode_reward": self._ep_reward[:, None].clone(),
-                "slot_perm": self._perm()}
+                "sp_nodes": ep.sp_nodes[:, None].clone(), "step_count": ep.steps[:, None].clone(),
+                "episode_reward": ep.reward[:, None].clone(),
+                "clock_s": ep.clock_s[:, None].clone(), "slot_perm": self._perm()}
 
     def _perm(self) -> torch.Tensor:
         if not self.shuffle_slots:
@@ -228,14 +214,13 @@ class TaxiEnv(EnvBase):
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = tensordict["action"].reshape(-1)
-        state, reward, _ = transition(self.tables, self._state, self._obs, action, self.rewards,
-                                      self._valid)
-        self._state = state
-        self._steps += 1
-        self._ep_reward += reward
-        self._obs, self._valid = observe_slots(self.tables, state, self._dest)
-        terminated = self.tables.head_node[state] == self._dest_node
-        truncated = (self._steps >= self._limit) & ~terminated
+        ep = self.episodes
+        state, reward, valid = transition(self.tables, ep.state, self._obs, action, self.rewards,
+                                          self._valid)
+        ep.advance(self._rows, self.tables, action, state, reward, valid)
+        self._obs, self._valid = observe_slots(self.tables, state, ep.dest)
+        terminated = ep.arrived(self.tables)
+        truncated = ep.out_of_steps() & ~terminated
         return TensorDict({**self._out(), "reward": reward[:, None],
                            "terminated": terminated[:, None], "truncated": truncated[:, None],
                            "done": (terminated | truncated)[:, None]},

@@ -35,7 +35,8 @@ from pipeline.config import ModelConfig, RouteConfig
 from pipeline.cost_model import StateGraph
 from pipeline.errors import ArtifactError, GraphError, RoutingError, TrainingError
 from pipeline.network import Network
-from pipeline.rl.env import OBS_NORMALISATION, Rewards, observe_slots, step_limit, transition
+from pipeline.rl.env import OBS_NORMALISATION, Rewards, observe_slots, transition
+from pipeline.rl.episode import Episodes
 from pipeline.rl.models import action_logits, greedy_action, make_networks
 from pipeline.rl.scenarios import TaxiTables, build_tables
 from pipeline.rl.slots import candidates, candidates_needed, fit_graph
@@ -258,6 +259,7 @@ class Rollout:
     reward: np.ndarray     # float [K]
     sp_nodes: np.ndarray   # int64 [K]
     cost: np.ndarray       # float64 [K]: cost of the moves made (cost model, seconds)
+    clock_s: np.ndarray    # float64 [K]: the episode clock (seconds driven)
 
 
 @torch.no_grad()
@@ -270,40 +272,26 @@ def run_batch(act, tables: TaxiTables, states: torch.Tensor, dests: torch.Tensor
     tables' optimal node counts (``TaxiTables.sp_nodes``).
     """
     rewards = rewards or Rewards()
-    state = states.clone()
-    sp = (tables.sp_nodes(dests, state) if sp_nodes is None
-          else torch.as_tensor(sp_nodes, dtype=torch.int64).reshape(-1))
-    limit = step_limit(sp, alpha)
-    k, horizon = len(state), int(limit.max()) if len(state) else 0
+    k = len(states)
+    ep = Episodes.empty((k,))
+    ep.start(slice(None), tables, states.clone(), dests, alpha,
+             None if sp_nodes is None else torch.as_tensor(sp_nodes, dtype=torch.int64).reshape(-1))
+    horizon = int(ep.limit.max()) if k else 0
     moved = torch.full((k, max(horizon, 1)), -1, dtype=torch.int64)
     done = torch.zeros(k, dtype=torch.bool)
-    reached = torch.zeros(k, dtype=torch.bool)
-    steps = torch.zeros(k, dtype=torch.int64)
-    invalid = torch.zeros(k, dtype=torch.int64)
-    total = torch.zeros(k)
-    cost = torch.zeros(k, dtype=torch.float64)
-    cost64 = (torch.from_numpy(tables.slot_cost64) if tables.slot_cost64 is not None
-              else tables.slot_cost.double())
-    dest_node = tables.dest_node[dests]
     for t in range(horizon):
         live = torch.nonzero(~done)[:, 0]
         if len(live) == 0:
             break
-        obs, viable = observe_slots(tables, state[live], dests[live])
+        obs, viable = observe_slots(tables, ep.state[live], ep.dest[live])
         action = act(obs)
-        new, reward, valid = transition(tables, state[live], obs, action, rewards, viable)
-        step_cost = cost64[state[live], action]
-        cost[live] += torch.where(valid, step_cost, torch.zeros_like(step_cost))
-        state[live] = new
+        new, reward, valid = transition(tables, ep.state[live], obs, action, rewards, viable)
+        ep.advance(live, tables, action, new, reward, valid)
         moved[live, t] = torch.where(valid, new, torch.full_like(new, -1))
-        steps[live] += 1
-        invalid[live] += (~valid).long()
-        total[live] += reward
-        arrived = tables.head_node[new] == dest_node[live]
-        reached[live] = arrived
-        done[live] = arrived | (steps[live] >= limit[live])
-    return Rollout(moved.numpy(), reached.numpy(), steps.numpy(), invalid.numpy(),
-                   total.numpy(), sp.numpy(), cost.numpy())
+        done[live] = ep.arrived(tables)[live] | ep.out_of_steps()[live]
+    return Rollout(moved.numpy(), ep.arrived(tables).numpy(), ep.steps.numpy(),
+                   ep.invalid.numpy(), ep.reward.numpy(), ep.sp_nodes.numpy(), ep.cost_s.numpy(),
+                   ep.clock_s.numpy())
 
 
 def oracle_act(obs: torch.Tensor) -> torch.Tensor:
@@ -340,7 +328,8 @@ def rollout(policy: Policy, graph_or_tables: StateGraph | TaxiTables, pairs: np.
         One row per scenario: departure, destination (dense) and their OSM ids, reached,
         steps, invalid_actions, node_path (dense), node_ids_path (OSM), state_path,
         N_agent (nodes incl. departure), N_optimal, cost_agent_s (the moves made, priced
-        by the cost model in float64; the whole route when reached), cost_optimal_s, reward.
+        by the cost model in float64; the whole route when reached), cost_optimal_s,
+        clock_agent_s (the episode clock: seconds driven), reward.
 
     Raises
     ------
@@ -428,6 +417,7 @@ def _frame(graph: StateGraph, state_offset: int, pairs: np.ndarray, run: Rollout
             "state_path": [int(s) for s in states], "N_agent": len(nodes),
             "N_optimal": int(run.sp_nodes[i]),
             "cost_agent_s": float(run.cost[i]), "cost_optimal_s": float(cost_optimal[i]),
+            "clock_agent_s": float(run.clock_s[i]),
             "reward": float(run.reward[i]),
         })
     return pd.DataFrame.from_records(records)

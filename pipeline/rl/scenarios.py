@@ -43,7 +43,7 @@ import torch
 
 from pipeline.cost_model import StateGraph
 from pipeline.errors import GraphError, TrainingError
-from pipeline.rl.slots import arrival_ok, candidates, departure_candidates
+from pipeline.rl.slots import arrival_ok, candidates, departure_candidates, slot_drive_s
 from pipeline.rl.slots import departure_ok as may_depart
 
 log = logging.getLogger(__name__)
@@ -86,6 +86,8 @@ class TaxiTables:
         Transition cost (s); inf for the reverse segment, a forbidden turn, an empty slot.
     slot_cost64 : numpy float64 [T, n_max]
         The same in float64 (route costs of rollouts, exactly as the cost model prices them).
+    slot_drive_s : float64 [T, n_max]
+        Seconds of driving of each slot's move (the episode clock; 0 for an empty slot).
     head_node : int64 [T]
         Global node index where each state stands.
     ctg, hops : float32 / int32 [sum_k D_k * T_k]
@@ -112,6 +114,14 @@ class TaxiTables:
     airports: list[AirportTables] = field(default_factory=list)
     obs_power: float = 1.0
     slot_cost64: np.ndarray | None = None
+    slot_drive_s: torch.Tensor | None = None
+
+    @property
+    def slot_cost64_t(self) -> torch.Tensor:
+        """``slot_cost64`` as a torch tensor (no copy; float32 costs when it is missing)."""
+        if self.slot_cost64 is None:
+            return self.slot_cost.double()
+        return torch.from_numpy(self.slot_cost64)
 
     @property
     def n_states(self) -> int:
@@ -215,6 +225,8 @@ def _airport_part(label: str, graph: StateGraph, n_max: int, rng: np.random.Gene
     dep_cost = np.where(fits[:, None], dep_cost, np.inf)
     slots = np.concatenate([seg_slots, dep_slots])           # local next states
     cost = np.concatenate([seg_cost, dep_cost])
+    drive = np.concatenate([slot_drive_s(graph, seg_slots, np.arange(n_seg)),
+                            slot_drive_s(graph, dep_slots)])
     head = np.concatenate([graph.head, np.arange(n_nodes)])
     arrivable = arrival_ok(graph)
     if destinations is None:
@@ -240,7 +252,7 @@ def _airport_part(label: str, graph: StateGraph, n_max: int, rng: np.random.Gene
                             "destinations); check the graph or raise env.n_max.")
     log.info("%s: tables for %d states, %d destinations, %d training pairs", label,
              len(slots), len(destinations), len(pairs))
-    return {"slots": slots, "cost": cost, "head": head, "ctg": ctg, "hops": hops,
+    return {"slots": slots, "cost": cost, "drive": drive, "head": head, "ctg": ctg, "hops": hops,
             "dest": np.asarray(destinations, np.int64), "pairs": pairs,
             "n_states": len(slots), "departure_ok": departure_ok}
 
@@ -287,12 +299,13 @@ def _pair_pool(rng: np.random.Generator, dep_ctg: np.ndarray, departure_ok: np.n
 
 
 def _concat(parts: list[dict], airports: list[AirportTables], n_max: int) -> TaxiTables:
-    slots, cost, head, pair_state, pair_dest, pair_sp = [], [], [], [], [], []
+    slots, cost, drive, head, pair_state, pair_dest, pair_sp = [], [], [], [], [], [], []
     dest_node, dest_base, dest_soff = [], [], []
     for part, ap in zip(parts, airports, strict=True):
         s_off, n_off, d_off, f_off = part["offsets"]
         slots.append(np.where(part["slots"] >= 0, part["slots"] + s_off, -1))
         cost.append(part["cost"])
+        drive.append(part["drive"])
         head.append(part["head"] + n_off)
         n_t = part["n_states"]
         dest_node.append(part["dest"] + n_off)
@@ -307,7 +320,7 @@ def _concat(parts: list[dict], airports: list[AirportTables], n_max: int) -> Tax
     t = torch.as_tensor
     return TaxiTables(
         n_max=n_max, slots=t(cat(slots)), slot_cost=t(cat(cost).astype(np.float32)),
-        slot_cost64=cat(cost), head_node=t(cat(head)),
+        slot_cost64=cat(cost), slot_drive_s=t(cat(drive)), head_node=t(cat(head)),
         ctg=t(cat([p["ctg"].ravel() for p in parts])),
         hops=t(cat([p["hops"].ravel() for p in parts])),
         dest_node=t(cat(dest_node)), dest_base=t(cat(dest_base)),

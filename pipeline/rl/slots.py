@@ -24,7 +24,7 @@ import logging
 import numpy as np
 
 from pipeline.config import RouteConfig
-from pipeline.cost_model import StateGraph
+from pipeline.cost_model import KNOT_M_S, StateGraph, heading_change
 from pipeline.errors import GraphError
 from pipeline.network import Network
 
@@ -91,6 +91,24 @@ def arrival_ok(graph: StateGraph) -> np.ndarray:
 def _max_departures(graph: StateGraph) -> int:
     tails = graph.tail[graph.enabled]
     return int(np.bincount(tails, minlength=graph.net.n_nodes).max(initial=0))
+
+
+def slot_drive_s(graph: StateGraph, slot_state: np.ndarray, after: np.ndarray | None = None
+                 ) -> np.ndarray:
+    """Seconds of driving of each slot's move (the episode clock), 0 for an empty slot.
+
+    ``slot_state [R, n]`` as from :func:`candidates` (``after``: the state each row
+    arrived by) or :func:`departure_candidates` (``after=None``: theta = 0). The speed
+    is the cost model's (:meth:`pipeline.cost_model.StateGraph.speed_kt`).
+    """
+    b = np.maximum(slot_state, 0)
+    if after is None:
+        theta = np.zeros(b.shape)
+    else:
+        theta = heading_change(graph.bearing_end[np.asarray(after)][:, None],
+                               graph.bearing_start[b])
+    drive = graph.length_m[b] / (graph.speed_kt(b, theta) * KNOT_M_S)
+    return np.where(slot_state >= 0, drive, 0.0)
 
 
 def candidates_needed(graph: StateGraph) -> np.ndarray:

@@ -37,7 +37,8 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from pipeline.rl.env import Rewards, observe, step_limit, transition, valid_slots
+from pipeline.rl.env import Rewards, observe, transition, valid_slots
+from pipeline.rl.episode import Episodes
 from pipeline.rl.scenarios import TaxiTables
 
 AGENTS = "agents"
@@ -71,13 +72,7 @@ class MultiTaxiEnv(EnvBase):
         self.rng = torch.Generator().manual_seed(seed)
         e, n, k = num_envs, n_agents, tables.n_max
         shape = (e, n)
-        self._state = torch.zeros(shape, dtype=torch.int64)
-        self._dest = torch.zeros(shape, dtype=torch.int64)
-        self._dest_node = torch.zeros(shape, dtype=torch.int64)
-        self._sp = torch.ones(shape, dtype=torch.int64)
-        self._limit = torch.ones(shape, dtype=torch.int64)
-        self._steps = torch.zeros(shape, dtype=torch.int64)
-        self._ep_reward = torch.zeros(shape)
+        self.episodes = Episodes.empty(shape)
         self._terminated = torch.zeros(shape, dtype=torch.bool)
         self._truncated = torch.zeros(shape, dtype=torch.bool)
         self._obs = torch.zeros(e, n, k)
@@ -90,6 +85,7 @@ class MultiTaxiEnv(EnvBase):
             state=Unbounded(shape=(e, n, 1), dtype=torch.int64),
             step_count=Unbounded(shape=(e, n, 1), dtype=torch.int64),
             episode_reward=Unbounded(shape=(e, n, 1), dtype=torch.float32),
+            clock_s=Unbounded(shape=(e, n, 1), dtype=torch.float64),
             shape=(e, n))
         self.observation_spec = Composite({AGENTS: agents}, shape=(e,))
         self.action_spec = Composite(
@@ -109,7 +105,7 @@ class MultiTaxiEnv(EnvBase):
     def set_alpha(self, alpha: float) -> None:
         """Set the difficulty coefficient (applies to running episodes)."""
         self.alpha = float(alpha)
-        self._limit = step_limit(self._sp, self.alpha)
+        self.episodes.set_alpha(self.alpha)
 
     def set_pairs(self, states: torch.Tensor, dests: torch.Tensor) -> TensorDictBase:
         """Start every episode on given ``[E, N]`` departure states and destination rows."""
@@ -127,14 +123,7 @@ class MultiTaxiEnv(EnvBase):
         self._start(which, self.tables.pair_state[pick], self.tables.pair_dest[pick])
 
     def _start(self, which: torch.Tensor, states: torch.Tensor, dests: torch.Tensor) -> None:
-        self._state[which] = states
-        self._dest[which] = dests
-        self._dest_node[which] = self.tables.dest_node[dests]
-        sp = self.tables.sp_nodes(dests, states)
-        self._sp[which] = sp
-        self._limit[which] = step_limit(sp, self.alpha)
-        self._steps[which] = 0
-        self._ep_reward[which] = 0.0
+        self.episodes.start(which, self.tables, states, dests, self.alpha)
         self._terminated[which] = False
         self._truncated[which] = False
         n_max = self.tables.n_max
@@ -148,9 +137,10 @@ class MultiTaxiEnv(EnvBase):
         # so a masked distribution never sees an empty mask
         mask = mask | (done | ~mask.any(dim=-1))[..., None]
         fields = {"observation": self._obs.clone(), "action_mask": mask,
-                  "state": self._state[..., None].clone(),
-                  "step_count": self._steps[..., None].clone(),
-                  "episode_reward": self._ep_reward[..., None].clone(),
+                  "state": self.episodes.state[..., None].clone(),
+                  "step_count": self.episodes.steps[..., None].clone(),
+                  "episode_reward": self.episodes.reward[..., None].clone(),
+                  "clock_s": self.episodes.clock_s[..., None].clone(),
                   "done": done[..., None], "terminated": self._terminated[..., None].clone(),
                   "truncated": self._truncated[..., None].clone()}
         if reward is not None:
@@ -174,27 +164,23 @@ class MultiTaxiEnv(EnvBase):
         return self._reset_out()
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        action = tensordict[AGENTS, "action"].reshape(self._state.shape)
+        ep = self.episodes
+        action = tensordict[AGENTS, "action"].reshape(ep.state.shape)
         active = ~(self._terminated | self._truncated)
-        flat = active.reshape(-1)
-        state = self._state.reshape(-1).clone()
-        reward = torch.zeros(state.shape)
+        rows = torch.nonzero(active.reshape(-1))[:, 0]
         obs_flat = self._obs.reshape(-1, self.tables.n_max)
-        new, r, _ = transition(self.tables, state[flat], obs_flat[flat],
-                               action.reshape(-1)[flat], self.rewards)
-        state[flat] = new
-        reward[flat] = r
-        self._state = state.reshape(self._state.shape)
-        reward = reward.reshape(self._state.shape)
-        self._steps += active.long()
-        self._ep_reward += reward
-        dests = self._dest.reshape(-1)
-        obs = observe(self.tables, state[flat], dests[flat])
+        moves = action.reshape(-1)[rows]
+        new, r, valid = transition(self.tables, ep.state.reshape(-1)[rows], obs_flat[rows],
+                                   moves, self.rewards)
+        ep.advance(rows, self.tables, moves, new, r, valid)
+        reward = torch.zeros(active.numel())
+        reward[rows] = r
+        reward = reward.reshape(active.shape)
         obs_flat = obs_flat.clone()
-        obs_flat[flat] = obs
+        obs_flat[rows] = observe(self.tables, new, ep.dest.reshape(-1)[rows])
         self._obs = obs_flat.reshape(self._obs.shape)
-        arrived = self.tables.head_node[self._state] == self._dest_node
+        arrived = ep.arrived(self.tables)
         self._terminated |= active & arrived
-        self._truncated |= active & ~arrived & (self._steps >= self._limit)
+        self._truncated |= active & ~arrived & ep.out_of_steps()
         agents = self._agents(reward)
         return TensorDict({AGENTS: agents, **self._root(agents)}, batch_size=self.batch_size)

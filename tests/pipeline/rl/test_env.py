@@ -84,8 +84,8 @@ def _agree_step_by_step(graph: StateGraph, tables, n: int, power: float, steps: 
     refs = []
     for i in range(n):
         ref = ReferenceTaxiEnv(graph, tables.n_max, obs_power=power)
-        departure = int(env._state[i]) - graph.n_states
-        destination = int(tables.dest_node[env._dest[i]])
+        departure = int(env.episodes.state[i]) - graph.n_states
+        destination = int(tables.dest_node[env.episodes.dest[i]])
         obs = ref.reset(departure, destination, alpha=1.5)
         np.testing.assert_allclose(td["observation"][i].numpy(), obs, rtol=1e-5)
         assert td["action_mask"][i].tolist() == ref.valid()
@@ -238,7 +238,7 @@ def test_a_far_off_slot_whose_power_underflows_stays_valid() -> None:
     assert td["action_mask"][0].tolist() == [True, True, False, False, False]
     td = _step(env, td, 1)
     assert td["reward"].item() == -1.5          # the worst of two viable slots, and it moves
-    assert int(env._state[0]) == 2              # state 2 drives segment 1 (1 -> 3)
+    assert int(env.episodes.state[0]) == 2              # state 2 drives segment 1 (1 -> 3)
     assert td["observation"][0].tolist() == [1.0, -1.0, -1.0, -1.0, -1.0]   # loop, reverse
 
 
@@ -256,7 +256,7 @@ def test_a_zero_length_segment_onto_the_destination_keeps_the_others_valid() -> 
     assert obs[2:] == [-1.0] * 3 and mask[2:] == [False] * 3
     td = _step(env, td, 1)                      # east to 4: a valid, worst move
     assert td["reward"].item() == -1.5
-    assert graph.net.node_ids[graph.head[env._state[0]]] == 4
+    assert graph.net.node_ids[graph.head[env.episodes.state[0]]] == 4
 
 
 def test_slots_needed_count_forbidden_slots_ahead_of_allowed_ones() -> None:
