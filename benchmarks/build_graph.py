@@ -1,6 +1,7 @@
 """build-graph + annotate-segments seconds per airport, as a ratio to a bare pyosmium pass.
 
     python benchmarks/build_graph.py [--mirror ../shared/osm] [--repeat 5] [AIRPORT ...]
+        [--write-results | --check-results]
 
 For each extract, in the same process: the baseline is one bare pyosmium pass
 over the file (``osmium.FileProcessor`` counting nodes and ways); the measured
@@ -24,6 +25,7 @@ import time
 from pathlib import Path
 
 import osmium
+from results import add_arguments, publish
 
 from pipeline.annotate_segments import run_annotate_segments
 from pipeline.artifacts import ArtifactStore
@@ -63,6 +65,7 @@ def main() -> None:
     parser.add_argument("airports", nargs="*", help="ICAO codes (default: every extract)")
     parser.add_argument("--mirror", type=Path, default=REPO.parent / "shared" / "osm")
     parser.add_argument("--repeat", type=int, default=5)
+    add_arguments(parser)
     args = parser.parse_args()
     logging.disable(logging.WARNING)
     files = sorted(args.mirror.glob("*.osm"))
@@ -76,7 +79,7 @@ def main() -> None:
         print(f"warm-up ({files[0].stem}, imports included): {time.perf_counter() - first:.3f} s")
         print(f"{'airport':8} {'MB':>5} {'bare_s':>7} {'build_s':>8} {'annot_s':>8} "
               f"{'total_s':>8} {'ratio':>6} {'cpu_s':>6} {'nodes':>6} {'segs':>6}")
-        results = {}
+        results, rows = {}, []
         for path in files:
             bare = min(bare_pass(path) for _ in range(args.repeat))
             runs = [pipeline_run(store, path) for _ in range(args.repeat)]
@@ -87,10 +90,19 @@ def main() -> None:
             print(f"{path.stem:8} {path.stat().st_size / 1e6:5.2f} {bare:7.3f} {build:8.3f} "
                   f"{annotate:8.3f} {total:8.3f} {total / bare:6.1f} {cpu:6.3f} "
                   f"{summary['nodes']:6d} {summary['segments']:6d}")
+            rows.append({"airport": path.stem, "MB": f"{path.stat().st_size / 1e6:.2f}",
+                         "nodes": summary["nodes"], "segments": summary["segments"],
+                         "bare pass s": f"{bare:.3f}", "build-graph s": f"{build:.3f}",
+                         "annotate s": f"{annotate:.3f}", "total s": f"{total:.3f}",
+                         "x bare pass": f"{total / bare:.1f}", "CPU s": f"{cpu:.3f}"})
     name, limit = TARGET
     if name in results:
         verdict = "met" if results[name] < limit else "MISSED"
         print(f"target {name} end to end < {limit:.1f} s: {results[name]:.3f} s ({verdict})")
+    publish(args, "build_graph", rows, list(rows[0]) if rows else [],
+            stable=("airport", "MB", "nodes", "segments"),
+            note=f"Best of {args.repeat} runs after a warm-up; load average "
+                 f"{os.getloadavg()[0]:.2f} at the end. Target: EDDF end to end under 1 s.")
 
 
 if __name__ == "__main__":

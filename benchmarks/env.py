@@ -2,6 +2,7 @@
 against the plain Python reference env (one aircraft) measured in the same process.
 
     python benchmarks/env.py [--artifacts DIR] [--aircraft 4096] [--batches 20]
+        [--write-results | --check-results]
 
 Uses the latest LFPO graph of the artifact store when there is one, else a 30 x 30 grid.
 Prints aircraft-steps per second of both and their ratio.
@@ -17,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import torch
+from results import add_arguments, publish
 from torchrl.collectors import Collector
 
 from pipeline.artifacts import ArtifactStore
@@ -105,6 +107,7 @@ def main() -> None:
     parser.add_argument("--aircraft", type=int, default=4096)
     parser.add_argument("--batches", type=int, default=20)
     parser.add_argument("--threads", type=int, default=1)
+    add_arguments(parser)
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     label, graph = load_graph(args.artifacts)
@@ -117,6 +120,14 @@ def main() -> None:
     print(f"reference env (1 aircraft, Python):        {ref:12,.0f} aircraft-steps/s")
     print(f"TaxiEnv x {args.aircraft} via Collector + policy: {batched:12,.0f} aircraft-steps/s")
     print(f"ratio: {batched / ref:,.0f}x")
+    rows = [{"graph": label, "nodes": graph.net.n_nodes, "states": graph.n_states,
+             "torch threads": args.threads, "aircraft": args.aircraft,
+             "TaxiEnv aircraft-steps/s": f"{batched:,.0f}",
+             "reference env aircraft-steps/s": f"{ref:,.0f}", "ratio": f"{batched / ref:,.0f}x"}]
+    publish(args, "env", rows, list(rows[0]), stable=("graph", "nodes", "states", "aircraft"),
+            note="TaxiEnv through TorchRL's Collector with a masked candidate-scorer policy in "
+                 "the loop, against the plain Python reference env (one aircraft, random valid "
+                 "actions) in the same process.")
 
 
 if __name__ == "__main__":

@@ -1,6 +1,7 @@
 """Router timings per airport, as ratios to networkx's plain Dijkstra on the same graph.
 
     python benchmarks/route.py [--mirror ../shared/osm] [--queries 20] [AIRPORT ...]
+        [--write-results | --check-results]
 
 For each extract (graph built in memory with the default config, not timed),
 in the same process:
@@ -29,6 +30,7 @@ from pathlib import Path
 
 import networkx as nx
 import numpy as np
+from results import add_arguments, publish
 
 from pipeline.annotate_segments import annotate
 from pipeline.build_graph import build_graph
@@ -97,15 +99,27 @@ def main() -> None:
     parser.add_argument("airports", nargs="*")
     parser.add_argument("--mirror", type=Path, default=REPO.parent / "shared" / "osm")
     parser.add_argument("--queries", type=int, default=20)
+    add_arguments(parser)
     args = parser.parse_args()
     airports = args.airports or sorted(p.stem for p in args.mirror.glob("*.osm"))
     print(f"{'airport':8} {'nodes':>6} {'states':>6} {'nx ms':>7} {'A* x':>6} {'ctg x':>6} "
           f"{'table s':>8} {'table x':>8} {'MiB':>6} {'>90°':>6} {'>90.5°':>7}")
+    rows = []
     for icao in airports:
         m = measure(args.mirror, icao, args.queries)
+        rows.append({"airport": icao, "nodes": m["nodes"], "states": m["states"],
+                     "nx Dijkstra ms": f"{m['nx_ms']:.2f}", "A* x": f"{m['astar_x']:.2f}",
+                     "cost-to-go x": f"{m['ctg_x']:.2f}", "table s": f"{m['table_s']:.3f}",
+                     "table x": f"{m['table_x']:.0f}", "table MiB": f"{m['table_mib']:.1f}",
+                     "plain > 90°": f"{m['sharp']:.1%}", "plain > 90.5°": f"{m['sharp_05']:.1%}"})
         print(f"{icao:8} {m['nodes']:6,} {m['states']:6,} {m['nx_ms']:7.2f} {m['astar_x']:6.2f} "
               f"{m['ctg_x']:6.2f} {m['table_s']:8.3f} {m['table_x']:8.0f} {m['table_mib']:6.1f} "
               f"{m['sharp']:6.1%} {m['sharp_05']:7.1%}", flush=True)
+    publish(args, "route", rows, list(rows[0]) if rows else [],
+            stable=("airport", "nodes", "states", "plain > 90°", "plain > 90.5°"),
+            note=f"Ratios to one networkx Dijkstra by length on the same graph (median of "
+                 f"{args.queries} queries); 'plain > 90°': share of the test's {PAIRS} random "
+                 f"pairs whose plain shortest path turns by more than max_turn_deg.")
 
 
 if __name__ == "__main__":

@@ -1,6 +1,7 @@
 """Seconds to simulate and check 50 aircraft over one hour at the largest shared airport.
 
     python benchmarks/simulate.py [--airport LFPG] [--aircraft 50] [--repeat 5]
+        [--write-results | --check-results]
 
 The graph is built in memory from the OSM mirror (../shared/osm or
 $AIRGROUND_OSM_MIRROR). Baseline, measured in the same process: the
@@ -21,6 +22,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from results import add_arguments, publish
 
 from pipeline.annotate_segments import annotate
 from pipeline.build_graph import build_graph
@@ -81,6 +83,7 @@ def main() -> None:
     parser.add_argument("--aircraft", type=int, default=50)
     parser.add_argument("--repeat", type=int, default=5)
     parser.add_argument("--seed", type=int, default=0)
+    add_arguments(parser)
     args = parser.parse_args()
     graph = load(args.airport)
     sim = SimulateConfig(n_aircraft=args.aircraft)
@@ -108,6 +111,17 @@ def main() -> None:
     total = t_sim + t_res
     print(f"simulate + check + baseline:                              {total:8.3f} s"
           f"  ratio {total / t_val:6.3f}  (target < 5 s: {'met' if total < 5 else 'MISSED'})")
+    rows = [{"airport": args.airport, "nodes": graph.net.n_nodes,
+             "segments": graph.net.n_segments, "aircraft": args.aircraft,
+             "validation s (baseline)": f"{t_val:.3f}", "simulate + check s": f"{t_sim:.3f}",
+             "conflicts": len(found), "reservation + check s": f"{t_res:.3f}",
+             "reservation conflicts": len(booked), "total s": f"{total:.3f}",
+             "total / baseline": f"{total / t_val:.2f}"}]
+    publish(args, "simulate", rows, list(rows[0]),
+            stable=("airport", "nodes", "segments", "aircraft", "conflicts",
+                    "reservation conflicts"),
+            note=f"Median of {args.repeat} runs, seed {args.seed}, one-hour schedule. "
+                 "Target: simulate + check + baseline under 5 s.")
 
 
 if __name__ == "__main__":

@@ -2,7 +2,7 @@
 management) and taxi time / delay of the reservation baseline, at 5, 20 and 50 aircraft.
 
     python benchmarks/traffic_table.py [--artifacts DIR] [--graph latest] [--policy router]
-        [--samples 1000] [--out table.csv]
+        [--samples 1000] [--out table.csv] [--write-results | --check-results]
 
 Uses ``simulate`` defaults (one-hour schedule, 60 m separation, seed 0). With
 ``--policy`` a train artifact id, the shared rows fly the policy's greedy routes.
@@ -15,6 +15,7 @@ import logging
 import time
 
 import pandas as pd
+from results import add_arguments, publish
 
 from pipeline.artifacts import ArtifactStore
 from pipeline.config import load_config
@@ -32,6 +33,7 @@ def main() -> None:
     parser.add_argument("--samples", type=int, default=None)
     parser.add_argument("--out", default=None)
     parser.add_argument("--set", action="append", default=[], dest="sets")
+    add_arguments(parser)
     args = parser.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     cfg = load_config(overrides=args.sets)
@@ -59,6 +61,12 @@ def main() -> None:
     print(f"total {time.perf_counter() - tic:.1f} s")
     if args.out:
         table.to_csv(args.out, index=False)
+    rows = [{c: (f"{v:.3f}" if isinstance(v, float) else v) for c, v in row.items()}
+            for row in table[shown].to_dict("records")]
+    publish(args, "traffic", rows, shown, stable=[c for c in shown if c != "seconds"],
+            note=f"Graph {art.label} {art.id} ({net.n_nodes} nodes, {net.n_segments} "
+                 "segments); conflicts per 100 movements for the shared routes (no conflict "
+                 "management), taxi time and delay for the reservation baseline.")
 
 
 if __name__ == "__main__":

@@ -2,6 +2,7 @@
 
     python benchmarks/validate.py [--mirror ../shared/osm] [--policy PATH] [--scenarios 400]
                                   [--repeat 3] [AIRPORT ...]   (default: LFPG, the largest)
+                                  [--write-results | --check-results]
 
 For each airport (graph built in memory with the default config, not timed),
 in the same process, best of ``--repeat``:
@@ -31,6 +32,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import torch
+from results import add_arguments, publish
 
 from pipeline.annotate_segments import annotate
 from pipeline.artifacts import ArtifactStore
@@ -138,6 +140,7 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=1, help="torch.set_num_threads.")
     parser.add_argument("--pool", type=int, default=100,
                         help="validate.destination_pool (0: one destination per scenario).")
+    add_arguments(parser)
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     cfg = Config().model_copy(update={"validate": Config().validate.model_copy(
@@ -147,6 +150,7 @@ def main() -> None:
             policy = load_policy(ArtifactStore(args.policy.parent.parent), str(args.policy))
         else:
             policy = oracle_policy(Path(tmp))
+        policy_name = f"{policy.name} ({policy.signature['model']['kind']})"
         print(f"policy: {policy.name} ({policy.signature['model']['kind']}); "
               f"torch threads {args.threads}; destination pool {args.pool or 'none'}")
         rows = [bench(icao, airport_network(args.mirror, icao), policy, cfg, args.repeat)
@@ -161,6 +165,12 @@ def main() -> None:
               f"{row['validate_s']:.2f} s = {row['ratio_to_router']:.1f} x the router alone "
               f"({row['router_s']:.2f} s), {row['ratio_to_astar']:.2f} x one A* per pair "
               f"({row['astar_s']:.2f} s); {verdict} the 2 s target")
+    shown = [{k: (f"{v:.3f}" if isinstance(v, float) else v) for k, v in row.items()}
+             for row in rows]
+    publish(args, "validate", shown, list(shown[0]) if shown else [],
+            stable=("airport", "nodes", "states", "scenarios"),
+            note=f"Measured with the {policy_name}; best of {args.repeat} (astar_s: one run). "
+                 "Target: under 2 s on the largest airport.")
 
 
 if __name__ == "__main__":

@@ -25,7 +25,7 @@ annotate_segments:
   stand_speed_kt: 5.0  # Speed limit on stand segments (parking_position, stand_link).
   turning_curvature_deg: 30.0  # A segment curving more than this is a turning segment.
 
-# Cost model of the optimal router (DESIGN §4).
+# Cost model of the optimal router (docs/design.md §4).
 route:
   max_turn_deg: 90.0  # Largest allowed heading change.
   turn_threshold_deg: 30.0  # Above this heading change or curvature: turn speed.
@@ -34,7 +34,7 @@ route:
   turn_penalty_s_per_deg: 0.1  # Seconds of cost per degree of heading change.
   free_turns_at_stands: true  # Pushback off a stand and the turn onto it ignore max_turn_deg (apron manoeuvres; their heading change is still priced).
 
-# train: the single-aircraft taxi environment (DESIGN §5).
+# train: the single-aircraft taxi environment (docs/design.md §5).
 env:
   airports: [LFPO]  # ICAO labels of the graphs to train on (latest annotate-segments each).
   n_max: 5  # Candidate slots per step (paper: 5).
@@ -49,7 +49,7 @@ env:
   reward_worst: -1.5  # Reward for the worst of >= 2 viable slots.
   reward_invalid: -5.0  # Reward for an invalid slot (paper mode).
 
-# train: actor and critic networks (DESIGN §6).
+# train: actor and critic networks (docs/design.md §6).
 model:
   kind: paper_mlp  # paper_mlp: n_max-hidden-n_max MLP; candidate_scorer: one MLP per slot (permutation-equivariant).
   hidden: 15  # Hidden units of each network.

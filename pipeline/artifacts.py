@@ -1,4 +1,4 @@
-"""Versioned, atomic, hash-checked artifacts on disk (DESIGN §2).
+"""Versioned, atomic, hash-checked artifacts on disk (docs/design.md §2).
 
 An artifact is a folder ``<root>/<stage>/<label>-<fingerprint[:10]>/`` holding
 its data files and a ``manifest.json`` written last. Writers build the folder

@@ -1,4 +1,4 @@
-"""``build-graph``: OSM extract -> movement network, repairs, junction graph (DESIGN §3).
+"""``build-graph``: OSM extract -> movement network, repairs, junction graph (docs/design.md §3).
 
 Steps, in order, each counted in the summary:
 

@@ -82,7 +82,7 @@ class AnnotateSegmentsConfig(Section):
 
 
 class RouteConfig(Section):
-    """Cost model of the optimal router (DESIGN §4)."""
+    """Cost model of the optimal router (docs/design.md §4)."""
 
     max_turn_deg: float = Field(90.0, gt=0, le=180, description="Largest allowed heading change.")
     turn_threshold_deg: float = Field(
@@ -103,7 +103,7 @@ class RouteConfig(Section):
 # loss, optim, curriculum, train), like TorchRL's sota-implementations/ppo YAML. ---
 
 class EnvConfig(Section):
-    """``train``: the single-aircraft taxi environment (DESIGN §5)."""
+    """``train``: the single-aircraft taxi environment (docs/design.md §5)."""
 
     airports: list[str] = Field(
         ["LFPO"], min_length=1,
@@ -130,7 +130,7 @@ class EnvConfig(Section):
 
 
 class ModelConfig(Section):
-    """``train``: actor and critic networks (DESIGN §6)."""
+    """``train``: actor and critic networks (docs/design.md §6)."""
 
     kind: Literal["paper_mlp", "candidate_scorer"] = Field(
         "paper_mlp", description="paper_mlp: n_max-hidden-n_max MLP; candidate_scorer: one "

@@ -1,4 +1,4 @@
-"""The turn-constrained cost model of DESIGN §4 over directed-segment states.
+"""The turn-constrained cost model of docs/design.md §4 over directed-segment states.
 
 A state is a directed segment: the aircraft has just driven it and stands at
 its head node. State ``2k`` drives segment ``k`` from u to v, ``2k + 1`` from v
@@ -22,7 +22,7 @@ limited by
 pushes the aircraft back onto the taxilane facing either way, and stands meet
 their taxilane at about 90 degrees, so without this a stand could be left or
 entered from one side only. With ``free_turns_at_stands: false`` the cost
-model is exactly DESIGN §4 everywhere.
+model is exactly docs/design.md §4 everywhere.
 """
 
 from __future__ import annotations
@@ -270,7 +270,7 @@ def _drive_cost(length: np.ndarray, curvature: np.ndarray, theta: np.ndarray,
 def _pack_slots(src: np.ndarray, dst: np.ndarray, cost: np.ndarray, theta: np.ndarray,
                 bearing: np.ndarray, n_rows: int, n_max: int, allowed: np.ndarray,
                 graph: StateGraph, what: str | None) -> tuple[np.ndarray, np.ndarray]:
-    # Order within each row: allowed first is NOT applied; DESIGN orders by heading change,
+    # Row order is not "allowed first": docs/design.md §5 orders by heading change,
     # then bearing, so forbidden turns (large theta) naturally fall to the end.
     order = np.lexsort((dst, bearing, theta, src))
     src, dst, cost, allowed = src[order], dst[order], cost[order], allowed[order]

@@ -1,7 +1,7 @@
-"""Validation metrics of DESIGN §7, as pure array functions (no RL, no I/O).
+"""Validation metrics of docs/design.md §7, as pure array functions (no RL, no I/O).
 
 Per scenario, with ``N`` the number of nodes of a route (departure and
-destination included) and costs in seconds of the DESIGN §4 cost model:
+destination included) and costs in seconds of the docs/design.md §4 cost model:
 
 - success coefficient (paper eq. 1): ``delta = min(100, 100 * N_optimal / N_agent)``,
   0 for a failed episode (destination not reached);
@@ -85,7 +85,7 @@ def delta_histogram(delta: Any, edges: tuple[float, ...] = DELTA_BIN_EDGES) -> l
 
 
 def summarize(delta: Any, ratio: Any, exact: Any, reached: Any) -> dict[str, Any]:
-    """Per-airport figures of DESIGN §7 from per-scenario arrays.
+    """Per-airport figures of docs/design.md §7 from per-scenario arrays.
 
     Rates are in percent, like delta and the cost ratio.
 

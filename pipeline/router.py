@@ -1,4 +1,4 @@
-"""Exact turn-constrained routing over directed-segment states (DESIGN §4).
+"""Exact turn-constrained routing over directed-segment states (docs/design.md §4).
 
 Three ways to the same optimum, checked against each other and against brute
 force in the property tests:

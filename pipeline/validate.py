@@ -1,4 +1,4 @@
-"""The ``validate`` stage: a policy against the optimal router on seeded scenarios (DESIGN §7).
+"""The ``validate`` stage: a policy against the router on seeded scenarios (docs/design.md §7).
 
 For each airport (an annotate-segments artifact) the stage
 
@@ -276,7 +276,7 @@ def agent_routes(graph: StateGraph, policy: Policy, scenarios: Scenarios, *, lab
 
 
 def score(frame: pd.DataFrame) -> pd.DataFrame:
-    """Add ``delta``, ``cost_ratio`` and ``exact_match`` (DESIGN §7) to a scenario table."""
+    """Add ``delta``, ``cost_ratio`` and ``exact_match`` (docs/design.md §7) to a scenario table."""
     out = frame.copy()
     out["delta"] = metrics.success_coefficient(out["n_optimal"], out["n_agent"], out["reached"])
     out["cost_ratio"] = metrics.cost_ratio(out["cost_optimal_s"], out["cost_agent_s"],

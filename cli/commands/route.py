@@ -62,7 +62,7 @@ def route_command(
     sets: list[str] | None = SetOpt,
     json_out: bool = JsonOpt,
 ) -> None:
-    """Route between two endpoints (A*, DESIGN §4), or every pair of a CSV (--pairs)."""
+    """Route between two endpoints (A*, docs/design.md §4), or every pair of a CSV (--pairs)."""
     state = state_of(ctx)
     cfg = config_from(config, sets).route
     if pairs is None and (origin is None or destination is None):

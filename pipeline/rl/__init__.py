@@ -1,4 +1,4 @@
-"""The reinforcement-learning side of airground (DESIGN §5-§6).
+"""The reinforcement-learning side of airground (docs/design.md §5-§6).
 
 - :mod:`pipeline.rl.scenarios` builds the precomputed tables (:class:`TaxiTables`):
   candidate slots, cost-to-go and optimal hop counts, and the departure/destination pools.

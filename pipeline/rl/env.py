@@ -1,4 +1,4 @@
-"""The batched single-aircraft taxi environment (DESIGN §5) as a TorchRL ``EnvBase``.
+"""The batched single-aircraft taxi environment (docs/design.md §5) as a TorchRL ``EnvBase``.
 
 Observation (normalisation ``ctg_ratio_v1``)
 -------------------------------------------

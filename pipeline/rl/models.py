@@ -1,4 +1,4 @@
-"""Actor and critic networks (DESIGN §6), wrapped as TorchRL modules.
+"""Actor and critic networks (docs/design.md §6), wrapped as TorchRL modules.
 
 ``model.kind``:
 

@@ -1,4 +1,4 @@
-"""A plain single-aircraft taxi env written straight from DESIGN §4-§5 (no tensors).
+"""A plain single-aircraft taxi env written straight from docs/design.md §4-§5 (no tensors).
 
 It is the yardstick of the batched :class:`pipeline.rl.env.TaxiEnv`: the
 equivalence test drives both with the same actions and compares every
@@ -62,7 +62,7 @@ class ReferenceTaxiEnv:
         return min(diff, 360.0 - diff)
 
     def drive_cost(self, b: int, theta: float) -> float:
-        """Seconds to drive ``b`` after turning by ``theta`` (DESIGN §4)."""
+        """Seconds to drive ``b`` after turning by ``theta`` (docs/design.md §4)."""
         p = self.graph.params
         turning = theta > p.turn_threshold_deg or self.graph.curvature_deg[b] > p.turn_threshold_deg
         speed = (p.turn_speed_kt if turning else p.straight_speed_kt) * KNOT_M_S

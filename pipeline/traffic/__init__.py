@@ -1,4 +1,4 @@
-"""Many aircraft at once (DESIGN §8): time-stamped trajectories, conflicts, a
+"""Many aircraft at once (docs/design.md §8): time-stamped trajectories, conflicts, a
 conflict-free reservation baseline, the multi-aircraft env and the simulate stage.
 
 Modules, in the order the data flows:

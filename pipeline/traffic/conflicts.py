@@ -1,4 +1,4 @@
-"""Conflicts between time-stamped trajectories (DESIGN §8), vectorised.
+"""Conflicts between time-stamped trajectories (docs/design.md §8), vectorised.
 
 Separation ``d = simulate.separation_m`` (default 60 m). Three types:
 

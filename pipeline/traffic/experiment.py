@@ -1,4 +1,4 @@
-"""Seeded traffic samples and the many-aircraft experiment table (DESIGN §8).
+"""Seeded traffic samples and the many-aircraft experiment table (docs/design.md §8).
 
 A traffic sample is ``N`` aircraft, each with a departure node, a destination
 node and a scheduled start drawn uniformly in ``[0, simulate.horizon_s)``.

@@ -1,4 +1,4 @@
-"""Routes in time: every aircraft's route becomes time-stamped legs (DESIGN §8).
+"""Routes in time: every aircraft's route becomes time-stamped legs (docs/design.md §8).
 
 A route is a list of states (directed segments, :mod:`pipeline.cost_model`).
 Aircraft ``i`` enters its first segment at its start time and drives each
