@@ -18,6 +18,7 @@ sharing it in order, as a reader following the README would:
   (typer's CliRunner) with ``AIRGROUND_ARTIFACTS`` unset;
 - ``make TARGET ...`` runs ``make -n`` (the target exists and expands; nothing
   is installed or trained);
+- ``python ...`` runs this interpreter (the installed environment);
 - anything else runs in ``bash``.
 
 The whole README runs once per session; each block is its own test case.
@@ -29,6 +30,7 @@ import os
 import re
 import shlex
 import subprocess
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -119,6 +121,8 @@ def run_command(command: str, cwd: Path) -> tuple[int, str]:
         words = ["make", "-n", "-C", str(REPO), *words[1:]]
         done = subprocess.run(words, capture_output=True, text=True, timeout=60)
         return done.returncode, done.stdout + done.stderr
+    if words and words[0] == "python":
+        command = shlex.join([sys.executable, *words[1:]])
     done = subprocess.run(["bash", "-c", command], cwd=cwd, capture_output=True, text=True,
                           timeout=60)
     return done.returncode, done.stdout + done.stderr
