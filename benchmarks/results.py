@@ -119,7 +119,16 @@ def command_line(argv: Sequence[str] | None = None) -> str:
         shown = script.relative_to(REPO).as_posix()
     except ValueError:
         shown = argv[0]
-    args = [a for a in argv[1:] if a not in {"--write-results", "--check-results"}]
+    args, skip = [], False
+    for a in argv[1:]:
+        if skip or a in {"--write-results", "--check-results"}:
+            skip = False
+            continue
+        if a == "--results-file":
+            skip = True
+            continue
+        if not a.startswith("--results-file="):
+            args.append(a)
     return shlex.join(["python", shown, *args])
 
 
@@ -140,6 +149,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                        help="Replace this benchmark's table in docs/results.md.")
     group.add_argument("--check-results", action="store_true",
                        help="Exit 1 when the timing-free columns differ from docs/results.md.")
+    parser.add_argument("--results-file", type=Path, default=RESULTS,
+                        help="The results file (default: docs/results.md of this checkout).")
 
 
 def differences(old: list[dict[str, str]], new: list[dict[str, str]],
@@ -156,7 +167,7 @@ def differences(old: list[dict[str, str]], new: list[dict[str, str]],
 
 def publish(args: argparse.Namespace, name: str, rows: Sequence[Mapping[str, object]],
             columns: Sequence[str], stable: Sequence[str] = (), note: str = "",
-            path: Path = RESULTS) -> None:
+            path: Path | None = None) -> None:
     """Write (``--write-results``) or check (``--check-results``) block ``name``; else nothing.
 
     Parameters
@@ -172,10 +183,11 @@ def publish(args: argparse.Namespace, name: str, rows: Sequence[Mapping[str, obj
     note
         A line printed under the table.
     path
-        The results file (``docs/results.md`` of this checkout).
+        The results file; default ``args.results_file``, else ``docs/results.md``.
     """
     if not (args.write_results or args.check_results):
         return
+    path = path or getattr(args, "results_file", None) or RESULTS
     table = markdown_table(rows, columns)
     text = path.read_text(encoding="utf-8")
     if args.write_results:

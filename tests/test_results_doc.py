@@ -35,6 +35,15 @@ def test_every_benchmark_that_publishes_has_its_block() -> None:
         assert "Machine:" in block and results.parse_table(block), f"block {name}"
 
 
+def test_the_validation_tables_have_their_blocks() -> None:
+    # benchmarks/validation_table.py writes the block named by --block.
+    text = RESULTS_MD.read_text(encoding="utf-8")
+    doc = (REPO / "benchmarks" / "validation_table.py").read_text()
+    for name in ("validation_ppo", "validation_paper"):
+        assert f"--block {name}" in doc
+        assert "python benchmarks/validation_table.py" in results.read_block(text, name)
+
+
 def test_replace_block_keeps_the_rest_and_refuses_missing_or_doubled_markers() -> None:
     text = "a\n<!-- results:x -->\nold\n<!-- /results:x -->\nb <!-- results:y -->\n"
     out = results.replace_block(text, "x", "| n |\n| ---: |\n| 1 |\n")
