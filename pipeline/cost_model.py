@@ -1,4 +1,4 @@
-"""The turn-constrained cost model of DESIGN §4 over directed-segment states.
+"""The turn-constrained cost model of docs/design.md §4 over directed-segment states.
 
 A state is a directed segment: the aircraft has just driven it and stands at
 its head node. State ``2k`` drives segment ``k`` from u to v, ``2k + 1`` from v
@@ -31,7 +31,7 @@ limited by
 pushes the aircraft back onto the taxilane facing either way, and stands meet
 their taxilane at about 90 degrees, so without this a stand could be left or
 entered from one side only. With ``free_turns_at_stands: false`` the cost
-model is exactly DESIGN §4 everywhere.
+model is exactly docs/design.md §4 everywhere.
 """
 
 from __future__ import annotations

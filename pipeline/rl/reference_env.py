@@ -1,4 +1,4 @@
-"""A plain single-aircraft taxi env written straight from DESIGN §4-§5 (no tensors).
+"""A plain single-aircraft taxi env written straight from docs/design.md §4-§5 (no tensors).
 
 It is the yardstick of the batched :class:`pipeline.rl.env.TaxiEnv`: the
 equivalence test drives both with the same actions and compares every
