@@ -33,6 +33,10 @@ route:
   turn_speed_kt: 10.0  # Speed on turning segments.
   turn_penalty_s_per_deg: 0.1  # Seconds of cost per degree of heading change.
   free_turns_at_stands: true  # Pushback off a stand and the turn onto it ignore max_turn_deg (apron manoeuvres; their heading change is still priced).
+  runway_backtrack: forbid  # Taxiing along a runway (two runway segments in a row, or one longer than runway_crossing_max_m): forbid, penalize (runway_backtrack_s_per_m) or allow (for airports without a parallel taxiway).
+  runway_backtrack_s_per_m: 0.5  # penalize: seconds of cost per metre taxied along a runway.
+  runway_crossing_max_m: 100.0  # A single runway segment at most this long between two taxiways is a crossing link (the runway is crossed, not taxied along).
+  lineup_max_from_threshold_m: 600.0  # A departure lines up at a runway entry at most this far from the threshold of its designator.
 
 # train: the single-aircraft taxi environment (docs/design.md §5).
 env:

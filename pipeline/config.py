@@ -97,6 +97,23 @@ class RouteConfig(Section):
         True, description="Pushback off a stand and the turn onto it ignore max_turn_deg "
         "(apron manoeuvres; their heading change is still priced)."
     )
+    runway_backtrack: Literal["forbid", "penalize", "allow"] = Field(
+        "forbid", description="Taxiing along a runway (two runway segments in a row, or one "
+        "longer than runway_crossing_max_m): forbid, penalize (runway_backtrack_s_per_m) or "
+        "allow (for airports without a parallel taxiway)."
+    )
+    runway_backtrack_s_per_m: float = Field(
+        0.5, ge=0, le=100, description="penalize: seconds of cost per metre taxied along a "
+        "runway."
+    )
+    runway_crossing_max_m: float = Field(
+        100.0, ge=0, le=1000, description="A single runway segment at most this long between "
+        "two taxiways is a crossing link (the runway is crossed, not taxied along)."
+    )
+    lineup_max_from_threshold_m: float = Field(
+        600.0, ge=0, le=5000, description="A departure lines up at a runway entry at most this "
+        "far from the threshold of its designator."
+    )
 
 
 # --- train (issue 4): one section per component, in build order (env, model, collector,

@@ -74,8 +74,13 @@ class StateGraph:
         In the state's driving direction.
     speed_limit_kt : float64 [2S]
         The segment's own limit (inf: none).
+    runway, runway_extra_s : bool / float64 [2S]
+        The state drives a runway segment; the runway-backtrack cost of driving it
+        (``penalize``: a segment longer than ``runway_crossing_max_m``), see
+        :func:`runway_rules`.
     enabled : bool [2S]
-        False for a one-way segment driven backwards.
+        False for a one-way segment driven backwards, or (``runway_backtrack: forbid``) a
+        runway segment longer than ``runway_crossing_max_m``.
     off_stand, onto_stand : bool [2S]
         The state leaves / reaches a stand or gate node of degree 1 (apron manoeuvres,
         see module doc); a stand that other segments pass through is an ordinary node.
@@ -99,6 +104,8 @@ class StateGraph:
     length_m: np.ndarray
     curvature_deg: np.ndarray
     speed_limit_kt: np.ndarray
+    runway: np.ndarray
+    runway_extra_s: np.ndarray
     enabled: np.ndarray
     off_stand: np.ndarray
     onto_stand: np.ndarray
@@ -131,6 +138,9 @@ class StateGraph:
         limit = np.repeat(net.speed_limit_kt, 2)
         enabled = np.ones(2 * s, bool)
         enabled[1::2] = ~net.oneway
+        runway, runway_extra, long_runway = runway_rules(net, length, params)
+        if params.runway_backtrack == "forbid":
+            enabled &= ~long_runway
         stand = np.zeros(net.n_nodes, bool)
         if params.free_turns_at_stands and "kind" in net.nodes:
             stand = net.nodes["kind"].isin(STAND_KINDS).to_numpy() & (net.degree() == 1)
@@ -143,18 +153,20 @@ class StateGraph:
         src, dst = _adjacent_pairs(head, out_ptr, out_states)
         theta = heading_change(b_end[src], b_start[dst])
         limited = ~(off_stand[src] | onto_stand[dst])
-        ok = _allowed(src, dst, theta, limited, enabled, params)
+        ok = _allowed(src, dst, theta, limited, enabled, runway, params)
         src, dst, theta = src[ok], dst[ok], theta[ok]
         speed = drive_speed_kt(theta, curvature[dst], params, limit[dst])
-        cost = transition_cost(length[dst], curvature[dst], theta, params, limit[dst])
+        cost = (transition_cost(length[dst], curvature[dst], theta, params, limit[dst])
+                + runway_extra[dst] + _along_runway_s(src, dst, runway, length, params))
 
         trans_ptr = np.zeros(2 * s + 1, np.int64)
         np.cumsum(np.bincount(src, minlength=2 * s), out=trans_ptr[1:])
         zero = np.zeros(2 * s)
         start_speed = drive_speed_kt(zero, curvature, params, limit)
-        start_cost = np.where(enabled, transition_cost(length, curvature, zero, params, limit),
-                              np.inf)
-        return cls(net, params, tail, head, b_start, b_end, length, curvature, limit, enabled,
+        start_cost = np.where(enabled, transition_cost(length, curvature, zero, params, limit)
+                              + runway_extra, np.inf)
+        return cls(net, params, tail, head, b_start, b_end, length, curvature, limit, runway,
+                   runway_extra, enabled,
                    off_stand, onto_stand, start_cost, start_speed, trans_ptr,
                    dst.astype(np.int64), theta, speed, cost, out_ptr, out_states)
 
@@ -192,10 +204,20 @@ class StateGraph:
         return drive_speed_kt(theta, self.curvature_deg[states], self.params,
                               self.speed_limit_kt[states])
 
-    def drive_cost(self, states: np.ndarray, theta: np.ndarray) -> np.ndarray:
-        """Cost of each state driven after heading change ``theta`` (:func:`transition_cost`)."""
-        return transition_cost(self.length_m[states], self.curvature_deg[states], theta,
+    def drive_cost(self, states: np.ndarray, theta: np.ndarray,
+                   after: np.ndarray | None = None) -> np.ndarray:
+        """Cost of each state driven after heading change ``theta`` (:func:`transition_cost`).
+
+        With the runway-backtrack cost of the state; ``after`` (the states driven just
+        before, for moves that are not a first move) adds the cost of taxiing on along a
+        runway (``penalize``).
+        """
+        cost = transition_cost(self.length_m[states], self.curvature_deg[states], theta,
                                self.params, self.speed_limit_kt[states])
+        cost = cost + self.runway_extra_s[states]
+        if after is not None:
+            cost = cost + _along_runway_s(after, states, self.runway, self.length_m, self.params)
+        return cost
 
     def price(self, src: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Heading change and cost of moves ``src -> dst`` between adjacent states.
@@ -206,8 +228,8 @@ class StateGraph:
         """
         theta = heading_change(self.bearing_end[src], self.bearing_start[dst])
         allowed = _allowed(src, dst, theta, self.turn_limited(src, dst), self.enabled,
-                           self.params)
-        return theta, np.where(allowed, self.drive_cost(dst, theta), np.inf)
+                           self.runway, self.params)
+        return theta, np.where(allowed, self.drive_cost(dst, theta, src), np.inf)
 
     def adjacent_pairs(self) -> tuple[np.ndarray, np.ndarray]:
         """Every ``(a, b)`` with ``head(a) == tail(b)``, forbidden moves included, by ``a``."""
@@ -234,10 +256,47 @@ class StateGraph:
 
 
 def _allowed(src: np.ndarray, dst: np.ndarray, theta: np.ndarray, limited: np.ndarray,
-             enabled: np.ndarray, params: RouteConfig) -> np.ndarray:
-    """No U-turn, no one-way backwards, and ``theta <= max_turn_deg`` where limited."""
+             enabled: np.ndarray, runway: np.ndarray, params: RouteConfig) -> np.ndarray:
+    """No U-turn, no one-way backwards, ``theta <= max_turn_deg`` where limited, and
+    (``runway_backtrack: forbid``) no runway segment after a runway segment."""
     within = theta <= params.max_turn_deg + 1e-9
-    return (dst != reverse_state(src)) & enabled[dst] & (within | ~limited)
+    ok = (dst != reverse_state(src)) & enabled[dst] & (within | ~limited)
+    if params.runway_backtrack == "forbid":
+        ok &= ~(runway[src] & runway[dst])
+    return ok
+
+
+def runway_rules(net: Network, length_m: np.ndarray, params: RouteConfig
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per state: drives a runway, its backtrack cost, and whether it is taxiing along one.
+
+    Runways are entered to line up or to cross and left at exits, not taxied along: a
+    runway segment longer than ``route.runway_crossing_max_m`` (``long``), or a runway
+    segment right after another (see :func:`_along_runway_s`), is taxiing along the
+    runway. ``forbid`` disables both, ``penalize`` prices them
+    ``runway_backtrack_s_per_m`` seconds per metre, ``allow`` leaves them as taxiways.
+
+    Returns ``(runway [2S], extra_s [2S], long [2S])``.
+    """
+    aeroway = (net.segments["aeroway"].to_numpy() if "aeroway" in net.segments
+               else np.full(net.n_segments, ""))
+    runway = np.repeat(aeroway == "runway", 2)
+    long = runway & (length_m > params.runway_crossing_max_m)
+    extra = np.zeros(len(runway))
+    if params.runway_backtrack == "penalize":
+        extra = np.where(long, params.runway_backtrack_s_per_m * length_m, 0.0)
+    return runway, extra, long
+
+
+def _along_runway_s(src: np.ndarray, dst: np.ndarray, runway: np.ndarray, length_m: np.ndarray,
+                    params: RouteConfig) -> np.ndarray:
+    """``penalize``: the cost of a runway segment driven right after a runway segment (a
+    long one is already priced by :func:`runway_rules`)."""
+    if params.runway_backtrack != "penalize":
+        return np.zeros(np.shape(dst))
+    short = length_m[dst] <= params.runway_crossing_max_m
+    along = runway[src] & runway[dst] & short
+    return np.where(along, params.runway_backtrack_s_per_m * length_m[dst], 0.0)
 
 
 def drive_speed_kt(theta: np.ndarray | float, curvature: np.ndarray | float,

@@ -107,7 +107,20 @@ def sharp_turns(route: Route, max_turn_deg: float) -> int:
 
 def wrong_way(graph: StateGraph, route: Route) -> int:
     """Number of one-way segments a route drives against their direction."""
-    return int(np.sum(~graph.enabled[route.states]))
+    states = route.states
+    return int(np.sum((states % 2 == 1) & graph.net.oneway[states // 2]))
+
+
+def runway_taxiing(graph: StateGraph, route: Route) -> int:
+    """Number of moves that taxi along a runway (see :func:`pipeline.cost_model.runway_rules`).
+
+    A runway segment longer than ``route.runway_crossing_max_m``, or a runway segment right
+    after another: what ``route.runway_backtrack: forbid`` refuses.
+    """
+    states = route.states
+    long = graph.runway[states] & (graph.length_m[states] > graph.params.runway_crossing_max_m)
+    after = np.concatenate([[False], graph.runway[states[1:]] & graph.runway[states[:-1]]])
+    return int(np.sum(long | after))
 
 
 def _path(pred: np.ndarray, origin: int, destination: int) -> list[int] | None:

@@ -31,6 +31,7 @@ from pipeline.config import RouteConfig, section_dict
 from pipeline.cost_model import StateGraph
 from pipeline.endpoints import Endpoint, EndpointIndex
 from pipeline.errors import InputDataError, RoutingError, UsageError
+from pipeline.instructions import Instructions, describe
 from pipeline.network import Network, load_network
 from pipeline.plain_route import plain_route, plain_routes, sharp_turns, wrong_way
 from pipeline.progress import ProgressCallback, no_progress
@@ -41,7 +42,10 @@ from pipeline.router import (
     follow_table,
     make_route,
     no_route_reason,
+    node_ends,
+    route_between,
 )
+from pipeline.runways import exit_starts, lineup_ends
 
 log = logging.getLogger(__name__)
 
@@ -85,11 +89,12 @@ class RouteResult:
     plain: bool
     sharp_turns: int
     wrong_way: int
+    said: Instructions
 
     def to_dict(self) -> dict[str, Any]:
         return {**self.route.to_dict(), "from": self.origin.label, "to": self.destination.label,
                 "plain": self.plain, "sharp_turns": self.sharp_turns,
-                "wrong_way": self.wrong_way}
+                "wrong_way": self.wrong_way, **self.said.to_dict()}
 
 
 def load_router(store: ArtifactStore, graph_ref: str = "latest", cfg: RouteConfig | None = None,
@@ -122,12 +127,20 @@ def route_pair(router: Router, origin: str, destination: str, *,
     if a.node == b.node:
         raise RoutingError(f"departure {origin!r} and destination {destination!r} are the same "
                            f"node {a.node_id}; pick two different ends.")
+    graph = router.graph
+    line_up = None
     if plain:
-        route = plain_route(router.graph, a.node, b.node)
+        route = plain_route(graph, a.node, b.node)
+    elif a.runway is None and b.runway is None:
+        route = astar(graph, a.node, b.node, heading_deg)
     else:
-        route = astar(router.graph, a.node, b.node, heading_deg)
-    return RouteResult(a, b, route, plain, sharp_turns(route, router.graph.params.max_turn_deg),
-                       wrong_way(router.graph, route))
+        origins = (exit_starts(graph, a.runway) if a.runway is not None
+                   else [(a.node, heading_deg)])
+        ends = lineup_ends(graph, b.runway) if b.runway is not None else node_ends(graph, b.node)
+        route = route_between(graph, origins, ends, b.label)
+        line_up = b.runway.name if b.runway is not None else None
+    return RouteResult(a, b, route, plain, sharp_turns(route, graph.params.max_turn_deg),
+                       wrong_way(graph, route), describe(graph, route, line_up=line_up))
 
 
 def route_steps(router: Router, route: Route) -> pd.DataFrame:
@@ -158,13 +171,35 @@ def route_geojson(router: Router, result: RouteResult) -> dict[str, Any]:
         lines.append(line if forward else line[::-1])
     whole = [p for i, line in enumerate(lines) for p in (line if i == 0 else line[1:])]
     steps = route_steps(router, result.route).astype(object)
+    summary = {k: v for k, v in result.to_dict().items()
+               if k not in ("nodes", "segments", "instructions", "hold_short", "runway_crossings")}
+    summary["via"] = " ".join(result.said.via)
     features = [{"type": "Feature", "geometry": {"type": "LineString", "coordinates": whole},
-                 "properties": {**result.to_dict(), "nodes": None, "segments": None}}]
+                 "properties": summary}]
     for props, line in zip(steps.to_dict("records"), lines, strict=True):
         features.append({"type": "Feature", "properties": _plain_values(props),
                          "geometry": {"type": "LineString", "coordinates": line}})
+    features += _points(router, result)
     return {"type": "FeatureCollection", "attribution": "© OpenStreetMap contributors",
             "meta": router.meta, "features": features}
+
+
+def _points(router: Router, result: RouteResult) -> list[dict[str, Any]]:
+    """Point features: departure, holding positions, crossings, destination (same keys)."""
+    net, route = router.net, result.route
+    where = {int(i): (float(lon), float(lat))
+             for i, lon, lat in zip(net.node_ids, net.lon, net.lat, strict=True)}
+    length = float(route.length_m)
+    points = [{"kind": "departure", "ref": result.origin.label, "node": int(route.node_ids[0]),
+               "distance_m": 0.0, "runway": ""}]
+    points += [s for s in result.said.steps if s["kind"] in ("hold_short", "cross")]
+    points.append({"kind": "destination", "ref": result.destination.label,
+                   "node": int(route.node_ids[-1]), "distance_m": round(length, 1),
+                   "runway": result.destination.runway.ref
+                   if result.destination.runway is not None else ""})
+    return [{"type": "Feature", "properties": dict(p),
+             "geometry": {"type": "Point", "coordinates": list(where[p["node"]])}}
+            for p in points]
 
 
 def _plain_values(props: dict[str, Any]) -> dict[str, Any]:
@@ -217,9 +252,16 @@ def route_pairs(router: Router, pairs: pd.DataFrame, *, plain: bool = False,
     InputDataError
         Some names are unknown or ambiguous (lists up to ten).
     """
-    origins, destinations = _resolve_all(router, pairs)
+    origins, destinations, runway_rows = _resolve_all(router, pairs)
     results: list[Route | str] = (_plain_batch(router, origins, destinations) if plain else
                                   _optimal_batch(router, origins, destinations, progress))
+    if not plain:  # a runway end lines up / starts at an exit: routed pair by pair
+        for i in runway_rows:
+            try:
+                results[i] = route_pair(router, str(pairs["from"].iloc[i]),
+                                        str(pairs["to"].iloc[i])).route
+            except RoutingError as exc:
+                results[i] = str(exc)
     rows = [_row(router, f, t, o, d, r) for f, t, o, d, r in
             zip(pairs["from"], pairs["to"], origins, destinations, results, strict=True)]
     frame = pd.DataFrame(rows, columns=ROUTE_COLUMNS).astype(
@@ -238,21 +280,29 @@ def batch_summary(routes: pd.DataFrame) -> dict[str, Any]:
             "with_sharp_turns": int((routes.loc[ok, "sharp_turns"] > 0).sum())}
 
 
-def _resolve_all(router: Router, pairs: pd.DataFrame) -> tuple[np.ndarray, np.ndarray]:
+def _resolve_all(router: Router, pairs: pd.DataFrame
+                 ) -> tuple[np.ndarray, np.ndarray, list[int]]:
     names = pd.unique(pd.concat([pairs["from"], pairs["to"]]).astype(str))
     node_of: dict[str, int] = {}
+    runway: set[str] = set()
     problems = []
     for name in names:
         try:
-            node_of[name] = router.endpoints.resolve(name).node
+            end = router.endpoints.resolve(name)
         except RoutingError as exc:
             problems.append(str(exc))
+            continue
+        node_of[name] = end.node
+        if end.runway is not None:
+            runway.add(name)
     if problems:
         more = f" (and {len(problems) - 10} more)" if len(problems) > 10 else ""
         raise InputDataError(f"{len(problems)} endpoint name(s) in the pairs cannot be used: "
                              + " | ".join(problems[:10]) + more)
+    rows = [i for i, (f, t) in enumerate(zip(pairs["from"].astype(str), pairs["to"].astype(str),
+                                              strict=True)) if f in runway or t in runway]
     return (np.array([node_of[str(n)] for n in pairs["from"]], np.int64),
-            np.array([node_of[str(n)] for n in pairs["to"]], np.int64))
+            np.array([node_of[str(n)] for n in pairs["to"]], np.int64), rows)
 
 
 def _optimal_batch(router: Router, origins: np.ndarray, destinations: np.ndarray,

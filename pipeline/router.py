@@ -31,6 +31,7 @@ match is rebuilt.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import heapq
 import json
@@ -90,6 +91,9 @@ class Route:
     turn_limited : bool [K]
         Whether ``max_turn_deg`` applies to the move into each state (False for the
         first move and for apron manoeuvres off or onto a stand).
+    end_cost_s : float
+        Cost of how the route ends beyond its last state (the line-up turn onto a
+        runway, :mod:`pipeline.runways`), included in ``cost_s``.
     """
 
     states: np.ndarray
@@ -107,6 +111,7 @@ class Route:
     n_nodes: int
     max_turn_deg: float
     turn_limited: np.ndarray
+    end_cost_s: float = 0.0
 
     def to_dict(self) -> dict:
         """The JSON form printed by ``airground route --json``."""
@@ -116,7 +121,7 @@ class Route:
                          for k, f in zip(self.segment_ids, self.forward, strict=True)],
             "cost_s": float(self.cost_s), "taxi_time_s": float(self.taxi_time_s),
             "length_m": float(self.length_m), "n_nodes": int(self.n_nodes),
-            "max_turn_deg": float(self.max_turn_deg),
+            "max_turn_deg": float(self.max_turn_deg), "end_cost_s": float(self.end_cost_s),
         }
 
 
@@ -157,9 +162,15 @@ def make_route(graph: StateGraph, states: list[int] | np.ndarray,
         uturn = states[1:] == np.bitwise_xor(states[:-1], 1)
         if ((theta > graph.params.max_turn_deg + 1e-9) & limited).any() or uturn.any():
             raise RoutingError("route has a U-turn or a turn over max_turn_deg.")
+        along = graph.runway[states[1:]] & graph.runway[states[:-1]]
+        if not graph.enabled[states].all() or (
+                graph.params.runway_backtrack == "forbid" and along.any()):
+            raise RoutingError("route drives a one-way segment backwards or taxis along a "
+                               "runway (route.runway_backtrack: forbid).")
     speed_kt = graph.speed_kt(states, theta)
     drive_s = graph.length_m[states] / (speed_kt * KNOT_M_S)
     seconds = graph.drive_cost(states, theta)
+    seconds[1:] = graph.drive_cost(states[1:], theta[1:], states[:-1])  # moves after a move
     nodes = np.concatenate([[graph.tail[states[0]]], graph.head[states]]).astype(np.int64)
     return Route(
         states=states, nodes=nodes, node_ids=graph.net.node_ids[nodes],
@@ -454,6 +465,77 @@ class RouteTable:
         if not np.isfinite(self.reach_cost[origins, destinations]).all():
             raise RoutingError("a pair is unreachable; draw pairs with draw_traffic.")
         return follow_table(self.graph, self.table, destinations, origins, destinations)
+
+
+def cost_to_go_ends(graph: StateGraph, end_states: np.ndarray, end_cost: np.ndarray
+                    ) -> np.ndarray:
+    """Optimal remaining cost from every state to a set of ends, float64 [2S].
+
+    A route may stop after driving any ``end_states[i]``, paying ``end_cost[i]`` more
+    (a runway line-up turn; 0 for "standing at node d"). One Dijkstra from a
+    virtual source linked to the ends with those costs.
+    """
+    end_states = np.asarray(end_states, np.int64)
+    base = reverse_line_graph(graph).tocoo()
+    size = base.shape[0] + 1
+    source = size - 1
+    rows = np.concatenate([base.row, np.full(len(end_states), source)])
+    cols = np.concatenate([base.col, end_states])
+    data = np.concatenate([base.data, np.asarray(end_cost, float)])
+    matrix = csr_matrix((data, (rows, cols)), shape=(size, size))
+    return dijkstra(matrix, directed=True, indices=source)[:graph.n_states]
+
+
+def route_between(graph: StateGraph, origins: list[tuple[int, float | None]],
+                  ends: tuple[np.ndarray, np.ndarray], what: str = "the destination") -> Route:
+    """The optimal route from any origin to any end (sets of both; exact).
+
+    Parameters
+    ----------
+    origins
+        ``(dense node, departure heading or None)`` pairs: where the route may start
+        (one node, or every exit of a runway with the landing heading).
+    ends
+        ``(states, extra costs)`` the route may end with (:func:`cost_to_go_ends`).
+
+    Raises
+    ------
+    RoutingError
+        No origin reaches an end.
+    """
+    ctg = cost_to_go_ends(graph, *ends)
+    end_of = dict(zip(np.asarray(ends[0]).tolist(), np.asarray(ends[1], float).tolist(),
+                      strict=True))
+    best: tuple[float, int, float | None] | None = None
+    for node, heading in origins:
+        first, cost = graph.departure_costs(node, heading)
+        if len(first) == 0:
+            continue
+        state = _pick(first, cost, ctg)
+        total = float(cost[first == state][0] + ctg[state])
+        if np.isfinite(total) and (best is None or total < best[0]):
+            best = (total, state, heading)
+    if best is None:
+        node = origins[0][0] if origins else -1
+        raise RoutingError(f"no legal route from node {int(graph.net.node_ids[node])} to "
+                           f"{what} under the turn, one-way and runway rules; pick other "
+                           "endpoints or relax route.runway_backtrack / route.max_turn_deg.")
+    _, state, heading = best
+    states = [state]
+    while not end_of.get(states[-1], np.inf) <= ctg[states[-1]]:
+        if len(states) > graph.n_states:
+            raise RoutingError("following the cost-to-go loops; rebuild the table.")
+        nxt, cost = graph.successors(states[-1])
+        states.append(_pick(nxt, cost, ctg))
+    route = make_route(graph, states, heading)
+    extra = end_of[states[-1]]
+    return dataclasses.replace(route, cost_s=route.cost_s + extra, end_cost_s=extra)
+
+
+def node_ends(graph: StateGraph, node: int) -> tuple[np.ndarray, np.ndarray]:
+    """The ends of "standing at node": every drivable state into it, at no extra cost."""
+    states = np.flatnonzero((graph.head == node) & graph.enabled)
+    return states, np.zeros(len(states))
 
 
 def destination_of(graph: StateGraph, ctg: np.ndarray) -> int:

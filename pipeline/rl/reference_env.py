@@ -55,6 +55,30 @@ class ReferenceTaxiEnv:
         """State ``s`` drives its segment v -> u although the segment is one-way u -> v."""
         return s % 2 == 1 and bool(self.graph.net.oneway[s // 2])
 
+    def on_runway(self, s: int) -> bool:
+        """State ``s`` drives a segment whose ``aeroway`` is ``runway``."""
+        segments = self.graph.net.segments
+        return "aeroway" in segments and segments["aeroway"].iloc[s // 2] == "runway"
+
+    def taxis_along_runway(self, s: int) -> bool:
+        """A runway segment longer than a crossing link (``route.runway_crossing_max_m``)."""
+        return self.on_runway(s) and float(self.graph.length_m[s]) > \
+            self.graph.params.runway_crossing_max_m
+
+    def can_drive(self, s: int) -> bool:
+        """Not one-way backwards, and (``runway_backtrack: forbid``) not along a runway."""
+        forbid = self.graph.params.runway_backtrack == "forbid"
+        return not self.one_way_backwards(s) and not (forbid and self.taxis_along_runway(s))
+
+    def runway_cost(self, a: int | None, b: int) -> float:
+        """``penalize``: seconds per metre of ``b`` when it taxis along a runway."""
+        p = self.graph.params
+        along = self.taxis_along_runway(b) or (
+            a is not None and self.on_runway(a) and self.on_runway(b))
+        if p.runway_backtrack != "penalize" or not along:
+            return 0.0
+        return p.runway_backtrack_s_per_m * float(self.graph.length_m[b])
+
     @staticmethod
     def heading_change(bearing_from: float, bearing_to: float) -> float:
         """``|wrap(to - from)|`` in [0, 180] degrees."""
@@ -81,7 +105,10 @@ class ReferenceTaxiEnv:
         """No U-turn, no one-way backwards, no turn over ``max_turn_deg`` off the apron."""
         if b // 2 == a // 2 and b != a:
             return False
-        if self.one_way_backwards(b):
+        if not self.can_drive(b):
+            return False
+        if (self.graph.params.runway_backtrack == "forbid" and self.on_runway(a)
+                and self.on_runway(b)):
             return False
         apron = bool(self.graph.off_stand[a]) or bool(self.graph.onto_stand[b])
         return apron or theta <= self.graph.params.max_turn_deg + 1e-9
@@ -98,15 +125,16 @@ class ReferenceTaxiEnv:
         """
         g = self.graph
         if self.state is None:
-            leaving = [b for b in self.out.get(self.node, []) if not self.one_way_backwards(b)]
+            leaving = [b for b in self.out.get(self.node, []) if self.can_drive(b)]
             leaving.sort(key=lambda b: (float(g.bearing_start[b]), b))
-            moves = [(b, self.drive_cost(b, 0.0)) for b in leaving]
+            moves = [(b, self.drive_cost(b, 0.0) + self.runway_cost(None, b)) for b in leaving]
         else:
             a = self.state
             ranked = []
             for b in self.out.get(self.node, []):
                 theta = self.heading_change(float(g.bearing_end[a]), float(g.bearing_start[b]))
-                cost = self.drive_cost(b, theta) if self.allowed(a, b, theta) else math.inf
+                cost = (self.drive_cost(b, theta) + self.runway_cost(a, b)
+                        if self.allowed(a, b, theta) else math.inf)
                 ranked.append((theta, float(g.bearing_start[b]), b, cost))
             ranked.sort()
             moves = [(b, cost) for _, _, b, cost in ranked]

@@ -12,6 +12,7 @@ from typer.testing import CliRunner, Result
 
 from cli.main import app
 from pipeline.artifacts import ArtifactStore
+from pipeline.network import load_network
 from pipeline.stages import ANNOTATE_SEGMENTS
 from tests.graphs import make_frames
 from tests.pipeline.test_router import DETOUR, DETOUR_SEGS
@@ -90,10 +91,18 @@ def test_geojson_file(root: Path, tmp_path: Path) -> None:
     result = invoke(root, "--from", "1", "--to", "3", "--geojson", str(out))
     assert result.exit_code == 0, result.output
     doc = json.loads(out.read_text())
-    whole, *segments = doc["features"]
+    whole, *rest = doc["features"]
+    segments = [f for f in rest if f["geometry"]["type"] == "LineString"]
+    points = [f["properties"] for f in rest if f["geometry"]["type"] == "Point"]
     assert whole["geometry"]["type"] == "LineString"
     assert len(whole["geometry"]["coordinates"]) == 5 and len(segments) == 4
     assert doc["meta"]["route"]["max_turn_deg"] == 90.0
+    # departure and destination points, every point with the same property types
+    assert [p["kind"] for p in points] == ["departure", "destination"]
+    assert [p["node"] for p in points] == [1, 3]
+    assert {tuple(sorted((k, type(v).__name__) for k, v in p.items())) for p in points} == {
+        (("distance_m", "float"), ("kind", "str"), ("node", "int"), ("ref", "str"),
+         ("runway", "str"))}
 
 
 def test_batch_parquet_and_csv(root: Path, tmp_path: Path) -> None:
@@ -192,14 +201,29 @@ def test_lfpo_stand_to_runway(osm_mirror: Path, tmp_path: Path) -> None:
                  ["annotate-segments"]):
         assert runner.invoke(app, base + args).exit_code == 0
     geojson = tmp_path / "route.geojson"
-    optimal = json.loads(invoke(tmp_path, "--from", "K30", "--to", "24", "--json", "--geojson",
+    optimal = json.loads(invoke(tmp_path, "--from", "K30", "--to", "06", "--json", "--geojson",
                                 str(geojson)).stdout)
-    plain = json.loads(invoke(tmp_path, "--from", "K30", "--to", "24", "--plain",
-                              "--json").stdout)
-    assert optimal["from"] == "stand K30" and optimal["to"] == "runway 24"
+    assert optimal["from"] == "stand K30" and optimal["to"] == "runway 06"
     assert optimal["max_turn_deg"] <= 90.0
-    assert plain["length_m"] <= optimal["length_m"] + 1e-6
-    _, *lines = json.loads(geojson.read_text())["features"]
-    assert not all(s["forward"] for s in optimal["segments"])  # some driven v -> u
+    # on taxiways to an entry near the 06 threshold, lined up towards 062 (never along 06/24)
+    store = ArtifactStore(tmp_path)
+    net, _ = load_network(store)
+    seg = net.segments.set_index("segment_id")
+    driven = [seg.loc[s["segment_id"], "aeroway"] for s in optimal["segments"]]
+    assert "runway" not in driven
+    steps = optimal["instructions"]
+    assert steps[-1]["kind"] == "line_up" and steps[-1]["ref"] == "06"
+    assert any(h["runway"] == "06/24" for h in optimal["hold_short"])
+    assert optimal["via"] and all(isinstance(v, str) and v for v in optimal["via"])
+    assert optimal["text"].startswith("taxi via ") and optimal["text"].endswith("line up 06")
+    assert 0 <= optimal["end_cost_s"] <= 9.0  # the line-up turn: at most 90 deg at 0.1 s/deg
+    features = json.loads(geojson.read_text())["features"]
+    lines = [f for f in features[1:] if f["geometry"]["type"] == "LineString"]
+    kinds = [f["properties"]["kind"] for f in features if f["geometry"]["type"] == "Point"]
+    assert kinds[0] == "departure" and kinds[-1] == "destination" and "hold_short" in kinds
     for a, b in zip(lines, lines[1:], strict=False):  # each segment starts where the last ended
         assert a["geometry"]["coordinates"][-1] == b["geometry"]["coordinates"][0]
+    # the arrival from 06 starts at an exit, heading off the runway, and enters stand K30
+    arrival = json.loads(invoke(tmp_path, "--from", "06", "--to", "K30", "--json").stdout)
+    assert arrival["instructions"][-1]["kind"] == "enter_stand"
+    assert "runway" not in [seg.loc[s["segment_id"], "aeroway"] for s in arrival["segments"]]

@@ -72,7 +72,7 @@ def test_route_json_has_the_documented_fields() -> None:
     assert data["nodes"] == [1, 2, 4, 5, 3]
     assert data["segments"][0] == {"segment_id": 0, "forward": True}
     assert set(data) == {"nodes", "segments", "cost_s", "taxi_time_s", "length_m", "n_nodes",
-                         "max_turn_deg"}
+                         "max_turn_deg", "end_cost_s"}
 
 
 def test_wider_max_turn_allows_the_short_way() -> None:

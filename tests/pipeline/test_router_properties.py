@@ -47,16 +47,21 @@ def small_graphs(draw: st.DrawFn) -> tuple[StateGraph, int, int]:
         via = [(10.0 * x + 3.0, 10.0 * y + 7.0) for x, y in via]  # off the node grid
         segments.append((u, v, via) if via else (u, v))
     oneway = draw(st.lists(st.integers(0, len(segments) - 1), max_size=2, unique=True))
+    runway = draw(st.lists(st.integers(0, len(segments) - 1), max_size=3, unique=True))
     params = RouteConfig(
         max_turn_deg=draw(st.sampled_from([60.0, 90.0, 90.0, 120.0, 180.0])),
         turn_penalty_s_per_deg=draw(st.sampled_from([0.0, 0.1, 1.0])),
         turn_speed_kt=draw(st.sampled_from([10.0, 10.0, 40.0])),  # faster than straight too
         free_turns_at_stands=draw(st.sampled_from([True, True, True, False])),
+        runway_backtrack=draw(st.sampled_from(["forbid", "penalize", "allow"])),
+        runway_crossing_max_m=draw(st.sampled_from([0.0, 100.0, 250.0])),
     )
     node_frame, segment_frame = make_frames(nodes, segments, oneway=oneway)
     # segment speed limits: none (the table's 30 kt), a stand link's 5 kt, a taxilane's 15 kt
     segment_frame["speed_limit_kt"] = [draw(st.sampled_from([30.0, 30.0, 5.0, 15.0, 50.0]))
                                        for _ in range(len(segment_frame))]
+    segment_frame["aeroway"] = ["runway" if k in runway else "taxiway"
+                                for k in range(len(segment_frame))]
     degree = Counter(end for seg in pairs for end in seg)  # a loop counts twice
     kinds = ["junction", "stand", "gate", "holding_position"]
     node_frame["kind"] = [
@@ -104,6 +109,26 @@ def _apron_nodes(net: Network, params: RouteConfig) -> set[int]:
     return {i for i in range(net.n_nodes) if kinds[i] in ("stand", "gate") and ends[i] == 1}
 
 
+def _runway(net: Network, k: int) -> bool:
+    return net.segments["aeroway"].iloc[k] == "runway"
+
+
+def _along_runway(net: Network, params: RouteConfig, k: int) -> bool:
+    """A runway segment longer than a crossing link is taxiing along the runway."""
+    return _runway(net, k) and float(net.length_m[k]) > params.runway_crossing_max_m
+
+
+def _runway_price(net: Network, params: RouteConfig, prev: int | None, k: int) -> float:
+    """Seconds added for taxiing along a runway (inf when forbidden)."""
+    along = _along_runway(net, params, k) or (prev is not None and _runway(net, prev)
+                                              and _runway(net, k))
+    if not along or params.runway_backtrack == "allow":
+        return 0.0
+    if params.runway_backtrack == "forbid":
+        return math.inf
+    return params.runway_backtrack_s_per_m * float(net.length_m[k])
+
+
 def _price(net: Network, params: RouteConfig, k: int, theta: float) -> float:
     """length / speed + penalty * theta; the speed is the turn speed over the threshold,
     else the straight one, never above the segment's ``speed_limit_kt`` (its table column)."""
@@ -136,8 +161,10 @@ def brute_force(graph: StateGraph, origin: int, destination: int,
         theta = 0.0 if heading_deg is None else _turn(heading_deg, b0)
         if heading_deg is not None and theta > limit and u not in apron:
             continue
-        stack.append((state, u, v, b1, _price(net, params, state // 2, theta),
-                      frozenset([state])))
+        cost = _price(net, params, state // 2, theta) + _runway_price(net, params, None,
+                                                                      state // 2)
+        if math.isfinite(cost):
+            stack.append((state, u, v, b1, cost, frozenset([state])))
     while stack:
         state, tail, node, bearing, cost, seen = stack.pop()
         if node == destination:
@@ -149,8 +176,10 @@ def brute_force(graph: StateGraph, origin: int, destination: int,
             theta = _turn(bearing, b0)
             if theta > limit and tail not in apron and v not in apron:
                 continue
-            stack.append((nxt, u, v, b1, cost + _price(net, params, nxt // 2, theta),
-                          seen | {nxt}))
+            step = _price(net, params, nxt // 2, theta) + _runway_price(net, params, state // 2,
+                                                                        nxt // 2)
+            if math.isfinite(step):
+                stack.append((nxt, u, v, b1, cost + step, seen | {nxt}))
     return best
 
 
