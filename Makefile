@@ -33,8 +33,10 @@ demo: install
 test: install
 	$(BIN)/python -m pytest -q
 
+# ruff on all the code; mypy ([tool.mypy] in pyproject.toml) on the typed library and CLI.
 lint: install
 	$(BIN)/ruff check cli pipeline tests benchmarks
+	$(BIN)/mypy cli pipeline
 
 # CI batch validation: the policy of $(TRAIN_CONFIG) trained at $(AIRPORT) (skipped when up
 # to date), then validated zero-shot on every airport of the mirror (graphs built or reused);

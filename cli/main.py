@@ -6,7 +6,7 @@ import importlib
 import logging
 import pkgutil
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import typer
 from pydantic import ValidationError
@@ -18,6 +18,9 @@ from cli.common import State, err_console
 from pipeline import __version__
 from pipeline.errors import AirgroundError
 
+if TYPE_CHECKING:  # the base Context that TyperGroup's methods take (click's, vendored by typer)
+    from typer._click import Context as ClickContext
+
 # Commands in the order the data flows; modules not listed follow alphabetically.
 ORDER = ["fetch_osm", "build_graph", "annotate_segments", "route", "train", "validate",
          "simulate", "report", "status"]
@@ -26,10 +29,10 @@ ORDER = ["fetch_osm", "build_graph", "annotate_segments", "route", "train", "val
 class AirgroundGroup(TyperGroup):
     """Catches the library's errors once: one message, exit 1 (2 for usage/config)."""
 
-    def list_commands(self, ctx: typer.Context) -> list[str]:
+    def list_commands(self, ctx: ClickContext) -> list[str]:
         return list(self.commands)
 
-    def invoke(self, ctx: typer.Context) -> Any:
+    def invoke(self, ctx: ClickContext) -> Any:
         try:
             return super().invoke(ctx)
         except AirgroundError as exc:

@@ -579,7 +579,8 @@ def _attach_holding(net: _Net, osm: OsmData, tagged_node: NDArray, snapper: _Sna
 def _attach_stand_ways(net: _Net, osm: OsmData, ways: _Ways, vertex_node: NDArray,
                        snapper: _Snapper, links: list[_Link], stand_ends: dict[int, int],
                        counts: dict[str, Any]) -> None:
-    chains, off = {}, []
+    chains: dict[int, tuple[list[int], float | None]] = {}
+    off: list[int] = []
     for w in np.flatnonzero(ways.stand).tolist():
         chain = vertex_node[osm.offsets[w]:osm.offsets[w + 1]].tolist()
         on = np.flatnonzero(snapper.on_net[chain])
@@ -637,11 +638,11 @@ def _attach_stand_nodes(net: _Net, osm: OsmData, tagged_node: NDArray, snapper: 
         elif i not in snaps:  # a vertex of the network
             net.must_stay.add(node)
             net.attrs[node].update(info, snap_m=0.0)
-        elif snaps[i] is None:
+        elif (hit := snaps[i]) is None:
             figures[key][2] += 1
             continue
         else:
-            attach, dist = snaps[i]
+            attach, dist = hit
             net.must_stay.add(attach)
             net.attrs[attach].setdefault("kind", "stand_attachment")
             net.attrs[node].update(info, snap_m=dist)

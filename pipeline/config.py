@@ -360,7 +360,7 @@ class Config(Section):
     train: TrainConfig = TrainConfig()
     simulate: SimulateConfig = SimulateConfig()
     multi: MultiConfig = MultiConfig()
-    validate: ValidateConfig = ValidateConfig()
+    validate: ValidateConfig = ValidateConfig()  # type: ignore[assignment]  # shadows, see above
     report: ReportConfig = ReportConfig()
 
 

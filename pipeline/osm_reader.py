@@ -101,14 +101,14 @@ def _read(path: Path) -> OsmData:
     for obj in processor:
         tags = dict(obj.tags)
         aeroway = tags.get("aeroway")
-        if obj.is_node():
+        if isinstance(obj, osmium.osm.Node):
             if aeroway not in NODE_AEROWAYS or not obj.location.valid():
                 continue
             if obj.id in nodes:
                 repeated += 1
                 tags = {**nodes[obj.id][2], **tags}
             nodes[obj.id] = (obj.location.lat, obj.location.lon, tags)
-        elif obj.is_way() and aeroway in WAY_AEROWAYS:
+        elif isinstance(obj, osmium.osm.Way) and aeroway in WAY_AEROWAYS:
             way_ids.append(obj.id)
             way_tags.append(tags)
             before = len(verts)

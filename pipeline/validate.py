@@ -371,6 +371,7 @@ def run_validate(store: ArtifactStore, config: Config, policy_ref: str = "latest
     from pipeline.rl.policy import load_policy
 
     policy = load_policy(store, policy_ref)
+    assert policy.artifact is not None  # load_policy always sets it
     graphs = _load_graphs(store, graph_refs)
     if section_dict(config.route) != policy.signature.get("cost_model"):
         log.warning("validating with route %s, the policy was trained with %s",

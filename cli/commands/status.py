@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import typer
 from rich.table import Table
 
@@ -11,7 +13,7 @@ from cli.common import JsonOpt, console, print_json, state_of
 def status(ctx: typer.Context, json_out: bool = JsonOpt) -> None:
     """List every artifact (stage, id, created, state: ok / stale / corrupt)."""
     store = state_of(ctx).store
-    rows = []
+    rows: list[dict[str, Any]] = []
     for stage in store.stages():
         for artifact in store.list(stage):
             rows.append({"stage": stage, "artifact": artifact.id, "path": str(artifact.path),

@@ -304,7 +304,7 @@ def train_loop(cfg: Config, tables: TaxiTables, *, state: LoopState | None = Non
             if on_batch is not None:
                 on_batch(_snapshot(actor_net, critic_net, optimizer, curriculum, state, env))
             stop = cfg.train.stop_at_eval_delta
-            if (stop is not None and "eval/delta_mean" in row and state.eval_delta_mean >= stop
+            if (stop is not None and "eval/delta_mean" in row and row["eval/delta_mean"] >= stop
                     and alpha <= cfg.curriculum.alpha_end + 1e-9):
                 log.info("eval delta %.2f %% >= %.2f %%: stopping at %s frames",
                          state.eval_delta_mean, stop, f"{state.frames:,}")
