@@ -156,6 +156,21 @@ def event_apron(graph: StateGraph, route) -> None:
           "stand in the graph" if graph.off_stand.any() else "no apron node")
 
 
+def reprice(graph: StateGraph, route, heading_deg: float | None = None) -> list[float]:
+    """Seconds of each move of ``route``, priced by the brute force's rule (``_moves``,
+    ``_turn``, ``_price``), not by the route's own figures; checks the moves chain up."""
+    net, params = graph.net, graph.params
+    move = {state: (u, v, b0, b1) for state, u, v, b0, b1 in _moves(net)}
+    seconds, bearing = [], heading_deg
+    for i, state in enumerate(route.states.tolist()):
+        u, v, b0, b1 = move[state]
+        assert (u, v) == (route.nodes[i], route.nodes[i + 1])
+        theta = 0.0 if bearing is None else _turn(bearing, b0)
+        seconds.append(_price(net, params, state // 2, theta))
+        bearing = b1
+    return seconds
+
+
 def check_route(graph: StateGraph, route, origin: int, destination: int,
                 heading_deg: float | None = None) -> None:
     assert route.nodes[0] == origin and route.nodes[-1] == destination
@@ -164,7 +179,9 @@ def check_route(graph: StateGraph, route, origin: int, destination: int,
     assert (route.theta_deg[route.turn_limited] <= graph.params.max_turn_deg + 1e-9).all()
     assert graph.enabled[route.states].all()
     assert route.cost_s == pytest.approx(graph.route_cost(route.states, heading_deg), abs=1e-9)
-    assert route.cost_s == pytest.approx(float(route.seconds.sum()), abs=1e-9)
+    priced = reprice(graph, route, heading_deg)
+    np.testing.assert_allclose(route.seconds, priced, rtol=1e-9, atol=1e-9)
+    assert route.cost_s == pytest.approx(math.fsum(priced), rel=1e-9, abs=1e-9)
     assert route.n_nodes == len(route.states) + 1
 
 
