@@ -56,7 +56,9 @@ from pipeline.annotate_segments import load_graph, run_annotate_segments
 from pipeline.artifacts import ArtifactStore
 from pipeline.build_graph import MOVEMENT, run_build_graph
 from pipeline.config import load_config
+from pipeline.graph_figure import SEGMENT_STYLE
 from tests.conftest import airport_params
+from tests.figures import assert_drawn
 
 pytestmark = pytest.mark.airports
 
@@ -115,4 +117,5 @@ def test_airport_builds_and_annotates(icao: str, osm_mirror: Path, tmp_path: Pat
     where = nodes.set_index("node_id")[["lon", "lat"]]
     first = np.array([g[0] for g in seg["geometry"]])
     assert np.allclose(first, where.loc[seg["u"]].to_numpy())
-    assert art.file("graph.png").stat().st_size > 20_000
+    # the taxiways drawn (the legend swatch alone is about 20 pixels of their colour)
+    assert_drawn(art.file("graph.png"), {SEGMENT_STYLE["taxiway"][0]: 300})

@@ -20,6 +20,8 @@ from pipeline.artifacts import ArtifactStore
 from pipeline.build_graph import run_build_graph
 from pipeline.config import AnnotateSegmentsConfig, BuildGraphConfig
 from pipeline.errors import ArtifactError
+from pipeline.graph_figure import SEGMENT_STYLE
+from tests.figures import assert_drawn
 from tests.pipeline.test_build_graph import STEP_M, T_JUNCTION, build
 
 CURVE = """
@@ -122,7 +124,8 @@ def test_graph_artifact_follows_the_contract(tmp_path: Path) -> None:
     doc = json.loads(art.file("graph.geojson").read_text())
     types = [f["geometry"]["type"] for f in doc["features"]]
     assert types.count("LineString") == len(seg) and types.count("Point") == len(nodes)
-    assert art.file("graph.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # three taxiways drawn (the legend swatch alone is about 20 pixels of their colour)
+    assert_drawn(art.file("graph.png"), {SEGMENT_STYLE["taxiway"][0]: 500})
 
 
 def test_up_to_date_graph_is_skipped_and_stale_graph_refused(tmp_path: Path) -> None:

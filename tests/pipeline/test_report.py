@@ -26,7 +26,9 @@ from pipeline.config import load_config
 from pipeline.errors import ArtifactError
 from pipeline.report import run_report
 from pipeline.report.build import FUEL_SOURCE
+from pipeline.report.figures import AGENT, OPTIMAL, PLAIN
 from pipeline.validate import run_validate
+from tests.figures import assert_drawn
 from tests.policies import (
     DETOUR_NODES,
     DETOUR_SEGMENTS,
@@ -35,7 +37,20 @@ from tests.policies import (
 )
 from tests.policies import A as A_NODE
 
-PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+BLUE, ORANGE = "#1f77b4", "#ff7f0e"
+# Least pixels of each drawn colour per figure of the DTR report (dpi 110). In a route map the
+# legend swatches and the destination square alone give about 510 optimal-green and 20
+# agent-red pixels; the drawn routes about 1000 and 170.
+FIGURE_COLOURS = {
+    "map_DTR": {OPTIMAL: 700, AGENT: 100},
+    "taxi_fuel": {AGENT: 10_000, OPTIMAL: 10_000},
+    "delta_hist_DTR": {BLUE: 10_000},
+    "cross_airport": {ORANGE: 10_000},  # DTR is the training airport: an orange bar
+    "delta_DTR": {BLUE: 300},
+    "training_curves": {BLUE: 500, ORANGE: 200},
+    "models": {BLUE: 300},
+    "plain_baseline": {PLAIN: 100},
+}
 CHROMIUM_NAMES = ("chromium", "chromium-browser", "google-chrome")
 
 
@@ -65,7 +80,8 @@ def test_every_section_and_figure_is_written(report: Artifact) -> None:
                     "plain_baseline.png", "taxi_fuel.png", "training_curves.png"]
     assert len([n for n in pngs if n.startswith("map_")]) == 2
     for png in (report.path / "figures").glob("*.png"):
-        assert png.read_bytes()[:8] == PNG_MAGIC and png.stat().st_size > 5000
+        assert_drawn(png, FIGURE_COLOURS[png.stem.rsplit("_", 1)[0]
+                                          if png.stem.startswith("map_") else png.stem])
     assert report.summary["figures"] == len(pngs)
 
 
@@ -217,6 +233,8 @@ def test_simulation_section_uses_the_traffic_figures(tmp_path: Path) -> None:
     assert result.sections["validation"] == "missing" and result.sections["training"] == "missing"
     names = {p.name for p in (result.artifact.path / "figures").glob("sim_*.png")}
     assert names == {"sim_aircraft_routes.png", "sim_time_distance.png"}
+    for name in names:
+        assert_drawn(result.artifact.path / "figures" / name)
     assert "Many aircraft" in result.page.read_text(encoding="utf-8")
 
 

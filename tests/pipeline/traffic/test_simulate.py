@@ -12,6 +12,7 @@ from pipeline.artifacts import ArtifactStore
 from pipeline.config import load_config
 from pipeline.errors import InputDataError, UsageError
 from pipeline.traffic.simulate import run_simulate
+from tests.figures import assert_drawn, colour_pixels
 from tests.policies import hand_policy, write_graph
 
 N = 4
@@ -90,7 +91,8 @@ def test_an_optimal_policy_flies_optimal_routes(store: ArtifactStore):
 
 
 def test_figures_and_routes_geojson(store: ArtifactStore, tmp_path: Path):
-    import matplotlib.image as mpimg
+    import matplotlib.colors as mcolors
+    import matplotlib.pyplot as plt
 
     from pipeline.traffic.figures import aircraft_routes_figure, time_distance_figure
 
@@ -104,10 +106,16 @@ def test_figures_and_routes_geojson(store: ArtifactStore, tmp_path: Path):
         first, last = f["geometry"]["coordinates"][0], f["geometry"]["coordinates"][-1]
         assert first == pytest.approx([where.lon[row.origin], where.lat[row.origin]])
         assert last == pytest.approx([where.lon[row.destination], where.lat[row.destination]])
-    for draw in (aircraft_routes_figure, time_distance_figure):
+    tab10 = [np.array(mcolors.to_rgb(c)) for c in plt.get_cmap("tab10").colors[:4]]
+    for draw, colours in ((aircraft_routes_figure, [0.85 * c + 0.15 for c in tab10]),  # alpha
+                          (time_distance_figure, tab10)):
         png = draw(art, tmp_path / "figs" / f"{draw.__name__}.png", dpi=60)
-        height, width = mpimg.imread(png).shape[:2]
+        img = assert_drawn(png)
+        height, width = img.shape[:2]
         assert width > 300 and height > 200
+        # the four aircraft's lines, in their colours (legend swatches: a few pixels at dpi 60)
+        drawn = sum(colour_pixels(img, mcolors.to_hex(c)) for c in colours)
+        assert drawn >= 150, f"{png.name}: {drawn} pixels of the aircraft colours"
 
 
 def test_aircraft_whose_policy_never_moves_is_not_reached_and_the_run_goes_on(
