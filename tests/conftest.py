@@ -11,9 +11,7 @@ from pathlib import Path
 
 import pytest
 
-REPO = Path(__file__).resolve().parents[1]
-SHARED_OSM = Path(os.environ.get("AIRGROUND_OSM_MIRROR", REPO.parent / "shared" / "osm"))
-AIRPORTS = sorted(p.stem for p in SHARED_OSM.glob("*.osm")) if SHARED_OSM.is_dir() else []
+from tests.mirror import AIRPORTS, SHARED_OSM
 
 
 def _need_mirror() -> Path:
@@ -30,8 +28,3 @@ def _need_mirror() -> Path:
 def osm_mirror() -> Path:
     """Folder of real ``<ICAO>.osm`` extracts (fails under CI when missing)."""
     return _need_mirror()
-
-
-def airport_params() -> list[str]:
-    """ICAO codes to parametrize over; a placeholder keeps the test (and its failure) visible."""
-    return AIRPORTS or ["MISSING-MIRROR"]

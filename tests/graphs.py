@@ -21,6 +21,11 @@ from pipeline.network import Network
 LAT0, LON0 = 48.72, 2.37
 M_PER_DEG_LAT = 111_320.0
 
+# Nodes 1 (O), 2 (J), 3 (T), 4 (K), 5 (M): the direct way O-J-T turns 135 deg at J; the legal
+# way goes round K and M (90 deg each).
+DETOUR = {1: (0, 0), 2: (0, 100), 3: (60, 40), 4: (100, 100), 5: (100, 40)}
+DETOUR_SEGS = [(1, 2), (2, 3), (2, 4), (4, 5), (5, 3)]
+
 
 def _latlon(x: float, y: float) -> tuple[float, float]:
     lat = LAT0 + y / M_PER_DEG_LAT

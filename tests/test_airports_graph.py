@@ -57,8 +57,8 @@ from pipeline.artifacts import ArtifactStore
 from pipeline.build_graph import MOVEMENT, run_build_graph
 from pipeline.config import load_config
 from pipeline.graph_figure import SEGMENT_STYLE
-from tests.conftest import airport_params
 from tests.figures import assert_drawn
+from tests.mirror import airport_params
 
 pytestmark = pytest.mark.airports
 

@@ -19,7 +19,7 @@ from pipeline.network import Network
 from pipeline.osm_reader import read_osm
 from pipeline.plain_route import plain_routes, sharp_turns, wrong_way
 from pipeline.router import astar, cost_to_go_table, heuristic, route_from_cost_to_go
-from tests.conftest import airport_params
+from tests.mirror import airport_params
 
 PAIRS = 200
 SEED = 20240611

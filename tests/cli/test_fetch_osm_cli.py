@@ -3,18 +3,15 @@
 from __future__ import annotations
 
 import json
+import traceback
 from pathlib import Path
 
 import pytest
-from typer.testing import CliRunner, Result
 
-from cli.main import app
 from pipeline.artifacts import sha256_file
 from pipeline.errors import FetchError
+from tests.osm_data import EMPTY_OSM, HTML, LFPO_BASE, NO_TAXIWAY, TINY
 from tests.overpass_server import OverpassServer, Reply
-from tests.pipeline.test_fetch_osm import EMPTY_OSM, HTML, LFPO_BASE, NO_TAXIWAY, TINY
-
-runner = CliRunner()
 
 
 @pytest.fixture(autouse=True)
@@ -22,8 +19,9 @@ def _no_env_mirror(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.delenv("AIRGROUND_OSM_MIRROR", raising=False)
 
 
-def invoke(root: Path, *args: str) -> Result:
-    return runner.invoke(app, ["--artifacts", str(root), "fetch-osm", *args])
+@pytest.fixture
+def command() -> list[str]:
+    return ["fetch-osm"]
 
 
 def overpass_opts(url: str, timeout_s: float = 2.0) -> list[str]:
@@ -31,25 +29,15 @@ def overpass_opts(url: str, timeout_s: float = 2.0) -> list[str]:
             "--set", "fetch_osm.backoff_s=0.01", "--set", f"fetch_osm.timeout_s={timeout_s}"]
 
 
-def assert_failed_cleanly(result: Result, root: Path, code: int, fragment: str) -> None:
-    errors = [line for line in result.stderr.splitlines() if line.startswith("error:")]
-    assert result.exit_code == code, result.output
-    assert len(errors) == 1 and fragment in errors[0], result.stderr
-    assert "Traceback" not in result.output
-    assert result.stdout == ""
-    assert not (root / "fetch-osm").exists()
-    assert not (root / ".tmp").exists() or not any((root / ".tmp").iterdir())
-
-
-def test_help_names_the_argument_and_options() -> None:
-    result = runner.invoke(app, ["fetch-osm", "--help"])
+def test_help_names_the_argument_and_options(airground) -> None:
+    result = airground("fetch-osm", "--help")
     assert result.exit_code == 0
     for word in ("ICAO_OR_PATH", "--mirror", "--config", "--set", "--json", "--force"):
         assert word in result.output
 
 
-def test_mirror_json_prints_only_the_artifact_and_summary(osm_mirror: Path,
-                                                          tmp_path: Path) -> None:
+def test_mirror_json_prints_only_the_artifact_and_summary(osm_mirror: Path, tmp_path: Path,
+                                                          invoke) -> None:
     result = invoke(tmp_path, "LFPO", "--mirror", str(osm_mirror), "--json")
     assert result.exit_code == 0, result.output
     data = json.loads(result.stdout)
@@ -61,7 +49,7 @@ def test_mirror_json_prints_only_the_artifact_and_summary(osm_mirror: Path,
     assert again["reused"] is True and again["artifact"] == data["artifact"]
 
 
-def test_table_shows_source_base_and_counts(tmp_path: Path) -> None:
+def test_table_shows_source_base_and_counts(tmp_path: Path, invoke) -> None:
     path = tmp_path / "cyul.osm"
     path.write_bytes(TINY)
     result = invoke(tmp_path / "artifacts", str(path))
@@ -71,7 +59,8 @@ def test_table_shows_source_base_and_counts(tmp_path: Path) -> None:
 
 
 def test_env_mirror_is_used_when_nothing_else_is_set(tmp_path: Path,
-                                                     monkeypatch: pytest.MonkeyPatch) -> None:
+                                                     monkeypatch: pytest.MonkeyPatch,
+                                                     invoke) -> None:
     (tmp_path / "m").mkdir()
     (tmp_path / "m" / "ABCD.osm").write_bytes(TINY)
     monkeypatch.setenv("AIRGROUND_OSM_MIRROR", str(tmp_path / "m"))
@@ -80,7 +69,7 @@ def test_env_mirror_is_used_when_nothing_else_is_set(tmp_path: Path,
     assert json.loads(result.stdout)["summary"]["source_kind"] == "mirror"
 
 
-def test_429_then_200_succeeds(tmp_path: Path) -> None:
+def test_429_then_200_succeeds(tmp_path: Path, invoke) -> None:
     script = [Reply(429, b"", {"Retry-After": "0"}), Reply(200, TINY)]
     with OverpassServer(script) as server:
         result = invoke(tmp_path, "ABCD", *overpass_opts(server.url), "--json")
@@ -95,18 +84,20 @@ def test_429_then_200_succeeds(tmp_path: Path) -> None:
     (b"not, osm\n", 1, "is not OSM XML"),
     (NO_TAXIWAY, 1, "holds no aeroway=taxiway way"),
 ])
-def test_bad_files(tmp_path: Path, content: bytes, code: int, fragment: str) -> None:
+def test_bad_files(tmp_path: Path, content: bytes, code: int, fragment: str, invoke,
+                   failed_cleanly) -> None:
     path = tmp_path / "bad.osm"
     path.write_bytes(content)
     root = tmp_path / "artifacts"
-    assert_failed_cleanly(invoke(root, str(path)), root, code, fragment)
+    failed_cleanly(invoke(root, str(path)), root, code, fragment)
 
 
-def test_bad_code_and_unknown_code(osm_mirror: Path, tmp_path: Path) -> None:
-    assert_failed_cleanly(invoke(tmp_path, "L/F"), tmp_path, 1, "does not exist")
-    assert_failed_cleanly(invoke(tmp_path, "TOOLONG"), tmp_path, 2, "neither an existing file")
-    assert_failed_cleanly(invoke(tmp_path, "LFPX", "--mirror", str(osm_mirror)), tmp_path, 1,
-                          "has no LFPX.osm; close matches: LFPO")
+def test_bad_code_and_unknown_code(osm_mirror: Path, tmp_path: Path, invoke,
+                                   failed_cleanly) -> None:
+    failed_cleanly(invoke(tmp_path, "L/F"), tmp_path, 1, "does not exist")
+    failed_cleanly(invoke(tmp_path, "TOOLONG"), tmp_path, 2, "neither an existing file")
+    failed_cleanly(invoke(tmp_path, "LFPX", "--mirror", str(osm_mirror)), tmp_path, 1,
+                   "has no LFPX.osm; close matches: LFPO")
 
 
 @pytest.mark.parametrize(("reply", "timeout_s", "fragment"), [
@@ -116,16 +107,23 @@ def test_bad_code_and_unknown_code(osm_mirror: Path, tmp_path: Path) -> None:
     (Reply(200, HTML), 2.0, "is not OSM XML"),
     (Reply(200, NO_TAXIWAY), 2.0, "holds no aeroway=taxiway way"),
 ])
-def test_overpass_failures(tmp_path: Path, reply: Reply, timeout_s: float, fragment: str) -> None:
+def test_overpass_failures(tmp_path: Path, reply: Reply, timeout_s: float, fragment: str,
+                           invoke, failed_cleanly) -> None:
     with OverpassServer([reply]) as server:
         result = invoke(tmp_path, "ZZZZ", *overpass_opts(server.url, timeout_s))
-    assert_failed_cleanly(result, tmp_path, 1, fragment)
+    failed_cleanly(result, tmp_path, 1, fragment)
     assert server.url in result.stderr
 
 
-def test_debug_lets_the_error_through(tmp_path: Path) -> None:
+def test_debug_lets_the_error_through_with_its_traceback(tmp_path: Path, airground) -> None:
     with OverpassServer([Reply(200, EMPTY_OSM)]) as server:
-        result = runner.invoke(app, ["--artifacts", str(tmp_path), "--debug", "fetch-osm",
-                                     "ZZZZ", *overpass_opts(server.url)])
+        result = airground("--artifacts", tmp_path, "--debug", "fetch-osm", "ZZZZ",
+                           *overpass_opts(server.url))
     assert isinstance(result.exception, FetchError)
+    assert result.exc_info is not None
+    frames = traceback.extract_tb(result.exc_info[2])
+    assert any(Path(f.filename).match("cli/main.py") for f in frames)  # through the handler
+    assert Path(frames[-1].filename).match("pipeline/*.py")  # raised in the library
+    assert "no aerodrome with ICAO code ZZZZ" in str(result.exception)
+    assert "error:" not in result.stderr  # not turned into the one-line message
     assert not (tmp_path / "fetch-osm").exists()

@@ -7,16 +7,17 @@ no traceback, and no artifact left behind.
 from __future__ import annotations
 
 import json
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
-from typer.testing import CliRunner, Result
 
-from cli.main import app
 from pipeline.artifacts import ArtifactStore
-from tests.pipeline.test_build_graph import T_JUNCTION
+from tests.osm_data import T_JUNCTION
 
-runner = CliRunner()
+REPO = Path(__file__).resolve().parents[2]
 
 TINY_XML = """<?xml version="1.0" encoding="UTF-8"?>
 <osm version="0.6">
@@ -30,27 +31,13 @@ TINY_XML = """<?xml version="1.0" encoding="UTF-8"?>
 """
 
 
-def invoke(root: Path, *args: str) -> Result:
-    return runner.invoke(app, ["--artifacts", str(root), *args])
-
-
-def assert_failed_cleanly(result: Result, root: Path, code: int, fragment: str,
-                          stage: str = "build-graph") -> None:
-    errors = [line for line in result.stderr.splitlines() if line.startswith("error:")]
-    assert result.exit_code == code, result.output
-    assert len(errors) == 1 and fragment in errors[0], result.stderr
-    assert "Traceback" not in result.output and result.stdout == ""
-    assert not (root / stage).exists() or not any((root / stage).iterdir())
-    assert not (root / ".tmp").exists() or not any((root / ".tmp").iterdir())
-
-
 def write(tmp_path: Path, name: str, text: str | bytes) -> Path:
     path = tmp_path / name
     path.write_bytes(text.encode() if isinstance(text, str) else text)
     return path
 
 
-def test_build_and_annotate_print_json(tmp_path: Path) -> None:
+def test_build_and_annotate_print_json(tmp_path: Path, invoke) -> None:
     root = tmp_path / "artifacts"
     osm = write(tmp_path, "tiny.osm", TINY_XML)
     built = invoke(root, "build-graph", str(osm), "--json")
@@ -67,7 +54,7 @@ def test_build_and_annotate_print_json(tmp_path: Path) -> None:
     assert json.loads(again.stdout)["skipped"] is True
 
 
-def test_tables_name_the_figures(tmp_path: Path) -> None:
+def test_tables_name_the_figures(tmp_path: Path, invoke) -> None:
     root = tmp_path / "artifacts"
     osm = write(tmp_path, "tiny.osm", TINY_XML)
     result = invoke(root, "build-graph", str(osm))
@@ -76,10 +63,11 @@ def test_tables_name_the_figures(tmp_path: Path) -> None:
     assert result.exit_code == 0 and "length_km" in result.stdout
 
 
-def test_icao_without_fetched_extract_says_what_to_run(tmp_path: Path) -> None:
+def test_icao_without_fetched_extract_says_what_to_run(tmp_path: Path, invoke,
+                                                       failed_cleanly) -> None:
     root = tmp_path / "artifacts"
-    assert_failed_cleanly(invoke(root, "build-graph", "zzzz"), root, 1,
-                          "run `airground fetch-osm ZZZZ` first")
+    failed_cleanly(invoke(root, "build-graph", "zzzz"), root, 1,
+                   "run `airground fetch-osm ZZZZ` first")
 
 
 @pytest.mark.parametrize(("name", "content", "fragment"), [
@@ -92,28 +80,28 @@ def test_icao_without_fetched_extract_says_what_to_run(tmp_path: Path) -> None:
     ("binary.osm", bytes(range(256)), "not a readable OSM file"),
 ])
 def test_bad_osm_input_fails_cleanly(tmp_path: Path, name: str, content: str | bytes,
-                                     fragment: str) -> None:
+                                     fragment: str, invoke, failed_cleanly) -> None:
     root = tmp_path / "artifacts"
-    assert_failed_cleanly(invoke(root, "build-graph", str(write(tmp_path, name, content))),
-                          root, 1, fragment)
+    failed_cleanly(invoke(root, "build-graph", str(write(tmp_path, name, content))),
+                   root, 1, fragment)
 
 
-def test_missing_file_fails_cleanly(tmp_path: Path) -> None:
+def test_missing_file_fails_cleanly(tmp_path: Path, invoke, failed_cleanly) -> None:
     root = tmp_path / "artifacts"
-    assert_failed_cleanly(invoke(root, "build-graph", str(tmp_path / "nope.osm")), root, 1,
-                          "does not exist")
+    failed_cleanly(invoke(root, "build-graph", str(tmp_path / "nope.osm")), root, 1,
+                   "does not exist")
 
 
-def test_config_typo_exits_2(tmp_path: Path) -> None:
+def test_config_typo_exits_2(tmp_path: Path, invoke, failed_cleanly) -> None:
     root = tmp_path / "artifacts"
     osm = write(tmp_path, "tiny.osm", TINY_XML)
     result = invoke(root, "build-graph", str(osm), "--set", "build_graph.conect_crossings=true")
-    assert_failed_cleanly(result, root, 2, "did you mean 'connect_crossings'")
+    failed_cleanly(result, root, 2, "did you mean 'connect_crossings'")
     result = invoke(root, "annotate-segments", "--set", "annotate_segments.taxiway_speed_kt=-3")
-    assert_failed_cleanly(result, root, 2, "taxiway_speed_kt", stage="annotate-segments")
+    failed_cleanly(result, root, 2, "taxiway_speed_kt", stage="annotate-segments")
 
 
-def test_corrupted_artifact_byte_is_refused(tmp_path: Path) -> None:
+def test_corrupted_artifact_byte_is_refused(tmp_path: Path, invoke, failed_cleanly) -> None:
     root = tmp_path / "artifacts"
     osm = write(tmp_path, "tiny.osm", TINY_XML)
     folder = Path(json.loads(invoke(root, "build-graph", str(osm), "--json").stdout)["artifact"])
@@ -121,29 +109,47 @@ def test_corrupted_artifact_byte_is_refused(tmp_path: Path) -> None:
     data = bytearray(table.read_bytes())
     data[len(data) // 2] ^= 0xFF
     table.write_bytes(bytes(data))
-    assert_failed_cleanly(invoke(root, "annotate-segments"), root, 1, "is corrupt",
-                          stage="annotate-segments")
+    failed_cleanly(invoke(root, "annotate-segments"), root, 1, "is corrupt",
+                   stage="annotate-segments")
 
 
-def test_annotate_without_graph_says_what_to_run(tmp_path: Path) -> None:
+def test_annotate_without_graph_says_what_to_run(tmp_path: Path, invoke, failed_cleanly) -> None:
     root = tmp_path / "artifacts"
-    assert_failed_cleanly(invoke(root, "annotate-segments"), root, 1,
-                          "run `airground build-graph` first", stage="annotate-segments")
+    failed_cleanly(invoke(root, "annotate-segments"), root, 1,
+                   "run `airground build-graph` first", stage="annotate-segments")
 
 
 def test_debug_shows_the_traceback(tmp_path: Path) -> None:
-    result = invoke(tmp_path / "a", "--debug", "build-graph", str(write(tmp_path, "x.osm", "")))
-    assert result.exit_code != 0 and result.exception is not None
+    """The real process: with --debug, Python's traceback down to the raise in the library."""
+    osm = write(tmp_path, "x.osm", "")
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(
+        [str(REPO), *filter(None, [os.environ.get("PYTHONPATH")])])}
+    args = ["--artifacts", str(tmp_path / "a"), "build-graph", str(osm)]
+    run = [sys.executable, "-c", "from cli.main import main; main()"]
+    debug = subprocess.run([*run, "--debug", *args], capture_output=True, text=True, env=env,
+                           timeout=120, check=False)
+    assert debug.returncode == 1, debug.stderr
+    assert "Traceback (most recent call last):" in debug.stderr
+    frames = debug.stderr.split("Traceback (most recent call last):")[-1]
+    assert 'cli/main.py", line' in frames and 'pipeline/osm_reader.py", line' in frames
+    assert "in read_osm" in frames and "error:" not in debug.stderr
+    assert debug.stderr.rstrip().splitlines()[-1].startswith(
+        f"pipeline.errors.InputDataError: OSM file {osm} is empty")
+    assert not (tmp_path / "a").exists()
+    plain = subprocess.run([*run, *args], capture_output=True, text=True, env=env,
+                           timeout=120, check=False)  # the same without --debug: one line
+    assert plain.returncode == 1 and "Traceback" not in plain.stderr
+    assert plain.stderr.strip().startswith(f"error: OSM file {osm} is empty")
 
 
-def test_opl_snippet_by_path(tmp_path: Path) -> None:
+def test_opl_snippet_by_path(tmp_path: Path, invoke) -> None:
     lines = [line.strip() for line in T_JUNCTION.splitlines() if line.strip()]
     osm = write(tmp_path, "t.opl", "\n".join(lines) + "\n")
     result = invoke(tmp_path / "artifacts", "build-graph", str(osm), "--json")
     assert result.exit_code == 0 and json.loads(result.stdout)["segments"] == 3
 
 
-def test_icao_reads_the_fetched_extract(tmp_path: Path) -> None:
+def test_icao_reads_the_fetched_extract(tmp_path: Path, invoke) -> None:
     root = tmp_path / "artifacts"
     store = ArtifactStore(root)
     with store.writer("fetch-osm", "ZZZZ", stage_version=1, schema_version=1,
@@ -156,7 +162,7 @@ def test_icao_reads_the_fetched_extract(tmp_path: Path) -> None:
     assert built.label == "ZZZZ" and built.manifest["inputs"][0]["artifact_id"] == fetched.id
 
 
-def test_annotate_picks_the_graph_by_id_or_path(tmp_path: Path) -> None:
+def test_annotate_picks_the_graph_by_id_or_path(tmp_path: Path, invoke) -> None:
     root = tmp_path / "artifacts"
     first = json.loads(invoke(root, "build-graph", str(write(tmp_path, "aaaa.osm", TINY_XML)),
                               "--json").stdout)["artifact"]

@@ -5,34 +5,18 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from typer.testing import CliRunner, Result
-
-from cli.main import app
 from pipeline.artifacts import ArtifactStore
 from tests.policies import DETOUR_NODES, DETOUR_SEGMENTS, hand_policy, write_graph
 
-runner = CliRunner()
 
-
-def invoke(root: Path, *args: str) -> Result:
-    return runner.invoke(app, ["--artifacts", str(root), *args])
-
-
-def one_error(result: Result) -> str:
-    errors = [line for line in result.stderr.splitlines() if line.startswith("error:")]
-    assert len(errors) == 1, result.stderr
-    assert "Traceback" not in result.output
-    return errors[0]
-
-
-def test_help_names_the_options() -> None:
-    result = runner.invoke(app, ["report", "--help"])
+def test_help_names_the_options(airground) -> None:
+    result = airground("report", "--help")
     assert result.exit_code == 0
     for word in ("--validation", "--policy", "--simulation", "--json", "--set", "--force"):
         assert word in result.output
 
 
-def test_validate_then_report(tmp_path: Path) -> None:
+def test_validate_then_report(tmp_path: Path, invoke) -> None:
     store = ArtifactStore(tmp_path)
     write_graph(store, "DTR", DETOUR_NODES, DETOUR_SEGMENTS)
     hand_policy(store, "oracle", label="DTR")
@@ -48,21 +32,21 @@ def test_validate_then_report(tmp_path: Path) -> None:
     assert table.exit_code == 0 and "up to date" in table.stdout
 
 
-def test_nothing_to_report_exits_1(tmp_path: Path) -> None:
+def test_nothing_to_report_exits_1(tmp_path: Path, invoke, one_error) -> None:
     result = invoke(tmp_path, "report")
     assert result.exit_code == 1
     assert "nothing to report" in one_error(result)
     assert result.stdout == ""
 
 
-def test_unknown_validation_exits_1(tmp_path: Path) -> None:
+def test_unknown_validation_exits_1(tmp_path: Path, invoke, one_error) -> None:
     hand_policy(ArtifactStore(tmp_path), "oracle")
     result = invoke(tmp_path, "report", "--validation", "NOPE")
     assert result.exit_code == 1
     assert "no artifact 'NOPE' of stage validate" in one_error(result)
 
 
-def test_bad_report_config_exits_2(tmp_path: Path) -> None:
+def test_bad_report_config_exits_2(tmp_path: Path, invoke, one_error) -> None:
     result = invoke(tmp_path, "report", "--set", "report.engines=0")
     assert result.exit_code == 2
     assert "report.engines" in one_error(result)

@@ -8,15 +8,10 @@ from pathlib import Path
 import pandas as pd
 import pyarrow.parquet as pq
 import pytest
-from typer.testing import CliRunner, Result
 
-from cli.main import app
 from pipeline.artifacts import ArtifactStore
 from pipeline.network import GRAPH_SCHEMA_VERSION, GRAPH_STAGE
-from tests.graphs import make_frames
-from tests.pipeline.test_router import DETOUR, DETOUR_SEGS
-
-runner = CliRunner()
+from tests.graphs import DETOUR, DETOUR_SEGS, make_frames
 
 
 def write_graph(root: Path, label: str = "TEST") -> Path:
@@ -37,28 +32,21 @@ def root(tmp_path: Path) -> Path:
     return tmp_path
 
 
-def invoke(root: Path, *args: str) -> Result:
+@pytest.fixture
+def command() -> list[str]:
     """``airground route`` on the hand-made graph; stand S1 is a plain end point here, so the
     DESIGN turn rule applies to it too (no apron manoeuvres)."""
-    return runner.invoke(app, ["--artifacts", str(root), "-q", "route",
-                               "--set", "route.free_turns_at_stands=false", *args])
+    return ["-q", "route", "--set", "route.free_turns_at_stands=false"]
 
 
-def one_error(result: Result, code: int, fragment: str) -> None:
-    errors = [line for line in result.stderr.splitlines() if line.startswith("error:")]
-    assert result.exit_code == code, result.output
-    assert len(errors) == 1 and fragment in result.stderr, result.stderr
-    assert "Traceback" not in result.output
-
-
-def test_help_lists_the_options() -> None:
-    result = runner.invoke(app, ["route", "--help"])
+def test_help_lists_the_options(airground) -> None:
+    result = airground("route", "--help")
     assert result.exit_code == 0
     for option in ("--from", "--to", "--graph", "--json", "--geojson", "--pairs", "--plain"):
         assert option in result.stdout
 
 
-def test_table_and_totals(root: Path) -> None:
+def test_table_and_totals(root: Path, invoke) -> None:
     result = invoke(root, "--from", "1", "--to", "S1")
     assert result.exit_code == 0, result.output
     assert "optimal route node 1 -> stand S1" in result.stdout
@@ -67,7 +55,7 @@ def test_table_and_totals(root: Path) -> None:
     assert "300.0" in result.stdout  # length of the detour
 
 
-def test_json_prints_only_the_documented_object(root: Path) -> None:
+def test_json_prints_only_the_documented_object(root: Path, invoke) -> None:
     result = invoke(root, "--from", "1", "--to", "S1", "--json")
     assert result.exit_code == 0, result.output
     data = json.loads(result.stdout)
@@ -79,14 +67,14 @@ def test_json_prints_only_the_documented_object(root: Path) -> None:
     assert Path(data["artifact"]).is_dir()
 
 
-def test_plain_route_takes_the_sharp_turn(root: Path) -> None:
+def test_plain_route_takes_the_sharp_turn(root: Path, invoke) -> None:
     result = invoke(root, "--from", "1", "--to", "3", "--plain", "--json")
     data = json.loads(result.stdout)
     assert data["nodes"] == [1, 2, 3] and data["sharp_turns"] == 1
     assert data["max_turn_deg"] == pytest.approx(135.0)
 
 
-def test_geojson_file(root: Path, tmp_path: Path) -> None:
+def test_geojson_file(root: Path, tmp_path: Path, invoke) -> None:
     out = tmp_path / "r" / "route.geojson"
     result = invoke(root, "--from", "1", "--to", "3", "--geojson", str(out))
     assert result.exit_code == 0, result.output
@@ -97,7 +85,7 @@ def test_geojson_file(root: Path, tmp_path: Path) -> None:
     assert doc["meta"]["route"]["max_turn_deg"] == 90.0
 
 
-def test_batch_parquet_and_csv(root: Path, tmp_path: Path) -> None:
+def test_batch_parquet_and_csv(root: Path, tmp_path: Path, invoke) -> None:
     pairs = tmp_path / "pairs.csv"
     pd.DataFrame({"from": ["1", "1", "2", "S1"], "to": ["S1", "4", "2", "1"]}).to_csv(
         pairs, index=False)
@@ -120,23 +108,24 @@ def test_batch_parquet_and_csv(root: Path, tmp_path: Path) -> None:
     assert json.loads((tmp_path / "out.csv.json").read_text())["plain"] is False
 
 
-def test_unknown_endpoint_lists_close_matches(root: Path) -> None:
+def test_unknown_endpoint_lists_close_matches(root: Path, invoke, one_error) -> None:
     one_error(invoke(root, "--from", "1", "--to", "S2"), 1, "close matches: S1")
 
 
-def test_unknown_names_in_pairs_are_all_reported(root: Path, tmp_path: Path) -> None:
+def test_unknown_names_in_pairs_are_all_reported(root: Path, tmp_path: Path, invoke,
+                                                 one_error) -> None:
     pairs = tmp_path / "pairs.csv"
     pairs.write_text("from,to\n1,S1\nX9,S1\n1,Y7\n")
     one_error(invoke(root, "--pairs", str(pairs)), 1, "2 endpoint name(s)")
 
 
-def test_pairs_without_the_columns(root: Path, tmp_path: Path) -> None:
+def test_pairs_without_the_columns(root: Path, tmp_path: Path, invoke, one_error) -> None:
     pairs = tmp_path / "pairs.csv"
     pairs.write_text("a,b\n1,2\n")
     one_error(invoke(root, "--pairs", str(pairs)), 1, "lacks column(s) from, to")
 
 
-def test_empty_or_non_utf8_pairs_file(root: Path, tmp_path: Path) -> None:
+def test_empty_or_non_utf8_pairs_file(root: Path, tmp_path: Path, invoke, one_error) -> None:
     pairs = tmp_path / "pairs.csv"
     pairs.write_bytes(b"")
     one_error(invoke(root, "--pairs", str(pairs)), 1, "is empty")
@@ -144,7 +133,8 @@ def test_empty_or_non_utf8_pairs_file(root: Path, tmp_path: Path) -> None:
     one_error(invoke(root, "--pairs", str(pairs)), 1, "is not UTF-8 text")
 
 
-def test_bad_output_suffix_is_refused_before_routing(root: Path, tmp_path: Path) -> None:
+def test_bad_output_suffix_is_refused_before_routing(root: Path, tmp_path: Path, invoke,
+                                                     one_error) -> None:
     pairs = tmp_path / "pairs.csv"
     pairs.write_text("from,to\n1,S1\n")
     one_error(invoke(root, "--pairs", str(pairs), "--out", str(tmp_path / "r.txt")), 2,
@@ -153,17 +143,17 @@ def test_bad_output_suffix_is_refused_before_routing(root: Path, tmp_path: Path)
     assert not (tmp_path / "r.txt").exists()
 
 
-def test_same_departure_and_destination(root: Path) -> None:
+def test_same_departure_and_destination(root: Path, invoke, one_error) -> None:
     one_error(invoke(root, "--from", "3", "--to", "S1"), 1, "are the same node 3")
 
 
-def test_unreachable_pair_says_why(root: Path) -> None:
+def test_unreachable_pair_says_why(root: Path, invoke, one_error) -> None:
     # standing at 2 heading north, 1 is straight behind and no loop leads back to it
     result = invoke(root, "--from", "2", "--to", "1", "--heading", "0")
     one_error(result, 1, "respects max_turn_deg=90")
 
 
-def test_graph_of_an_older_schema(root: Path) -> None:
+def test_graph_of_an_older_schema(root: Path, invoke, one_error) -> None:
     (art,) = (root / GRAPH_STAGE).iterdir()
     manifest = json.loads((art / "manifest.json").read_text())
     manifest["schema_version"] = 0
@@ -171,27 +161,27 @@ def test_graph_of_an_older_schema(root: Path) -> None:
     one_error(invoke(root, "--from", "1", "--to", "3"), 1, "schema version 0")
 
 
-def test_max_turn_out_of_range(root: Path) -> None:
+def test_max_turn_out_of_range(root: Path, invoke, one_error) -> None:
     result = invoke(root, "--from", "1", "--to", "3", "--set", "route.max_turn_deg=200")
     one_error(result, 2, "route.max_turn_deg")
 
 
-def test_missing_endpoints_or_both_modes(root: Path, tmp_path: Path) -> None:
+def test_missing_endpoints_or_both_modes(root: Path, tmp_path: Path, invoke, one_error) -> None:
     one_error(invoke(root, "--from", "1"), 2, "pass --from and --to")
     one_error(invoke(root, "--from", "1", "--to", "3", "--pairs", str(tmp_path / "p.csv")), 2,
               "not both")
 
 
-def test_no_graph_yet(tmp_path: Path) -> None:
+def test_no_graph_yet(tmp_path: Path, invoke, one_error) -> None:
     one_error(invoke(tmp_path, "--from", "1", "--to", "3"), 1, "annotate-segments")
 
 
 @pytest.mark.airports
-def test_lfpo_stand_to_runway(osm_mirror: Path, tmp_path: Path) -> None:
+def test_lfpo_stand_to_runway(osm_mirror: Path, tmp_path: Path, airground, invoke) -> None:
     base = ["--artifacts", str(tmp_path), "-q"]
     for args in (["fetch-osm", "LFPO", "--mirror", str(osm_mirror)], ["build-graph", "LFPO"],
                  ["annotate-segments"]):
-        assert runner.invoke(app, base + args).exit_code == 0
+        assert airground(*base, *args).exit_code == 0
     geojson = tmp_path / "route.geojson"
     optimal = json.loads(invoke(tmp_path, "--from", "K30", "--to", "24", "--json", "--geojson",
                                 str(geojson)).stdout)

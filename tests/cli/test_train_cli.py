@@ -4,10 +4,9 @@ from __future__ import annotations
 
 import json
 
+import pytest
 import torch
-from typer.testing import CliRunner
 
-from cli.main import app
 from pipeline.artifacts import ArtifactStore
 from pipeline.config import load_config
 from pipeline.metrics import success_coefficient
@@ -21,6 +20,11 @@ FAST = ["env.airports=[GRID]", "env.num_aircraft=64", "collector.frames_per_batc
         "optim.lr_actor=0.003", "optim.lr_critic=0.003", "curriculum.kind=linear",
         "curriculum.decay_frames=2048", "train.eval_interval_frames=1024",
         "train.eval_pairs=50", "loss.mini_batch_size=256", "train.seed=1"]
+
+
+@pytest.fixture
+def command() -> list[str]:
+    return ["train"]
 
 
 def _sets(values: list[str]) -> list[str]:
@@ -44,11 +48,10 @@ def _baselines(store: ArtifactStore) -> tuple[float, float]:
     return random, evaluate(untrained, tables, (states, dests), True)["eval/delta_mean"]
 
 
-def test_train_json(tmp_path) -> None:
+def test_train_json(tmp_path, invoke) -> None:
     store = ArtifactStore(tmp_path)
     write_graph_artifact(store, "GRID", *grid_frames(3, 4))
-    result = CliRunner().invoke(app, ["--artifacts", str(tmp_path), "train", *_sets(FAST),
-                                      "--json"])
+    result = invoke(tmp_path, *_sets(FAST), "--json")
     assert result.exit_code == 0, result.output
     out = json.loads(result.stdout)      # stdout holds the JSON object and nothing else
     assert out["env_steps"] == 4096 and out["reused"] is False
@@ -62,29 +65,23 @@ def test_train_json(tmp_path) -> None:
     curves = store.resolve("train", "latest").read_table("curves.parquet")
     assert curves["eval/delta_mean"].dropna().iloc[-1] == out["eval_delta_mean"]
     assert curves["train/alpha"].iloc[-1] == 1.0
-    again = CliRunner().invoke(app, ["--artifacts", str(tmp_path), "train", *_sets(FAST),
-                                     "--json"])
+    again = invoke(tmp_path, *_sets(FAST), "--json")
     assert json.loads(again.stdout)["reused"] is True
 
 
-def test_config_typo_and_bad_kind_exit_2(tmp_path) -> None:
+def test_config_typo_and_bad_kind_exit_2(tmp_path, invoke, one_error) -> None:
     config = tmp_path / "bad.yaml"
     config.write_text("optim:\n  lerning_rate: 0.1\n")
-    result = CliRunner().invoke(app, ["--artifacts", str(tmp_path), "train", str(config)])
-    assert result.exit_code == 2
-    assert "unknown key 'optim.lerning_rate'" in result.output
-    result = CliRunner().invoke(app, ["--artifacts", str(tmp_path), "train", "--set",
-                                      "model.kind=transformer"])
-    assert result.exit_code == 2
-    assert "'paper_mlp' or 'candidate_scorer'" in result.output
+    one_error(invoke(tmp_path, str(config)), 2, "unknown key 'optim.lerning_rate'")
+    one_error(invoke(tmp_path, "--set", "model.kind=transformer"), 2,
+              "'paper_mlp' or 'candidate_scorer'")
 
 
-def test_missing_graph_names_the_stage(tmp_path) -> None:
-    result = CliRunner().invoke(app, ["--artifacts", str(tmp_path), "train"])
-    assert result.exit_code == 1
-    assert "annotate-segments" in result.output and "LFPO" in result.output
+def test_missing_graph_names_the_stage(tmp_path, invoke, one_error) -> None:
+    line = one_error(invoke(tmp_path), 1, "annotate-segments")
+    assert "LFPO" in line
 
 
-def test_help() -> None:
-    result = CliRunner().invoke(app, ["train", "--help"])
+def test_help(airground) -> None:
+    result = airground("train", "--help")
     assert result.exit_code == 0 and "--resume" in result.output

@@ -6,25 +6,16 @@ import json
 from pathlib import Path
 
 import pytest
-from typer.testing import CliRunner, Result
 
-from cli.main import app
 from pipeline.artifacts import ArtifactStore
 from tests.policies import DETOUR_NODES, DETOUR_SEGMENTS, hand_policy, write_graph
 
-runner = CliRunner()
 SMALL = ["--set", "validate.scenarios=30"]
 
 
-def invoke(root: Path, *args: str) -> Result:
-    return runner.invoke(app, ["--artifacts", str(root), "validate", *args])
-
-
-def one_error(result: Result) -> str:
-    errors = [line for line in result.stderr.splitlines() if line.startswith("error:")]
-    assert len(errors) == 1, result.stderr
-    assert "Traceback" not in result.output
-    return errors[0]
+@pytest.fixture
+def command() -> list[str]:
+    return ["validate"]
 
 
 @pytest.fixture
@@ -39,14 +30,14 @@ def store(root: Path) -> ArtifactStore:
     return store
 
 
-def test_help_names_the_options() -> None:
-    result = runner.invoke(app, ["validate", "--help"])
+def test_help_names_the_options(airground) -> None:
+    result = airground("validate", "--help")
     assert result.exit_code == 0
     for word in ("--policy", "--graph", "--mirror", "--json", "--set", "--force", "ICAO"):
         assert word in result.output
 
 
-def test_json_summary_per_airport(root: Path, store: ArtifactStore) -> None:
+def test_json_summary_per_airport(root: Path, store: ArtifactStore, invoke) -> None:
     hand_policy(store, "oracle")
     result = invoke(root, *SMALL, "--json")
     assert result.exit_code == 0, result.output
@@ -61,7 +52,7 @@ def test_json_summary_per_airport(root: Path, store: ArtifactStore) -> None:
     assert again["reused"] and again["artifact"] == out["artifact"]
 
 
-def test_table_output(root: Path, store: ArtifactStore) -> None:
+def test_table_output(root: Path, store: ArtifactStore, invoke) -> None:
     hand_policy(store, "oracle")
     result = invoke(root, *SMALL)
     assert result.exit_code == 0, result.output
@@ -69,8 +60,8 @@ def test_table_output(root: Path, store: ArtifactStore) -> None:
     assert "100.00" in result.stdout
 
 
-def test_missed_threshold_exits_1_naming_airport_and_figure(root: Path,
-                                                            store: ArtifactStore) -> None:
+def test_missed_threshold_exits_1_naming_airport_and_figure(root: Path, store: ArtifactStore,
+                                                            invoke, one_error) -> None:
     hand_policy(store, "stuck")
     result = invoke(root, *SMALL, "--json")
     assert result.exit_code == 1
@@ -80,14 +71,14 @@ def test_missed_threshold_exits_1_naming_airport_and_figure(root: Path,
     assert out["missed"]["DTR"][0] == "delta_mean 0 < 99"
 
 
-def test_missing_policy(root: Path, store: ArtifactStore) -> None:
+def test_missing_policy(root: Path, store: ArtifactStore, invoke, one_error) -> None:
     result = invoke(root, *SMALL)
     assert result.exit_code == 1
     assert "no artifact of stage train" in one_error(result)
     assert result.stdout == ""
 
 
-def test_signature_that_does_not_fit(root: Path, store: ArtifactStore) -> None:
+def test_signature_that_does_not_fit(root: Path, store: ArtifactStore, invoke, one_error) -> None:
     hand_policy(store, "paper", n_max=1)
     result = invoke(root, *SMALL)
     assert result.exit_code == 1
@@ -95,7 +86,7 @@ def test_signature_that_does_not_fit(root: Path, store: ArtifactStore) -> None:
     assert not (root / "validate").exists()
 
 
-def test_airport_without_scenarios(root: Path, store: ArtifactStore) -> None:
+def test_airport_without_scenarios(root: Path, store: ArtifactStore, invoke, one_error) -> None:
     loop = write_graph(store, "LOOP", {1: (0, 0)}, [(1, 1, [(50, 50), (100, 0)])])
     hand_policy(store, "oracle")
     result = invoke(root, *SMALL, "--graph", str(loop.path))
@@ -103,7 +94,8 @@ def test_airport_without_scenarios(root: Path, store: ArtifactStore) -> None:
     assert "LOOP: no validation scenario can be drawn" in one_error(result)
 
 
-def test_bad_threshold_key_is_a_config_error(root: Path, store: ArtifactStore) -> None:
+def test_bad_threshold_key_is_a_config_error(root: Path, store: ArtifactStore, invoke,
+                                             one_error) -> None:
     hand_policy(store, "oracle")
     result = invoke(root, "--set", "validate.airport_thresholds={LFPO: {delta_maen: 99}}")
     assert result.exit_code == 2
@@ -111,7 +103,7 @@ def test_bad_threshold_key_is_a_config_error(root: Path, store: ArtifactStore) -
 
 
 @pytest.mark.airports
-def test_icao_from_the_mirror(root: Path, osm_mirror: Path) -> None:
+def test_icao_from_the_mirror(root: Path, osm_mirror: Path, invoke) -> None:
     # A real extract: fetch, build and annotate run first (CYHZ has at most 3 moves a node).
     hand_policy(ArtifactStore(root), "oracle")
     result = invoke(root, "CYHZ", "--mirror", str(osm_mirror), *SMALL, "--json")

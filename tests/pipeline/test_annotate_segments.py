@@ -22,7 +22,7 @@ from pipeline.config import AnnotateSegmentsConfig, BuildGraphConfig
 from pipeline.errors import ArtifactError
 from pipeline.graph_figure import SEGMENT_STYLE
 from tests.figures import assert_drawn
-from tests.pipeline.test_build_graph import STEP_M, T_JUNCTION, build
+from tests.osm_data import STEP_M, T_JUNCTION, build
 
 CURVE = """
     n1 x0.000 y0.000

@@ -11,19 +11,9 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from pipeline.build_graph import BuiltGraph, build_graph
-from pipeline.config import BuildGraphConfig
+from pipeline.build_graph import BuiltGraph
 from pipeline.errors import InputDataError
-from pipeline.osm_reader import read_osm
-
-STEP_M = 111.195  # 0.001 degree on the equator
-
-
-def build(tmp_path: Path, opl: str, suffix: str = ".opl", **cfg: object) -> BuiltGraph:
-    path = tmp_path / f"snippet{suffix}"
-    lines = [line.strip() for line in opl.splitlines() if line.strip()]
-    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
-    return build_graph(read_osm(path), BuildGraphConfig(**cfg))
+from tests.osm_data import STEP_M, T_JUNCTION, build
 
 
 def segments(built: BuiltGraph) -> pd.DataFrame:
@@ -37,16 +27,6 @@ def ends(built: BuiltGraph) -> set[frozenset[int]]:
 
 def kinds(built: BuiltGraph) -> dict[int, str]:
     return dict(zip(built.nodes["node_id"], built.nodes["kind"], strict=True))
-
-
-T_JUNCTION = """
-    n1 x0.000 y0.000
-    n2 x0.001 y0.000
-    n3 x0.002 y0.000
-    n4 x0.001 y0.001
-    w10 Taeroway=taxiway,ref=A Nn1,n2,n3
-    w11 Taeroway=taxiway,ref=B Nn2,n4
-"""
 
 
 def test_t_junction(tmp_path: Path) -> None:

@@ -13,25 +13,8 @@ from pipeline.config import FetchOsmConfig
 from pipeline.errors import FetchError, InputDataError, UsageError
 from pipeline.fetch_osm import DATA_FILE, fetch_osm, resolve_source, scan_osm
 from pipeline.overpass import USER_AGENT, RetryPolicy, aerodrome_query, post_query
+from tests.osm_data import EMPTY_OSM, HTML, LFPO_BASE, LFPO_TAXIWAYS, NO_TAXIWAY, TINY
 from tests.overpass_server import OverpassServer, Reply
-
-# Two taxiway vertices, a holding position, a taxiway A and a taxilane.
-TINY = b"""<?xml version="1.0" encoding="UTF-8"?>
-<osm version="0.6" generator="test">
-<meta osm_base="2024-01-02T03:04:05Z"/>
-<node id="1" lat="0.0" lon="0.0"/>
-<node id="2" lat="0.0" lon="0.001"/>
-<node id="3" lat="0.001" lon="0.001"><tag k="aeroway" v="holding_position"/></node>
-<way id="10"><nd ref="1"/><nd ref="2"/><tag k="aeroway" v="taxiway"/><tag k="ref" v="A"/></way>
-<way id="11"><nd ref="2"/><nd ref="3"/><tag k="aeroway" v="taxilane"/></way>
-</osm>
-"""
-NO_TAXIWAY = TINY.replace(b'v="taxiway"', b'v="runway"')
-EMPTY_OSM = (b'<?xml version="1.0"?>\n'
-             b'<osm version="0.6"><meta osm_base="2024-01-02T03:04:05Z"/></osm>\n')
-HTML = b"<html><body>502 Bad Gateway</body></html>"
-LFPO_BASE = "2023-08-17T22:11:29Z"
-LFPO_TAXIWAYS = 164  # SOURCES.csv, and pyosmium's count of aeroway=taxiway ways
 
 
 @pytest.fixture

@@ -18,7 +18,7 @@ from pipeline.router import (
     destination_of,
     route_from_cost_to_go,
 )
-from tests.graphs import make_network
+from tests.graphs import DETOUR, DETOUR_SEGS, make_network
 
 STRAIGHT = 30 * KNOT_M_S
 TURN = 10 * KNOT_M_S
@@ -45,11 +45,6 @@ def all_three(graph: StateGraph, origin_id: int, dest_id: int):
     assert list(by_astar.states) == list(by_ctg.states)
     assert by_astar.cost_s == pytest.approx(graph.route_cost(by_astar.states), abs=1e-9)
     return by_astar
-
-
-# The direct way O-J-T turns 135 deg at J; the legal way goes round K and M (90 deg each).
-DETOUR = {1: (0, 0), 2: (0, 100), 3: (60, 40), 4: (100, 100), 5: (100, 40)}
-DETOUR_SEGS = [(1, 2), (2, 3), (2, 4), (4, 5), (5, 3)]
 
 
 def test_sharp_turn_makes_the_router_take_the_longer_legal_way() -> None:

@@ -13,32 +13,9 @@ from pipeline.cost_model import KNOT_M_S, StateGraph
 from pipeline.traffic.conflicts import detect_conflicts, node_holds, summarize_conflicts
 from pipeline.traffic.trajectory import Polylines, build_trajectories, positions_at
 from tests.graphs import make_network
+from tests.pipeline.traffic.layouts import cross, line, merge
 
 V30, V10 = 30 * KNOT_M_S, 10 * KNOT_M_S
-
-
-def cross() -> StateGraph:
-    """A plus sign: W(-300, 0) - C - E(300, 0) and S(0, -300) - C - N(0, 300).
-
-    States: W->C 0, C->E 2, S->C 4, C->N 6.
-    """
-    nodes = {1: (-300, 0), 2: (0, 0), 3: (300, 0), 4: (0, -300), 5: (0, 300)}
-    return StateGraph.build(make_network(nodes, [(1, 2), (2, 3), (4, 2), (2, 5)]))
-
-
-def line() -> StateGraph:
-    """One 600 m segment 1(0, 0) - 2(0, 600): state 0 northbound, 1 southbound."""
-    return StateGraph.build(make_network({1: (0, 0), 2: (0, 600)}, [(1, 2)]))
-
-
-def merge() -> StateGraph:
-    """S(0, -300) - C(0, 0) - N(0, 600) with a side branch D(300, -300) - C.
-
-    States: S->C 0, C->N 2, D->C 4. D->C heads 315 deg, C->N 0 deg: a 45 deg
-    turn, so C->N is driven at 10 kt after D->C and at 30 kt after S->C.
-    """
-    nodes = {1: (0, -300), 2: (0, 0), 3: (0, 600), 4: (300, -300)}
-    return StateGraph.build(make_network(nodes, [(1, 2), (2, 3), (4, 2)]))
 
 
 def test_times_follow_the_cost_model_speeds():

@@ -7,7 +7,7 @@ from torchrl.envs.utils import check_env_specs
 
 from pipeline.rl.scenarios import build_tables
 from pipeline.traffic.multi_env import MultiTaxiEnv
-from tests.pipeline.traffic.test_reservation import grid
+from tests.pipeline.traffic.layouts import grid
 
 
 def tables():

@@ -11,7 +11,7 @@ from pipeline.artifacts import ArtifactStore
 from pipeline.config import load_config
 from pipeline.rl.policy import load_policy
 from pipeline.traffic.multi_train import run_multi_train
-from tests.pipeline.traffic.test_simulate import GRID_NODES, GRID_SEGMENTS
+from tests.pipeline.traffic.layouts import GRID_NODES, GRID_SEGMENTS
 from tests.policies import hand_policy, write_graph
 
 

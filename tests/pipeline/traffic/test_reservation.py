@@ -8,22 +8,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from pipeline.config import SimulateConfig
-from pipeline.cost_model import KNOT_M_S, StateGraph
+from pipeline.cost_model import KNOT_M_S
 from pipeline.router import astar, cost_to_go
 from pipeline.traffic.conflicts import detect_conflicts
 from pipeline.traffic.reservation import Reservations, plan_aircraft, reserve_routes
-from tests.graphs import make_network
-from tests.pipeline.traffic.test_conflicts import cross, line, merge
+from tests.pipeline.traffic.layouts import cross, grid, line, merge
 
 V30, V10 = 30 * KNOT_M_S, 10 * KNOT_M_S
-
-
-def grid(n: int = 4, step: float = 200.0) -> StateGraph:
-    """An n x n street grid, ids 1.., every cell edge a segment."""
-    nodes = {1 + i * n + j: (j * step, i * step) for i in range(n) for j in range(n)}
-    segs = [(1 + i * n + j, 1 + i * n + j + 1) for i in range(n) for j in range(n - 1)]
-    segs += [(1 + i * n + j, 1 + (i + 1) * n + j) for i in range(n - 1) for j in range(n)]
-    return StateGraph.build(make_network(nodes, segs))
 
 
 def test_alone_it_takes_the_optimal_route_without_delay():

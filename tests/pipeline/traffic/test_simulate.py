@@ -13,12 +13,8 @@ from pipeline.config import load_config
 from pipeline.errors import InputDataError, UsageError
 from pipeline.traffic.simulate import run_simulate
 from tests.figures import assert_drawn, colour_pixels
+from tests.pipeline.traffic.layouts import GRID_NODES, GRID_SEGMENTS, GRID_SIDE
 from tests.policies import hand_policy, write_graph
-
-N = 4
-GRID_NODES = {1 + i * N + j: (j * 200.0, i * 200.0) for i in range(N) for j in range(N)}
-GRID_SEGMENTS = ([(1 + i * N + j, 2 + i * N + j) for i in range(N) for j in range(N - 1)]
-                 + [(1 + i * N + j, 1 + (i + 1) * N + j) for i in range(N - 1) for j in range(N)])
 
 
 @pytest.fixture
@@ -38,7 +34,7 @@ def test_router_run_writes_trajectories_conflicts_and_is_reused(store: ArtifactS
     aircraft = art.read_table("aircraft.parquet")
     assert len(aircraft) == 8 and aircraft["reached"].all()
     # by hand: on the grid a shortest route is a staircase of |rows| + |columns| segments
-    row, col = np.divmod(np.array([aircraft["origin"], aircraft["destination"]]) - 1, N)
+    row, col = np.divmod(np.array([aircraft["origin"], aircraft["destination"]]) - 1, GRID_SIDE)
     hops = np.abs(row[0] - row[1]) + np.abs(col[0] - col[1])
     assert aircraft["n_nodes"].tolist() == (hops + 1).tolist()
     legs = art.read_table("trajectories.parquet")
