@@ -8,6 +8,7 @@ import re
 import pytest
 
 from cli.main import app
+from pipeline import __version__
 
 COMMANDS = sorted(c.name for c in app.registered_commands if c.name)
 # The stages in the order the data flows through them (DESIGN, README), then the tools.
@@ -29,12 +30,16 @@ def test_top_level_help_lists_the_stages(airground) -> None:
 def test_every_command_has_help(name: str, airground) -> None:
     result = airground(name, "--help")
     assert result.exit_code == 0, result.output
-    assert "Usage" in result.output and len(result.output.strip()) > 80
+    text = " ".join(result.output.split())
+    assert re.search(rf"Usage: \S+ {name} \[OPTIONS\]", text), text  # the runner names it root
+    callback = next(c.callback for c in app.registered_commands if c.name == name)
+    summary = (callback.__doc__ or "").strip().split("\n")[0]  # its docstring is its help
+    assert summary and " ".join(summary.split()[:5]) in text
 
 
 def test_version(airground) -> None:
     result = airground("--version")
-    assert result.exit_code == 0 and result.output.startswith("airground ")
+    assert result.exit_code == 0 and result.output == f"airground {__version__}\n"
 
 
 def test_config_typo_exits_2_with_one_line_and_no_traceback(airground) -> None:

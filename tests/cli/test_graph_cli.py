@@ -15,6 +15,8 @@ from pathlib import Path
 import pytest
 
 from pipeline.artifacts import ArtifactStore
+from pipeline.graph_figure import SEGMENT_STYLE
+from tests.figures import assert_drawn
 from tests.osm_data import T_JUNCTION
 
 REPO = Path(__file__).resolve().parents[2]
@@ -49,7 +51,7 @@ def test_build_and_annotate_print_json(tmp_path: Path, invoke) -> None:
     assert graph.exit_code == 0, graph.output
     out = json.loads(graph.stdout)
     assert out["segments"] == 3 and out["length_km"] == pytest.approx(0.334, abs=1e-3)
-    assert (Path(out["artifact"]) / "graph.png").is_file()
+    assert_drawn(Path(out["artifact"]) / "graph.png", {SEGMENT_STYLE["taxiway"][0]: 500})
     again = invoke(root, "build-graph", str(osm), "--json")
     assert json.loads(again.stdout)["skipped"] is True
 

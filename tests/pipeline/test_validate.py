@@ -193,6 +193,7 @@ def test_signature_that_does_not_fit_the_graph(store: ArtifactStore, detour: Art
     with pytest.raises(TrainingError, match=r"does not fit.*n_max"):
         run_validate(store, small_config(), str(policy.path), [str(detour.path)])
     assert not (store.root / "validate").exists()
+    assert not any((store.root / ".tmp").glob("validate-*"))  # nor a half-written one
 
 
 def test_airport_without_scenarios(store: ArtifactStore) -> None:

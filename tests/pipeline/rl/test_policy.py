@@ -108,8 +108,9 @@ def test_ctrl_c_leaves_a_checkpoint_and_resume_finishes(store: ArtifactStore) ->
     with pytest.raises(KeyboardInterrupt):
         run_train(cfg, store, progress=interrupt)
     assert store.list("train") == []
-    assert [p.name for p in (store.root / ".tmp").iterdir()] == ["checkpoints"] or all(
-        not p.name.startswith("train-GRID") for p in (store.root / ".tmp").iterdir())
+    left = [p.name for p in (store.root / ".tmp").iterdir()]
+    assert "checkpoints" in left  # kept for the resume
+    assert [n for n in left if n.startswith("train-")] == []  # no half-written train artifact
     writer_fp = None
     ckpts = list((store.root / ".tmp" / "checkpoints").glob("train-*.pt"))
     assert len(ckpts) == 1

@@ -133,4 +133,4 @@ def test_aircraft_whose_policy_never_moves_is_not_reached_and_the_run_goes_on(
     from pipeline.traffic.figures import aircraft_routes_figure, time_distance_figure
 
     for draw in (aircraft_routes_figure, time_distance_figure):  # nobody moved: empty plots
-        assert draw(art, tmp_path / f"{draw.__name__}.png", dpi=40).is_file()
+        assert_drawn(draw(art, tmp_path / f"{draw.__name__}.png", dpi=40))  # axes, no crash
