@@ -40,6 +40,12 @@ def colour_pixels(img: np.ndarray, colour: str, tol: int = 6) -> int:
     return int((np.abs(img.astype(int) - rgb).max(axis=-1) <= tol).sum())
 
 
+def over_white(colour: str, alpha: float) -> str:
+    """The colour that ``colour`` drawn with ``alpha`` over a white background shows."""
+    r, g, b = (alpha * c + (1.0 - alpha) for c in mcolors.to_rgb(colour))
+    return mcolors.to_hex((r, g, b))
+
+
 def ink_share(img: np.ndarray) -> float:
     """Share of pixels that differ from the most common colour (the background)."""
     flat = img.reshape(-1, img.shape[-1])

@@ -12,7 +12,7 @@ from pipeline.artifacts import ArtifactStore
 from pipeline.config import load_config
 from pipeline.errors import InputDataError, UsageError
 from pipeline.traffic.simulate import run_simulate
-from tests.figures import assert_drawn, colour_pixels
+from tests.figures import assert_drawn, colour_pixels, over_white
 from tests.pipeline.traffic.layouts import GRID_NODES, GRID_SEGMENTS, GRID_SIDE
 from tests.policies import hand_policy, write_graph
 
@@ -102,15 +102,15 @@ def test_figures_and_routes_geojson(store: ArtifactStore, tmp_path: Path):
         first, last = f["geometry"]["coordinates"][0], f["geometry"]["coordinates"][-1]
         assert first == pytest.approx([where.lon[row.origin], where.lat[row.origin]])
         assert last == pytest.approx([where.lon[row.destination], where.lat[row.destination]])
-    tab10 = [np.array(mcolors.to_rgb(c)) for c in plt.get_cmap("tab10").colors[:4]]
-    for draw, colours in ((aircraft_routes_figure, [0.85 * c + 0.15 for c in tab10]),  # alpha
+    tab10 = [mcolors.to_hex(plt.get_cmap("tab10")(i)) for i in range(4)]
+    for draw, colours in ((aircraft_routes_figure, [over_white(c, 0.85) for c in tab10]),
                           (time_distance_figure, tab10)):
         png = draw(art, tmp_path / "figs" / f"{draw.__name__}.png", dpi=60)
         img = assert_drawn(png)
         height, width = img.shape[:2]
         assert width > 300 and height > 200
         # the four aircraft's lines, in their colours (legend swatches: a few pixels at dpi 60)
-        drawn = sum(colour_pixels(img, mcolors.to_hex(c)) for c in colours)
+        drawn = sum(colour_pixels(img, c) for c in colours)
         assert drawn >= 150, f"{png.name}: {drawn} pixels of the aircraft colours"
 
 
