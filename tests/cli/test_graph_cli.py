@@ -126,10 +126,10 @@ def test_debug_shows_the_traceback(tmp_path: Path) -> None:
     osm = write(tmp_path, "x.osm", "")
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(
         [str(REPO), *filter(None, [os.environ.get("PYTHONPATH")])])}
-    args = ["--artifacts", str(tmp_path / "a"), "build-graph", str(osm)]
-    run = [sys.executable, "-c", "from cli.main import main; main()"]
-    debug = subprocess.run([*run, "--debug", *args], capture_output=True, text=True, env=env,
-                           timeout=120, check=False)
+    debug = subprocess.run([sys.executable, "-c", "from cli.main import main; main()",
+                            "--artifacts", str(tmp_path / "a"), "--debug", "build-graph",
+                            str(osm)], capture_output=True, text=True, env=env, timeout=120,
+                           check=False)
     assert debug.returncode == 1, debug.stderr
     assert "Traceback (most recent call last):" in debug.stderr
     frames = debug.stderr.split("Traceback (most recent call last):")[-1]
@@ -137,11 +137,7 @@ def test_debug_shows_the_traceback(tmp_path: Path) -> None:
     assert "in read_osm" in frames and "error:" not in debug.stderr
     assert debug.stderr.rstrip().splitlines()[-1].startswith(
         f"pipeline.errors.InputDataError: OSM file {osm} is empty")
-    assert not (tmp_path / "a").exists()
-    plain = subprocess.run([*run, *args], capture_output=True, text=True, env=env,
-                           timeout=120, check=False)  # the same without --debug: one line
-    assert plain.returncode == 1 and "Traceback" not in plain.stderr
-    assert plain.stderr.strip().startswith(f"error: OSM file {osm} is empty")
+    assert not (tmp_path / "a").exists()  # (without --debug: test_bad_osm_input_fails_cleanly)
 
 
 def test_opl_snippet_by_path(tmp_path: Path, invoke) -> None:
