@@ -1,15 +1,13 @@
-"""DESIGN §7 metrics on hand-checked figures, plus the doctests and a few properties."""
+"""DESIGN §7 metrics on hand-checked figures and a few properties (the doctests run with
+--doctest-modules)."""
 
 from __future__ import annotations
-
-import doctest
 
 import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from pipeline import metrics
 from pipeline.metrics import (
     cost_ratio,
     delta_histogram,
@@ -19,11 +17,6 @@ from pipeline.metrics import (
     success_coefficient,
     summarize,
 )
-
-
-def test_doctests() -> None:
-    result = doctest.testmod(metrics)
-    assert result.attempted >= 7 and result.failed == 0
 
 
 def test_success_coefficient_matches_paper_eq_1() -> None:

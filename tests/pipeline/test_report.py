@@ -246,12 +246,3 @@ def test_provenance_states(validated: tuple[ArtifactStore, Artifact]) -> None:
     # A graph rebuilt since (same label, new fingerprint) supersedes the validation's input.
     write_graph(store, "DTR", DETOUR_NODES, [*DETOUR_SEGMENTS, (A_NODE, 5)], version=2)
     assert artifact_state(store, validation) == "input superseded"
-
-
-def test_figure_doctests() -> None:
-    import doctest
-
-    from pipeline.report import figures
-
-    result = doctest.testmod(figures)
-    assert result.attempted >= 1 and result.failed == 0
