@@ -48,10 +48,10 @@ def over_white(colour: str, alpha: float) -> str:
 
 def ink_share(img: np.ndarray) -> float:
     """Share of pixels that differ from the most common colour (the background)."""
-    flat = img.reshape(-1, img.shape[-1])
-    values, counts = np.unique(flat, axis=0, return_counts=True)
-    background = values[np.argmax(counts)]
-    return float((flat != background).any(axis=1).mean())
+    rgb = img.reshape(-1, 3).astype(np.uint32)
+    key = (rgb[:, 0] << 16) | (rgb[:, 1] << 8) | rgb[:, 2]  # one int per colour: a fast count
+    values, counts = np.unique(key, return_counts=True)
+    return float((key != values[np.argmax(counts)]).mean())
 
 
 def assert_drawn(path: str | Path, colours: Mapping[str, int] | None = None,
