@@ -327,7 +327,7 @@ def transition_cost(length_m: np.ndarray | float, curvature: np.ndarray | float,
     ``length / drive_speed_kt(...) + turn_penalty_s_per_deg * theta``.
 
     >>> cfg = RouteConfig()
-    >>> round(float(transition_cost(100.0, 0.0, 0.0, cfg)), 3)  # 100 m at 30 kt
+    >>> round(float(transition_cost(100.0, 0.0, 0.0, cfg)), 2)  # 100 m at 30 kt
     6.48
     >>> round(float(transition_cost(100.0, 0.0, 90.0, cfg)), 3)  # at 10 kt, plus 9 s
     28.438

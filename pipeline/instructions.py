@@ -43,7 +43,7 @@ class Instructions:
     @property
     def text(self) -> str:
         """The route as one line of a clearance."""
-        parts = []
+        parts: list[str] = []
         for step in self.steps:
             kind, ref = step["kind"], step["ref"]
             if kind == "taxi":
@@ -103,8 +103,8 @@ def describe(graph: StateGraph, route: Route, *, line_up: str | None = None) -> 
         steps.append({"kind": "line_up", "ref": line_up, "node": int(route.node_ids[-1]),
                       "distance_m": float(dist[-1])})
     elif "kind" in net.nodes and net.nodes["kind"].iloc[last] in ("stand", "gate"):
-        ref = net.nodes["ref"].iloc[last] if "ref" in net.nodes else None
-        steps.append({"kind": "enter_stand", "ref": str(ref) if isinstance(ref, str) else
+        stand = net.nodes["ref"].iloc[last] if "ref" in net.nodes else None
+        steps.append({"kind": "enter_stand", "ref": stand if isinstance(stand, str) else
                       str(int(route.node_ids[-1])), "node": int(route.node_ids[-1]),
                       "distance_m": float(dist[-1])})
     return Instructions(via, holds, crossings, [_typed(s) for s in steps])

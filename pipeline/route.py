@@ -134,8 +134,9 @@ def route_pair(router: Router, origin: str, destination: str, *,
     elif a.runway is None and b.runway is None:
         route = astar(graph, a.node, b.node, heading_deg)
     else:
-        origins = (exit_starts(graph, a.runway) if a.runway is not None
-                   else [(a.node, heading_deg)])
+        origins: list[tuple[int, float | None]] = (
+            list(exit_starts(graph, a.runway)) if a.runway is not None
+            else [(a.node, heading_deg)])
         ends = lineup_ends(graph, b.runway) if b.runway is not None else node_ends(graph, b.node)
         route = route_between(graph, origins, ends, b.label)
         line_up = b.runway.name if b.runway is not None else None
@@ -190,15 +191,16 @@ def _points(router: Router, result: RouteResult) -> list[dict[str, Any]]:
     where = {int(i): (float(lon), float(lat))
              for i, lon, lat in zip(net.node_ids, net.lon, net.lat, strict=True)}
     length = float(route.length_m)
-    points = [{"kind": "departure", "ref": result.origin.label, "node": int(route.node_ids[0]),
-               "distance_m": 0.0, "runway": ""}]
+    points: list[dict[str, Any]] = [
+        {"kind": "departure", "ref": result.origin.label, "node": int(route.node_ids[0]),
+         "distance_m": 0.0, "runway": ""}]
     points += [s for s in result.said.steps if s["kind"] in ("hold_short", "cross")]
     points.append({"kind": "destination", "ref": result.destination.label,
                    "node": int(route.node_ids[-1]), "distance_m": round(length, 1),
                    "runway": result.destination.runway.ref
                    if result.destination.runway is not None else ""})
     return [{"type": "Feature", "properties": dict(p),
-             "geometry": {"type": "Point", "coordinates": list(where[p["node"]])}}
+             "geometry": {"type": "Point", "coordinates": list(where[int(p["node"])])}}
             for p in points]
 
 

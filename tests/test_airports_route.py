@@ -17,7 +17,7 @@ from pipeline.cost_model import StateGraph
 from pipeline.errors import RoutingError
 from pipeline.plain_route import plain_routes, runway_taxiing, sharp_turns, wrong_way
 from pipeline.router import astar, cost_to_go_table, heuristic, route_from_cost_to_go
-from tests.conftest import airport_params
+from tests.mirror import airport_params
 
 PAIRS = 200
 SEED = 20240611

@@ -57,7 +57,7 @@ class Episodes:
                    dtype=torch.int64), torch.ones(shape, dtype=torch.int64), z(torch.int64),
                    z(torch.float32), z(torch.int64), z(torch.float64), z(torch.float64))
 
-    def start(self, which: torch.Tensor, tables: TaxiTables, states: torch.Tensor,
+    def start(self, which: torch.Tensor | slice, tables: TaxiTables, states: torch.Tensor,
               dests: torch.Tensor, alpha: float, sp_nodes: torch.Tensor | None = None) -> None:
         """(Re)start the episodes selected by ``which`` (a mask or index over the batch).
 
@@ -87,7 +87,10 @@ class Episodes:
         old = flat["state"][rows]
         zero = torch.zeros(len(rows), dtype=torch.float64)
         flat["cost_s"][rows] += torch.where(valid, tables.slot_cost64_t[old, action], zero)
-        flat["clock_s"][rows] += torch.where(valid, tables.slot_drive_s[old, action], zero)
+        drive = tables.slot_drive_s
+        if drive is None:
+            raise ValueError("the tables have no slot drive times; build them with build_tables.")
+        flat["clock_s"][rows] += torch.where(valid, drive[old, action], zero)
         flat["state"][rows] = new_state
         flat["steps"][rows] += 1
         flat["invalid"][rows] += (~valid).long()

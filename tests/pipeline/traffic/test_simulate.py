@@ -12,12 +12,9 @@ from pipeline.artifacts import ArtifactStore
 from pipeline.config import load_config
 from pipeline.errors import InputDataError, UsageError
 from pipeline.traffic.simulate import run_simulate
+from tests.figures import assert_drawn, colour_pixels, over_white
+from tests.pipeline.traffic.layouts import GRID_NODES, GRID_SEGMENTS, GRID_SIDE
 from tests.policies import hand_policy, write_graph
-
-N = 4
-GRID_NODES = {1 + i * N + j: (j * 200.0, i * 200.0) for i in range(N) for j in range(N)}
-GRID_SEGMENTS = ([(1 + i * N + j, 2 + i * N + j) for i in range(N) for j in range(N - 1)]
-                 + [(1 + i * N + j, 1 + (i + 1) * N + j) for i in range(N - 1) for j in range(N)])
 
 
 @pytest.fixture
@@ -37,7 +34,7 @@ def test_router_run_writes_trajectories_conflicts_and_is_reused(store: ArtifactS
     aircraft = art.read_table("aircraft.parquet")
     assert len(aircraft) == 8 and aircraft["reached"].all()
     # by hand: on the grid a shortest route is a staircase of |rows| + |columns| segments
-    row, col = np.divmod(np.array([aircraft["origin"], aircraft["destination"]]) - 1, N)
+    row, col = np.divmod(np.array([aircraft["origin"], aircraft["destination"]]) - 1, GRID_SIDE)
     hops = np.abs(row[0] - row[1]) + np.abs(col[0] - col[1])
     assert aircraft["n_nodes"].tolist() == (hops + 1).tolist()
     legs = art.read_table("trajectories.parquet")
@@ -90,7 +87,8 @@ def test_an_optimal_policy_flies_optimal_routes(store: ArtifactStore):
 
 
 def test_figures_and_routes_geojson(store: ArtifactStore, tmp_path: Path):
-    import matplotlib.image as mpimg
+    import matplotlib.colors as mcolors
+    import matplotlib.pyplot as plt
 
     from pipeline.traffic.figures import aircraft_routes_figure, time_distance_figure
 
@@ -104,10 +102,16 @@ def test_figures_and_routes_geojson(store: ArtifactStore, tmp_path: Path):
         first, last = f["geometry"]["coordinates"][0], f["geometry"]["coordinates"][-1]
         assert first == pytest.approx([where.lon[row.origin], where.lat[row.origin]])
         assert last == pytest.approx([where.lon[row.destination], where.lat[row.destination]])
-    for draw in (aircraft_routes_figure, time_distance_figure):
+    tab10 = [mcolors.to_hex(plt.get_cmap("tab10")(i)) for i in range(4)]
+    for draw, colours in ((aircraft_routes_figure, [over_white(c, 0.85) for c in tab10]),
+                          (time_distance_figure, tab10)):
         png = draw(art, tmp_path / "figs" / f"{draw.__name__}.png", dpi=60)
-        height, width = mpimg.imread(png).shape[:2]
+        img = assert_drawn(png)
+        height, width = img.shape[:2]
         assert width > 300 and height > 200
+        # the four aircraft's lines, in their colours (legend swatches: a few pixels at dpi 60)
+        drawn = sum(colour_pixels(img, c) for c in colours)
+        assert drawn >= 150, f"{png.name}: {drawn} pixels of the aircraft colours"
 
 
 def test_aircraft_whose_policy_never_moves_is_not_reached_and_the_run_goes_on(
@@ -129,4 +133,4 @@ def test_aircraft_whose_policy_never_moves_is_not_reached_and_the_run_goes_on(
     from pipeline.traffic.figures import aircraft_routes_figure, time_distance_figure
 
     for draw in (aircraft_routes_figure, time_distance_figure):  # nobody moved: empty plots
-        assert draw(art, tmp_path / f"{draw.__name__}.png", dpi=40).is_file()
+        assert_drawn(draw(art, tmp_path / f"{draw.__name__}.png", dpi=40))  # axes, no crash
