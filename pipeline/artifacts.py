@@ -10,6 +10,7 @@ message that names the stage to re-run.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import datetime as dt
 import functools
@@ -29,6 +30,11 @@ from typing import Any
 
 import pandas as pd
 
+try:
+    import fcntl
+except ImportError:  # pragma: no cover - not POSIX: commits are not serialised
+    fcntl = None  # type: ignore[assignment]
+
 from pipeline import __version__
 from pipeline.errors import ArtifactError
 
@@ -39,6 +45,10 @@ MANIFEST_VERSION = 1
 # Stages that derive data from data: a newer artifact of the same label supersedes the
 # older one (the OSM file or a build option changed). Experiment stages (train, validate,
 # simulate, report) keep several artifacts per label side by side.
+# A --force commit sets the previous artifact aside as ``<root>/.tmp/old-<hex>`` (see
+# ArtifactWriter._swap_in); ``<root>/.commit.lock`` serialises commits and recovery.
+OLD_PREFIX = "old-"
+COMMIT_LOCK = ".commit.lock"
 SUPERSEDING_STAGES = frozenset({"fetch-osm", "build-graph", "annotate-segments"})
 _PACKAGES = ("numpy", "pandas", "pyarrow", "osmium", "networkx", "scipy", "torch", "torchrl",
              "tensordict", "pydantic", "pyyaml")
@@ -214,23 +224,38 @@ class ArtifactWriter:
             json.dumps(manifest, indent=2, sort_keys=True, default=str) + "\n", encoding="utf-8")
         final = self.store.root / self.stage / self.artifact_id
         final.parent.mkdir(parents=True, exist_ok=True)
-        trash = None
-        if final.exists():  # --force: set the old one aside, put it back if the move fails
-            trash = self.store.root / ".tmp" / f"old-{uuid.uuid4().hex[:8]}"
-            final.rename(trash)
-        try:
-            os.replace(self.path, final)
-        except OSError as exc:
-            if trash is not None:
-                trash.rename(final)
-            raise ArtifactError(f"could not move {self.path} into place at {final} ({exc}); "
-                                f"the previous artifact is unchanged. Re-run "
-                                f"`airground {self.stage}`.") from None
+        with self.store.commit_lock():
+            trash = self._swap_in(final)
         if trash is not None:
             shutil.rmtree(trash, ignore_errors=True)
         self._committed = Artifact(final, manifest)
         log.info("Wrote artifact %s/%s (%d files)", self.stage, self.artifact_id, len(outputs))
         return self._committed
+
+    def _swap_in(self, final: Path) -> Path | None:
+        """Move the new folder to ``final``; an old one there goes to ``.tmp/old-*`` first.
+
+        Called under the store's commit lock. Between the two renames the old artifact
+        lives only as ``.tmp/old-*``: a failure or Ctrl-C there puts it back at once, and a
+        crash (nothing runs) is repaired by :meth:`ArtifactStore.recover` on the next open.
+        Returns the old folder to delete, if any.
+        """
+        trash = None
+        try:
+            if final.exists():  # --force
+                trash = self.store.root / ".tmp" / f"{OLD_PREFIX}{uuid.uuid4().hex[:8]}"
+                os.replace(final, trash)
+            os.replace(self.path, final)
+        except BaseException as exc:
+            if trash is not None and not final.exists():
+                with contextlib.suppress(OSError):  # else recover() puts it back later
+                    os.replace(trash, final)
+            if isinstance(exc, OSError):
+                raise ArtifactError(
+                    f"could not move {self.path} into place at {final} ({exc}); the previous "
+                    f"artifact is unchanged. Re-run `airground {self.stage}`.") from None
+            raise
+        return trash
 
 
 class ArtifactStore:
@@ -238,11 +263,64 @@ class ArtifactStore:
 
     def __init__(self, root: str | Path):
         self.root = Path(root)
+        self._recovered = False
+
+    @contextlib.contextmanager
+    def commit_lock(self) -> Iterator[None]:
+        """Hold the store's commit lock (an ``flock`` on ``<root>/.commit.lock``).
+
+        The kernel drops the lock when its holder dies, so a crashed commit never
+        blocks the next one.
+        """
+        self.root.mkdir(parents=True, exist_ok=True)
+        with (self.root / COMMIT_LOCK).open("a") as handle:
+            if fcntl is not None:
+                fcntl.flock(handle, fcntl.LOCK_EX)
+            yield
+
+    def recover(self) -> list[Path]:
+        """Put back the old artifacts a crashed ``--force`` commit left in ``.tmp/old-*``.
+
+        Under the commit lock, an ``old-*`` folder whose artifact path is empty is the
+        only copy of that artifact (a commit died between its two renames): it is moved
+        back. One whose artifact path is taken was replaced: it is deleted.
+
+        Returns
+        -------
+        list of Path
+            The artifact folders put back.
+        """
+        tmp = self.root / ".tmp"
+        if not any(tmp.glob(f"{OLD_PREFIX}*")):
+            return []
+        restored = []
+        with self.commit_lock():
+            for old in sorted(tmp.glob(f"{OLD_PREFIX}*")):
+                manifest = _read_manifest(old)
+                if manifest is None:
+                    continue  # not an artifact (listed by status as a leftover)
+                final = self.root / str(manifest["stage"]) / str(manifest["artifact_id"])
+                if final.exists():
+                    shutil.rmtree(old, ignore_errors=True)
+                    continue
+                final.parent.mkdir(parents=True, exist_ok=True)
+                os.replace(old, final)
+                log.warning("Restored %s/%s, set aside by an interrupted --force commit",
+                            manifest["stage"], manifest["artifact_id"])
+                restored.append(final)
+        return restored
+
+    def _recover_once(self) -> None:
+        if not self._recovered:
+            self._recovered = True
+            with contextlib.suppress(OSError):  # a read-only store: nothing to repair here
+                self.recover()
 
     def writer(self, stage: str, label: str, **kwargs: Any) -> ArtifactWriter:
         return ArtifactWriter(self, stage, label, **kwargs)
 
     def iter_stage(self, stage: str) -> Iterator[Path]:
+        self._recover_once()
         folder = self.root / stage
         if folder.is_dir():
             yield from (p for p in sorted(folder.iterdir()) if p.is_dir())
