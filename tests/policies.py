@@ -55,7 +55,7 @@ def write_graph(store: ArtifactStore, label: str, nodes: dict, segments: list,
 
 
 def hand_policy(store: ArtifactStore, kind: str = "oracle", n_max: int = 5,
-                label: str = "HAND") -> Artifact:
+                label: str = "HAND", inputs: tuple[Artifact, ...] = ()) -> Artifact:
     """A train artifact written through the RL API with hand-set scorer weights.
 
     ``kind="paper"`` is an untrained paper MLP (seed 0), whose signature fixes ``n_max``.
@@ -71,7 +71,7 @@ def hand_policy(store: ArtifactStore, kind: str = "oracle", n_max: int = 5,
             actor.net[2].weight.fill_(1.0)
             actor.net[2].bias.zero_()
     writer = store.writer("train", label, stage_version=1, schema_version=1,
-                          config={"hand_set": kind, "n_max": n_max})
+                          config={"hand_set": kind, "n_max": n_max}, inputs=inputs)
     with writer:
         (writer.path / POLICY_FILE).write_bytes(policy_bytes(actor, critic))
         writer.write_json(SIGNATURE_FILE, make_signature(n_max, False, model,

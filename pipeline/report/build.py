@@ -143,7 +143,7 @@ def collect_inputs(store: ArtifactStore, *, validation_ref: str = "latest",
 def _optional(store: ArtifactStore, stage: str, ref: str, quiet: bool = False
               ) -> Artifact | None:
     try:
-        return store.resolve(stage, ref)
+        return store.require_fresh(store.resolve(stage, ref))
     except ArtifactError as exc:
         if ref == "latest" and "no artifact" in str(exc):
             return None

@@ -176,10 +176,11 @@ def load_policy(store: ArtifactStore, ref: str = "latest", *, label: str | None 
     Raises
     ------
     ArtifactError
-        Missing, corrupt (a malformed ``signature.json`` or ``policy.pt``, named) or of
-        another schema version.
+        Missing, corrupt (a malformed ``signature.json`` or ``policy.pt``, named), of
+        another schema version, or stale (``ArtifactStore.require_fresh``).
     """
-    artifact = store.resolve(STAGE, ref, label=label, schema_version=SCHEMA_VERSION)
+    artifact = store.require_fresh(store.resolve(STAGE, ref, label=label,
+                                                 schema_version=SCHEMA_VERSION))
     signature = read_signature(artifact)
     path = artifact.file(POLICY_FILE)
     actor, critic = make_networks(ModelConfig(**signature["model"]),
