@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import errno
 import json
 import sys
 from collections.abc import Iterator, Mapping
@@ -11,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 import typer
+from pydantic import ValidationError
 from rich.console import Console, Group
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
@@ -18,6 +20,7 @@ from rich.text import Text
 
 from pipeline.artifacts import ArtifactStore
 from pipeline.config import Config, load_config
+from pipeline.errors import AirgroundError
 from pipeline.progress import ProgressCallback
 
 console = Console()
@@ -124,3 +127,55 @@ def progress(state: State, enabled: bool = True) -> Iterator[ProgressCallback]:
     finally:
         if tasks:
             bar.stop()
+
+
+# ------------------------------------------------------------------------- error rendering
+
+# The fix for an operating-system error, by errno: what to do about the path it names.
+_PERMISSION = "check its permissions (ls -l, chmod) or pass another path"
+OS_ERROR_FIXES = {
+    errno.EACCES: _PERMISSION,
+    errno.EPERM: _PERMISSION,
+    errno.EROFS: "it is on a read-only file system; pass a path on a writable disk",
+    errno.ENOSPC: "the disk is full; free space there or pass --artifacts DIR on another disk",
+    errno.EDQUOT: "the disk quota is used up; free space or pass --artifacts DIR elsewhere",
+    errno.EISDIR: "pass a file, not a folder",
+    errno.ENOTDIR: "a part of the path is a file, not a folder; pass a path under a folder",
+    errno.ENOENT: "check the path",
+    errno.ENAMETOOLONG: "the name is too long; pass a shorter path",
+    errno.EMFILE: "too many open files; raise the limit (ulimit -n) and retry",
+    errno.EIO: "the disk reported an I/O error; check the disk and retry",
+}
+
+
+def error_line(exc: BaseException) -> tuple[str, int] | None:
+    """The one-line message and exit code of an error the CLI reports without a traceback.
+
+    The one place where the library's errors, invalid values that reached a model,
+    and operating-system errors (a path the system refused, a full disk, text that is
+    not UTF-8) become a line naming the problem and the fix. ``None``: a bug, to be
+    shown with its traceback.
+
+    >>> error_line(FileNotFoundError(2, "No such file or directory", "/x/y.osm"))[0]
+    'No such file or directory: /x/y.osm; check the path.'
+    """
+    if isinstance(exc, AirgroundError):
+        return str(exc), exc.exit_code
+    if isinstance(exc, ValidationError):  # a value that reached a model without load_config
+        problems = "; ".join(f"{'.'.join(map(str, e['loc']))}: {e['msg']} (got {e['input']!r})"
+                             for e in exc.errors())
+        return f"invalid value: {problems}", 2
+    if isinstance(exc, UnicodeDecodeError):
+        return (f"an input is not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at offset "
+                f"{exc.start} of what was read); save the file as UTF-8."), 1
+    if isinstance(exc, OSError):
+        return os_error_line(exc), 1
+    return None
+
+
+def os_error_line(exc: OSError) -> str:
+    """``<what the system said>: <path>[ -> <path2>]; <the fix>.``"""
+    what = exc.strerror or str(exc) or type(exc).__name__
+    paths = " -> ".join(str(p) for p in (exc.filename, exc.filename2) if p is not None)
+    fix = OS_ERROR_FIXES.get(exc.errno or 0, "check the path and retry")
+    return f"{what}: {paths}; {fix}." if paths else f"{what}; {fix}."

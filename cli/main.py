@@ -2,21 +2,24 @@
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import logging
 import pkgutil
+import signal
 from pathlib import Path
 from typing import Any
 
 import typer
-from pydantic import ValidationError
 from rich.logging import RichHandler
+from rich.text import Text
 from typer.core import TyperGroup
 
-from cli import commands
-from cli.common import State, err_console
+from cli import _interrupted_while_starting, commands
+from cli.common import State, err_console, error_line
 from pipeline import __version__
-from pipeline.errors import AirgroundError
+from pipeline.artifacts import LEFTOVER_MAX_AGE_S
+from pipeline.errors import UsageError
 
 # Commands in the order the data flows; modules not listed follow alphabetically.
 ORDER = ["fetch_osm", "build_graph", "annotate_segments", "route", "train", "validate",
@@ -24,7 +27,7 @@ ORDER = ["fetch_osm", "build_graph", "annotate_segments", "route", "train", "val
 
 
 class AirgroundGroup(TyperGroup):
-    """Catches the library's errors once: one message, exit 1 (2 for usage/config)."""
+    """Catches errors once: one line from :func:`cli.common.error_line`, exit 1 (2 usage)."""
 
     def list_commands(self, ctx: typer.Context) -> list[str]:
         return list(self.commands)
@@ -32,24 +35,18 @@ class AirgroundGroup(TyperGroup):
     def invoke(self, ctx: typer.Context) -> Any:
         try:
             return super().invoke(ctx)
-        except AirgroundError as exc:
-            state = ctx.obj if isinstance(ctx.obj, State) else None
-            if state is not None and state.debug:
-                raise
-            err_console.print(f"[bold red]error:[/] {exc}", highlight=False, soft_wrap=True)
-            raise typer.Exit(exc.exit_code) from None
-        except ValidationError as exc:  # a value that reached a model without load_config
-            state = ctx.obj if isinstance(ctx.obj, State) else None
-            if state is not None and state.debug:
-                raise
-            problems = "; ".join(f"{'.'.join(map(str, e['loc']))}: {e['msg']} (got {e['input']!r})"
-                                 for e in exc.errors())
-            err_console.print(f"[bold red]error:[/] invalid value: {problems}", highlight=False,
-                              soft_wrap=True)
-            raise typer.Exit(2) from None
         except KeyboardInterrupt:
             err_console.print("[bold red]interrupted[/]: no artifact was left half-written.")
             raise typer.Exit(130) from None
+        except Exception as exc:
+            rendered = error_line(exc)
+            state = ctx.obj if isinstance(ctx.obj, State) else None
+            if rendered is None or (state is not None and state.debug):
+                raise
+            # plain text: a message holding "[...]" is not rich markup
+            err_console.print(Text.assemble(("error:", "bold red"), " ", rendered[0]),
+                              highlight=False, soft_wrap=True)
+            raise typer.Exit(rendered[1]) from None
 
 
 app = typer.Typer(
@@ -71,8 +68,8 @@ def _version(value: bool) -> None:
 @app.callback()
 def main_options(
     ctx: typer.Context,
-    artifacts: Path = typer.Option(Path("artifacts"), "--artifacts", envvar="AIRGROUND_ARTIFACTS",
-                                   help="Folder holding the artifacts."),
+    artifacts: str = typer.Option("artifacts", "--artifacts", envvar="AIRGROUND_ARTIFACTS",
+                                  help="Folder holding the artifacts."),
     verbose: int = typer.Option(0, "--verbose", "-v", count=True, help="More log output."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="Only warnings and errors."),
     debug: bool = typer.Option(False, "--debug", help="Show tracebacks of errors."),
@@ -84,7 +81,22 @@ def main_options(
     root = logging.getLogger()
     root.handlers[:] = [RichHandler(console=err_console, show_path=False, show_time=False)]
     root.setLevel(level)
-    ctx.obj = State(artifacts=artifacts, debug=debug, quiet=quiet)
+    ctx.obj = State(artifacts=artifacts_folder(artifacts), debug=debug, quiet=quiet)
+    with contextlib.suppress(OSError):  # a read-only store keeps its leftovers
+        for item in ctx.obj.store.clean(older_than_s=LEFTOVER_MAX_AGE_S):
+            logging.getLogger(__name__).info("Removed %s, left over %.0f h ago",
+                                             item.path, item.age_s / 3600)
+
+
+def artifacts_folder(value: str) -> Path:
+    """The ``--artifacts`` folder: not empty, not a file (checked before any command)."""
+    if not value.strip():
+        raise UsageError("--artifacts is empty; pass a folder (default: ./artifacts).")
+    root = Path(value).expanduser()
+    if root.exists() and not root.is_dir():
+        raise UsageError(f"--artifacts {root} is a file, not a folder; pass a folder "
+                         "(check --artifacts and AIRGROUND_ARTIFACTS).")
+    return root
 
 
 def _register_commands() -> None:
@@ -95,6 +107,8 @@ def _register_commands() -> None:
 
 
 _register_commands()
+if signal.getsignal(signal.SIGINT) is _interrupted_while_starting:  # imported: Ctrl-C as usual
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 def main() -> None:

@@ -21,6 +21,7 @@ import os
 import platform
 import shutil
 import subprocess
+import time
 import uuid
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
@@ -37,6 +38,7 @@ except ImportError:  # pragma: no cover - not POSIX: commits are not serialised
 
 from pipeline import __version__
 from pipeline.errors import ArtifactError
+from pipeline.paths import check_writable
 
 log = logging.getLogger(__name__)
 
@@ -49,6 +51,15 @@ MANIFEST_VERSION = 1
 # ArtifactWriter._swap_in); ``<root>/.commit.lock`` serialises commits and recovery.
 OLD_PREFIX = "old-"
 COMMIT_LOCK = ".commit.lock"
+# The schema version of each stage's data that this airground reads (each stage module's
+# SCHEMA_VERSION; tests/pipeline/test_artifact_faults.py holds the two together). Another
+# version is "unreadable" in ``ArtifactStore.state``.
+SCHEMA_VERSIONS = {"fetch-osm": 1, "build-graph": 1, "annotate-segments": 1, "train": 1,
+                   "validate": 1, "simulate": 1, "report": 1}
+# Folders of the root that hold no artifacts: temporary folders, and the caches
+# (cost-to-go tables, DESIGN §4), which are remade on demand.
+TMP, CACHE = ".tmp", "cache"
+LEFTOVER_MAX_AGE_S = 86_400.0  # every CLI start removes leftovers older than a day
 SUPERSEDING_STAGES = frozenset({"fetch-osm", "build-graph", "annotate-segments"})
 _PACKAGES = ("numpy", "pandas", "pyarrow", "osmium", "networkx", "scipy", "torch", "torchrl",
              "tensordict", "pydantic", "pyyaml")
@@ -138,7 +149,8 @@ class ArtifactWriter:
     """Builds one artifact in a temporary folder; ``commit`` writes the manifest and renames.
 
     ``fingerprint`` and ``artifact_id`` are known before any work, so a stage
-    can look for an up-to-date artifact (``ArtifactStore.find``) and skip.
+    can look for an up-to-date artifact (``ArtifactStore.find``) and skip; the
+    store is checked writable then too, so no work is done that could not be kept.
     Use as a context manager (the folder is made on entry): leaving the block
     with an exception (or Ctrl-C) removes the temporary folder and leaves no
     artifact.
@@ -147,6 +159,7 @@ class ArtifactWriter:
     def __init__(self, store: ArtifactStore, stage: str, label: str, *, stage_version: int,
                  schema_version: int, config: Mapping[str, Any],
                  inputs: Sequence[Artifact] = (), extra_inputs: Mapping[str, str] | None = None):
+        store.check_writable()
         self.store = store
         self.stage = stage
         self.label = _safe_label(label)
@@ -166,14 +179,19 @@ class ArtifactWriter:
         self._rows: dict[str, int | None] = {}
         self.summary: dict[str, Any] = {}
         self._committed: Artifact | None = None
+        self._lock: int | None = None
 
     def __enter__(self) -> ArtifactWriter:
         self.path.mkdir(parents=True)
+        self._lock = _lock_folder(self.path)  # in use: not a leftover for ``status --clean``
         return self
 
     def __exit__(self, exc_type: object, exc: object, tb: object) -> None:
         if self._committed is None:
             shutil.rmtree(self.path, ignore_errors=True)
+        if self._lock is not None:
+            os.close(self._lock)
+            self._lock = None
 
     def write_table(self, name: str, frame: pd.DataFrame) -> Path:
         """Write a typed Parquet table and record its row count."""
@@ -290,7 +308,7 @@ class ArtifactStore:
         list of Path
             The artifact folders put back.
         """
-        tmp = self.root / ".tmp"
+        tmp = self.root / TMP
         if not any(tmp.glob(f"{OLD_PREFIX}*")):
             return []
         restored = []
@@ -316,6 +334,19 @@ class ArtifactStore:
             with contextlib.suppress(OSError):  # a read-only store: nothing to repair here
                 self.recover()
 
+    def check_writable(self) -> None:
+        """Refuse, before any work, a root (or ``.tmp``) that cannot take a new artifact.
+
+        Raises
+        ------
+        UsageError
+            The root is a file, lies under a file, or is not writable.
+        """
+        fix = "pass --artifacts DIR (or set AIRGROUND_ARTIFACTS) naming a writable folder"
+        check_writable(self.root, "artifacts folder", folder=True, fix=fix)
+        if (self.root / ".tmp").exists():
+            check_writable(self.root / ".tmp", "artifacts folder", folder=True, fix=fix)
+
     def writer(self, stage: str, label: str, **kwargs: Any) -> ArtifactWriter:
         return ArtifactWriter(self, stage, label, **kwargs)
 
@@ -328,7 +359,54 @@ class ArtifactStore:
     def stages(self) -> list[str]:
         if not self.root.is_dir():
             return []
-        return sorted(p.name for p in self.root.iterdir() if p.is_dir() and p.name != ".tmp")
+        return sorted(p.name for p in self.root.iterdir()
+                      if p.is_dir() and p.name not in (TMP, CACHE))
+
+    def broken(self, stage: str) -> list[Path]:
+        """Folders of a stage without a readable manifest: not artifacts (``status`` lists
+        them; remove them or re-run the stage)."""
+        return [p for p in self.iter_stage(stage) if _read_manifest(p) is None]
+
+    def leftovers(self) -> list[Leftover]:
+        """What ``.tmp`` holds that no running command is using.
+
+        Unfinished artifacts of a killed command (``unfinished``), previous artifacts a
+        crashed ``--force`` left (``old copy``, once :meth:`recover` had its say), and
+        training checkpoints (``checkpoint``, what ``train --resume`` continues from).
+        A writer's folder is in use while its ``flock`` is held.
+        """
+        self._recover_once()
+        tmp = self.root / TMP
+        if not tmp.is_dir():
+            return []
+        found = []
+        now = time.time()
+        for entry in sorted(tmp.iterdir()):
+            if entry.name == "checkpoints" and entry.is_dir():
+                found += [Leftover(f, "checkpoint", _bytes(f), now - f.stat().st_mtime)
+                          for f in sorted(entry.iterdir())]
+                continue
+            if entry.is_dir() and _in_use(entry):
+                continue
+            kind = "old copy" if entry.name.startswith(OLD_PREFIX) else "unfinished"
+            found.append(Leftover(entry, kind, _bytes(entry), now - entry.stat().st_mtime))
+        return found
+
+    def clean(self, older_than_s: float | None = None) -> list[Leftover]:
+        """Remove the :meth:`leftovers` (those older than ``older_than_s`` only, when given;
+        checkpoints then stay, for ``--resume``). Returns what was removed."""
+        removed = [item for item in self.leftovers()
+                   if older_than_s is None or (item.kind != "checkpoint"
+                                               and item.age_s >= older_than_s)]
+        if not removed:
+            return []
+        with self.commit_lock():  # an old copy is not taken from a commit in progress
+            for item in removed:
+                if item.path.is_dir():
+                    shutil.rmtree(item.path, ignore_errors=True)
+                else:
+                    item.path.unlink(missing_ok=True)
+        return removed
 
     def list(self, stage: str, label: str | None = None) -> list[Artifact]:
         """Readable artifacts of a stage (manifest parses), oldest first."""
@@ -369,7 +447,13 @@ class ArtifactStore:
         else:
             candidates = self.list(stage, label)
             if ref != "latest":
-                candidates = [a for a in candidates if a.id == ref or a.id.startswith(ref)]
+                exact = [a for a in candidates if a.id == ref]
+                candidates = exact or [a for a in candidates if a.id.startswith(ref)]
+                ids = sorted({a.id for a in candidates})
+                if len(ids) > 1:
+                    raise ArtifactError(
+                        f"{ref!r} matches {len(ids)} {stage} artifacts ({', '.join(ids)}); "
+                        "pass a longer prefix of the one you mean.")
             if not candidates:
                 which = "no artifact" if ref == "latest" else f"no artifact {ref!r}"
                 scope = f" for {label}" if label else ""
@@ -406,15 +490,21 @@ class ArtifactStore:
         return artifact
 
     def state(self, artifact: Artifact, *, superseded: bool = True) -> str:
-        """``ok``, ``corrupt`` or ``stale``.
+        """``ok``, ``unreadable``, ``corrupt`` or ``stale``.
 
-        Stale: an input is gone, corrupt or stale itself, or (with ``superseded``) an
-        input of a data stage (:data:`SUPERSEDING_STAGES`) has a newer artifact of the
-        same label, i.e. the data it was made from was rebuilt since.
+        Unreadable: a manifest or stage schema version this airground does not read
+        (:data:`SCHEMA_VERSIONS`). Stale: an input is gone, corrupt or stale itself, or
+        (with ``superseded``) an input of a data stage (:data:`SUPERSEDING_STAGES`) has a
+        newer artifact of the same label, i.e. the data it was made from was rebuilt since.
         """
+        manifest = artifact.manifest
+        known = SCHEMA_VERSIONS.get(str(manifest.get("stage")), manifest.get("schema_version"))
+        if manifest.get("manifest_version") != MANIFEST_VERSION or \
+                manifest.get("schema_version") != known:
+            return "unreadable"
         try:
             self.verify(artifact)
-        except ArtifactError:
+        except (ArtifactError, OSError):
             return "corrupt"
         for ref in artifact.manifest.get("inputs", []):
             if ref["stage"] == "file":
@@ -439,6 +529,48 @@ class ArtifactStore:
                 f"artifact {artifact.stage}/{artifact.id} is stale: an input it was made from "
                 f"has been rebuilt or removed; re-run `airground {artifact.stage}`.")
         return artifact
+
+
+@dataclass(frozen=True)
+class Leftover:
+    """One entry of ``.tmp`` that no running command uses (see ``ArtifactStore.leftovers``)."""
+
+    path: Path
+    kind: str  # "unfinished", "old copy" or "checkpoint"
+    bytes: int
+    age_s: float
+
+
+def _bytes(path: Path) -> int:
+    if path.is_file():
+        return path.stat().st_size
+    return sum(f.stat().st_size for f in path.rglob("*") if f.is_file())
+
+
+def _lock_folder(path: Path) -> int | None:
+    """Hold an ``flock`` on a folder (released when closed or when the process dies)."""
+    if fcntl is None:  # pragma: no cover
+        return None
+    fd = os.open(path, os.O_RDONLY)
+    fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    return fd
+
+
+def _in_use(path: Path) -> bool:
+    """Whether a running writer holds the folder's lock."""
+    if fcntl is None:  # pragma: no cover
+        return False
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return True
+    finally:
+        os.close(fd)
+    return False
 
 
 def _rerun_hint(artifact: Artifact) -> str:

@@ -41,6 +41,7 @@ from pipeline.artifacts import Artifact, ArtifactStore, ArtifactWriter, sha256_f
 from pipeline.config import BuildGraphConfig, section_dict
 from pipeline.errors import ArtifactError, InputDataError
 from pipeline.osm_reader import OsmData, read_osm
+from pipeline.paths import check_input_file
 from pipeline.progress import ProgressCallback, no_progress
 
 log = logging.getLogger(__name__)
@@ -198,9 +199,10 @@ def _resolve_source(store: ArtifactStore, source: str | Path
     if path.is_file():
         return path, path.name.split(".")[0].upper(), [], {path.name: sha256_file(path)}
     icao = str(source).strip().upper()
-    if path.suffix or "/" in str(source) or not icao.isalnum() or len(icao) != 4:
-        raise InputDataError(f"OSM file {source} does not exist; pass an existing .osm file "
-                             "or a 4-letter ICAO code fetched with `airground fetch-osm`.")
+    # a label of any length: a fetched file's label is its name (LELYSTAD for lelystad.osm)
+    if path.suffix or "/" in str(source) or not icao.replace("-", "").replace("_", "").isalnum():
+        check_input_file(path, "OSM file", "pass an existing .osm file or an ICAO code "
+                                           "fetched with `airground fetch-osm`")
     try:
         fetched = store.resolve("fetch-osm", label=icao, schema_version=1)
     except ArtifactError as exc:

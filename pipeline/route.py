@@ -32,6 +32,7 @@ from pipeline.cost_model import StateGraph
 from pipeline.endpoints import Endpoint, EndpointIndex
 from pipeline.errors import InputDataError, RoutingError, UsageError
 from pipeline.network import GRAPH_SCHEMA_VERSION, GRAPH_STAGE, Network
+from pipeline.paths import check_input_file, check_writable, utf8_problem
 from pipeline.plain_route import plain_route, plain_routes, sharp_turns, wrong_way
 from pipeline.progress import ProgressCallback, no_progress
 from pipeline.router import Route, astar, cached_cost_to_go_table, route_from_cost_to_go
@@ -178,17 +179,15 @@ def read_pairs(path: str | Path) -> pd.DataFrame:
     InputDataError
         Missing, empty, non-UTF-8 or unparsable file, or missing columns.
     """
-    path = Path(path)
-    if not path.is_file():
-        raise InputDataError(f"pairs file {path} does not exist; pass a CSV with columns from,to.")
+    path = check_input_file(path, "pairs file", "pass a CSV with columns from,to")
     try:
         frame = pd.read_csv(path, dtype=str, keep_default_na=False, encoding="utf-8")
     except pd.errors.EmptyDataError:
         raise InputDataError(f"pairs file {path} is empty; pass a CSV with a header line "
                              "from,to and one pair per line.") from None
-    except UnicodeDecodeError as exc:
-        raise InputDataError(f"pairs file {path} is not UTF-8 text (byte {exc.start}); save it "
-                             "as a UTF-8 CSV with columns from,to.") from None
+    except UnicodeDecodeError:  # pandas' offset is within a buffer: find the file's own
+        raise InputDataError(f"pairs file {path} is not UTF-8 text ({utf8_problem(path)}); "
+                             "save it as a UTF-8 CSV with columns from,to.") from None
     except pd.errors.ParserError as exc:
         reason = str(exc).strip().splitlines()[-1] if str(exc).strip() else "parse error"
         raise InputDataError(f"pairs file {path} is not a readable CSV ({reason}); pass a CSV "
@@ -289,13 +288,14 @@ def check_output(path: str | Path) -> Path:
     Raises
     ------
     UsageError
-        The file name ends in neither ``.parquet`` nor ``.csv``.
+        The file name ends in neither ``.parquet`` nor ``.csv``, or it cannot be written
+        (a directory, under a file, a read-only folder).
     """
     path = Path(path)
     if path.suffix not in OUTPUT_SUFFIXES:
         raise UsageError(f"output {path} must end in .parquet or .csv (got "
                          f"{path.suffix or 'no suffix'}); pass --out FILE.parquet or FILE.csv.")
-    return path
+    return check_writable(path, "output", fix="pass --out FILE.parquet in a writable folder")
 
 
 def write_routes(frame: pd.DataFrame, path: str | Path, meta: dict[str, Any]) -> Path:

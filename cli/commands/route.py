@@ -22,6 +22,7 @@ from cli.common import (
     summary_table,
 )
 from pipeline.errors import UsageError
+from pipeline.paths import check_writable
 from pipeline.route import (
     Router,
     check_output,
@@ -69,6 +70,11 @@ def route_command(
         raise UsageError("pass --from and --to (or --pairs FILE for a batch).")
     if pairs is not None and (origin is not None or destination is not None):
         raise UsageError("pass either --from/--to or --pairs, not both.")
+    if heading is not None and not 0 <= heading <= 360:  # also refuses nan
+        raise UsageError(f"--heading {heading:g} is not a compass heading; pass degrees from "
+                         "0 to 360 (0 = north, 90 = east).")
+    if geojson is not None:
+        check_writable(geojson, "--geojson", fix="pass --geojson FILE in a writable folder")
     if pairs is not None:  # check the output name and read the pairs before any routing
         target = check_output(out or pairs.with_name(f"{pairs.stem}-routes.parquet"))
         frame = read_pairs(pairs)

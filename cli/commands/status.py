@@ -1,4 +1,4 @@
-"""``airground status``: list the artifacts with their state."""
+"""``airground status``: list the artifacts with their state, and what ``.tmp`` holds."""
 
 from __future__ import annotations
 
@@ -7,27 +7,60 @@ from rich.table import Table
 
 from cli.common import JsonOpt, console, print_json, state_of
 
+COLOURS = {"ok": "green", "stale": "yellow", "corrupt": "red", "unreadable": "red",
+           "broken": "red"}
 
-def status(ctx: typer.Context, json_out: bool = JsonOpt) -> None:
-    """List every artifact (stage, id, created, state: ok / stale / corrupt)."""
+
+def status(ctx: typer.Context, json_out: bool = JsonOpt,
+           clean: bool = typer.Option(False, "--clean",
+                                      help="Remove the leftovers in .tmp (unfinished artifacts "
+                                           "of killed commands, old copies, checkpoints).")
+           ) -> None:
+    """List every artifact (state: ok / stale / corrupt / unreadable / broken) and leftovers.
+
+    ``broken``: a folder without a readable manifest (not an artifact). Leftovers in
+    ``.tmp`` that no running command uses are listed with their size; ``--clean``
+    removes them (every command removes those older than a day, checkpoints aside).
+    """
     store = state_of(ctx).store
+    removed = store.clean() if clean else []
     rows = []
     for stage in store.stages():
         for artifact in store.list(stage):
             rows.append({"stage": stage, "artifact": artifact.id, "path": str(artifact.path),
                          "created_at": artifact.manifest.get("created_at"),
                          "state": store.state(artifact)})
+        rows += [{"stage": stage, "artifact": p.name, "path": str(p), "created_at": None,
+                  "state": "broken"} for p in store.broken(stage)]
+    left = [{"path": str(x.path), "kind": x.kind, "bytes": x.bytes, "age_s": round(x.age_s)}
+            for x in store.leftovers()]
+    gone = [{"path": str(x.path), "kind": x.kind, "bytes": x.bytes} for x in removed]
     if json_out:
-        print_json({"artifacts": rows, "root": str(store.root)})
+        print_json({"artifacts": rows, "root": str(store.root), "leftovers": left,
+                    "removed": gone})
         return
     table = Table(title=f"artifacts in {store.root}", title_justify="left")
     for column in ("stage", "artifact", "created_at", "state"):
         table.add_column(column)
-    colours = {"ok": "green", "stale": "yellow", "corrupt": "red"}
     for row in rows:
-        table.add_row(row["stage"], row["artifact"], str(row["created_at"]),
-                      f"[{colours[row['state']]}]{row['state']}[/]")
+        table.add_row(row["stage"], row["artifact"], str(row["created_at"] or ""),
+                      f"[{COLOURS[row['state']]}]{row['state']}[/]")
     console.print(table if rows else f"no artifacts in {store.root}")
+    if gone:
+        console.print(f"removed {len(gone)} leftover(s), {_mb(gone)} MB")
+    if left:
+        listed = Table(title="leftovers in .tmp (airground status --clean removes them)",
+                       title_justify="left")
+        for column in ("path", "kind", "MB", "age (h)"):
+            listed.add_column(column)
+        for item in left:
+            listed.add_row(item["path"], item["kind"], f"{item['bytes'] / 1e6:,.1f}",
+                           f"{item['age_s'] / 3600:,.1f}")
+        console.print(listed)
+
+
+def _mb(items: list[dict]) -> str:
+    return f"{sum(i['bytes'] for i in items) / 1e6:,.1f}"
 
 
 def register(app: typer.Typer) -> None:

@@ -422,7 +422,7 @@ def run_train(cfg: Config, store: ArtifactStore, *, graph_ref: str | None = None
         return TrainResult(existing, True, existing.summary)
     t0 = time.perf_counter()
     graphs = [(a.label, load_state_graph(a, cfg)) for a in arts]
-    tables = make_tables(graphs, cfg, (store.root / ".tmp" / "route-tables",
+    tables = make_tables(graphs, cfg, (store.root / "cache",  # the one cache folder
                                        [a.fingerprint for a in arts]))
     tables_s = time.perf_counter() - t0
     ckpt = checkpoint_path(store, writer.fingerprint)

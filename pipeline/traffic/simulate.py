@@ -43,6 +43,7 @@ from pipeline.config import Config, SimulateConfig, section_dict, validate_confi
 from pipeline.cost_model import StateGraph
 from pipeline.errors import InputDataError, UsageError
 from pipeline.network import load_network
+from pipeline.paths import check_input_file, utf8_problem
 from pipeline.progress import ProgressCallback, no_progress
 from pipeline.traffic.conflicts import CONFLICT_TYPES, detect_conflicts, summarize_conflicts
 from pipeline.traffic.experiment import (
@@ -219,9 +220,14 @@ def read_schedule(path: Path, graph: StateGraph) -> Traffic:
     """
     from pipeline.endpoints import EndpointIndex
 
+    check_input_file(path, "schedule", "pass a CSV or Parquet file with columns departure, "
+                                       "destination[, start_s]")
     try:
         frame = (pd.read_parquet(path) if path.suffix.lower() in {".parquet", ".pq"}
                  else pd.read_csv(path, dtype={"departure": str, "destination": str}))
+    except UnicodeDecodeError:  # pandas' offset is within a buffer: find the file's own
+        raise InputDataError(f"schedule {path} is not UTF-8 text ({utf8_problem(path)}); save "
+                             "it as UTF-8.") from None
     except (OSError, ValueError) as exc:
         raise InputDataError(f"schedule {path} cannot be read ({exc}); pass a CSV or Parquet "
                              "file with columns departure, destination[, start_s].") from None
@@ -230,15 +236,23 @@ def read_schedule(path: Path, graph: StateGraph) -> Traffic:
         raise InputDataError(f"schedule {path} lacks {missing or 'rows'}; expected columns "
                              "departure, destination and optionally start_s.")
     index = EndpointIndex(graph.net)
-    try:
-        origin = [index.resolve(str(x), "departure").node for x in frame["departure"]]
-        dest = [index.resolve(str(x), "destination").node for x in frame["destination"]]
-    except Exception as exc:  # RoutingError / GraphError from the endpoint index
-        raise InputDataError(f"schedule {path}: {exc}") from None
-    start = (frame["start_s"].to_numpy(float) if "start_s" in frame
-             else np.zeros(len(frame)))
-    if (start < 0).any() or not np.isfinite(start).all():
-        raise InputDataError(f"schedule {path}: start_s must be finite and >= 0.")
+    origin, dest = [], []
+    csv = path.suffix.lower() not in {".parquet", ".pq"}
+    for number, (a, b) in enumerate(zip(frame["departure"], frame["destination"], strict=True),
+                                    start=1):
+        try:
+            origin.append(index.resolve(str(a), "departure").node)
+            dest.append(index.resolve(str(b), "destination").node)
+        except Exception as exc:  # RoutingError / GraphError from the endpoint index
+            line = f" (line {number + 1})" if csv else ""
+            raise InputDataError(f"schedule {path}, row {number}{line}: {exc}") from None
+    start = (pd.to_numeric(frame["start_s"], errors="coerce").to_numpy(float)
+             if "start_s" in frame else np.zeros(len(frame)))
+    bad = np.flatnonzero(~(np.isfinite(start) & (start >= 0)))
+    if len(bad):
+        raise InputDataError(f"schedule {path}, row {bad[0] + 1}: start_s "
+                             f"{frame['start_s'].iloc[bad[0]]!r} is not a number of seconds "
+                             f">= 0 ({len(bad)} such row(s)); fix the start_s column.")
     return Traffic(np.array([origin], np.int64), np.array([dest], np.int64), start[None, :])
 
 

@@ -2,7 +2,12 @@
 
 from __future__ import annotations
 
+import errno
+import os
 import shutil
+import subprocess
+import sys
+import textwrap
 from pathlib import Path
 
 import pytest
@@ -10,6 +15,7 @@ from typer.testing import CliRunner, Result
 
 from cli.main import app
 from pipeline.artifacts import ArtifactStore
+from tests.conftest import REPO
 from tests.policies import DETOUR_NODES, DETOUR_SEGMENTS, hand_policy, write_graph
 
 runner = CliRunner()
@@ -53,3 +59,199 @@ def test_a_stale_latest_policy_is_refused(stale_policy_root: Path, command: list
     assert "stale" in line and "re-run `airground train`" in line
     stage = command[0]
     assert not (stale_policy_root / stage).exists()  # nothing written from the stale policy
+
+
+# --------------------------------------- 7. operating-system errors: one line, disk left clean
+
+def _leftovers(root: Path) -> list[Path]:
+    tmp = root / ".tmp"
+    return sorted(tmp.iterdir()) if tmp.is_dir() else []
+
+
+def _deny_read(monkeypatch: pytest.MonkeyPatch, path: Path) -> None:
+    """Take away read permission; as root (who reads anyway) inject the refusal instead."""
+    path.chmod(0)
+    if os.access(path, os.R_OK):  # root: chmod cannot cause it, so inject it
+        real_open = Path.open
+
+        def refuse(self: Path, *args: object, **kwargs: object):
+            if self == path:
+                raise PermissionError(errno.EACCES, "Permission denied", str(self))
+            return real_open(self, *args, **kwargs)
+
+        monkeypatch.setattr(Path, "open", refuse)
+        monkeypatch.setattr(Path, "read_bytes",
+                            lambda self: refuse(self).read() if self == path else
+                            real_open(self, "rb").read())
+
+
+def _read_only(monkeypatch: pytest.MonkeyPatch, folder: Path) -> None:
+    """Make a folder read-only; as root (who writes anyway) make os.access say so."""
+    folder.mkdir(parents=True, exist_ok=True)
+    folder.chmod(0o555)
+    if os.access(folder, os.W_OK):  # root: the mode bits do not bind, inject the refusal
+        real_access = os.access
+
+        def access(path: object, mode: int, **kwargs: object) -> bool:
+            if Path(str(path)).resolve() == folder.resolve() and mode & os.W_OK:
+                return False
+            return real_access(path, mode, **kwargs)
+
+        monkeypatch.setattr(os, "access", access)
+
+
+@pytest.fixture
+def route_root(tmp_path: Path) -> Path:
+    from tests.cli.test_route_cli import write_graph as write_route_graph
+    root = tmp_path / "artifacts"
+    write_route_graph(root)
+    return root
+
+
+def test_an_unreadable_osm_file_is_one_line(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                            osm_mirror: Path) -> None:
+    osm = tmp_path / "ehle.osm"
+    osm.write_bytes((osm_mirror / "EHLE.osm").read_bytes())
+    _deny_read(monkeypatch, osm)
+    root = tmp_path / "artifacts"
+    result = invoke(root, "build-graph", str(osm))
+    assert result.exit_code == 1, result.output
+    line = one_error(result)
+    assert "Permission denied" in line and str(osm) in line and "permissions" in line
+    assert not (root / "build-graph").exists() and not _leftovers(root)
+
+
+def test_an_unreadable_config_is_one_line(route_root: Path, tmp_path: Path,
+                                          monkeypatch: pytest.MonkeyPatch) -> None:
+    cfg = tmp_path / "cfg.yaml"
+    cfg.write_text("route: {}\n", encoding="utf-8")
+    _deny_read(monkeypatch, cfg)
+    result = invoke(route_root, "route", "--config", str(cfg), "--from", "1", "--to", "S1")
+    assert result.exit_code == 1, result.output
+    assert str(cfg) in one_error(result) and "Permission denied" in one_error(result)
+
+
+def test_a_read_only_artifacts_folder_fails_before_training(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    root = tmp_path / "artifacts"
+    write_graph(ArtifactStore(root), "DTR", DETOUR_NODES, DETOUR_SEGMENTS)
+    _read_only(monkeypatch, root)
+
+    def no_work(*args: object, **kwargs: object) -> None:
+        raise AssertionError("training started in a folder that cannot keep its result")
+
+    monkeypatch.setattr("pipeline.rl.train.train_loop", no_work)
+    monkeypatch.setattr("pipeline.rl.train.make_tables", no_work)
+    try:
+        result = invoke(root, "train", "--set", "env.airports=[DTR]")
+    finally:
+        root.chmod(0o755)
+    assert result.exit_code == 2, result.output
+    line = one_error(result)
+    assert f"artifacts folder {root} cannot be written" in line and "--artifacts" in line
+
+
+def test_a_full_disk_is_one_line_and_leaves_nothing(tmp_path: Path,
+                                                    monkeypatch: pytest.MonkeyPatch) -> None:
+    from tests.cli.test_simulate_cli import grid_root
+    root = grid_root(tmp_path)
+
+    def full(self: object, path: object, *args: object, **kwargs: object) -> None:
+        Path(str(path)).write_bytes(b"PAR1")  # a first block got out, then the disk filled
+        raise OSError(errno.ENOSPC, "No space left on device", str(path))
+
+    monkeypatch.setattr("pandas.DataFrame.to_parquet", full)
+    result = invoke(root, "simulate", "--policy", "router", "--aircraft", "3")
+    assert result.exit_code == 1, result.output
+    line = one_error(result)
+    assert "No space left on device" in line and "free space" in line and str(root) in line
+    assert not (root / "simulate").exists() and not _leftovers(root)
+
+
+@pytest.mark.parametrize("value", ["file", ""])
+def test_an_artifacts_folder_that_is_a_file_or_empty(tmp_path: Path, value: str) -> None:
+    target = tmp_path / "a-file"
+    target.write_text("x", encoding="utf-8")
+    if value:
+        result = runner.invoke(app, ["status"], env={"AIRGROUND_ARTIFACTS": str(target)})
+        assert "is a file, not a folder" in one_error(result) and str(target) in one_error(result)
+    else:
+        result = runner.invoke(app, ["--artifacts", "", "status"])
+        assert "--artifacts is empty" in one_error(result)
+    assert result.exit_code == 2
+
+
+@pytest.mark.parametrize("case", ["directory", "under a file", "read-only"])
+def test_route_out_is_checked_before_routing(route_root: Path, tmp_path: Path, case: str,
+                                             monkeypatch: pytest.MonkeyPatch) -> None:
+    pairs = tmp_path / "pairs.csv"
+    pairs.write_text("from,to\n1,S1\n", encoding="utf-8")
+    if case == "directory":
+        out = tmp_path / "out.parquet"
+        out.mkdir()
+        expected = "is a directory"
+    elif case == "under a file":
+        (tmp_path / "plain").write_text("x", encoding="utf-8")
+        out = tmp_path / "plain" / "out.parquet"
+        expected = "which is a file, not a folder"
+    else:
+        folder = tmp_path / "locked"
+        _read_only(monkeypatch, folder)
+        out = folder / "out.parquet"
+        expected = "is not writable"
+
+    def no_work(*args: object, **kwargs: object) -> None:
+        raise AssertionError("routed before checking the output")
+
+    monkeypatch.setattr("cli.commands.route.route_pairs", no_work)
+    monkeypatch.setattr("cli.commands.route.load_router", no_work)
+    result = invoke(route_root, "route", "--pairs", str(pairs), "--out", str(out))
+    assert result.exit_code == 2, result.output
+    line = one_error(result)
+    assert expected in line and str(out) in line
+
+
+def test_a_non_utf8_config_names_the_real_offset(route_root: Path, tmp_path: Path) -> None:
+    data = b"route:\n  max_turn_deg: 90\n" + b"# " + b"x" * 70_000 + b" caf\xe9\n"
+    cfg = tmp_path / "latin1.yaml"
+    cfg.write_bytes(data)
+    result = invoke(route_root, "route", "--config", str(cfg), "--from", "1", "--to", "S1")
+    assert result.exit_code == 2, result.output
+    line = one_error(result)
+    offset = data.index(b"\xe9")
+    assert f"byte 0xe9 at offset {offset} (line 3)" in line and "UTF-8" in line
+
+
+def test_a_non_number_start_time_names_the_row(tmp_path: Path) -> None:
+    from tests.cli.test_simulate_cli import grid_root
+    root = grid_root(tmp_path)
+    schedule = tmp_path / "s.csv"
+    schedule.write_text("departure,destination,start_s\n1,2,0\n1,2,abc\n", encoding="utf-8")
+    result = invoke(root, "simulate", "--policy", "router", "--schedule", str(schedule))
+    assert result.exit_code == 1, result.output
+    line = one_error(result)
+    assert "row 2" in line and "'abc'" in line and "start_s" in line
+    assert not (root / "simulate").exists()
+
+
+def test_ctrl_c_while_importing_is_one_line(tmp_path: Path) -> None:
+    # SIGINT arrives exactly while cli.main imports rich (the first ~2 s of a real start)
+    code = textwrap.dedent("""
+        import builtins, os, signal
+        import cli
+        real = builtins.__import__
+        def interrupting(name, *args, **kwargs):
+            if name == "rich.console":
+                builtins.__import__ = real
+                os.kill(os.getpid(), signal.SIGINT)
+            return real(name, *args, **kwargs)
+        builtins.__import__ = interrupting
+        from cli.main import main
+        main()
+    """)
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    done = subprocess.run([sys.executable, "-c", code, "status"], capture_output=True, text=True,
+                          env=env, cwd=tmp_path, timeout=120, check=False)
+    assert done.returncode == 130, done.stderr
+    assert "Traceback" not in done.stderr and "KeyboardInterrupt" not in done.stderr
+    assert done.stderr.strip().splitlines() == ["interrupted while starting: nothing was done."]
