@@ -14,7 +14,9 @@ Frames are aircraft-steps; ``collector.frames_per_batch`` is rounded up to a
 multiple of ``env.num_aircraft``. Checkpoints (``<store>/.tmp/checkpoints/``,
 keyed by the stage fingerprint) hold the state after the last complete batch;
 Ctrl-C writes that checkpoint and leaves no artifact; ``resume=True`` continues
-from it.
+from it. A resumed run restarts the env's episodes, so it is not bit-identical to
+an uninterrupted one: its artifact records the checkpoint as an input and has
+its own id.
 """
 
 from __future__ import annotations
@@ -39,7 +41,7 @@ from torchrl.data.replay_buffers.samplers import SamplerWithoutReplacement
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
-from pipeline.artifacts import Artifact, ArtifactStore
+from pipeline.artifacts import Artifact, ArtifactStore, sha256_file
 from pipeline.config import Config, section_dict
 from pipeline.cost_model import StateGraph
 from pipeline.errors import TrainingError
@@ -432,6 +434,13 @@ def run_train(cfg: Config, store: ArtifactStore, *, graph_ref: str | None = None
             restore = torch.load(ckpt, map_location="cpu", weights_only=False)
             log.info("Resuming from %s at %s frames", ckpt.name,
                      f"{restore['loop'].frames:,}")
+            # Not bit-identical to an uninterrupted run (the env restarts its episodes), so
+            # the result gets its own id: the checkpoint's hash enters the fingerprint.
+            writer = store.writer(
+                STAGE, label, stage_version=STAGE_VERSION, schema_version=SCHEMA_VERSION,
+                config=stage_config(cfg), inputs=arts, extra_inputs={
+                    f"resumed at batch {restore['loop'].batches} from {ckpt.name}":
+                        sha256_file(ckpt)})
         else:
             log.warning("No checkpoint for this config (%s); starting afresh", ckpt.name)
     last: dict[str, Any] = {}

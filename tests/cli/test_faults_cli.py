@@ -15,6 +15,7 @@ from typer.testing import CliRunner, Result
 
 from cli.main import app
 from pipeline.artifacts import ArtifactStore
+from pipeline.errors import ArtifactError
 from tests.conftest import REPO
 from tests.policies import DETOUR_NODES, DETOUR_SEGMENTS, hand_policy, write_graph
 
@@ -255,3 +256,66 @@ def test_ctrl_c_while_importing_is_one_line(tmp_path: Path) -> None:
     assert done.returncode == 130, done.stderr
     assert "Traceback" not in done.stderr and "KeyboardInterrupt" not in done.stderr
     assert done.stderr.strip().splitlines() == ["interrupted while starting: nothing was done."]
+
+
+# ------------------------------------------------------------------ 9. messages that mislead
+
+def test_a_schedule_row_error_names_the_row(tmp_path: Path) -> None:
+    from tests.cli.test_simulate_cli import grid_root
+    root = grid_root(tmp_path)
+    schedule = tmp_path / "s.csv"
+    schedule.write_text("departure,destination\n1,2\n1,2\n1,12345\n", encoding="utf-8")
+    result = invoke(root, "simulate", "--policy", "router", "--schedule", str(schedule))
+    assert result.exit_code == 1, result.output
+    line = one_error(result)
+    assert f"schedule {schedule}, row 3 (line 4):" in line and "12345" in line
+
+
+@pytest.mark.parametrize("command", [
+    ["build-graph", "{dir}"],
+    ["route", "--config", "{dir}", "--from", "1", "--to", "S1"],
+    ["route", "--pairs", "{dir}"],
+])  # simulate --schedule DIR: typer's own usage error ("is a directory", exit 2)
+def test_a_directory_given_as_input_says_so(route_root: Path, tmp_path: Path,
+                                            command: list[str]) -> None:
+    folder = tmp_path / "inputs.osm"
+    folder.mkdir()
+    result = invoke(route_root, *[part.format(dir=folder) for part in command])
+    assert result.exit_code in (1, 2), result.output
+    line = one_error(result)
+    assert f"{folder} is a directory" in line and "does not exist" not in line
+
+
+@pytest.mark.parametrize("heading", ["nan", "400", "-1"])
+def test_a_heading_that_is_no_compass_heading_is_a_usage_error(route_root: Path,
+                                                              heading: str) -> None:
+    result = invoke(route_root, "route", "--from", "1", "--to", "S1", "--heading", heading)
+    assert result.exit_code == 2, result.output
+    assert f"--heading {heading}" in one_error(result)
+
+
+def test_duplicate_yaml_keys_are_errors(route_root: Path, tmp_path: Path) -> None:
+    cfg = tmp_path / "dup.yaml"
+    cfg.write_text("route:\n  max_turn_deg: 90\n  max_turn_deg: 30\n", encoding="utf-8")
+    result = invoke(route_root, "route", "--config", str(cfg), "--from", "1", "--to", "S1")
+    assert result.exit_code == 2, result.output
+    line = one_error(result)
+    assert "duplicate key 'max_turn_deg' (first given at line 2)" in line and "line 3" in line
+    dup_set = invoke(route_root, "route", "--set", "route.x={a: 1, a: 2}", "--from", "1",
+                     "--to", "S1")
+    assert dup_set.exit_code == 2 and "duplicate key 'a'" in one_error(dup_set)
+
+
+def test_an_ambiguous_id_prefix_lists_the_matches(tmp_path: Path) -> None:
+    store = ArtifactStore(tmp_path)
+    made = [write_graph(store, "DTR", DETOUR_NODES, DETOUR_SEGMENTS, version=v)
+            for v in range(40)]  # 40 ids: two of them share a first hex digit
+    by_digit: dict[str, list[str]] = {}
+    for art in made:
+        by_digit.setdefault(art.id[:5], []).append(art.id)
+    prefix, ids = next((k, v) for k, v in by_digit.items() if len(v) > 1)
+    with pytest.raises(ArtifactError) as caught:
+        store.resolve("annotate-segments", prefix)
+    message = str(caught.value)
+    assert f"{prefix!r} matches {len(ids)}" in message and all(i in message for i in ids)
+    assert store.resolve("annotate-segments", ids[0]).id == ids[0]  # a full id still works
