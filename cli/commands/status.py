@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import typer
 from rich.table import Table
 
@@ -49,12 +51,13 @@ def status(ctx: typer.Context, json_out: bool = JsonOpt,
     if gone:
         console.print(f"removed {len(gone)} leftover(s), {_mb(gone)} MB")
     if left:
-        listed = Table(title="leftovers in .tmp (airground status --clean removes them)",
-                       title_justify="left")
-        for column in ("path", "kind", "MB", "age (h)"):
-            listed.add_column(column)
+        listed = Table(title=f"leftovers in {store.root / '.tmp'} ({_mb(left)} MB; "
+                             "airground status --clean removes them)", title_justify="left")
+        for column in ("leftover", "kind", "MB", "age (h)"):
+            listed.add_column(column, overflow="fold")
         for item in left:
-            listed.add_row(item["path"], item["kind"], f"{item['bytes'] / 1e6:,.1f}",
+            name = Path(item["path"]).relative_to(store.root / ".tmp").as_posix()
+            listed.add_row(name, item["kind"], f"{item['bytes'] / 1e6:,.1f}",
                            f"{item['age_s'] / 3600:,.1f}")
         console.print(listed)
 

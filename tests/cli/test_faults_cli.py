@@ -319,3 +319,43 @@ def test_an_ambiguous_id_prefix_lists_the_matches(tmp_path: Path) -> None:
     message = str(caught.value)
     assert f"{prefix!r} matches {len(ids)}" in message and all(i in message for i in ids)
     assert store.resolve("annotate-segments", ids[0]).id == ids[0]  # a full id still works
+
+
+# ------------------------------------------------------------------- 8. status tells the truth
+
+def test_status_lists_unreadable_broken_and_leftovers_and_cleans(tmp_path: Path) -> None:
+    import json
+    import time
+
+    root = tmp_path / "artifacts"
+    store = ArtifactStore(root)
+    write_graph(store, "DTR", DETOUR_NODES, DETOUR_SEGMENTS)
+    writer = store.writer("build-graph", "NEW", stage_version=1, schema_version=7, config={})
+    with writer:
+        writer.write_json("x.json", {})
+        future = writer.commit()
+    (root / "annotate-segments" / "HALF-0123456789").mkdir()  # no manifest
+    (root / "cache").mkdir()
+    (root / "cache" / "route-table-x.npy").write_bytes(b"x")
+    (root / ".tmp" / "fetch-osm-LFPO-1-2").mkdir(parents=True)
+    (root / ".tmp" / "fetch-osm-LFPO-1-2" / "extract.osm").write_bytes(b"x" * 5000)
+    (root / ".tmp" / "old-feedbeef").mkdir()
+    (root / ".tmp" / "build-graph-OLD-3-4").mkdir()
+    then = time.time() - 2 * 86_400
+    os.utime(root / ".tmp" / "build-graph-OLD-3-4", (then, then))
+
+    out = json.loads(invoke(root, "status", "--json").stdout)  # a start: > 1 day old goes
+    states = {(r["stage"], r["artifact"]): r["state"] for r in out["artifacts"]}
+    assert states[("build-graph", future.id)] == "unreadable"
+    assert states[("annotate-segments", "HALF-0123456789")] == "broken"
+    assert "cache" not in {r["stage"] for r in out["artifacts"]}
+    left = {Path(x["path"]).name: (x["kind"], x["bytes"]) for x in out["leftovers"]}
+    assert left == {"fetch-osm-LFPO-1-2": ("unfinished", 5000), "old-feedbeef": ("old copy", 0)}
+    assert not (root / ".tmp" / "build-graph-OLD-3-4").exists()
+    table = invoke(root, "status")
+    assert "unreadable" in table.stdout and "broken" in table.stdout
+    assert "fetch-osm-LFPO-1-2" in table.stdout and "--clean" in table.stdout
+    cleaned = invoke(root, "status", "--clean")
+    assert cleaned.exit_code == 0 and "removed 2 leftover(s)" in cleaned.stdout
+    assert not any((root / ".tmp").iterdir())
+    assert (root / "cache" / "route-table-x.npy").exists()  # a cache is not a leftover

@@ -4,12 +4,16 @@ from __future__ import annotations
 
 import os
 import shutil
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import pandas as pd
 import pytest
 
-from pipeline.artifacts import ArtifactStore
+from pipeline.artifacts import SCHEMA_VERSIONS, ArtifactStore
+from tests.conftest import REPO
 
 
 def _write(store: ArtifactStore, rows: int):
@@ -62,3 +66,80 @@ def test_a_force_commit_killed_at_any_step_leaves_old_or_new_intact(
     assert rows == (5 if calls >= 2 else 3)  # the new one once it was moved in, else the old
     assert not list((tmp_path / ".tmp").glob("old-*"))
     assert reopened.state(art) == "ok"
+
+
+# ------------------------------------------------------------- 8. leftovers, status truth
+
+CHILD = """
+import sys, time
+from pipeline.artifacts import SCHEMA_VERSIONS, ArtifactStore
+from tests.conftest import REPO
+writer = ArtifactStore(sys.argv[1]).writer("fetch-osm", "LFPO", stage_version=1,
+                                           schema_version=1, config={})
+writer.__enter__()
+(writer.path / "extract.osm").write_bytes(b"x" * 1_000_000)
+print("ready", flush=True)
+time.sleep(120)
+"""
+
+
+def test_a_killed_writer_is_a_leftover_a_running_one_is_not(tmp_path: Path) -> None:
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    child = subprocess.Popen([sys.executable, "-c", CHILD, str(tmp_path)], env=env,
+                             stdout=subprocess.PIPE, text=True)
+    try:
+        assert child.stdout is not None and child.stdout.readline().strip() == "ready"
+        store = ArtifactStore(tmp_path)
+        assert store.leftovers() == []  # in use: its writer holds the folder's lock
+        assert store.clean() == [] and len(list((tmp_path / ".tmp").iterdir())) == 1
+    finally:
+        child.kill()  # SIGKILL: no cleanup runs, like a killed fetch-osm
+        child.wait()
+    left = ArtifactStore(tmp_path).leftovers()
+    assert [(x.kind, x.bytes) for x in left] == [("unfinished", 1_000_000)]
+    assert left[0].path.name.startswith("fetch-osm-LFPO-")
+
+
+def _age(path: Path, days: float) -> None:
+    then = time.time() - days * 86_400
+    os.utime(path, (then, then))
+
+
+def test_clean_removes_leftovers_by_age_but_keeps_checkpoints(tmp_path: Path) -> None:
+    store = ArtifactStore(tmp_path)
+    tmp = tmp_path / ".tmp"
+    (tmp / "build-graph-X-1").mkdir(parents=True)
+    (tmp / "build-graph-X-1" / "part.parquet").write_bytes(b"1234")
+    (tmp / "simulate-Y-2").mkdir()
+    (tmp / "checkpoints").mkdir()
+    (tmp / "checkpoints" / "train-abc.pt").write_bytes(b"ckpt")
+    _age(tmp / "build-graph-X-1", 2)
+    _age(tmp / "checkpoints" / "train-abc.pt", 2)
+    kinds = {x.path.name: x.kind for x in store.leftovers()}
+    assert kinds == {"build-graph-X-1": "unfinished", "simulate-Y-2": "unfinished",
+                     "train-abc.pt": "checkpoint"}
+    removed = store.clean(older_than_s=86_400)
+    assert [x.path.name for x in removed] == ["build-graph-X-1"]
+    assert store.clean() and sorted(p.name for p in tmp.iterdir()) == ["checkpoints"]
+    assert not any((tmp / "checkpoints").iterdir())
+
+
+def test_state_says_unreadable_for_an_unknown_schema(tmp_path: Path) -> None:
+    store = ArtifactStore(tmp_path)
+    writer = store.writer("build-graph", "lfpo", stage_version=1, schema_version=99,
+                          config={})
+    with writer:
+        writer.write_json("x.json", {})
+        art = writer.commit()
+    assert store.state(art) == "unreadable"
+    assert store.state(_write(store, rows=2)) == "ok"
+
+
+def test_the_schema_registry_is_each_stages_own_version() -> None:
+    from pipeline import annotate_segments, build_graph, fetch_osm, validate
+    from pipeline.report import build as report
+    from pipeline.rl import policy
+    from pipeline.traffic import simulate
+
+    modules = (fetch_osm, build_graph, annotate_segments, policy, validate, simulate, report)
+    assert {m.STAGE: m.SCHEMA_VERSION for m in modules} == SCHEMA_VERSIONS

@@ -25,6 +25,9 @@ def _store(root) -> ArtifactStore:
 def test_a_resumed_run_gets_its_own_id(tmp_path) -> None:
     cfg = load_config(overrides=[*FAST, "train.checkpoint_interval_batches=100"])
     straight = run_train(cfg, _store(tmp_path / "a")).artifact
+    # the route tables are cached in the one cache folder (<root>/cache), not in .tmp
+    assert list((tmp_path / "a" / "cache").glob("route-table-*.npy"))
+    assert not (tmp_path / "a" / ".tmp" / "route-tables").exists()
 
     store = _store(tmp_path / "b")
     batches = []
