@@ -359,3 +359,21 @@ def test_status_lists_unreadable_broken_and_leftovers_and_cleans(tmp_path: Path)
     assert cleaned.exit_code == 0 and "removed 2 leftover(s)" in cleaned.stdout
     assert not any((root / ".tmp").iterdir())
     assert (root / "cache" / "route-table-x.npy").exists()  # a cache is not a leftover
+
+
+# --------------------------------------------------- 6. validate FILE.osm with a long name
+
+def test_graph_targets_take_an_osm_file_of_any_name(tmp_path: Path, osm_mirror: Path) -> None:
+    from pipeline.config import load_config
+    from pipeline.validate import graph_targets
+
+    osm = tmp_path / "lelystad.osm"
+    osm.write_bytes((osm_mirror / "EHLE.osm").read_bytes())
+    store = ArtifactStore(tmp_path / "artifacts")
+    [graph] = graph_targets(store, load_config(), [str(osm)])
+    art = store.resolve("annotate-segments", graph)
+    assert art.label == "LELYSTAD"
+    fetched = store.list("fetch-osm")
+    built = store.resolve("build-graph", art.manifest["inputs"][0]["artifact_id"])
+    assert [a.label for a in fetched] == ["LELYSTAD"]
+    assert built.manifest["inputs"][0]["artifact_id"] == fetched[0].id  # built from that file
