@@ -13,6 +13,7 @@ from __future__ import annotations
 import email.utils
 import logging
 import math
+import socket
 import time
 import urllib.error
 import urllib.parse
@@ -171,15 +172,32 @@ def _attempt(endpoint: str, query: str, timeout_s: float, progress: ProgressCall
 
 def _read_body(response: object, deadline: float, timeout_s: float,
                progress: ProgressCallback) -> bytes:
+    """The whole body, by the deadline: a server that trickles bytes cannot stretch it.
+
+    ``read1`` returns whatever one receive brings (``read(n)`` would wait for all
+    ``n`` bytes, a byte at a time), and each receive may wait only until the deadline.
+    """
     chunks: list[bytes] = []
     received = 0
-    while block := response.read(_CHUNK):  # type: ignore[attr-defined]
+    sock = _socket_of(response)
+    while True:
+        left = deadline - time.monotonic()
+        if left <= 0:
+            raise _Retryable(f"timeout after {timeout_s:g} s (answer still arriving)")
+        if sock is not None:
+            sock.settimeout(left)
+        block = response.read1(_CHUNK)  # type: ignore[attr-defined]
+        if not block:
+            return b"".join(chunks)
         chunks.append(block)
         received += len(block)
         progress("download", received, None, bytes=received)
-        if time.monotonic() > deadline:
-            raise _Retryable(f"timeout after {timeout_s:g} s (answer still arriving)")
-    return b"".join(chunks)
+
+
+def _socket_of(response: object) -> socket.socket | None:
+    """The socket under an ``http.client`` response (for a per-receive timeout), if any."""
+    sock = getattr(getattr(getattr(response, "fp", None), "raw", None), "_sock", None)
+    return sock if isinstance(sock, socket.socket) else None
 
 
 def _http_failure(endpoint: str, exc: urllib.error.HTTPError) -> Exception:

@@ -31,12 +31,14 @@ class _QuietServer(ThreadingHTTPServer):
 
 @dataclass(frozen=True)
 class Reply:
-    """One scripted answer: status, body, extra headers, and a delay before answering."""
+    """One scripted answer: status, body, extra headers, a delay before answering, and
+    ``trickle_s``: send the body one byte at a time, this long apart (a stalling server)."""
 
     status: int = 200
     body: bytes = b""
     headers: dict[str, str] = field(default_factory=dict)
     delay_s: float = 0.0
+    trickle_s: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -117,7 +119,14 @@ class OverpassServer:
                 for key, value in reply.headers.items():
                     self.send_header(key, value)
                 self.end_headers()
-                self.wfile.write(reply.body)
+                if not reply.trickle_s:
+                    self.wfile.write(reply.body)
+                    return
+                for index in range(len(reply.body)):
+                    self.wfile.write(reply.body[index:index + 1])
+                    self.wfile.flush()
+                    if server._stopping.wait(reply.trickle_s):
+                        return
 
             def log_message(self, format: str, *args: object) -> None:
                 pass
