@@ -6,6 +6,7 @@ import contextlib
 import errno
 import json
 import sys
+import time
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -108,6 +109,9 @@ def progress(state: State, enabled: bool = True) -> Iterator[ProgressCallback]:
     if state.quiet or not enabled:
         yield lambda description, completed, total=None, **fields: None
         return
+    if not err_console.is_terminal:  # a log file or CI: plain lines, not a live bar
+        yield LineProgress(err_console)
+        return
     columns = (TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
                TextColumn("{task.fields[info]}"), TimeElapsedColumn())
     bar = Progress(*columns, console=err_console, transient=False)
@@ -127,6 +131,31 @@ def progress(state: State, enabled: bool = True) -> Iterator[ProgressCallback]:
     finally:
         if tasks:
             bar.stop()
+
+
+class LineProgress:
+    """Progress as plain lines (no TTY): one when a task starts, changes its step or ends,
+    and otherwise at most one per ``every_s`` seconds or per tenth of the total."""
+
+    def __init__(self, console: Console, every_s: float = 10.0,
+                 clock: Any = time.monotonic) -> None:
+        self.console, self.every_s, self.clock = console, every_s, clock
+        self._last: dict[str, tuple[float, float, Any]] = {}  # time, completed, step
+
+    def __call__(self, description: str, completed: float, total: float | None = None,
+                 **fields: Any) -> None:
+        now = self.clock()
+        step = fields.get("step")
+        last = self._last.get(description)
+        tenth = (total or 0) / 10
+        if last is not None and step == last[2] and completed != total and \
+                now - last[0] < self.every_s and (not tenth or completed - last[1] < tenth):
+            return
+        self._last[description] = (now, completed, step)
+        done = f"{_fmt(completed)}/{_fmt(total)}" if total else _fmt(completed)
+        info = "  ".join(f"{k} {_fmt(v)}" for k, v in fields.items())
+        self.console.print(Text(f"{description} {done}  {info}".rstrip()), highlight=False,
+                           soft_wrap=True)
 
 
 # ------------------------------------------------------------------------- error rendering

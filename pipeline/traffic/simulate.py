@@ -131,7 +131,7 @@ def run_simulate(store: ArtifactStore, config: Config, policy_ref: str = "latest
     routes = RouteTable(graph, n_max=_departure_slots(graph, policy))
     traffic = (read_schedule(schedule, graph) if schedule is not None
                else draw_traffic(routes, sim.n_aircraft, 1, sim))
-    flight = simulate_traffic(graph, traffic, routes, sim, policy)
+    flight = simulate_traffic(graph, traffic, routes, sim, policy, progress=progress)
     progress("simulate", 1, 3, step="experiment" if samples else "writing")
     with writer:
         writer.write_table("aircraft.parquet", flight.aircraft)
@@ -162,20 +162,29 @@ def run_simulate(store: ArtifactStore, config: Config, policy_ref: str = "latest
 
 
 def simulate_traffic(graph: StateGraph, traffic: Traffic, routes: RouteTable,
-                     sim: SimulateConfig, policy: Any = None) -> Flight:
-    """Fly one sample with the shared policy (or the router) and with reservations."""
+                     sim: SimulateConfig, policy: Any = None,
+                     progress: ProgressCallback = no_progress) -> Flight:
+    """Fly one sample with the shared policy (or the router) and with reservations.
+
+    ``progress("simulate", 0, 3, step=...)`` names each step as it starts (routes,
+    trajectories, reservations, conflicts), so a long run shows where it is.
+    """
     origin, dest = traffic.origin[0], traffic.destination[0]
     start = traffic.scheduled_s[0]
     optimal = routes.routes(origin, dest)
     if policy is None:
         flown, reached = optimal, np.ones(len(origin), bool)
     else:
+        progress("simulate", 0, 3, step="policy routes", aircraft=len(origin))
         flown, reached = policy_routes(graph, policy, origin, dest, sim.step_limit_alpha)
+    progress("simulate", 0, 3, step="trajectories", aircraft=len(origin))
     shared = build_trajectories(graph, flown, start, sim, origins=origin)
     unrouted: dict[int, str] = {}
+    progress("simulate", 0, 3, step="reservations", aircraft=len(origin))
     booked = reserve_routes(graph, origin, dest, start,
                             {int(d): routes.ctg(int(d)) for d in np.unique(dest)}, sim,
                             unrouted=unrouted)
+    progress("simulate", 0, 3, step="conflicts", aircraft=len(origin))
     conflicts = pd.concat([detect_conflicts(graph, shared, sim).assign(method="shared"),
                            detect_conflicts(graph, booked, sim).assign(method="reservation")],
                           ignore_index=True)

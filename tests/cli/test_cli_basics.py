@@ -48,7 +48,8 @@ def test_config_prints_resolved_values_as_json() -> None:
 def test_status_on_an_empty_store(tmp_path) -> None:
     result = runner.invoke(app, ["--artifacts", str(tmp_path), "status", "--json"])
     assert result.exit_code == 0
-    assert json.loads(result.stdout) == {"artifacts": [], "root": str(tmp_path)}
+    assert json.loads(result.stdout) == {"artifacts": [], "root": str(tmp_path), "leftovers": [],
+                                         "removed": []}
 
 
 @pytest.mark.parametrize("args", [

@@ -377,3 +377,36 @@ def test_graph_targets_take_an_osm_file_of_any_name(tmp_path: Path, osm_mirror: 
     built = store.resolve("build-graph", art.manifest["inputs"][0]["artifact_id"])
     assert [a.label for a in fetched] == ["LELYSTAD"]
     assert built.manifest["inputs"][0]["artifact_id"] == fetched[0].id  # built from that file
+
+
+# ------------------------------------------------------ 5. progress lines without a terminal
+
+def test_simulate_prints_progress_lines_without_a_tty(tmp_path: Path) -> None:
+    from tests.cli.test_simulate_cli import grid_root
+    root = grid_root(tmp_path)
+    result = invoke(root, "simulate", "--policy", "router", "--aircraft", "4")
+    assert result.exit_code == 0, result.output
+    lines = [line for line in result.stderr.splitlines() if line.startswith("simulate ")]
+    steps = [line.split("step ")[1].split()[0] for line in lines]
+    assert steps == ["routes", "trajectories", "reservations", "conflicts", "writing", "done"]
+    assert lines[-1].startswith("simulate 3/3")
+
+
+def test_line_progress_is_rate_limited() -> None:
+    import io
+
+    from rich.console import Console
+
+    from cli.common import LineProgress
+    out = io.StringIO()
+    now = [0.0]
+    lines = LineProgress(Console(file=out, width=200), every_s=10.0, clock=lambda: now[0])
+    for frame in range(0, 1001):  # a train loop: 1001 updates within 5 s
+        now[0] = frame * 0.005
+        lines("train", frame, 1000, alpha=1.0)
+    shown = out.getvalue().splitlines()
+    assert shown[0].startswith("train 0/1,000") and shown[-1].startswith("train 1,000/1,000")
+    assert len(shown) == 11  # the start, then every tenth of the total (the end included)
+    now[0] += 60.0
+    lines("train", 1000, None)
+    assert out.getvalue().splitlines()[-1] == "train 1,000"
