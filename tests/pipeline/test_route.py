@@ -69,10 +69,13 @@ def test_write_routes_replaces_the_output_and_leaves_no_temporary_file(tmp_path:
     assert {p.name for p in tmp_path.iterdir()} == expected
 
 
-def test_a_failed_write_leaves_no_temporary_file(tmp_path: Path) -> None:
-    target = tmp_path / "routes.csv"
-    target.mkdir()  # the final rename onto a folder fails
-    with pytest.raises(OSError):
+def test_a_failed_write_leaves_no_temporary_file(tmp_path: Path, monkeypatch) -> None:
+    target = tmp_path / "routes.csv"  # (a folder there is refused before writing: check_output)
+
+    def refuse(src: object, dst: object) -> None:
+        raise OSError("injected: the final rename fails")
+
+    monkeypatch.setattr("pipeline.route.os.replace", refuse)
+    with pytest.raises(OSError, match="injected"):
         write_routes(frame(), target, {})
-    assert {p.name for p in tmp_path.iterdir()} == {"routes.csv"}
-    assert target.is_dir() and list(target.iterdir()) == []
+    assert list(tmp_path.iterdir()) == []
