@@ -289,6 +289,7 @@ def _from_overpass(source: Source, store: ArtifactStore, config: FetchOsmConfig,
         log.info("Reused %s/%s from %s (pass --force to download again)", STAGE, existing.id,
                  source.location)
         return FetchResult(existing, reused=True)
+    store.check_writable()  # before the download: its writer is made once the answer is in
     body = post_query(source.location, source.query, timeout_s=config.timeout_s,
                       policy=RetryPolicy(config.retries, config.backoff_s), progress=progress)
     what = f"the answer from {source.location}"

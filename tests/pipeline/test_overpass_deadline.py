@@ -1,12 +1,15 @@
-"""The Overpass timeout bounds the whole answer, not each block (issue 17, item 4)."""
+"""The Overpass timeout bounds the whole answer, not each block (issue 17, item 4); a store
+that cannot keep the answer is refused before the download (item 7)."""
 
 from __future__ import annotations
 
 import threading
 from pathlib import Path
 
+import pytest
+
 from pipeline.artifacts import ArtifactStore
-from pipeline.errors import FetchError
+from pipeline.errors import FetchError, UsageError
 from pipeline.fetch_osm import fetch_osm
 from tests.overpass_server import OverpassServer, Reply
 from tests.pipeline.test_fetch_osm import TINY, fast, no_artifact_left
@@ -41,3 +44,22 @@ def test_a_slow_but_steady_answer_within_the_deadline_arrives(tmp_path: Path) ->
         result = fetch_osm("LFPO", store, fast(server.url, timeout_s=30, retries=0),
                            environ={})
     assert result.artifact.file("extract.osm").read_bytes() == TINY
+
+
+def test_a_read_only_store_fails_before_the_download(tmp_path: Path, monkeypatch) -> None:
+    import os
+
+    root = tmp_path / "artifacts"
+    root.mkdir()
+    root.chmod(0o555)
+    if os.access(root, os.W_OK):  # root user: the mode bits do not bind, inject the refusal
+        real = os.access
+        monkeypatch.setattr(os, "access", lambda p, mode, **kw: False if Path(str(p)) == root
+                            and mode & os.W_OK else real(p, mode, **kw))
+    try:
+        with OverpassServer([Reply(200, TINY)]) as server, \
+                pytest.raises(UsageError, match="cannot be written"):
+            fetch_osm("LFPO", ArtifactStore(root), fast(server.url), environ={})
+        assert server.requests == []  # nothing downloaded that could not be kept
+    finally:
+        root.chmod(0o755)
