@@ -410,3 +410,20 @@ def test_line_progress_is_rate_limited() -> None:
     now[0] += 60.0
     lines("train", 1000, None)
     assert out.getvalue().splitlines()[-1] == "train 1,000"
+
+
+@pytest.mark.parametrize("command", ["route", "simulate"])
+def test_a_non_utf8_table_names_the_real_offset(tmp_path: Path, command: str) -> None:
+    from tests.cli.test_simulate_cli import grid_root
+    root = grid_root(tmp_path)
+    header = b"from,to\n" if command == "route" else b"departure,destination\n"
+    data = header + b"1,2\n" * 200_000 + b"1,caf\xe9\n"  # past pandas' first read buffer
+    table = tmp_path / "t.csv"
+    table.write_bytes(data)
+    args = (["route", "--pairs", str(table)] if command == "route"
+            else ["simulate", "--policy", "router", "--schedule", str(table)])
+    result = invoke(root, *args)
+    assert result.exit_code == 1, result.output
+    line = one_error(result)
+    offset = data.index(b"\xe9")
+    assert f"byte 0xe9 at offset {offset} (line 200002)" in line
