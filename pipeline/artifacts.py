@@ -44,9 +44,6 @@ log = logging.getLogger(__name__)
 
 MANIFEST = "manifest.json"
 MANIFEST_VERSION = 1
-# Stages that derive data from data: a newer artifact of the same label supersedes the
-# older one (the OSM file or a build option changed). Experiment stages (train, validate,
-# simulate, report) keep several artifacts per label side by side.
 # A --force commit sets the previous artifact aside as ``<root>/.tmp/old-<hex>`` (see
 # ArtifactWriter._swap_in); ``<root>/.commit.lock`` serialises commits and recovery.
 OLD_PREFIX = "old-"
@@ -60,6 +57,9 @@ SCHEMA_VERSIONS = {"fetch-osm": 1, "build-graph": 1, "annotate-segments": 1, "tr
 # (cost-to-go tables, DESIGN §4), which are remade on demand.
 TMP, CACHE = ".tmp", "cache"
 LEFTOVER_MAX_AGE_S = 86_400.0  # every CLI start removes leftovers older than a day
+# Stages that derive data from data: a newer artifact of the same label supersedes the
+# older one (the OSM file or a build option changed). Experiment stages (train, validate,
+# simulate, report) keep several artifacts per label side by side.
 SUPERSEDING_STAGES = frozenset({"fetch-osm", "build-graph", "annotate-segments"})
 _PACKAGES = ("numpy", "pandas", "pyarrow", "osmium", "networkx", "scipy", "torch", "torchrl",
              "tensordict", "pydantic", "pyyaml")

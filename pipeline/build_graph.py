@@ -200,7 +200,8 @@ def _resolve_source(store: ArtifactStore, source: str | Path
         return path, path.name.split(".")[0].upper(), [], {path.name: sha256_file(path)}
     icao = str(source).strip().upper()
     # a label of any length: a fetched file's label is its name (LELYSTAD for lelystad.osm)
-    if path.suffix or "/" in str(source) or not icao.replace("-", "").replace("_", "").isalnum():
+    if path.is_dir() or path.suffix or "/" in str(source) or \
+            not icao.replace("-", "").replace("_", "").isalnum():
         check_input_file(path, "OSM file", "pass an existing .osm file or an ICAO code "
                                            "fetched with `airground fetch-osm`")
     try:
