@@ -10,6 +10,7 @@ message that names the stage to re-run.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import datetime as dt
 import functools
@@ -20,6 +21,7 @@ import os
 import platform
 import shutil
 import subprocess
+import time
 import uuid
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
@@ -29,14 +31,31 @@ from typing import Any
 
 import pandas as pd
 
+try:
+    import fcntl
+except ImportError:  # pragma: no cover - not POSIX: commits are not serialised
+    fcntl = None  # type: ignore[assignment]
+
 from pipeline import __version__, stages
 from pipeline.errors import ArtifactError
+from pipeline.paths import check_writable
 from pipeline.stages import Stage
 
 log = logging.getLogger(__name__)
 
 MANIFEST = "manifest.json"
 MANIFEST_VERSION = 1
+# A --force commit sets the previous artifact aside as ``<root>/.tmp/old-<hex>`` (see
+# ArtifactWriter._swap_in); ``<root>/.commit.lock`` serialises commits and recovery.
+OLD_PREFIX = "old-"
+COMMIT_LOCK = ".commit.lock"
+# The schema version of each stage's data that this airground reads (the stage records of
+# pipeline/stages.py). Another version is "unreadable" in ``ArtifactStore.state``.
+SCHEMA_VERSIONS = {s.name: s.schema_version for s in stages.ALL}
+# Folders of the root that hold no artifacts: temporary folders, and the caches
+# (cost-to-go tables, docs/design.md §4), which are remade on demand.
+TMP, CACHE = ".tmp", "cache"
+LEFTOVER_MAX_AGE_S = 86_400.0  # every CLI start removes leftovers older than a day
 # Data stages: a newer artifact of the same label supersedes the older one (see stages.py).
 SUPERSEDING_STAGES = frozenset(s.name for s in stages.SUPERSEDING)
 _PACKAGES = ("numpy", "pandas", "pyarrow", "osmium", "networkx", "scipy", "torch", "torchrl",
@@ -127,7 +146,8 @@ class ArtifactWriter:
     """Builds one artifact in a temporary folder; ``commit`` writes the manifest and renames.
 
     ``fingerprint`` and ``artifact_id`` are known before any work, so a stage
-    can look for an up-to-date artifact (``ArtifactStore.find``) and skip.
+    can look for an up-to-date artifact (``ArtifactStore.find``) and skip; the
+    store is checked writable then too, so no work is done that could not be kept.
     Use as a context manager (the folder is made on entry): leaving the block
     with an exception (or Ctrl-C) removes the temporary folder and leaves no
     artifact.
@@ -136,6 +156,7 @@ class ArtifactWriter:
     def __init__(self, store: ArtifactStore, stage: str, label: str, *, stage_version: int,
                  schema_version: int, config: Mapping[str, Any],
                  inputs: Sequence[Artifact] = (), extra_inputs: Mapping[str, str] | None = None):
+        store.check_writable()
         self.store = store
         self.stage = stage
         self.label = _safe_label(label)
@@ -155,14 +176,19 @@ class ArtifactWriter:
         self._rows: dict[str, int | None] = {}
         self.summary: dict[str, Any] = {}
         self._committed: Artifact | None = None
+        self._lock: int | None = None
 
     def __enter__(self) -> ArtifactWriter:
         self.path.mkdir(parents=True)
+        self._lock = _lock_folder(self.path)  # in use: not a leftover for ``status --clean``
         return self
 
     def __exit__(self, exc_type: object, exc: object, tb: object) -> None:
         if self._committed is None:
             shutil.rmtree(self.path, ignore_errors=True)
+        if self._lock is not None:
+            os.close(self._lock)
+            self._lock = None
 
     def write_table(self, name: str, frame: pd.DataFrame) -> Path:
         """Write a typed Parquet table and record its row count."""
@@ -213,23 +239,38 @@ class ArtifactWriter:
             json.dumps(manifest, indent=2, sort_keys=True, default=str) + "\n", encoding="utf-8")
         final = self.store.root / self.stage / self.artifact_id
         final.parent.mkdir(parents=True, exist_ok=True)
-        trash = None
-        if final.exists():  # --force: set the old one aside, put it back if the move fails
-            trash = self.store.root / ".tmp" / f"old-{uuid.uuid4().hex[:8]}"
-            final.rename(trash)
-        try:
-            os.replace(self.path, final)
-        except OSError as exc:
-            if trash is not None:
-                trash.rename(final)
-            raise ArtifactError(f"could not move {self.path} into place at {final} ({exc}); "
-                                f"the previous artifact is unchanged. Re-run "
-                                f"`airground {self.stage}`.") from None
+        with self.store.commit_lock():
+            trash = self._swap_in(final)
         if trash is not None:
             shutil.rmtree(trash, ignore_errors=True)
         self._committed = Artifact(final, manifest)
         log.info("Wrote artifact %s/%s (%d files)", self.stage, self.artifact_id, len(outputs))
         return self._committed
+
+    def _swap_in(self, final: Path) -> Path | None:
+        """Move the new folder to ``final``; an old one there goes to ``.tmp/old-*`` first.
+
+        Called under the store's commit lock. Between the two renames the old artifact
+        lives only as ``.tmp/old-*``: a failure or Ctrl-C there puts it back at once, and a
+        crash (nothing runs) is repaired by :meth:`ArtifactStore.recover` on the next open.
+        Returns the old folder to delete, if any.
+        """
+        trash = None
+        try:
+            if final.exists():  # --force
+                trash = self.store.root / ".tmp" / f"{OLD_PREFIX}{uuid.uuid4().hex[:8]}"
+                os.replace(final, trash)
+            os.replace(self.path, final)
+        except BaseException as exc:
+            if trash is not None and not final.exists():
+                with contextlib.suppress(OSError):  # else recover() puts it back later
+                    os.replace(trash, final)
+            if isinstance(exc, OSError):
+                raise ArtifactError(
+                    f"could not move {self.path} into place at {final} ({exc}); the previous "
+                    f"artifact is unchanged. Re-run `airground {self.stage}`.") from None
+            raise
+        return trash
 
 
 @dataclass(frozen=True)
@@ -250,6 +291,71 @@ class ArtifactStore:
 
     def __init__(self, root: str | Path):
         self.root = Path(root)
+        self._recovered = False
+
+    @contextlib.contextmanager
+    def commit_lock(self) -> Iterator[None]:
+        """Hold the store's commit lock (an ``flock`` on ``<root>/.commit.lock``).
+
+        The kernel drops the lock when its holder dies, so a crashed commit never
+        blocks the next one.
+        """
+        self.root.mkdir(parents=True, exist_ok=True)
+        with (self.root / COMMIT_LOCK).open("a") as handle:
+            if fcntl is not None:
+                fcntl.flock(handle, fcntl.LOCK_EX)
+            yield
+
+    def recover(self) -> list[Path]:
+        """Put back the old artifacts a crashed ``--force`` commit left in ``.tmp/old-*``.
+
+        Under the commit lock, an ``old-*`` folder whose artifact path is empty is the
+        only copy of that artifact (a commit died between its two renames): it is moved
+        back. One whose artifact path is taken was replaced: it is deleted.
+
+        Returns
+        -------
+        list of Path
+            The artifact folders put back.
+        """
+        tmp = self.root / TMP
+        if not any(tmp.glob(f"{OLD_PREFIX}*")):
+            return []
+        restored = []
+        with self.commit_lock():
+            for old in sorted(tmp.glob(f"{OLD_PREFIX}*")):
+                manifest = _read_manifest(old)
+                if manifest is None:
+                    continue  # not an artifact (listed by status as a leftover)
+                final = self.root / str(manifest["stage"]) / str(manifest["artifact_id"])
+                if final.exists():
+                    shutil.rmtree(old, ignore_errors=True)
+                    continue
+                final.parent.mkdir(parents=True, exist_ok=True)
+                os.replace(old, final)
+                log.warning("Restored %s/%s, set aside by an interrupted --force commit",
+                            manifest["stage"], manifest["artifact_id"])
+                restored.append(final)
+        return restored
+
+    def _recover_once(self) -> None:
+        if not self._recovered:
+            self._recovered = True
+            with contextlib.suppress(OSError):  # a read-only store: nothing to repair here
+                self.recover()
+
+    def check_writable(self) -> None:
+        """Refuse, before any work, a root (or ``.tmp``) that cannot take a new artifact.
+
+        Raises
+        ------
+        UsageError
+            The root is a file, lies under a file, or is not writable.
+        """
+        fix = "pass --artifacts DIR (or set AIRGROUND_ARTIFACTS) naming a writable folder"
+        check_writable(self.root, "artifacts folder", folder=True, fix=fix)
+        if (self.root / ".tmp").exists():
+            check_writable(self.root / ".tmp", "artifacts folder", folder=True, fix=fix)
 
     def writer(self, stage: str | Stage, label: str, **kwargs: Any) -> ArtifactWriter:
         """A writer for one artifact; a :class:`~pipeline.stages.Stage` gives its versions."""
@@ -286,6 +392,7 @@ class ArtifactStore:
         return StageResult(writer.commit(), reused=False)
 
     def iter_stage(self, stage: str) -> Iterator[Path]:
+        self._recover_once()
         folder = self.root / stage
         if folder.is_dir():
             yield from (p for p in sorted(folder.iterdir()) if p.is_dir())
@@ -293,7 +400,71 @@ class ArtifactStore:
     def stages(self) -> list[str]:
         if not self.root.is_dir():
             return []
-        return sorted(p.name for p in self.root.iterdir() if p.is_dir() and p.name != ".tmp")
+        return sorted(p.name for p in self.root.iterdir()
+                      if p.is_dir() and p.name not in (TMP, CACHE))
+
+    def broken(self, stage: str) -> list[Path]:
+        """Folders of a stage without a readable manifest: not artifacts (``status`` lists
+        them; remove them or re-run the stage)."""
+        return [p for p in self.iter_stage(stage) if _read_manifest(p) is None]
+
+    def leftovers(self) -> list[Leftover]:
+        """What ``.tmp`` holds that no running command is using.
+
+        Unfinished artifacts of a killed command (``unfinished``), previous artifacts a
+        crashed ``--force`` left (``old copy``, once :meth:`recover` had its say), and
+        training checkpoints (``checkpoint``, what ``train --resume`` continues from).
+        A writer's folder is in use while its ``flock`` is held.
+        """
+        self._recover_once()
+        tmp = self.root / TMP
+        if not tmp.is_dir():
+            return []
+        found = []
+        now = time.time()
+        for entry in sorted(tmp.iterdir()):
+            if entry.name == "checkpoints" and entry.is_dir():
+                found += [Leftover(f, "checkpoint", _bytes(f), now - f.stat().st_mtime)
+                          for f in sorted(entry.iterdir())]
+                continue
+            if entry.is_dir() and _in_use(entry):
+                continue
+            kind = "old copy" if entry.name.startswith(OLD_PREFIX) else "unfinished"
+            found.append(Leftover(entry, kind, _bytes(entry), now - entry.stat().st_mtime))
+        return found
+
+    def listing(self) -> list[dict[str, Any]]:
+        """Every artifact and broken folder, stage by stage: what ``airground status`` lists.
+
+        One row each: ``stage``, ``artifact`` (id or folder name), ``path``, ``created_at``
+        (None for a broken folder) and ``state`` (:meth:`state`, or ``broken`` for a folder
+        without a readable manifest).
+        """
+        rows: list[dict[str, Any]] = []
+        for stage in self.stages():
+            for artifact in self.list(stage):
+                rows.append({"stage": stage, "artifact": artifact.id, "path": str(artifact.path),
+                             "created_at": artifact.manifest.get("created_at"),
+                             "state": self.state(artifact)})
+            rows += [{"stage": stage, "artifact": p.name, "path": str(p), "created_at": None,
+                      "state": "broken"} for p in self.broken(stage)]
+        return rows
+
+    def clean(self, older_than_s: float | None = None) -> list[Leftover]:
+        """Remove the :meth:`leftovers` (those older than ``older_than_s`` only, when given;
+        checkpoints then stay, for ``--resume``). Returns what was removed."""
+        removed = [item for item in self.leftovers()
+                   if older_than_s is None or (item.kind != "checkpoint"
+                                               and item.age_s >= older_than_s)]
+        if not removed:
+            return []
+        with self.commit_lock():  # an old copy is not taken from a commit in progress
+            for item in removed:
+                if item.path.is_dir():
+                    shutil.rmtree(item.path, ignore_errors=True)
+                else:
+                    item.path.unlink(missing_ok=True)
+        return removed
 
     def list(self, stage: str, label: str | None = None) -> list[Artifact]:
         """Readable artifacts of a stage (manifest parses), oldest first."""
@@ -339,7 +510,13 @@ class ArtifactStore:
         else:
             candidates = self.list(stage, label)
             if ref != "latest":
-                candidates = [a for a in candidates if a.id == ref or a.id.startswith(ref)]
+                exact = [a for a in candidates if a.id == ref]
+                candidates = exact or [a for a in candidates if a.id.startswith(ref)]
+                ids = sorted({a.id for a in candidates})
+                if len(ids) > 1:
+                    raise ArtifactError(
+                        f"{ref!r} matches {len(ids)} {stage} artifacts ({', '.join(ids)}); "
+                        "pass a longer prefix of the one you mean.")
             if not candidates:
                 which = "no artifact" if ref == "latest" else f"no artifact {ref!r}"
                 scope = f" for {label}" if label else ""
@@ -376,15 +553,21 @@ class ArtifactStore:
         return artifact
 
     def state(self, artifact: Artifact, *, superseded: bool = True) -> str:
-        """``ok``, ``corrupt`` or ``stale``.
+        """``ok``, ``unreadable``, ``corrupt`` or ``stale``.
 
-        Stale: an input is gone, corrupt or stale itself, or (with ``superseded``) an
-        input of a data stage (:data:`SUPERSEDING_STAGES`) has a newer artifact of the
-        same label, i.e. the data it was made from was rebuilt since.
+        Unreadable: a manifest or stage schema version this airground does not read
+        (:data:`SCHEMA_VERSIONS`). Stale: an input is gone, corrupt or stale itself, or
+        (with ``superseded``) an input of a data stage (:data:`SUPERSEDING_STAGES`) has a
+        newer artifact of the same label, i.e. the data it was made from was rebuilt since.
         """
+        manifest = artifact.manifest
+        known = SCHEMA_VERSIONS.get(str(manifest.get("stage")), manifest.get("schema_version"))
+        if manifest.get("manifest_version") != MANIFEST_VERSION or \
+                manifest.get("schema_version") != known:
+            return "unreadable"
         try:
             self.verify(artifact)
-        except ArtifactError:
+        except (ArtifactError, OSError):
             return "corrupt"
         for ref in artifact.manifest.get("inputs", []):
             if ref["stage"] == "file":
@@ -409,6 +592,48 @@ class ArtifactStore:
                 f"artifact {artifact.stage}/{artifact.id} is stale: an input it was made from "
                 f"has been rebuilt or removed; re-run `airground {artifact.stage}`.")
         return artifact
+
+
+@dataclass(frozen=True)
+class Leftover:
+    """One entry of ``.tmp`` that no running command uses (see ``ArtifactStore.leftovers``)."""
+
+    path: Path
+    kind: str  # "unfinished", "old copy" or "checkpoint"
+    bytes: int
+    age_s: float
+
+
+def _bytes(path: Path) -> int:
+    if path.is_file():
+        return path.stat().st_size
+    return sum(f.stat().st_size for f in path.rglob("*") if f.is_file())
+
+
+def _lock_folder(path: Path) -> int | None:
+    """Hold an ``flock`` on a folder (released when closed or when the process dies)."""
+    if fcntl is None:  # pragma: no cover
+        return None
+    fd = os.open(path, os.O_RDONLY)
+    fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    return fd
+
+
+def _in_use(path: Path) -> bool:
+    """Whether a running writer holds the folder's lock."""
+    if fcntl is None:  # pragma: no cover
+        return False
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return True
+    finally:
+        os.close(fd)
+    return False
 
 
 def _rerun_hint(artifact: Artifact) -> str:

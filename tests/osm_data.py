@@ -9,8 +9,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from pipeline.artifacts import ArtifactStore
 from pipeline.build_graph import BuiltGraph, build_graph
-from pipeline.config import BuildGraphConfig
+from pipeline.config import BuildGraphConfig, Config, FetchOsmConfig
 from pipeline.osm_reader import read_osm
 
 # Two taxiway vertices, a holding position, a taxiway A and a taxilane.
@@ -50,3 +51,16 @@ T_JUNCTION = """
     w10 Taeroway=taxiway,ref=A Nn1,n2,n3
     w11 Taeroway=taxiway,ref=B Nn2,n4
 """
+
+
+def fast(endpoint: str, **changes: object) -> Config:
+    """A config whose Overpass fetch has tiny timeouts and backoff (failing tests finish in
+    well under a second)."""
+    values = {"endpoint": endpoint, "timeout_s": 2.0, "retries": 2, "backoff_s": 0.01}
+    return Config(fetch_osm=FetchOsmConfig(**(values | changes)))
+
+
+def no_artifact_left(store: ArtifactStore) -> bool:
+    """No fetch-osm artifact and nothing in ``.tmp``."""
+    tmp = store.root / ".tmp"
+    return not (store.root / "fetch-osm").exists() and (not tmp.exists() or not any(tmp.iterdir()))

@@ -9,6 +9,8 @@ is an untrained paper MLP (seed 0). Their routes can be checked by hand.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pandas as pd
 import torch
 
@@ -55,7 +57,7 @@ def write_graph(store: ArtifactStore, label: str, nodes: dict, segments: list,
 
 
 def hand_policy(store: ArtifactStore, kind: str = "oracle", n_max: int = 5,
-                label: str = "HAND") -> Artifact:
+                label: str = "HAND", inputs: tuple[Artifact, ...] = ()) -> Artifact:
     """A train artifact written through the RL API with hand-set scorer weights.
 
     ``kind="paper"`` is an untrained paper MLP (seed 0), whose signature fixes ``n_max``.
@@ -71,7 +73,7 @@ def hand_policy(store: ArtifactStore, kind: str = "oracle", n_max: int = 5,
             actor.net[2].weight.fill_(1.0)
             actor.net[2].bias.zero_()
     writer = store.writer("train", label, stage_version=1, schema_version=1,
-                          config={"hand_set": kind, "n_max": n_max})
+                          config={"hand_set": kind, "n_max": n_max}, inputs=inputs)
     with writer:
         (writer.path / POLICY_FILE).write_bytes(policy_bytes(actor, critic))
         writer.write_json(SIGNATURE_FILE, make_signature(n_max, False, model,
@@ -81,3 +83,25 @@ def hand_policy(store: ArtifactStore, kind: str = "oracle", n_max: int = 5,
             "episode_reward": [-90.0, -40.0, -13.0], "success": [0.1, 0.7, 1.0],
             "alpha": [10.0, 4.0, 1.0]}))
         return writer.commit()
+
+
+def grid_root(tmp_path: Path) -> Path:
+    """An artifacts folder holding the street-grid graph (label GRID)."""
+    from tests.pipeline.traffic.layouts import GRID_NODES, GRID_SEGMENTS
+
+    root = tmp_path / "artifacts"
+    write_graph(ArtifactStore(root), "GRID", GRID_NODES, GRID_SEGMENTS)
+    return root
+
+
+def write_detour_graph(root: Path, label: str = "TEST") -> Path:
+    """An annotate-segments artifact made from the DETOUR graph, with stand S1 at node 3."""
+    from tests.graphs import DETOUR, DETOUR_SEGS
+
+    nodes, segments = make_frames(DETOUR, DETOUR_SEGS)
+    nodes.loc[nodes["node_id"] == 3, ["kind", "ref"]] = ["stand", "S1"]
+    writer = ArtifactStore(root).writer(ANNOTATE_SEGMENTS, label, config={})
+    with writer:
+        writer.write_table("nodes.parquet", nodes)
+        writer.write_table("segments.parquet", segments)
+        return writer.commit().path

@@ -177,10 +177,10 @@ def load_policy(store: ArtifactStore, ref: str = "latest", *, label: str | None 
     Raises
     ------
     ArtifactError
-        Missing, corrupt (a malformed ``signature.json`` or ``policy.pt``, named) or of
-        another schema version.
+        Missing, corrupt (a malformed ``signature.json`` or ``policy.pt``, named), of
+        another schema version, or stale (``ArtifactStore.require_fresh``).
     """
-    artifact = store.resolve(TRAIN, ref, label=label)
+    artifact = store.require_fresh(store.resolve(TRAIN, ref, label=label))
     signature = read_signature(artifact)
     path = artifact.file(POLICY_FILE)
     actor, critic = make_networks(ModelConfig(**signature["model"]),

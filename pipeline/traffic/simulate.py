@@ -43,6 +43,7 @@ from pipeline.config import Config, SimulateConfig, section_dict, validate_confi
 from pipeline.cost_model import StateGraph
 from pipeline.errors import InputDataError, UsageError
 from pipeline.network import load_network
+from pipeline.paths import check_input_file, utf8_problem
 from pipeline.progress import ProgressCallback, no_progress
 from pipeline.router import RouteTable
 from pipeline.stages import SIMULATE
@@ -118,7 +119,7 @@ def run_simulate(store: ArtifactStore, config: Config, policy_ref: str = "latest
     departs = departure_mask(graph, policy)
     traffic = (read_schedule(schedule, graph) if schedule is not None
                else draw_traffic(routes, sim.n_aircraft, 1, sim, departure_ok=departs))
-    flight = simulate_traffic(graph, traffic, routes, sim, policy)
+    flight = simulate_traffic(graph, traffic, routes, sim, policy, progress=progress)
     progress("simulate", 1, 3, step="experiment" if samples else "writing")
     with writer:
         writer.write_table("aircraft.parquet", flight.aircraft)
@@ -148,20 +149,29 @@ def run_simulate(store: ArtifactStore, config: Config, policy_ref: str = "latest
 
 
 def simulate_traffic(graph: StateGraph, traffic: Traffic, routes: RouteTable,
-                     sim: SimulateConfig, policy: Any = None) -> Flight:
-    """Fly one sample with the shared policy (or the router) and with reservations."""
+                     sim: SimulateConfig, policy: Any = None,
+                     progress: ProgressCallback = no_progress) -> Flight:
+    """Fly one sample with the shared policy (or the router) and with reservations.
+
+    ``progress("simulate", 0, 3, step=...)`` names each step as it starts (routes,
+    trajectories, reservations, conflicts), so a long run shows where it is.
+    """
     origin, dest = traffic.origin[0], traffic.destination[0]
     start = traffic.scheduled_s[0]
     optimal = routes.routes(origin, dest)
     if policy is None:
         flown, reached = optimal, np.ones(len(origin), bool)
     else:
+        progress("simulate", 0, 3, step="policy routes", aircraft=len(origin))
         flown, reached = policy_routes(graph, policy, origin, dest, sim.step_limit_alpha)
+    progress("simulate", 0, 3, step="trajectories", aircraft=len(origin))
     shared = build_trajectories(graph, flown, start, sim, origins=origin)
     unrouted: dict[int, str] = {}
+    progress("simulate", 0, 3, step="reservations", aircraft=len(origin))
     booked = reserve_routes(graph, origin, dest, start,
                             {int(d): routes.ctg(int(d)) for d in np.unique(dest)}, sim,
                             unrouted=unrouted)
+    progress("simulate", 0, 3, step="conflicts", aircraft=len(origin))
     conflicts = pd.concat([detect_conflicts(graph, shared, sim).assign(method="shared"),
                            detect_conflicts(graph, booked, sim).assign(method="reservation")],
                           ignore_index=True)
@@ -206,9 +216,14 @@ def read_schedule(path: Path, graph: StateGraph) -> Traffic:
     """
     from pipeline.endpoints import EndpointIndex
 
+    check_input_file(path, "schedule", "pass a CSV or Parquet file with columns departure, "
+                                       "destination[, start_s]")
     try:
         frame = (pd.read_parquet(path) if path.suffix.lower() in {".parquet", ".pq"}
                  else pd.read_csv(path, dtype={"departure": str, "destination": str}))
+    except UnicodeDecodeError:  # pandas' offset is within a buffer: find the file's own
+        raise InputDataError(f"schedule {path} is not UTF-8 text ({utf8_problem(path)}); save "
+                             "it as UTF-8.") from None
     except (OSError, ValueError) as exc:
         raise InputDataError(f"schedule {path} cannot be read ({exc}); pass a CSV or Parquet "
                              "file with columns departure, destination[, start_s].") from None
@@ -217,15 +232,23 @@ def read_schedule(path: Path, graph: StateGraph) -> Traffic:
         raise InputDataError(f"schedule {path} lacks {missing or 'rows'}; expected columns "
                              "departure, destination and optionally start_s.")
     index = EndpointIndex(graph.net)
-    try:
-        origin = [index.resolve(str(x), "departure").node for x in frame["departure"]]
-        dest = [index.resolve(str(x), "destination").node for x in frame["destination"]]
-    except Exception as exc:  # RoutingError / GraphError from the endpoint index
-        raise InputDataError(f"schedule {path}: {exc}") from None
-    start = (frame["start_s"].to_numpy(float) if "start_s" in frame
-             else np.zeros(len(frame)))
-    if (start < 0).any() or not np.isfinite(start).all():
-        raise InputDataError(f"schedule {path}: start_s must be finite and >= 0.")
+    origin, dest = [], []
+    csv = path.suffix.lower() not in {".parquet", ".pq"}
+    for number, (a, b) in enumerate(zip(frame["departure"], frame["destination"], strict=True),
+                                    start=1):
+        try:
+            origin.append(index.resolve(str(a), "departure").node)
+            dest.append(index.resolve(str(b), "destination").node)
+        except Exception as exc:  # RoutingError / GraphError from the endpoint index
+            line = f" (line {number + 1})" if csv else ""
+            raise InputDataError(f"schedule {path}, row {number}{line}: {exc}") from None
+    start = (pd.to_numeric(frame["start_s"], errors="coerce").to_numpy(float)
+             if "start_s" in frame else np.zeros(len(frame)))
+    bad = np.flatnonzero(~(np.isfinite(start) & (start >= 0)))
+    if len(bad):
+        raise InputDataError(f"schedule {path}, row {bad[0] + 1}: start_s "
+                             f"{frame['start_s'].iloc[bad[0]]!r} is not a number of seconds "
+                             f">= 0 ({len(bad)} such row(s)); fix the start_s column.")
     return Traffic(np.array([origin], np.int64), np.array([dest], np.int64), start[None, :])
 
 

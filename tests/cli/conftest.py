@@ -19,7 +19,7 @@ import pytest
 from typer.testing import CliRunner, Result
 
 from cli.main import app
-from pipeline.artifacts import ArtifactStore
+from pipeline.artifacts import COMMIT_LOCK, ArtifactStore
 
 Run = Callable[..., Result]
 
@@ -60,11 +60,12 @@ def error_line(result: Result, code: int | None = None, fragment: str | None = N
 
 def assert_no_artifact_left(root: Path, stage: str | None = None) -> None:
     """No file under ``root`` at all; with ``stage``: no artifact of that stage, ``.tmp``
-    empty, and no file outside the committed artifacts (of the other stages)."""
+    empty, and no file outside the committed artifacts (of the other stages). The store's
+    commit lock (``.commit.lock``, an empty file that serialises commits) is no artifact."""
     if not root.exists():
         return
     if stage is None:
-        files = [p for p in root.rglob("*") if p.is_file()]
+        files = [p for p in root.rglob("*") if p.is_file() and p != root / COMMIT_LOCK]
         assert files == [], f"a failed command left files: {files}"
         return
     store = ArtifactStore(root)
@@ -73,8 +74,8 @@ def assert_no_artifact_left(root: Path, stage: str | None = None) -> None:
     tmp = root / ".tmp"
     assert not tmp.exists() or sorted(tmp.iterdir()) == [], f"left in .tmp: {list(tmp.iterdir())}"
     committed = [a.path for s in store.stages() for a in store.list(s)]
-    stray = [p for p in root.rglob("*")
-             if p.is_file() and not any(p.is_relative_to(c) for c in committed)]
+    stray = [p for p in root.rglob("*") if p.is_file() and p != root / COMMIT_LOCK
+             and not any(p.is_relative_to(c) for c in committed)]
     assert stray == [], f"files outside the committed artifacts: {stray}"
 
 

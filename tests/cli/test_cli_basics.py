@@ -58,7 +58,8 @@ def test_config_prints_resolved_values_as_json(airground) -> None:
 def test_status_on_an_empty_store(tmp_path, airground) -> None:
     result = airground("--artifacts", str(tmp_path), "status", "--json")
     assert result.exit_code == 0
-    assert json.loads(result.stdout) == {"artifacts": [], "root": str(tmp_path)}
+    assert json.loads(result.stdout) == {"artifacts": [], "root": str(tmp_path), "leftovers": [],
+                                         "removed": []}
 
 
 @pytest.mark.parametrize(("args", "fragment"), [

@@ -12,18 +12,9 @@ import pytest
 from pipeline.artifacts import ArtifactStore
 from pipeline.network import load_network
 from pipeline.stages import ANNOTATE_SEGMENTS
-from tests.graphs import DETOUR, DETOUR_SEGS, make_frames
+from tests.policies import write_detour_graph
 
-
-def write_graph(root: Path, label: str = "TEST") -> Path:
-    """An annotate-segments artifact made from the DETOUR graph, with stand S1 at node 3."""
-    nodes, segments = make_frames(DETOUR, DETOUR_SEGS)
-    nodes.loc[nodes["node_id"] == 3, ["kind", "ref"]] = ["stand", "S1"]
-    writer = ArtifactStore(root).writer(ANNOTATE_SEGMENTS, label, config={})
-    with writer:
-        writer.write_table("nodes.parquet", nodes)
-        writer.write_table("segments.parquet", segments)
-        return writer.commit().path
+write_graph = write_detour_graph
 
 
 @pytest.fixture

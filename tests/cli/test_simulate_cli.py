@@ -8,20 +8,12 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from pipeline.artifacts import ArtifactStore
-from tests.pipeline.traffic.layouts import GRID_NODES, GRID_SEGMENTS
-from tests.policies import write_graph
+from tests.policies import grid_root
 
 
 @pytest.fixture
 def command() -> list[str]:
     return ["simulate", "--policy", "router"]
-
-
-def grid_root(tmp_path: Path) -> Path:
-    root = tmp_path / "artifacts"
-    write_graph(ArtifactStore(root), "GRID", GRID_NODES, GRID_SEGMENTS)
-    return root
 
 
 def test_json_prints_only_the_artifact_summary_and_aircraft(tmp_path: Path, invoke):

@@ -13,24 +13,22 @@ from pipeline.config import Config, FetchOsmConfig
 from pipeline.errors import FetchError, InputDataError, UsageError
 from pipeline.fetch_osm import DATA_FILE, resolve_source, run_fetch_osm, scan_osm
 from pipeline.overpass import USER_AGENT, RetryPolicy, aerodrome_query, post_query
-from tests.osm_data import EMPTY_OSM, HTML, LFPO_BASE, LFPO_TAXIWAYS, NO_TAXIWAY, TINY
+from tests.osm_data import (
+    EMPTY_OSM,
+    HTML,
+    LFPO_BASE,
+    LFPO_TAXIWAYS,
+    NO_TAXIWAY,
+    TINY,
+    fast,
+    no_artifact_left,
+)
 from tests.overpass_server import OverpassServer, Reply
 
 
 @pytest.fixture
 def store(tmp_path: Path) -> ArtifactStore:
     return ArtifactStore(tmp_path / "artifacts")
-
-
-def fast(endpoint: str, **changes: object) -> FetchOsmConfig:
-    """Tiny timeouts and backoff so failing tests finish in well under a second."""
-    values = {"endpoint": endpoint, "timeout_s": 2.0, "retries": 2, "backoff_s": 0.01}
-    return FetchOsmConfig(**(values | changes))
-
-
-def no_artifact_left(store: ArtifactStore) -> bool:
-    tmp = store.root / ".tmp"
-    return not (store.root / "fetch-osm").exists() and (not tmp.exists() or not any(tmp.iterdir()))
 
 
 def write(path: Path, data: bytes) -> Path:
@@ -174,15 +172,15 @@ def test_query_selects_the_aerodrome_by_icao_or_iata() -> None:
 def test_overpass_download_is_recorded_and_reused(osm_mirror: Path, store: ArtifactStore) -> None:
     body = (osm_mirror / "LFPO.osm").read_bytes()
     with OverpassServer([Reply(200, body)]) as server:
-        config = fast(server.url)
-        result = run_fetch_osm(store, Config(fetch_osm=config), "LFPO", environ={})
-        again = run_fetch_osm(store, Config(fetch_osm=config), "LFPO", environ={})
+        cfg = fast(server.url)
+        result = run_fetch_osm(store, cfg, "LFPO", environ={})
+        again = run_fetch_osm(store, cfg, "LFPO", environ={})
         assert len(server.requests) == 1  # the second call reused the artifact
-        forced = run_fetch_osm(store, Config(fetch_osm=config), "LFPO", force=True, environ={})
+        forced = run_fetch_osm(store, cfg, "LFPO", force=True, environ={})
         assert len(server.requests) == 2
     sent = server.requests[0]
     assert sent.method == "POST" and sent.headers["User-Agent"] == USER_AGENT
-    assert sent.form["data"] == [aerodrome_query("LFPO", config.timeout_s)]
+    assert sent.form["data"] == [aerodrome_query("LFPO", cfg.fetch_osm.timeout_s)]
     art = result.artifact
     assert (art.path / DATA_FILE).read_bytes() == body
     assert art.summary["source_kind"] == "overpass"
@@ -197,7 +195,7 @@ def test_overpass_download_is_recorded_and_reused(osm_mirror: Path, store: Artif
 def test_429_then_200_succeeds(store: ArtifactStore) -> None:
     script = [Reply(429, b"rate limited", {"Retry-After": "0"}), Reply(200, TINY)]
     with OverpassServer(script) as server:
-        art = run_fetch_osm(store, Config(fetch_osm=fast(server.url)), "ABCD", environ={}).artifact
+        art = run_fetch_osm(store, fast(server.url), "ABCD", environ={}).artifact
     assert len(server.requests) == 2
     assert (art.path / DATA_FILE).read_bytes() == TINY
 
@@ -215,7 +213,7 @@ def test_retry_after_is_honoured_and_backoff_doubles() -> None:
 def test_504_forever_fails_after_the_retries(store: ArtifactStore) -> None:
     with OverpassServer([Reply(504, b"Gateway Timeout")]) as server, \
             pytest.raises(FetchError) as info:
-        run_fetch_osm(store, Config(fetch_osm=fast(server.url)), "LFPO", environ={})
+        run_fetch_osm(store, fast(server.url), "LFPO", environ={})
     assert len(server.requests) == 3
     assert f"{server.url} failed after 3 attempt(s): HTTP 504" in str(info.value)
     assert no_artifact_left(store)
@@ -224,7 +222,7 @@ def test_504_forever_fails_after_the_retries(store: ArtifactStore) -> None:
 def test_slow_answer_times_out_after_the_retries(store: ArtifactStore) -> None:
     with OverpassServer([Reply(200, TINY, delay_s=5.0)]) as server, \
             pytest.raises(FetchError) as info:
-        slow = Config(fetch_osm=fast(server.url, timeout_s=0.2, retries=1))
+        slow = fast(server.url, timeout_s=0.2, retries=1)
         run_fetch_osm(store, slow, "LFPO", environ={})
     assert len(server.requests) == 2
     assert f"{server.url} failed after 2 attempt(s): timeout after 0.2 s" in str(info.value)
@@ -236,7 +234,7 @@ def test_unreachable_endpoint_fails_after_the_retries(store: ArtifactStore) -> N
         sock.bind(("127.0.0.1", 0))
         url = f"http://127.0.0.1:{sock.getsockname()[1]}/api/interpreter"
     with pytest.raises(FetchError, match=r"failed after 2 attempt\(s\): connection failed"):
-        run_fetch_osm(store, Config(fetch_osm=fast(url, retries=1)), "LFPO", environ={})
+        run_fetch_osm(store, fast(url, retries=1), "LFPO", environ={})
 
 
 @pytest.mark.parametrize(("reply", "error", "problem"), [
@@ -249,7 +247,7 @@ def test_unreachable_endpoint_fails_after_the_retries(store: ArtifactStore) -> N
 def test_unusable_answers_fail_at_once(store: ArtifactStore, reply: Reply,
                                        error: type[Exception], problem: str) -> None:
     with OverpassServer([reply]) as server, pytest.raises(error) as info:
-        run_fetch_osm(store, Config(fetch_osm=fast(server.url)), "ZZZZ", environ={})
+        run_fetch_osm(store, fast(server.url), "ZZZZ", environ={})
     assert problem.format(url=server.url) in str(info.value)
     assert len(server.requests) == 1
     assert no_artifact_left(store)
@@ -258,7 +256,7 @@ def test_unusable_answers_fail_at_once(store: ArtifactStore, reply: Reply,
 def test_three_letter_codes_are_looked_up_as_iata(store: ArtifactStore) -> None:
     with OverpassServer([Reply(200, EMPTY_OSM)]) as server, \
             pytest.raises(FetchError, match=f"no aerodrome with IATA code ORY on {server.url}"):
-        run_fetch_osm(store, Config(fetch_osm=fast(server.url)), "ory", environ={})
+        run_fetch_osm(store, fast(server.url), "ory", environ={})
     assert '["iata"="ORY"]' in server.requests[0].form["data"][0]
 
 
@@ -267,7 +265,7 @@ def test_overpass_runtime_error_remark_is_reported(store: ArtifactStore) -> None
                                         b"at line 3 after 2 seconds. </remark></osm>")
     with OverpassServer([Reply(200, body)]) as server, \
             pytest.raises(FetchError, match="runtime error: Query timed out"):
-        run_fetch_osm(store, Config(fetch_osm=fast(server.url)), "LFPO", environ={})
+        run_fetch_osm(store, fast(server.url), "LFPO", environ={})
 
 
 def test_the_same_bytes_by_file_or_mirror_are_one_artifact(osm_mirror: Path,

@@ -6,6 +6,13 @@ from pipeline.cost_model import StateGraph
 from pipeline.stages import ANNOTATE_SEGMENTS
 from tests.graphs import make_frames, make_network
 
+# A fast training config on the grid (a few seconds).
+FAST = ["env.airports=[GRID]", "env.num_aircraft=128", "collector.frames_per_batch=1024",
+        "collector.total_frames=6144", "model.kind=candidate_scorer", "env.masked=true",
+        "optim.lr_actor=0.003", "optim.lr_critic=0.003", "loss.mini_batch_size=512",
+        "curriculum.kind=linear", "curriculum.decay_frames=4000",
+        "train.eval_interval_frames=2048", "train.eval_pairs=50"]
+
 #   3 ---- 5        1 -> 2 -> 3 -> 5 is optimal (one 90 degree turn at 3);
 #   |      |        1 -> 2 -> 4 -> 5 turns 90 degrees twice.
 #   2 ---- 4

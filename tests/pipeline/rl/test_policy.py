@@ -15,13 +15,7 @@ from pipeline.rl.policy import load_policy, rollout
 from pipeline.rl.train import checkpoint_path, run_train
 from pipeline.stages import TRAIN
 from tests.graphs import make_network
-from tests.pipeline.rl.nets import grid_frames, grid_graph, write_graph_artifact
-
-FAST = ["env.airports=[GRID]", "env.num_aircraft=128", "collector.frames_per_batch=1024",
-        "collector.total_frames=6144", "model.kind=candidate_scorer", "env.masked=true",
-        "optim.lr_actor=0.003", "optim.lr_critic=0.003", "loss.mini_batch_size=512",
-        "curriculum.kind=linear", "curriculum.decay_frames=4000",
-        "train.eval_interval_frames=2048", "train.eval_pairs=50"]
+from tests.pipeline.rl.nets import FAST, grid_frames, grid_graph, write_graph_artifact
 
 
 @pytest.fixture()
