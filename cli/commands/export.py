@@ -1,0 +1,45 @@
+"""``airground export``: the graph as GeoParquet, GeoPackage, GeoJSON or GraphML (OSMnx)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from cli.common import JsonOpt, console, print_json, state_of, summary_table
+
+
+def export_command(
+    ctx: typer.Context,
+    fmt: str = typer.Option(..., "--format", "-F", metavar="geoparquet|graphml|geojson|gpkg",
+                            help="geoparquet: a folder with nodes.parquet and edges.parquet; "
+                                 "gpkg: layers nodes and edges; geojson: one file; graphml: "
+                                 "an OSMnx MultiDiGraph."),
+    out: Path = typer.Option(..., "--out", "-o", help="File (folder for geoparquet) to write."),
+    graph: str = typer.Option("latest", "--graph", "-g", metavar="latest|ID|PATH",
+                              help="The annotate-segments artifact to export."),
+    airport: str | None = typer.Option(None, "--airport", "-a", metavar="ICAO",
+                                       help="Restrict 'latest' to this airport."),
+    json_out: bool = JsonOpt,
+) -> None:
+    """Export the graph for geopandas/QGIS (GeoParquet, GeoPackage, GeoJSON) or OSMnx.
+
+    Example: [bold]airground export --format graphml --out lfpo.graphml[/], then
+    [bold]osmnx.load_graphml("lfpo.graphml")[/].
+    """
+    from pipeline.annotate_segments import load_graph
+    from pipeline.export import export_graph
+
+    state = state_of(ctx)
+    result = export_graph(load_graph(state.store, graph, label=airport), fmt, out)
+    summary = {"format": result.format, "nodes": result.nodes, "edges": result.edges,
+               "files": ", ".join(p.name for p in result.files)}
+    if json_out:
+        print_json({"output": str(result.path), **summary, "files": [str(p) for p in
+                                                                     result.files]})
+        return
+    console.print(summary_table(f"export: wrote {result.path}", summary))
+
+
+def register(app: typer.Typer) -> None:
+    app.command("export")(export_command)
