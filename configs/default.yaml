@@ -99,6 +99,13 @@ train:
   stop_at_eval_delta: null  # Stop once alpha is at its end and the eval delta mean reaches this (%; null: never).
   checkpoint_interval_batches: 10  # Save a checkpoint every N batches.
 
+# logger: where train also logs each batch's metrics (besides curves.parquet).
+logger:
+  backend: none  # none, csv, tensorboard (pip install tensorboard), wandb or mlflow (pip install wandb / mlflow).
+  log_dir: null  # Folder of the logs (null: <artifacts>/logs); mlflow: its tracking folder.
+  exp_name: null  # Experiment name (null: train-<airports>-<fingerprint prefix>).
+  options: {}  # Extra keyword arguments of the backend (wandb_kwargs / mlflow_kwargs, e.g. {project: taxi} for wandb).
+
 # simulate: many aircraft in time, conflict detection and the reservation baseline.
 simulate:
   n_aircraft: 5  # Aircraft per traffic sample.
@@ -111,6 +118,12 @@ simulate:
   step_limit_alpha: 3.0  # A policy's aircraft stops after ceil(alpha * N_optimal) moves (as validate.step_limit_alpha); it then counts as not reached.
   samples: 1000  # Traffic samples per size (experiment).
   sizes: [5, 20, 50]  # Aircraft per sample in the experiment table.
+
+# tracks: simulate's position samples (tracks.parquet, the layout of traffic).
+tracks:
+  rate_s: 1.0  # Seconds between position samples.
+  start: '2026-01-01T00:00:00Z'  # UTC date-time of simulation time 0 (ISO 8601).
+  callsign_prefix: AGD  # Callsigns of drawn traffic: prefix + aircraft number (a schedule's callsign column wins).
 
 # multi: continue a single-aircraft policy's PPO in the multi-aircraft env (the study).
 multi:

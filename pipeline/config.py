@@ -344,6 +344,53 @@ class MultiConfig(Section):
                                                 "ceil(alpha * SP_nodes) per aircraft).")
 
 
+# --- interop (issue 13): TorchRL loggers for train, traffic-style tracks for simulate ---
+
+class LoggerConfig(Section):
+    """``logger``: where ``train`` also logs each batch's metrics (besides curves.parquet).
+
+    Through ``torchrl.record.loggers.get_logger``; not part of the policy's
+    fingerprint (logging does not change what is trained).
+    """
+
+    backend: Literal["none", "csv", "tensorboard", "wandb", "mlflow"] = Field(
+        "none", description="none, csv, tensorboard (pip install tensorboard), wandb or mlflow "
+        "(pip install wandb / mlflow).")
+    log_dir: str | None = Field(
+        None, description="Folder of the logs (null: <artifacts>/logs); mlflow: its "
+        "tracking folder.")
+    exp_name: str | None = Field(
+        None, description="Experiment name (null: train-<airports>-<fingerprint prefix>).")
+    options: dict[str, Any] = Field(
+        {}, description="Extra keyword arguments of the backend (wandb_kwargs / mlflow_kwargs, "
+        "e.g. {project: taxi} for wandb).")
+
+
+class TracksConfig(Section):
+    """``tracks``: simulate's position samples (``tracks.parquet``, the layout of ``traffic``)."""
+
+    rate_s: float = Field(1.0, gt=0, le=600, description="Seconds between position samples.")
+    start: str = Field("2026-01-01T00:00:00Z",
+                       description="UTC date-time of simulation time 0 (ISO 8601).")
+    callsign_prefix: str = Field("AGD", min_length=1, max_length=8,
+                                 description="Callsigns of drawn traffic: prefix + aircraft "
+                                             "number (a schedule's callsign column wins).")
+
+    @field_validator("start")
+    @classmethod
+    def _utc(cls, value: str) -> str:
+        from datetime import datetime
+
+        try:
+            stamp = datetime.fromisoformat(value.replace("Z", "+00:00"))
+        except ValueError:
+            raise ValueError(f"{value!r} is not an ISO 8601 date-time "
+                             "(e.g. 2026-01-01T06:00:00Z)") from None
+        if stamp.utcoffset() is None:
+            raise ValueError(f"{value!r} has no time zone; end it with Z (UTC)")
+        return value
+
+
 class Config(Section):
     """The whole configuration, one section per stage."""
 
@@ -358,7 +405,9 @@ class Config(Section):
     optim: OptimConfig = OptimConfig()
     curriculum: CurriculumConfig = CurriculumConfig()
     train: TrainConfig = TrainConfig()
+    logger: LoggerConfig = LoggerConfig()
     simulate: SimulateConfig = SimulateConfig()
+    tracks: TracksConfig = TracksConfig()
     multi: MultiConfig = MultiConfig()
     validate: ValidateConfig = ValidateConfig()
     report: ReportConfig = ReportConfig()

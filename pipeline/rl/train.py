@@ -49,6 +49,7 @@ from pipeline.progress import ProgressCallback, no_progress
 from pipeline.rl import models
 from pipeline.rl.curriculum import Curriculum
 from pipeline.rl.env import Rewards, TaxiEnv
+from pipeline.rl.loggers import MetricsLogger
 from pipeline.rl.policy import (
     CURVES_FILE,
     POLICY_FILE,
@@ -435,9 +436,12 @@ def run_train(cfg: Config, store: ArtifactStore, *, graph_ref: str | None = None
         else:
             log.warning("No checkpoint for this config (%s); starting afresh", ckpt.name)
     last: dict[str, Any] = {}
+    metrics = MetricsLogger(cfg.logger, store.root / "logs",
+                            f"train-{label}-{writer.fingerprint[:8]}")
 
     def keep(snapshot: dict[str, Any]) -> None:
         last["snapshot"] = snapshot
+        metrics.log_row(snapshot["loop"].curves[-1])  # the TorchRL logger (config `logger`)
         if snapshot["loop"].batches % cfg.train.checkpoint_interval_batches == 0:
             save_checkpoint(ckpt, snapshot)
 
@@ -450,6 +454,8 @@ def run_train(cfg: Config, store: ArtifactStore, *, graph_ref: str | None = None
             log.warning("Interrupted: checkpoint of batch %d written to %s; no artifact "
                         "(re-run with --resume)", last["snapshot"]["loop"].batches, ckpt)
         raise
+    finally:
+        metrics.close()
     artifact = _write(writer, cfg, actor_net, critic_net, state, tables, tables_s, arts)
     ckpt.unlink(missing_ok=True)
     return TrainResult(artifact, False, artifact.summary)
