@@ -376,11 +376,15 @@ class TracksConfig(Section):
                                  description="Callsigns of drawn traffic: prefix + aircraft "
                                              "number (a schedule's callsign column wins).")
 
-    @field_validator("start")
+    @field_validator("start", mode="before")
     @classmethod
-    def _utc(cls, value: str) -> str:
+    def _utc(cls, value: Any) -> str:
         from datetime import datetime
 
+        if isinstance(value, datetime):  # YAML reads an unquoted date-time as one
+            value = value.isoformat()
+        if not isinstance(value, str):
+            raise ValueError(f"{value!r} is not an ISO 8601 date-time")
         try:
             stamp = datetime.fromisoformat(value.replace("Z", "+00:00"))
         except ValueError:

@@ -53,6 +53,7 @@ from pipeline.traffic.experiment import (
 )
 from pipeline.traffic.figures import routes_geojson
 from pipeline.traffic.reservation import reserve_routes
+from pipeline.traffic.tracks import flight_names, sample_tracks, with_flights
 from pipeline.traffic.trajectory import Trajectories, build_trajectories
 
 log = logging.getLogger(__name__)
@@ -118,7 +119,7 @@ def run_simulate(store: ArtifactStore, config: Config, policy_ref: str = "latest
     extra = {"schedule": sha256_file(schedule)} if schedule is not None else {}
     read = {"simulate": section_dict(sim), "route": section_dict(config.route),
             "routes_from": ROUTER if policy is None else "policy",
-            "experiment": samples is not None}
+            "experiment": samples is not None, "tracks": section_dict(config.tracks)}
     writer = store.writer(STAGE, graph_art.label, stage_version=STAGE_VERSION,
                           schema_version=SCHEMA_VERSION, config=read, inputs=inputs,
                           extra_inputs=extra)
@@ -133,16 +134,22 @@ def run_simulate(store: ArtifactStore, config: Config, policy_ref: str = "latest
     flight = simulate_traffic(graph, traffic, routes, sim, policy)
     progress("simulate", 1, 3, step="experiment" if samples else "writing")
     with writer:
-        writer.write_table("aircraft.parquet", flight.aircraft)
+        names = flight_names(traffic.n_aircraft, config.tracks, schedule, graph,
+                             (traffic.origin[0], traffic.destination[0]))
+        writer.write_table("aircraft.parquet", with_flights(flight.aircraft, names))
         legs = pd.concat([flight.shared.legs_frame(graph).assign(method="shared"),
                           flight.reservation.legs_frame(graph).assign(method="reservation")],
                          ignore_index=True)
-        writer.write_table("trajectories.parquet", legs)
-        writer.write_table("conflicts.parquet", flight.conflicts)
+        writer.write_table("trajectories.parquet", with_flights(legs, names))
+        writer.write_table("conflicts.parquet", with_flights(with_flights(
+            flight.conflicts, names, "aircraft_a", "_a"), names, "aircraft_b", "_b"))
+        writer.write_table("tracks.parquet", sample_tracks(
+            {"shared": flight.shared, "reservation": flight.reservation}, graph, config.tracks,
+            names))
         writer.write_json("routes.json", {
-            "aircraft": [{"aircraft": int(i), "nodes": [int(x) for x in graph.net.node_ids[
-                _nodes(graph, r, o)]]} for i, (r, o) in enumerate(
-                zip(flight.shared.routes(), flight.shared.origin, strict=True))]})
+            "aircraft": [{"aircraft": int(i), "flight": names["flight"][i], "nodes": [
+                int(x) for x in graph.net.node_ids[_nodes(graph, r, o)]]} for i, (r, o) in
+                enumerate(zip(flight.shared.routes(), flight.shared.origin, strict=True))]})
         writer.write_json("routes.geojson", routes_geojson(
             graph.net.segments, graph.net.node_ids,
             {"shared": flight.shared.routes(), "reservation": flight.reservation.routes()}))
