@@ -24,6 +24,7 @@ from cli.common import (
 from pipeline.errors import UsageError
 from pipeline.route import (
     Router,
+    RouteResult,
     check_output,
     load_router,
     read_pairs,
@@ -53,6 +54,9 @@ def route_command(
     plain: bool = typer.Option(False, "--plain",
                                help="Plain shortest path by length (turns ignored) instead."),
     geojson: Path | None = typer.Option(None, "--geojson", help="Write the route as GeoJSON."),
+    html_out: Path | None = typer.Option(None, "--html",
+                                         help="Write an interactive map of the route (one "
+                                              "HTML file, works offline)."),
     pairs: Path | None = typer.Option(None, "--pairs",
                                       help="Batch: CSV with columns from,to."),
     out: Path | None = typer.Option(None, "--out", "-o",
@@ -69,6 +73,8 @@ def route_command(
         raise UsageError("pass --from and --to (or --pairs FILE for a batch).")
     if pairs is not None and (origin is not None or destination is not None):
         raise UsageError("pass either --from/--to or --pairs, not both.")
+    if pairs is not None and html_out is not None:
+        raise UsageError("--html draws one route; pass --from and --to, not --pairs.")
     if pairs is not None:  # check the output name and read the pairs before any routing
         target = check_output(out or pairs.with_name(f"{pairs.stem}-routes.parquet"))
         frame = read_pairs(pairs)
@@ -81,6 +87,8 @@ def route_command(
     if geojson is not None:
         geojson.parent.mkdir(parents=True, exist_ok=True)
         geojson.write_text(json.dumps(route_geojson(router, result)), encoding="utf-8")
+    if html_out is not None:
+        _write_html(html_out, router, result, plain)
     if json_out:
         print_json({"artifact": str(router.artifact.path), **result.to_dict()})
         return
@@ -97,7 +105,26 @@ def route_command(
         totals["one-way segments driven backwards"] = result.wrong_way
     if geojson is not None:
         totals["geojson"] = str(geojson)
+    if html_out is not None:
+        totals["map"] = str(html_out)
     console.print(summary_table("totals", totals))
+
+
+def _write_html(path: Path, router: Router, result: RouteResult, plain: bool) -> None:
+    from pipeline.report import webmap
+
+    kind = "plain shortest path" if plain else "optimal route"
+    title = f"{kind} {result.origin.label} -> {result.destination.label}"
+    r = result.route
+    data = webmap.route_map_data(
+        router.net.nodes, router.net.segments, r.segment_ids, result.origin.node_id,
+        result.destination.node_id, f"{title}: {r.cost_s:.0f} s, {r.length_m:.0f} m",
+        "#7f7f7f" if plain else "#2ca02c", (result.origin.label, result.destination.label))
+    steps = route_steps(router, r)[list(SHOWN_STEPS)]
+    table = steps.to_html(index=False, border=0, float_format=lambda v: f"{v:.1f}", na_rep="")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(webmap.route_page(f"{title} ({router.artifact.label})", data, table),
+                    encoding="utf-8")
 
 
 def _batch(state: State, router: Router, frame: pd.DataFrame, target: Path, plain: bool,

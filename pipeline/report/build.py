@@ -42,12 +42,12 @@ from pipeline.artifacts import Artifact, ArtifactStore
 from pipeline.config import Config, ReportConfig, section_dict
 from pipeline.errors import ArtifactError
 from pipeline.progress import ProgressCallback, no_progress
-from pipeline.report import figures
+from pipeline.report import figures, webmap
 
 log = logging.getLogger(__name__)
 
 STAGE = "report"
-STAGE_VERSION = 1
+STAGE_VERSION = 2  # 2: interactive maps
 SCHEMA_VERSION = 1
 MODEL_KINDS = ("paper_mlp", "candidate_scorer")
 FUEL_SOURCE = ("ICAO Aircraft Engine Emissions Databank (idle, 7 % thrust); default "
@@ -81,10 +81,12 @@ class ReportInputs:
     models: dict[str, Artifact]
     model_validations: dict[str, Artifact]
     graphs: dict[str, Artifact]
+    simulation_graph: Artifact | None = None
 
     def all(self) -> list[Artifact]:
         found = [self.validation, self.policy, self.simulation, *self.models.values(),
-                 *self.model_validations.values(), *self.graphs.values()]
+                 *self.model_validations.values(), *self.graphs.values(),
+                 self.simulation_graph]
         unique: dict[str, Artifact] = {}
         for art in found:
             if art is not None:
@@ -137,7 +139,10 @@ def collect_inputs(store: ArtifactStore, *, validation_ref: str = "latest",
                 art = _optional(store, "annotate-segments", ref["artifact_id"], quiet=True)
                 if art is not None:
                     graphs[art.label] = art
-    return ReportInputs(validation, policy, simulation, models, model_validations, graphs)
+    sim_graph = (_input_of(store, simulation, "annotate-segments") if simulation is not None
+                 else None)
+    return ReportInputs(validation, policy, simulation, models, model_validations, graphs,
+                        sim_graph)
 
 
 def _optional(store: ArtifactStore, stage: str, ref: str, quiet: bool = False
@@ -202,8 +207,7 @@ def training_section(inputs: ReportInputs, out: Path, cfg: ReportConfig) -> Sect
                      "(frames per batch / aircraft) whatever the policy does. The held-back "
                      "greedy evaluation (<code>eval/delta_mean</code> below, and the models "
                      "section) is the measure of learning.</p>")
-    sec.parts.append(_table(pd.DataFrame([shown]).T.reset_index().set_axis(
-        ["last batch", "value"], axis=1)))
+    sec.parts.append(_table(_key_values(shown, ("last batch", "value"))))
     return sec
 
 
@@ -250,6 +254,7 @@ def route_map_section(inputs: ReportInputs, scenarios: pd.DataFrame, out: Path,
     sec.parts.append("<p>Green: the optimal route (router); red dashed: the agent's route; "
                      "orange square: departure; green square: destination (as paper Fig. 7). "
                      "Scenarios with the lowest delta first, then the longest routes.</p>")
+    sec.parts.extend(webmap.validation_maps(inputs.graphs, picks))
     cache: dict[str, tuple[pd.DataFrame, list[np.ndarray]]] = {}
     for row in picks.to_dict("records"):
         airport = row["airport"]
@@ -399,8 +404,9 @@ def simulation_section(inputs: ReportInputs, out: Path, cfg: ReportConfig) -> Se
     summary = {k: v for k, v in art.summary.items() if not isinstance(v, dict | list)}
     sec.tables["simulation_summary"] = pd.DataFrame([summary])
     sec.parts.append(f"<p>Simulation <code>{html.escape(art.id)}</code>.</p>")
-    sec.parts.append(_table(pd.DataFrame([summary]).T.reset_index().set_axis(
-        ["figure", "value"], axis=1)))
+    sec.parts.append(_table(_key_values(summary, ("figure", "value"))))
+    if inputs.simulation_graph is not None:
+        sec.parts.append(webmap.simulation_map(inputs.simulation_graph, art))
     for name, path in _traffic_figures(art, out, cfg).items():
         sec.figures[name] = path
     return sec
@@ -508,6 +514,8 @@ def render(sections: list[Section], inputs: ReportInputs, store: ArtifactStore,
         if sec.tables:
             links = ", ".join(f'<a href="tables/{n}.csv">{n}.csv</a>' for n in sec.tables)
             body.append(f'<p class="note">Tables: {links}</p>')
+    if any('class="ag-map"' in part for part in body):
+        body.insert(0, webmap.assets())  # Leaflet inlined once, before the first map
     template = Template(resources.files("pipeline.report").joinpath("template.html")
                         .read_text(encoding="utf-8"))
     return template.substitute(
@@ -561,8 +569,40 @@ def _figure(name: str, path: Path) -> str:
 def _table(frame: pd.DataFrame) -> str:
     if frame.empty:
         return '<p class="note">(empty)</p>'
-    return frame.to_html(index=False, border=0, float_format=lambda v: f"{v:,.3f}",
-                         na_rep="", escape=True)
+    return _integers(frame).to_html(index=False, border=0, float_format=lambda v: f"{v:,.3f}",
+                                    na_rep="", escape=True)
+
+
+def _key_values(values: dict[str, Any], headers: tuple[str, str]) -> pd.DataFrame:
+    """A two-column figure/value table; each value keeps its own type (counts stay integers).
+
+    >>> _key_values({"frames": 49152.0, "delta": 97.5}, ("k", "v"))["v"].tolist()
+    [49152, 97.5]
+    """
+    return _integers(pd.DataFrame({headers[0]: list(values),
+                                   headers[1]: pd.Series(list(values.values()), dtype=object)}))
+
+
+def _integers(frame: pd.DataFrame) -> pd.DataFrame:
+    """Whole numbers as integers: float columns holding only whole values, and whole floats
+    in mixed (object) columns, so counts read ``49152``, not ``49,152.000``.
+
+    >>> _integers(pd.DataFrame({"n": [1.0, None], "v": [2.0, 0.5], "o": [3.0, "x"]})).to_dict(
+    ...     "list")
+    {'n': [1, None], 'v': [2.0, 0.5], 'o': [3, 'x']}
+    """
+    out = frame.copy()
+    for column in out.columns:
+        values = out[column]
+        if pd.api.types.is_float_dtype(values):
+            finite = values.dropna()
+            if len(finite) and np.isfinite(finite).all() and (finite == finite.round()).all():
+                out[column] = values.astype("Int64")
+        elif values.dtype == object:
+            out[column] = pd.Series([int(v) if isinstance(v, float) and np.isfinite(v)
+                                     and v == round(v) else v for v in values],
+                                    index=out.index, dtype=object)
+    return out
 
 
 def _write_csv(path: Path, frame: pd.DataFrame) -> None:

@@ -45,10 +45,12 @@ def save(fig: Figure, path: Path, dpi: int) -> Path:
 
 
 def training_curves(curves: pd.DataFrame, title: str, path: Path, dpi: int = 110) -> Path:
-    """Paper Fig. 6 in kind: episode length and total reward against steps, with alpha."""
+    """Paper Fig. 6 in kind: episode length and total reward against steps, with alpha,
+    and (c) the held-back evaluation delta (greedy, alpha = 1) that measures learning."""
     steps = curve(curves, "steps")
-    fig = Figure(figsize=(11, 3.8), layout="constrained")
-    axes = fig.subplots(1, 2)
+    fig = Figure(figsize=(14, 3.8), layout="constrained")
+    axes = fig.subplots(1, 3)
+    eval_panel(axes[2], steps, curve(curves, "eval_delta"))
     for ax, name, label in ((axes[0], "length", "steps per episode"),
                             (axes[1], "reward", "total reward per episode")):
         values = curve(curves, name)
@@ -66,6 +68,24 @@ def training_curves(curves: pd.DataFrame, title: str, path: Path, dpi: int = 110
     axes[1].set_title("(b) total reward")
     fig.suptitle(title)
     return save(fig, path, dpi)
+
+
+EVAL = "#2ca02c"
+
+
+def eval_panel(ax: Axes, steps: pd.Series | None, delta: pd.Series | None) -> None:
+    """Held-back evaluation delta (%) against steps, one marker per evaluation."""
+    ax.set_title("(c) held-back evaluation")
+    ax.set_xlabel("training steps (aircraft-steps)")
+    ax.set_ylabel("eval mean delta (%)")
+    ax.grid(alpha=0.3)
+    if steps is None or delta is None or not delta.notna().any():
+        ax.text(0.5, 0.5, "no evaluation in these curves", ha="center", va="center",
+                transform=ax.transAxes, color="#777")
+        return
+    ok = delta.notna()
+    ax.plot(steps[ok], delta[ok], color=EVAL, marker="o", ms=5, lw=2)
+    ax.set_ylim(min(50.0, float(delta[ok].min()) - 5), 102)
 
 
 def learning_progress(runs: Sequence[tuple[str, pd.DataFrame]], path: Path, dpi: int = 110

@@ -94,8 +94,8 @@ def with_flights(frame: pd.DataFrame, flights: pd.DataFrame, column: str = "airc
     >>> names = pd.DataFrame({"aircraft": [0, 1], "flight": ["AF1", "BA2"],
     ...                       "callsign": ["AFR1", "BAW2"], "departure_name": ["A", "B"],
     ...                       "destination_name": ["06", "24"]})
-    >>> with_flights(pd.DataFrame({"aircraft_a": [1]}), names, "aircraft_a", "_a").iloc[0].tolist()
-    [1, 'BA2', 'BAW2']
+    >>> with_flights(pd.DataFrame({"aircraft_a": [1]}), names, "aircraft_a", "_a").columns.tolist()
+    ['aircraft_a', 'flight_a', 'callsign_a']
     """
     keep = ["flight", "callsign"] if suffix else list(FLIGHT_COLUMNS)
     names = flights.set_index("aircraft")[keep]

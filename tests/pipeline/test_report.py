@@ -18,6 +18,7 @@ import threading
 from collections.abc import Iterator
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -237,3 +238,116 @@ def test_figure_doctests() -> None:
 
     result = doctest.testmod(figures)
     assert result.attempted >= 1 and result.failed == 0
+
+
+# ------------------------------------------------------------------- the interactive maps
+
+
+def dump_dom(url: str, profile: Path) -> str:
+    """The page's DOM after its scripts ran (Leaflet draws SVG paths into it)."""
+    out = subprocess.run(
+        [chromium(), "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
+         "--no-first-run", "--disable-background-networking", "--disable-component-update",
+         "--disable-sync", f"--user-data-dir={profile}", "--virtual-time-budget=10000",
+         "--window-size=1200,900", "--dump-dom", url],
+        capture_output=True, text=True, timeout=120, check=False)
+    assert "<body" in out.stdout, f"chromium printed no page: {out.stderr[-500:]}"
+    return out.stdout
+
+
+def svg_paths(dom: str, cls: str) -> list[list[float]]:
+    """The numbers of the ``d`` attribute of every SVG path of class ``cls``."""
+    found = []
+    for tag in re.findall(r"<path [^>]*>", dom):
+        if re.search(rf'class="[^"]*\b{cls}\b', tag):
+            d = re.search(r'\sd="([^"]*)"', tag)
+            found.append([float(x) for x in re.findall(r"-?\d+(?:\.\d+)?", d.group(1))]
+                         if d else [])
+    return found
+
+
+def test_report_map_draws_the_graph_and_the_routes(report: Artifact, served: str,
+                                                   tmp_path: Path) -> None:
+    dom = dump_dom(served, tmp_path / "profile")
+    segments = svg_paths(dom, "ag-segment")
+    assert len(segments) == len(DETOUR_SEGMENTS)  # every segment of the DTR graph
+    assert len(svg_paths(dom, "ag-route")) == 2 * 2  # optimal + agent of report.route_maps=2
+    assert len(svg_paths(dom, "ag-point")) == 2 * 2  # their departures and destinations
+    xs = [v for d in segments for v in d[0::2]]
+    ys = [v for d in segments for v in d[1::2]]
+    assert all(len(d) >= 4 for d in segments)  # drawn lines, not empty paths
+    assert max(ys) - min(ys) > 300  # fitted to the map: the 300 m graph spans the view
+    assert max(xs) - min(xs) > 20   # the detour D stands 30 m east of the line
+    assert 'data-ready="yes"' in dom and "leaflet-tooltip-pane" in dom
+
+
+def test_simulation_map_slider_moves_the_aircraft(tmp_path: Path) -> None:
+    from pipeline.traffic.simulate import run_simulate
+
+    store = ArtifactStore(tmp_path / "artifacts")
+    graph = write_graph(store, "DTR", DETOUR_NODES, DETOUR_SEGMENTS)
+    cfg = load_config(overrides=["simulate.horizon_s=20"])
+    sim = run_simulate(store, cfg, "router", str(graph.path), n_aircraft=3, seed=1).artifact
+    page = run_report(store, cfg).artifact
+    tracks = sim.read_table("tracks.parquet")
+    spans = tracks[tracks["method"] == "shared"].groupby("flight_id")["t_s"].agg(["min", "max"])
+
+    def moving(t: float) -> int:  # counted from the samples, apart from the page's own code
+        return int(((spans["min"] <= t) & (spans["max"] >= t)).sum())
+
+    t1 = float(spans["min"].max())  # every aircraft has entered by then (if still moving)
+    t2 = t1 + 3.0
+    seen = {}
+    for t in (t1, t2):
+        for url in _serve(page.path):
+            dom = dump_dom(f"{url}#t={t:g}", tmp_path / f"profile-{t}")
+        shown = re.search(r'data-aircraft-shown="(\d+)"', dom)
+        assert shown and int(shown.group(1)) == moving(t) >= 1
+        seen[t] = svg_paths(dom, "ag-aircraft")
+        assert len(seen[t]) == moving(t)
+        assert len(svg_paths(dom, "ag-segment")) == len(DETOUR_SEGMENTS)
+        assert 'class="ag-slider"' in dom
+    assert seen[t1] != seen[t2]  # the markers moved between the two times
+
+
+def test_training_curves_plot_the_held_back_eval(tmp_path: Path) -> None:
+    from matplotlib.image import imread
+
+    from pipeline.report.figures import training_curves
+
+    frames = np.arange(1, 11) * 1000.0
+    curves = pd.DataFrame({"frames": frames, "train/episode_length": np.linspace(5, 30, 10),
+                           "train/episode_reward": np.linspace(-20, -8, 10),
+                           "train/alpha": np.linspace(10, 1, 10),
+                           "eval/delta_mean": [np.nan, 60, np.nan, 80, np.nan, 90, np.nan,
+                                               95, np.nan, 99]})
+
+    def green(frame: pd.DataFrame, name: str) -> int:
+        pixels = imread(training_curves(frame, "t", tmp_path / f"{name}.png", 60))[..., :3]
+        right = pixels[:, 2 * pixels.shape[1] // 3:]  # panel (c)
+        return int((np.abs(right - np.array([44, 160, 44]) / 255).max(axis=2) < 0.08).sum())
+
+    with_eval = green(curves, "with")
+    without = green(curves.assign(**{"eval/delta_mean": np.nan}), "without")
+    assert with_eval > 200 and without == 0
+
+
+def test_report_tables_print_integers_as_integers() -> None:
+    from pipeline.report.build import _key_values, _table
+
+    last = {"frames": 49152.0, "train/alpha": 1.0, "eval/delta_mean": 97.25}
+    page = _table(_key_values(last, ("last batch", "value")))
+    assert re.search(r"<td>frames</td>\s*<td>49152</td>", page)  # not 49,152.000
+    assert re.search(r"<td>eval/delta_mean</td>\s*<td>97.25", page)
+    counts = _table(pd.DataFrame({"scenarios": [400.0, 40.0], "delta": [99.5, 100.0]}))
+    assert "<td>400</td>" in counts and "<td>100.000</td>" in counts
+
+
+def test_report_doctests() -> None:
+    import doctest
+
+    from pipeline.report import build, webmap
+
+    for module in (build, webmap):
+        result = doctest.testmod(module)
+        assert result.attempted >= 1 and result.failed == 0, module.__name__
