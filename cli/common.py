@@ -1,24 +1,38 @@
-"""Shared CLI pieces: state, consoles, stage options, JSON and table output, progress."""
+"""Shared CLI pieces: state, consoles, stage options, JSON and table output, progress.
+
+Imports stay light (no pandas, numpy, networkx, torch, pydantic at import time): ``airground
+--help`` and ``--version`` load only typer and rich; each command imports the library inside
+its function.
+"""
 
 from __future__ import annotations
 
 import contextlib
 import json
+import math
 import sys
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import typer
-from rich.console import Console, Group
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-from rich.table import Table
+from rich.console import Console, Group, RenderableType
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    TextColumn,
+    TimeElapsedColumn,
+    TimeRemainingColumn,
+)
+from rich.table import Column, Table
 from rich.text import Text
 
-from pipeline.artifacts import ArtifactStore
-from pipeline.config import Config, load_config
-from pipeline.progress import ProgressCallback
+if TYPE_CHECKING:
+    from pipeline.artifacts import ArtifactStore
+    from pipeline.config import Config
+    from pipeline.progress import ProgressCallback
 
 console = Console()
 err_console = Console(stderr=True)
@@ -34,16 +48,28 @@ class State:
 
     @property
     def store(self) -> ArtifactStore:
+        from pipeline.artifacts import ArtifactStore
+
         return ArtifactStore(self.artifacts)
 
 
 # Reusable option declarations: every stage command takes these.
 ConfigOpt = typer.Option(None, "--config", "-c", help="YAML config file (defaults otherwise).")
+WideOpt = typer.Option(False, "--wide", "-w",
+                       help="Every column of the tables, however wide (default: the columns "
+                            "that fit the terminal).")
 SetOpt = typer.Option(None, "--set", "-s", metavar="SECTION.KEY=VALUE",
                       help="Override one config value; repeatable.")
 JsonOpt = typer.Option(False, "--json", help="Print one JSON object instead of tables.")
 ForceOpt = typer.Option(False, "--force", "-f",
                         help="Re-run even when an up-to-date artifact exists.")
+
+
+def examples(*lines: str) -> str:
+    """A command's epilog: its example command lines (rich markup escaped)."""
+    from rich.markup import escape
+
+    return "Examples:\n\n" + "\n\n".join(f"  [bold]{escape(line)}[/]" for line in lines)
 
 
 def state_of(ctx: typer.Context) -> State:
@@ -55,6 +81,8 @@ def state_of(ctx: typer.Context) -> State:
 
 
 def config_from(path: Path | None, overrides: list[str] | None) -> Config:
+    from pipeline.config import load_config
+
     return load_config(path, overrides or [])
 
 
@@ -75,28 +103,91 @@ def summary_table(title: str, rows: Mapping[str, Any]) -> Group:
     """A title line (never wrapped into the table's width) over a key/value table."""
     table = Table(show_header=False)
     table.add_column("figure", style="bold")
-    table.add_column("value", justify="right")
+    table.add_column("value", justify="right", overflow="fold")
     for key, value in rows.items():
-        table.add_row(key, _fmt(value))
+        table.add_row(key, fmt(value))
     return Group(Text(title, style="bold"), table)
 
 
-def frame_table(title: str, frame: Any, max_rows: int = 60) -> Group:
-    """A title line over a rich table of a pandas DataFrame (first ``max_rows`` rows)."""
+def frame_table(title: str, frame: Any, max_rows: int = 60, *, wide: bool = False,
+                priority: tuple[str, ...] = (), width: int | None = None) -> Group:
+    """A title line over a rich table of a pandas DataFrame (first ``max_rows`` rows).
+
+    Unless ``wide``, only the columns that fit ``width`` (the console's) are shown:
+    those named in ``priority`` first, then the others in their order; the table keeps
+    the frame's column order and a note names what was left out (``--wide`` shows it).
+    """
+    head = frame.head(max_rows)
+    cells = {str(c): [fmt(v) for v in head[c]] for c in head.columns}
+    shown = list(cells) if wide else fit_columns(cells, priority, width or console.width)
     table = Table()
-    for column in frame.columns:
-        table.add_column(str(column), justify="right")
-    for row in frame.head(max_rows).itertuples(index=False):
-        table.add_row(*(_fmt(v) for v in row))
-    return Group(Text(title, style="bold"), table)
+    for column in shown:
+        table.add_column(column, justify="right", no_wrap=True)
+    for i in range(len(head)):
+        table.add_row(*(cells[c][i] for c in shown))
+    parts: list[RenderableType] = [Text(title, style="bold"), table]
+    if len(frame) > max_rows:
+        parts.append(Text(f"first {max_rows} of {len(frame)} rows (--json for all)"))
+    left = [c for c in cells if c not in shown]
+    if left:
+        parts.append(Text(f"not shown at this width: {', '.join(left)} (--wide shows them)",
+                          style="dim"))
+    return Group(*parts)
 
 
-def _fmt(value: Any) -> str:
+def fit_columns(cells: Mapping[str, list[str]], priority: tuple[str, ...], width: int
+                ) -> list[str]:
+    """The columns (in table order) that fit ``width``, taken by priority.
+
+    A rich table with borders needs ``3`` characters per column plus ``1``.
+
+    >>> fit_columns({"a": ["1"], "bbbb": ["2"], "c": ["3"]}, ("c",), 12)
+    ['a', 'c']
+    """
+    need = {c: max([len(c), *map(len, values)]) + 3 for c, values in cells.items()}
+    order = [c for c in priority if c in cells] + [c for c in cells if c not in priority]
+    chosen: set[str] = set()
+    used = 1
+    for column in order:
+        if used + need[column] <= width or not chosen:
+            chosen.add(column)
+            used += need[column]
+    return [c for c in cells if c in chosen]
+
+
+def fmt(value: Any) -> str:
+    """How the CLI prints a value: integers plainly (node ids paste back), floats with 2
+    decimals (3 significant digits below 0.01), missing values as ``-``.
+
+    >>> [fmt(v) for v in (2113976443, 3.14159, 1e-05, float("nan"), None, True, "LFPO")]
+    ['2113976443', '3.14', '1e-05', '-', '-', 'yes', 'LFPO']
+    """
+    if value is None:
+        return "-"
+    if hasattr(value, "item") and not isinstance(value, str):  # numpy scalars
+        value = value.item()
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, int):
+        return str(value)
     if isinstance(value, float):
-        return f"{value:,.3f}" if abs(value) < 1000 else f"{value:,.1f}"
-    if isinstance(value, int) and not isinstance(value, bool):
-        return f"{value:,}"
+        if math.isnan(value):
+            return "-"
+        if value != 0 and abs(value) < 0.01:
+            return f"{value:.3g}"
+        return f"{value:.2f}"
     return str(value)
+
+
+class _Progress(Progress):
+    """The bar line (description, bar, count, elapsed, ETA), then each task's figures on a
+    line of their own that wraps at the terminal's width."""
+
+    def get_renderables(self) -> Any:
+        yield self.make_tasks_table(self.tasks)
+        for task in self.tasks:
+            if task.fields.get("info"):
+                yield Text(f"  {task.fields['info']}", overflow="fold")
 
 
 @contextlib.contextmanager
@@ -105,14 +196,15 @@ def progress(state: State, enabled: bool = True) -> Iterator[ProgressCallback]:
     if state.quiet or not enabled:
         yield lambda description, completed, total=None, **fields: None
         return
-    columns = (TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
-               TextColumn("{task.fields[info]}"), TimeElapsedColumn())
-    bar = Progress(*columns, console=err_console, transient=False)
+    columns = (TextColumn("[bold]{task.description}", table_column=Column(no_wrap=True)),
+               BarColumn(bar_width=24), MofNCompleteColumn(), TimeElapsedColumn(),
+               TextColumn("eta"), TimeRemainingColumn())
+    bar = _Progress(*columns, console=err_console, transient=False, expand=False)
     tasks: dict[str, Any] = {}
 
     def update(description: str, completed: float, total: float | None = None,
                **fields: Any) -> None:
-        info = "  ".join(f"{k} {_fmt(v)}" for k, v in fields.items())
+        info = "  ".join(f"{k} {fmt(v)}" for k, v in fields.items())
         if description not in tasks:
             if not tasks:
                 bar.start()  # only once there is something to show: no blank line otherwise

@@ -9,9 +9,7 @@ from pathlib import Path
 from typing import Any
 
 import typer
-from pydantic import ValidationError
-from rich.logging import RichHandler
-from typer.core import TyperGroup
+from typer.core import TyperGroup, TyperOption
 
 from cli import commands
 from cli.common import State, err_console
@@ -19,7 +17,7 @@ from pipeline import __version__
 from pipeline.errors import AirgroundError
 
 # Commands in the order the data flows; modules not listed follow alphabetically.
-ORDER = ["fetch_osm", "build_graph", "annotate_segments", "route", "train", "validate",
+ORDER = ["fetch_osm", "build_graph", "annotate_segments", "export", "route", "train", "validate",
          "simulate", "report", "status"]
 
 
@@ -38,12 +36,15 @@ class AirgroundGroup(TyperGroup):
                 raise
             err_console.print(f"[bold red]error:[/] {exc}", highlight=False, soft_wrap=True)
             raise typer.Exit(exc.exit_code) from None
-        except ValidationError as exc:  # a value that reached a model without load_config
+        except Exception as exc:
+            if not _is_validation_error(exc):
+                raise
+            # a value that reached a model without load_config
             state = ctx.obj if isinstance(ctx.obj, State) else None
             if state is not None and state.debug:
                 raise
             problems = "; ".join(f"{'.'.join(map(str, e['loc']))}: {e['msg']} (got {e['input']!r})"
-                                 for e in exc.errors())
+                                 for e in exc.errors())  # type: ignore[attr-defined]
             err_console.print(f"[bold red]error:[/] invalid value: {problems}", highlight=False,
                               soft_wrap=True)
             raise typer.Exit(2) from None
@@ -52,11 +53,31 @@ class AirgroundGroup(TyperGroup):
             raise typer.Exit(130) from None
 
 
+def _is_validation_error(exc: BaseException) -> bool:
+    """A pydantic ValidationError (pydantic is imported only if a command loaded it)."""
+    import sys
+
+    pydantic = sys.modules.get("pydantic")
+    return pydantic is not None and isinstance(exc, pydantic.ValidationError)
+
+
+_display_type_rich = TyperOption.display_type_rich
+
+
+def _no_flag_placeholder(self: TyperOption, ctx: Any) -> str | None:
+    """Flags (--json, --force, -v) take no value: no ``<bool>`` / ``<int>`` after them."""
+    if self.metavar is None and (self.is_flag or self.count):
+        return None
+    return _display_type_rich(self, ctx)
+
+
+TyperOption.display_type_rich = _no_flag_placeholder  # type: ignore[method-assign]
+
 app = typer.Typer(
     cls=AirgroundGroup,
     help="OpenStreetMap airport data to taxi-routing graphs, optimal routes and PPO taxi agents.",
     no_args_is_help=True,
-    add_completion=False,
+    add_completion=True,
     pretty_exceptions_enable=False,
     rich_markup_mode="rich",
 )
@@ -81,6 +102,8 @@ def main_options(
 ) -> None:
     """Global options shared by every command."""
     level = logging.WARNING if quiet else (logging.DEBUG if verbose > 1 else logging.INFO)
+    from rich.logging import RichHandler
+
     root = logging.getLogger()
     root.handlers[:] = [RichHandler(console=err_console, show_path=False, show_time=False)]
     root.setLevel(level)

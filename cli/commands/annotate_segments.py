@@ -13,6 +13,7 @@ from cli.common import (
     SetOpt,
     config_from,
     console,
+    examples,
     print_json,
     progress,
     state_of,
@@ -49,4 +50,7 @@ def annotate_segments_command(
 
 
 def register(app: typer.Typer) -> None:
-    app.command("annotate-segments")(annotate_segments_command)
+    app.command("annotate-segments", epilog=examples(
+        "airground annotate-segments",
+        "airground annotate-segments --graph LFPO-1a2b3c --force",
+    ))(annotate_segments_command)

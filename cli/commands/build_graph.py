@@ -13,6 +13,7 @@ from cli.common import (
     SetOpt,
     config_from,
     console,
+    examples,
     print_json,
     progress,
     state_of,
@@ -56,4 +57,7 @@ def build_graph_command(
 
 
 def register(app: typer.Typer) -> None:
-    app.command("build-graph")(build_graph_command)
+    app.command("build-graph", epilog=examples(
+        "airground build-graph LFPO",
+        "airground build-graph cyul.osm --set build_graph.connect_crossings=true",
+    ))(build_graph_command)

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from cli.common import JsonOpt, console, print_json, state_of, summary_table
+from cli.common import JsonOpt, console, examples, print_json, state_of, summary_table
 
 
 def export_command(
@@ -42,4 +42,7 @@ def export_command(
 
 
 def register(app: typer.Typer) -> None:
-    app.command("export")(export_command)
+    app.command("export", epilog=examples(
+        "airground export --format graphml --out lfpo.graphml",
+        "airground export --format geoparquet --out lfpo/ --airport LFPO",
+    ))(export_command)

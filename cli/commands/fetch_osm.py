@@ -13,6 +13,7 @@ from cli.common import (
     SetOpt,
     config_from,
     console,
+    examples,
     print_json,
     progress,
     state_of,
@@ -56,4 +57,7 @@ def fetch_osm_command(
 
 
 def register(app: typer.Typer) -> None:
-    app.command("fetch-osm")(fetch_osm_command)
+    app.command("fetch-osm", epilog=examples(
+        "airground fetch-osm LFPO --mirror ../shared/osm",
+        "airground fetch-osm CYUL",
+    ))(fetch_osm_command)

@@ -13,6 +13,7 @@ from cli.common import (
     SetOpt,
     config_from,
     console,
+    examples,
     print_json,
     progress,
     state_of,
@@ -58,4 +59,7 @@ def report_command(
 
 
 def register(app: typer.Typer) -> None:
-    app.command("report")(report_command)
+    app.command("report", epilog=examples(
+        "airground report",
+        "airground report --validation latest --simulation latest --force",
+    ))(report_command)

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import pandas as pd
 import typer
 
 from cli.common import (
@@ -13,8 +13,10 @@ from cli.common import (
     JsonOpt,
     SetOpt,
     State,
+    WideOpt,
     config_from,
     console,
+    examples,
     frame_table,
     print_json,
     progress,
@@ -22,24 +24,19 @@ from cli.common import (
     summary_table,
 )
 from pipeline.errors import UsageError
-from pipeline.route import (
-    Router,
-    RouteResult,
-    check_output,
-    load_router,
-    read_pairs,
-    route_geojson,
-    route_pair,
-    route_pairs,
-    route_steps,
-    write_routes,
-)
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+    from pipeline.route import Router, RouteResult
 
 ENDPOINT_HELP = ("OSM node id, stand/gate ref, holding-position ref or runway designator "
                  "(prefixes node:, stand:, gate:, hold:, runway: when ambiguous).")
 
 SHOWN_STEPS = ("step", "segment", "ref", "name", "aeroway", "turn_deg", "speed_kt", "length_m",
                "seconds")
+# Kept first when the terminal is narrow (the others follow while they fit; --wide: all).
+STEP_PRIORITY = ("step", "ref", "turn_deg", "speed_kt", "length_m", "seconds", "aeroway")
 
 
 def route_command(
@@ -65,8 +62,11 @@ def route_command(
     config: Path | None = ConfigOpt,
     sets: list[str] | None = SetOpt,
     json_out: bool = JsonOpt,
+    wide: bool = WideOpt,
 ) -> None:
     """Route between two endpoints (A*, DESIGN §4), or every pair of a CSV (--pairs)."""
+    from pipeline.route import check_output, load_router, read_pairs, route_geojson, route_pair
+
     state = state_of(ctx)
     cfg = config_from(config, sets).route
     if pairs is None and (origin is None or destination is None):
@@ -92,10 +92,13 @@ def route_command(
     if json_out:
         print_json({"artifact": str(router.artifact.path), **result.to_dict()})
         return
+    from pipeline.route import route_steps
+
     kind = "plain shortest path" if plain else "optimal route"
     title = f"{kind} {result.origin.label} -> {result.destination.label} ({router.artifact.id})"
     steps = route_steps(router, result.route)
-    console.print(frame_table(title, steps[list(SHOWN_STEPS)], max_rows=1000))
+    console.print(frame_table(title, steps[list(SHOWN_STEPS)], max_rows=1000, wide=wide,
+                              priority=STEP_PRIORITY))
     r = result.route
     totals: dict[str, object] = {
         "cost (s)": r.cost_s, "taxi time (s)": r.taxi_time_s, "length (m)": r.length_m,
@@ -112,6 +115,7 @@ def route_command(
 
 def _write_html(path: Path, router: Router, result: RouteResult, plain: bool) -> None:
     from pipeline.report import webmap
+    from pipeline.route import route_steps
 
     kind = "plain shortest path" if plain else "optimal route"
     title = f"{kind} {result.origin.label} -> {result.destination.label}"
@@ -129,6 +133,8 @@ def _write_html(path: Path, router: Router, result: RouteResult, plain: bool) ->
 
 def _batch(state: State, router: Router, frame: pd.DataFrame, target: Path, plain: bool,
            json_out: bool) -> None:
+    from pipeline.route import route_pairs, write_routes
+
     with progress(state, enabled=not json_out) as callback:
         routes = route_pairs(router, frame, plain=plain, progress=callback)
     meta = {**router.meta, "plain": plain}
@@ -145,4 +151,8 @@ def _batch(state: State, router: Router, frame: pd.DataFrame, target: Path, plai
 
 
 def register(app: typer.Typer) -> None:
-    app.command("route")(route_command)
+    app.command("route", epilog=examples(
+        "airground route --from stand:K30 --to runway:06",
+        "airground route --from K30 --to 06 --html route.html --geojson route.geojson",
+        "airground route --pairs pairs.csv --out routes.parquet",
+    ))(route_command)

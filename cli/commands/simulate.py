@@ -11,8 +11,10 @@ from cli.common import (
     ForceOpt,
     JsonOpt,
     SetOpt,
+    WideOpt,
     config_from,
     console,
+    examples,
     frame_table,
     print_json,
     progress,
@@ -23,6 +25,9 @@ from cli.common import (
 _AIRCRAFT_COLUMNS = ("aircraft", "origin", "destination", "reached", "n_nodes", "n_optimal",
                      "delta", "scheduled_s", "arrival_s", "taxi_time_s",
                      "reservation_arrival_s", "reservation_delay_s")
+# The table's columns at 80 columns, by importance (--wide: all of _AIRCRAFT_COLUMNS + names).
+_PRIORITY = ("aircraft", "callsign", "reached", "delta", "taxi_time_s", "reservation_delay_s",
+             "scheduled_s", "arrival_s", "n_nodes", "n_optimal")
 
 
 def simulate_command(
@@ -45,9 +50,13 @@ def simulate_command(
     sets: list[str] | None = SetOpt,
     json_out: bool = JsonOpt,
     force: bool = ForceOpt,
+    wide: bool = WideOpt,
 ) -> None:
-    """Fly N aircraft with one shared policy, time-stamp them, count conflicts, and compare
-    with the conflict-free reservation baseline."""
+    """Fly N aircraft with one shared policy; time-stamp, sample and check them for conflicts.
+
+    Compares with the conflict-free reservation baseline; writes legs, conflicts and
+    1 Hz position samples (tracks.parquet, the layout of the traffic library).
+    """
     from pipeline.traffic.simulate import run_simulate
     state = state_of(ctx)
     cfg = config_from(config, sets)
@@ -65,13 +74,18 @@ def simulate_command(
     verb = "reused (up to date; --force to redo)" if result.reused else "wrote"
     console.print(summary_table(f"simulate {artifact.label}: {verb} {artifact.path}",
                                 artifact.summary))
-    console.print(frame_table("aircraft", aircraft_frame[list(_AIRCRAFT_COLUMNS)]))
+    names = [c for c in ("flight", "callsign") if c in aircraft_frame]
+    shown = aircraft_frame[["aircraft", *names, *_AIRCRAFT_COLUMNS[1:]]]
+    console.print(frame_table("aircraft", shown, wide=wide, priority=_PRIORITY))
     if "experiment.parquet" in artifact.manifest["outputs"]:
         table = artifact.read_table("experiment.parquet")
         shown = ["aircraft", "method", "samples", "node_per_100", "head_on_per_100",
                  "closing_per_100", "conflicts_per_100", "taxi_time_mean_s", "delay_mean_s"]
-        console.print(frame_table("experiment", table[shown]))
+        console.print(frame_table("experiment", table[shown], wide=wide))
 
 
 def register(app: typer.Typer) -> None:
-    app.command("simulate")(simulate_command)
+    app.command("simulate", epilog=examples(
+        "airground simulate --policy router --aircraft 20",
+        "airground simulate --schedule flights.csv --set tracks.rate_s=0.5",
+    ))(simulate_command)

@@ -12,6 +12,7 @@ from cli.common import (
     SetOpt,
     config_from,
     console,
+    examples,
     print_json,
     progress,
     state_of,
@@ -59,4 +60,8 @@ def train_command(
 
 
 def register(app: typer.Typer) -> None:
-    app.command("train")(train_command)
+    app.command("train", epilog=examples(
+        "airground train configs/ppo.yaml",
+        "airground train configs/ppo.yaml --set logger.backend=tensorboard",
+        "airground train configs/paper.yaml --set 'env.airports=[CYUL]'",
+    ))(train_command)

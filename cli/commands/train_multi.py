@@ -12,6 +12,7 @@ from cli.common import (
     SetOpt,
     config_from,
     console,
+    examples,
     print_json,
     progress,
     state_of,
@@ -47,4 +48,5 @@ def train_multi_command(
 
 
 def register(app: typer.Typer) -> None:
-    app.command("train-multi")(train_multi_command)
+    app.command("train-multi", epilog=examples(
+        "airground train-multi configs/multi.yaml --policy latest"))(train_multi_command)

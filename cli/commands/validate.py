@@ -11,8 +11,10 @@ from cli.common import (
     ForceOpt,
     JsonOpt,
     SetOpt,
+    WideOpt,
     config_from,
     console,
+    examples,
     frame_table,
     print_json,
     progress,
@@ -46,6 +48,7 @@ def validate_command(
     sets: list[str] | None = SetOpt,
     json_out: bool = JsonOpt,
     force: bool = ForceOpt,
+    wide: bool = WideOpt,
 ) -> None:
     """Validate a policy against the optimal router; exit 1 when a threshold is missed.
 
@@ -79,9 +82,12 @@ def validate_command(
                          for a in result.summary["airport"]]  # details: the error line
         verb = "up to date (--force to redo)" if result.reused else "wrote"
         console.print(frame_table(f"validate policy {policy_id}: {verb} {result.artifact.path}",
-                                  frame))
+                                  frame, wide=wide))
     check_thresholds(result)
 
 
 def register(app: typer.Typer) -> None:
-    app.command("validate")(validate_command)
+    app.command("validate", epilog=examples(
+        "airground validate LFPO --mirror ../shared/osm",
+        "airground validate --policy latest --graph latest --json",
+    ))(validate_command)
