@@ -119,7 +119,8 @@ def frame_table(title: str, frame: Any, max_rows: int = 60, *, wide: bool = Fals
     """
     head = frame.head(max_rows)
     cells = {str(c): [fmt(v) for v in head[c]] for c in head.columns}
-    shown = list(cells) if wide else fit_columns(cells, priority, width or console.width)
+    width = width or console.width
+    shown = list(cells) if wide else fit_columns(cells, priority, width)
     table = Table()
     for column in shown:
         table.add_column(column, justify="right", no_wrap=True)
@@ -132,7 +133,24 @@ def frame_table(title: str, frame: Any, max_rows: int = 60, *, wide: bool = Fals
     if left:
         parts.append(Text(f"not shown at this width: {', '.join(left)} (--wide shows them)",
                           style="dim"))
-    return Group(*parts)
+    need = 1 + sum(max([len(c), *map(len, cells[c])]) + 3 for c in shown)
+    return Group(*parts) if need <= width else _AtWidth(Group(*parts), need)
+
+
+class _AtWidth:
+    """Render at ``width`` columns even when the console is narrower (``--wide``; print it
+    with :func:`show`, which does not crop)."""
+
+    def __init__(self, renderable: RenderableType, width: int) -> None:
+        self.renderable, self.width = renderable, width
+
+    def __rich_console__(self, console: Console, options: Any) -> Any:
+        yield from console.render(self.renderable, options.update_width(self.width))
+
+
+def show(renderable: RenderableType) -> None:
+    """Print a table on stdout, never cropped to the terminal (``--wide`` tables overflow)."""
+    console.print(renderable, crop=False)
 
 
 def fit_columns(cells: Mapping[str, list[str]], priority: tuple[str, ...], width: int

@@ -11,10 +11,10 @@ from cli.common import JsonOpt, console, examples, print_json, state_of, summary
 
 def export_command(
     ctx: typer.Context,
-    fmt: str = typer.Option(..., "--format", "-F", metavar="geoparquet|graphml|geojson|gpkg",
-                            help="geoparquet: a folder with nodes.parquet and edges.parquet; "
-                                 "gpkg: layers nodes and edges; geojson: one file; graphml: "
-                                 "an OSMnx MultiDiGraph."),
+    fmt: str = typer.Option(..., "--format", "-F", metavar="FORMAT",
+                            help="geoparquet (a folder: nodes.parquet, edges.parquet), gpkg "
+                                 "(layers nodes, edges), geojson (one file) or graphml (an "
+                                 "OSMnx MultiDiGraph)."),
     out: Path = typer.Option(..., "--out", "-o", help="File (folder for geoparquet) to write."),
     graph: str = typer.Option("latest", "--graph", "-g", metavar="latest|ID|PATH",
                               help="The annotate-segments artifact to export."),
@@ -24,8 +24,8 @@ def export_command(
 ) -> None:
     """Export the graph for geopandas/QGIS (GeoParquet, GeoPackage, GeoJSON) or OSMnx.
 
-    Example: [bold]airground export --format graphml --out lfpo.graphml[/], then
-    [bold]osmnx.load_graphml("lfpo.graphml")[/].
+    Read back with geopandas.read_parquet, geopandas.read_file or
+    osmnx.load_graphml (see docs/interop.md).
     """
     from pipeline.annotate_segments import load_graph
     from pipeline.export import export_graph

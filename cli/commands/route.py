@@ -20,6 +20,7 @@ from cli.common import (
     frame_table,
     print_json,
     progress,
+    show,
     state_of,
     summary_table,
 )
@@ -97,8 +98,8 @@ def route_command(
     kind = "plain shortest path" if plain else "optimal route"
     title = f"{kind} {result.origin.label} -> {result.destination.label} ({router.artifact.id})"
     steps = route_steps(router, result.route)
-    console.print(frame_table(title, steps[list(SHOWN_STEPS)], max_rows=1000, wide=wide,
-                              priority=STEP_PRIORITY))
+    show(frame_table(title, steps[list(SHOWN_STEPS)], max_rows=1000, wide=wide,
+                     priority=STEP_PRIORITY))
     r = result.route
     totals: dict[str, object] = {
         "cost (s)": r.cost_s, "taxi time (s)": r.taxi_time_s, "length (m)": r.length_m,

@@ -18,6 +18,7 @@ from cli.common import (
     frame_table,
     print_json,
     progress,
+    show,
     state_of,
     summary_table,
 )
@@ -54,8 +55,8 @@ def simulate_command(
 ) -> None:
     """Fly N aircraft with one shared policy; time-stamp, sample and check them for conflicts.
 
-    Compares with the conflict-free reservation baseline; writes legs, conflicts and
-    1 Hz position samples (tracks.parquet, the layout of the traffic library).
+    Compares with the conflict-free reservation baseline. Writes the legs, the
+    conflicts and 1 Hz position samples (tracks.parquet, as the traffic library).
     """
     from pipeline.traffic.simulate import run_simulate
     state = state_of(ctx)
@@ -76,12 +77,12 @@ def simulate_command(
                                 artifact.summary))
     names = [c for c in ("flight", "callsign") if c in aircraft_frame]
     shown = aircraft_frame[["aircraft", *names, *_AIRCRAFT_COLUMNS[1:]]]
-    console.print(frame_table("aircraft", shown, wide=wide, priority=_PRIORITY))
+    show(frame_table("aircraft", shown, wide=wide, priority=_PRIORITY))
     if "experiment.parquet" in artifact.manifest["outputs"]:
         table = artifact.read_table("experiment.parquet")
         shown = ["aircraft", "method", "samples", "node_per_100", "head_on_per_100",
                  "closing_per_100", "conflicts_per_100", "taxi_time_mean_s", "delay_mean_s"]
-        console.print(frame_table("experiment", table[shown], wide=wide))
+        show(frame_table("experiment", table[shown], wide=wide))
 
 
 def register(app: typer.Typer) -> None:

@@ -13,11 +13,11 @@ from cli.common import (
     SetOpt,
     WideOpt,
     config_from,
-    console,
     examples,
     frame_table,
     print_json,
     progress,
+    show,
     state_of,
 )
 
@@ -81,8 +81,8 @@ def validate_command(
         frame["gate"] = ["missed" if result.missed.get(a) else "ok"
                          for a in result.summary["airport"]]  # details: the error line
         verb = "up to date (--force to redo)" if result.reused else "wrote"
-        console.print(frame_table(f"validate policy {policy_id}: {verb} {result.artifact.path}",
-                                  frame, wide=wide))
+        show(frame_table(f"validate policy {policy_id}: {verb} {result.artifact.path}",
+                         frame, wide=wide))
     check_thresholds(result)
 
 
