@@ -41,8 +41,9 @@ function airgroundMap(id, data) {
                                 className: "ag-hold"}).bindTooltip(h.t);
   });
   group("routes", data.routes, function (r) {
-    return L.polyline(r.c, {color: r.colour, weight: 5, opacity: 0.85, dashArray: r.dash || null,
-                            className: "ag-route"}).bindTooltip(r.name, {sticky: true});
+    return L.polyline(r.c, {color: r.colour, weight: r.w || 5, opacity: 0.85,
+                            dashArray: r.dash || null, className: "ag-route"})
+      .bindTooltip(r.name, {sticky: true});
   });
   group("endpoints", data.points, function (p) {
     return L.circleMarker(p.p, {radius: 8, color: "#000", weight: 1, fillColor: p.colour,

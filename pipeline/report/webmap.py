@@ -116,9 +116,9 @@ def segment_lines(segments: pd.DataFrame, segment_ids: Iterable[int]
 
 
 def route_entry(name: str, lines: list[list[list[float]]], colour: str,
-                dash: str | None = None) -> dict[str, Any]:
+                dash: str | None = None, weight: int = 5) -> dict[str, Any]:
     """One route of a map: its segments' polylines, drawn as one path."""
-    return {"name": name, "c": lines, "colour": colour, "dash": dash}
+    return {"name": name, "c": lines, "colour": colour, "dash": dash, "w": weight}
 
 
 def point_entry(lat: float, lon: float, text: str, colour: str) -> dict[str, Any]:
@@ -200,19 +200,19 @@ def validation_maps(graphs: dict[str, Artifact], picks: pd.DataFrame) -> list[st
                 f"scenario {scenario} optimal: {row['n_optimal']} nodes, "
                 f"{row['cost_optimal_s']:.0f} s", segment_lines(segments,
                                                                 row["optimal_segment_ids"]),
-                OPTIMAL))
+                OPTIMAL, weight=9))  # under the agent's: both show where they agree
             data["routes"].append(route_entry(
                 f"scenario {scenario} agent: {row['n_agent']} nodes, delta "
                 f"{row['delta']:.1f} %", segment_lines(segments, row["agent_segment_ids"]),
-                AGENT, "8 6"))
+                AGENT, "8 6", weight=3))
             for node_id, text, fill in ((row["departure_id"], "departure", "#ff8c00"),
                                         (row["destination_id"], "destination", OPTIMAL)):
                 data["points"].append(point_entry(
                     where.at[int(node_id), "lat"], where.at[int(node_id), "lon"],
                     f"scenario {scenario} {text} {int(node_id)}", fill))
         blocks.append(map_block(f"map-{airport}", data, (
-            f"{airport}: interactive map of the scenarios above (green: optimal, red dashed: "
-            "agent; hover a segment for its taxiway ref; layers at the top right).")))
+            f"{airport}: the scenarios drawn below on an interactive map (wide green: optimal, "
+            "red dashed: agent; hover a segment for its taxiway ref; layers at the top right).")))
     return blocks
 
 
