@@ -53,7 +53,7 @@ def build_graph_command(
     rows.update({f"kind {k}": v for k, v in summary.get("kinds", {}).items()})
     console.print(summary_table(f"build-graph {artifact.label}: {verb} {artifact.path}", rows))
     for problem in artifact.read_json("report.json")["problems"]:
-        console.print(f"[yellow]note:[/] {problem}", highlight=False, soft_wrap=True)
+        console.print(f"[yellow]note:[/] {problem}", highlight=False)  # wrapped at words
 
 
 def register(app: typer.Typer) -> None:

@@ -67,22 +67,23 @@ def simulate_command(
                               progress=callback)
     artifact = result.artifact
     aircraft_frame = artifact.read_table("aircraft.parquet")
+    names = [c for c in ("flight", "callsign") if c in aircraft_frame]
+    shown = aircraft_frame[["aircraft", *names, *_AIRCRAFT_COLUMNS[1:]]]
     if json_out:
         print_json({"artifact": str(artifact.path), "reused": result.reused,
                     "summary": artifact.summary,
-                    "aircraft": aircraft_frame[list(_AIRCRAFT_COLUMNS)].to_dict("records")})
+                    "aircraft": shown.to_dict("records")})
         return
     verb = "reused (up to date; --force to redo)" if result.reused else "wrote"
     console.print(summary_table(f"simulate {artifact.label}: {verb} {artifact.path}",
                                 artifact.summary))
-    names = [c for c in ("flight", "callsign") if c in aircraft_frame]
-    shown = aircraft_frame[["aircraft", *names, *_AIRCRAFT_COLUMNS[1:]]]
     show(frame_table("aircraft", shown, wide=wide, priority=_PRIORITY))
     if "experiment.parquet" in artifact.manifest["outputs"]:
         table = artifact.read_table("experiment.parquet")
-        shown = ["aircraft", "method", "samples", "node_per_100", "head_on_per_100",
-                 "closing_per_100", "conflicts_per_100", "taxi_time_mean_s", "delay_mean_s"]
-        show(frame_table("experiment", table[shown], wide=wide))
+        columns = ["aircraft", "method", "samples", "node_per_100", "head_on_per_100",
+                   "closing_per_100", "conflicts_per_100", "taxi_time_mean_s", "delay_mean_s"]
+        show(frame_table("experiment", table[columns], wide=wide, priority=(
+            "aircraft", "method", "samples", "conflicts_per_100", "delay_mean_s")))
 
 
 def register(app: typer.Typer) -> None:

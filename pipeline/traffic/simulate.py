@@ -24,6 +24,9 @@ Artifact (stage ``simulate``, schema 1):
 - ``routes.json``: each aircraft's route as OSM node ids; ``routes.geojson``:
   the same as lon/lat LineStrings (``method`` shared or reservation), for
   QGIS and the report's figures (:mod:`pipeline.traffic.figures`);
+- ``tracks.parquet``: position samples every ``tracks.rate_s`` in the layout of
+  the ``traffic`` library (:mod:`pipeline.traffic.tracks`); every output carries
+  the flight names (a schedule's ``flight`` / ``callsign`` columns);
 - ``experiment.parquet`` when ``samples`` is given: the conflicts / delay
   table of :func:`pipeline.traffic.experiment.traffic_experiment`.
 """
@@ -53,7 +56,7 @@ from pipeline.traffic.experiment import (
 )
 from pipeline.traffic.figures import routes_geojson
 from pipeline.traffic.reservation import reserve_routes
-from pipeline.traffic.tracks import flight_names, sample_tracks, with_flights
+from pipeline.traffic.tracks import flight_names, named_features, sample_tracks, with_flights
 from pipeline.traffic.trajectory import Trajectories, build_trajectories
 
 log = logging.getLogger(__name__)
@@ -150,9 +153,10 @@ def run_simulate(store: ArtifactStore, config: Config, policy_ref: str = "latest
             "aircraft": [{"aircraft": int(i), "flight": names["flight"][i], "nodes": [
                 int(x) for x in graph.net.node_ids[_nodes(graph, r, o)]]} for i, (r, o) in
                 enumerate(zip(flight.shared.routes(), flight.shared.origin, strict=True))]})
-        writer.write_json("routes.geojson", routes_geojson(
+        writer.write_json("routes.geojson", named_features(routes_geojson(
             graph.net.segments, graph.net.node_ids,
-            {"shared": flight.shared.routes(), "reservation": flight.reservation.routes()}))
+            {"shared": flight.shared.routes(), "reservation": flight.reservation.routes()}),
+            names))
         summary = dict(flight.summary)
         if samples is not None:
             route_fn = route_function(graph, policy, routes, sim.step_limit_alpha)

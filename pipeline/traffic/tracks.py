@@ -27,6 +27,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from datetime import datetime
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -105,6 +106,17 @@ def with_flights(frame: pd.DataFrame, flights: pd.DataFrame, column: str = "airc
         out.insert(at + offset, f"{name}{suffix}",
                    names[name].reindex(out[column].to_numpy()).to_numpy())
     return out
+
+
+def named_features(collection: dict[str, Any], flights: pd.DataFrame) -> dict[str, Any]:
+    """A FeatureCollection whose features carry an ``aircraft`` property, with its
+    ``flight`` and ``callsign`` added."""
+    names = flights.set_index("aircraft")
+    for feature in collection["features"]:
+        a = feature["properties"]["aircraft"]
+        feature["properties"].update(flight=str(names.at[a, "flight"]),
+                                     callsign=str(names.at[a, "callsign"]))
+    return collection
 
 
 def sample_tracks(methods: Mapping[str, Trajectories], graph: StateGraph, cfg: TracksConfig,

@@ -72,3 +72,16 @@ def test_logger_is_not_part_of_the_fingerprint_and_options_are_checked(tmp_path:
                                  "train.seed=5"])
     with pytest.raises(ConfigError, match=r"csv backend takes none"):
         run_train(bad, store)
+
+
+@pytest.mark.parametrize("backend", ["wandb", "mlflow"])
+def test_a_backend_without_its_package_says_what_to_install(backend: str, tmp_path: Path) -> None:
+    import importlib.util
+
+    from pipeline.config import LoggerConfig
+    from pipeline.rl.loggers import MetricsLogger
+
+    if importlib.util.find_spec(backend) is not None:
+        pytest.skip(f"{backend} is installed here (this checks the message without it)")
+    with pytest.raises(ConfigError, match=rf"needs the {backend} package.*pip install {backend}"):
+        MetricsLogger(LoggerConfig(backend=backend), tmp_path, "run")

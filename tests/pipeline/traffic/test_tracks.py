@@ -105,6 +105,9 @@ def test_lfpo_schedule_names_reach_every_output(lfpo_store: ArtifactStore,
     assert set(legs["flight"]) == {"AF1234", "U24567"}
     assert [r["flight"] for r in json.loads(art.file("routes.json").read_text())["aircraft"]
             ] == ["AF1234", "U24567"]
+    features = json.loads(art.file("routes.geojson").read_text())["features"]
+    assert {(f["properties"]["method"], f["properties"]["callsign"]) for f in features} == {
+        (m, c) for m in ("shared", "reservation") for c in ("AFR1234", "EZY4567")}
     assert {"flight_a", "callsign_a", "flight_b", "callsign_b"} <= set(
         art.read_table("conflicts.parquet").columns)
     tracks = art.read_table("tracks.parquet")
