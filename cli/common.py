@@ -110,7 +110,7 @@ def summary_table(title: str, rows: Mapping[str, Any]) -> Group:
 
 
 def frame_table(title: str, frame: Any, max_rows: int = 60, *, wide: bool = False,
-                priority: tuple[str, ...] = (), width: int | None = None) -> Group:
+                priority: tuple[str, ...] = (), width: int | None = None) -> RenderableType:
     """A title line over a rich table of a pandas DataFrame (first ``max_rows`` rows).
 
     Unless ``wide``, only the columns that fit ``width`` (the console's) are shown:
