@@ -281,6 +281,24 @@ def test_report_map_draws_the_graph_and_the_routes(report: Artifact, served: str
     assert 'data-ready="yes"' in dom and "leaflet-tooltip-pane" in dom
 
 
+HOVER = """<script>window.addEventListener("load", function () {
+  var path = document.querySelector("path.ag-segment"), box = path.getBoundingClientRect();
+  path.dispatchEvent(new MouseEvent("mouseover", {bubbles: true, clientX: box.x + box.width / 2,
+                                                  clientY: box.y + box.height / 2}));
+});</script></body>"""
+
+
+def test_hovering_a_segment_shows_its_taxiway_ref(report: Artifact, tmp_path: Path) -> None:
+    copy = tmp_path / "page"
+    shutil.copytree(report.path, copy)
+    page = copy / "index.html"  # the test adds a mouse-over on the first segment (id 0)
+    page.write_text(page.read_text(encoding="utf-8").replace("</body>", HOVER), encoding="utf-8")
+    for url in _serve(copy):
+        dom = dump_dom(url, tmp_path / "profile")
+    tips = re.findall(r'<div class="leaflet-tooltip[^>]*>([^<]*)', dom)
+    assert tips == ["T0 · taxiway · 100 m"]  # segment 0 of DTR: ref T0, A to B, 100 m
+
+
 def test_simulation_map_slider_moves_the_aircraft(tmp_path: Path) -> None:
     from pipeline.traffic.simulate import run_simulate
 
