@@ -133,3 +133,14 @@ def test_training_progress_has_an_eta_and_one_final_line(tmp_path: Path) -> None
     figures = [line for line in lines if line.startswith("  steps/s ")]
     assert len(figures) == 1 and "alpha 1.00" in figures[0] and "eval" in figures[0]
     assert widest(result.stdout) <= 80
+
+
+def test_cli_doctests() -> None:
+    import doctest
+
+    from cli import common
+    from cli.commands import status
+
+    for module in (common, status):
+        result = doctest.testmod(module)
+        assert result.attempted >= 1 and result.failed == 0, module.__name__

@@ -125,3 +125,12 @@ def test_lfpo_schedule_names_reach_every_output(lfpo_store: ArtifactStore,
         assert sum(steps) == pytest.approx(row["length_m"], rel=0.03)
     assert shared["groundspeed"].max() <= 30.5 and shared["track"].between(0, 360).all()
     assert tracks["timestamp"].dt.tz is not None
+
+
+def test_tracks_doctests() -> None:
+    import doctest
+
+    from pipeline.traffic import tracks
+
+    result = doctest.testmod(tracks)
+    assert result.attempted >= 1 and result.failed == 0
