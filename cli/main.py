@@ -11,14 +11,12 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import typer
-from rich.logging import RichHandler
 from rich.text import Text
-from typer.core import TyperGroup
+from typer.core import TyperGroup, TyperOption
 
 from cli import _interrupted_while_starting, commands
 from cli.common import State, err_console, error_line
 from pipeline import __version__
-from pipeline.artifacts import LEFTOVER_MAX_AGE_S
 from pipeline.errors import UsageError
 
 if TYPE_CHECKING:  # the base Context that TyperGroup's methods take (click's, vendored by typer)
@@ -26,7 +24,7 @@ if TYPE_CHECKING:  # the base Context that TyperGroup's methods take (click's, v
 
 # Commands in the order the data flows; modules not listed follow alphabetically.
 ORDER = ["fetch_osm", "build_graph", "annotate_segments", "route", "train", "validate",
-         "simulate", "report", "status"]
+         "simulate", "report", "status", "export"]
 
 
 class AirgroundGroup(TyperGroup):
@@ -52,11 +50,23 @@ class AirgroundGroup(TyperGroup):
             raise typer.Exit(rendered[1]) from None
 
 
+_display_type_rich = TyperOption.display_type_rich
+
+
+def _no_flag_placeholder(self: TyperOption, ctx: Any) -> str | None:
+    """Flags (--json, --force, -v) take no value: no ``<bool>`` / ``<int>`` after them."""
+    if self.metavar is None and (self.is_flag or self.count):
+        return None
+    return _display_type_rich(self, ctx)
+
+
+TyperOption.display_type_rich = _no_flag_placeholder  # type: ignore[method-assign]
+
 app = typer.Typer(
     cls=AirgroundGroup,
     help="OpenStreetMap airport data to taxi-routing graphs, optimal routes and PPO taxi agents.",
     no_args_is_help=True,
-    add_completion=False,
+    add_completion=True,
     pretty_exceptions_enable=False,
     rich_markup_mode="rich",
 )
@@ -81,10 +91,14 @@ def main_options(
 ) -> None:
     """Global options shared by every command."""
     level = logging.WARNING if quiet else (logging.DEBUG if verbose > 1 else logging.INFO)
+    from rich.logging import RichHandler
+
     root = logging.getLogger()
     root.handlers[:] = [RichHandler(console=err_console, show_path=False, show_time=False)]
     root.setLevel(level)
     ctx.obj = State(artifacts=artifacts_folder(artifacts), debug=debug, quiet=quiet)
+    from pipeline.artifacts import LEFTOVER_MAX_AGE_S
+
     with contextlib.suppress(OSError):  # a read-only store keeps its leftovers
         for item in ctx.obj.store.clean(older_than_s=LEFTOVER_MAX_AGE_S):
             logging.getLogger(__name__).info("Removed %s, left over %.0f h ago",

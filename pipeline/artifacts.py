@@ -27,9 +27,7 @@ from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
-from typing import Any
-
-import pandas as pd
+from typing import TYPE_CHECKING, Any
 
 try:
     import fcntl
@@ -40,6 +38,9 @@ from pipeline import __version__, stages
 from pipeline.errors import ArtifactError
 from pipeline.paths import check_writable
 from pipeline.stages import Stage
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 log = logging.getLogger(__name__)
 
@@ -132,6 +133,8 @@ class Artifact:
 
     def read_table(self, name: str) -> pd.DataFrame:
         """Read one Parquet table of the artifact."""
+        import pandas as pd  # imported when a table is read: the CLI starts without pandas
+
         return pd.read_parquet(self.file(name))
 
     def read_json(self, name: str) -> Any:

@@ -27,6 +27,7 @@ from __future__ import annotations
 import re
 from collections import defaultdict
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -161,6 +162,31 @@ def _local_heading(graph: StateGraph, runway: Designator, node: int, *, leaving:
     bearing = graph.bearing_start[states] if leaving else graph.bearing_end[states]
     close = heading_change(bearing, runway.bearing_deg) <= 45.0
     return float(bearing[close][0]) if close.any() else runway.bearing_deg
+
+
+def schedule_node(graph: StateGraph, end: Any, role: str) -> int:
+    """The node a traffic schedule's endpoint stands for (simulate routes node to node).
+
+    A runway designator as a destination is the entry a departure lines up at nearest
+    to its threshold; as a departure (an arrival on that runway) the exit farthest from
+    the threshold (the aircraft rolled out and vacates at the last exit). Any other
+    endpoint is its node.
+    """
+    runway = getattr(end, "runway", None)
+    if runway is None:
+        return int(end.node)
+    net = graph.net
+    if role == "destination":
+        states, _ = lineup_ends(graph, runway)
+        nodes = np.unique(graph.head[states])
+    else:
+        nodes = np.array([n for n, _ in exit_starts(graph, runway)], np.int64)
+        if len(nodes) == 0:
+            raise RoutingError(f"runway {runway.name}: no taxiway leaves the runway; "
+                               "pick another arrival runway.")
+    dist = haversine_m(net.lat[nodes], net.lon[nodes], net.lat[runway.threshold],
+                       net.lon[runway.threshold])
+    return int(nodes[np.argmin(dist)] if role == "destination" else nodes[np.argmax(dist)])
 
 
 def crossed_runways(graph: StateGraph, states: np.ndarray) -> list[tuple[int, str]]:

@@ -36,7 +36,7 @@ ANNOTATE_SEGMENTS = Stage("annotate-segments")  # "the graph"
 TRAIN = Stage("train")  # train and train-multi: a policy
 VALIDATE = Stage("validate")
 SIMULATE = Stage("simulate")
-REPORT = Stage("report")
+REPORT = Stage("report", version=2)  # 2: interactive maps
 
 ALL = (FETCH_OSM, BUILD_GRAPH, ANNOTATE_SEGMENTS, TRAIN, VALIDATE, SIMULATE, REPORT)
 # Stages that derive data from data: a newer artifact of the same label supersedes the

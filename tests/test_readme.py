@@ -182,7 +182,7 @@ def test_first_screen_is_four_commands_to_a_stand_to_runway_route() -> None:
     assert first.mode == "run"
     commands = [c for c, _ in first.commands]
     assert len(commands) == 4 and commands[0] == "make install"
-    assert "route --from K30 --to W4@07/25" in commands[-1]
+    assert "route --from K30 --to 06" in commands[-1]  # a stand to a runway, lined up
     head = README.read_text(encoding="utf-8").splitlines()
     assert any(f"$ {commands[-1]}" == line for line in head[:30]), "not on the first screen"
 

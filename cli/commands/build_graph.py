@@ -13,6 +13,7 @@ from cli.common import (
     SetOpt,
     config_from,
     console,
+    examples,
     print_json,
     progress,
     state_of,
@@ -51,8 +52,11 @@ def build_graph_command(
     rows.update({f"kind {k}": v for k, v in summary.get("kinds", {}).items()})
     console.print(summary_table(f"build-graph {artifact.label}: {verb} {artifact.path}", rows))
     for problem in artifact.read_json("report.json")["problems"]:
-        console.print(f"[yellow]note:[/] {problem}", highlight=False, soft_wrap=True)
+        console.print(f"[yellow]note:[/] {problem}", highlight=False)  # wrapped at words
 
 
 def register(app: typer.Typer) -> None:
-    app.command("build-graph")(build_graph_command)
+    app.command("build-graph", epilog=examples(
+        "airground build-graph LFPO",
+        "airground build-graph cyul.osm --set build_graph.connect_crossings=true",
+    ))(build_graph_command)

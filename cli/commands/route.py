@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import pandas as pd
 import typer
 
 from cli.common import (
@@ -13,34 +13,32 @@ from cli.common import (
     JsonOpt,
     SetOpt,
     State,
+    WideOpt,
     config_from,
     console,
+    examples,
     frame_table,
     print_json,
     progress,
+    show,
     state_of,
     summary_table,
 )
 from pipeline.errors import UsageError
-from pipeline.paths import check_writable
-from pipeline.route import (
-    Router,
-    batch_summary,
-    check_output,
-    load_router,
-    read_pairs,
-    route_geojson,
-    route_pair,
-    route_pairs,
-    route_steps,
-    write_routes,
-)
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+    from pipeline.route import Router, RouteResult
 
 ENDPOINT_HELP = ("OSM node id, stand/gate ref, holding-position ref or runway designator "
                  "(prefixes node:, stand:, gate:, hold:, runway: when ambiguous).")
 
 SHOWN_STEPS = ("step", "segment", "ref", "name", "aeroway", "turn_deg", "speed_kt", "length_m",
                "seconds")
+INSTRUCTION_COLUMNS = ("kind", "ref", "runway", "distance_m", "node")
+# Kept first when the terminal is narrow (the others follow while they fit; --wide: all).
+STEP_PRIORITY = ("step", "ref", "turn_deg", "speed_kt", "length_m", "seconds", "aeroway")
 
 
 def route_command(
@@ -55,6 +53,9 @@ def route_command(
     plain: bool = typer.Option(False, "--plain",
                                help="Plain shortest path by length (turns ignored) instead."),
     geojson: Path | None = typer.Option(None, "--geojson", help="Write the route as GeoJSON."),
+    html_out: Path | None = typer.Option(None, "--html",
+                                         help="Write an interactive map of the route (one "
+                                              "HTML file, works offline)."),
     pairs: Path | None = typer.Option(None, "--pairs",
                                       help="Batch: CSV with columns from,to."),
     out: Path | None = typer.Option(None, "--out", "-o",
@@ -63,8 +64,19 @@ def route_command(
     config: Path | None = ConfigOpt,
     sets: list[str] | None = SetOpt,
     json_out: bool = JsonOpt,
+    wide: bool = WideOpt,
+    segments: bool = typer.Option(False, "--segments",
+                                  help="List every segment driven instead of the instructions."),
 ) -> None:
-    """Route between two endpoints (A*, docs/design.md §4), or every pair of a CSV (--pairs)."""
+    """Route between two endpoints (A*, docs/design.md §4), or every pair of a CSV (--pairs).
+
+    The route is given as a controller would say it (taxi via, hold short, cross, line
+    up; a runway designator as --to lines up on it, as --from starts at one of its exits);
+    --segments lists every segment driven instead.
+    """
+    from pipeline.paths import check_writable
+    from pipeline.route import check_output, load_router, read_pairs, route_geojson, route_pair
+
     state = state_of(ctx)
     cfg = config_from(config, sets).route
     if pairs is None and (origin is None or destination is None):
@@ -76,6 +88,8 @@ def route_command(
                          "0 to 360 (0 = north, 90 = east).")
     if geojson is not None:
         check_writable(geojson, "--geojson", fix="pass --geojson FILE in a writable folder")
+    if pairs is not None and html_out is not None:
+        raise UsageError("--html draws one route; pass --from and --to, not --pairs.")
     if pairs is not None:  # check the output name and read the pairs before any routing
         target = check_output(out or pairs.with_name(f"{pairs.stem}-routes.parquet"))
         frame = read_pairs(pairs)
@@ -88,13 +102,26 @@ def route_command(
     if geojson is not None:
         geojson.parent.mkdir(parents=True, exist_ok=True)
         geojson.write_text(json.dumps(route_geojson(router, result)), encoding="utf-8")
+    if html_out is not None:
+        _write_html(html_out, router, result, plain)
     if json_out:
         print_json({"artifact": str(router.artifact.path), **result.to_dict()})
         return
+    import pandas as pd
+
+    from pipeline.route import route_steps
+
     kind = "plain shortest path" if plain else "optimal route"
-    title = f"{kind} {result.origin.label} -> {result.destination.label} ({router.artifact.id})"
-    steps = route_steps(router, result.route)
-    console.print(frame_table(title, steps[list(SHOWN_STEPS)], max_rows=1000))
+    title = (f"{kind} {result.origin.label} -> {result.destination.label} "
+             f"({router.artifact.label} {router.artifact.id})")
+    if segments:
+        steps = route_steps(router, result.route)
+        show(frame_table(title, steps[list(SHOWN_STEPS)], max_rows=1000, wide=wide,
+                         priority=STEP_PRIORITY))
+    else:
+        said = pd.DataFrame(result.said.steps, columns=list(INSTRUCTION_COLUMNS))
+        show(frame_table(title, said, max_rows=1000, wide=wide, priority=INSTRUCTION_COLUMNS))
+        console.print(result.said.text, highlight=False, soft_wrap=True)
     r = result.route
     totals: dict[str, object] = {
         "cost (s)": r.cost_s, "taxi time (s)": r.taxi_time_s, "length (m)": r.length_m,
@@ -104,11 +131,33 @@ def route_command(
         totals["one-way segments driven backwards"] = result.wrong_way
     if geojson is not None:
         totals["geojson"] = str(geojson)
+    if html_out is not None:
+        totals["map"] = str(html_out)
     console.print(summary_table("totals", totals))
+
+
+def _write_html(path: Path, router: Router, result: RouteResult, plain: bool) -> None:
+    from pipeline.report import webmap
+    from pipeline.route import route_steps
+
+    kind = "plain shortest path" if plain else "optimal route"
+    title = f"{kind} {result.origin.label} -> {result.destination.label}"
+    r = result.route
+    data = webmap.route_map_data(
+        router.net.nodes, router.net.segments, r.segment_ids, result.origin.node_id,
+        result.destination.node_id, f"{title}: {r.cost_s:.0f} s, {r.length_m:.0f} m",
+        "#7f7f7f" if plain else "#2ca02c", (result.origin.label, result.destination.label))
+    steps = route_steps(router, r)[list(SHOWN_STEPS)]
+    table = steps.to_html(index=False, border=0, float_format=lambda v: f"{v:.1f}", na_rep="")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(webmap.route_page(f"{title} ({router.artifact.label})", data, table),
+                    encoding="utf-8")
 
 
 def _batch(state: State, router: Router, frame: pd.DataFrame, target: Path, plain: bool,
            json_out: bool) -> None:
+    from pipeline.route import batch_summary, route_pairs, write_routes
+
     with progress(state, enabled=not json_out) as callback:
         routes = route_pairs(router, frame, plain=plain, progress=callback)
     meta = {**router.meta, "plain": plain}
@@ -122,4 +171,8 @@ def _batch(state: State, router: Router, frame: pd.DataFrame, target: Path, plai
 
 
 def register(app: typer.Typer) -> None:
-    app.command("route")(route_command)
+    app.command("route", epilog=examples(
+        "airground route --from stand:K30 --to runway:06",
+        "airground route --from K30 --to 06 --html route.html --geojson route.geojson",
+        "airground route --pairs pairs.csv --out routes.parquet",
+    ))(route_command)

@@ -8,7 +8,7 @@ from typing import Any
 import typer
 from rich.table import Table
 
-from cli.common import JsonOpt, console, print_json, state_of
+from cli.common import JsonOpt, console, examples, print_json, state_of
 
 COLOURS = {"ok": "green", "stale": "yellow", "corrupt": "red", "unreadable": "red",
            "broken": "red"}
@@ -38,10 +38,10 @@ def status(ctx: typer.Context, json_out: bool = JsonOpt,
                     "removed": gone})
         return
     table = Table(title=f"artifacts in {store.root}", title_justify="left")
-    for column in ("stage", "artifact", "created_at", "state"):
+    for column in ("stage", "artifact", "created (UTC)", "state"):
         table.add_column(column)
     for row in rows:
-        table.add_row(row["stage"], row["artifact"], str(row["created_at"] or ""),
+        table.add_row(row["stage"], row["artifact"], _short_time(row["created_at"]),
                       f"[{COLOURS[row['state']]}]{row['state']}[/]")
     console.print(table if rows else f"no artifacts in {store.root}")
     if gone:
@@ -62,5 +62,15 @@ def _mb(items: list[dict]) -> str:
     return f"{sum(i['bytes'] for i in items) / 1e6:,.1f}"
 
 
+def _short_time(stamp: object) -> str:
+    """ISO time to the second, without the zone (times are UTC): fits 80 columns.
+
+    >>> _short_time("2026-12-15T01:20:31.123456+00:00")
+    '2026-12-15 01:20:31'
+    """
+    return str(stamp)[:19].replace("T", " ") if stamp else "-"
+
+
 def register(app: typer.Typer) -> None:
-    app.command("status")(status)
+    app.command("status", epilog=examples(
+        "airground status", "airground status --json"))(status)

@@ -11,11 +11,13 @@ from cli.common import (
     ForceOpt,
     JsonOpt,
     SetOpt,
+    WideOpt,
     config_from,
-    console,
+    examples,
     frame_table,
     print_json,
     progress,
+    show,
     state_of,
 )
 
@@ -46,6 +48,7 @@ def validate_command(
     sets: list[str] | None = SetOpt,
     json_out: bool = JsonOpt,
     force: bool = ForceOpt,
+    wide: bool = WideOpt,
 ) -> None:
     """Validate a policy against the optimal router; exit 1 when a threshold is missed.
 
@@ -77,10 +80,13 @@ def validate_command(
         frame["gate"] = ["missed" if result.missed.get(a) else "ok"
                          for a in result.table["airport"]]  # details: the error line
         verb = "up to date (--force to redo)" if result.reused else "wrote"
-        console.print(frame_table(f"validate policy {policy_id}: {verb} {result.artifact.path}",
-                                  frame))
+        show(frame_table(f"validate policy {policy_id}: {verb} {result.artifact.path}",
+                         frame, wide=wide))
     check_thresholds(result)
 
 
 def register(app: typer.Typer) -> None:
-    app.command("validate")(validate_command)
+    app.command("validate", epilog=examples(
+        "airground validate LFPO --mirror ../shared/osm",
+        "airground validate --policy latest --graph latest --json",
+    ))(validate_command)

@@ -24,6 +24,9 @@ Artifact (stage ``simulate``, schema 1):
 - ``routes.json``: each aircraft's route as OSM node ids; ``routes.geojson``:
   the same as lon/lat LineStrings (``method`` shared or reservation), for
   QGIS and the report's figures (:mod:`pipeline.traffic.figures`);
+- ``tracks.parquet``: position samples every ``tracks.rate_s`` in the layout of
+  the ``traffic`` library (:mod:`pipeline.traffic.tracks`); every output carries
+  the flight names (a schedule's ``flight`` / ``callsign`` columns);
 - ``experiment.parquet`` when ``samples`` is given: the conflicts / delay
   table of :func:`pipeline.traffic.experiment.traffic_experiment`.
 """
@@ -46,6 +49,7 @@ from pipeline.network import load_network
 from pipeline.paths import check_input_file, utf8_problem
 from pipeline.progress import ProgressCallback, no_progress
 from pipeline.router import RouteTable
+from pipeline.runways import schedule_node
 from pipeline.stages import SIMULATE
 from pipeline.traffic.conflicts import CONFLICT_TYPES, detect_conflicts, summarize_conflicts
 from pipeline.traffic.experiment import (
@@ -55,6 +59,7 @@ from pipeline.traffic.experiment import (
 )
 from pipeline.traffic.figures import routes_geojson
 from pipeline.traffic.reservation import reserve_routes
+from pipeline.traffic.tracks import flight_names, named_features, sample_tracks, with_flights
 from pipeline.traffic.trajectory import Trajectories, build_trajectories
 
 log = logging.getLogger(__name__)
@@ -109,7 +114,7 @@ def run_simulate(store: ArtifactStore, config: Config, policy_ref: str = "latest
     extra = {"schedule": sha256_file(schedule)} if schedule is not None else {}
     read = {"simulate": section_dict(sim), "route": section_dict(config.route),
             "routes_from": ROUTER if policy is None else "policy",
-            "experiment": samples is not None}
+            "experiment": samples is not None, "tracks": section_dict(config.tracks)}
     writer, done = store.begin(SIMULATE, graph_art.label, config=read, inputs=inputs,
                                extra_inputs=extra, force=force)
     if done is not None:
@@ -122,19 +127,26 @@ def run_simulate(store: ArtifactStore, config: Config, policy_ref: str = "latest
     flight = simulate_traffic(graph, traffic, routes, sim, policy, progress=progress)
     progress("simulate", 1, 3, step="experiment" if samples else "writing")
     with writer:
-        writer.write_table("aircraft.parquet", flight.aircraft)
+        names = flight_names(traffic.n_aircraft, config.tracks, schedule, graph,
+                             (traffic.origin[0], traffic.destination[0]))
+        writer.write_table("aircraft.parquet", with_flights(flight.aircraft, names))
         legs = pd.concat([flight.shared.legs_frame(graph).assign(method="shared"),
                           flight.reservation.legs_frame(graph).assign(method="reservation")],
                          ignore_index=True)
-        writer.write_table("trajectories.parquet", legs)
-        writer.write_table("conflicts.parquet", flight.conflicts)
+        writer.write_table("trajectories.parquet", with_flights(legs, names))
+        writer.write_table("conflicts.parquet", with_flights(with_flights(
+            flight.conflicts, names, "aircraft_a", "_a"), names, "aircraft_b", "_b"))
+        writer.write_table("tracks.parquet", sample_tracks(
+            {"shared": flight.shared, "reservation": flight.reservation}, graph, config.tracks,
+            names))
         writer.write_json("routes.json", {
-            "aircraft": [{"aircraft": int(i), "nodes": [int(x) for x in graph.net.node_ids[
-                _nodes(graph, r, o)]]} for i, (r, o) in enumerate(
-                zip(flight.shared.routes(), flight.shared.origin, strict=True))]})
-        writer.write_json("routes.geojson", routes_geojson(
+            "aircraft": [{"aircraft": int(i), "flight": names["flight"][i], "nodes": [
+                int(x) for x in graph.net.node_ids[_nodes(graph, r, o)]]} for i, (r, o) in
+                enumerate(zip(flight.shared.routes(), flight.shared.origin, strict=True))]})
+        writer.write_json("routes.geojson", named_features(routes_geojson(
             graph.net.segments, graph.net.node_ids,
-            {"shared": flight.shared.routes(), "reservation": flight.reservation.routes()}))
+            {"shared": flight.shared.routes(), "reservation": flight.reservation.routes()}),
+            names))
         summary = dict(flight.summary)
         if samples is not None:
             route_fn = route_function(graph, policy, routes, sim.step_limit_alpha)
@@ -237,8 +249,9 @@ def read_schedule(path: Path, graph: StateGraph) -> Traffic:
     for number, (a, b) in enumerate(zip(frame["departure"], frame["destination"], strict=True),
                                     start=1):
         try:
-            origin.append(index.resolve(str(a), "departure").node)
-            dest.append(index.resolve(str(b), "destination").node)
+            origin.append(schedule_node(graph, index.resolve(str(a), "departure"), "departure"))
+            dest.append(schedule_node(graph, index.resolve(str(b), "destination"),
+                                      "destination"))
         except Exception as exc:  # RoutingError / GraphError from the endpoint index
             line = f" (line {number + 1})" if csv else ""
             raise InputDataError(f"schedule {path}, row {number}{line}: {exc}") from None

@@ -204,8 +204,8 @@ def test_route_out_is_checked_before_routing(route_root: Path, tmp_path: Path, c
     def no_work(*args: object, **kwargs: object) -> None:
         raise AssertionError("routed before checking the output")
 
-    monkeypatch.setattr("cli.commands.route.route_pairs", no_work)
-    monkeypatch.setattr("cli.commands.route.load_router", no_work)
+    monkeypatch.setattr("pipeline.route.route_pairs", no_work)  # the command imports them
+    monkeypatch.setattr("pipeline.route.load_router", no_work)  # when it runs
     result = invoke(route_root, "route", "--pairs", str(pairs), "--out", str(out))
     assert result.exit_code == 2, result.output
     line = one_error(result)
@@ -405,11 +405,12 @@ def test_line_progress_is_rate_limited() -> None:
         now[0] = frame * 0.005
         lines("train", frame, 1000, alpha=1.0)
     shown = out.getvalue().splitlines()
-    assert shown[0].startswith("train 0/1,000") and shown[-1].startswith("train 1,000/1,000")
+    assert shown[0].startswith("train 0/1000") and shown[-1].startswith("train 1000/1000")
+    assert "eta 0:00:00" in shown[-1] and "eta" not in shown[0]  # the rate seen so far
     assert len(shown) == 11  # the start, then every tenth of the total (the end included)
     now[0] += 60.0
     lines("train", 1000, None)
-    assert out.getvalue().splitlines()[-1] == "train 1,000"
+    assert out.getvalue().splitlines()[-1] == "train 1000"
 
 
 @pytest.mark.parametrize("command", ["route", "simulate"])

@@ -14,13 +14,8 @@ from pipeline.network import load_network
 from pipeline.rl.policy import run_batch
 from pipeline.rl.scenarios import eval_pairs
 from pipeline.rl.train import env_graph, evaluate, make_models, make_tables, seed_everything
+from tests.cli.training import FAST, _sets
 from tests.pipeline.rl.nets import grid_frames, write_graph_artifact
-
-FAST = ["env.airports=[GRID]", "env.num_aircraft=64", "collector.frames_per_batch=512",
-        "collector.total_frames=4096", "model.kind=candidate_scorer", "env.masked=true",
-        "optim.lr_actor=0.003", "optim.lr_critic=0.003", "curriculum.kind=linear",
-        "curriculum.decay_frames=2048", "train.eval_interval_frames=1024",
-        "train.eval_pairs=50", "loss.mini_batch_size=256", "train.seed=1"]
 
 
 @pytest.fixture
@@ -28,8 +23,6 @@ def command() -> list[str]:
     return ["train"]
 
 
-def _sets(values: list[str]) -> list[str]:
-    return [arg for v in values for arg in ("--set", v)]
 
 
 def _baselines(store: ArtifactStore) -> tuple[float, float]:

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import functools
 import http.server
-import os
 import re
 import shutil
 import subprocess
@@ -18,6 +17,7 @@ import threading
 from collections.abc import Iterator
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -28,6 +28,7 @@ from pipeline.report import run_report
 from pipeline.report.build import FUEL_SOURCE
 from pipeline.report.figures import AGENT, OPTIMAL, PLAIN
 from pipeline.validate import run_validate
+from tests.browser import chromium, dump_dom, svg_paths
 from tests.figures import assert_drawn
 from tests.policies import (
     DETOUR_NODES,
@@ -51,7 +52,6 @@ FIGURE_COLOURS = {
     "models": {BLUE: 300},
     "plain_baseline": {PLAIN: 100},
 }
-CHROMIUM_NAMES = ("chromium", "chromium-browser", "google-chrome")
 
 
 @pytest.fixture(scope="module")
@@ -157,16 +157,6 @@ def test_a_named_artifact_that_does_not_exist(validated: tuple[ArtifactStore, Ar
 # ---------------------------------------------------------------------- headless browser
 
 
-def chromium() -> str:
-    for name in CHROMIUM_NAMES:
-        if found := shutil.which(name):
-            return found
-    reason = "no chromium on PATH (apt-get install chromium; `make browser`)"
-    if os.environ.get("CI", "").lower() in {"1", "true", "yes"}:
-        pytest.fail(reason)
-    pytest.skip(reason)
-
-
 @pytest.fixture
 def served(report: Artifact) -> Iterator[str]:
     yield from _serve(report.path)
@@ -246,3 +236,112 @@ def test_provenance_states(validated: tuple[ArtifactStore, Artifact]) -> None:
     # A graph rebuilt since (same label, new fingerprint) supersedes the validation's input.
     write_graph(store, "DTR", DETOUR_NODES, [*DETOUR_SEGMENTS, (A_NODE, 5)], version=2)
     assert artifact_state(store, validation) == "input superseded"
+
+
+
+# ------------------------------------------------------------------- the interactive maps
+
+
+def test_report_map_draws_the_graph_and_the_routes(report: Artifact, served: str,
+                                                   tmp_path: Path) -> None:
+    dom = dump_dom(served, tmp_path / "profile")
+    segments = svg_paths(dom, "ag-segment")
+    assert len(segments) == len(DETOUR_SEGMENTS)  # every segment of the DTR graph
+    assert len(svg_paths(dom, "ag-route")) == 2 * 2  # optimal + agent of report.route_maps=2
+    assert len(svg_paths(dom, "ag-point")) == 2 * 2  # their departures and destinations
+    xs = [v for d in segments for v in d[0::2]]
+    ys = [v for d in segments for v in d[1::2]]
+    assert all(len(d) >= 4 for d in segments)  # drawn lines, not empty paths
+    assert max(ys) - min(ys) > 300  # fitted to the map: the 300 m graph spans the view
+    assert max(xs) - min(xs) > 20   # the detour D stands 30 m east of the line
+    assert 'data-ready="yes"' in dom and "leaflet-tooltip-pane" in dom
+
+
+HOVER = """<script>window.addEventListener("load", function () {
+  var path = document.querySelector("path.ag-segment"), box = path.getBoundingClientRect();
+  path.dispatchEvent(new MouseEvent("mouseover", {bubbles: true, clientX: box.x + box.width / 2,
+                                                  clientY: box.y + box.height / 2}));
+});</script></body>"""
+
+
+def test_hovering_a_segment_shows_its_taxiway_ref(report: Artifact, tmp_path: Path) -> None:
+    copy = tmp_path / "page"
+    shutil.copytree(report.path, copy)
+    page = copy / "index.html"  # the test adds a mouse-over on the first segment (id 0)
+    page.write_text(page.read_text(encoding="utf-8").replace("</body>", HOVER), encoding="utf-8")
+    for url in _serve(copy):
+        dom = dump_dom(url, tmp_path / "profile")
+    tips = re.findall(r'<div class="leaflet-tooltip[^>]*>([^<]*)', dom)
+    assert tips == ["T0 · taxiway · 100 m"]  # segment 0 of DTR: ref T0, A to B, 100 m
+
+
+def test_simulation_map_slider_moves_the_aircraft(tmp_path: Path) -> None:
+    from pipeline.traffic.simulate import run_simulate
+
+    store = ArtifactStore(tmp_path / "artifacts")
+    graph = write_graph(store, "DTR", DETOUR_NODES, DETOUR_SEGMENTS)
+    cfg = load_config(overrides=["simulate.horizon_s=20"])
+    sim = run_simulate(store, cfg, "router", str(graph.path), n_aircraft=3, seed=1).artifact
+    page = run_report(store, cfg).artifact
+    tracks = sim.read_table("tracks.parquet")
+    spans = tracks[tracks["method"] == "shared"].groupby("flight_id")["t_s"].agg(["min", "max"])
+
+    def moving(t: float) -> int:  # counted from the samples, apart from the page's own code
+        return int(((spans["min"] <= t) & (spans["max"] >= t)).sum())
+
+    t1 = float(spans["min"].max())  # every aircraft has entered by then (if still moving)
+    t2 = t1 + 3.0
+    seen = {}
+    for t in (t1, t2):
+        for url in _serve(page.path):
+            dom = dump_dom(f"{url}#t={t:g}", tmp_path / f"profile-{t}")
+        shown = re.search(r'data-aircraft-shown="(\d+)"', dom)
+        assert shown and int(shown.group(1)) == moving(t) >= 1
+        seen[t] = svg_paths(dom, "ag-aircraft")
+        assert len(seen[t]) == moving(t)
+        assert len(svg_paths(dom, "ag-segment")) == len(DETOUR_SEGMENTS)
+        assert 'class="ag-slider"' in dom
+    assert seen[t1] != seen[t2]  # the markers moved between the two times
+
+
+def test_training_curves_plot_the_held_back_eval(tmp_path: Path) -> None:
+    from matplotlib.image import imread
+
+    from pipeline.report.figures import training_curves
+
+    frames = np.arange(1, 11) * 1000.0
+    curves = pd.DataFrame({"frames": frames, "train/episode_length": np.linspace(5, 30, 10),
+                           "train/episode_reward": np.linspace(-20, -8, 10),
+                           "train/alpha": np.linspace(10, 1, 10),
+                           "eval/delta_mean": [np.nan, 60, np.nan, 80, np.nan, 90, np.nan,
+                                               95, np.nan, 99]})
+
+    def green(frame: pd.DataFrame, name: str) -> int:
+        pixels = imread(training_curves(frame, "t", tmp_path / f"{name}.png", 60))[..., :3]
+        right = pixels[:, 2 * pixels.shape[1] // 3:]  # panel (c)
+        return int((np.abs(right - np.array([44, 160, 44]) / 255).max(axis=2) < 0.08).sum())
+
+    with_eval = green(curves, "with")
+    without = green(curves.assign(**{"eval/delta_mean": np.nan}), "without")
+    assert with_eval > 200 and without == 0
+
+
+def test_report_tables_print_integers_as_integers() -> None:
+    from pipeline.report.build import _key_values, _table
+
+    last = {"frames": 49152.0, "train/alpha": 1.0, "eval/delta_mean": 97.25}
+    page = _table(_key_values(last, ("last batch", "value")))
+    assert re.search(r"<td>frames</td>\s*<td>49152</td>", page)  # not 49,152.000
+    assert re.search(r"<td>eval/delta_mean</td>\s*<td>97.25", page)
+    counts = _table(pd.DataFrame({"scenarios": [400.0, 40.0], "delta": [99.5, 100.0]}))
+    assert "<td>400</td>" in counts and "<td>100.000</td>" in counts
+
+
+def test_report_doctests() -> None:
+    import doctest
+
+    from pipeline.report import build, webmap
+
+    for module in (build, webmap):
+        result = doctest.testmod(module)
+        assert result.attempted >= 1 and result.failed == 0, module.__name__
