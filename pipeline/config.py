@@ -344,6 +344,55 @@ class MultiConfig(Section):
                                                 "ceil(alpha * SP_nodes) per aircraft).")
 
 
+class MatchConfig(Section):
+    """``match``: map-matching surface tracks onto the graph and comparing with the optimum."""
+
+    flight_gap_s: float = Field(
+        900.0, gt=0, description="A gap longer than this between two reports of one "
+        "(icao24, callsign) starts a new flight.")
+    min_points: int = Field(10, ge=2, description="Flights with fewer ground reports are "
+                                                  "skipped.")
+    radius_m: float = Field(40.0, gt=0, le=500,
+                            description="Candidate segments lie within this distance of a "
+                                        "report.")
+    max_candidates: int = Field(8, ge=1, le=64,
+                                description="Nearest candidate segments kept per report.")
+    sigma_m: float = Field(10.0, gt=0, le=200,
+                           description="Position noise of the emission model (Gaussian).")
+    beta_m: float = Field(
+        15.0, gt=0, le=500, description="Scale of the transition model: exp(-|route "
+        "distance - straight distance| / beta) (Newson & Krumm).")
+    max_speed_kt: float = Field(
+        200.0, gt=0, le=400, description="A transition faster than this (plus 2 radius of "
+        "noise) is impossible (covers the runway roll).")
+    turn_m_per_deg: float = Field(
+        0.2, ge=0, le=10, description="Route distance added per degree of heading change "
+        "between segments (apron manoeuvres excepted): of two near-parallel ways, the "
+        "straighter one is more likely.")
+    stand_prior: float = Field(
+        3.0, ge=0, le=50, description="Log-odds that a track starts (ends) at a stand: bonus "
+        "of the first (last) report's candidates leaving (reaching) a stand node.")
+    backward_m: float = Field(
+        15.0, ge=0, le=200, description="Backward jitter along one segment tolerated at no "
+        "extra cost (stationary noise).")
+    roll_speed_kt: float = Field(
+        50.0, gt=0, le=200, description="A run of straight runway segments at the start "
+        "(arrival) or end (departure) of a flight, reached faster than this, is the runway "
+        "roll; taxi time stops (starts) at its runway entry (exit).")
+    stop_radius_m: float = Field(
+        10.0, gt=0, le=100, description="A stop: moving less than this along the path for at "
+        "least stop_min_s.")
+    stop_min_s: float = Field(15.0, gt=0, description="Shortest stop (see stop_radius_m).")
+    within_m: float = Field(20.0, gt=0, description="Match quality: share of reports within "
+                                                    "this distance of the matched path.")
+    calibration_min_m: float = Field(
+        40.0, ge=0, description="Segments shorter than this do not enter the speed "
+        "calibration (their timing is too coarse at 1-10 s sampling).")
+    unimpeded_percentile: float = Field(
+        20.0, ge=0, le=100, description="Statistical unimpeded taxi time of a stand group "
+        "and runway: this percentile of its real taxi times (performance-review style).")
+
+
 class Config(Section):
     """The whole configuration, one section per stage."""
 
@@ -362,6 +411,7 @@ class Config(Section):
     multi: MultiConfig = MultiConfig()
     validate: ValidateConfig = ValidateConfig()
     report: ReportConfig = ReportConfig()
+    match: MatchConfig = MatchConfig()
 
 
 def load_config(path: str | Path | None = None, overrides: list[str] | None = None) -> Config:

@@ -1,0 +1,364 @@
+"""Hidden-Markov-model map matching of one flight onto the directed-segment graph.
+
+Hidden states are *candidates*: a directed segment (a state of
+:class:`pipeline.cost_model.StateGraph`) and a position along it, for every
+segment within ``match.radius_m`` of a report (the ``max_candidates`` nearest
+segments, both driving directions that are enabled). Following Newson & Krumm
+(2009):
+
+- emission: Gaussian in the distance from the report to the candidate,
+  ``log p = -0.5 (d / sigma_m)^2``;
+- transition from ``(a, p)`` to ``(b, q)``: ``log p = -|r - g| / beta_m``,
+  with ``g`` the straight distance between the two reports and ``r`` the
+  distance driven: ``q - p`` on the same state (backward jitter up to
+  ``backward_m`` counts as 0, more is priced as distance), else
+  ``(len(a) - p) + D(a, b) + q``, where ``D`` is the shortest distance from
+  the end of ``a`` to the start of ``b`` over the *allowed transitions* of the
+  state graph (no U-turn, no turn over ``max_turn_deg`` except the apron
+  manoeuvres, no one-way backwards: the cost model's own rules). A transition
+  farther than ``max_speed_kt * dt + 2 radius_m`` is impossible.
+
+Viterbi picks the most likely candidate sequence. When no transition links
+two consecutive reports (bad data, or a move the turn rules forbid), the chain
+*breaks*: the next report starts a new piece from its emission alone, and the
+break is counted in the match quality. Reports with no segment in reach are
+left out (counted as unmatched).
+
+The driven path fills the states between consecutive matched states with the
+shortest allowed connection (predecessors of the same Dijkstra).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import dijkstra
+from scipy.spatial import cKDTree
+
+from pipeline.config import MatchConfig
+from pipeline.cost_model import KNOT_M_S, StateGraph
+from pipeline.geo import local_xy
+from pipeline.match.tracks import Flight
+from pipeline.traffic.trajectory import Polylines
+
+PIECE_M = 20.0  # polyline pieces are cut to at most this length for the candidate search
+
+
+@dataclass(frozen=True)
+class Matched:
+    """The Viterbi result of one flight.
+
+    Attributes
+    ----------
+    point : int64 [M]
+        Index of each matched report in the flight (unmatched ones are left out).
+    state : int64 [M]; pos_m : float64 [M]
+        Matched directed segment of each report and the position along it (metres
+        from its tail, in the state's driving direction).
+    dist_m : float64 [M]
+        Distance from the report to its matched position.
+    xy : float64 [M, 2]
+        Matched position in the local metric frame of the polylines.
+    piece : int64 [M]
+        Piece of each report (a break starts a new piece).
+    path : int64 [K]
+        Driven states in order (consecutive states of one piece chain head to tail).
+    path_piece : int64 [K]
+        Piece of each driven state.
+    path_index : int64 [M]
+        Index into ``path`` of each report's matched state.
+    n_points, n_unmatched, n_breaks : int
+    """
+
+    point: np.ndarray
+    state: np.ndarray
+    pos_m: np.ndarray
+    dist_m: np.ndarray
+    xy: np.ndarray
+    piece: np.ndarray
+    path: np.ndarray
+    path_piece: np.ndarray
+    path_index: np.ndarray
+    n_points: int
+    n_unmatched: int
+    n_breaks: int
+
+
+class Matcher:
+    """Candidate search, line-graph distances and Viterbi for one graph (reusable)."""
+
+    def __init__(self, graph: StateGraph, cfg: MatchConfig | None = None):
+        self.graph = graph
+        self.cfg = cfg or MatchConfig()
+        self.lines = Polylines.of(graph)
+        self._pieces()
+        n = graph.n_states
+        src = np.repeat(np.arange(n), np.diff(graph.trans_ptr))
+        # edge a -> b weighs len(b) + turn_m_per_deg * theta (apron manoeuvres: no turn
+        # term); a tiny floor keeps zero-length segments as edges
+        limited = graph.turn_limited(src, graph.trans_dst)
+        weight = np.maximum(graph.length_m[graph.trans_dst]
+                            + self.cfg.turn_m_per_deg * graph.trans_theta * limited, 1e-6)
+        self.line_graph = csr_matrix((weight, (src, graph.trans_dst)), shape=(n, n))
+
+    def _pieces(self) -> None:
+        """Polyline pieces of at most PIECE_M, plus a stub past every dead end.
+
+        A stub (``radius_m`` long, in the direction of the segment's last piece) maps
+        to the dead-end node itself: an aircraft parked at a stand is often reported a
+        few metres past the node, which must not count as distance from the segment.
+        """
+        lines, seg_ids, net = self.lines, [], self.graph.net
+        dead = net.degree() == 1
+        a_list, b_list, s0_list, along_list = [], [], [], []
+        for k in range(net.n_segments):
+            lo, hi = lines.offset[k], lines.offset[k + 1]
+            xy, cum = lines.xy[lo:hi], lines.cum[lo:hi]
+            if len(xy) < 2:
+                xy, cum = np.vstack([xy, xy]), np.r_[cum, cum]
+            for i in range(len(xy) - 1):
+                n_cut = max(1, int(np.ceil((cum[i + 1] - cum[i]) / PIECE_M)))
+                f = np.linspace(0.0, 1.0, n_cut + 1)
+                pts = xy[i] + f[:, None] * (xy[i + 1] - xy[i])
+                a_list.append(pts[:-1])
+                b_list.append(pts[1:])
+                s0_list.append(cum[i] + f[:-1] * (cum[i + 1] - cum[i]))
+                along_list.append(np.full(n_cut, 1.0))
+                seg_ids.append(np.full(n_cut, k, np.int64))
+            for end, inner, at in ((0, 1, 0.0), (-1, -2, cum[-1])):
+                node = net.seg_u[k] if end == 0 else net.seg_v[k]
+                step = xy[end] - xy[inner]
+                norm = float(np.hypot(*step))
+                if not dead[node] or norm < 1e-6:
+                    continue
+                a_list.append(xy[end][None])
+                b_list.append((xy[end] + step / norm * self.cfg.radius_m)[None])
+                s0_list.append(np.array([at]))
+                along_list.append(np.zeros(1))  # the whole stub is the node
+                seg_ids.append(np.array([k], np.int64))
+        self.piece_a = np.concatenate(a_list)
+        self.piece_b = np.concatenate(b_list)
+        self.piece_s0 = np.concatenate(s0_list)
+        self.piece_seg = np.concatenate(seg_ids)
+        self.piece_len = np.hypot(*(self.piece_b - self.piece_a).T)
+        self.piece_along = self.piece_len * np.concatenate(along_list)
+        poly_len = np.array([lines.cum[lines.offset[k + 1] - 1]
+                             for k in range(self.graph.net.n_segments)])
+        # polyline metres (local projection) -> the graph's segment metres (sphere)
+        self.scale = np.where(poly_len > 0, self.graph.net.length_m / np.maximum(poly_len, 1e-9),
+                              1.0)
+        self.tree = cKDTree((self.piece_a + self.piece_b) / 2.0)
+        self.half_max = float(self.piece_len.max(initial=0.0)) / 2.0
+
+    # ------------------------------------------------------------------------ candidates
+
+    def xy_of(self, flight: Flight) -> np.ndarray:
+        """Reports in the local metric frame of the graph's polylines."""
+        return local_xy(flight.lat, flight.lon, self.lines.lat0, self.lines.lon0)
+
+    def candidates(self, xy: np.ndarray) -> list[tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                       np.ndarray]]:
+        """Per report: candidate states, positions along them, distances, matched xy."""
+        cfg, graph = self.cfg, self.graph
+        hits = self.tree.query_ball_point(xy, cfg.radius_m + self.half_max)
+        out = []
+        for i, near in enumerate(hits):
+            if not near:
+                out.append(_empty())
+                continue
+            near = np.asarray(near, np.int64)
+            a, b = self.piece_a[near], self.piece_b[near]
+            ab = b - a
+            t = np.clip(((xy[i] - a) * ab).sum(1) / np.maximum((ab * ab).sum(1), 1e-18), 0, 1)
+            proj = a + t[:, None] * ab
+            d = np.hypot(*(xy[i] - proj).T)
+            seg = self.piece_seg[near]
+            order = np.lexsort((d, seg))
+            first = np.r_[True, seg[order][1:] != seg[order][:-1]]
+            keep = order[first]
+            keep = keep[d[keep] <= cfg.radius_m]
+            keep = keep[np.argsort(d[keep], kind="stable")[:cfg.max_candidates]]
+            if len(keep) == 0:
+                out.append(_empty())
+                continue
+            k = seg[keep]
+            s = (self.piece_s0[near][keep] + t[keep] * self.piece_along[near][keep]) * self.scale[k]
+            s = np.minimum(s, graph.net.length_m[k])
+            states = np.concatenate([2 * k, 2 * k + 1])
+            pos = np.concatenate([s, graph.net.length_m[k] - s])
+            dist = np.concatenate([d[keep], d[keep]])
+            pxy = np.concatenate([proj[keep], proj[keep]])
+            ok = graph.enabled[states]
+            out.append((states[ok], pos[ok], dist[ok], pxy[ok]))
+        return out
+
+    # ------------------------------------------------------------------------ matching
+
+    def match(self, flight: Flight) -> Matched:
+        """Map-match one flight (see the module doc).
+
+        Reports of a stationary period (:func:`still_groups`) enter the HMM as one
+        report at their mean position, then each gets the group's matched position:
+        otherwise a parked aircraft's noise would slide freely along any segment
+        passing the stand, which a stand at a segment's end cannot absorb.
+        """
+        xy = self.xy_of(flight)
+        group = still_groups(xy, flight.groundspeed_kt, 3.0 * self.cfg.sigma_m)
+        n_groups = int(group[-1]) + 1
+        count = np.bincount(group, minlength=n_groups)
+        rep_xy = np.column_stack([np.bincount(group, xy[:, k], n_groups) / count
+                                  for k in (0, 1)])
+        t_first = np.full(n_groups, np.inf)
+        t_last = np.full(n_groups, -np.inf)
+        np.minimum.at(t_first, group, flight.t)
+        np.maximum.at(t_last, group, flight.t)
+        cands = self.candidates(rep_xy)
+        reps = np.array([i for i, c in enumerate(cands) if len(c[0])], np.int64)
+        if len(reps) == 0:
+            return _nothing(flight.n_points)
+        cands = [cands[i] for i in reps]
+        dt = np.r_[0.0, t_first[reps[1:]] - t_last[reps[:-1]]]
+        sources = np.unique(np.concatenate([c[0] for c in cands]))
+        dist, pred = self._distances(sources, dt, cands)
+        row_of = np.full(self.graph.n_states, -1, np.int64)
+        row_of[sources] = np.arange(len(sources))
+        choice, piece = self._viterbi(cands, dt, rep_xy[reps], dist, row_of)
+        state = np.array([cands[i][0][c] for i, c in enumerate(choice)], np.int64)
+        path, path_piece, path_index = self._path(state, piece, pred, row_of)
+        kept = np.full(n_groups, -1, np.int64)
+        kept[reps] = np.arange(len(reps))
+        points = np.flatnonzero(kept[group] >= 0)
+        k = kept[group[points]]
+        pos = np.array([cands[i][1][c] for i, c in enumerate(choice)])
+        mxy = np.array([cands[i][3][c] for i, c in enumerate(choice)]).reshape(-1, 2)
+        return Matched(
+            point=points, state=state[k], pos_m=pos[k],
+            dist_m=np.hypot(*(xy[points] - mxy[k]).T), xy=mxy[k], piece=piece[k],
+            path=path, path_piece=path_piece, path_index=path_index[k],
+            n_points=flight.n_points, n_unmatched=flight.n_points - len(points),
+            n_breaks=int(piece[-1]),
+        )
+
+    def _reach_m(self, dt: np.ndarray) -> np.ndarray:
+        return self.cfg.max_speed_kt * KNOT_M_S * np.maximum(dt, 0.0) + 2.0 * self.cfg.radius_m
+
+    def _distances(self, sources: np.ndarray, dt: np.ndarray, cands: list) -> tuple:
+        longest = max(float(self.graph.length_m[c[0]].max()) for c in cands)
+        limit = float(self._reach_m(dt).max(initial=0.0)) + longest
+        return dijkstra(self.line_graph, directed=True, indices=sources, limit=limit,
+                        return_predecessors=True)
+
+    def _viterbi(self, cands: list, dt: np.ndarray, xy: np.ndarray, dist: np.ndarray,
+                 row_of: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        cfg = self.cfg
+        n = len(cands)
+        score = -0.5 * (cands[0][2] / cfg.sigma_m) ** 2 + self._stand_prior(cands[0], True)
+        back: list[np.ndarray] = [np.zeros(0, np.int64)]
+        piece = np.zeros(n, np.int64)
+        end_best: dict[int, int] = {}  # last report of a piece -> its best final candidate
+        for i in range(1, n):
+            (sa, pa, _, _), (sb, pb, db, _) = cands[i - 1], cands[i]
+            route = self._route_m(sa, pa, sb, pb, dist, row_of)
+            straight = float(np.hypot(*(xy[i] - xy[i - 1])))
+            trans = -np.abs(route - straight) / cfg.beta_m
+            trans[route > self._reach_m(dt[i])] = -np.inf
+            total = score[:, None] + trans
+            best = np.argmax(total, axis=0)
+            top = total[best, np.arange(len(sb))]
+            emis = -0.5 * (db / cfg.sigma_m) ** 2
+            if not np.isfinite(top).any():  # a break: restart from the emission alone
+                piece[i:] += 1
+                end_best[i - 1] = int(np.argmax(score))
+                back.append(np.full(len(sb), -1, np.int64))
+                score = emis
+                continue
+            back.append(best)
+            score = top + emis
+        choice = np.zeros(n, np.int64)
+        choice[-1] = int(np.argmax(score + self._stand_prior(cands[-1], False)))
+        for i in range(n - 1, 0, -1):
+            prev = back[i][choice[i]]
+            choice[i - 1] = prev if prev >= 0 else end_best[i - 1]  # < 0: a piece starts
+        return choice, piece
+
+    def _stand_prior(self, cand: tuple, start: bool) -> np.ndarray:
+        """Log-prior of the first (last) report: leaving (reaching) a stand at its node."""
+        g, (states, pos, _, _) = self.graph, cand
+        if start:
+            at = g.off_stand[states] & (pos <= self.cfg.radius_m)
+        else:
+            at = g.onto_stand[states] & (pos >= g.length_m[states] - self.cfg.radius_m)
+        return np.where(at, self.cfg.stand_prior, 0.0)
+
+    def _route_m(self, sa: np.ndarray, pa: np.ndarray, sb: np.ndarray, pb: np.ndarray,
+                 dist: np.ndarray, row_of: np.ndarray) -> np.ndarray:
+        g = self.graph
+        via = dist[row_of[sa]][:, sb]  # from the end of a, through b to its end
+        route = (g.length_m[sa] - pa)[:, None] + via - g.length_m[sb][None, :] + pb[None, :]
+        same = sa[:, None] == sb[None, :]
+        ahead = pb[None, :] - pa[:, None]
+        along = np.where(ahead >= -self.cfg.backward_m, np.maximum(ahead, 0.0), -ahead)
+        return np.where(same, along, route)  # a state's own distance is no loop
+
+    def _path(self, state: np.ndarray, piece: np.ndarray, pred: np.ndarray,
+              row_of: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        path, path_piece, index = [int(state[0])], [int(piece[0])], [0]
+        for i in range(1, len(state)):
+            a, b = int(state[i - 1]), int(state[i])
+            if piece[i] != piece[i - 1]:
+                path.append(b)
+                path_piece.append(int(piece[i]))
+            elif a != b:
+                between = _walk(pred[row_of[a]], a, b)
+                path.extend(between + [b])
+                path_piece.extend([int(piece[i])] * (len(between) + 1))
+            index.append(len(path) - 1)
+        return (np.asarray(path, np.int64), np.asarray(path_piece, np.int64),
+                np.asarray(index, np.int64))
+
+
+def still_groups(xy: np.ndarray, groundspeed_kt: np.ndarray, radius_m: float,
+                 still_kt: float = 3.0) -> np.ndarray:
+    """Group id of each report: consecutive reports of one stationary period share one.
+
+    A report joins the current group while it lies within ``radius_m`` of the group's
+    mean position and its ground speed (where reported) is under ``still_kt``.
+
+    >>> still_groups(np.array([[0, 0], [1, 0], [0, 1], [50, 0], [100, 0]]),
+    ...              np.full(5, np.nan), 10.0).tolist()
+    [0, 0, 0, 1, 2]
+    """
+    group = np.zeros(len(xy), np.int64)
+    total, count = xy[0].astype(float).copy(), 1
+    for i in range(1, len(xy)):
+        still = not groundspeed_kt[i] >= still_kt  # NaN (not reported) counts as still
+        if still and np.hypot(*(xy[i] - total / count)) <= radius_m:
+            total += xy[i]
+            count += 1
+            group[i] = group[i - 1]
+        else:
+            group[i] = group[i - 1] + 1
+            total, count = xy[i].astype(float).copy(), 1
+    return group
+
+
+def _walk(pred_row: np.ndarray, a: int, b: int) -> list[int]:
+    """States strictly between ``a`` and ``b`` on the shortest allowed connection."""
+    between = []
+    node = int(pred_row[b])
+    while node != a and node >= 0:
+        between.append(node)
+        node = int(pred_row[node])
+    return between[::-1]
+
+
+def _empty() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    return (np.zeros(0, np.int64), np.zeros(0), np.zeros(0), np.zeros((0, 2)))
+
+
+def _nothing(n_points: int) -> Matched:
+    z = np.zeros(0, np.int64)
+    return Matched(z, z, np.zeros(0), np.zeros(0), np.zeros((0, 2)), z, z, z, z, n_points,
+                   n_points, 0)
