@@ -372,6 +372,9 @@ class MatchConfig(Section):
     stand_prior: float = Field(
         3.0, ge=0, le=50, description="Log-odds that a track starts (ends) at a stand: bonus "
         "of the first (last) report's candidates leaving (reaching) a stand node.")
+    runway_prior: float = Field(
+        3.0, ge=0, le=50, description="Log-odds that a report faster than roll_speed_kt is "
+        "on a runway: its candidates off runways lose this much.")
     backward_m: float = Field(
         15.0, ge=0, le=200, description="Backward jitter along one segment tolerated at no "
         "extra cost (stationary noise).")

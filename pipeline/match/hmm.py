@@ -93,6 +93,9 @@ class Matcher:
         self.graph = graph
         self.cfg = cfg or MatchConfig()
         self.lines = Polylines.of(graph)
+        segments = graph.net.segments
+        self.runway = ((segments["aeroway"] == "runway").to_numpy() if "aeroway" in segments
+                       else np.zeros(graph.net.n_segments, bool))
         self._pieces()
         n = graph.n_states
         src = np.repeat(np.arange(n), np.diff(graph.trans_ptr))
@@ -224,6 +227,8 @@ class Matcher:
         dist, pred = self._distances(sources, dt, cands)
         row_of = np.full(self.graph.n_states, -1, np.int64)
         row_of[sources] = np.arange(len(sources))
+        fast = self._fast(rep_xy[reps], t_first[reps], t_last[reps], group, flight, reps)
+        cands = [self._runway_prior(c, f) for c, f in zip(cands, fast, strict=True)]
         choice, piece = self._viterbi(cands, dt, rep_xy[reps], dist, row_of)
         state = np.array([cands[i][0][c] for i, c in enumerate(choice)], np.int64)
         path, path_piece, path_index = self._path(state, piece, pred, row_of)
@@ -283,6 +288,30 @@ class Matcher:
             choice[i - 1] = prev if prev >= 0 else end_best[i - 1]  # < 0: a piece starts
         return choice, piece
 
+    def _fast(self, xy: np.ndarray, t_first: np.ndarray, t_last: np.ndarray,
+              group: np.ndarray, flight: Flight, reps: np.ndarray) -> np.ndarray:
+        """Reports faster than ``roll_speed_kt``: reported ground speed, else from positions."""
+        gs = np.full(int(group[-1]) + 1, np.nan)
+        known = np.isfinite(flight.groundspeed_kt)
+        if known.any():
+            total = np.bincount(group[known], flight.groundspeed_kt[known], len(gs))
+            count = np.bincount(group[known], minlength=len(gs))
+            gs = np.where(count > 0, total / np.maximum(count, 1), np.nan)
+        gs = gs[reps]
+        step = np.hypot(*np.diff(xy, axis=0).T) / np.maximum(t_first[1:] - t_last[:-1], 1e-9)
+        derived = np.minimum(np.r_[step, np.inf], np.r_[np.inf, step]) / KNOT_M_S
+        derived[~np.isfinite(derived)] = 0.0
+        return np.where(np.isfinite(gs), gs, derived) > self.cfg.roll_speed_kt
+
+    def _runway_prior(self, cand: tuple, fast: bool) -> tuple:
+        """A fast report lies on a runway: its other candidates lose ``runway_prior``."""
+        if not fast or self.cfg.runway_prior == 0:
+            return cand
+        states, pos, dist, xy = cand
+        extra = np.where(self.runway[states // 2], 0.0, self.cfg.runway_prior)
+        # carried in the distance: -0.5 (d' / sigma)^2 = -0.5 (d / sigma)^2 - extra
+        return states, pos, np.sqrt(dist ** 2 + 2.0 * extra * self.cfg.sigma_m ** 2), xy
+
     def _stand_prior(self, cand: tuple, start: bool) -> np.ndarray:
         """Log-prior of the first (last) report: leaving (reaching) a stand at its node."""
         g, (states, pos, _, _) = self.graph, cand
@@ -324,7 +353,9 @@ def still_groups(xy: np.ndarray, groundspeed_kt: np.ndarray, radius_m: float,
     """Group id of each report: consecutive reports of one stationary period share one.
 
     A report joins the current group while it lies within ``radius_m`` of the group's
-    mean position and its ground speed (where reported) is under ``still_kt``.
+    mean position and its ground speed (where reported) is under ``still_kt``; a single
+    report out of reach, followed by one within it, stays in the group (an outlier)
+    without moving its mean.
 
     >>> still_groups(np.array([[0, 0], [1, 0], [0, 1], [50, 0], [100, 0]]),
     ...              np.full(5, np.nan), 10.0).tolist()
@@ -332,12 +363,16 @@ def still_groups(xy: np.ndarray, groundspeed_kt: np.ndarray, radius_m: float,
     """
     group = np.zeros(len(xy), np.int64)
     total, count = xy[0].astype(float).copy(), 1
+    still = ~(groundspeed_kt >= still_kt)  # NaN (not reported) counts as still
     for i in range(1, len(xy)):
-        still = not groundspeed_kt[i] >= still_kt  # NaN (not reported) counts as still
-        if still and np.hypot(*(xy[i] - total / count)) <= radius_m:
+        near = np.hypot(*(xy[i] - total / count)) <= radius_m
+        if still[i] and near:
             total += xy[i]
             count += 1
             group[i] = group[i - 1]
+        elif (count > 1 and i + 1 < len(xy) and still[i + 1]
+              and np.hypot(*(xy[i + 1] - total / count)) <= radius_m):
+            group[i] = group[i - 1]  # one outlying report inside a stationary period
         else:
             group[i] = group[i - 1] + 1
             total, count = xy[i].astype(float).copy(), 1

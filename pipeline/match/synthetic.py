@@ -155,6 +155,7 @@ class _Plan:
 def _draw_flight(graph: StateGraph, rng: np.random.Generator, runs: list[_Runway],
                  stands: np.ndarray, cfg: SyntheticConfig, *, departure: bool) -> _Plan | None:
     run = runs[int(rng.integers(len(runs)))]
+    runway = (graph.net.segments["aeroway"] == "runway").to_numpy()
     stand = int(rng.choice(stands))
     try:
         side = _side_entries(graph, run)
@@ -165,7 +166,8 @@ def _draw_flight(graph: StateGraph, rng: np.random.Generator, runs: list[_Runway
                 return None
             j = int(rng.choice(entries))
             route = astar(graph, stand, int(graph.tail[run.states[j]])).states
-            if not np.isfinite(graph.transition_cost(int(route[-1]), int(run.states[j]))):
+            if not np.isfinite(graph.transition_cost(int(route[-1]), int(run.states[j]))) \
+                    or runway[route[-1] // 2]:  # it enters the runway where it rolls
                 return None
             roll = run.states[j:]
             roll_m = min(cfg.roll_m, float(graph.length_m[roll].sum()))
@@ -180,6 +182,8 @@ def _draw_flight(graph: StateGraph, rng: np.random.Generator, runs: list[_Runway
             if exit_node == stand:
                 return None
             route = astar(graph, exit_node, stand, float(graph.bearing_end[roll[-1]])).states
+            if runway[route[0] // 2]:  # it vacates the runway at the exit
+                return None
             roll_m = float(graph.length_m[roll].sum())
     except RoutingError:
         return None

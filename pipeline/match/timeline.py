@@ -1,0 +1,263 @@
+"""From a matched flight to its timeline: roll, taxi window, stops, phases, segment times.
+
+Every report gets an along-path position ``s`` (metres from the start of the
+driven path: the offset of its matched state plus its position on it). An
+aircraft never drives backwards along its path, so ``s`` is fitted by a
+non-decreasing function of time (isotonic regression, :func:`isotonic`), and
+all times are read off that fit by linear interpolation between reports
+(:func:`crossing`):
+
+- the **runway roll** is a run of straight runway segments (consecutive heading
+  changes within ``route.turn_threshold_deg``) at the end of the path
+  (departure) or at its start (arrival), on which the fitted speed exceeds
+  ``match.roll_speed_kt``;
+- the **taxi window** starts when the aircraft leaves its first position (the
+  time the fit passes ``stop_radius_m`` beyond it, less that distance at the
+  speed there) or, after a landing roll, when it passes the runway exit node;
+  it ends when it reaches its last position (read the same way) or, before a
+  take-off roll, when it passes the runway entry node. The taxi time
+  includes holding, as the "actual taxi time" of performance reviews;
+- a **stop** is a stretch of at least ``stop_min_s`` over which the fit moves
+  less than ``stop_radius_m``; stops inside the taxi window are holding;
+- each driven segment's entry and exit times give its real speed.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from pipeline.config import MatchConfig
+from pipeline.cost_model import KNOT_M_S, STAND_KINDS, StateGraph, drive_speed_kt, heading_change
+from pipeline.match.hmm import Matched
+from pipeline.match.tracks import Flight
+
+
+@dataclass
+class Timeline:
+    """What a matched flight did, in time (see the module doc).
+
+    ``taxi_states`` are the path states of the taxi window; ``roll_states`` the
+    runway roll's; ``heading_deg`` the heading the taxi starts with (after a
+    landing roll), None otherwise.
+    """
+
+    kind: str
+    taxi_states: np.ndarray
+    roll_states: np.ndarray
+    heading_deg: float | None
+    figures: dict[str, Any]
+    segments: pd.DataFrame
+    stops: list[dict[str, Any]] = field(default_factory=list)
+    s_fit: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+
+def isotonic(y: np.ndarray) -> np.ndarray:
+    """Least-squares non-decreasing fit of ``y`` (pool adjacent violators).
+
+    >>> isotonic(np.array([1.0, 3.0, 2.0, 4.0])).tolist()
+    [1.0, 2.5, 2.5, 4.0]
+    """
+    values: list[float] = []
+    weights: list[int] = []
+    for v in np.asarray(y, float).tolist():
+        values.append(v)
+        weights.append(1)
+        while len(values) > 1 and values[-2] > values[-1]:
+            w = weights[-2] + weights[-1]
+            values[-2] = (values[-2] * weights[-2] + values[-1] * weights[-1]) / w
+            weights[-2] = w
+            values.pop()
+            weights.pop()
+    return np.repeat(values, weights)
+
+
+def crossing(t: np.ndarray, s: np.ndarray, level: float) -> float:
+    """First time the piecewise-linear, non-decreasing ``s(t)`` reaches ``level``.
+
+    Before the first report: ``t[0]``; never reached: ``t[-1]``.
+
+    >>> crossing(np.array([0.0, 10.0, 20.0]), np.array([0.0, 0.0, 100.0]), 50.0)
+    15.0
+    """
+    k = int(np.searchsorted(s, level, side="left"))
+    if k == 0:
+        return float(t[0])
+    if k >= len(s):
+        return float(t[-1])
+    ds = s[k] - s[k - 1]
+    return float(t[k - 1] + (t[k] - t[k - 1]) * (level - s[k - 1]) / ds) if ds > 0 \
+        else float(t[k])
+
+
+def timeline(graph: StateGraph, flight: Flight, m: Matched, cfg: MatchConfig) -> Timeline:
+    """The timeline of one matched flight (its path needs at least one state)."""
+    path = m.path
+    lengths = graph.length_m[path]
+    offset = np.r_[0.0, np.cumsum(lengths)]
+    t = flight.t[m.point]
+    s_fit = isotonic(offset[m.path_index] + m.pos_m)
+    speed = np.r_[np.diff(s_fit) / np.maximum(np.diff(t), 1e-9), 0.0]
+    theta = np.r_[0.0, heading_change(graph.bearing_end[path[:-1]], graph.bearing_start[path[1:]])]
+    lead_end, trail_start = _rolls(graph, path, theta, m, speed, cfg)
+    first = lead_end + 1
+    last = trail_start - 1 if trail_start is not None else len(path) - 1
+    if first > last:  # the whole path is runway roll: nothing taxied
+        first, last = 0, len(path) - 1
+    h = cfg.stop_radius_m
+    if lead_end >= 0:
+        t_start = crossing(t, s_fit, offset[first])
+    else:
+        origin = max(offset[first], s_fit[0])
+        t_start = _leave(t, s_fit, origin, h)
+    if trail_start is not None:
+        t_end = crossing(t, s_fit, offset[trail_start])
+    else:
+        t_end = _arrive(t, s_fit, min(offset[last + 1], s_fit[-1]), h)
+    t_end = max(t_end, t_start)
+    stops = _stops(graph, path, offset, t, s_fit, t_start, t_end, cfg)
+    taxi_states = path[first:last + 1]
+    roll = (path[trail_start:] if trail_start is not None
+            else path[:lead_end + 1] if lead_end >= 0 else path[:0])
+    kind = _kind(graph, taxi_states, lead_end >= 0, trail_start is not None)
+    segments = _segment_times(graph, path, theta, offset, t, s_fit, first, last, lead_end,
+                              trail_start, stops)
+    holding = sum(s["duration_s"] for s in stops if s["phase"] == "holding")
+    off_stand = bool(graph.off_stand[taxi_states[0]])
+    figures = {
+        "kind": kind, "t_first": float(t[0]), "t_last": float(t[-1]),
+        "taxi_start_t": t_start, "taxi_end_t": t_end, "taxi_time_s": t_end - t_start,
+        "taxi_distance_m": float(lengths[first:last + 1].sum()),
+        "holding_s": float(holding), "stops": sum(s["phase"] == "holding" for s in stops),
+        "pushback_s": (crossing(t, s_fit, offset[first + 1]) - t_start) if off_stand else 0.0,
+        "runway_s": (float(t[-1]) - t_end if trail_start is not None
+                     else t_start - float(t[0]) if lead_end >= 0 else 0.0),
+        "max_speed_kt": float(speed.max(initial=0.0) / KNOT_M_S),
+    }
+    figures["taxi_moving_s"] = figures["taxi_time_s"] - figures["holding_s"]
+    heading = float(graph.bearing_end[path[lead_end]]) if lead_end >= 0 else None
+    return Timeline(kind, taxi_states, roll, heading, figures, segments, stops, s_fit)
+
+
+def _leave(t: np.ndarray, s: np.ndarray, level: float, h: float) -> float:
+    """When the aircraft leaves ``level``: back from the first report past ``level + h``.
+
+    Extrapolated at the speed of the next report interval, never before the last
+    report at or behind ``level``.
+    """
+    k = int(np.searchsorted(s, level + h, side="right"))
+    if k >= len(s):
+        return float(t[-1])
+    if k == 0:
+        return float(t[0])
+    j = min(k + 1, len(s) - 1)
+    v = (s[j] - s[j - 1]) / max(t[j] - t[j - 1], 1e-9)
+    v = v if v > 0.5 else max((s[k] - s[k - 1]) / max(t[k] - t[k - 1], 1e-9), 0.5)
+    return float(np.clip(t[k] - (s[k] - level) / v, t[k - 1], t[k]))
+
+
+def _arrive(t: np.ndarray, s: np.ndarray, level: float, h: float) -> float:
+    """When the aircraft reaches ``level``: on from the last report short of ``level - h``."""
+    k = int(np.searchsorted(s, level - h, side="left")) - 1
+    if k < 0:
+        return float(t[0])
+    if k >= len(s) - 1:
+        return float(t[-1])
+    j = max(k, 1)
+    v = (s[j] - s[j - 1]) / max(t[j] - t[j - 1], 1e-9)
+    v = v if v > 0.5 else max((s[k + 1] - s[k]) / max(t[k + 1] - t[k], 1e-9), 0.5)
+    return float(np.clip(t[k] + (level - s[k]) / v, t[k], t[k + 1]))
+
+
+def _rolls(graph: StateGraph, path: np.ndarray, theta: np.ndarray, m: Matched,
+           speed: np.ndarray, cfg: MatchConfig) -> tuple[int, int | None]:
+    """Last index of a leading landing roll (-1: none), first of a trailing take-off roll."""
+    net = graph.net
+    runway = (net.segments["aeroway"] == "runway").to_numpy()[path // 2] \
+        if "aeroway" in net.segments else np.zeros(len(path), bool)
+    straight = theta <= graph.params.turn_threshold_deg
+    fast = cfg.roll_speed_kt * KNOT_M_S
+    lead = -1
+    while lead + 1 < len(path) and runway[lead + 1] and (lead < 0 or straight[lead + 1]):
+        lead += 1
+    if lead >= 0 and not (speed[m.path_index <= lead] > fast).any():
+        lead = -1
+    trail = len(path)
+    while trail - 1 > lead and runway[trail - 1] and (trail == len(path) or straight[trail]):
+        trail -= 1
+    if trail == len(path) or not (speed[m.path_index >= trail] > fast).any():
+        return lead, None
+    return lead, trail
+
+
+def _kind(graph: StateGraph, taxi: np.ndarray, landed: bool, takes_off: bool) -> str:
+    if landed and not takes_off:
+        return "arrival"
+    if takes_off and not landed:
+        return "departure"
+    kinds = graph.net.nodes["kind"].to_numpy() if "kind" in graph.net.nodes else None
+    if kinds is None or landed:
+        return "unknown"
+    if kinds[graph.tail[taxi[0]]] in STAND_KINDS:
+        return "departure"
+    return "arrival" if kinds[graph.head[taxi[-1]]] in STAND_KINDS else "unknown"
+
+
+def _stops(graph: StateGraph, path: np.ndarray, offset: np.ndarray, t: np.ndarray,
+           s: np.ndarray, t_start: float, t_end: float, cfg: MatchConfig) -> list[dict]:
+    stops, i, n = [], 0, len(t)
+    while i < n:
+        j = int(np.searchsorted(s, s[i] + cfg.stop_radius_m, side="right")) - 1
+        if t[j] - t[i] >= cfg.stop_min_s:
+            lo, hi = float(t[i]), float(t[j])
+            where = float(s[i])
+            k = int(np.clip(np.searchsorted(offset, where, side="right") - 1, 0, len(path) - 1))
+            node = graph.head[path[k]] if where - offset[k] > graph.length_m[path[k]] / 2 \
+                else graph.tail[path[k]]
+            inside = min(hi, t_end) - max(lo, t_start)
+            stops.append({"start_t": lo, "end_t": hi, "duration_s": hi - lo,
+                          "phase": "holding" if inside > 0.5 * (hi - lo) else "parked",
+                          "node_id": int(graph.net.node_ids[node]), "along_m": where,
+                          "segment_id": int(path[k] // 2)})
+            i = j + 1
+        else:
+            i += 1
+    return stops
+
+
+def _segment_times(graph: StateGraph, path: np.ndarray, theta: np.ndarray,
+                   offset: np.ndarray, t: np.ndarray, s: np.ndarray, first: int, last: int,
+                   lead_end: int, trail_start: int | None, stops: list[dict]) -> pd.DataFrame:
+    net = graph.net
+    t_in = np.array([crossing(t, s, x) for x in offset[:-1]])
+    t_out = np.array([crossing(t, s, x) for x in offset[1:]])
+    # the first taxi move has no heading change in the cost model (as make_route prices it)
+    theta_model = theta.copy()
+    theta_model[first] = 0.0
+    turn = drive_speed_kt(theta_model, graph.curvature_deg[path], graph.params) \
+        < graph.params.straight_speed_kt
+    stopped = np.zeros(len(path), bool)
+    for stop in stops:
+        stopped |= (t_in < stop["end_t"]) & (t_out > stop["start_t"])
+    phase = np.full(len(path), "taxi", dtype=object)
+    phase[:lead_end + 1] = "roll"
+    if trail_start is not None:
+        phase[trail_start:] = "roll"
+    observed = (t_in >= t[0]) & (t_out <= t[-1]) & (s[0] <= offset[:-1]) & (s[-1] >= offset[1:])
+    dt = t_out - t_in
+    aeroway = (net.segments["aeroway"].to_numpy()[path // 2] if "aeroway" in net.segments
+               else np.full(len(path), "taxiway", dtype=object))
+    return pd.DataFrame({
+        "leg": np.arange(len(path)), "state": path, "segment_id": path // 2,
+        "forward": path % 2 == 0, "from_node": net.node_ids[graph.tail[path]],
+        "to_node": net.node_ids[graph.head[path]], "aeroway": aeroway,
+        "length_m": graph.length_m[path], "theta_deg": theta_model,
+        "turning": turn, "phase": phase, "t_enter": t_in, "t_exit": t_out,
+        "speed_kt": np.where(dt > 0, graph.length_m[path] / np.maximum(dt, 1e-9), np.nan)
+        / KNOT_M_S,
+        "stopped": stopped, "observed": observed,
+        "in_taxi": (np.arange(len(path)) >= first) & (np.arange(len(path)) <= last),
+    })
