@@ -147,6 +147,9 @@ class Matcher:
         self.piece_seg = np.concatenate(seg_ids)
         self.piece_len = np.hypot(*(self.piece_b - self.piece_a).T)
         self.piece_along = self.piece_len * np.concatenate(along_list)
+        # pieces of segment k are piece_ptr[k]:piece_ptr[k + 1] (built in segment order)
+        self.piece_ptr = np.r_[0, np.cumsum(np.bincount(self.piece_seg,
+                                                        minlength=net.n_segments))]
         poly_len = np.array([lines.cum[lines.offset[k + 1] - 1]
                              for k in range(self.graph.net.n_segments)])
         # polyline metres (local projection) -> the graph's segment metres (sphere)
@@ -236,15 +239,59 @@ class Matcher:
         kept[reps] = np.arange(len(reps))
         points = np.flatnonzero(kept[group] >= 0)
         k = kept[group[points]]
-        pos = np.array([cands[i][1][c] for i, c in enumerate(choice)])
-        mxy = np.array([cands[i][3][c] for i, c in enumerate(choice)]).reshape(-1, 2)
+        index, pos, mxy = self._own_positions(xy[points], path, path_piece, path_index[k])
+        # a stationary period (3 reports or more) keeps its one matched position
+        parked = count[group[points]] >= 3
+        group_pos = np.array([cands[i][1][c] for i, c in enumerate(choice)])
+        group_xy = np.array([cands[i][3][c] for i, c in enumerate(choice)]).reshape(-1, 2)
+        index[parked], pos[parked] = path_index[k[parked]], group_pos[k[parked]]
+        mxy[parked] = group_xy[k[parked]]
         return Matched(
-            point=points, state=state[k], pos_m=pos[k],
-            dist_m=np.hypot(*(xy[points] - mxy[k]).T), xy=mxy[k], piece=piece[k],
-            path=path, path_piece=path_piece, path_index=path_index[k],
+            point=points, state=path[index], pos_m=pos,
+            dist_m=np.hypot(*(xy[points] - mxy).T), xy=mxy, piece=path_piece[index],
+            path=path, path_piece=path_piece, path_index=index,
             n_points=flight.n_points, n_unmatched=flight.n_points - len(points),
             n_breaks=int(piece[-1]),
         )
+
+    def _own_positions(self, xy: np.ndarray, path: np.ndarray, path_piece: np.ndarray,
+                       index: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Each report's own place on the path: the nearest of its group's matched state
+        and that state's neighbours on the path (same piece), so timing keeps every
+        report's information while the HMM saw the group as one report."""
+        best_d = np.full(len(xy), np.inf)
+        out_i, out_pos, out_xy = index.copy(), np.zeros(len(xy)), np.zeros((len(xy), 2))
+        for shift in (0, -1, 1):
+            j = np.clip(index + shift, 0, len(path) - 1)
+            same = path_piece[j] == path_piece[index]
+            pos, pxy, d = self._project(xy, path[j])
+            better = same & (d < best_d - 1e-9)
+            best_d[better] = d[better]
+            out_i[better], out_pos[better], out_xy[better] = j[better], pos[better], pxy[better]
+        return out_i, out_pos, out_xy
+
+    def _project(self, xy: np.ndarray, states: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Position along each state (from its tail), projected point and distance."""
+        k = states // 2
+        pos, pxy, dist = np.zeros(len(xy)), np.zeros((len(xy), 2)), np.zeros(len(xy))
+        for seg in np.unique(k).tolist():
+            rows = np.flatnonzero(k == seg)
+            lo, hi = self.piece_ptr[seg], self.piece_ptr[seg + 1]
+            a, b = self.piece_a[lo:hi], self.piece_b[lo:hi]
+            ab = b - a
+            point = xy[rows][:, None, :]
+            t = np.clip(((point - a) * ab).sum(-1) / np.maximum((ab * ab).sum(-1), 1e-18), 0, 1)
+            proj = a + t[..., None] * ab
+            d = np.hypot(*(point - proj).transpose(2, 0, 1))
+            best = np.argmin(d, axis=1)
+            r = np.arange(len(rows))
+            along = (self.piece_s0[lo:hi][best] + t[r, best] * self.piece_along[lo:hi][best])
+            pos[rows] = np.minimum(along * self.scale[seg], self.graph.net.length_m[seg])
+            pxy[rows], dist[rows] = proj[r, best], d[r, best]
+        reverse = states % 2 == 1
+        pos[reverse] = self.graph.length_m[states[reverse]] - pos[reverse]
+        return pos, pxy, dist
 
     def _reach_m(self, dt: np.ndarray) -> np.ndarray:
         return self.cfg.max_speed_kt * KNOT_M_S * np.maximum(dt, 0.0) + 2.0 * self.cfg.radius_m
@@ -341,7 +388,7 @@ class Matcher:
                 path_piece.append(int(piece[i]))
             elif a != b:
                 between = _walk(pred[row_of[a]], a, b)
-                path.extend(between + [b])
+                path.extend([*between, b])
                 path_piece.extend([int(piece[i])] * (len(between) + 1))
             index.append(len(path) - 1)
         return (np.asarray(path, np.int64), np.asarray(path_piece, np.int64),
@@ -353,7 +400,8 @@ def still_groups(xy: np.ndarray, groundspeed_kt: np.ndarray, radius_m: float,
     """Group id of each report: consecutive reports of one stationary period share one.
 
     A report joins the current group while it lies within ``radius_m`` of the group's
-    mean position and its ground speed (where reported) is under ``still_kt``; a single
+    mean position and within twice that of its first report (a slow mover drifts away
+    from both) and its ground speed (where reported) is under ``still_kt``; a single
     report out of reach, followed by one within it, stays in the group (an outlier)
     without moving its mean.
 
@@ -364,19 +412,67 @@ def still_groups(xy: np.ndarray, groundspeed_kt: np.ndarray, radius_m: float,
     group = np.zeros(len(xy), np.int64)
     total, count = xy[0].astype(float).copy(), 1
     still = ~(groundspeed_kt >= still_kt)  # NaN (not reported) counts as still
+    anchor = xy[0]
     for i in range(1, len(xy)):
-        near = np.hypot(*(xy[i] - total / count)) <= radius_m
+        near = (np.hypot(*(xy[i] - total / count)) <= radius_m
+                and np.hypot(*(xy[i] - anchor)) <= 2.0 * radius_m)
         if still[i] and near:
             total += xy[i]
             count += 1
             group[i] = group[i - 1]
         elif (count > 1 and i + 1 < len(xy) and still[i + 1]
-              and np.hypot(*(xy[i + 1] - total / count)) <= radius_m):
+              and np.hypot(*(xy[i + 1] - total / count)) <= radius_m
+              and np.hypot(*(xy[i + 1] - anchor)) <= 2.0 * radius_m):
             group[i] = group[i - 1]  # one outlying report inside a stationary period
         else:
             group[i] = group[i - 1] + 1
-            total, count = xy[i].astype(float).copy(), 1
-    return group
+            total, count, anchor = xy[i].astype(float).copy(), 1, xy[i]
+    moving = ~still | np.isnan(groundspeed_kt)  # reported still: never trimmed off
+    return _merge(_trim(group, xy, 2.0 * radius_m / 3.0, moving), xy, 2.0 * radius_m / 3.0)
+
+
+def _merge(group: np.ndarray, xy: np.ndarray, radius_m: float) -> np.ndarray:
+    """Join stationary groups (3 reports or more) whose means lie within ``radius_m``,
+    with the at most 2 reports between them: one stationary period split by outliers."""
+    n = int(group[-1]) + 1
+    count = np.bincount(group, minlength=n)
+    mean = np.column_stack([np.bincount(group, xy[:, k], n) for k in (0, 1)]) / count[:, None]
+    target = np.arange(n)
+    last = -1  # the last stationary group kept
+    for g in range(n):
+        if count[g] < 3:
+            continue
+        between = count[last + 1:g].sum() if last >= 0 else 99
+        if last >= 0 and between <= 2 and np.hypot(*(mean[g] - mean[target[last]])) <= radius_m:
+            target[last + 1:g + 1] = target[last]
+        last = g
+    _, dense = np.unique(target[group], return_inverse=True)
+    return dense.astype(np.int64)
+
+
+def _trim(group: np.ndarray, xy: np.ndarray, radius_m: float, may_move: np.ndarray
+          ) -> np.ndarray:
+    """Split off the leading and trailing members of a group far from its mean.
+
+    An aircraft rolling into (out of) a parking spot joins the group before (after)
+    it stops, as the mean follows the parked reports.
+    """
+    out, label, start = np.empty_like(group), 0, 0
+    for end in np.r_[np.flatnonzero(np.diff(group)) + 1, len(group)].tolist():
+        members = np.arange(start, end)
+        far = (np.hypot(*(xy[members] - xy[members].mean(axis=0)).T) > radius_m) \
+            & may_move[members]
+        lo, hi = 0, len(members)
+        while hi - lo > 2 and far[lo]:
+            lo += 1
+        while hi - lo > 2 and far[hi - 1]:
+            hi -= 1
+        core = np.r_[np.arange(lo), np.full(hi - lo, lo), np.arange(hi, len(members))]
+        _, dense = np.unique(core, return_inverse=True)  # leading/trailing: one each
+        out[members] = label + dense
+        label += int(dense.max()) + 1
+        start = end
+    return out
 
 
 def _walk(pred_row: np.ndarray, a: int, b: int) -> list[int]:

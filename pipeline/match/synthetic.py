@@ -199,12 +199,17 @@ def _sample(graph: StateGraph, lines: Polylines, plan: _Plan, rng: np.random.Gen
     waits = np.zeros(len(plan.route))
     if plan.hold_leg >= 0:
         waits[plan.hold_leg] = plan.hold_s
-    traj = build_trajectories(graph, [plan.route], waits=[waits])
-    taxi_t = np.ravel(np.column_stack([traj.t_enter, traj.t_exit]))
-    taxi_s = np.ravel(np.column_stack([np.cumsum(traj.length_m) - traj.length_m,
-                                       np.cumsum(traj.length_m)]))
-    taxi_time = float(traj.taxi_time_s[0])
-    v_taxi = float(traj.speed_m_s[-1] if plan.departure else traj.speed_m_s[0])
+    # an arrival's first taxi speed follows its turn off the runway: time it after the
+    # roll's last state (the heading the router prices it with), then drop that leg
+    lead = 0 if plan.departure else 1
+    legs = plan.route if plan.departure else np.r_[plan.roll[-1], plan.route]
+    traj = build_trajectories(graph, [legs], waits=[np.r_[np.zeros(lead), waits]])
+    t0 = traj.t_enter[lead]
+    length = traj.length_m[lead:]
+    taxi_t = np.ravel(np.column_stack([traj.t_enter[lead:] - t0, traj.t_exit[lead:] - t0]))
+    taxi_s = np.ravel(np.column_stack([np.cumsum(length) - length, np.cumsum(length)]))
+    taxi_time = float(taxi_t[-1])
+    v_taxi = float(traj.speed_m_s[-1] if plan.departure else traj.speed_m_s[lead])
     roll_t, roll_s = _roll(plan, cfg, v_taxi)
     if plan.departure:  # parked, taxi, roll
         path = np.concatenate([plan.route, plan.roll])
@@ -223,7 +228,9 @@ def _sample(graph: StateGraph, lines: Polylines, plan: _Plan, rng: np.random.Gen
     xy = _positions(graph, lines, path, along)
     xy += rng.normal(0.0, cfg.noise_m, xy.shape)
     lonlat = lines.lonlat(xy)
-    speed = np.gradient(np.interp(times, t, s), times) if len(times) > 1 else np.zeros(1)
+    # instantaneous speed (as ADS-B reports it): the slope of s(t) at each report
+    piece = np.clip(np.searchsorted(t, times, side="right") - 1, 0, len(t) - 2)
+    speed = np.diff(s)[piece] / np.maximum(np.diff(t)[piece], 1e-9)
     rows = pd.DataFrame({
         "timestamp": pd.to_datetime(start + times, unit="s", utc=True),
         "latitude": lonlat[:, 1], "longitude": lonlat[:, 0],
@@ -240,7 +247,7 @@ def _sample(graph: StateGraph, lines: Polylines, plan: _Plan, rng: np.random.Gen
     info = {"kind": "departure" if plan.departure else "arrival",
             "path_states": seen.tolist(), "taxi_states": plan.route.tolist(),
             "taxi_time_s": taxi_time, "hold_s": plan.hold_s,
-            "taxi_start_t": start + taxi_start, "taxi_length_m": float(traj.length_m.sum()),
+            "taxi_start_t": start + taxi_start, "taxi_length_m": float(length.sum()),
             "origin_id": int(net.node_ids[graph.tail[plan.route[0]]]),
             "destination_id": int(net.node_ids[graph.head[plan.route[-1]]]),
             "stand_id": int(net.node_ids[plan.stand]), "roll_m": end_s}

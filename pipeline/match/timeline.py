@@ -11,12 +11,17 @@ all times are read off that fit by linear interpolation between reports
   changes within ``route.turn_threshold_deg``) at the end of the path
   (departure) or at its start (arrival), on which the fitted speed exceeds
   ``match.roll_speed_kt``;
-- the **taxi window** starts when the aircraft leaves its first position (the
-  time the fit passes ``stop_radius_m`` beyond it, less that distance at the
-  speed there) or, after a landing roll, when it passes the runway exit node;
-  it ends when it reaches its last position (read the same way) or, before a
-  take-off roll, when it passes the runway entry node. The taxi time
-  includes holding, as the "actual taxi time" of performance reviews;
+- the **taxi window** starts when the aircraft leaves its first position or,
+  after a landing roll, when it passes the runway exit node; it ends when it
+  reaches its last position or, before a take-off roll, when it passes the
+  runway entry node. Leaving and reaching are read from the first (last)
+  reports more than ``stop_radius_m`` away, moved back (on) over the rest of
+  the distance at the cost model's speed profile of the segments in between,
+  scaled to the pace measured at those reports (their reported ground speed,
+  else the speed of their positions): the reports do not see that stretch (up
+  to one report interval, or a gap);
+  the taxi time includes holding, as the "actual taxi time" of performance
+  reviews;
 - a **stop** is a stretch of at least ``stop_min_s`` over which the fit moves
   less than ``stop_radius_m``; stops inside the taxi window are holding;
 - each driven segment's entry and exit times give its real speed.
@@ -99,7 +104,9 @@ def timeline(graph: StateGraph, flight: Flight, m: Matched, cfg: MatchConfig) ->
     lengths = graph.length_m[path]
     offset = np.r_[0.0, np.cumsum(lengths)]
     t = flight.t[m.point]
-    s_fit = isotonic(offset[m.path_index] + m.pos_m)
+    s_raw = offset[m.path_index] + m.pos_m
+    gs = flight.groundspeed_kt[m.point] * KNOT_M_S
+    s_fit = isotonic(s_raw)
     speed = np.r_[np.diff(s_fit) / np.maximum(np.diff(t), 1e-9), 0.0]
     theta = np.r_[0.0, heading_change(graph.bearing_end[path[:-1]], graph.bearing_start[path[1:]])]
     lead_end, trail_start = _rolls(graph, path, theta, m, speed, cfg)
@@ -108,15 +115,26 @@ def timeline(graph: StateGraph, flight: Flight, m: Matched, cfg: MatchConfig) ->
     if first > last:  # the whole path is runway roll: nothing taxied
         first, last = 0, len(path) - 1
     h = cfg.stop_radius_m
+    dead = graph.net.degree() == 1
+    model_theta = theta.copy()
+    if lead_end < 0:  # the first move has no heading change (after a roll: the turn off)
+        model_theta[first] = 0.0
+    clock = _Clock(offset, drive_speed_kt(model_theta, graph.curvature_deg[path], graph.params)
+                   * KNOT_M_S)
     if lead_end >= 0:
         t_start = crossing(t, s_fit, offset[first])
     else:
         origin = max(offset[first], s_fit[0])
-        t_start = _leave(t, s_fit, origin, h)
+        if dead[graph.tail[path[first]]] and origin - offset[first] < h:
+            origin = offset[first]  # parked at a dead end (a stand): at its node
+        t_start = _leave(t, s_fit, s_raw, gs, origin, h, clock)
     if trail_start is not None:
         t_end = crossing(t, s_fit, offset[trail_start])
     else:
-        t_end = _arrive(t, s_fit, min(offset[last + 1], s_fit[-1]), h)
+        end = min(offset[last + 1], s_fit[-1])
+        if dead[graph.head[path[last]]] and offset[last + 1] - end < h:
+            end = offset[last + 1]
+        t_end = _arrive(t, s_fit, s_raw, gs, end, h, clock)
     t_end = max(t_end, t_start)
     stops = _stops(graph, path, offset, t, s_fit, t_start, t_end, cfg)
     taxi_states = path[first:last + 1]
@@ -142,34 +160,94 @@ def timeline(graph: StateGraph, flight: Flight, m: Matched, cfg: MatchConfig) ->
     return Timeline(kind, taxi_states, roll, heading, figures, segments, stops, s_fit)
 
 
-def _leave(t: np.ndarray, s: np.ndarray, level: float, h: float) -> float:
-    """When the aircraft leaves ``level``: back from the first report past ``level + h``.
+@dataclass(frozen=True)
+class _Clock:
+    """Seconds the cost model takes between two along-path positions (the gap filler)."""
 
-    Extrapolated at the speed of the next report interval, never before the last
-    report at or behind ``level``.
+    offset: np.ndarray  # [K + 1] along-path position of each path node
+    speed_m_s: np.ndarray  # [K] model speed of each path state
+
+    def seconds(self, a: float, b: float) -> float:
+        """Model time to drive from ``a`` to ``b`` (``a <= b``) along the path."""
+        lo, hi = self.offset[:-1], self.offset[1:]
+        covered = np.clip(np.minimum(hi, b) - np.maximum(lo, a), 0.0, None)
+        extra = max(b - self.offset[-1], 0.0) + max(self.offset[0] - a, 0.0)
+        return float((covered / self.speed_m_s).sum() + extra / self.speed_m_s[-1])
+
+    def speed_at(self, along: np.ndarray) -> np.ndarray:
+        """Model speed at along-path positions."""
+        j = np.clip(np.searchsorted(self.offset, along, side="right") - 1, 0,
+                    len(self.speed_m_s) - 1)
+        return self.speed_m_s[j]
+
+
+EXTRAPOLATE = 3  # reports each end time is averaged over
+
+
+def _speed(t: np.ndarray, raw: np.ndarray, gs_m_s: np.ndarray, rows: np.ndarray) -> float:
+    """Speed over ``rows``: the reported ground speed, else the slope of the positions
+    (NaN: neither usable, the cost model's speeds are used)."""
+    gs = gs_m_s[rows]
+    if np.isfinite(gs).any() and np.nanmean(gs) > 0.5:
+        return float(np.nanmean(gs))
+    if len(rows) >= 2 and np.ptp(t[rows]) > 0:
+        slope = float(np.polyfit(t[rows] - t[rows][0], raw[rows], 1)[0])
+        if slope > 0.5:
+            return slope
+    return float("nan")
+
+
+def _trusted(at: np.ndarray, *, last: bool) -> int:
+    """The last (first) of the reports ``at`` a level, unless it stands alone (noise).
+
+    >>> _trusted(np.array([3, 4, 5]), last=True), _trusted(np.array([3, 4, 9]), last=True)
+    (5, 4)
+    """
+    if last:
+        return int(at[-1] if at[-2] == at[-1] - 1 else at[-2])
+    return int(at[0] if at[1] == at[0] + 1 else at[1])
+
+
+def _pace(t: np.ndarray, raw: np.ndarray, gs: np.ndarray, rows: np.ndarray,
+          clock: _Clock) -> float:
+    """Model speed / measured speed at ``rows`` (1 when nothing was measured)."""
+    v = _speed(t, raw, gs, rows)
+    return float(np.mean(clock.speed_at(raw[rows])) / v) if np.isfinite(v) else 1.0
+
+
+def _leave(t: np.ndarray, s: np.ndarray, raw: np.ndarray, gs: np.ndarray, level: float,
+           h: float, clock: _Clock) -> float:
+    """When the aircraft leaves ``level`` (see the module doc).
+
+    The first reports past ``level + h`` (found on the fit ``s``) are each moved back
+    from their own position ``raw`` to ``level`` (the cost model's speed profile at the
+    measured pace, :func:`_pace`); their mean, never before the last report at
+    ``level`` (:func:`_trusted`: a lone one may be noise after the aircraft left).
     """
     k = int(np.searchsorted(s, level + h, side="right"))
-    if k >= len(s):
-        return float(t[-1])
-    if k == 0:
-        return float(t[0])
-    j = min(k + 1, len(s) - 1)
-    v = (s[j] - s[j - 1]) / max(t[j] - t[j - 1], 1e-9)
-    v = v if v > 0.5 else max((s[k] - s[k - 1]) / max(t[k] - t[k - 1], 1e-9), 0.5)
-    return float(np.clip(t[k] - (s[k] - level) / v, t[k - 1], t[k]))
+    if k >= len(s) or k == 0:
+        return float(t[min(k, len(t) - 1)])
+    rows = np.arange(k, min(k + EXTRAPOLATE, len(s)))
+    pace = _pace(t, raw, gs, rows, clock)
+    back = [clock.seconds(level, max(raw[i], level)) * pace for i in rows]
+    at = np.flatnonzero(s <= level + 1e-6)  # reports still at ``level``
+    floor = t[_trusted(at, last=True)] if len(at) >= 2 else t[max(k - 2, 0)]
+    return float(np.clip(np.mean(t[rows] - np.asarray(back)), floor, t[k]))
 
 
-def _arrive(t: np.ndarray, s: np.ndarray, level: float, h: float) -> float:
-    """When the aircraft reaches ``level``: on from the last report short of ``level - h``."""
+def _arrive(t: np.ndarray, s: np.ndarray, raw: np.ndarray, gs: np.ndarray, level: float,
+            h: float, clock: _Clock) -> float:
+    """When the aircraft reaches ``level``: from the last reports short of ``level - h``,
+    moved on to ``level`` (as :func:`_leave`)."""
     k = int(np.searchsorted(s, level - h, side="left")) - 1
-    if k < 0:
-        return float(t[0])
-    if k >= len(s) - 1:
-        return float(t[-1])
-    j = max(k, 1)
-    v = (s[j] - s[j - 1]) / max(t[j] - t[j - 1], 1e-9)
-    v = v if v > 0.5 else max((s[k + 1] - s[k]) / max(t[k + 1] - t[k], 1e-9), 0.5)
-    return float(np.clip(t[k] + (level - s[k]) / v, t[k], t[k + 1]))
+    if k < 0 or k >= len(s) - 1:
+        return float(t[max(min(k, len(t) - 1), 0)])
+    rows = np.arange(max(k - EXTRAPOLATE + 1, 0), k + 1)
+    pace = _pace(t, raw, gs, rows, clock)
+    on = [clock.seconds(min(raw[i], level), level) * pace for i in rows]
+    at = np.flatnonzero(s >= level - 1e-6)  # reports already at ``level``
+    ceiling = t[_trusted(at, last=False)] if len(at) >= 2 else t[min(k + 2, len(t) - 1)]
+    return float(np.clip(np.mean(t[rows] + np.asarray(on)), t[k], ceiling))
 
 
 def _rolls(graph: StateGraph, path: np.ndarray, theta: np.ndarray, m: Matched,
@@ -234,9 +312,11 @@ def _segment_times(graph: StateGraph, path: np.ndarray, theta: np.ndarray,
     net = graph.net
     t_in = np.array([crossing(t, s, x) for x in offset[:-1]])
     t_out = np.array([crossing(t, s, x) for x in offset[1:]])
-    # the first taxi move has no heading change in the cost model (as make_route prices it)
+    # the first taxi move has no heading change unless it turns off a landing roll (as
+    # make_route prices it with the roll's heading)
     theta_model = theta.copy()
-    theta_model[first] = 0.0
+    if lead_end < 0:
+        theta_model[first] = 0.0
     turn = drive_speed_kt(theta_model, graph.curvature_deg[path], graph.params) \
         < graph.params.straight_speed_kt
     stopped = np.zeros(len(path), bool)

@@ -1,0 +1,111 @@
+"""Map matching on synthetic tracks with known routes: recovery, taxi-time error, speed.
+
+For each airport: build (or reuse) its graph from the OSM mirror, generate
+``--flights`` synthetic flights (:mod:`pipeline.match.synthetic`: optimal routes,
+holding, stationary periods at the stand, gaps, the runway roll; ``--noise``
+metres per axis, one report every ``--period`` seconds), write them as a gzip CSV
+in the traffic layout, read them back as a user's file would be, match them, and
+compare with the truth:
+
+- driven segments recovered: share of the true driven states found in order in
+  the matched path (longest common subsequence), over all flights, and the
+  share of flights recovered completely;
+- taxi time: matched against simulated, relative error per flight;
+- flights per second of :func:`pipeline.match.stage.match_flights`, and the
+  ratio to a floor measured in the same process (one A* per flight on the same
+  ends: the comparison's own routing).
+
+Usage::
+
+    nice python benchmarks/match.py [--airports LFPO EDDF] [--flights 200]
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from pipeline.annotate_segments import run_annotate_segments
+from pipeline.artifacts import ArtifactStore
+from pipeline.build_graph import run_build_graph
+from pipeline.config import Config
+from pipeline.cost_model import StateGraph
+from pipeline.fetch_osm import fetch_osm
+from pipeline.match.stage import match_flights
+from pipeline.match.synthetic import SyntheticConfig, generate_tracks, lcs_share
+from pipeline.match.tracks import read_tracks, split_flights
+from pipeline.network import load_network
+from pipeline.router import astar
+
+MIRROR = Path(__file__).resolve().parents[2] / "shared" / "osm"
+
+
+def graph_of(store: ArtifactStore, icao: str, mirror: Path) -> StateGraph:
+    cfg = Config()
+    fetched = fetch_osm(icao, store, cfg.fetch_osm, mirror=mirror, environ={}).artifact
+    built, _ = run_build_graph(store, fetched.label, cfg.build_graph)
+    art, _ = run_annotate_segments(store, built.id, cfg.annotate_segments)
+    net, _ = load_network(store, str(art.path))
+    return StateGraph.build(net)
+
+
+def bench(icao: str, graph: StateGraph, n: int, noise: float, period: float, seed: int,
+          folder: Path) -> dict:
+    tracks, truth = generate_tracks(graph, n, seed=seed,
+                                    cfg=SyntheticConfig(noise_m=noise, period_s=period))
+    path = folder / f"{icao}-tracks.csv.gz"
+    tracks.to_csv(path, index=False)
+    cfg = Config().match
+    flights = split_flights(read_tracks([path]), cfg.flight_gap_s, cfg.min_points)
+    tables = match_flights(graph, flights, cfg)
+    out = tables.flights.merge(truth, on=["icao24", "callsign"], suffixes=("", "_true"))
+    assert len(out) == n, f"{len(out)} of {n} flights matched back to their truth"
+    recovered = [lcs_share(t, m) for t, m in zip(out["path_states"], out["driven_states"],
+                                                  strict=True)]
+    true_len = out["path_states"].map(len).to_numpy()
+    error = np.abs(out["taxi_time_s"] / out["taxi_time_s_true"] - 1.0)
+    started = time.perf_counter()
+    for row in out.itertuples():
+        astar(graph, graph.net.node_index(row.origin_id), graph.net.node_index(row.destination_id))
+    floor = time.perf_counter() - started
+    return {"airport": icao, "flights": n, "reports": len(tracks),
+            "segments": int(true_len.sum()),
+            "recovered_pct": 100.0 * float(np.dot(recovered, true_len) / true_len.sum()),
+            "complete_pct": 100.0 * float(np.mean(np.asarray(recovered) == 1.0)),
+            "taxi_err_mean_pct": 100.0 * float(error.mean()),
+            "taxi_err_p95_pct": 100.0 * float(np.percentile(error, 95)),
+            "within_2pct": 100.0 * float((error <= 0.02).mean()),
+            "kind_ok_pct": 100.0 * float((out["kind"] == out["kind_true"]).mean()),
+            "flights_per_s": n / tables.seconds,
+            "vs_astar_floor": tables.seconds / max(floor, 1e-9)}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--airports", nargs="+", default=["LFPO", "EDDF"])
+    parser.add_argument("--flights", type=int, default=200)
+    parser.add_argument("--noise", type=float, default=10.0)
+    parser.add_argument("--period", type=float, default=4.0)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--mirror", type=Path, default=MIRROR)
+    args = parser.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        store = ArtifactStore(Path(tmp) / "artifacts")
+        rows = [bench(icao, graph_of(store, icao, args.mirror), args.flights, args.noise,
+                      args.period, args.seed, Path(tmp)) for icao in args.airports]
+    keys = list(rows[0])
+    print(f"noise {args.noise:g} m per axis, one report every {args.period:g} s, "
+          f"seed {args.seed}")
+    print("| " + " | ".join(keys) + " |")
+    print("|" + "---|" * len(keys))
+    for row in rows:
+        print("| " + " | ".join(f"{v:.2f}" if isinstance(v, float) else str(v)
+                                for v in row.values()) + " |")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,203 @@
+"""The map matcher against known routes: a hand-made junction, and synthetic LFPO traffic.
+
+The legality of matched paths is checked by :func:`legal_move`, written here from
+the segments table apart from the cost model's transition arrays (which the
+matcher uses), so a matcher that broke a turn rule would be caught.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from pipeline.config import MatchConfig, RouteConfig
+from pipeline.cost_model import StateGraph
+from pipeline.match.hmm import Matcher
+from pipeline.match.stage import match_flights
+from pipeline.match.synthetic import SyntheticConfig, generate_tracks, lcs_share
+from pipeline.match.timeline import timeline
+from pipeline.match.tracks import Flight, normalise_tracks, split_flights
+from pipeline.traffic.trajectory import Polylines
+from tests.graphs import make_network
+
+pytestmark = pytest.mark.airports
+
+
+# ------------------------------------------------------------------ a hand-made junction
+
+# 1 is a stand (dead end) south of junction 2; 3 lies north, 4 east, 5 west. A parallel
+# twin of 2 -> 4 (via 6) runs 25 m north of it.
+NODES = {1: (0, 0), 2: (0, 200), 3: (0, 400), 4: (200, 200), 5: (-200, 200), 6: (200, 225)}
+SEGMENTS = [(1, 2), (2, 3), (2, 4), (2, 5), (2, 6, [(20, 225)]), (4, 3), (6, 3)]
+
+
+def _hand_graph() -> StateGraph:
+    net = make_network(NODES, SEGMENTS)
+    net.nodes.loc[0, "kind"] = "stand"
+    return StateGraph.build(net)
+
+
+def _flight(graph: StateGraph, states: list[int], speed: float, park_s: float, period: float,
+            noise: float, seed: int) -> tuple[Flight, float]:
+    """Reports along ``states`` at a constant speed after ``park_s`` parked at the start."""
+    rng = np.random.default_rng(seed)
+    lines = Polylines.of(graph)
+    length = graph.length_m[states]
+    total = float(length.sum())
+    t = np.arange(0.0, park_s + total / speed + 30.0, period)
+    along = np.clip((t - park_s) * speed, 0.0, total)
+    start = np.r_[0.0, np.cumsum(length)[:-1]]
+    j = np.clip(np.searchsorted(start, along, side="right") - 1, 0, len(states) - 1)
+    state = np.asarray(states)[j]
+    frac = np.clip((along - start[j]) / length[j], 0, 1)
+    xy = lines.point(state // 2, np.where(state % 2 == 0, frac, 1 - frac))
+    lonlat = lines.lonlat(xy + rng.normal(0, noise, xy.shape))
+    return Flight("f", "abc", "X", t, lonlat[:, 1], lonlat[:, 0], np.full(len(t), np.nan)), \
+        total / speed
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_hand_junction_route_and_taxi_time_are_recovered(seed: int):
+    graph = _hand_graph()
+    truth = [0, 4]  # 1 -> 2 (north), then 2 -> 4 (east): a 90 degree turn, allowed
+    flight, moving_s = _flight(graph, truth, speed=8.0, park_s=60.0, period=4.0, noise=5.0,
+                               seed=seed)
+    cfg = MatchConfig(sigma_m=5.0)  # the noise of these reports
+    matched = Matcher(graph, cfg).match(flight)
+    assert matched.path.tolist() == truth and matched.n_breaks == 0
+    tl = timeline(graph, flight, matched, cfg)
+    assert tl.kind == "departure" and tl.taxi_states.tolist() == truth
+    # a 50 s taxi seen every 4 s: each end is placed within half a report interval
+    assert tl.figures["taxi_start_t"] == pytest.approx(60.0, abs=2.0)
+    assert tl.figures["taxi_end_t"] == pytest.approx(60.0 + moving_s, abs=2.0)
+    assert [s["phase"] for s in tl.stops][:1] == ["parked"]
+
+
+def test_hand_junction_never_takes_a_forbidden_turn():
+    """1 -> 2 -> 5 is a 90 degree left turn; with max_turn_deg 60 it is forbidden, and the
+    reports (west of 2) can only be explained by a break, never by the forbidden move."""
+    net = make_network(NODES, SEGMENTS)
+    graph = StateGraph.build(net, RouteConfig(max_turn_deg=60.0))
+    flight, _ = _flight(graph, [0, 6], speed=8.0, park_s=0.0, period=2.0, noise=3.0, seed=0)
+    matched = Matcher(graph, MatchConfig()).match(flight)
+    pairs = list(zip(matched.path[:-1], matched.path[1:], strict=True))
+    same_piece = matched.path_piece[:-1] == matched.path_piece[1:]
+    assert all(legal_move(net, int(a), int(b), 60.0) for (a, b), ok in zip(pairs, same_piece,
+                                                                           strict=True) if ok)
+    assert matched.n_breaks >= 1
+
+
+def legal_move(net, a: int, b: int, max_turn: float) -> bool:
+    """Independent rule check from the segments table: chained, no U-turn, turn <= max_turn
+    (moves off or onto a dead-end stand excepted, as the apron-manoeuvre rule)."""
+    seg = net.segments
+    ka, kb = a // 2, b // 2
+    end_a = (seg["v"].iat[ka] if a % 2 == 0 else seg["u"].iat[ka])
+    start_b = (seg["u"].iat[kb] if b % 2 == 0 else seg["v"].iat[kb])
+    if end_a != start_b or b == (a ^ 1):
+        return False
+    bearing_a = seg["bearing_end_deg"].iat[ka] if a % 2 == 0 else \
+        (seg["bearing_start_deg"].iat[ka] + 180.0) % 360.0
+    bearing_b = seg["bearing_start_deg"].iat[kb] if b % 2 == 0 else \
+        (seg["bearing_end_deg"].iat[kb] + 180.0) % 360.0
+    turn = abs((bearing_b - bearing_a + 180.0) % 360.0 - 180.0)
+    ends = pd.concat([seg["u"], seg["v"]]).value_counts()
+    kinds = net.nodes.set_index("node_id")["kind"]
+    def stand(node: int) -> bool:
+        return kinds.get(node) in ("stand", "gate") and ends.get(node, 0) == 1
+    tail_a = seg["u"].iat[ka] if a % 2 == 0 else seg["v"].iat[ka]
+    head_b = seg["v"].iat[kb] if b % 2 == 0 else seg["u"].iat[kb]
+    return turn <= max_turn + 1e-6 or stand(tail_a) or stand(head_b)
+
+
+# ------------------------------------------------------------------ synthetic LFPO traffic
+
+
+@pytest.fixture(scope="module")
+def lfpo_matched(lfpo_match_graph, lfpo_synthetic) -> pd.DataFrame:
+    tracks, truth = lfpo_synthetic
+    cfg = MatchConfig()
+    flights = split_flights(normalise_tracks(tracks), cfg.flight_gap_s, cfg.min_points)
+    tables = match_flights(lfpo_match_graph, flights, cfg)
+    return tables.flights.merge(truth, on=["icao24", "callsign"], suffixes=("", "_true"))
+
+
+def test_lfpo_synthetic_routes_and_taxi_times_are_recovered(lfpo_matched):
+    """30 flights, 10 m noise per axis, 4 s reports: the benchmark's 200-flight figures
+    (docs/match.md) are >= 98 % recovered; 30 flights leave a margin of one bad flight."""
+    out = lfpo_matched
+    assert len(out) == 30 and out["matched"].all()
+    assert (out["kind"] == out["kind_true"]).all()
+    shares = np.array([lcs_share(t, m) for t, m in zip(out["path_states"], out["driven_states"],
+                                                       strict=True)])
+    sizes = out["path_states"].map(len).to_numpy()
+    assert np.dot(shares, sizes) / sizes.sum() >= 0.97
+    error = np.abs(out["taxi_time_s"] / out["taxi_time_s_true"] - 1.0)
+    assert np.median(error) < 0.01 and (error <= 0.02).mean() >= 0.85
+    assert out["within_share"].mean() > 0.9
+
+
+def test_lfpo_matched_paths_obey_the_turn_rules(lfpo_matched, lfpo_match_graph):
+    """Every chained move is legal; a path only skips at a declared break (rare)."""
+    net = lfpo_match_graph.net
+    seg = net.segments
+    moves = unchained = 0
+    for path in lfpo_matched["driven_states"]:
+        for a, b in zip(path[:-1], path[1:], strict=True):
+            end_a = seg["v"].iat[a // 2] if a % 2 == 0 else seg["u"].iat[a // 2]
+            start_b = seg["u"].iat[b // 2] if b % 2 == 0 else seg["v"].iat[b // 2]
+            if end_a != start_b:
+                unchained += 1
+                continue
+            moves += 1
+            assert legal_move(net, int(a), int(b), 90.0), (a, b)
+    assert moves > 1000
+    assert unchained == lfpo_matched["n_breaks"].sum() <= 3
+
+
+def test_optimal_drivers_score_delta_100_and_no_extra_time(lfpo_matched):
+    """Synthetic aircraft drive the optimal route: where the taxi path was recovered exactly
+    and nobody held, delta is 100, the cost is optimal, extra time ~ 0 (timing error only)."""
+    out = lfpo_matched
+    exact = np.array([list(t) == list(m) for t, m in zip(out["taxi_states_true"],
+                                                          out["taxi_states"], strict=True)])
+    clean = out[exact & (out["hold_s"] == 0)]
+    assert len(clean) >= 10
+    assert (clean["delta"] == 100.0).all() and clean["exact_match"].all()
+    assert np.allclose(clean["cost_ratio"], 100.0)
+    assert (clean["extra_distance_m"].abs() < 1e-6).all()
+    # the timing error only: with a report every 4 s and 10 m noise, an end is placed
+    # within one interval (4 s) in the worst case, the other end then within ~1 s
+    error = clean["extra_time_s"].abs()
+    assert error.max() <= 5.0 and error.median() <= 1.5
+    assert (error <= 0.02 * clean["taxi_time_optimal_s"]).mean() >= 0.9
+    held = out[exact & (out["hold_s"] > 0)]
+    assert len(held) and np.allclose(held["extra_time_s"], held["hold_s"], atol=10.0)
+
+
+def test_noise_free_tracks_give_exact_times(lfpo_match_graph):
+    tracks, truth = generate_tracks(lfpo_match_graph, 8, seed=3, cfg=SyntheticConfig(
+        noise_m=0.0, period_s=1.0, jitter_s=0.0, gap_share=0.0, hold_share=0.0))
+    cfg = MatchConfig()
+    flights = split_flights(normalise_tracks(tracks), cfg.flight_gap_s, cfg.min_points)
+    out = match_flights(lfpo_match_graph, flights, cfg).flights.merge(
+        truth, on=["icao24", "callsign"], suffixes=("", "_true"))
+    assert [list(t) for t in out["taxi_states"]] == [list(t) for t in out["taxi_states_true"]]
+    assert np.allclose(out["taxi_time_s"], out["taxi_time_s_true"], atol=1.0)
+    assert (out["delta"] == 100.0).all() and (out["extra_time_s"].abs() < 1.0).all()
+
+
+def test_speed_calibration_recovers_the_simulated_speeds(lfpo_match_graph):
+    """Tracks simulated with straight 24 kt and turns 12 kt; matching on the default model
+    (30 / 10 kt) must measure the simulated speeds back."""
+    slow = StateGraph.build(lfpo_match_graph.net,
+                            RouteConfig(straight_speed_kt=24.0, turn_speed_kt=12.0))
+    tracks, _ = generate_tracks(slow, 24, seed=5)
+    cfg = MatchConfig()
+    flights = split_flights(normalise_tracks(tracks), cfg.flight_gap_s, cfg.min_points)
+    calib = match_flights(lfpo_match_graph, flights, cfg).calibration
+    assert calib["straight"]["segments"] >= 30 and calib["turn"]["segments"] >= 10
+    assert calib["straight"]["median_kt"] == pytest.approx(24.0, rel=0.05)
+    assert calib["turn"]["median_kt"] == pytest.approx(12.0, rel=0.08)
+    assert calib["straight"]["key"] == "route.straight_speed_kt"
