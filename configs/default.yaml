@@ -143,3 +143,23 @@ report:
   co2_kg_per_kg_fuel: 3.16  # CO2 per kg of jet fuel burnt (ICAO: 3.16).
   aircraft: A320-class, 2 x CFM56-5B  # Aircraft the fuel figures stand for (shown in the report).
   dpi: 110  # Resolution of the PNG figures.
+
+# match: map-matching surface tracks onto the graph and comparing with the optimum.
+match:
+  flight_gap_s: 900.0  # A gap longer than this between two reports of one (icao24, callsign) starts a new flight.
+  min_points: 10  # Flights with fewer ground reports are skipped.
+  radius_m: 40.0  # Candidate segments lie within this distance of a report.
+  max_candidates: 8  # Nearest candidate segments kept per report.
+  sigma_m: 10.0  # Position noise of the emission model (Gaussian).
+  beta_m: 15.0  # Scale of the transition model: exp(-|route distance - straight distance| / beta) (Newson & Krumm).
+  max_speed_kt: 200.0  # A transition faster than this (plus 2 radius of noise) is impossible (covers the runway roll).
+  turn_m_per_deg: 0.2  # Route distance added per degree of heading change between segments (apron manoeuvres excepted): of two near-parallel ways, the straighter one is more likely.
+  stand_prior: 3.0  # Log-odds that a track starts (ends) at a stand: bonus of the first (last) report's candidates leaving (reaching) a stand node.
+  runway_prior: 3.0  # Log-odds that a report faster than roll_speed_kt is on a runway: its candidates off runways lose this much.
+  backward_m: 15.0  # Backward jitter along one segment tolerated at no extra cost (stationary noise).
+  roll_speed_kt: 50.0  # A run of straight runway segments at the start (arrival) or end (departure) of a flight, reached faster than this, is the runway roll; taxi time stops (starts) at its runway entry (exit).
+  stop_radius_m: 10.0  # A stop: moving less than this along the path for at least stop_min_s.
+  stop_min_s: 15.0  # Shortest stop (see stop_radius_m).
+  within_m: 20.0  # Match quality: share of reports within this distance of the matched path.
+  calibration_min_m: 40.0  # Segments shorter than this do not enter the speed calibration (their timing is too coarse at 1-10 s sampling).
+  unimpeded_percentile: 20.0  # Statistical unimpeded taxi time of a stand group and runway: this percentile of its real taxi times (performance-review style).

@@ -142,9 +142,12 @@ def runway_of(graph: StateGraph, tl: Timeline) -> str:
 
 def group_table(flights: pd.DataFrame, cfg: MatchConfig) -> pd.DataFrame:
     """Unimpeded and additional taxi time per (kind, stand group, runway)."""
-    ok = flights[flights["matched"] & flights["optimal"]]
+    optimal = (flights["optimal"].fillna(False).astype(bool) if "optimal" in flights
+               else pd.Series(False, index=flights.index))
+    ok = flights[flights["matched"].astype(bool) & optimal]
     rows = []
-    for (kind, group, runway), part in ok.groupby(["kind", "stand_group", "runway"], sort=True):
+    keys = ["kind", "stand_group", "runway"]
+    for (kind, group, runway), part in (ok.groupby(keys, sort=True) if len(ok) else []):
         real = part["taxi_time_s"].to_numpy(float)
         p = float(np.percentile(real, cfg.unimpeded_percentile))
         rows.append({"kind": kind, "stand_group": group, "runway": runway, "flights": len(part),

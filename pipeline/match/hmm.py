@@ -296,11 +296,30 @@ class Matcher:
     def _reach_m(self, dt: np.ndarray) -> np.ndarray:
         return self.cfg.max_speed_kt * KNOT_M_S * np.maximum(dt, 0.0) + 2.0 * self.cfg.radius_m
 
-    def _distances(self, sources: np.ndarray, dt: np.ndarray, cands: list) -> tuple:
-        longest = max(float(self.graph.length_m[c[0]].max()) for c in cands)
-        limit = float(self._reach_m(dt).max(initial=0.0)) + longest
-        return dijkstra(self.line_graph, directed=True, indices=sources, limit=limit,
-                        return_predecessors=True)
+    def _distances(self, sources: np.ndarray, dt: np.ndarray, cands: list
+                   ) -> tuple[np.ndarray, np.ndarray]:
+        """Bounded line-graph Dijkstra from every candidate state, ``[len(sources), 2S]``.
+
+        Each source needs distances up to the reach of the steps it starts from plus
+        the longest candidate it may lead to; sources are searched in groups of
+        similar bound (a roll's long steps do not make every search long).
+        """
+        need = np.zeros(len(sources))
+        where = {int(state): i for i, state in enumerate(sources)}
+        for i in range(1, len(cands)):
+            bound = float(self._reach_m(dt[i])) + float(self.graph.length_m[cands[i][0]].max())
+            rows = [where[int(state)] for state in cands[i - 1][0]]
+            need[rows] = np.maximum(need[rows], bound)
+        dist = np.full((len(sources), self.graph.n_states), np.inf)
+        pred = np.full((len(sources), self.graph.n_states), -9999, np.int32)
+        bucket = np.ceil(np.log2(np.maximum(need, 250.0) / 250.0)).astype(int)
+        for b in np.unique(bucket).tolist():
+            rows = np.flatnonzero(bucket == b)
+            limit = float(need[rows].max())
+            dist[rows], pred[rows] = dijkstra(self.line_graph, directed=True,
+                                              indices=sources[rows], limit=limit,
+                                              return_predecessors=True)
+        return dist, pred
 
     def _viterbi(self, cands: list, dt: np.ndarray, xy: np.ndarray, dist: np.ndarray,
                  row_of: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -460,6 +479,11 @@ def _trim(group: np.ndarray, xy: np.ndarray, radius_m: float, may_move: np.ndarr
     out, label, start = np.empty_like(group), 0, 0
     for end in np.r_[np.flatnonzero(np.diff(group)) + 1, len(group)].tolist():
         members = np.arange(start, end)
+        if len(members) < 3:  # nothing to trim
+            out[members] = label + np.arange(len(members))
+            label += len(members)
+            start = end
+            continue
         far = (np.hypot(*(xy[members] - xy[members].mean(axis=0)).T) > radius_m) \
             & may_move[members]
         lo, hi = 0, len(members)

@@ -100,7 +100,7 @@ def match_flights(graph: StateGraph, flights: Sequence[Flight], cfg: MatchConfig
         flights=table, segments=seg_table,
         stops=pd.concat(stops, ignore_index=True) if stops else pd.DataFrame(),
         points=pd.concat(points, ignore_index=True) if points else pd.DataFrame(),
-        groups=group_table(table, cfg) if matched else group_table(table.iloc[:0], cfg),
+        groups=group_table(table, cfg),
         calibration=calibration(seg_table, graph, cfg) if matched else {},
         seconds=seconds)
 
@@ -237,8 +237,8 @@ def run_match(store: ArtifactStore, config: Config, tracks: Sequence[str | Path]
 def summarize(tables: MatchTables) -> dict[str, Any]:
     """Headline figures of a match (the manifest's summary)."""
     flights = tables.flights
-    ok = flights[flights["matched"]]
-    compared = ok[ok["optimal"]] if "optimal" in ok else ok.iloc[:0]
+    ok = flights[flights["matched"].astype(bool)]
+    compared = ok[ok["optimal"].fillna(False).astype(bool)] if "optimal" in ok else ok.iloc[:0]
 
     def med(column: str, frame: pd.DataFrame = compared) -> float | None:
         values = frame[column].dropna() if column in frame else pd.Series(dtype=float)

@@ -81,9 +81,11 @@ class ReportInputs:
     models: dict[str, Artifact]
     model_validations: dict[str, Artifact]
     graphs: dict[str, Artifact]
+    match: Artifact | None = None
 
     def all(self) -> list[Artifact]:
-        found = [self.validation, self.policy, self.simulation, *self.models.values(),
+        found = [self.validation, self.policy, self.simulation, self.match,
+                 *self.models.values(),
                  *self.model_validations.values(), *self.graphs.values()]
         unique: dict[str, Artifact] = {}
         for art in found:
@@ -124,7 +126,8 @@ def collect_inputs(store: ArtifactStore, *, validation_ref: str = "latest",
     if policy is None:
         policy = _optional(store, "train", policy_ref)
     simulation = _optional(store, "simulate", simulation_ref)
-    if validation is None and policy is None and simulation is None:
+    match = _optional(store, "match", "latest")
+    if validation is None and policy is None and simulation is None and match is None:
         raise ArtifactError(f"nothing to report in {store.root}: no validate, train or simulate "
                             "artifact; run `airground train` and `airground validate` first.")
     models = _latest_per_kind(store)
@@ -137,7 +140,12 @@ def collect_inputs(store: ArtifactStore, *, validation_ref: str = "latest",
                 art = _optional(store, "annotate-segments", ref["artifact_id"], quiet=True)
                 if art is not None:
                     graphs[art.label] = art
-    return ReportInputs(validation, policy, simulation, models, model_validations, graphs)
+    if match is not None and match.label not in graphs:  # the graph its paths are drawn on
+        graph = _input_of(store, match, "annotate-segments")
+        if graph is not None:
+            graphs[graph.label] = graph
+    return ReportInputs(validation, policy, simulation, models, model_validations, graphs,
+                        match)
 
 
 def _optional(store: ArtifactStore, stage: str, ref: str, quiet: bool = False
@@ -406,6 +414,36 @@ def simulation_section(inputs: ReportInputs, out: Path, cfg: ReportConfig) -> Se
     return sec
 
 
+def match_section(inputs: ReportInputs, out: Path, cfg: ReportConfig) -> Section:
+    """Real surface movements: map of real vs optimal paths, additional time, per group."""
+    from pipeline.match import figures as match_figures
+
+    sec = Section("match", "Real ground tracks")
+    art = inputs.match
+    if art is None:
+        return sec.missing("No match artifact yet: run `airground match TRACKS...` for real "
+                           "against optimal taxi paths.")
+    flights, groups = art.read_table("flights.parquet"), art.read_table("groups.parquet")
+    summary = {k: v for k, v in art.summary.items() if not isinstance(v, dict | list)}
+    sec.tables["match_groups"] = groups
+    sec.parts.append(f"<p>Match <code>{html.escape(art.id)}</code>: {summary.get('matched')} of "
+                     f"{summary.get('flights')} flights map-matched; mean delta "
+                     f"{summary.get('delta_mean') or 0:.1f} %, median additional taxi time "
+                     f"{summary.get('extra_time_median_s') or 0:.0f} s against the optimal "
+                     "unimpeded route. Speed calibration: "
+                     f"<code>{html.escape(' '.join(art.summary.get('calibration', [])))}</code>"
+                     ".</p>")
+    graph_art = inputs.graphs.get(art.label)
+    geometry = _graph_geometry(graph_art)[1] if graph_art is not None else []
+    sec.figures["match_paths"] = match_figures.paths_map(
+        geometry, art.read_json("paths.geojson"), f"{art.label}: real (red) and optimal "
+        "(green) taxi paths", out / "figures" / "match_paths.png", cfg.dpi)
+    sec.figures["match_additional"] = match_figures.additional_time(
+        flights, out / "figures" / "match_additional.png", cfg.dpi)
+    sec.parts.append(_table(groups))
+    return sec
+
+
 def _traffic_figures(art: Artifact, out: Path, cfg: ReportConfig) -> dict[str, Path]:
     """The traffic helper's figures (route map per aircraft, time-distance), when offered."""
     try:
@@ -444,7 +482,8 @@ def run_report(store: ArtifactStore, config: Config, *, validation_ref: str = "l
     inputs = collect_inputs(store, validation_ref=validation_ref, policy_ref=policy_ref,
                             simulation_ref=simulation_ref)
     used = inputs.all()
-    label = (inputs.validation or inputs.policy or inputs.simulation).label  # type: ignore[union-attr]
+    label = (inputs.validation or inputs.policy or inputs.simulation  # type: ignore[union-attr]
+             or inputs.match).label
     writer = store.writer(STAGE, label, stage_version=STAGE_VERSION,
                           schema_version=SCHEMA_VERSION, config=section_dict(config.report),
                           inputs=used)
@@ -490,6 +529,8 @@ def _sections(inputs: ReportInputs, out: Path, cfg: ReportConfig,
             progress("report", k, 8, section=name)
     sections.append(models_section(inputs, out, cfg))
     sections.append(simulation_section(inputs, out, cfg))
+    if inputs.match is not None:
+        sections.append(match_section(inputs, out, cfg))
     progress("report", 8, 8, section="done")
     return sections
 
