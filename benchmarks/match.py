@@ -18,6 +18,7 @@ compare with the truth:
 Usage::
 
     nice python benchmarks/match.py [--airports LFPO EDDF] [--flights 200]
+    nice python benchmarks/match.py --airports LFPO --flights 60 --sweep
 """
 
 from __future__ import annotations
@@ -92,14 +93,25 @@ def main() -> None:
     parser.add_argument("--period", type=float, default=4.0)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--mirror", type=Path, default=MIRROR)
+    parser.add_argument("--sweep", action="store_true",
+                        help="Instead: noise 5/10/15 m x one report every 1/4/10 s at the "
+                             "first airport (--flights each).")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         store = ArtifactStore(Path(tmp) / "artifacts")
-        rows = [bench(icao, graph_of(store, icao, args.mirror), args.flights, args.noise,
-                      args.period, args.seed, Path(tmp)) for icao in args.airports]
+        if args.sweep:
+            graph = graph_of(store, args.airports[0], args.mirror)
+            rows = [{"noise_m": noise, "period_s": period,
+                     **bench(args.airports[0], graph, args.flights, noise, period, args.seed,
+                             Path(tmp))}
+                    for noise in (5.0, 10.0, 15.0) for period in (1.0, 4.0, 10.0)]
+        else:
+            rows = [bench(icao, graph_of(store, icao, args.mirror), args.flights, args.noise,
+                          args.period, args.seed, Path(tmp)) for icao in args.airports]
     keys = list(rows[0])
-    print(f"noise {args.noise:g} m per axis, one report every {args.period:g} s, "
-          f"seed {args.seed}")
+    if not args.sweep:
+        print(f"noise {args.noise:g} m per axis, one report every {args.period:g} s, "
+              f"seed {args.seed}")
     print("| " + " | ".join(keys) + " |")
     print("|" + "---|" * len(keys))
     for row in rows:

@@ -122,11 +122,23 @@ def _one(graph: StateGraph, matcher: Matcher, flight: Flight, cfg: MatchConfig
            "within_share": float((m.dist_m <= cfg.within_m).sum() / max(m.n_points, 1)),
            "n_breaks": m.n_breaks, "n_unmatched": m.n_unmatched,
            **compare_flight(graph, tl),
+           "runway_node_id": _runway_node(graph, tl),
+           "taxi_nodes": graph.net.node_ids[np.r_[graph.tail[tl.taxi_states[:1]],
+                                                 graph.head[tl.taxi_states]]].tolist(),
            "driven_states": m.path.tolist(), "taxi_states": tl.taxi_states.tolist(),
            "roll_states": tl.roll_states.tolist()}
     seg = tl.segments.assign(flight_id=flight.flight_id)
     stop = pd.DataFrame(tl.stops).assign(flight_id=flight.flight_id)
     return row, seg, stop, pts
+
+
+def _runway_node(graph: StateGraph, tl: Any) -> int:
+    """OSM id of the runway entry (take-off) or exit (landing) node; -1 without a roll."""
+    if len(tl.roll_states) == 0:
+        return -1
+    node = graph.tail[tl.roll_states[0]] if tl.kind == "departure" \
+        else graph.head[tl.roll_states[-1]]
+    return int(graph.net.node_ids[node])
 
 
 def _points(matcher: Matcher, flight: Flight, m: Any) -> pd.DataFrame:

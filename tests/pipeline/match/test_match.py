@@ -201,3 +201,21 @@ def test_speed_calibration_recovers_the_simulated_speeds(lfpo_match_graph):
     assert calib["straight"]["median_kt"] == pytest.approx(24.0, rel=0.05)
     assert calib["turn"]["median_kt"] == pytest.approx(12.0, rel=0.08)
     assert calib["straight"]["key"] == "route.straight_speed_kt"
+
+
+def test_lfpo_per_flight_outputs(lfpo_matched):
+    """Runway entry/exit, runway designator, holding and the taxi node sequence."""
+    out = lfpo_matched
+    departure = out["kind_true"] == "departure"
+    expected = np.where(departure, out["destination_id_true"], out["origin_id_true"])
+    assert (out["runway_node_id"] == expected).mean() >= 0.9
+    assert (out["runway"] != "").all() and (out["stand"] != "").mean() >= 0.9
+    held = out[out["hold_s"] > 0]
+    assert len(held) >= 5 and (held["stops"] >= 1).all()
+    # a stop is seen from its first to its last still report: up to two intervals short
+    assert ((held["holding_s"] - held["hold_s"]).abs() <= 10.0).mean() >= 0.8
+    assert (out.loc[out["hold_s"] == 0, "holding_s"] == 0).mean() >= 0.9
+    for row in out.itertuples():
+        assert len(row.taxi_nodes) == len(row.taxi_states) + 1
+        assert row.taxi_nodes[0] == row.origin_id and row.taxi_nodes[-1] == row.destination_id
+    assert (out["pushback_s"][departure] > 0).all() and (out["runway_s"] > 0).all()
