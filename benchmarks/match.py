@@ -18,7 +18,7 @@ compare with the truth:
 Usage::
 
     nice python benchmarks/match.py [--airports LFPO EDDF] [--flights 200]
-    nice python benchmarks/match.py --airports LFPO --flights 60 --sweep
+    nice python benchmarks/match.py --airports LFPO --flights 60 --sweep [--sigma-from-noise]
 """
 
 from __future__ import annotations
@@ -55,12 +55,14 @@ def graph_of(store: ArtifactStore, icao: str, mirror: Path) -> StateGraph:
 
 
 def bench(icao: str, graph: StateGraph, n: int, noise: float, period: float, seed: int,
-          folder: Path) -> dict:
+          folder: Path, sigma: float | None = None) -> dict:
     tracks, truth = generate_tracks(graph, n, seed=seed,
                                     cfg=SyntheticConfig(noise_m=noise, period_s=period))
     path = folder / f"{icao}-tracks.csv.gz"
     tracks.to_csv(path, index=False)
     cfg = Config().match
+    if sigma is not None:  # the noise of the data, as a user sets match.sigma_m
+        cfg = cfg.model_copy(update={"sigma_m": sigma})
     flights = split_flights(read_tracks([path]), cfg.flight_gap_s, cfg.min_points)
     tables = match_flights(graph, flights, cfg)
     out = tables.flights.merge(truth, on=["icao24", "callsign"], suffixes=("", "_true"))
@@ -96,6 +98,8 @@ def main() -> None:
     parser.add_argument("--sweep", action="store_true",
                         help="Instead: noise 5/10/15 m x one report every 1/4/10 s at the "
                              "first airport (--flights each).")
+    parser.add_argument("--sigma-from-noise", action="store_true",
+                        help="With --sweep: set match.sigma_m to the noise (at least 10 m).")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         store = ArtifactStore(Path(tmp) / "artifacts")
@@ -103,7 +107,8 @@ def main() -> None:
             graph = graph_of(store, args.airports[0], args.mirror)
             rows = [{"noise_m": noise, "period_s": period,
                      **bench(args.airports[0], graph, args.flights, noise, period, args.seed,
-                             Path(tmp))}
+                             Path(tmp), sigma=max(noise, 10.0) if args.sigma_from_noise
+                             else None)}
                     for noise in (5.0, 10.0, 15.0) for period in (1.0, 4.0, 10.0)]
         else:
             rows = [bench(icao, graph_of(store, icao, args.mirror), args.flights, args.noise,

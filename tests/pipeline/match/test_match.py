@@ -21,9 +21,6 @@ from pipeline.match.tracks import Flight, normalise_tracks, split_flights
 from pipeline.traffic.trajectory import Polylines
 from tests.graphs import make_network
 
-pytestmark = pytest.mark.airports
-
-
 # ------------------------------------------------------------------ a hand-made junction
 
 # 1 is a stand (dead end) south of junction 2; 3 lies north, 4 east, 5 west. A parallel
@@ -123,6 +120,7 @@ def lfpo_matched(lfpo_match_graph, lfpo_synthetic) -> pd.DataFrame:
     return tables.flights.merge(truth, on=["icao24", "callsign"], suffixes=("", "_true"))
 
 
+@pytest.mark.airports
 def test_lfpo_synthetic_routes_and_taxi_times_are_recovered(lfpo_matched):
     """30 flights, 10 m noise per axis, 4 s reports: the benchmark's 200-flight figures
     (docs/match.md) are >= 98 % recovered; 30 flights leave a margin of one bad flight."""
@@ -138,6 +136,7 @@ def test_lfpo_synthetic_routes_and_taxi_times_are_recovered(lfpo_matched):
     assert out["within_share"].mean() > 0.9
 
 
+@pytest.mark.airports
 def test_lfpo_matched_paths_obey_the_turn_rules(lfpo_matched, lfpo_match_graph):
     """Every chained move is legal; a path only skips at a declared break (rare)."""
     net = lfpo_match_graph.net
@@ -156,6 +155,7 @@ def test_lfpo_matched_paths_obey_the_turn_rules(lfpo_matched, lfpo_match_graph):
     assert unchained == lfpo_matched["n_breaks"].sum() <= 3
 
 
+@pytest.mark.airports
 def test_optimal_drivers_score_delta_100_and_no_extra_time(lfpo_matched):
     """Synthetic aircraft drive the optimal route: where the taxi path was recovered exactly
     and nobody held, delta is 100, the cost is optimal, extra time ~ 0 (timing error only)."""
@@ -176,6 +176,7 @@ def test_optimal_drivers_score_delta_100_and_no_extra_time(lfpo_matched):
     assert len(held) and np.allclose(held["extra_time_s"], held["hold_s"], atol=10.0)
 
 
+@pytest.mark.airports
 def test_noise_free_tracks_give_exact_times(lfpo_match_graph):
     tracks, truth = generate_tracks(lfpo_match_graph, 8, seed=3, cfg=SyntheticConfig(
         noise_m=0.0, period_s=1.0, jitter_s=0.0, gap_share=0.0, hold_share=0.0))
@@ -188,6 +189,7 @@ def test_noise_free_tracks_give_exact_times(lfpo_match_graph):
     assert (out["delta"] == 100.0).all() and (out["extra_time_s"].abs() < 1.0).all()
 
 
+@pytest.mark.airports
 def test_speed_calibration_recovers_the_simulated_speeds(lfpo_match_graph):
     """Tracks simulated with straight 24 kt and turns 12 kt; matching on the default model
     (30 / 10 kt) must measure the simulated speeds back."""
@@ -203,6 +205,7 @@ def test_speed_calibration_recovers_the_simulated_speeds(lfpo_match_graph):
     assert calib["straight"]["key"] == "route.straight_speed_kt"
 
 
+@pytest.mark.airports
 def test_lfpo_per_flight_outputs(lfpo_matched):
     """Runway entry/exit, runway designator, holding and the taxi node sequence."""
     out = lfpo_matched
