@@ -45,8 +45,12 @@ CALIBRATED = {"straight": "route.straight_speed_kt", "turn": "route.turn_speed_k
               "stand": "annotate_segments.stand_speed_kt"}
 
 
-def compare_flight(graph: StateGraph, tl: Timeline) -> dict[str, Any]:
-    """The optimal route between the flight's taxi ends and the scores against it."""
+def compare_flight(graph: StateGraph, tl: Timeline, moved: bool = True) -> dict[str, Any]:
+    """The optimal route between the flight's taxi ends and the scores against it.
+
+    ``optimal`` is False (and the scores NaN) when the flight did not move, its ends
+    coincide, or no legal route joins them.
+    """
     states = tl.taxi_states
     origin, destination = int(graph.tail[states[0]]), int(graph.head[states[-1]])
     real = _price(graph, states, tl.heading_deg)
@@ -55,8 +59,8 @@ def compare_flight(graph: StateGraph, tl: Timeline) -> dict[str, Any]:
            "n_real": real["n_nodes"], "cost_real_s": real["cost_s"],
            "length_real_m": real["length_m"], "model_time_real_s": real["taxi_time_s"]}
     try:
-        if origin == destination:
-            raise RoutingError("same node")
+        if origin == destination or not moved:
+            raise RoutingError("nothing to compare")
         best = astar(graph, origin, destination, tl.heading_deg)
     except RoutingError:
         return {**out, "optimal": False, "n_optimal": 0, "cost_optimal_s": math.nan,

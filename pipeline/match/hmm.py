@@ -86,6 +86,28 @@ class Matched:
     n_breaks: int
 
 
+@dataclass(frozen=True)
+class _Groups:
+    """Stationary groups of a flight's reports: id per report, mean position, time span."""
+
+    id: np.ndarray
+    count: np.ndarray
+    xy: np.ndarray
+    t_first: np.ndarray
+    t_last: np.ndarray
+
+    @classmethod
+    def of(cls, xy: np.ndarray, flight: Flight, radius_m: float) -> _Groups:
+        group = still_groups(xy, flight.groundspeed_kt, radius_m)
+        n = int(group[-1]) + 1
+        count = np.bincount(group, minlength=n)
+        mean = np.column_stack([np.bincount(group, xy[:, k], n) / count for k in (0, 1)])
+        t_first, t_last = np.full(n, np.inf), np.full(n, -np.inf)
+        np.minimum.at(t_first, group, flight.t)
+        np.maximum.at(t_last, group, flight.t)
+        return cls(group, count, mean, t_first, t_last)
+
+
 class Matcher:
     """Candidate search, line-graph distances and Viterbi for one graph (reusable)."""
 
@@ -206,42 +228,42 @@ class Matcher:
         """Map-match one flight (see the module doc).
 
         Reports of a stationary period (:func:`still_groups`) enter the HMM as one
-        report at their mean position, then each gets the group's matched position:
-        otherwise a parked aircraft's noise would slide freely along any segment
-        passing the stand, which a stand at a segment's end cannot absorb.
+        report at their mean position: otherwise a parked aircraft's noise would slide
+        freely along any segment passing the stand, which a stand at a segment's end
+        cannot absorb. Afterwards a stationary period of 3 reports or more keeps its
+        one matched position; every other report is placed on the path by itself.
         """
         xy = self.xy_of(flight)
-        group = still_groups(xy, flight.groundspeed_kt, 3.0 * self.cfg.sigma_m)
-        n_groups = int(group[-1]) + 1
-        count = np.bincount(group, minlength=n_groups)
-        rep_xy = np.column_stack([np.bincount(group, xy[:, k], n_groups) / count
-                                  for k in (0, 1)])
-        t_first = np.full(n_groups, np.inf)
-        t_last = np.full(n_groups, -np.inf)
-        np.minimum.at(t_first, group, flight.t)
-        np.maximum.at(t_last, group, flight.t)
-        cands = self.candidates(rep_xy)
+        groups = _Groups.of(xy, flight, 3.0 * self.cfg.sigma_m)
+        cands = self.candidates(groups.xy)
         reps = np.array([i for i, c in enumerate(cands) if len(c[0])], np.int64)
         if len(reps) == 0:
             return _nothing(flight.n_points)
         cands = [cands[i] for i in reps]
-        dt = np.r_[0.0, t_first[reps[1:]] - t_last[reps[:-1]]]
+        dt = np.r_[0.0, groups.t_first[reps[1:]] - groups.t_last[reps[:-1]]]
         sources = np.unique(np.concatenate([c[0] for c in cands]))
         dist, pred = self._distances(sources, dt, cands)
         row_of = np.full(self.graph.n_states, -1, np.int64)
         row_of[sources] = np.arange(len(sources))
-        fast = self._fast(rep_xy[reps], t_first[reps], t_last[reps], group, flight, reps)
+        fast = self._fast(groups.xy[reps], groups.t_first[reps], groups.t_last[reps],
+                          groups.id, flight, reps)
         cands = [self._runway_prior(c, f) for c, f in zip(cands, fast, strict=True)]
-        choice, piece = self._viterbi(cands, dt, rep_xy[reps], dist, row_of)
+        choice, piece = self._viterbi(cands, dt, groups.xy[reps], dist, row_of)
         state = np.array([cands[i][0][c] for i, c in enumerate(choice)], np.int64)
         path, path_piece, path_index = self._path(state, piece, pred, row_of)
-        kept = np.full(n_groups, -1, np.int64)
+        return self._expand(xy, flight, groups, reps, cands, choice, path, path_piece,
+                            path_index, int(piece[-1]))
+
+    def _expand(self, xy: np.ndarray, flight: Flight, groups: _Groups, reps: np.ndarray,
+                cands: list, choice: np.ndarray, path: np.ndarray, path_piece: np.ndarray,
+                path_index: np.ndarray, n_breaks: int) -> Matched:
+        """From matched groups back to every report (see :meth:`match`)."""
+        kept = np.full(len(groups.count), -1, np.int64)
         kept[reps] = np.arange(len(reps))
-        points = np.flatnonzero(kept[group] >= 0)
-        k = kept[group[points]]
+        points = np.flatnonzero(kept[groups.id] >= 0)
+        k = kept[groups.id[points]]
         index, pos, mxy = self._own_positions(xy[points], path, path_piece, path_index[k])
-        # a stationary period (3 reports or more) keeps its one matched position
-        parked = count[group[points]] >= 3
+        parked = groups.count[groups.id[points]] >= 3
         group_pos = np.array([cands[i][1][c] for i, c in enumerate(choice)])
         group_xy = np.array([cands[i][3][c] for i, c in enumerate(choice)]).reshape(-1, 2)
         index[parked], pos[parked] = path_index[k[parked]], group_pos[k[parked]]
@@ -251,7 +273,7 @@ class Matcher:
             dist_m=np.hypot(*(xy[points] - mxy).T), xy=mxy, piece=path_piece[index],
             path=path, path_piece=path_piece, path_index=index,
             n_points=flight.n_points, n_unmatched=flight.n_points - len(points),
-            n_breaks=int(piece[-1]),
+            n_breaks=n_breaks,
         )
 
     def _own_positions(self, xy: np.ndarray, path: np.ndarray, path_piece: np.ndarray,

@@ -117,11 +117,12 @@ def _one(graph: StateGraph, matcher: Matcher, flight: Flight, cfg: MatchConfig
                 pd.DataFrame(), pd.DataFrame(), pts)
     tl = timeline(graph, flight, m, cfg)
     stand = stand_of(graph, tl)
-    row = {**head, "matched": True, "status": "ok", **tl.figures,
+    moved = tl.figures["moved_m"] >= 2.0 * cfg.stop_radius_m
+    row = {**head, "matched": True, "status": "ok" if moved else "stationary", **tl.figures,
            "stand": stand, "stand_group": stand_group(stand), "runway": runway_of(graph, tl),
            "within_share": float((m.dist_m <= cfg.within_m).sum() / max(m.n_points, 1)),
            "n_breaks": m.n_breaks, "n_unmatched": m.n_unmatched,
-           **compare_flight(graph, tl),
+           **compare_flight(graph, tl, moved),
            "runway_node_id": _runway_node(graph, tl),
            "taxi_nodes": graph.net.node_ids[np.r_[graph.tail[tl.taxi_states[:1]],
                                                  graph.head[tl.taxi_states]]].tolist(),

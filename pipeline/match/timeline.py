@@ -154,6 +154,7 @@ def timeline(graph: StateGraph, flight: Flight, m: Matched, cfg: MatchConfig) ->
         "runway_s": (float(t[-1]) - t_end if trail_start is not None
                      else t_start - float(t[0]) if lead_end >= 0 else 0.0),
         "max_speed_kt": float(speed.max(initial=0.0) / KNOT_M_S),
+        "moved_m": float(s_fit[-1] - s_fit[0]),
     }
     figures["taxi_moving_s"] = figures["taxi_time_s"] - figures["holding_s"]
     heading = float(graph.bearing_end[path[lead_end]]) if lead_end >= 0 else None

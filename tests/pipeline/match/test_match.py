@@ -222,3 +222,14 @@ def test_lfpo_per_flight_outputs(lfpo_matched):
         assert len(row.taxi_nodes) == len(row.taxi_states) + 1
         assert row.taxi_nodes[0] == row.origin_id and row.taxi_nodes[-1] == row.destination_id
     assert (out["pushback_s"][departure] > 0).all() and (out["runway_s"] > 0).all()
+
+
+def test_a_parked_aircraft_is_matched_but_not_compared():
+    graph = _hand_graph()
+    flight, _ = _flight(graph, [0, 4], speed=8.0, park_s=300.0, period=4.0, noise=5.0, seed=0)
+    keep = flight.t < 250.0  # the reports end before it moves
+    parked = Flight("p", "abc", "X", flight.t[keep], flight.lat[keep], flight.lon[keep],
+                    flight.groundspeed_kt[keep])
+    row = match_flights(graph, [parked], MatchConfig(sigma_m=5.0)).flights.iloc[0]
+    assert row["matched"] and row["status"] == "stationary" and not row["optimal"]
+    assert row["taxi_time_s"] < 5.0 and np.isnan(row["extra_time_s"])
