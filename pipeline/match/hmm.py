@@ -240,6 +240,8 @@ class Matcher:
         if len(reps) == 0:
             return _nothing(flight.n_points)
         cands = [cands[i] for i in reps]
+        fed = _thin(groups.xy[reps], groups.count[reps], 2.0 * self.cfg.sigma_m)
+        cands, every, reps = [cands[i] for i in fed], reps, reps[fed]
         dt = np.r_[0.0, groups.t_first[reps[1:]] - groups.t_last[reps[:-1]]]
         sources = np.unique(np.concatenate([c[0] for c in cands]))
         dist, pred = self._distances(sources, dt, cands)
@@ -251,15 +253,20 @@ class Matcher:
         choice, piece = self._viterbi(cands, dt, groups.xy[reps], dist, row_of)
         state = np.array([cands[i][0][c] for i, c in enumerate(choice)], np.int64)
         path, path_piece, path_index = self._path(state, piece, pred, row_of)
-        return self._expand(xy, flight, groups, reps, cands, choice, path, path_piece,
+        return self._expand(xy, flight, groups, every, fed, cands, choice, path, path_piece,
                             path_index, int(piece[-1]))
 
     def _expand(self, xy: np.ndarray, flight: Flight, groups: _Groups, reps: np.ndarray,
-                cands: list, choice: np.ndarray, path: np.ndarray, path_piece: np.ndarray,
-                path_index: np.ndarray, n_breaks: int) -> Matched:
-        """From matched groups back to every report (see :meth:`match`)."""
+                fed: np.ndarray, cands: list, choice: np.ndarray, path: np.ndarray,
+                path_piece: np.ndarray, path_index: np.ndarray, n_breaks: int) -> Matched:
+        """From matched groups back to every report (see :meth:`match`).
+
+        ``reps`` are the groups with candidates, ``fed`` those the HMM saw (a thinned
+        group is placed near the path index of the last fed one before it).
+        """
+        fed_rank = np.cumsum(np.isin(np.arange(len(reps)), fed)) - 1
         kept = np.full(len(groups.count), -1, np.int64)
-        kept[reps] = np.arange(len(reps))
+        kept[reps] = np.maximum(fed_rank, 0)
         points = np.flatnonzero(kept[groups.id] >= 0)
         k = kept[groups.id[points]]
         index, pos, mxy = self._own_positions(xy[points], path, path_piece, path_index[k])
@@ -283,7 +290,7 @@ class Matcher:
         report's information while the HMM saw the group as one report."""
         best_d = np.full(len(xy), np.inf)
         out_i, out_pos, out_xy = index.copy(), np.zeros(len(xy)), np.zeros((len(xy), 2))
-        for shift in (0, -1, 1):
+        for shift in (0, -1, 1, 2, 3):
             j = np.clip(index + shift, 0, len(path) - 1)
             same = path_piece[j] == path_piece[index]
             pos, pxy, d = self._project(xy, path[j])
@@ -434,6 +441,23 @@ class Matcher:
             index.append(len(path) - 1)
         return (np.asarray(path, np.int64), np.asarray(path_piece, np.int64),
                 np.asarray(index, np.int64))
+
+
+def _thin(xy: np.ndarray, count: np.ndarray, spacing_m: float) -> np.ndarray:
+    """Indices the HMM sees: a report closer than ``spacing_m`` to the last one kept is
+    skipped (Newson & Krumm: its move is all noise), unless it is a stationary group
+    (3 reports or more) or the last report.
+
+    >>> _thin(np.array([[0, 0], [5, 0], [30, 0], [31, 0]]), np.ones(4, int), 20.0).tolist()
+    [0, 2, 3]
+    """
+    keep, last = [0], xy[0]
+    for i in range(1, len(xy)):
+        if (np.hypot(*(xy[i] - last)) >= spacing_m or count[i] >= 3 or count[keep[-1]] >= 3
+                or i == len(xy) - 1):
+            keep.append(i)
+            last = xy[i]
+    return np.asarray(keep, np.int64)
 
 
 def still_groups(xy: np.ndarray, groundspeed_kt: np.ndarray, radius_m: float,
