@@ -126,7 +126,7 @@ def collect_inputs(store: ArtifactStore, *, validation_ref: str = "latest",
     if policy is None:
         policy = _optional(store, "train", policy_ref)
     simulation = _optional(store, "simulate", simulation_ref)
-    match = _optional(store, "match", "latest")
+    match = _optional(store, "match", "latest", quiet=True)
     if validation is None and policy is None and simulation is None and match is None:
         raise ArtifactError(f"nothing to report in {store.root}: no validate, train or simulate "
                             "artifact; run `airground train` and `airground validate` first.")
