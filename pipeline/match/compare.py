@@ -191,6 +191,20 @@ def calibration(segments: pd.DataFrame, graph: StateGraph, cfg: MatchConfig
     return out
 
 
+def calibration_config(calib: dict[str, dict[str, Any]]) -> dict[str, dict[str, float]]:
+    """The calibrated speeds as config sections, to paste into a YAML config.
+
+    >>> calibration_config({"turn": {"key": "route.turn_speed_kt", "median_kt": 11.04}})
+    {'route': {'turn_speed_kt': 11.0}}
+    """
+    out: dict[str, dict[str, float]] = {}
+    for c in calib.values():
+        if c.get("median_kt") is not None:
+            section, key = c["key"].split(".", 1)
+            out.setdefault(section, {})[key] = round(float(c["median_kt"]), 1)
+    return out
+
+
 def calibration_overrides(calib: dict[str, dict[str, Any]]) -> list[str]:
     """``--set`` lines a user can apply (classes with a median only).
 

@@ -34,6 +34,7 @@ from pipeline.cost_model import StateGraph
 from pipeline.errors import InputDataError
 from pipeline.match.compare import (
     calibration,
+    calibration_config,
     calibration_overrides,
     compare_flight,
     group_table,
@@ -239,7 +240,7 @@ def run_match(store: ArtifactStore, config: Config, tracks: Sequence[str | Path]
         writer.write_table("points.parquet", tables.points)
         writer.write_table("groups.parquet", tables.groups)
         writer.write_json("calibration.json", {
-            "classes": tables.calibration,
+            "classes": tables.calibration, "config": calibration_config(tables.calibration),
             "overrides": calibration_overrides(tables.calibration)})
         writer.write_json("paths.geojson", paths_geojson(graph, tables.flights))
         writer.summary = summarize(tables)

@@ -69,6 +69,9 @@ def test_match_a_user_file_end_to_end(lfpo_cli, tmp_path: Path):
                                             "stops.parquet", "points.parquet",
                                             "groups.parquet", "calibration.json",
                                             "paths.geojson"}
+    calib = art.read_json("calibration.json")
+    assert 25.0 < calib["config"]["route"]["straight_speed_kt"] < 35.0  # simulated at 30 kt
+    assert calib["overrides"][0].startswith("route.straight_speed_kt=")
     geo = art.read_json("paths.geojson")
     kinds = [f["properties"]["path"] for f in geo["features"]]
     assert kinds.count("real") == 12 and kinds.count("optimal") == 12

@@ -7,6 +7,8 @@ matcher uses), so a matcher that broke a turn rule would be caught.
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -88,24 +90,39 @@ def test_hand_junction_never_takes_a_forbidden_turn():
 def legal_move(net, a: int, b: int, max_turn: float) -> bool:
     """Independent rule check from the segments table: chained, no U-turn, turn <= max_turn
     (moves off or onto a dead-end stand excepted, as the apron-manoeuvre rule)."""
-    seg = net.segments
-    ka, kb = a // 2, b // 2
-    end_a = (seg["v"].iat[ka] if a % 2 == 0 else seg["u"].iat[ka])
-    start_b = (seg["u"].iat[kb] if b % 2 == 0 else seg["v"].iat[kb])
-    if end_a != start_b or b == (a ^ 1):
-        return False
-    bearing_a = seg["bearing_end_deg"].iat[ka] if a % 2 == 0 else \
-        (seg["bearing_start_deg"].iat[ka] + 180.0) % 360.0
-    bearing_b = seg["bearing_start_deg"].iat[kb] if b % 2 == 0 else \
-        (seg["bearing_end_deg"].iat[kb] + 180.0) % 360.0
-    turn = abs((bearing_b - bearing_a + 180.0) % 360.0 - 180.0)
-    ends = pd.concat([seg["u"], seg["v"]]).value_counts()
-    kinds = net.nodes.set_index("node_id")["kind"]
-    def stand(node: int) -> bool:
-        return kinds.get(node) in ("stand", "gate") and ends.get(node, 0) == 1
-    tail_a = seg["u"].iat[ka] if a % 2 == 0 else seg["v"].iat[ka]
-    head_b = seg["v"].iat[kb] if b % 2 == 0 else seg["u"].iat[kb]
-    return turn <= max_turn + 1e-6 or stand(tail_a) or stand(head_b)
+    return _Rules.of(net).legal(a, b, max_turn)
+
+
+class _Rules:
+    """The segments table as plain lists, read once per network."""
+
+    _cache: ClassVar[dict[int, _Rules]] = {}
+
+    def __init__(self, net) -> None:
+        seg = net.segments
+        self.u, self.v = seg["u"].tolist(), seg["v"].tolist()
+        self.b0, self.b1 = seg["bearing_start_deg"].tolist(), seg["bearing_end_deg"].tolist()
+        ends = pd.concat([seg["u"], seg["v"]]).value_counts()
+        kinds = net.nodes.set_index("node_id")["kind"]
+        self.stands = {n for n, k in kinds.items()
+                       if k in ("stand", "gate") and ends.get(n, 0) == 1}
+
+    @classmethod
+    def of(cls, net) -> _Rules:
+        if id(net) not in cls._cache:
+            cls._cache[id(net)] = cls(net)
+        return cls._cache[id(net)]
+
+    def legal(self, a: int, b: int, max_turn: float) -> bool:
+        ka, kb = a // 2, b // 2
+        tail_a, end_a = (self.u[ka], self.v[ka]) if a % 2 == 0 else (self.v[ka], self.u[ka])
+        start_b, head_b = (self.u[kb], self.v[kb]) if b % 2 == 0 else (self.v[kb], self.u[kb])
+        if end_a != start_b or b == (a ^ 1):
+            return False
+        bearing_a = self.b1[ka] if a % 2 == 0 else (self.b0[ka] + 180.0) % 360.0
+        bearing_b = self.b0[kb] if b % 2 == 0 else (self.b1[kb] + 180.0) % 360.0
+        turn = abs((bearing_b - bearing_a + 180.0) % 360.0 - 180.0)
+        return turn <= max_turn + 1e-6 or tail_a in self.stands or head_b in self.stands
 
 
 # ------------------------------------------------------------------ synthetic LFPO traffic
