@@ -243,18 +243,42 @@ class Matcher:
         fed = _thin(groups.xy[reps], groups.count[reps], 2.0 * self.cfg.sigma_m)
         cands, every, reps = [cands[i] for i in fed], reps, reps[fed]
         dt = np.r_[0.0, groups.t_first[reps[1:]] - groups.t_last[reps[:-1]]]
-        sources = np.unique(np.concatenate([c[0] for c in cands]))
-        dist, pred = self._distances(sources, dt, cands)
-        row_of = np.full(self.graph.n_states, -1, np.int64)
-        row_of[sources] = np.arange(len(sources))
         fast = self._fast(groups.xy[reps], groups.t_first[reps], groups.t_last[reps],
                           groups.id, flight, reps)
         cands = [self._runway_prior(c, f) for c, f in zip(cands, fast, strict=True)]
-        choice, piece = self._viterbi(cands, dt, groups.xy[reps], dist, row_of)
+        choice, piece, pred, row_of, _ = self.decode(cands, dt, groups.xy[reps])
         state = np.array([cands[i][0][c] for i, c in enumerate(choice)], np.int64)
         path, path_piece, path_index = self._path(state, piece, pred, row_of)
         return self._expand(xy, flight, groups, every, fed, cands, choice, path, path_piece,
                             path_index, int(piece[-1]))
+
+    def decode(self, cands: list, dt: np.ndarray, xy: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
+        """Viterbi over given candidates (see the module doc).
+
+        Parameters
+        ----------
+        cands
+            Per report: ``(states, positions, distances, matched xy)`` as
+            :meth:`candidates` gives them.
+        dt
+            Seconds between each report and the one before (``dt[0]`` unused).
+        xy
+            The reports, local metres.
+
+        Returns
+        -------
+        choice, piece, pred, row_of, log_likelihood
+            The chosen candidate of each report, its piece (a break starts a new one),
+            the Dijkstra predecessors (rows ``row_of[state]``) to fill the path, and the
+            log-likelihood of the choice (of the last piece when the chain broke).
+        """
+        sources = np.unique(np.concatenate([c[0] for c in cands]))
+        dist, pred = self._distances(sources, dt, cands)
+        row_of = np.full(self.graph.n_states, -1, np.int64)
+        row_of[sources] = np.arange(len(sources))
+        choice, piece, best = self._viterbi(cands, dt, xy, dist, row_of)
+        return choice, piece, pred, row_of, best
 
     def _expand(self, xy: np.ndarray, flight: Flight, groups: _Groups, reps: np.ndarray,
                 fed: np.ndarray, cands: list, choice: np.ndarray, path: np.ndarray,
@@ -351,7 +375,7 @@ class Matcher:
         return dist, pred
 
     def _viterbi(self, cands: list, dt: np.ndarray, xy: np.ndarray, dist: np.ndarray,
-                 row_of: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                 row_of: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
         cfg = self.cfg
         n = len(cands)
         score = -0.5 * (cands[0][2] / cfg.sigma_m) ** 2 + self._stand_prior(cands[0], True)
@@ -377,11 +401,12 @@ class Matcher:
             back.append(best)
             score = top + emis
         choice = np.zeros(n, np.int64)
-        choice[-1] = int(np.argmax(score + self._stand_prior(cands[-1], False)))
+        final = score + self._stand_prior(cands[-1], False)
+        choice[-1] = int(np.argmax(final))
         for i in range(n - 1, 0, -1):
             prev = back[i][choice[i]]
             choice[i - 1] = prev if prev >= 0 else end_best[i - 1]  # < 0: a piece starts
-        return choice, piece
+        return choice, piece, float(final[choice[-1]])
 
     def _fast(self, xy: np.ndarray, t_first: np.ndarray, t_last: np.ndarray,
               group: np.ndarray, flight: Flight, reps: np.ndarray) -> np.ndarray:

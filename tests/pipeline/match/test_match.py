@@ -250,3 +250,65 @@ def test_a_parked_aircraft_is_matched_but_not_compared():
     row = match_flights(graph, [parked], MatchConfig(sigma_m=5.0)).flights.iloc[0]
     assert row["matched"] and row["status"] == "stationary" and not row["optimal"]
     assert row["taxi_time_s"] < 5.0 and np.isnan(row["extra_time_s"])
+
+
+# ------------------------------------------------- Viterbi against brute force (independent)
+
+
+def _brute_force_scores(graph: StateGraph, cands: list, xy: np.ndarray, dt: np.ndarray,
+                        cfg: MatchConfig) -> tuple[float, dict]:
+    """Best log-likelihood over every candidate sequence, scored apart from the matcher:
+    route distances by networkx over the moves :func:`legal_move` allows."""
+    import itertools
+
+    import networkx as nx
+
+    from pipeline.cost_model import KNOT_M_S
+
+    net = graph.net
+    lines = nx.DiGraph()
+    for a in range(graph.n_states):
+        for b in range(graph.n_states):
+            if legal_move(net, a, b, graph.params.max_turn_deg):
+                lines.add_edge(a, b, weight=float(graph.length_m[b]))
+    through = dict(nx.all_pairs_dijkstra_path_length(lines))
+    length = graph.length_m
+
+    def route(a: int, p: float, b: int, q: float) -> float:
+        if a == b:
+            return max(q - p, 0.0) if q >= p - cfg.backward_m else p - q
+        if b not in through.get(a, {}):
+            return np.inf
+        return (length[a] - p) + through[a][b] - length[b] + q
+
+    def trans(i: int, j: int, k: int) -> float:  # report i - 1, candidate j -> report i, k
+        r = route(cands[i - 1][0][j], cands[i - 1][1][j], cands[i][0][k], cands[i][1][k])
+        reach = cfg.max_speed_kt * KNOT_M_S * dt[i] + 2 * cfg.radius_m
+        straight = float(np.hypot(*(xy[i] - xy[i - 1])))
+        return -np.inf if r > reach else -abs(r - straight) / cfg.beta_m
+
+    def score(seq: tuple[int, ...]) -> float:
+        total = sum(-0.5 * (cands[i][2][c] / cfg.sigma_m) ** 2 for i, c in enumerate(seq))
+        return total + sum(trans(i, seq[i - 1], seq[i]) for i in range(1, len(seq)))
+
+    scores = {seq: score(seq) for seq in itertools.product(*[range(len(c[0])) for c in cands])}
+    return max(scores.values()), scores
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_viterbi_finds_the_most_likely_sequence(seed: int):
+    graph = _hand_graph()
+    cfg = MatchConfig(sigma_m=8.0, max_candidates=3, turn_m_per_deg=0.0, stand_prior=0.0)
+    flight, _ = _flight(graph, [0, 4], speed=8.0, park_s=0.0, period=6.0, noise=12.0,
+                        seed=seed)
+    matcher = Matcher(graph, cfg)
+    xy = matcher.xy_of(flight)
+    pick = np.flatnonzero(np.hypot(*(xy - xy[0] - [0.0, 200.0]).T) < 150.0)[:6]  # at node 2
+    xy, dt = xy[pick], np.r_[0.0, np.diff(flight.t[pick])]
+    cands = matcher.candidates(xy)
+    assert len(pick) == 6 and all(len(c[0]) >= 2 for c in cands)
+    choice, piece, _, _, likelihood = matcher.decode(cands, dt, xy)
+    best, scores = _brute_force_scores(graph, cands, xy, dt, cfg)
+    assert piece[-1] == 0 and len(scores) >= 6 ** 3
+    assert likelihood == pytest.approx(best, abs=1e-9)
+    assert scores[tuple(int(c) for c in choice)] == pytest.approx(best, abs=1e-9)
