@@ -325,26 +325,25 @@ class Matcher:
 
     def _project(self, xy: np.ndarray, states: np.ndarray
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Position along each state (from its tail), projected point and distance."""
+        """Position along each state (from its tail), projected point and distance.
+
+        Every (report, piece of its segment) pair at once; the nearest piece wins.
+        """
         k = states // 2
-        pos, pxy, dist = np.zeros(len(xy)), np.zeros((len(xy), 2)), np.zeros(len(xy))
-        for seg in np.unique(k).tolist():
-            rows = np.flatnonzero(k == seg)
-            lo, hi = self.piece_ptr[seg], self.piece_ptr[seg + 1]
-            a, b = self.piece_a[lo:hi], self.piece_b[lo:hi]
-            ab = b - a
-            point = xy[rows][:, None, :]
-            t = np.clip(((point - a) * ab).sum(-1) / np.maximum((ab * ab).sum(-1), 1e-18), 0, 1)
-            proj = a + t[..., None] * ab
-            d = np.hypot(*(point - proj).transpose(2, 0, 1))
-            best = np.argmin(d, axis=1)
-            r = np.arange(len(rows))
-            along = (self.piece_s0[lo:hi][best] + t[r, best] * self.piece_along[lo:hi][best])
-            pos[rows] = np.minimum(along * self.scale[seg], self.graph.net.length_m[seg])
-            pxy[rows], dist[rows] = proj[r, best], d[r, best]
+        lo, n = self.piece_ptr[k], self.piece_ptr[k + 1] - self.piece_ptr[k]
+        row = np.repeat(np.arange(len(xy)), n)
+        piece = lo[row] + np.arange(len(row)) - np.repeat(np.cumsum(n) - n, n)
+        a, ab = self.piece_a[piece], self.piece_b[piece] - self.piece_a[piece]
+        t = np.clip(((xy[row] - a) * ab).sum(1) / np.maximum((ab * ab).sum(1), 1e-18), 0, 1)
+        proj = a + t[:, None] * ab
+        d = np.hypot(*(xy[row] - proj).T)
+        order = np.lexsort((d, row))
+        best = order[np.r_[0, np.cumsum(n)[:-1]]]  # first (nearest) pair of each report
+        along = self.piece_s0[piece[best]] + t[best] * self.piece_along[piece[best]]
+        pos = np.minimum(along * self.scale[k], self.graph.net.length_m[k])
         reverse = states % 2 == 1
         pos[reverse] = self.graph.length_m[states[reverse]] - pos[reverse]
-        return pos, pxy, dist
+        return pos, proj[best], d[best]
 
     def _reach_m(self, dt: np.ndarray) -> np.ndarray:
         return self.cfg.max_speed_kt * KNOT_M_S * np.maximum(dt, 0.0) + 2.0 * self.cfg.radius_m
