@@ -2,7 +2,9 @@
 
 Per matched flight, the router's optimal route between the same ends
 (:func:`pipeline.router.astar`; after a landing roll, from the exit with the
-roll's heading, so the same runway exit) is set beside the driven taxi path,
+roll's heading, so the same runway exit; before a take-off roll, to the same
+entry with a last move that can line up onto the roll, :func:`lineup_route`)
+is set beside the driven taxi path,
 priced by the same cost model (:func:`pipeline.router.make_route`, forbidden
 moves priced too since real paths may contain them). Scores are validation's
 (:mod:`pipeline.metrics`): ``delta = min(100, 100 N_optimal / N_real)``, the
@@ -31,13 +33,20 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
+from scipy.sparse.csgraph import dijkstra
 
 from pipeline import metrics
 from pipeline.config import MatchConfig
 from pipeline.cost_model import STAND_KINDS, StateGraph
 from pipeline.errors import RoutingError
 from pipeline.match.timeline import Timeline
-from pipeline.router import astar, make_route
+from pipeline.router import (
+    Route,
+    astar,
+    make_route,
+    reverse_line_graph,
+    route_from_cost_to_go,
+)
 
 STAND_AEROWAYS = ("parking_position", "stand_link")
 CALIBRATED = {"straight": "route.straight_speed_kt", "turn": "route.turn_speed_kt",
@@ -61,7 +70,9 @@ def compare_flight(graph: StateGraph, tl: Timeline, moved: bool = True) -> dict[
     try:
         if origin == destination or not moved:
             raise RoutingError("nothing to compare")
-        best = astar(graph, origin, destination, tl.heading_deg)
+        best = (lineup_route(graph, origin, int(tl.roll_states[0]))
+                if tl.kind == "departure" and len(tl.roll_states)
+                else astar(graph, origin, destination, tl.heading_deg))
     except RoutingError:
         return {**out, "optimal": False, "n_optimal": 0, "cost_optimal_s": math.nan,
                 "length_optimal_m": math.nan, "taxi_time_optimal_s": math.nan,
@@ -79,6 +90,33 @@ def compare_flight(graph: StateGraph, tl: Timeline, moved: bool = True) -> dict[
             "extra_time_s": tl.figures["taxi_time_s"] - best.taxi_time_s,
             "share_on_optimal": float(lengths[on].sum() / max(lengths.sum(), 1e-9)),
             "optimal_states": best.states.tolist()}
+
+
+def lineup_route(graph: StateGraph, origin: int, roll: int) -> Route:
+    """The optimal route from ``origin`` to the runway entry ``tail(roll)`` that can line
+    up: its last move into ``roll`` (the take-off roll's first state) is allowed.
+
+    One Dijkstra from ``roll`` over the router's reversed line graph gives every
+    state's cost to finish by driving ``roll``; following it from ``origin``
+    (:func:`pipeline.router.route_from_cost_to_go`) and dropping ``roll`` is the
+    route. Falls back to :func:`pipeline.router.astar` to the entry when the
+    followed route reaches the roll's end another way.
+
+    Raises
+    ------
+    RoutingError
+        No legal route to the entry at all.
+    """
+    through = dijkstra(reverse_line_graph(graph), directed=True, indices=[roll])[0]
+    ctg = through[:graph.n_states]
+    entry = int(graph.tail[roll])
+    try:
+        route = route_from_cost_to_go(graph, ctg, origin, destination=int(graph.head[roll]))
+    except RoutingError:
+        return astar(graph, origin, entry)
+    if int(route.states[-1]) != roll or len(route.states) < 2:
+        return astar(graph, origin, entry)
+    return make_route(graph, route.states[:-1])
 
 
 def _price(graph: StateGraph, states: np.ndarray, heading: float | None) -> dict[str, float]:

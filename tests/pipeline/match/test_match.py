@@ -15,11 +15,13 @@ import pytest
 
 from pipeline.config import MatchConfig, RouteConfig
 from pipeline.cost_model import StateGraph
+from pipeline.match.compare import compare_flight, lineup_route
 from pipeline.match.hmm import Matcher
 from pipeline.match.stage import match_flights
 from pipeline.match.synthetic import SyntheticConfig, generate_tracks, lcs_share
-from pipeline.match.timeline import timeline
+from pipeline.match.timeline import Timeline, timeline
 from pipeline.match.tracks import Flight, normalise_tracks, split_flights
+from pipeline.router import astar
 from pipeline.traffic.trajectory import Polylines
 from tests.graphs import make_network
 
@@ -312,3 +314,22 @@ def test_viterbi_finds_the_most_likely_sequence(seed: int):
     assert piece[-1] == 0 and len(scores) >= 6 ** 3
     assert likelihood == pytest.approx(best, abs=1e-9)
     assert scores[tuple(int(c) for c in choice)] == pytest.approx(best, abs=1e-9)
+
+
+def test_the_optimal_departure_route_can_line_up():
+    """O -> E directly is shortest, but arrives heading 236 degrees: 146 degrees from the
+    runway's 090, a forbidden turn. The comparison's optimum goes round by J (90 + 90)."""
+    nodes = {1: (150, 100), 2: (0, 0), 3: (0, 100), 4: (1000, 0), 5: (2000, 0)}
+    segments = [(1, 2), (1, 3), (3, 2), (2, 4), (4, 5)]
+    net = make_network(nodes, segments)
+    net.segments.loc[3:, "aeroway"] = "runway"
+    graph = StateGraph.build(net)
+    direct = astar(graph, 0, 1)
+    assert direct.states.tolist() == [0] and not np.isfinite(graph.transition_cost(0, 6))
+    route = lineup_route(graph, 0, 6)
+    assert route.states.tolist() == [2, 4] and np.isfinite(graph.transition_cost(4, 6))
+    tl = Timeline("departure", np.array([0]), np.array([6, 8]), None,
+                  {"taxi_time_s": direct.taxi_time_s}, pd.DataFrame())
+    row = compare_flight(graph, tl)
+    assert row["optimal_states"] == [2, 4] and row["delta"] == 100.0
+    assert row["cost_ratio"] > 100.0  # the real path was cheaper: it could not line up
