@@ -114,28 +114,13 @@ def timeline(graph: StateGraph, flight: Flight, m: Matched, cfg: MatchConfig) ->
     last = trail_start - 1 if trail_start is not None else len(path) - 1
     if first > last:  # the whole path is runway roll: nothing taxied
         first, last = 0, len(path) - 1
-    h = cfg.stop_radius_m
-    dead = graph.net.degree() == 1
     model_theta = theta.copy()
     if lead_end < 0:  # the first move has no heading change (after a roll: the turn off)
         model_theta[first] = 0.0
     clock = _Clock(offset, drive_speed_kt(model_theta, graph.curvature_deg[path], graph.params)
                    * KNOT_M_S)
-    if lead_end >= 0:
-        t_start = crossing(t, s_fit, offset[first])
-    else:
-        origin = max(offset[first], s_fit[0])
-        if dead[graph.tail[path[first]]] and origin - offset[first] < h:
-            origin = offset[first]  # parked at a dead end (a stand): at its node
-        t_start = _leave(t, s_fit, s_raw, gs, origin, h, clock)
-    if trail_start is not None:
-        t_end = crossing(t, s_fit, offset[trail_start])
-    else:
-        end = min(offset[last + 1], s_fit[-1])
-        if dead[graph.head[path[last]]] and offset[last + 1] - end < h:
-            end = offset[last + 1]
-        t_end = _arrive(t, s_fit, s_raw, gs, end, h, clock)
-    t_end = max(t_end, t_start)
+    t_start, t_end = _taxi_window(graph, path, offset, t, s_raw, s_fit, gs, clock,
+                                  (first, last), lead_end >= 0, trail_start, cfg)
     stops = _stops(graph, path, offset, t, s_fit, t_start, t_end, cfg)
     taxi_states = path[first:last + 1]
     roll = (path[trail_start:] if trail_start is not None
@@ -159,6 +144,31 @@ def timeline(graph: StateGraph, flight: Flight, m: Matched, cfg: MatchConfig) ->
     figures["taxi_moving_s"] = figures["taxi_time_s"] - figures["holding_s"]
     heading = float(graph.bearing_end[path[lead_end]]) if lead_end >= 0 else None
     return Timeline(kind, taxi_states, roll, heading, figures, segments, stops, s_fit)
+
+
+def _taxi_window(graph: StateGraph, path: np.ndarray, offset: np.ndarray, t: np.ndarray,
+                 raw: np.ndarray, fit: np.ndarray, gs: np.ndarray, clock: _Clock,
+                 span: tuple[int, int], landed: bool, trail_start: int | None,
+                 cfg: MatchConfig) -> tuple[float, float]:
+    """Start and end time of the taxi (see the module doc); ``span``: its path indices."""
+    first, last = span
+    h = cfg.stop_radius_m
+    dead = graph.net.degree() == 1
+    if landed:
+        t_start = crossing(t, fit, offset[first])
+    else:
+        origin = max(offset[first], fit[0])
+        if dead[graph.tail[path[first]]] and origin - offset[first] < h:
+            origin = offset[first]  # parked at a dead end (a stand): at its node
+        t_start = _leave(t, fit, raw, gs, origin, h, clock)
+    if trail_start is not None:
+        t_end = crossing(t, fit, offset[trail_start])
+    else:
+        end = min(offset[last + 1], fit[-1])
+        if dead[graph.head[path[last]]] and offset[last + 1] - end < h:
+            end = offset[last + 1]
+        t_end = _arrive(t, fit, raw, gs, end, h, clock)
+    return t_start, max(t_end, t_start)
 
 
 @dataclass(frozen=True)
