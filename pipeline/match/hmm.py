@@ -86,6 +86,20 @@ class Matched:
     n_breaks: int
 
 
+def movement_graph(graph: StateGraph) -> StateGraph:
+    """The state graph of what an aircraft can *drive*, for matching real movements.
+
+    The take-off and landing rolls run along runways, which a routing rule against
+    taxiing along a runway (``route.runway_backtrack``, where the config has it)
+    would forbid: that rule is lifted here; every other rule of the cost model stays.
+    The states are the same as ``graph``'s (they depend on the network only).
+    """
+    if getattr(graph.params, "runway_backtrack", "allow") == "allow":
+        return graph
+    return StateGraph.build(graph.net, graph.params.model_copy(
+        update={"runway_backtrack": "allow"}))
+
+
 @dataclass(frozen=True)
 class _Groups:
     """Stationary groups of a flight's reports: id per report, mean position, time span."""

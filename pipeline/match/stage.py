@@ -42,7 +42,7 @@ from pipeline.match.compare import (
     stand_group,
     stand_of,
 )
-from pipeline.match.hmm import Matcher
+from pipeline.match.hmm import Matcher, movement_graph
 from pipeline.match.timeline import timeline
 from pipeline.match.tracks import Flight, read_tracks, split_flights
 from pipeline.network import load_network
@@ -80,8 +80,12 @@ class MatchResult:
 
 def match_flights(graph: StateGraph, flights: Sequence[Flight], cfg: MatchConfig,
                   progress: ProgressCallback = no_progress) -> MatchTables:
-    """Map-match, time and compare every flight (see the module doc for the tables)."""
-    matcher = Matcher(graph, cfg)
+    """Map-match, time and compare every flight (see the module doc for the tables).
+
+    ``graph`` carries the user's cost model: the comparison's optimal routes follow
+    it; matching and timing use :func:`~pipeline.match.hmm.movement_graph` of it.
+    """
+    matcher = Matcher(movement_graph(graph), cfg)
     started = time.perf_counter()
     rows, segments, stops, points = [], [], [], []
     for k, flight in enumerate(flights):
@@ -102,7 +106,7 @@ def match_flights(graph: StateGraph, flights: Sequence[Flight], cfg: MatchConfig
         stops=pd.concat(stops, ignore_index=True) if stops else pd.DataFrame(),
         points=pd.concat(points, ignore_index=True) if points else pd.DataFrame(),
         groups=group_table(table, cfg),
-        calibration=calibration(seg_table, graph, cfg) if matched else {},
+        calibration=calibration(seg_table, matcher.graph, cfg) if matched else {},
         seconds=seconds)
 
 
@@ -116,7 +120,7 @@ def _one(graph: StateGraph, matcher: Matcher, flight: Flight, cfg: MatchConfig
         return ({**head, "matched": False, "status": "no segment within match.radius_m",
                  "within_share": 0.0, "n_breaks": 0, "n_unmatched": m.n_unmatched},
                 pd.DataFrame(), pd.DataFrame(), pts)
-    tl = timeline(graph, flight, m, cfg)
+    tl = timeline(matcher.graph, flight, m, cfg)
     stand = stand_of(graph, tl)
     moved = tl.figures["moved_m"] >= 2.0 * cfg.stop_radius_m
     row = {**head, "matched": True, "status": "ok" if moved else "stationary", **tl.figures,

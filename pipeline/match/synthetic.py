@@ -28,6 +28,7 @@ import pandas as pd
 
 from pipeline.cost_model import KNOT_M_S, StateGraph, heading_change
 from pipeline.errors import GraphError, RoutingError
+from pipeline.match.hmm import movement_graph
 from pipeline.router import astar
 from pipeline.traffic.trajectory import Polylines, build_trajectories
 
@@ -112,7 +113,8 @@ def generate_tracks(graph: StateGraph, n_flights: int, seed: int = 0,
     """
     cfg = cfg or SyntheticConfig()
     rng = np.random.default_rng(seed)
-    runs = runway_runs(graph, min_m=800.0)
+    moves = movement_graph(graph)  # the rolls run along runways
+    runs = runway_runs(moves, min_m=800.0)
     kinds = graph.net.nodes.get("kind", pd.Series([""] * graph.net.n_nodes)).to_numpy()
     stands = np.flatnonzero(np.isin(kinds, STAND_KINDS) & (graph.net.degree() == 1))
     if not runs or len(stands) == 0:
@@ -127,7 +129,7 @@ def generate_tracks(graph: StateGraph, n_flights: int, seed: int = 0,
             raise GraphError(f"only {len(truth)} of {n_flights} synthetic flights could be "
                              "routed between stands and runways.")
         k = len(truth)
-        flight = _draw_flight(graph, rng, runs, stands, cfg, departure=k % 2 == 0)
+        flight = _draw_flight(graph, moves, rng, runs, stands, cfg, departure=k % 2 == 0)
         if flight is None:
             continue
         start = EPOCH + k * cfg.spacing_s
@@ -152,13 +154,15 @@ class _Plan:
     stand: int
 
 
-def _draw_flight(graph: StateGraph, rng: np.random.Generator, runs: list[_Runway],
-                 stands: np.ndarray, cfg: SyntheticConfig, *, departure: bool) -> _Plan | None:
+def _draw_flight(graph: StateGraph, moves: StateGraph, rng: np.random.Generator,
+                 runs: list[_Runway], stands: np.ndarray, cfg: SyntheticConfig, *,
+                 departure: bool) -> _Plan | None:
+    """One flight's plan: routes on ``graph`` (the rules), rolls on ``moves``."""
     run = runs[int(rng.integers(len(runs)))]
     runway = (graph.net.segments["aeroway"] == "runway").to_numpy()
     stand = int(rng.choice(stands))
     try:
-        side = _side_entries(graph, run)
+        side = _side_entries(moves, run)
         if departure:  # enter at an intersection within 800 m of the threshold, roll on
             entries = [j for j in range(1, len(run.states)) if side[j - 1]
                        and run.start_m[j] <= 800.0]
@@ -166,7 +170,7 @@ def _draw_flight(graph: StateGraph, rng: np.random.Generator, runs: list[_Runway
                 return None
             j = int(rng.choice(entries))
             route = astar(graph, stand, int(graph.tail[run.states[j]])).states
-            if not np.isfinite(graph.transition_cost(int(route[-1]), int(run.states[j]))) \
+            if not np.isfinite(moves.transition_cost(int(route[-1]), int(run.states[j]))) \
                     or runway[route[-1] // 2]:  # it enters the runway where it rolls
                 return None
             roll = run.states[j:]
