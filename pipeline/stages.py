@@ -37,8 +37,9 @@ TRAIN = Stage("train")  # train and train-multi: a policy
 VALIDATE = Stage("validate")
 SIMULATE = Stage("simulate")
 REPORT = Stage("report", version=2)  # 2: interactive maps
+MATCH = Stage("match")  # real surface tracks matched onto a graph
 
-ALL = (FETCH_OSM, BUILD_GRAPH, ANNOTATE_SEGMENTS, TRAIN, VALIDATE, SIMULATE, REPORT)
+ALL = (FETCH_OSM, BUILD_GRAPH, ANNOTATE_SEGMENTS, TRAIN, VALIDATE, SIMULATE, REPORT, MATCH)
 # Stages that derive data from data: a newer artifact of the same label supersedes the
 # older one (the OSM file or a build option changed). Experiment stages (train, validate,
 # simulate, report) keep several artifacts per label side by side.

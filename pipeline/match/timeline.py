@@ -1,0 +1,353 @@
+"""From a matched flight to its timeline: roll, taxi window, stops, phases, segment times.
+
+Every report gets an along-path position ``s`` (metres from the start of the
+driven path: the offset of its matched state plus its position on it). An
+aircraft never drives backwards along its path, so ``s`` is fitted by a
+non-decreasing function of time (isotonic regression, :func:`isotonic`), and
+all times are read off that fit by linear interpolation between reports
+(:func:`crossing`):
+
+- the **runway roll** is a run of straight runway segments (consecutive heading
+  changes within ``route.turn_threshold_deg``) at the end of the path
+  (departure) or at its start (arrival), on which the fitted speed exceeds
+  ``match.roll_speed_kt``;
+- the **taxi window** starts when the aircraft leaves its first position or,
+  after a landing roll, when it passes the runway exit node; it ends when it
+  reaches its last position or, before a take-off roll, when it passes the
+  runway entry node. Leaving and reaching are read from the first (last)
+  reports more than ``stop_radius_m`` away, moved back (on) over the rest of
+  the distance at the cost model's speed profile of the segments in between,
+  scaled to the pace measured at those reports (their reported ground speed,
+  else the speed of their positions): the reports do not see that stretch (up
+  to one report interval, or a gap);
+  the taxi time includes holding, as the "actual taxi time" of performance
+  reviews;
+- a **stop** is a stretch of at least ``stop_min_s`` over which the fit moves
+  less than ``stop_radius_m``; stops inside the taxi window are holding;
+- each driven segment's entry and exit times give its real speed.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from pipeline.config import MatchConfig
+from pipeline.cost_model import KNOT_M_S, STAND_KINDS, StateGraph, heading_change
+from pipeline.match.hmm import Matched
+from pipeline.match.tracks import Flight
+
+
+@dataclass
+class Timeline:
+    """What a matched flight did, in time (see the module doc).
+
+    ``taxi_states`` are the path states of the taxi window; ``roll_states`` the
+    runway roll's; ``heading_deg`` the heading the taxi starts with (after a
+    landing roll), None otherwise.
+    """
+
+    kind: str
+    taxi_states: np.ndarray
+    roll_states: np.ndarray
+    heading_deg: float | None
+    figures: dict[str, Any]
+    segments: pd.DataFrame
+    stops: list[dict[str, Any]] = field(default_factory=list)
+    s_fit: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+
+def isotonic(y: np.ndarray) -> np.ndarray:
+    """Least-squares non-decreasing fit of ``y`` (pool adjacent violators).
+
+    >>> isotonic(np.array([1.0, 3.0, 2.0, 4.0])).tolist()
+    [1.0, 2.5, 2.5, 4.0]
+    """
+    values: list[float] = []
+    weights: list[int] = []
+    for v in np.asarray(y, float).tolist():
+        values.append(v)
+        weights.append(1)
+        while len(values) > 1 and values[-2] > values[-1]:
+            w = weights[-2] + weights[-1]
+            values[-2] = (values[-2] * weights[-2] + values[-1] * weights[-1]) / w
+            weights[-2] = w
+            values.pop()
+            weights.pop()
+    return np.repeat(values, weights)
+
+
+def crossing(t: np.ndarray, s: np.ndarray, level: float) -> float:
+    """First time the piecewise-linear, non-decreasing ``s(t)`` reaches ``level``.
+
+    Before the first report: ``t[0]``; never reached: ``t[-1]``.
+
+    >>> crossing(np.array([0.0, 10.0, 20.0]), np.array([0.0, 0.0, 100.0]), 50.0)
+    15.0
+    """
+    k = int(np.searchsorted(s, level, side="left"))
+    if k == 0:
+        return float(t[0])
+    if k >= len(s):
+        return float(t[-1])
+    ds = s[k] - s[k - 1]
+    return float(t[k - 1] + (t[k] - t[k - 1]) * (level - s[k - 1]) / ds) if ds > 0 \
+        else float(t[k])
+
+
+def timeline(graph: StateGraph, flight: Flight, m: Matched, cfg: MatchConfig) -> Timeline:
+    """The timeline of one matched flight (its path needs at least one state)."""
+    path = m.path
+    lengths = graph.length_m[path]
+    offset = np.r_[0.0, np.cumsum(lengths)]
+    t = flight.t[m.point]
+    s_raw = offset[m.path_index] + m.pos_m
+    gs = flight.groundspeed_kt[m.point] * KNOT_M_S
+    s_fit = isotonic(s_raw)
+    speed = np.r_[np.diff(s_fit) / np.maximum(np.diff(t), 1e-9), 0.0]
+    theta = np.r_[0.0, heading_change(graph.bearing_end[path[:-1]], graph.bearing_start[path[1:]])]
+    lead_end, trail_start = _rolls(graph, path, theta, m, speed, cfg)
+    first = lead_end + 1
+    last = trail_start - 1 if trail_start is not None else len(path) - 1
+    if first > last:  # the whole path is runway roll: nothing taxied
+        first, last = 0, len(path) - 1
+    model_theta = theta.copy()
+    if lead_end < 0:  # the first move has no heading change (after a roll: the turn off)
+        model_theta[first] = 0.0
+    clock = _Clock(offset, graph.speed_kt(path, model_theta) * KNOT_M_S)
+    t_start, t_end = _taxi_window(graph, path, offset, t, s_raw, s_fit, gs, clock,
+                                  (first, last), lead_end >= 0, trail_start, cfg)
+    stops = _stops(graph, path, offset, t, s_fit, t_start, t_end, cfg)
+    taxi_states = path[first:last + 1]
+    roll = (path[trail_start:] if trail_start is not None
+            else path[:lead_end + 1] if lead_end >= 0 else path[:0])
+    kind = _kind(graph, taxi_states, lead_end >= 0, trail_start is not None)
+    segments = _segment_times(graph, path, theta, offset, t, s_fit, first, last, lead_end,
+                              trail_start, stops)
+    holding = sum(s["duration_s"] for s in stops if s["phase"] == "holding")
+    off_stand = bool(graph.off_stand[taxi_states[0]])
+    figures = {
+        "kind": kind, "t_first": float(t[0]), "t_last": float(t[-1]),
+        "taxi_start_t": t_start, "taxi_end_t": t_end, "taxi_time_s": t_end - t_start,
+        "taxi_distance_m": float(lengths[first:last + 1].sum()),
+        "holding_s": float(holding), "stops": sum(s["phase"] == "holding" for s in stops),
+        "pushback_s": (crossing(t, s_fit, offset[first + 1]) - t_start) if off_stand else 0.0,
+        "runway_s": (float(t[-1]) - t_end if trail_start is not None
+                     else t_start - float(t[0]) if lead_end >= 0 else 0.0),
+        "max_speed_kt": float(speed.max(initial=0.0) / KNOT_M_S),
+        "moved_m": float(s_fit[-1] - s_fit[0]),
+    }
+    figures["taxi_moving_s"] = figures["taxi_time_s"] - figures["holding_s"]
+    heading = float(graph.bearing_end[path[lead_end]]) if lead_end >= 0 else None
+    return Timeline(kind, taxi_states, roll, heading, figures, segments, stops, s_fit)
+
+
+def _taxi_window(graph: StateGraph, path: np.ndarray, offset: np.ndarray, t: np.ndarray,
+                 raw: np.ndarray, fit: np.ndarray, gs: np.ndarray, clock: _Clock,
+                 span: tuple[int, int], landed: bool, trail_start: int | None,
+                 cfg: MatchConfig) -> tuple[float, float]:
+    """Start and end time of the taxi (see the module doc); ``span``: its path indices."""
+    first, last = span
+    h = cfg.stop_radius_m
+    dead = graph.net.degree() == 1
+    if landed:
+        t_start = crossing(t, fit, offset[first])
+    else:
+        origin = max(offset[first], fit[0])
+        if dead[graph.tail[path[first]]] and origin - offset[first] < h:
+            origin = offset[first]  # parked at a dead end (a stand): at its node
+        t_start = _leave(t, fit, raw, gs, origin, h, clock)
+    if trail_start is not None:
+        t_end = crossing(t, fit, offset[trail_start])
+    else:
+        end = min(offset[last + 1], fit[-1])
+        if dead[graph.head[path[last]]] and offset[last + 1] - end < h:
+            end = offset[last + 1]
+        t_end = _arrive(t, fit, raw, gs, end, h, clock)
+    return t_start, max(t_end, t_start)
+
+
+@dataclass(frozen=True)
+class _Clock:
+    """Seconds the cost model takes between two along-path positions (the gap filler)."""
+
+    offset: np.ndarray  # [K + 1] along-path position of each path node
+    speed_m_s: np.ndarray  # [K] model speed of each path state
+
+    def seconds(self, a: float, b: float) -> float:
+        """Model time to drive from ``a`` to ``b`` (``a <= b``) along the path."""
+        lo, hi = self.offset[:-1], self.offset[1:]
+        covered = np.clip(np.minimum(hi, b) - np.maximum(lo, a), 0.0, None)
+        extra = max(b - self.offset[-1], 0.0) + max(self.offset[0] - a, 0.0)
+        return float((covered / self.speed_m_s).sum() + extra / self.speed_m_s[-1])
+
+    def speed_at(self, along: np.ndarray) -> np.ndarray:
+        """Model speed at along-path positions."""
+        j = np.clip(np.searchsorted(self.offset, along, side="right") - 1, 0,
+                    len(self.speed_m_s) - 1)
+        return self.speed_m_s[j]
+
+
+EXTRAPOLATE = 3  # reports each end time is averaged over
+
+
+def _speed(t: np.ndarray, raw: np.ndarray, gs_m_s: np.ndarray, rows: np.ndarray) -> float:
+    """Speed over ``rows``: the reported ground speed, else the slope of the positions
+    (NaN: neither usable, the cost model's speeds are used)."""
+    gs = gs_m_s[rows]
+    if np.isfinite(gs).any() and np.nanmean(gs) > 0.5:
+        return float(np.nanmean(gs))
+    if len(rows) >= 2 and np.ptp(t[rows]) > 0:
+        slope = float(np.polyfit(t[rows] - t[rows][0], raw[rows], 1)[0])
+        if slope > 0.5:
+            return slope
+    return float("nan")
+
+
+def _trusted(at: np.ndarray, *, last: bool) -> int:
+    """The last (first) of the reports ``at`` a level, unless it stands alone (noise).
+
+    >>> _trusted(np.array([3, 4, 5]), last=True), _trusted(np.array([3, 4, 9]), last=True)
+    (5, 4)
+    """
+    if last:
+        return int(at[-1] if at[-2] == at[-1] - 1 else at[-2])
+    return int(at[0] if at[1] == at[0] + 1 else at[1])
+
+
+def _pace(t: np.ndarray, raw: np.ndarray, gs: np.ndarray, rows: np.ndarray,
+          clock: _Clock) -> float:
+    """Model speed / measured speed at ``rows`` (1 when nothing was measured)."""
+    v = _speed(t, raw, gs, rows)
+    return float(np.mean(clock.speed_at(raw[rows])) / v) if np.isfinite(v) else 1.0
+
+
+def _leave(t: np.ndarray, s: np.ndarray, raw: np.ndarray, gs: np.ndarray, level: float,
+           h: float, clock: _Clock) -> float:
+    """When the aircraft leaves ``level`` (see the module doc).
+
+    The first reports past ``level + h`` (found on the fit ``s``) are each moved back
+    from their own position ``raw`` to ``level`` (the cost model's speed profile at the
+    measured pace, :func:`_pace`); their mean, never before the last report at
+    ``level`` (:func:`_trusted`: a lone one may be noise after the aircraft left).
+    """
+    k = int(np.searchsorted(s, level + h, side="right"))
+    if k >= len(s) or k == 0:
+        return float(t[min(k, len(t) - 1)])
+    rows = np.arange(k, min(k + EXTRAPOLATE, len(s)))
+    pace = _pace(t, raw, gs, rows, clock)
+    back = [clock.seconds(level, max(raw[i], level)) * pace for i in rows]
+    at = np.flatnonzero(s <= level + 1e-6)  # reports still at ``level``
+    floor = t[_trusted(at, last=True)] if len(at) >= 2 else t[max(k - 2, 0)]
+    return float(np.clip(np.mean(t[rows] - np.asarray(back)), floor, t[k]))
+
+
+def _arrive(t: np.ndarray, s: np.ndarray, raw: np.ndarray, gs: np.ndarray, level: float,
+            h: float, clock: _Clock) -> float:
+    """When the aircraft reaches ``level``: from the last reports short of ``level - h``,
+    moved on to ``level`` (as :func:`_leave`)."""
+    k = int(np.searchsorted(s, level - h, side="left")) - 1
+    if k < 0 or k >= len(s) - 1:
+        return float(t[max(min(k, len(t) - 1), 0)])
+    rows = np.arange(max(k - EXTRAPOLATE + 1, 0), k + 1)
+    pace = _pace(t, raw, gs, rows, clock)
+    on = [clock.seconds(min(raw[i], level), level) * pace for i in rows]
+    at = np.flatnonzero(s >= level - 1e-6)  # reports already at ``level``
+    ceiling = t[_trusted(at, last=False)] if len(at) >= 2 else t[min(k + 2, len(t) - 1)]
+    return float(np.clip(np.mean(t[rows] + np.asarray(on)), t[k], ceiling))
+
+
+def _rolls(graph: StateGraph, path: np.ndarray, theta: np.ndarray, m: Matched,
+           speed: np.ndarray, cfg: MatchConfig) -> tuple[int, int | None]:
+    """Last index of a leading landing roll (-1: none), first of a trailing take-off roll."""
+    net = graph.net
+    runway = (net.segments["aeroway"] == "runway").to_numpy()[path // 2] \
+        if "aeroway" in net.segments else np.zeros(len(path), bool)
+    straight = theta <= graph.params.turn_threshold_deg
+    fast = cfg.roll_speed_kt * KNOT_M_S
+    lead = -1
+    while lead + 1 < len(path) and runway[lead + 1] and (lead < 0 or straight[lead + 1]):
+        lead += 1
+    if lead >= 0 and not (speed[m.path_index <= lead] > fast).any():
+        lead = -1
+    trail = len(path)
+    while trail - 1 > lead and runway[trail - 1] and (trail == len(path) or straight[trail]):
+        trail -= 1
+    if trail == len(path) or not (speed[m.path_index >= trail] > fast).any():
+        return lead, None
+    return lead, trail
+
+
+def _kind(graph: StateGraph, taxi: np.ndarray, landed: bool, takes_off: bool) -> str:
+    if landed and not takes_off:
+        return "arrival"
+    if takes_off and not landed:
+        return "departure"
+    kinds = graph.net.nodes["kind"].to_numpy() if "kind" in graph.net.nodes else None
+    if kinds is None or landed:
+        return "unknown"
+    if kinds[graph.tail[taxi[0]]] in STAND_KINDS:
+        return "departure"
+    return "arrival" if kinds[graph.head[taxi[-1]]] in STAND_KINDS else "unknown"
+
+
+def _stops(graph: StateGraph, path: np.ndarray, offset: np.ndarray, t: np.ndarray,
+           s: np.ndarray, t_start: float, t_end: float, cfg: MatchConfig) -> list[dict]:
+    stops, i, n = [], 0, len(t)
+    while i < n:
+        j = int(np.searchsorted(s, s[i] + cfg.stop_radius_m, side="right")) - 1
+        if t[j] - t[i] >= cfg.stop_min_s:
+            lo, hi = float(t[i]), float(t[j])
+            where = float(s[i])
+            k = int(np.clip(np.searchsorted(offset, where, side="right") - 1, 0, len(path) - 1))
+            node = graph.head[path[k]] if where - offset[k] > graph.length_m[path[k]] / 2 \
+                else graph.tail[path[k]]
+            inside = min(hi, t_end) - max(lo, t_start)
+            stops.append({"start_t": lo, "end_t": hi, "duration_s": hi - lo,
+                          "phase": "holding" if inside > 0.5 * (hi - lo) else "parked",
+                          "node_id": int(graph.net.node_ids[node]), "along_m": where,
+                          "segment_id": int(path[k] // 2)})
+            i = j + 1
+        else:
+            i += 1
+    return stops
+
+
+def _segment_times(graph: StateGraph, path: np.ndarray, theta: np.ndarray,
+                   offset: np.ndarray, t: np.ndarray, s: np.ndarray, first: int, last: int,
+                   lead_end: int, trail_start: int | None, stops: list[dict]) -> pd.DataFrame:
+    net = graph.net
+    t_in = np.array([crossing(t, s, x) for x in offset[:-1]])
+    t_out = np.array([crossing(t, s, x) for x in offset[1:]])
+    # the first taxi move has no heading change unless it turns off a landing roll (as
+    # make_route prices it with the roll's heading)
+    theta_model = theta.copy()
+    if lead_end < 0:
+        theta_model[first] = 0.0
+    limit = graph.params.turn_threshold_deg  # the speed rule's turning test, limits aside
+    turn = (theta_model > limit) | (graph.curvature_deg[path] > limit)
+    stopped = np.zeros(len(path), bool)
+    for stop in stops:
+        stopped |= (t_in < stop["end_t"]) & (t_out > stop["start_t"])
+    phase = np.full(len(path), "taxi", dtype=object)
+    phase[:lead_end + 1] = "roll"
+    if trail_start is not None:
+        phase[trail_start:] = "roll"
+    observed = (t_in >= t[0]) & (t_out <= t[-1]) & (s[0] <= offset[:-1]) & (s[-1] >= offset[1:])
+    dt = t_out - t_in
+    aeroway = (net.segments["aeroway"].to_numpy()[path // 2] if "aeroway" in net.segments
+               else np.full(len(path), "taxiway", dtype=object))
+    return pd.DataFrame({
+        "leg": np.arange(len(path)), "state": path, "segment_id": path // 2,
+        "forward": path % 2 == 0, "from_node": net.node_ids[graph.tail[path]],
+        "to_node": net.node_ids[graph.head[path]], "aeroway": aeroway,
+        "length_m": graph.length_m[path], "theta_deg": theta_model,
+        "turning": turn, "phase": phase, "t_enter": t_in, "t_exit": t_out,
+        "speed_kt": np.where(dt > 0, graph.length_m[path] / np.maximum(dt, 1e-9), np.nan)
+        / KNOT_M_S,
+        "stopped": stopped, "observed": observed,
+        "in_taxi": (np.arange(len(path)) >= first) & (np.arange(len(path)) <= last),
+    })
