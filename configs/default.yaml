@@ -143,3 +143,10 @@ report:
   co2_kg_per_kg_fuel: 3.16  # CO2 per kg of jet fuel burnt (ICAO: 3.16).
   aircraft: A320-class, 2 x CFM56-5B  # Aircraft the fuel figures stand for (shown in the report).
   dpi: 110  # Resolution of the PNG figures.
+
+# zones: geometric conflict zones, waiting rules and the zone planners (issue 10).
+zones:
+  piece_m: 10.0  # Longest straight piece the polylines are cut into; zone intervals and planner reservations are exact to about one piece.
+  strip_half_width_m: 75.0  # Runway strip half-width from the centreline: no waiting inside (holding positions stand 88 m or more from the centrelines at LFPO and LFPG).
+  best_of_k: 8  # Priority orders tried by the prioritised planner (fcfs, shortest/longest first, then seeded random orders); the plan with the least total delay is kept.
+  max_expansions: 200000  # Labels one aircraft's search may expand before it gives up with a RoutingError (a guard; a plan always exists with a long enough gate delay).

@@ -344,6 +344,23 @@ class MultiConfig(Section):
                                                 "ceil(alpha * SP_nodes) per aircraft).")
 
 
+class ZonesConfig(Section):
+    """``zones``: geometric conflict zones, waiting rules and the zone planners (issue 10)."""
+
+    piece_m: float = Field(
+        10.0, gt=0, le=100, description="Longest straight piece the polylines are cut into; "
+        "zone intervals and planner reservations are exact to about one piece.")
+    strip_half_width_m: float = Field(
+        75.0, ge=0, description="Runway strip half-width from the centreline: no waiting "
+        "inside (holding positions stand 88 m or more from the centrelines at LFPO and LFPG).")
+    best_of_k: int = Field(8, ge=1, le=1000, description="Priority orders tried by the "
+                           "prioritised planner (fcfs, shortest/longest first, then seeded "
+                           "random orders); the plan with the least total delay is kept.")
+    max_expansions: int = Field(
+        200_000, ge=100, description="Labels one aircraft's search may expand before it gives "
+        "up with a RoutingError (a guard; a plan always exists with a long enough gate delay).")
+
+
 class Config(Section):
     """The whole configuration, one section per stage."""
 
@@ -362,6 +379,7 @@ class Config(Section):
     multi: MultiConfig = MultiConfig()
     validate: ValidateConfig = ValidateConfig()
     report: ReportConfig = ReportConfig()
+    zones: ZonesConfig = ZonesConfig()
 
 
 def load_config(path: str | Path | None = None, overrides: list[str] | None = None) -> Config:

@@ -1,0 +1,458 @@
+"""Zone-time reservations and the safe-interval search the zone planners share (DESIGN §8).
+
+Reservation table
+    An aircraft *occupies* each zone piece (:class:`~pipeline.traffic.zones.ConflictZones`)
+    it drives from when it enters the piece until it leaves it; while it waits
+    at a node it occupies the last piece it drove. A piece is *blocked* for
+    the next aircraft while any piece close to it (within ``separation_m``) is
+    occupied. Two aircraft whose occupancies of close pieces never overlap
+    are never closer than ``separation_m`` (at any instant each is inside a
+    piece it occupies), so plans that respect the table have zero encounters
+    by :func:`~pipeline.traffic.separation.detect_encounters` (checked in the
+    tests). Conservative by up to a piece (``zones.piece_m``).
+
+Timing
+    The cost model's speed rule (:func:`~pipeline.cost_model.drive_speed_kt`) on
+    every transition, ``simulate.turn_delay_s`` before a turn, exactly as
+    :func:`~pipeline.traffic.trajectory.build_trajectories` times a route, so a
+    plan re-timed from its waits is the plan. Free flow (:func:`free_flow_s`) is
+    the *fastest* route's time, so delay is never negative.
+
+Search (:func:`plan_one`)
+    A* in continuous time, earliest arrival first, heuristic the fastest
+    time-to-go without traffic. An aircraft may wait only where
+    :func:`~pipeline.traffic.zones.waiting_allowed` says (and at its gate before
+    it appears: a gate delay, occupying nothing); elsewhere it drives on.
+    Entering a segment is allowed outside the entry times its pieces' blocked
+    intervals forbid (one interval per blocked interval and piece). A label is
+    (state, earliest arrival at its head, *slack*): the chain of no-wait nodes
+    since the last place it could wait may be shifted later by up to
+    ``slack`` seconds, so the label stands for every arrival in
+    ``[t, t + slack]``; one label per window of allowed entry times, pruned
+    when an earlier one of the same state and safe interval covers it (at a
+    node where waiting is allowed, any earlier one does: SIPP's rule). The
+    last entry window of every segment is open-ended, so a plan always exists.
+"""
+
+from __future__ import annotations
+
+import bisect
+import heapq
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from pipeline.config import SimulateConfig
+from pipeline.cost_model import KNOT_M_S, StateGraph, drive_speed_kt
+from pipeline.errors import RoutingError
+from pipeline.traffic.trajectory import Trajectories, build_trajectories
+from pipeline.traffic.zones import ConflictZones, wait_at_head
+
+EPS = 1e-3  # seconds every reserved interval is widened by (re-timed plans may drift)
+INF = float("inf")
+
+
+class TimeModel:
+    """Seconds per transition by the cost model's rule, and fastest times to go."""
+
+    def __init__(self, graph: StateGraph, sim: SimulateConfig):
+        params = graph.params
+        self.graph, self.sim = graph, sim
+        dst = graph.trans_dst
+        self.trans_speed = drive_speed_kt(graph.trans_theta, graph.curvature_deg[dst],
+                                          params) * KNOT_M_S
+        self.trans_turn = np.where(graph.trans_theta > params.turn_threshold_deg,
+                                   sim.turn_delay_s, 0.0)
+        self.start_speed = drive_speed_kt(np.zeros(graph.n_states), graph.curvature_deg,
+                                          params) * KNOT_M_S
+        time_graph = replace(graph, trans_cost=self.trans_turn + graph.length_m[dst]
+                             / self.trans_speed)
+        self._time_graph = time_graph
+        self._ttg: dict[int, np.ndarray] = {}
+
+    def time_to_go(self, destination: int) -> np.ndarray:
+        """Fastest seconds from the head of every state to ``destination`` (inf: never)."""
+        if destination not in self._ttg:
+            from pipeline.router import cost_to_go
+
+            self._ttg[destination] = cost_to_go(self._time_graph, destination)
+        return self._ttg[destination]
+
+    def fastest_s(self, origin: int, destination: int) -> float:
+        """Free-flow taxi time: the fastest route's, from entering its first segment."""
+        first = self.graph.leaving(origin)
+        first = first[self.graph.enabled[first]]
+        if len(first) == 0:
+            return INF
+        drive = self.graph.length_m[first] / self.start_speed[first]
+        return float(np.min(drive + self.time_to_go(destination)[first]))
+
+    def fastest_route(self, origin: int, destination: int) -> list[int]:
+        """States of a fastest route (ties: the lower state index)."""
+        graph, ttg = self.graph, self.time_to_go(destination)
+        first = graph.leaving(origin)
+        first = first[graph.enabled[first]]
+        total = graph.length_m[first] / self.start_speed[first] + ttg[first]
+        if not len(first) or not np.isfinite(total.min()):
+            raise RoutingError(f"node {graph.net.node_ids[destination]} cannot be reached "
+                               f"from node {graph.net.node_ids[origin]}; draw reachable pairs.")
+        state, route = int(first[np.argmin(total)]), []
+        route.append(state)
+        while int(graph.head[state]) != destination:
+            lo, hi = graph.trans_ptr[state], graph.trans_ptr[state + 1]
+            cost = self._time_graph.trans_cost[lo:hi] + ttg[graph.trans_dst[lo:hi]]
+            state = int(graph.trans_dst[lo + int(np.argmin(cost))])
+            route.append(state)
+        return route
+
+
+def free_flow_s(model: TimeModel, origins: Sequence[int], destinations: Sequence[int]
+                ) -> np.ndarray:
+    """Fastest free-flow taxi time of each (origin, destination), seconds."""
+    return np.array([model.fastest_s(int(o), int(d))
+                     for o, d in zip(origins, destinations, strict=True)])
+
+
+class ZoneTable:
+    """Blocked intervals per zone piece, from the aircraft reserved so far (one sample)."""
+
+    def __init__(self, zones: ConflictZones):
+        self.zones = zones
+        self.n_pieces = zones.n_pieces
+        self._blocked: list[list[tuple[float, float]]] = [[] for _ in range(self.n_pieces)]
+        self._merged: dict[int, tuple[list[float], list[float]]] = {}
+        self._windows: dict[tuple[int, float], list[tuple[float, float]]] = {}
+        layout = _layout(zones)
+        self.state_pieces, self.state_frac, self.wait_ok = layout
+
+    def occupancy(self, traj: Trajectories) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Pieces each leg occupies and when (waits at the last piece included)."""
+        pieces, t0, t1 = [], [], []
+        last = len(traj.state) - 1
+        for leg in range(len(traj.state)):
+            s = int(traj.state[leg])
+            p = self.state_pieces[s]
+            f0, f1 = self.state_frac[s]
+            t_in, t_out = float(traj.t_enter[leg]), float(traj.t_exit[leg])
+            start, end = t_in + f0 * (t_out - t_in), t_in + f1 * (t_out - t_in)
+            if leg < last and traj.leg_aircraft[leg + 1] == traj.leg_aircraft[leg]:
+                end = end.copy()
+                end[-1] = max(end[-1], float(traj.t_enter[leg + 1]))  # waiting at the head
+            pieces.append(p)
+            t0.append(start)
+            t1.append(end)
+        if not pieces:
+            return np.zeros(0, np.int64), np.zeros(0), np.zeros(0)
+        return np.concatenate(pieces), np.concatenate(t0), np.concatenate(t1)
+
+    def add(self, traj: Trajectories) -> None:
+        """Reserve what a planned aircraft occupies: block every close piece meanwhile."""
+        zones = self.zones
+        pieces, t0, t1 = self.occupancy(traj)
+        fan = zones.close_ptr[pieces + 1] - zones.close_ptr[pieces]
+        at = np.repeat(zones.close_ptr[pieces], fan) + (
+            np.arange(int(fan.sum())) - np.repeat(np.cumsum(fan) - fan, fan))
+        target = zones.close_idx[at]
+        lo, hi = np.repeat(t0 - EPS, fan), np.repeat(t1 + EPS, fan)
+        target, lo, hi = _merge_by_key(target, lo, hi)
+        self._windows.clear()
+        for p, a, b in zip(target.tolist(), lo.tolist(), hi.tolist(), strict=True):
+            self._blocked[p].append((a, b))
+            self._merged.pop(p, None)
+
+    def blocked(self, piece: int) -> tuple[list[float], list[float]]:
+        """Merged blocked intervals of a piece: sorted starts and ends (open intervals)."""
+        hit = self._merged.get(piece)
+        if hit is not None:
+            return hit
+        starts: list[float] = []
+        ends: list[float] = []
+        for a, b in sorted(self._blocked[piece]):
+            if starts and a <= ends[-1]:
+                ends[-1] = max(ends[-1], b)
+            else:
+                starts.append(a)
+                ends.append(b)
+        self._merged[piece] = (starts, ends)
+        return starts, ends
+
+    def entry_windows(self, state: int, duration: float) -> list[tuple[float, float]]:
+        """Allowed times to enter ``state`` driven in ``duration`` seconds: sorted windows."""
+        hit = self._windows.get((state, duration))
+        if hit is not None:
+            return hit
+        f0, f1 = self.state_frac[state]
+        bad: list[tuple[float, float]] = []
+        for p, a, b in zip(self.state_pieces[state].tolist(), (f0 * duration).tolist(),
+                           (f1 * duration).tolist(), strict=True):
+            starts, ends = self.blocked(p)
+            bad.extend((s - b, e - a) for s, e in zip(starts, ends, strict=True))
+        bad.sort()
+        windows, t = [], -INF
+        for s, e in bad:
+            if s > t:
+                windows.append((t, s))
+            t = max(t, e)
+        windows.append((t, INF))
+        self._windows[(state, duration)] = windows
+        return windows
+
+    def safe_until(self, piece: int, t: float) -> tuple[float, int]:
+        """End of the free stretch of ``piece`` that holds ``t``, and its index."""
+        starts, _ = self.blocked(piece)
+        i = bisect.bisect_right(starts, t)
+        return (starts[i] if i < len(starts) else INF), i
+
+
+def _merge_by_key(key: np.ndarray, lo: np.ndarray, hi: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Union of overlapping intervals with the same key, vectorised.
+
+    >>> k, a, b = _merge_by_key(np.array([1, 0, 1, 1]), np.array([0., 5, 1, 4]),
+    ...                         np.array([2., 6, 3, 5]))
+    >>> k.tolist(), a.tolist(), b.tolist()
+    ([0, 1, 1], [5.0, 0.0, 4.0], [6.0, 3.0, 5.0])
+    """
+    if len(key) == 0:
+        return key, lo, hi
+    order = np.lexsort((lo, key))
+    key, lo, hi = key[order], lo[order], hi[order]
+    new_key = np.ones(len(key), bool)
+    new_key[1:] = key[1:] != key[:-1]
+    group = np.cumsum(new_key) - 1
+    span = float(hi.max() - min(lo.min(), 0.0)) + 1.0
+    reach = np.maximum.accumulate(hi + group * span) - group * span  # running max per key
+    start = new_key.copy()
+    start[1:] |= lo[1:] > reach[:-1]
+    first = np.flatnonzero(start)
+    last = np.concatenate([first[1:], [len(key)]]) - 1
+    return key[first], lo[first], reach[last]
+
+
+_LAYOUTS: dict[int, tuple[ConflictZones, tuple]] = {}
+
+
+def _layout(zones: ConflictZones) -> tuple[list[np.ndarray], list[tuple], np.ndarray]:
+    """Pieces of every state in driving order, their time fractions, and waiting at heads."""
+    hit = _LAYOUTS.get(id(zones))
+    if hit is not None and hit[0] is zones:
+        return hit[1]
+    graph = zones.graph
+    ptr = zones.seg_piece_ptr
+    total = zones.lines.cum[zones.lines.offset[1:] - 1]
+    pieces_of, frac_of = [], []
+    for s in range(graph.n_states):
+        k = s // 2
+        pieces = np.arange(ptr[k], ptr[k + 1])
+        if total[k] > 0:
+            f0, f1 = zones.piece_s0[pieces] / total[k], zones.piece_s1[pieces] / total[k]
+        else:
+            f0, f1 = np.zeros(len(pieces)), np.ones(len(pieces))
+        if s % 2:
+            pieces, f0, f1 = pieces[::-1], 1.0 - f1[::-1], 1.0 - f0[::-1]
+        pieces_of.append(pieces)
+        frac_of.append((f0, f1))
+    layout = (pieces_of, frac_of, wait_at_head(zones))
+    _LAYOUTS.clear()  # one graph at a time is what a run needs
+    _LAYOUTS[id(zones)] = (zones, layout)
+    return layout
+
+
+@dataclass(frozen=True)
+class ZonePlan:
+    """One aircraft's plan: states, the wait before each (gate delay first), arrival time."""
+
+    states: list[int]
+    waits: list[float]
+    arrival_s: float
+    expansions: int
+
+
+def plan_one(table: ZoneTable, model: TimeModel, origin: int, destination: int,
+             scheduled_s: float, *, route: Sequence[int] | None = None,
+             max_expansions: int = 200_000) -> ZonePlan:
+    """Earliest-arrival plan of one aircraft through the reservations (see module doc).
+
+    Parameters
+    ----------
+    route
+        Fix the route (states); only the waits are searched. Default: any route.
+
+    Raises
+    ------
+    RoutingError
+        The destination cannot be reached, or the search expanded ``max_expansions`` labels.
+    """
+    graph = model.graph
+    ttg = model.time_to_go(destination)
+    wait_ok = table.wait_ok
+    on_route = None if route is None else {int(s): i for i, s in enumerate(route)}
+    labels: list[tuple[int, float, float, int, float]] = []  # state, t, slack, parent, t_dep
+    seen: dict[tuple[int, int], list[tuple[float, float]]] = {}
+    heap: list[tuple[float, int]] = []
+
+    def push(state: int, t_dep: float, slack: float, parent: int, speed: float) -> None:
+        t_arr = t_dep + float(graph.length_m[state]) / speed
+        if not np.isfinite(ttg[state]):
+            return
+        head_piece = int(table.state_pieces[state][-1])
+        _, w = table.safe_until(head_piece, t_arr)
+        cover_hi = INF if wait_ok[state] else t_arr + slack
+        covers = seen.setdefault((state, w), [])
+        if any(t <= t_arr and hi >= cover_hi for t, hi in covers):
+            return
+        covers.append((t_arr, cover_hi))
+        labels.append((state, t_arr, slack, parent, t_dep))
+        heapq.heappush(heap, (t_arr + float(ttg[state]), len(labels) - 1))
+
+    first = graph.leaving(origin)
+    first = first[graph.enabled[first]]
+    if on_route is not None:
+        first = first[first == int(route[0])]
+    for s in first.tolist():
+        speed = float(model.start_speed[s])
+        for w0, w1 in table.entry_windows(s, float(graph.length_m[s]) / speed):
+            if w1 > scheduled_s:
+                t_dep = max(w0, scheduled_s)
+                push(s, t_dep, w1 - t_dep, -1, speed)
+    expansions = 0
+    while heap:
+        _, lid = heapq.heappop(heap)
+        state, t_arr, slack, _, _ = labels[lid]
+        if int(graph.head[state]) == destination:
+            return _unwind(labels, lid, model, wait_ok, scheduled_s, expansions)
+        expansions += 1
+        if expansions > max_expansions:
+            break
+        safe_end, _ = table.safe_until(int(table.state_pieces[state][-1]), t_arr)
+        lo, hi = graph.trans_ptr[state], graph.trans_ptr[state + 1]
+        for t_idx in range(lo, hi):
+            nxt = int(graph.trans_dst[t_idx])
+            if on_route is not None and on_route.get(nxt) != on_route[state] + 1:
+                continue
+            turn, speed = float(model.trans_turn[t_idx]), float(model.trans_speed[t_idx])
+            t_lo = t_arr + turn
+            t_hi = safe_end if wait_ok[state] else min(t_arr + slack + turn,
+                                                      safe_end if turn > 0 else INF)
+            if t_lo > t_hi:
+                continue
+            for w0, w1 in table.entry_windows(nxt, float(graph.length_m[nxt]) / speed):
+                if w1 <= t_lo:
+                    continue
+                if w0 > t_hi:
+                    break
+                t_dep = max(w0, t_lo)
+                push(nxt, t_dep, min(w1, t_hi) - t_dep, lid, speed)
+    raise RoutingError(f"no plan from node {graph.net.node_ids[origin]} to node "
+                       f"{graph.net.node_ids[destination]} within {max_expansions} expansions; "
+                       "check the pair is reachable or raise zones.max_expansions.")
+
+
+def _unwind(labels: list, lid: int, model: TimeModel, wait_ok: np.ndarray,
+            scheduled_s: float, expansions: int) -> ZonePlan:
+    """States and waits of a goal label; no-wait chains shifted to their children's times."""
+    chain = []
+    while lid >= 0:
+        chain.append(labels[lid])
+        lid = labels[lid][3]
+    chain.reverse()
+    graph = model.graph
+    states = [c[0] for c in chain]
+    n = len(states)
+    dep = [0.0] * n
+    dur = [0.0] * n
+    turn = [0.0] * n
+    for i, s in enumerate(states):
+        if i == 0:
+            speed = float(model.start_speed[s])
+        else:
+            t_idx = _transition(graph, states[i - 1], s)
+            speed, turn[i] = float(model.trans_speed[t_idx]), float(model.trans_turn[t_idx])
+        dur[i] = float(graph.length_m[s]) / speed
+    dep[-1] = chain[-1][4]
+    for i in range(n - 2, -1, -1):
+        dep[i] = chain[i][4] if wait_ok[states[i]] else dep[i + 1] - turn[i + 1] - dur[i]
+    waits = [max(dep[0] - scheduled_s, 0.0)]
+    for i in range(1, n):  # exactly 0 where waiting is not allowed (no rounding residue)
+        gap = dep[i] - turn[i] - (dep[i - 1] + dur[i - 1])
+        waits.append(max(gap, 0.0) if wait_ok[states[i - 1]] else 0.0)
+    return ZonePlan(states, waits, dep[-1] + dur[-1], expansions)
+
+
+def _transition(graph: StateGraph, a: int, b: int) -> int:
+    lo, hi = graph.trans_ptr[a], graph.trans_ptr[a + 1]
+    return int(lo + np.flatnonzero(graph.trans_dst[lo:hi] == b)[0])
+
+
+def plan_in_order(zones: ConflictZones, model: TimeModel, origins: Sequence[int],
+                  destinations: Sequence[int], scheduled_s: Sequence[float],
+                  order: Sequence[int], *, fixed_routes: bool = False, sample: int = 0,
+                  max_expansions: int = 200_000) -> tuple[Trajectories, np.ndarray]:
+    """Plan aircraft one after another in ``order`` through one reservation table.
+
+    Parameters
+    ----------
+    fixed_routes
+        Keep every aircraft on its fastest route (only waits are planned).
+
+    Returns
+    -------
+    (Trajectories, expansions)
+        In input order; the labels each aircraft's search expanded.
+    """
+    table = ZoneTable(zones)
+    sim = model.sim
+    n = len(origins)
+    plans: list[ZonePlan | None] = [None] * n
+    for i in order:
+        o, d, t = int(origins[i]), int(destinations[i]), float(scheduled_s[i])
+        route = model.fastest_route(o, d) if fixed_routes else None
+        plan = plan_one(table, model, o, d, t, route=route, max_expansions=max_expansions)
+        plans[i] = plan
+        table.add(build_trajectories(model.graph, [plan.states], [t], sim,
+                                     waits=[np.asarray(plan.waits)]))
+    done = [p for p in plans if p is not None]
+    traj = build_trajectories(model.graph, [p.states for p in done], scheduled_s, sim,
+                              waits=[np.asarray(p.waits) for p in done],
+                              sample=np.full(n, sample), origins=origins)
+    return traj, np.array([p.expansions for p in done], np.int64)
+
+
+def delays_s(traj: Trajectories, free_flow: np.ndarray) -> np.ndarray:
+    """Per aircraft: arrival - scheduled start - free-flow (fastest) taxi time (>= 0).
+
+    Float residues under a microsecond (a plan re-timed by cumulative sums) read as 0.
+    """
+    delay = traj.arrival_s - traj.scheduled_s - free_flow
+    return np.where(np.abs(delay) < 1e-6, 0.0, delay)
+
+
+@dataclass(frozen=True)
+class PlanResult:
+    """A planner's output for one sample: trajectories, delays and planning effort.
+
+    Attributes
+    ----------
+    traj : Trajectories
+        In input order.
+    free_flow_s, delay_s : float64 [N]
+        Fastest free-flow taxi time and delay (arrival - scheduled - free flow, >= 0).
+    order : int64 [N]
+        The priority order the plan was made in.
+    seconds : float
+        Wall-clock planning time (all orders tried, for best-of-K).
+    expansions : int64 [N]
+        Labels expanded per aircraft (in the kept plan).
+    """
+
+    traj: Trajectories
+    free_flow_s: np.ndarray
+    delay_s: np.ndarray
+    order: np.ndarray
+    seconds: float
+    expansions: np.ndarray
+
+    @property
+    def total_delay_s(self) -> float:
+        return float(self.delay_s.sum())
