@@ -149,4 +149,4 @@ zones:
   piece_m: 10.0  # Longest straight piece the polylines are cut into; zone intervals and planner reservations are exact to about one piece.
   strip_half_width_m: 75.0  # Runway strip half-width from the centreline: no waiting inside (holding positions stand 88 m or more from the centrelines at LFPO and LFPG).
   best_of_k: 8  # Priority orders tried by the prioritised planner (fcfs, shortest/longest first, then seeded random orders); the plan with the least total delay is kept.
-  max_expansions: 200000  # Labels one aircraft's search may expand before it gives up with a RoutingError (a guard; a plan always exists with a long enough gate delay).
+  max_expansions: 20000  # Labels one aircraft's route-free search may expand; past it the aircraft is planned on its fastest route (waits only; counted as a fallback).

@@ -357,8 +357,8 @@ class ZonesConfig(Section):
                            "prioritised planner (fcfs, shortest/longest first, then seeded "
                            "random orders); the plan with the least total delay is kept.")
     max_expansions: int = Field(
-        200_000, ge=100, description="Labels one aircraft's search may expand before it gives "
-        "up with a RoutingError (a guard; a plan always exists with a long enough gate delay).")
+        20_000, ge=100, description="Labels one aircraft's route-free search may expand; past "
+        "it the aircraft is planned on its fastest route (waits only; counted as a fallback).")
 
 
 class Config(Section):

@@ -54,9 +54,9 @@ def plan_fcfs(zones: ConflictZones, model: TimeModel, origins: Sequence[int],
     cfg = cfg or ZonesConfig()
     tic = time.perf_counter()
     order = fcfs_order(scheduled_s)
-    traj, expansions = plan_in_order(zones, model, origins, destinations, scheduled_s, order,
-                                     fixed_routes=fixed_routes, sample=sample,
-                                     max_expansions=cfg.max_expansions)
+    traj, expansions, fallbacks = plan_in_order(
+        zones, model, origins, destinations, scheduled_s, order, fixed_routes=fixed_routes,
+        sample=sample, max_expansions=cfg.max_expansions)
     free = free_flow_s(model, origins, destinations)
     return PlanResult(traj, free, delays_s(traj, free), order, time.perf_counter() - tic,
-                      expansions)
+                      expansions, fallbacks)

@@ -69,13 +69,13 @@ def plan_best_of_k(zones: ConflictZones, model: TimeModel, origins: Sequence[int
     free = free_flow_s(model, origins, destinations)
     best, tried = None, []
     for name, order in priority_orders(scheduled_s, free, cfg.best_of_k, seed + sample):
-        traj, expansions = plan_in_order(zones, model, origins, destinations, scheduled_s,
-                                         order, fixed_routes=fixed_routes, sample=sample,
-                                         max_expansions=cfg.max_expansions)
+        traj, expansions, fallbacks = plan_in_order(
+            zones, model, origins, destinations, scheduled_s, order, fixed_routes=fixed_routes,
+            sample=sample, max_expansions=cfg.max_expansions)
         delay = delays_s(traj, free)
         tried.append({"order": name, "total_delay_s": float(delay.sum())})
         if best is None or delay.sum() < best[1].sum() - 1e-9:
-            best = (traj, delay, order, expansions)
-    traj, delay, order, expansions = best
+            best = (traj, delay, order, expansions, fallbacks)
+    traj, delay, order, expansions, fallbacks = best
     return (PlanResult(traj, free, delay, np.asarray(order), time.perf_counter() - tic,
-                       expansions), tried)
+                       expansions, fallbacks), tried)

@@ -261,17 +261,22 @@ def _layout(zones: ConflictZones) -> tuple[list[np.ndarray], list[tuple], np.nda
 
 @dataclass(frozen=True)
 class ZonePlan:
-    """One aircraft's plan: states, the wait before each (gate delay first), arrival time."""
+    """One aircraft's plan: states, the wait before each (gate delay first), arrival time.
+
+    ``fallback``: the route-free search ran out of budget and the aircraft was
+    planned on its fastest route instead (:func:`plan_in_order`).
+    """
 
     states: list[int]
     waits: list[float]
     arrival_s: float
     expansions: int
+    fallback: bool = False
 
 
 def plan_one(table: ZoneTable, model: TimeModel, origin: int, destination: int,
              scheduled_s: float, *, route: Sequence[int] | None = None,
-             max_expansions: int = 200_000) -> ZonePlan:
+             max_expansions: int = 20_000) -> ZonePlan:
     """Earliest-arrival plan of one aircraft through the reservations (see module doc).
 
     Parameters
@@ -388,7 +393,8 @@ def _transition(graph: StateGraph, a: int, b: int) -> int:
 def plan_in_order(zones: ConflictZones, model: TimeModel, origins: Sequence[int],
                   destinations: Sequence[int], scheduled_s: Sequence[float],
                   order: Sequence[int], *, fixed_routes: bool = False, sample: int = 0,
-                  max_expansions: int = 200_000) -> tuple[Trajectories, np.ndarray]:
+                  max_expansions: int = 20_000
+                  ) -> tuple[Trajectories, np.ndarray, np.ndarray]:
     """Plan aircraft one after another in ``order`` through one reservation table.
 
     Parameters
@@ -398,8 +404,10 @@ def plan_in_order(zones: ConflictZones, model: TimeModel, origins: Sequence[int]
 
     Returns
     -------
-    (Trajectories, expansions)
-        In input order; the labels each aircraft's search expanded.
+    (Trajectories, expansions, fallbacks)
+        In input order; the labels each aircraft's search expanded, and whether it
+        fell back to its fastest route (the route-free search expanded
+        ``max_expansions`` labels; the route-restricted one always finds a plan).
     """
     table = ZoneTable(zones)
     sim = model.sim
@@ -407,8 +415,17 @@ def plan_in_order(zones: ConflictZones, model: TimeModel, origins: Sequence[int]
     plans: list[ZonePlan | None] = [None] * n
     for i in order:
         o, d, t = int(origins[i]), int(destinations[i]), float(scheduled_s[i])
-        route = model.fastest_route(o, d) if fixed_routes else None
-        plan = plan_one(table, model, o, d, t, route=route, max_expansions=max_expansions)
+        fastest = model.fastest_route(o, d)
+        try:
+            plan = plan_one(table, model, o, d, t, route=fastest if fixed_routes else None,
+                            max_expansions=max_expansions)
+        except RoutingError:
+            if fixed_routes:
+                raise
+            # the free search ran out of budget: the fastest route's waits (complete, small)
+            plan = plan_one(table, model, o, d, t, route=fastest,
+                            max_expansions=100 * max_expansions)
+            plan = replace(plan, fallback=True)
         plans[i] = plan
         table.add(build_trajectories(model.graph, [plan.states], [t], sim,
                                      waits=[np.asarray(plan.waits)]))
@@ -416,7 +433,8 @@ def plan_in_order(zones: ConflictZones, model: TimeModel, origins: Sequence[int]
     traj = build_trajectories(model.graph, [p.states for p in done], scheduled_s, sim,
                               waits=[np.asarray(p.waits) for p in done],
                               sample=np.full(n, sample), origins=origins)
-    return traj, np.array([p.expansions for p in done], np.int64)
+    return (traj, np.array([p.expansions for p in done], np.int64),
+            np.array([p.fallback for p in done], bool))
 
 
 def delays_s(traj: Trajectories, free_flow: np.ndarray) -> np.ndarray:
@@ -444,6 +462,9 @@ class PlanResult:
         Wall-clock planning time (all orders tried, for best-of-K).
     expansions : int64 [N]
         Labels expanded per aircraft (in the kept plan).
+    fallbacks : bool [N]
+        Aircraft planned on their fastest route because the route-free search ran
+        out of budget (``zones.max_expansions``).
     """
 
     traj: Trajectories
@@ -452,6 +473,7 @@ class PlanResult:
     order: np.ndarray
     seconds: float
     expansions: np.ndarray
+    fallbacks: np.ndarray
 
     @property
     def total_delay_s(self) -> float:

@@ -1,0 +1,119 @@
+"""Planning time per aircraft of each zone planner at LFPO, 50 movements per hour.
+
+    python benchmarks/planners.py [--airport LFPO] [--aircraft 50] [--samples 3]
+                                  [--pairs operational] [--k 8] [--seed 0]
+
+The graph is built in memory from the OSM mirror (../shared/osm or
+$AIRGROUND_OSM_MIRROR). Measured on the same seeded samples (``--aircraft``
+movements drawn over ``simulate.horizon_s`` = 1 h): the conflict-zone build,
+then each planner (FCFS zone reservation on the fastest routes, SIPP,
+best-of-K priority orders) with its planning time per aircraft, total and
+maximum delay, and the encounters the exact detector finds in its plans
+(must be 0). Floor, measured in the same process: the node-hold reservation
+baseline (:func:`pipeline.traffic.reservation.reserve_routes`), whose plans
+the detector is also run on. Ratios are planner time / floor time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+from pipeline.annotate_segments import annotate
+from pipeline.build_graph import build_graph
+from pipeline.config import SimulateConfig, ZonesConfig
+from pipeline.cost_model import StateGraph
+from pipeline.network import Network
+from pipeline.osm_reader import read_osm
+from pipeline.traffic.experiment import RouteTable, draw_traffic, fly_shared
+from pipeline.traffic.plan_fcfs import plan_fcfs
+from pipeline.traffic.plan_priority import plan_best_of_k
+from pipeline.traffic.plan_sipp import plan_sipp
+from pipeline.traffic.reservation import reserve_routes
+from pipeline.traffic.separation import detect_encounters
+from pipeline.traffic.zone_search import TimeModel, delays_s, free_flow_s
+from pipeline.traffic.zones import ConflictZones
+
+MIRROR = Path(os.environ.get("AIRGROUND_OSM_MIRROR",
+                             Path(__file__).resolve().parents[2] / "shared" / "osm"))
+
+
+def load(icao: str) -> StateGraph:
+    built = build_graph(read_osm(MIRROR / f"{icao}.osm"))
+    nodes, segments = annotate(built.nodes, built.segments)
+    return StateGraph.build(Network.from_frames(nodes, segments.to_pandas()))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--airport", default="LFPO")
+    parser.add_argument("--aircraft", type=int, default=50)
+    parser.add_argument("--samples", type=int, default=3)
+    parser.add_argument("--pairs", default="operational", choices=["random", "operational"])
+    parser.add_argument("--k", type=int, default=8)
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+    graph = load(args.airport)
+    sim = SimulateConfig(pairs=args.pairs, seed=args.seed)
+    cfg = ZonesConfig(best_of_k=args.k)
+    tic = time.perf_counter()
+    zones = ConflictZones.build(graph, sim.separation_m, piece_m=cfg.piece_m,
+                                strip_half_width_m=cfg.strip_half_width_m)
+    t_zones = time.perf_counter() - tic
+    counts = zones.counts()
+    print(f"{args.airport}: {graph.net.n_nodes:,} nodes, {graph.net.n_segments:,} segments; "
+          f"zones built in {t_zones:.2f} s")
+    print("  " + ", ".join(f"{k} {v:,}" for k, v in counts.items()))
+    routes = RouteTable(graph)
+    traffic = draw_traffic(routes, args.aircraft, args.samples, sim, seed=args.seed)
+    model = TimeModel(graph, sim)
+    shared = fly_shared(graph, traffic, routes.routes, sim)
+    print(f"{args.samples} samples x {args.aircraft} movements over {sim.horizon_s:.0f} s "
+          f"({args.pairs} pairs); unplanned (optimal routes, no control): "
+          f"{len(detect_encounters(zones, shared))} encounters")
+
+    rows = {}
+    floor_s, floor_enc, floor_delay = 0.0, 0, 0.0
+    for s in range(args.samples):
+        o, d, t = traffic.origin[s], traffic.destination[s], traffic.scheduled_s[s]
+        tic = time.perf_counter()
+        booked = reserve_routes(graph, o, d, t, None, sim, sample=s)
+        floor_s += time.perf_counter() - tic
+        floor_enc += len(detect_encounters(zones, booked))
+        floor_delay += float(delays_s(booked, free_flow_s(model, o, d)).sum())
+        args_s = (zones, model, o, d, t)
+        plans = {
+            "fcfs": (plan_fcfs, {}),
+            "sipp": (plan_sipp, {}),
+            f"best_of_{args.k}": (plan_best_of_k, {"seed": sim.seed}),
+        }
+        for name, (planner, extra) in plans.items():
+            res = planner(*args_s, sample=s, cfg=cfg, **extra)
+            res = res[0] if isinstance(res, tuple) else res
+            acc = rows.setdefault(name, {"s": 0.0, "enc": 0, "delay": 0.0, "max": 0.0,
+                                         "fallbacks": 0})
+            acc["fallbacks"] += int(res.fallbacks.sum())
+            acc["s"] += res.seconds
+            acc["enc"] += len(detect_encounters(zones, res.traj))
+            acc["delay"] += res.total_delay_s
+            acc["max"] = max(acc["max"], float(res.delay_s.max()))
+    n = args.aircraft * args.samples
+    floor_ms = 1000 * floor_s / n
+    print(f"{'planner':<22}{'ms/aircraft':>12}{'ratio':>8}{'delay/sample s':>16}"
+          f"{'max delay s':>13}{'encounters':>12}{'fallbacks':>11}")
+    print(f"{'node holds (floor)':<22}{floor_ms:>12.1f}{1.0:>8.2f}"
+          f"{floor_delay / args.samples:>16.1f}{'':>13}{floor_enc:>12}")
+    for name, acc in rows.items():
+        ms = 1000 * acc["s"] / n
+        print(f"{name:<22}{ms:>12.1f}{ms / floor_ms:>8.2f}{acc['delay'] / args.samples:>16.1f}"
+              f"{acc['max']:>13.1f}{acc['enc']:>12}{acc['fallbacks']:>11}")
+    print(f"zone planners' encounters: {sum(a['enc'] for a in rows.values())} (must be 0)")
+    assert np.isfinite(floor_ms)
+
+
+if __name__ == "__main__":
+    main()
