@@ -424,14 +424,16 @@ def _node_clear(graph: StateGraph, node_xy: np.ndarray, seg: np.ndarray, p0: np.
 def waiting_allowed(zones: ConflictZones, nodes: np.ndarray | None = None) -> np.ndarray:
     """Where an aircraft may stop and wait, per dense node (DESIGN §8).
 
-    - stands and gates (before pushback): always;
-    - holding positions: unless on a runway segment, or a junction of degree >= 3;
-    - any other node: of degree <= 2, not on a runway or inside its strip
-      (``strip_half_width_m``), and clear of every other segment (no piece of
-      a segment not incident to the node within ``separation_m``).
+    - stands, gates and holding positions;
+    - any other node outside the runway strips (``strip_half_width_m``) and
+      clear of every other segment (no piece of a segment not incident to the
+      node within ``separation_m``);
+    - but never at a junction of degree >= 3 (inside an intersection: within
+      0 m of three segments), a stand on a taxilane included, and never on a
+      runway (a node of a runway segment).
 
-    Never inside an intersection (a junction of degree >= 3 is within 0 m of
-    three segments), never on a runway.
+    A gate delay (before the aircraft appears, off the movement area) needs
+    none of this: the planners always allow it.
 
     Parameters
     ----------
@@ -445,12 +447,9 @@ def waiting_allowed(zones: ConflictZones, nodes: np.ndarray | None = None) -> np
     net = zones.graph.net
     kind = (net.nodes["kind"].astype(str).to_numpy() if "kind" in net.nodes
             else np.full(net.n_nodes, "junction"))
-    stand = np.isin(kind, STAND_KINDS)
-    holding = np.isin(kind, HOLDING_KINDS)
-    ok_holding = holding & ~zones.node_on_runway & ~zones.intersection
-    ok_taxiway = (~zones.intersection & ~zones.node_on_runway & ~zones.node_in_strip
-                  & zones.node_clear)
-    allowed = stand | ok_holding | ok_taxiway
+    named = np.isin(kind, STAND_KINDS) | np.isin(kind, HOLDING_KINDS)
+    clear_taxiway = ~zones.node_in_strip & zones.node_clear
+    allowed = (named | clear_taxiway) & ~zones.intersection & ~zones.node_on_runway
     return allowed if nodes is None else allowed[np.asarray(nodes, np.int64)]
 
 

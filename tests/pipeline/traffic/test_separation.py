@@ -217,7 +217,7 @@ def test_waiting_allowed_clear_nodes_stands_holding_positions_never_junctions_or
              10: (0, -50), 11: (0, -90), 12: (0, -200), 13: (500, 0)}
     segs = [(1, 3), (3, 2), (5, 12), (12, 11), (11, 10), (10, 6), (6, 3), (2, 13)]
     node_frame, seg_frame = make_frames(nodes, segs)
-    seg_frame.loc[[0, 1, 7], "aeroway"] = "runway"  # the x axis is a runway
+    seg_frame.loc[[0, 1], "aeroway"] = "runway"  # the x axis to node 2 is a runway
     node_frame["kind"] = node_frame["node_id"].map({11: "holding_position", 13: "stand"}
                                                    ).fillna("junction")
     from pipeline.network import Network
@@ -230,9 +230,10 @@ def test_waiting_allowed_clear_nodes_stands_holding_positions_never_junctions_or
     assert ok[6] is False and ok[10] is False  # inside the 75 m strip (40 m, 50 m)
     assert ok[11] is True  # holding position 90 m from the centreline
     assert ok[12] is True  # degree 2, 200 m from anything else
-    assert ok[13] is True  # stand
+    assert ok[13] is True  # stand (at the end of a taxiway from the runway end)
     assert ok[5] is True  # dead end, clear
-    assert zones.intersection.sum() == 1 and zones.node_in_strip.sum() == 6
+    # in the strip: 1, 3, 2 on the centreline, 6 and 10 (40, 50 m); 13 is 200 m past its end
+    assert zones.intersection.sum() == 1 and zones.node_in_strip.sum() == 5
     node_zone = zones.node_zones
     assert set(node_zone["node_id"]) == {3}
     # the stretch of segment 0 (u at x=-300, 30 pieces of 10 fx) within 60 m of the junction
@@ -246,3 +247,30 @@ def test_no_encounter_between_aircraft_of_different_samples_or_one_aircraft():
     graph = graph_of({1: (0, 0), 2: (0, 500)}, [(1, 2)])
     traj = build_trajectories(graph, [[0], [1]], [0.0, 0.0], sample=[0, 1])
     assert detect_encounters(ConflictZones.build(graph, SEP), traj).empty
+
+
+# --- the real LFPO graph ----------------------------------------------------------------
+
+@pytest.mark.airports
+def test_lfpo_zones_find_the_six_taxiway_crossings_without_a_node(lfpo_graph):
+    zones = ConflictZones.build(lfpo_graph, SEP)
+    z, net = zones.zones, lfpo_graph.net
+    aeroway = net.segments["aeroway"].astype(str).to_numpy()
+    cross = z[(z["kind"] == "crossing")
+              & (aeroway[z["segment_a"]] == "taxiway") & (aeroway[z["segment_b"]] == "taxiway")]
+    assert len(cross) == 6  # issue 10: LFPO has 6 taxiway-taxiway crossings without a node
+    assert (cross["min_distance_m"] == 0).all()
+    shared = ((net.seg_u[cross["segment_a"]] == net.seg_u[cross["segment_b"]])
+              | (net.seg_u[cross["segment_a"]] == net.seg_v[cross["segment_b"]])
+              | (net.seg_v[cross["segment_a"]] == net.seg_u[cross["segment_b"]])
+              | (net.seg_v[cross["segment_a"]] == net.seg_v[cross["segment_b"]]))
+    assert not shared.any()
+    # every segment is in conflict with itself; waiting never at a junction or on a runway
+    assert (z["kind"] == "same").sum() == net.n_segments
+    allowed = waiting_allowed(zones)
+    assert not allowed[net.degree() >= 3].any()
+    assert not allowed[zones.node_on_runway].any()
+    kind = net.nodes["kind"].astype(str).to_numpy()
+    stand = np.isin(kind, ["stand", "gate"])
+    assert allowed[stand & (net.degree() <= 2) & ~zones.node_on_runway].all()
+    assert stand.sum() > 200 and allowed[stand].mean() > 0.9
