@@ -7,11 +7,12 @@ The graph is built in memory from the OSM mirror (../shared/osm or
 $AIRGROUND_OSM_MIRROR). Measured on the same seeded samples (``--aircraft``
 movements drawn over ``simulate.horizon_s`` = 1 h): the conflict-zone build,
 then each planner (FCFS zone reservation on the fastest routes, SIPP,
-best-of-K priority orders) with its planning time per aircraft, total and
-maximum delay, and the encounters the exact detector finds in its plans
-(must be 0). Floor, measured in the same process: the node-hold reservation
-baseline (:func:`pipeline.traffic.reservation.reserve_routes`), whose plans
-the detector is also run on. Ratios are planner time / floor time.
+best-of-K priority orders, priority-based search) with its planning time per
+aircraft, total and maximum delay (over the samples it solved), and the
+encounters the exact detector finds in its plans (must be 0). Floor,
+measured in the same process: the node-hold reservation baseline
+(:func:`pipeline.traffic.reservation.reserve_routes`), whose plans the
+detector is also run on. Ratios are planner time / floor time.
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ from pipeline.network import Network
 from pipeline.osm_reader import read_osm
 from pipeline.traffic.experiment import RouteTable, draw_traffic, fly_shared
 from pipeline.traffic.plan_fcfs import plan_fcfs
+from pipeline.traffic.plan_pbs import plan_pbs
 from pipeline.traffic.plan_priority import plan_best_of_k
 from pipeline.traffic.plan_sipp import plan_sipp
 from pipeline.traffic.reservation import reserve_routes
@@ -56,10 +58,12 @@ def main() -> None:
     parser.add_argument("--pairs", default="operational", choices=["random", "operational"])
     parser.add_argument("--k", type=int, default=8)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--pbs-limit", type=float, default=60.0,
+                        help="PBS time limit per sample, seconds")
     args = parser.parse_args()
     graph = load(args.airport)
     sim = SimulateConfig(pairs=args.pairs, seed=args.seed)
-    cfg = ZonesConfig(best_of_k=args.k)
+    cfg = ZonesConfig(best_of_k=args.k, pbs_time_limit_s=args.pbs_limit)
     tic = time.perf_counter()
     zones = ConflictZones.build(graph, sim.separation_m, piece_m=cfg.piece_m,
                                 strip_half_width_m=cfg.strip_half_width_m)
@@ -90,12 +94,18 @@ def main() -> None:
             "fcfs": (plan_fcfs, {}),
             "sipp": (plan_sipp, {}),
             f"best_of_{args.k}": (plan_best_of_k, {"seed": sim.seed}),
+            "pbs": (plan_pbs, {}),
         }
         for name, (planner, extra) in plans.items():
+            tic = time.perf_counter()
             res = planner(*args_s, sample=s, cfg=cfg, **extra)
             res = res[0] if isinstance(res, tuple) else res
             acc = rows.setdefault(name, {"s": 0.0, "enc": 0, "delay": 0.0, "max": 0.0,
-                                         "fallbacks": 0})
+                                         "fallbacks": 0, "timeouts": 0})
+            if res is None:  # PBS past its time limit: counted, its time included
+                acc["timeouts"] += 1
+                acc["s"] += time.perf_counter() - tic
+                continue
             acc["fallbacks"] += int(res.fallbacks.sum())
             acc["s"] += res.seconds
             acc["enc"] += len(detect_encounters(zones, res.traj))
@@ -104,13 +114,13 @@ def main() -> None:
     n = args.aircraft * args.samples
     floor_ms = 1000 * floor_s / n
     print(f"{'planner':<22}{'ms/aircraft':>12}{'ratio':>8}{'delay/sample s':>16}"
-          f"{'max delay s':>13}{'encounters':>12}{'fallbacks':>11}")
+          f"{'max delay s':>13}{'encounters':>12}{'fallbacks':>11}{'timeouts':>10}")
     print(f"{'node holds (floor)':<22}{floor_ms:>12.1f}{1.0:>8.2f}"
           f"{floor_delay / args.samples:>16.1f}{'':>13}{floor_enc:>12}")
     for name, acc in rows.items():
         ms = 1000 * acc["s"] / n
         print(f"{name:<22}{ms:>12.1f}{ms / floor_ms:>8.2f}{acc['delay'] / args.samples:>16.1f}"
-              f"{acc['max']:>13.1f}{acc['enc']:>12}{acc['fallbacks']:>11}")
+              f"{acc['max']:>13.1f}{acc['enc']:>12}{acc['fallbacks']:>11}{acc['timeouts']:>10}")
     print(f"zone planners' encounters: {sum(a['enc'] for a in rows.values())} (must be 0)")
     assert np.isfinite(floor_ms)
 

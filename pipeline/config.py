@@ -359,6 +359,9 @@ class ZonesConfig(Section):
     max_expansions: int = Field(
         20_000, ge=100, description="Labels one aircraft's route-free search may expand; past "
         "it the aircraft is planned on its fastest route (waits only; counted as a fallback).")
+    pbs_time_limit_s: float = Field(
+        30.0, gt=0, description="Wall-clock limit of the priority-based search (coordinated "
+        "planner) per sample; past it the sample gets no PBS plan.")
 
 
 class Config(Section):

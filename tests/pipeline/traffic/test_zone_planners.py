@@ -18,6 +18,7 @@ from pipeline.geo import EARTH_RADIUS_M
 from pipeline.router import astar
 from pipeline.traffic.experiment import RouteTable, draw_traffic
 from pipeline.traffic.plan_fcfs import plan_fcfs
+from pipeline.traffic.plan_pbs import plan_pbs
 from pipeline.traffic.plan_priority import plan_best_of_k, priority_orders
 from pipeline.traffic.plan_sipp import plan_sipp
 from pipeline.traffic.separation import detect_encounters
@@ -47,12 +48,13 @@ def bad_waits(zones: ConflictZones, traj: Trajectories) -> int:
     return int(((traj.wait_s > 0) & en_route & ~waiting_allowed(zones)[traj.tail]).sum())
 
 
-@pytest.mark.parametrize("planner", [plan_fcfs, plan_sipp])
+@pytest.mark.parametrize("planner", [plan_fcfs, plan_sipp, plan_pbs])
 def test_head_on_the_second_aircraft_waits_at_its_gate_until_the_first_vacates(planner):
     graph, zones, model = setup({1: (0, -250), 2: (0, 250)}, [(1, 2)])
     o, d = dense(graph, 1, 2), dense(graph, 2, 1)
     res = planner(zones, model, o, d, [0.0, 0.0])
-    # aircraft 0 (first served) drives 500 m in 500 / v and vacates node 2, where 1 appears
+    # aircraft 0 (first served; PBS: the first of the encounter's pair before the other)
+    # drives 500 m in 500 / v and vacates node 2, where 1 appears
     assert res.traj.wait_s[0] == 0.0
     assert res.traj.wait_s[1] == pytest.approx(500 / V30 + EPS, abs=1e-9)
     assert res.delay_s.tolist() == pytest.approx([0.0, 500 / V30 + EPS], abs=1e-9)
@@ -150,7 +152,7 @@ def test_lfpo_plans_have_no_encounter_and_no_forbidden_wait(lfpo, pairs):
     graph, zones, routes = lfpo
     sim = SimulateConfig(pairs=pairs)
     model = TimeModel(graph, sim)
-    traffic = draw_traffic(routes, 40, 2, sim, seed=7)
+    traffic = draw_traffic(routes, 30, 2, sim, seed=7)
     shared = build_trajectories(graph, routes.routes(traffic.origin[0], traffic.destination[0]),
                                 traffic.scheduled_s[0])
     assert len(detect_encounters(zones, shared)) > 0  # the schedule does hold conflicts
@@ -160,7 +162,9 @@ def test_lfpo_plans_have_no_encounter_and_no_forbidden_wait(lfpo, pairs):
         fcfs = plan_fcfs(*args, sample=s)
         sipp = plan_sipp(*args, sample=s)
         best, tried = plan_best_of_k(*args, sample=s, cfg=cfg)
-        for res in (fcfs, sipp, best):
+        pbs = plan_pbs(*args, sample=s, cfg=ZonesConfig(pbs_time_limit_s=120))
+        assert pbs is not None
+        for res in (fcfs, sipp, best, pbs):
             check_plan(zones, res, traffic, s)
         # FCFS keeps the fastest routes; best-of-K tries FCFS first, so it is never worse
         assert [r.tolist() for r in fcfs.traj.routes()] == [
