@@ -337,16 +337,12 @@ def _merge_zones(graph: StateGraph, seg: np.ndarray, s0: np.ndarray, s1: np.ndar
     order = np.argsort(key)
     sorted_key = key[order]
     rows, cols = [], []
-    for da in (-1, 0, 1):
-        for db in (-1, 0, 1):
-            if da == 0 and db == 0:
-                continue
-            probe = key + da * width + db
-            at = np.searchsorted(sorted_key, probe)
-            at = np.minimum(at, len(sorted_key) - 1)
-            hit = sorted_key[at] == probe
-            rows.append(np.flatnonzero(hit))
-            cols.append(order[at[hit]])
+    for da, db in ((0, 1), (1, -1), (1, 0), (1, 1)):  # half the 8-neighbourhood: undirected
+        probe = key + da * width + db
+        at = np.minimum(np.searchsorted(sorted_key, probe), len(sorted_key) - 1)
+        hit = sorted_key[at] == probe
+        rows.append(np.flatnonzero(hit))
+        cols.append(order[at[hit]])
     r, c = np.concatenate(rows), np.concatenate(cols)
     m = len(i)
     _, label = connected_components(coo_matrix((np.ones(len(r)), (r, c)), shape=(m, m)),
