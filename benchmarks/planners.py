@@ -101,12 +101,13 @@ def main() -> None:
             res = planner(*args_s, sample=s, cfg=cfg, **extra)
             res = res[0] if isinstance(res, tuple) else res
             acc = rows.setdefault(name, {"s": 0.0, "enc": 0, "delay": 0.0, "max": 0.0,
-                                         "fallbacks": 0, "timeouts": 0})
+                                         "fallbacks": 0, "timeouts": 0, "solved": 0})
             if res is None:  # PBS past its time limit: counted, its time included
                 acc["timeouts"] += 1
                 acc["s"] += time.perf_counter() - tic
                 continue
             acc["fallbacks"] += int(res.fallbacks.sum())
+            acc["solved"] += 1
             acc["s"] += res.seconds
             acc["enc"] += len(detect_encounters(zones, res.traj))
             acc["delay"] += res.total_delay_s
@@ -119,7 +120,8 @@ def main() -> None:
           f"{floor_delay / args.samples:>16.1f}{'':>13}{floor_enc:>12}")
     for name, acc in rows.items():
         ms = 1000 * acc["s"] / n
-        print(f"{name:<22}{ms:>12.1f}{ms / floor_ms:>8.2f}{acc['delay'] / args.samples:>16.1f}"
+        per_sample = acc["delay"] / max(acc["solved"], 1)
+        print(f"{name:<22}{ms:>12.1f}{ms / floor_ms:>8.2f}{per_sample:>16.1f}"
               f"{acc['max']:>13.1f}{acc['enc']:>12}{acc['fallbacks']:>11}{acc['timeouts']:>10}")
     print(f"zone planners' encounters: {sum(a['enc'] for a in rows.values())} (must be 0)")
     assert np.isfinite(floor_ms)
