@@ -45,6 +45,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from pipeline.cost_model import STAND_KINDS, StateGraph
+from pipeline.errors import ConfigError
 from pipeline.geo import project_on_segments, segment_intersections
 from pipeline.traffic.trajectory import Polylines
 
@@ -140,10 +141,16 @@ class ConflictZones:
             Longest piece; the zone intervals are exact to about one piece.
         strip_half_width_m
             Half-width of the runway strip, from the centreline.
+
+        Raises
+        ------
+        ConfigError
+            A non-positive separation or piece length, or a negative strip half-width.
         """
         if separation_m <= 0 or piece_m <= 0 or strip_half_width_m < 0:
-            raise ValueError("separation_m and piece_m must be > 0 and strip_half_width_m "
-                             f">= 0 (got {separation_m}, {piece_m}, {strip_half_width_m}).")
+            raise ConfigError("separation_m and piece_m must be > 0 and strip_half_width_m "
+                              f">= 0 (got {separation_m}, {piece_m}, {strip_half_width_m}); "
+                              "fix simulate.separation_m / zones.*.")
         lines = Polylines.of(graph)
         seg, s0, s1, p0, p1, edge, ptr = _pieces(lines, graph.net.n_segments, piece_m)
         close_i, close_j, dist = _close_pairs(p0, p1, separation_m, piece_m)
@@ -204,34 +211,27 @@ def _node_xy(graph: StateGraph, lines: Polylines) -> np.ndarray:
 
 def _pieces(lines: Polylines, n_segments: int, piece_m: float
             ) -> tuple[np.ndarray, ...]:
-    """Cut every polyline edge into ``ceil(length / piece_m)`` equal straight pieces."""
+    """Cut every polyline edge into ``ceil(length / piece_m)`` equal straight pieces.
+
+    Every polyline has two points or more (:meth:`Polylines.of`), so every segment
+    gets a piece (a zero-length edge gives one zero-length piece).
+    """
     xy, cum, offset = lines.xy, lines.cum, lines.offset
     point_seg = np.repeat(np.arange(n_segments), np.diff(offset))
     is_edge = np.ones(len(xy), bool)
     is_edge[offset[1:] - 1] = False  # the last point of a segment starts no edge
-    is_edge[len(xy) - 1:] = False
     e = np.flatnonzero(is_edge)
-    edge_seg = point_seg[e]
-    # a segment of one point (degenerate) would have no edge: give it a zero piece
-    lonely = np.setdiff1d(np.arange(n_segments), edge_seg)
-    if len(lonely):
-        e = np.sort(np.concatenate([e, offset[lonely]]))
-        edge_seg = point_seg[e]
-    a = xy[e]
-    b = np.where(np.isin(e, offset[lonely])[:, None], a, xy[np.minimum(e + 1, len(xy) - 1)])
-    ca = cum[e]
-    cb = np.where(np.isin(e, offset[lonely]), ca, cum[np.minimum(e + 1, len(xy) - 1)])
-    length = cb - ca
+    a, b = xy[e], xy[e + 1]
+    ca, length = cum[e], cum[e + 1] - cum[e]
     count = np.maximum(np.ceil(length / piece_m - 1e-9).astype(np.int64), 1)
     owner = np.repeat(np.arange(len(e)), count)
     k = np.arange(len(owner)) - np.repeat(np.cumsum(count) - count, count)
-    f0 = k / count[owner]
-    f1 = (k + 1) / count[owner]
+    f0, f1 = k / count[owner], (k + 1) / count[owner]
     p0 = a[owner] + f0[:, None] * (b - a)[owner]
     p1 = a[owner] + f1[:, None] * (b - a)[owner]
     s0 = ca[owner] + f0 * length[owner]
     s1 = ca[owner] + f1 * length[owner]
-    seg = edge_seg[owner]
+    seg = point_seg[e][owner]
     ptr = np.zeros(n_segments + 1, np.int64)
     np.cumsum(np.bincount(seg, minlength=n_segments), out=ptr[1:])
     return seg.astype(np.int64), s0, s1, p0, p1, e[owner].astype(np.int64), ptr
@@ -284,6 +284,14 @@ def _close_pairs(p0: np.ndarray, p1: np.ndarray, sep: float, piece_m: float
             np.concatenate([d, d, np.zeros(n)]))
 
 
+def _near(points: np.ndarray, mid: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """All (point i, piece j) with the piece midpoint within ``radius`` of the point."""
+    if len(points) == 0 or len(mid) == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    hits = cKDTree(points).sparse_distance_matrix(cKDTree(mid), radius, output_type="ndarray")
+    return hits["i"].astype(np.int64), hits["j"].astype(np.int64)
+
+
 def _runway_segments(graph: StateGraph) -> np.ndarray:
     seg = graph.net.segments
     if "aeroway" not in seg:
@@ -303,22 +311,15 @@ def _strips(p0: np.ndarray, p1: np.ndarray, seg: np.ndarray, runway: np.ndarray,
     node_in = np.zeros(len(node_xy), bool)
     if len(rw) == 0:
         return piece_in, node_in
-    piece_in[rw] = True
     mid = 0.5 * (p0 + p1)
-    half = 0.5 * np.hypot(*(p1 - p0).T)
-    reach = half_width + 2 * float(half.max()) + 1e-6
-    tree = cKDTree(mid[rw])
-    for i, hits in enumerate(tree.query_ball_point(mid, reach)):
-        if hits and not piece_in[i]:
-            h = rw[np.asarray(hits)]
-            d = piece_distance(np.repeat(p0[i:i + 1], len(h), 0), np.repeat(p1[i:i + 1],
-                               len(h), 0), p0[h], p1[h])
-            piece_in[i] = bool((d < half_width).any())
-    for v, hits in enumerate(tree.query_ball_point(node_xy, half_width + float(half.max()))):
-        if hits:
-            h = rw[np.asarray(hits)]
-            _, d = project_on_segments(node_xy[v], p0[h], p1[h])
-            node_in[v] = bool((d < half_width).any())
+    half = float(0.5 * np.hypot(*(p1 - p0).T).max())
+    i, j = _near(mid, mid[rw], half_width + 2 * half + 1e-6)
+    d = piece_distance(p0[i], p1[i], p0[rw[j]], p1[rw[j]])
+    piece_in[i[d < half_width]] = True
+    piece_in[rw] = True
+    v, j = _near(node_xy, mid[rw], half_width + half + 1e-6)
+    _, d = project_on_segments(node_xy[v], p0[rw[j]], p1[rw[j]])
+    node_in[v[d < half_width]] = True
     return piece_in, node_in
 
 
@@ -376,20 +377,9 @@ def _node_zones(graph: StateGraph, node_xy: np.ndarray, intersection: np.ndarray
                 p1: np.ndarray, sep: float, piece_m: float) -> pd.DataFrame:
     """Stretch of every segment within ``sep`` of each junction of degree >= 3."""
     nodes = np.flatnonzero(intersection)
-    mid = 0.5 * (p0 + p1)
-    tree = cKDTree(mid)
-    rows_v, rows_p = [], []
-    for v, hits in zip(nodes.tolist(), tree.query_ball_point(node_xy[nodes], sep + piece_m),
-                       strict=True):
-        h = np.asarray(hits, np.int64)
-        if len(h) == 0:
-            continue
-        _, d = project_on_segments(node_xy[v], p0[h], p1[h])
-        h = h[d < sep]
-        rows_v.append(np.full(len(h), v))
-        rows_p.append(h)
-    v = np.concatenate(rows_v) if rows_v else np.zeros(0, np.int64)
-    p = np.concatenate(rows_p) if rows_p else np.zeros(0, np.int64)
+    k, p = _near(node_xy[nodes], 0.5 * (p0 + p1), sep + piece_m)
+    _, d = project_on_segments(node_xy[nodes[k]], p0[p], p1[p])
+    v, p = nodes[k[d < sep]], p[d < sep]
     frame = pd.DataFrame({"node": v, "segment": seg[p], "s0_m": s0[p], "s1_m": s1[p]})
     out = frame.groupby(["node", "segment"], as_index=False).agg(
         s0_m=("s0_m", "min"), s1_m=("s1_m", "max"))
@@ -401,19 +391,12 @@ def _node_clear(graph: StateGraph, node_xy: np.ndarray, seg: np.ndarray, p0: np.
                 p1: np.ndarray, sep: float, piece_m: float) -> np.ndarray:
     """Whether no piece of a segment not incident to the node is within ``sep`` of it."""
     net = graph.net
-    mid = 0.5 * (p0 + p1)
-    tree = cKDTree(mid)
+    v, p = _near(node_xy, 0.5 * (p0 + p1), sep + piece_m)
+    other = (net.seg_u[seg[p]] != v) & (net.seg_v[seg[p]] != v)
+    v, p = v[other], p[other]
+    _, d = project_on_segments(node_xy[v], p0[p], p1[p])
     clear = np.ones(net.n_nodes, bool)
-    for v, hits in enumerate(tree.query_ball_point(node_xy, sep + piece_m)):
-        h = np.asarray(hits, np.int64)
-        if len(h) == 0:
-            continue
-        k = seg[h]
-        other = (net.seg_u[k] != v) & (net.seg_v[k] != v)
-        if not other.any():
-            continue
-        _, d = project_on_segments(node_xy[v], p0[h[other]], p1[h[other]])
-        clear[v] = not bool((d < sep).any())
+    clear[v[d < sep]] = False
     return clear
 
 
