@@ -105,6 +105,27 @@ def test_head_on_on_one_taxiway():
     assert e["min_distance_m"] == pytest.approx(0.0, abs=1e-6)
 
 
+# --- converging on adjacent segments around a node -------------------------------------
+
+def test_converging_at_a_junction_on_adjacent_segments():
+    # two 300 m segments meeting at node 3 (0, 0) at a right angle: west 1 -> 3, south 2 -> 3
+    graph = graph_of({1: (-300, 0), 2: (0, -300), 3: (0, 0)}, [(1, 3), (2, 3)])
+    k = fx(graph)
+    zones = ConflictZones.build(graph, SEP)
+    row = zone_rows(zones, 0, 1).iloc[0]
+    assert row["kind"] == "adjacent" and row["min_distance_m"] == pytest.approx(0.0, abs=1e-9)
+    # within 60 m of the other segment: the last 60 m of each, to the piece (10 fx, 10 F)
+    assert row["a0_m"] == pytest.approx(230 * k) and row["a1_m"] == pytest.approx(300 * k)
+    assert row["b0_m"] == pytest.approx(230 * F) and row["b1_m"] == pytest.approx(300 * F)
+    # both reach node 3 at 300 / v and vacate there: d(t) = (300 - v t) sqrt(k^2 + F^2)
+    traj = build_trajectories(graph, [[0], [2]], [0.0, 0.0])
+    e = detect_encounters(zones, traj).iloc[0]
+    assert e["kind"] == "converging"
+    assert e["start_s"] == pytest.approx(300 / V30 - SEP / math.hypot(k, F) / V30, abs=1e-9)
+    assert e["end_s"] == pytest.approx(300 / V30, abs=1e-9)
+    assert e["min_distance_m"] == pytest.approx(0.0, abs=1e-6)
+
+
 # --- parallel taxiways ----------------------------------------------------------------
 
 def parallel(gap: float) -> StateGraph:
