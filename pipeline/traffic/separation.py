@@ -186,38 +186,27 @@ def _overlap_join(key_p: np.ndarray, p0: np.ndarray, p1: np.ndarray, key_r: np.n
 
 def _starts_within(key_q: np.ndarray, q0: np.ndarray, q1: np.ndarray, key_s: np.ndarray,
                    s0: np.ndarray, *, right_open: bool) -> tuple[np.ndarray, np.ndarray]:
-    """Pairs (query q, row s) with equal keys and ``s0`` in ``[q0, q1)`` (or ``(q0, q1)``)."""
+    """Pairs (query q, row s) with equal keys and ``s0`` in ``[q0, q1)`` (or ``(q0, q1)``).
+
+    Exact: keys and times are replaced by their ranks among all values, and one
+    integer composite (key rank, time rank) is searched.
+    """
     if len(key_q) == 0 or len(key_s) == 0:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    order = np.lexsort((s0, key_s))
-    ks, ss = key_s[order], s0[order]
-    lo_key = np.searchsorted(ks, key_q, side="left")
-    hi_key = np.searchsorted(ks, key_q, side="right")
-    lo = np.empty(len(key_q), np.int64)
-    hi = np.empty(len(key_q), np.int64)
-    # within each key block the starts are sorted: binary search per block, vectorised
-    lo[:] = _block_search(ss, lo_key, hi_key, q0, "left" if right_open else "right")
-    hi[:] = _block_search(ss, lo_key, hi_key, q1, "left")
+    times = np.unique(np.concatenate([q0, q1, s0]))
+    keys = np.unique(np.concatenate([key_q, key_s]))
+    width = np.int64(len(times))
+    comp_s = np.searchsorted(keys, key_s) * width + np.searchsorted(times, s0)
+    order = np.argsort(comp_s, kind="stable")
+    comp_s = comp_s[order]
+    kq = np.searchsorted(keys, key_q) * width
+    lo = np.searchsorted(comp_s, kq + np.searchsorted(times, q0),
+                         side="left" if right_open else "right")
+    hi = np.searchsorted(comp_s, kq + np.searchsorted(times, q1), side="left")
     count = np.maximum(hi - lo, 0)
     q = np.repeat(np.arange(len(key_q)), count)
     pos = np.repeat(lo, count) + (np.arange(len(q)) - np.repeat(np.cumsum(count) - count, count))
     return q, order[pos]
-
-
-def _block_search(values: np.ndarray, lo: np.ndarray, hi: np.ndarray, target: np.ndarray,
-                  side: str) -> np.ndarray:
-    """``searchsorted`` of ``target[i]`` within ``values[lo[i]:hi[i]]`` (sorted), vectorised."""
-    left, right = lo.copy(), hi.copy()
-    while True:
-        live = left < right
-        if not live.any():
-            return left
-        mid = (left + right) // 2
-        v = values[np.minimum(mid, len(values) - 1)]
-        go_right = (v < target) if side == "left" else (v <= target)
-        go_right &= live
-        left = np.where(go_right, mid + 1, left)
-        right = np.where(live & ~go_right, mid, right)
 
 
 def _solve(sep: float, m: MotionPieces, i: np.ndarray, j: np.ndarray) -> pd.DataFrame:

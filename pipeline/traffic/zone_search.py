@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import bisect
 import heapq
+from collections import defaultdict
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
@@ -120,7 +121,7 @@ class ZoneTable:
     def __init__(self, zones: ConflictZones):
         self.zones = zones
         self.n_pieces = zones.n_pieces
-        self._blocked: list[list[tuple[float, float]]] = [[] for _ in range(self.n_pieces)]
+        self._blocked: dict[int, list[tuple[float, float]]] = defaultdict(list)
         self._merged: dict[int, tuple[list[float], list[float]]] = {}
         self._windows: dict[tuple[int, float], list[tuple[float, float]]] = {}
         layout = _layout(zones)
@@ -168,7 +169,7 @@ class ZoneTable:
             return hit
         starts: list[float] = []
         ends: list[float] = []
-        for a, b in sorted(self._blocked[piece]):
+        for a, b in sorted(self._blocked.get(piece, ())):
             if starts and a <= ends[-1]:
                 ends[-1] = max(ends[-1], b)
             else:
