@@ -120,9 +120,11 @@ def main() -> None:
           f"{floor_delay / args.samples:>16.1f}{'':>13}{floor_enc:>12}")
     for name, acc in rows.items():
         ms = 1000 * acc["s"] / n
-        per_sample = acc["delay"] / max(acc["solved"], 1)
-        print(f"{name:<22}{ms:>12.1f}{ms / floor_ms:>8.2f}{per_sample:>16.1f}"
-              f"{acc['max']:>13.1f}{acc['enc']:>12}{acc['fallbacks']:>11}{acc['timeouts']:>10}")
+        solved = acc["solved"] > 0
+        per_sample = f"{acc['delay'] / acc['solved']:.1f}" if solved else "-"
+        worst = f"{acc['max']:.1f}" if solved else "-"
+        print(f"{name:<22}{ms:>12.1f}{ms / floor_ms:>8.2f}{per_sample:>16}"
+              f"{worst:>13}{acc['enc']:>12}{acc['fallbacks']:>11}{acc['timeouts']:>10}")
     print(f"zone planners' encounters: {sum(a['enc'] for a in rows.values())} (must be 0)")
     assert np.isfinite(floor_ms)
 

@@ -61,15 +61,25 @@ class _PBS:
         self.t = [float(x) for x in scheduled_s]
         self.n = len(self.o)
         self.free = free_flow_s(model, self.o, self.d)
+        self._blocks: dict[tuple[int, int], tuple[ZonePlan, tuple]] = {}
 
     def legs(self, i: int, plan: ZonePlan) -> Trajectories:
         return build_trajectories(self.model.graph, [plan.states], [self.t[i]], self.model.sim,
                                   waits=[np.asarray(plan.waits)])
 
+    def blocks(self, table: ZoneTable, i: int, node: _Node):
+        """What aircraft ``i``'s plan in ``node`` blocks (cached per plan object)."""
+        key = (i, id(node.plans[i]))
+        hit = self._blocks.get(key)
+        if hit is None or hit[0] is not node.plans[i]:
+            hit = (node.plans[i], table.blocks(node.legs[i]))
+            self._blocks[key] = hit
+        return hit[1]
+
     def plan(self, i: int, higher: set[int], node: _Node) -> ZonePlan:
         table = ZoneTable(self.zones)
         for h in sorted(higher):
-            table.add(node.legs[h])
+            table.add_blocks(self.blocks(table, h, node))
         try:
             return plan_one(table, self.model, self.o[i], self.d[i], self.t[i],
                             max_expansions=self.cfg.max_expansions)

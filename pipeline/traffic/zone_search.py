@@ -38,7 +38,6 @@ from __future__ import annotations
 
 import bisect
 import heapq
-from collections import defaultdict
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
@@ -121,7 +120,13 @@ class ZoneTable:
     def __init__(self, zones: ConflictZones):
         self.zones = zones
         self.n_pieces = zones.n_pieces
-        self._blocked: dict[int, list[tuple[float, float]]] = defaultdict(list)
+        # blocked intervals as arrays sorted by (piece, start) with a CSR pointer; blocks
+        # added since the last query wait in _pending and are sorted in on the next query
+        self._key = np.zeros(0, np.int64)
+        self._lo = np.zeros(0)
+        self._hi = np.zeros(0)
+        self._ptr = np.zeros(self.n_pieces + 1, np.int64)
+        self._pending: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
         self._merged: dict[int, tuple[list[float], list[float]]] = {}
         self._windows: dict[tuple[int, float], list[tuple[float, float]]] = {}
         layout = _layout(zones)
@@ -147,8 +152,8 @@ class ZoneTable:
             return np.zeros(0, np.int64), np.zeros(0), np.zeros(0)
         return np.concatenate(pieces), np.concatenate(t0), np.concatenate(t1)
 
-    def add(self, traj: Trajectories) -> None:
-        """Reserve what a planned aircraft occupies: block every close piece meanwhile."""
+    def blocks(self, traj: Trajectories) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """What an aircraft's trajectory blocks: (piece, start, end), merged per piece."""
         zones = self.zones
         pieces, t0, t1 = self.occupancy(traj)
         fan = zones.close_ptr[pieces + 1] - zones.close_ptr[pieces]
@@ -156,25 +161,44 @@ class ZoneTable:
             np.arange(int(fan.sum())) - np.repeat(np.cumsum(fan) - fan, fan))
         target = zones.close_idx[at]
         lo, hi = np.repeat(t0 - EPS, fan), np.repeat(t1 + EPS, fan)
-        target, lo, hi = _merge_by_key(target, lo, hi)
+        return _merge_by_key(target, lo, hi)
+
+    def add(self, traj: Trajectories) -> None:
+        """Reserve what a planned aircraft occupies: block every close piece meanwhile."""
+        self.add_blocks(self.blocks(traj))
+
+    def add_blocks(self, blocks: tuple[np.ndarray, np.ndarray, np.ndarray]) -> None:
+        """Reserve blocks from :meth:`blocks` (computed once, added to many tables)."""
+        self._pending.append(blocks)
+        self._merged.clear()
         self._windows.clear()
-        for p, a, b in zip(target.tolist(), lo.tolist(), hi.tolist(), strict=True):
-            self._blocked[p].append((a, b))
-            self._merged.pop(p, None)
+
+    def _sort_in(self) -> None:
+        parts = [(self._key, self._lo, self._hi), *self._pending]
+        key = np.concatenate([p[0] for p in parts])
+        lo = np.concatenate([p[1] for p in parts])
+        hi = np.concatenate([p[2] for p in parts])
+        order = np.lexsort((lo, key))
+        self._key, self._lo, self._hi = key[order], lo[order], hi[order]
+        self._ptr = np.searchsorted(self._key, np.arange(self.n_pieces + 1))
+        self._pending = []
 
     def blocked(self, piece: int) -> tuple[list[float], list[float]]:
         """Merged blocked intervals of a piece: sorted starts and ends (open intervals)."""
         hit = self._merged.get(piece)
         if hit is not None:
             return hit
+        if self._pending:
+            self._sort_in()
+        a, b = self._ptr[piece], self._ptr[piece + 1]
         starts: list[float] = []
         ends: list[float] = []
-        for a, b in sorted(self._blocked.get(piece, ())):
-            if starts and a <= ends[-1]:
-                ends[-1] = max(ends[-1], b)
+        for lo, hi in zip(self._lo[a:b].tolist(), self._hi[a:b].tolist(), strict=True):
+            if starts and lo <= ends[-1]:
+                ends[-1] = max(ends[-1], hi)
             else:
-                starts.append(a)
-                ends.append(b)
+                starts.append(lo)
+                ends.append(hi)
         self._merged[piece] = (starts, ends)
         return starts, ends
 
