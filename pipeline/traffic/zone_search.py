@@ -120,7 +120,7 @@ class ZoneTable:
     def __init__(self, zones: ConflictZones):
         self.zones = zones
         self.n_pieces = zones.n_pieces
-        # blocked intervals as arrays sorted by (piece, start) with a CSR pointer; blocks
+        # blocked intervals as arrays grouped by piece with a CSR pointer; blocks
         # added since the last query wait in _pending and are sorted in on the next query
         self._key = np.zeros(0, np.int64)
         self._lo = np.zeros(0)
@@ -178,7 +178,9 @@ class ZoneTable:
         key = np.concatenate([p[0] for p in parts])
         lo = np.concatenate([p[1] for p in parts])
         hi = np.concatenate([p[2] for p in parts])
-        order = np.lexsort((lo, key))
+        # a few sorted runs (the table so far, each aircraft's blocks): timsort merges them
+        # in linear time; within a piece, blocked() sorts by start
+        order = np.argsort(key, kind="stable")
         self._key, self._lo, self._hi = key[order], lo[order], hi[order]
         self._ptr = np.searchsorted(self._key, np.arange(self.n_pieces + 1))
         self._pending = []
@@ -193,7 +195,7 @@ class ZoneTable:
         a, b = self._ptr[piece], self._ptr[piece + 1]
         starts: list[float] = []
         ends: list[float] = []
-        for lo, hi in zip(self._lo[a:b].tolist(), self._hi[a:b].tolist(), strict=True):
+        for lo, hi in sorted(zip(self._lo[a:b].tolist(), self._hi[a:b].tolist(), strict=True)):
             if starts and lo <= ends[-1]:
                 ends[-1] = max(ends[-1], hi)
             else:
