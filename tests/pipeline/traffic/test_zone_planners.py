@@ -198,3 +198,26 @@ def test_priority_orders_are_permutations():
     assert got["fcfs"] == [1, 2, 0] and got["shortest_first"] == [0, 2, 1]
     assert got["longest_first"] == [1, 2, 0] and got["latest_first"] == [0, 2, 1]
     assert all(sorted(o.tolist()) == [0, 1, 2] for _, o in orders)
+
+
+def test_zone_table_pairs_every_method_on_the_same_traffic():
+    from pipeline.traffic.experiment import Traffic
+    from pipeline.traffic.zone_experiment import zone_table
+
+    graph, zones, _ = setup({1: (0, -250), 2: (0, 250)}, [(1, 2)])
+    o, d = dense(graph, 1, 2), dense(graph, 2, 1)
+    traffic = Traffic(np.array([o]), np.array([d]), np.zeros((1, 2)))
+    table = zone_table(zones, RouteTable(graph), traffic, SIM, ZonesConfig()).set_index("method")
+    assert list(table.index) == ["shared", "fcfs", "sipp", "best_of_k", "pbs"]
+    # unplanned: the head-on encounter (1 per 2 movements), both aircraft in it, 0 m apart
+    assert table.loc["shared", "encounters_per_100"] == 50.0
+    assert table.loc["shared", "loss_share"] == 1.0
+    assert table.loc["shared", "min_distance_m"] == pytest.approx(0.0, abs=1e-6)
+    assert table.loc["shared", "delay_mean_s"] == 0.0
+    wait = 500 / V30 + EPS  # the second waits at its gate until the first vacates
+    for method in ("fcfs", "sipp", "best_of_k", "pbs"):
+        row = table.loc[method]
+        assert row["encounters_per_100"] == 0.0 and row["unsolved"] == 0
+        assert row["delay_mean_s"] == pytest.approx(wait / 2, abs=1e-9)
+        assert row["makespan_s"] == pytest.approx(wait + 500 / V30, abs=1e-9)
+        assert row["stops_per_aircraft"] == 0.0  # a gate delay is not a stop
