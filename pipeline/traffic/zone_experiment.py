@@ -11,10 +11,11 @@ comparison) and is judged by the same exact detector:
 Per sample: encounters per 100 movements, aircraft with a loss of separation
 (share), minimum distance, mean and 95th-percentile delay (free flow is the
 fastest route), makespan (last arrival - first scheduled start), stops per
-aircraft (en-route waits, the gate delay excluded), planning milliseconds per
-aircraft. The table gives their mean over samples and, for encounters and
-delay, a 95 % normal confidence half-width. A PBS sample past its time limit
-counts in ``unsolved`` and is left out of PBS's figures.
+aircraft (en-route waits, the gate delay excluded), waits where waiting is not
+allowed, planning milliseconds per aircraft. The table gives their mean over
+samples and, for encounters and delay, a 95 % normal confidence half-width.
+A PBS sample past its time limit counts in ``unsolved`` and is left out of
+PBS's figures.
 """
 
 from __future__ import annotations
@@ -34,21 +35,29 @@ from pipeline.traffic.plan_sipp import plan_sipp
 from pipeline.traffic.separation import detect_encounters
 from pipeline.traffic.trajectory import Trajectories, build_trajectories
 from pipeline.traffic.zone_search import TimeModel, delays_s, free_flow_s
-from pipeline.traffic.zones import ConflictZones
+from pipeline.traffic.zones import ConflictZones, waiting_allowed
 
 METHODS = ("shared", "fcfs", "sipp", "best_of_k", "pbs")
 
 
 def sample_figures(zones: ConflictZones, traj: Trajectories, free_flow: np.ndarray,
-                   seconds: float) -> dict[str, float]:
-    """The figures of one flown sample (see module doc)."""
+                   seconds: float, sim: SimulateConfig) -> dict[str, float]:
+    """The figures of one flown sample (see module doc).
+
+    ``forbidden_waits``: en-route waits (turn delays of ``simulate.turn_delay_s``
+    aside) at nodes where :func:`~pipeline.traffic.zones.waiting_allowed` is False.
+    """
     n = traj.n_aircraft
     enc = detect_encounters(zones, traj)
     involved = set(enc["a"].tolist()) | set(enc["b"].tolist())
     delay = delays_s(traj, free_flow)
     en_route = np.ones(len(traj.state), bool)
     en_route[traj.first_leg[traj.moved]] = False
-    stops = int(((traj.wait_s > 1e-9) & en_route).sum())
+    turn = np.where(traj.theta_deg > zones.graph.params.turn_threshold_deg, sim.turn_delay_s,
+                    0.0)
+    waited = (traj.wait_s - turn > 1e-9) & en_route
+    stops = int(waited.sum())
+    forbidden = int((waited & ~waiting_allowed(zones)[traj.tail]).sum())
     return {
         "encounters_per_100": 100.0 * len(enc) / max(n, 1),
         "loss_share": len(involved) / max(n, 1),
@@ -57,6 +66,7 @@ def sample_figures(zones: ConflictZones, traj: Trajectories, free_flow: np.ndarr
         "delay_p95_s": float(np.percentile(delay, 95)),
         "makespan_s": float(np.nanmax(traj.arrival_s) - np.min(traj.scheduled_s)),
         "stops_per_aircraft": stops / max(n, 1),
+        "forbidden_waits": forbidden,
         "plan_ms_per_aircraft": 1000.0 * seconds / max(n, 1),
     }
 
@@ -90,13 +100,13 @@ def zone_table(zones: ConflictZones, routes: RouteTable, traffic: Traffic,
             if method == "shared":
                 traj = build_trajectories(zones.graph, routes.routes(o, d), t, sim)
                 per[method].append(sample_figures(zones, traj, free,
-                                                  time.perf_counter() - tic))
+                                                  time.perf_counter() - tic, sim))
                 continue
             res = runs[method](zones, model, o, d, t, s=s)
             if res is None:
                 unsolved[method] += 1
                 continue
-            per[method].append(sample_figures(zones, res.traj, free, res.seconds))
+            per[method].append(sample_figures(zones, res.traj, free, res.seconds, sim))
     rows = []
     for method in methods:
         frame = pd.DataFrame(per[method])

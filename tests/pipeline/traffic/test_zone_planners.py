@@ -221,3 +221,4 @@ def test_zone_table_pairs_every_method_on_the_same_traffic():
         assert row["delay_mean_s"] == pytest.approx(wait / 2, abs=1e-9)
         assert row["makespan_s"] == pytest.approx(wait + 500 / V30, abs=1e-9)
         assert row["stops_per_aircraft"] == 0.0  # a gate delay is not a stop
+        assert row["forbidden_waits"] == 0.0

@@ -1,0 +1,74 @@
+"""The zone planners' table (encounters, delay, makespan, stops, planning time) at one density.
+
+    python benchmarks/zone_table.py [--airport LFPO] [--per-hour 50] [--samples 20]
+                                    [--pairs operational] [--seed 0] [--pbs-limit 30]
+                                    [--methods shared,fcfs,sipp,best_of_k,pbs]
+
+Seeded samples of ``--per-hour`` movements over one hour, every method on the
+same samples (:func:`pipeline.traffic.zone_experiment.zone_table`), all
+judged by the exact detector. Prints the table and a check line: the zone
+planners' encounters (must be 0) and their en-route waits where waiting is not
+allowed (must be 0).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from pipeline.annotate_segments import annotate
+from pipeline.build_graph import build_graph
+from pipeline.config import SimulateConfig, ZonesConfig
+from pipeline.cost_model import StateGraph
+from pipeline.network import Network
+from pipeline.osm_reader import read_osm
+from pipeline.traffic.experiment import RouteTable, draw_traffic
+from pipeline.traffic.zone_experiment import METHODS, zone_table
+from pipeline.traffic.zones import ConflictZones
+
+MIRROR = Path(os.environ.get("AIRGROUND_OSM_MIRROR",
+                             Path(__file__).resolve().parents[2] / "shared" / "osm"))
+
+
+def load(icao: str) -> StateGraph:
+    built = build_graph(read_osm(MIRROR / f"{icao}.osm"))
+    nodes, segments = annotate(built.nodes, built.segments)
+    return StateGraph.build(Network.from_frames(nodes, segments.to_pandas()))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--airport", default="LFPO")
+    parser.add_argument("--per-hour", type=int, default=50)
+    parser.add_argument("--samples", type=int, default=20)
+    parser.add_argument("--pairs", default="operational", choices=["random", "operational"])
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--pbs-limit", type=float, default=30.0)
+    parser.add_argument("--methods", default=",".join(METHODS))
+    args = parser.parse_args()
+    graph = load(args.airport)
+    sim = SimulateConfig(pairs=args.pairs, seed=args.seed, horizon_s=3600.0)
+    cfg = ZonesConfig(pbs_time_limit_s=args.pbs_limit)
+    zones = ConflictZones.build(graph, sim.separation_m, piece_m=cfg.piece_m,
+                                strip_half_width_m=cfg.strip_half_width_m)
+    routes = RouteTable(graph)
+    traffic = draw_traffic(routes, args.per_hour, args.samples, sim, seed=args.seed)
+    tic = time.perf_counter()
+    table = zone_table(zones, routes, traffic, sim, cfg, args.methods.split(","))
+    pd.set_option("display.width", 250)
+    print(f"{args.airport} {args.per_hour}/h, {args.samples} samples ({args.pairs}, seed "
+          f"{args.seed}), {time.perf_counter() - tic:.0f} s")
+    print(table.round(2).to_string(index=False))
+    planned = table[table["method"] != "shared"]
+    print(f"zone planners: {float(np.nansum(planned['encounters_per_100'])):.1f} encounters "
+          f"per 100 movements, {float(np.nansum(planned['forbidden_waits'])):.1f} forbidden "
+          "waits per sample (both must be 0)")
+
+
+if __name__ == "__main__":
+    main()
