@@ -18,7 +18,7 @@ from pipeline.cost_model import KNOT_M_S, StateGraph
 from pipeline.geo import EARTH_RADIUS_M
 from pipeline.traffic.separation import detect_encounters, summarize_encounters
 from pipeline.traffic.trajectory import build_trajectories
-from pipeline.traffic.zones import ConflictZones, waiting_allowed
+from pipeline.traffic.zones import ConflictZones, waiting_allowed, zones_for
 from tests.graphs import LAT0, M_PER_DEG_LAT, make_frames, make_network
 
 F = EARTH_RADIUS_M * math.pi / 180.0 / M_PER_DEG_LAT
@@ -268,6 +268,14 @@ def test_no_encounter_between_aircraft_of_different_samples_or_one_aircraft():
     graph = graph_of({1: (0, 0), 2: (0, 500)}, [(1, 2)])
     traj = build_trajectories(graph, [[0], [1]], [0.0, 0.0], sample=[0, 1])
     assert detect_encounters(ConflictZones.build(graph, SEP), traj).empty
+
+
+def test_zones_are_cached_per_geometry_not_per_object():
+    a, b = parallel(40), parallel(40)  # two StateGraph objects, one geometry
+    za, zb = zones_for(a), zones_for(b)
+    assert za.zones is zb.zones and zb.graph is b
+    zc = zones_for(parallel(80))
+    assert zc.zones is not za.zones and len(zc.zones) == 2
 
 
 # --- the real LFPO graph ----------------------------------------------------------------
