@@ -41,11 +41,13 @@ def dense(graph: StateGraph, *ids: int) -> list[int]:
     return [graph.net.node_index(i) for i in ids]
 
 
-def bad_waits(zones: ConflictZones, traj: Trajectories) -> int:
-    """En-route waits (not the gate delay) at nodes where waiting is not allowed."""
+def bad_waits(zones: ConflictZones, traj: Trajectories, turn_delay_s: float = 0.0) -> int:
+    """En-route waits (not the gate delay, not a turn delay) where waiting is not allowed."""
     en_route = np.ones(len(traj.state), bool)
     en_route[traj.first_leg[traj.moved]] = False
-    return int(((traj.wait_s > 0) & en_route & ~waiting_allowed(zones)[traj.tail]).sum())
+    turn = np.where(traj.theta_deg > zones.graph.params.turn_threshold_deg, turn_delay_s, 0.0)
+    waited = traj.wait_s - turn > 1e-9
+    return int((waited & en_route & ~waiting_allowed(zones)[traj.tail]).sum())
 
 
 @pytest.mark.parametrize("planner", [plan_fcfs, plan_sipp, plan_pbs])
@@ -135,11 +137,11 @@ def lfpo(lfpo_graph):
     return lfpo_graph, zones, RouteTable(lfpo_graph)
 
 
-def check_plan(zones: ConflictZones, res, traffic, s: int) -> None:
+def check_plan(zones: ConflictZones, res, traffic, s: int, turn_delay_s: float = 0.0) -> None:
     traj = res.traj
     assert traj.moved.all()
     assert detect_encounters(zones, traj).empty
-    assert bad_waits(zones, traj) == 0
+    assert bad_waits(zones, traj, turn_delay_s) == 0
     assert (res.delay_s >= 0).all()
     assert (traj.start_s >= traffic.scheduled_s[s] - 1e-9).all()
     assert (traj.destination == traffic.destination[s]).all()
@@ -173,6 +175,19 @@ def test_lfpo_plans_have_no_encounter_and_no_forbidden_wait(lfpo, pairs):
         assert tried[0]["order"] == "fcfs"
         assert tried[0]["total_delay_s"] == pytest.approx(sipp.total_delay_s)
         assert best.total_delay_s == pytest.approx(min(t["total_delay_s"] for t in tried))
+
+
+@pytest.mark.airports
+def test_lfpo_plans_with_turn_delays_have_no_encounter(lfpo):
+    # Nottingham's 5 s before each turn: a stop at the node that the planners must time
+    graph, zones, routes = lfpo
+    sim = SimulateConfig(pairs="operational", turn_delay_s=5.0)
+    model = TimeModel(graph, sim)
+    traffic = draw_traffic(routes, 30, 1, sim, seed=11)
+    args = (zones, model, traffic.origin[0], traffic.destination[0], traffic.scheduled_s[0])
+    for res in (plan_fcfs(*args), plan_sipp(*args)):
+        check_plan(zones, res, traffic, 0, turn_delay_s=5.0)
+        assert (res.traj.wait_s[res.traj.theta_deg > 30.0] >= 5.0).all()
 
 
 @pytest.mark.airports
