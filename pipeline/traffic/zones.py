@@ -129,7 +129,7 @@ class ConflictZones:
     def build(cls, graph: StateGraph, separation_m: float = 60.0, *,
               piece_m: float = DEFAULT_PIECE_M,
               strip_half_width_m: float = DEFAULT_STRIP_HALF_WIDTH_M) -> ConflictZones:
-        """Compute the zones of a graph (vectorised; LFPG in about a second).
+        """Compute the zones of a graph (vectorised; LFPO about 1 s, LFPG 4-12 s here).
 
         Parameters
         ----------
