@@ -180,3 +180,11 @@ match:
   within_m: 20.0  # Match quality: share of reports within this distance of the matched path.
   calibration_min_m: 40.0  # Segments shorter than this do not enter the speed calibration (their timing is too coarse at 1-10 s sampling).
   unimpeded_percentile: 20.0  # Statistical unimpeded taxi time of a stand group and runway: this percentile of its real taxi times (performance-review style).
+
+# zones: geometric conflict zones, waiting rules and the zone planners (issue 10).
+zones:
+  piece_m: 10.0  # Longest straight piece the polylines are cut into; zone intervals and planner reservations are exact to about one piece.
+  strip_half_width_m: 75.0  # Runway strip half-width from the centreline: no waiting inside (holding positions stand 88 m or more from the centrelines at LFPO and LFPG).
+  best_of_k: 8  # Priority orders tried by the prioritised planner (fcfs, shortest/longest first, then seeded random orders); the plan with the least total delay is kept.
+  max_expansions: 20000  # Labels one aircraft's route-free search may expand; past it the aircraft is planned on its fastest route (waits only; counted as a fallback).
+  pbs_time_limit_s: 30.0  # Wall-clock limit of the priority-based search (coordinated planner) per sample; past it the sample gets no PBS plan.
