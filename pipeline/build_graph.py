@@ -191,6 +191,9 @@ def _resolve_source(store: ArtifactStore, source: str | Path
     path = Path(source)
     if path.is_file():
         return path, path.name.split(".")[0].upper(), [], {path.name: sha256_file(path)}
+    if path.is_dir():  # a fetch-osm artifact folder (fan-out workers never read "latest")
+        fetched = store.resolve(FETCH_OSM, str(path))
+        return fetched.file("extract.osm"), fetched.label, [fetched], {}
     icao = str(source).strip().upper()
     if path.suffix or "/" in str(source) or not icao.isalnum() or len(icao) != 4:
         raise InputDataError(f"OSM file {source} does not exist; pass an existing .osm file "

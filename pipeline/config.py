@@ -305,6 +305,31 @@ class ValidateConfig(Section):
         return merged
 
 
+class ExecutionConfig(Section):
+    """``execution``: where fan-out work runs (validate airports, experiment samples, seeds).
+
+    Not part of any artifact's fingerprint: the local and the Ray engine write the same
+    artifacts (same ids, same tables) from the same config and inputs.
+    """
+
+    engine: Literal["local", "ray"] = Field(
+        "local", description="local: one process, in order (no Ray needed); ray: one task per "
+        "airport / sample chunk / seed (`pip install -e '.[ray]'`).")
+    address: str | None = Field(
+        None, description="Ray only. null: start a local Ray on this machine; \"auto\": join "
+        "the cluster this machine belongs to; \"ray://HOST:10001\": a Ray client address.")
+    num_cpus: int | None = Field(None, ge=1, le=100_000,
+                                 description="CPUs of a local Ray (null: all of this machine).")
+    max_retries: int = Field(1, ge=0, le=10, description="Ray only: retries of a task whose "
+                             "worker died (a task that raised is never retried).")
+    chunk_samples: int = Field(
+        25, ge=1, description="Traffic samples per experiment task, on either engine (the "
+        "table's floats may differ in their last bits with another value, not by engine).")
+    fetch_interval_s: float = Field(
+        1.0, ge=0, description="fetch-osm --airports: seconds between two Overpass requests "
+        "(one request at a time per endpoint; mirrors and files are not throttled).")
+
+
 class ReportConfig(Section):
     """``report``: figures and the taxi fuel / CO2 estimate."""
 
@@ -362,6 +387,7 @@ class Config(Section):
     multi: MultiConfig = MultiConfig()
     validate: ValidateConfig = ValidateConfig()
     report: ReportConfig = ReportConfig()
+    execution: ExecutionConfig = ExecutionConfig()
 
 
 def load_config(path: str | Path | None = None, overrides: list[str] | None = None) -> Config:

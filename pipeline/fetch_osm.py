@@ -26,7 +26,7 @@ import os
 import re
 import shutil
 import xml.etree.ElementTree as ET
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import IO, Any
@@ -333,3 +333,87 @@ def _summary(source: Source, scan: OsmScan, digest: str, size: int) -> dict[str,
 def _log_scan(scan: OsmScan, where: str) -> None:
     log.info("Read %s: %s nodes, %s ways (%s taxiways), %s relations", where,
              f"{scan.nodes:,}", f"{scan.ways:,}", f"{scan.taxiways:,}", f"{scan.relations:,}")
+
+
+# ------------------------------------------------------------------------- airport lists
+
+
+def read_airport_list(path: str | Path) -> list[str]:
+    """The airports of a list file: one ICAO code or ``.osm`` path a line.
+
+    Blank lines and ``#`` comments are skipped; a relative ``.osm`` path is read
+    relative to the list's folder; duplicates are dropped (first kept).
+
+    Raises
+    ------
+    InputDataError
+        The file cannot be read or names no airport.
+    """
+    path = Path(path)
+    try:
+        lines = path.read_text(encoding="utf-8").splitlines()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputDataError(f"cannot read the airport list {path} ({exc}); pass a text file "
+                             "with one ICAO code or .osm path a line.") from None
+    found = []
+    for line in lines:
+        entry = line.split("#", 1)[0].strip()
+        if not entry:
+            continue
+        local = path.parent / entry
+        is_path = Path(entry).suffix.lower() in {".osm", ".xml"} or "/" in entry
+        found.append(str(local) if is_path and not Path(entry).is_absolute() else entry)
+    if not found:
+        raise InputDataError(f"the airport list {path} names no airport; write one ICAO code "
+                             "or .osm path a line.")
+    return list(dict.fromkeys(found))
+
+
+@dataclass(frozen=True)
+class Fetched:
+    """One airport of :func:`fetch_airports`: its artifact, or the error it failed with."""
+
+    target: str
+    result: StageResult | None
+    error: str | None
+
+
+def fetch_airports(store: ArtifactStore, cfg: Config, targets: list[str], *,
+                   mirror: str | Path | None = None, force: bool = False,
+                   sleep: Callable[[float], None] | None = None,
+                   clock: Callable[[], float] | None = None,
+                   progress: ProgressCallback = no_progress) -> list[Fetched]:
+    """:func:`run_fetch_osm` over many airports, politely: one request at a time.
+
+    Airports are fetched in order, one after the other; two Overpass downloads from one
+    endpoint are at least ``execution.fetch_interval_s`` apart (a reused artifact, a
+    mirror or a file makes no request and does not wait). Each download keeps its own
+    retries (``fetch_osm.retries``). An airport that fails is reported with its error
+    and the others are still fetched.
+    """
+    import time
+
+    from pipeline.execution import error_line
+
+    sleep = sleep or time.sleep
+    clock = clock or time.monotonic
+    last: dict[str, float] = {}
+    out = []
+    for k, target in enumerate(targets):
+        try:
+            source = resolve_source(target, cfg.fetch_osm, mirror=mirror)
+            asks = source.kind == "overpass" and (force or _previous_download(store, source)
+                                                  is None)
+            if asks and source.location in last:
+                sleep(max(0.0, last[source.location] + cfg.execution.fetch_interval_s - clock()))
+            try:
+                out.append(Fetched(target, run_fetch_osm(store, cfg, target, mirror=mirror,
+                                                         force=force), None))
+            finally:
+                if asks:  # a failed download was a request too
+                    last[source.location] = clock()
+        except AirgroundError as exc:
+            log.warning("%s: %s", target, error_line(exc))
+            out.append(Fetched(target, None, error_line(exc)))
+        progress("fetch-osm", k + 1, len(targets), airport=target)
+    return out

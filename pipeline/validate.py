@@ -37,17 +37,18 @@ import numpy as np
 import pandas as pd
 
 from pipeline import metrics
-from pipeline.artifacts import Artifact, ArtifactStore, StageResult
+from pipeline.artifacts import Artifact, ArtifactStore, ArtifactWriter, StageResult
 from pipeline.config import Config, section_dict
 from pipeline.cost_model import StateGraph
 from pipeline.errors import GraphError, ValidationFailed
+from pipeline.execution import Outcome, map_tasks
 from pipeline.network import Network, load_network
 from pipeline.plain_route import plain_routes as plain
 from pipeline.plain_route import sharp_turns
 from pipeline.progress import ProgressCallback, no_progress
 from pipeline.rl import slots
 from pipeline.router import cost_to_go_table, follow_table, make_route
-from pipeline.stages import TRAIN, VALIDATE
+from pipeline.stages import ANNOTATE_SEGMENTS, TRAIN, VALIDATE
 
 if TYPE_CHECKING:
     from pipeline.rl.policy import Policy
@@ -341,21 +342,65 @@ def _pair_columns(label: str, net: Network, pairs: np.ndarray) -> pd.DataFrame:
 # ---------------------------------------------------------------------------------- stage
 
 
+@dataclass(frozen=True)
+class AirportJob:
+    """One airport of a validation: a graph artifact folder, or a target to build first.
+
+    ``build``: ``ref`` is an ICAO code or an ``.osm`` path, fetched, built and annotated
+    (each stage reused when up to date) by the task itself. ``label`` names the airport
+    in the table (until its graph is known, for a target).
+    """
+
+    ref: str
+    label: str
+    build: bool = False
+
+    @classmethod
+    def target(cls, target: str) -> AirportJob:
+        """A job that builds ``target`` (labelled by the file's stem or the code)."""
+        path = Path(target)
+        return cls(target, (path.stem if path.suffix else path.name).upper(), build=True)
+
+
+@dataclass(frozen=True)
+class _Shared:
+    """What every airport task reads: by artifact folder, never by ``latest``."""
+
+    root: str
+    config: Config
+    policy: str
+    mirror: str | None
+    force: bool
+
+
 def run_validate(store: ArtifactStore, config: Config, policy_ref: str = "latest",
-                 graph_refs: Sequence[str] = ("latest",), *, force: bool = False,
+                 graph_refs: Sequence[str] = ("latest",), *, targets: Sequence[str] = (),
+                 mirror: str | Path | None = None, force: bool = False,
                  progress: ProgressCallback = no_progress) -> ValidationResult:
-    """Validate a policy on one or more graphs and write the validation artifact.
+    """Validate a policy on one or more airports and write the validation artifact.
+
+    Each airport is one task of :func:`pipeline.execution.map_tasks` (local or Ray, from
+    ``execution``): its graph built or reused, then its own one-airport validation
+    artifact (reused by a re-run); the driver gathers them into the one artifact. An
+    airport that fails is a row of the summary with its ``error`` (and a missed
+    threshold) when another airport succeeded; when every airport fails, the first
+    error is raised.
 
     Parameters
     ----------
     store
         The artifact store.
     config
-        Reads ``validate``, ``route`` (the cost model) and ``env.n_max`` (fallback).
+        Reads ``validate``, ``route`` (the cost model), ``env.n_max`` (fallback) and
+        ``execution``.
     policy_ref
         A train artifact: ``latest``, id (prefix) or folder.
     graph_refs
         Annotate-segments artifacts, one per airport (``latest``, id, folder).
+    targets
+        ICAO codes or ``.osm`` paths whose graphs the tasks fetch, build and annotate.
+    mirror
+        A folder of ``<ICAO>.osm`` files for ``targets``.
 
     Raises
     ------
@@ -369,34 +414,107 @@ def run_validate(store: ArtifactStore, config: Config, policy_ref: str = "latest
     from pipeline.rl.policy import load_policy
 
     policy = load_policy(store, policy_ref)
-    graphs = _load_graphs(store, graph_refs)
     if section_dict(config.route) != policy.signature.get("cost_model"):
         log.warning("validating with route %s, the policy was trained with %s",
                     section_dict(config.route), policy.signature.get("cost_model"))
-    prepared = []
-    for label, net, _ in graphs:
-        graph = policy.prepare_graph(net, config.route, label)
-        policy.check_compatible(graph, label=label)
-        prepared.append(graph)
-    arts = [art for _, _, art in graphs]
-    labels = [label for label, _, _ in graphs]
-    writer, done = store.begin(VALIDATE, _label(labels), config=_config_read(config),
-                               inputs=[policy.artifact, *arts], force=force)
+    jobs = _jobs(store, graph_refs if graph_refs or targets else ("latest",), targets)
+    shared = _Shared(str(store.root), config, str(policy.artifact.path),
+                     None if mirror is None else str(mirror), force)
+    outcomes = map_tasks(validate_one, jobs, config.execution, context=shared,
+                         on_done=lambda k, n: progress("validate", k, n, step="airports"))
+    if not any(o.ok for o in outcomes):
+        first = outcomes[0]
+        if first.exception is not None:
+            raise first.exception
+        raise GraphError(f"{jobs[0].label}: {first.error}")
+    if len(jobs) == 1:
+        path, _, reused = outcomes[0].value
+        return _result(store.resolve(VALIDATE, path), config, reused=reused)
+    return _gather(store, config, policy.artifact, jobs, outcomes, force)
+
+
+def validate_one(shared: _Shared, job: AirportJob) -> tuple[str, str, bool]:
+    """One airport's validation artifact, its graph built or reused first.
+
+    Returns ``(validation folder, graph folder, reused)``.
+
+    The task of :func:`run_validate`; reads the policy and graph by artifact folder.
+    """
+    from pipeline.rl.policy import load_policy
+
+    store, config = ArtifactStore(shared.root), shared.config
+    graph_ref = (build_target(store, config, job.ref, mirror=shared.mirror) if job.build
+                 else job.ref)
+    policy = load_policy(store, shared.policy)
+    net, art = load_network(store, graph_ref)
+    writer, done = store.begin(VALIDATE, art.label, config=_config_read(config),
+                               inputs=[policy.artifact, art], force=shared.force)
+    if done is not None:
+        return str(done.artifact.path), str(art.path), True
+    graph = policy.prepare_graph(net, config.route, art.label)
+    policy.check_compatible(graph, label=art.label)
+    frame = validate_airport(art.label, graph, policy, config)
+    summary = pd.DataFrame([summarize_airport(art.label, frame)])
+    written = _commit(store, writer, config, policy.artifact.id, frame, summary)
+    return str(written.path), str(art.path), False
+
+
+def _jobs(store: ArtifactStore, graph_refs: Sequence[str], targets: Sequence[str]
+          ) -> list[AirportJob]:
+    """Graph refs resolved to folders in the driver (and deduplicated), then the targets."""
+    jobs, seen = [], set()
+    for ref in graph_refs:
+        art = store.require_fresh(store.resolve(ANNOTATE_SEGMENTS, ref))
+        if art.id not in seen:
+            seen.add(art.id)
+            jobs.append(AirportJob(str(art.path), art.label))
+    jobs += [AirportJob.target(t) for t in dict.fromkeys(targets)]
+    return jobs
+
+
+def _gather(store: ArtifactStore, config: Config, policy: Artifact, jobs: list[AirportJob],
+            outcomes: list[Outcome], force: bool) -> ValidationResult:
+    """The one artifact of several airports from their one-airport artifacts, in order."""
+    parts = [None if o.value is None else store.resolve(VALIDATE, o.value[0]) for o in outcomes]
+    graphs = [store.resolve(ANNOTATE_SEGMENTS, o.value[1]) for o in outcomes if o.ok]
+    labels = [job.label if p is None else p.label for job, p in zip(jobs, parts, strict=True)]
+    errors = {label: o.error for label, o in zip(labels, outcomes, strict=True) if not o.ok}
+    read = _config_read(config)
+    if errors:
+        read["failed"] = dict(sorted(errors.items()))
+    writer, done = store.begin(VALIDATE, _label(labels), config=read,
+                               inputs=[policy, *graphs], force=force)
     if done is not None:
         return _result(done.artifact, config, reused=True)
-    frames = [validate_airport(label, graph, policy, config, progress)
-              for label, graph in zip(labels, prepared, strict=True)]
-    scenarios = pd.concat(frames, ignore_index=True)
-    summary = pd.DataFrame([summarize_airport(label, f) for label, f in
-                            zip(labels, frames, strict=True)])
-    missed = _missed(summary, config)
+    scenarios = pd.concat([p.read_table("scenarios.parquet") for p in parts if p is not None],
+                          ignore_index=True)
+    rows = [p.read_table("summary.parquet") if p is not None
+            else pd.DataFrame([{"airport": label, "error": errors[label]}])
+            for p, label in zip(parts, labels, strict=True)]
+    summary = pd.concat(rows, ignore_index=True)
+    return _result(_commit(store, writer, config, policy.id, scenarios, summary), config,
+                   reused=False)
+
+
+def _commit(store: ArtifactStore, writer: ArtifactWriter, config: Config, policy_id: str,
+            scenarios: pd.DataFrame, summary: pd.DataFrame) -> Artifact:
     with writer:
         writer.write_table("scenarios.parquet", scenarios)
         writer.write_table("summary.parquet", summary)
-        done = store.finish(writer, {"airports": summary.set_index("airport").to_dict("index"),
-                                     "missed": missed, "policy": policy.artifact.id,
-                                     "greedy": config.validate.greedy})
-    return ValidationResult(done.artifact, False, summary, missed)
+        records = summary.set_index("airport").to_dict("index")
+        return store.finish(writer, {"airports": _plain_records(records),
+                                     "missed": _missed(summary, config), "policy": policy_id,
+                                     "greedy": config.validate.greedy}).artifact
+
+
+def _plain_records(records: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    """Per-airport figures without the NaN a failed airport's empty cells hold."""
+    return {airport: {k: v for k, v in row.items() if not _is_missing(v)}
+            for airport, row in records.items()}
+
+
+def _is_missing(value: Any) -> bool:
+    return value is None or (isinstance(value, float) and math.isnan(value))
 
 
 def check_thresholds(result: ValidationResult) -> None:
@@ -411,18 +529,6 @@ def check_thresholds(result: ValidationResult) -> None:
                            f"{result.artifact.path}. Retrain or adjust validate.thresholds.")
 
 
-def _load_graphs(store: ArtifactStore, refs: Sequence[str]
-                 ) -> list[tuple[str, Network, Artifact]]:
-    graphs, seen = [], set()
-    for ref in refs or ("latest",):
-        net, art = load_network(store, ref)
-        if art.id in seen:
-            continue
-        seen.add(art.id)
-        graphs.append((art.label, net, art))
-    return graphs
-
-
 def _config_read(config: Config) -> dict[str, Any]:
     return {"validate": section_dict(config.validate), "route": section_dict(config.route)}
 
@@ -432,8 +538,10 @@ def _label(labels: list[str]) -> str:
 
 
 def _missed(summary: pd.DataFrame, config: Config) -> dict[str, list[str]]:
-    return {row["airport"]: metrics.missed_thresholds(row, config.validate.minimums(
-        row["airport"])) for row in summary.to_dict("records")}
+    """Thresholds missed per airport; an airport that failed misses with its error."""
+    return {row["airport"]: [f"failed: {row['error']}"] if isinstance(row.get("error"), str)
+            else metrics.missed_thresholds(row, config.validate.minimums(row["airport"]))
+            for row in summary.to_dict("records")}
 
 
 def _result(art: Artifact, config: Config, *, reused: bool) -> ValidationResult:
@@ -446,27 +554,32 @@ def load_validation(store: ArtifactStore, ref: str = "latest") -> Artifact:
     return store.resolve(VALIDATE, ref)
 
 
-def graph_targets(store: ArtifactStore, config: Config, targets: Sequence[str], *,
-                  mirror: str | Path | None = None,
-                  progress: ProgressCallback = no_progress) -> list[str]:
-    """Graph artifact ids for ICAO codes or OSM paths: fetch, build, annotate (reusing).
+def build_target(store: ArtifactStore, config: Config, target: str, *,
+                 mirror: str | Path | None = None,
+                 progress: ProgressCallback = no_progress) -> str:
+    """The graph artifact folder of an ICAO code or OSM path: fetch, build, annotate (reusing).
 
-    Each stage is skipped when its artifact is up to date, so this is cheap on
-    a second run.
+    Each stage is skipped when its artifact is up to date, so this is cheap on a second
+    run; each stage reads the previous one by artifact folder.
     """
     from pipeline.annotate_segments import run_annotate_segments
     from pipeline.build_graph import run_build_graph
     from pipeline.fetch_osm import run_fetch_osm
 
-    ids = []
-    for target in targets:
-        fetched = run_fetch_osm(store, config, target, mirror=mirror).artifact
-        built = run_build_graph(store, config, fetched.label, progress=progress).artifact
-        graph = run_annotate_segments(store, config, built.id, progress=progress).artifact
-        ids.append(str(graph.path))
-    return ids
+    fetched = run_fetch_osm(store, config, target, mirror=mirror).artifact
+    built = run_build_graph(store, config, str(fetched.path), progress=progress).artifact
+    return str(run_annotate_segments(store, config, str(built.path), progress=progress)
+               .artifact.path)
 
 
-__all__ = ["Scenarios", "ValidationResult", "agent_routes", "check_thresholds",
-           "draw_scenarios", "graph_targets", "load_validation", "optimal_routes",
-           "run_validate", "score", "summarize_airport", "validate_airport"]
+def graph_targets(store: ArtifactStore, config: Config, targets: Sequence[str], *,
+                  mirror: str | Path | None = None,
+                  progress: ProgressCallback = no_progress) -> list[str]:
+    """Graph artifact folders for ICAO codes or OSM paths (:func:`build_target`, in order)."""
+    return [build_target(store, config, t, mirror=mirror, progress=progress) for t in targets]
+
+
+__all__ = ["AirportJob", "Scenarios", "ValidationResult", "agent_routes", "build_target",
+           "check_thresholds", "draw_scenarios", "graph_targets", "load_validation",
+           "optimal_routes", "run_validate", "score", "summarize_airport", "validate_airport",
+           "validate_one"]

@@ -10,14 +10,17 @@ from cli.common import (
     ForceOpt,
     JsonOpt,
     SetOpt,
+    State,
     config_from,
     console,
+    frame_table,
     print_json,
     progress,
     state_of,
     summary_table,
 )
-from pipeline.errors import UsageError
+from pipeline.config import Config
+from pipeline.errors import TrainingError, UsageError
 
 _SHOWN = ("airports", "model_kind", "masked", "env_steps", "batches", "wall_s", "tables_s",
           "eval_delta_mean", "eval_success_rate", "frames_to_eval_target", "final_alpha",
@@ -37,6 +40,10 @@ def train_command(
     json_out: bool = JsonOpt,
     resume: bool = typer.Option(False, "--resume",
                                 help="Continue from the checkpoint of the same config."),
+    seeds: str | None = typer.Option(
+        None, "--seeds", metavar="0-9|1,4,5",
+        help="Train one policy per seed (train.seed), each its own artifact; on Ray with "
+             "execution.engine=ray. Exit 1 when a seed failed."),
     force: bool = ForceOpt,
 ) -> None:
     """Train a PPO taxi agent with the curriculum from YAML; write a policy artifact."""
@@ -45,6 +52,9 @@ def train_command(
         raise UsageError(f"two configs given ({config_arg} and --config {config}); pass one.")
     state = state_of(ctx)
     cfg = config_from(config_arg or config, sets)
+    if seeds is not None:
+        _train_seeds(state, cfg, seeds, graph, json_out, force, resume)
+        return
     with progress(state, enabled=not json_out) as callback:
         result = run_train(state.store, cfg, graph_ref=None if graph == "latest" else graph,
                            force=force, resume=resume, progress=callback)
@@ -56,6 +66,26 @@ def train_command(
     rows = {k: summary[k] for k in _SHOWN if summary.get(k) is not None}
     console.print(summary_table(f"train {result.artifact.label}: {verb} {result.artifact.path}",
                                 rows))
+
+
+def _train_seeds(state: State, cfg: Config, seeds: str, graph: str, json_out: bool,
+                 force: bool, resume: bool) -> None:
+    """One policy per seed: a table (or JSON) of the artifacts; exit 1 when a seed failed."""
+    from pipeline.train_seeds import parse_seeds, run_train_seeds
+    if resume:
+        raise UsageError("--resume continues one run; drop it with --seeds (finished seeds "
+                         "are reused anyway).")
+    with progress(state, enabled=not json_out) as callback:
+        table = run_train_seeds(state.store, cfg, parse_seeds(seeds), graph_ref=graph,
+                                force=force, progress=callback)
+    if json_out:
+        print_json({"seeds": table.to_dict("records")})
+    else:
+        console.print(frame_table(f"train: {len(table)} seeds", table))
+    failed = table.loc[table["error"] != "", "seed"].tolist()
+    if failed:
+        raise TrainingError(f"seeds {failed} failed (see the error column); the other seeds' "
+                            "artifacts were written. Fix the cause and run again.")
 
 
 def register(app: typer.Typer) -> None:

@@ -41,6 +41,9 @@ def validate_command(
         None, "--graph", "-g", metavar="latest|ID|PATH",
         help="An annotate-segments artifact; repeatable (default: latest, when no airport "
              "is named)."),
+    airports: Path | None = typer.Option(
+        None, "--airports", metavar="FILE",
+        help="A list of airports, one ICAO code or .osm path a line (# comments)."),
     mirror: Path | None = typer.Option(None, "--mirror", help="Folder of <ICAO>.osm files."),
     config: Path | None = ConfigOpt,
     sets: list[str] | None = SetOpt,
@@ -52,22 +55,21 @@ def validate_command(
     The validation artifact is written before the thresholds are checked, so a
     failed run still leaves its evidence.
     """
-    from pipeline.validate import check_thresholds, graph_targets, run_validate
+    from pipeline.fetch_osm import read_airport_list
+    from pipeline.validate import check_thresholds, run_validate
     state = state_of(ctx)
     cfg = config_from(config, sets)
-    refs = list(graphs or [])
+    named = [*(targets or []), *(read_airport_list(airports) if airports else [])]
     with progress(state, enabled=not json_out) as callback:
-        if targets:
-            refs += graph_targets(state.store, cfg, targets, mirror=mirror, progress=callback)
-        result = run_validate(state.store, cfg, policy, refs or ["latest"], force=force,
-                              progress=callback)
+        result = run_validate(state.store, cfg, policy, list(graphs or []), targets=named,
+                              mirror=mirror, force=force, progress=callback)
     policy_id = result.policy_id
     if json_out:
         records = result.artifact.summary["airports"]  # plain JSON (the manifest's copy)
         print_json({"artifact": str(result.artifact.path), "reused": result.reused,
                     "policy": policy_id,
                     "passed": not any(result.missed.values()), "missed": result.missed,
-                    "airports": {k: {f: v[f] for f in JSON_FIGURES if f in v}
+                    "airports": {k: {f: v[f] for f in (*JSON_FIGURES, "error") if f in v}
                                  for k, v in records.items()}})
     else:
         frame = result.table[list(SHOWN)].copy()
@@ -76,6 +78,9 @@ def validate_command(
         frame = frame.rename(columns=HEADERS)
         frame["gate"] = ["missed" if result.missed.get(a) else "ok"
                          for a in result.table["airport"]]  # details: the error line
+        if "error" in result.table:  # an airport that failed: its error beside its row
+            frame["gate"] = ["failed" if isinstance(e, str) else g
+                             for e, g in zip(result.table["error"], frame["gate"], strict=True)]
         verb = "up to date (--force to redo)" if result.reused else "wrote"
         console.print(frame_table(f"validate policy {policy_id}: {verb} {result.artifact.path}",
                                   frame))

@@ -24,6 +24,7 @@ import logging
 import math
 import os
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -344,9 +345,11 @@ def _report(progress: ProgressCallback, state: LoopState, row: dict[str, float],
 
 # ----------------------------------------------------------------------------- the stage
 
-def load_graphs(store: ArtifactStore, airports: list[str], graph_ref: str | None
-                ) -> list[tuple[Network, Artifact]]:
-    """Graphs to train on: ``graph_ref`` alone, else the latest of each airport."""
+def load_graphs(store: ArtifactStore, airports: list[str],
+                graph_ref: str | Sequence[str] | None) -> list[tuple[Network, Artifact]]:
+    """Graphs to train on: ``graph_ref`` alone (or a list of them), else the latest of each."""
+    if isinstance(graph_ref, list | tuple):  # artifact folders resolved by a driver
+        return [load_network(store, ref) for ref in graph_ref]
     if graph_ref is not None and graph_ref != "latest":
         return [load_network(store, graph_ref)]
     return [load_network(store, "latest", label=code.upper()) for code in airports]
@@ -374,7 +377,8 @@ def save_checkpoint(path: Path, snapshot: dict[str, Any]) -> None:
     os.replace(tmp, path)
 
 
-def run_train(store: ArtifactStore, cfg: Config, *, graph_ref: str | None = None,
+def run_train(store: ArtifactStore, cfg: Config, *,
+              graph_ref: str | Sequence[str] | None = None,
               force: bool = False, resume: bool = False,
               progress: ProgressCallback = no_progress) -> StageResult:
     """The ``train`` stage: PPO on the configured airports into a policy artifact.
@@ -382,7 +386,8 @@ def run_train(store: ArtifactStore, cfg: Config, *, graph_ref: str | None = None
     Parameters
     ----------
     graph_ref
-        An annotate-segments artifact (id or path) to train on instead of ``env.airports``.
+        An annotate-segments artifact (id or path), or a list of them, to train on instead
+        of the latest graph of each of ``env.airports``.
     force
         Retrain even when an artifact with the same fingerprint exists.
     resume

@@ -30,9 +30,9 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from pipeline.config import SimulateConfig
+from pipeline.config import ExecutionConfig, SimulateConfig
 from pipeline.cost_model import StateGraph
-from pipeline.errors import GraphError
+from pipeline.errors import AirgroundError, GraphError
 from pipeline.progress import ProgressCallback, no_progress
 from pipeline.router import RouteTable
 from pipeline.traffic.conflicts import CONFLICT_TYPES, detect_conflicts, summarize_conflicts
@@ -161,12 +161,47 @@ def summarize_flight(graph: StateGraph, traj: Trajectories, reference_s: np.ndar
     Taxi time and delay are over the aircraft that moved; ``not_routed`` counts
     the others (no reservation-respecting route, or no valid policy move).
     """
+    return summarize_parts([flight_part(graph, traj, reference_s, sim)])
+
+
+@dataclass(frozen=True)
+class FlightPart:
+    """What :func:`summarize_parts` needs of some samples flown one way (a chunk's result).
+
+    Per aircraft arrays (all aircraft, in order): ``moved``, ``delay_s`` (arrival -
+    scheduled - free flow), ``taxi_time_s``, ``wait_s``; ``conflicts`` with ``sample``
+    numbered from ``first_sample``.
+    """
+
+    conflicts: pd.DataFrame
+    moved: np.ndarray
+    delay_s: np.ndarray
+    taxi_time_s: np.ndarray
+    wait_s: np.ndarray
+    n_samples: int
+    seconds: float = 0.0
+
+
+def flight_part(graph: StateGraph, traj: Trajectories, reference_s: np.ndarray,
+                sim: SimulateConfig, *, first_sample: int = 0, seconds: float = 0.0
+                ) -> FlightPart:
+    """Detect the conflicts of some flown samples and keep the per-aircraft figures."""
     conflicts = detect_conflicts(graph, traj, sim, locate=False)
-    out = summarize_conflicts(conflicts, traj.n_aircraft)
-    moved = traj.moved
-    delay = (traj.arrival_s - traj.scheduled_s - reference_s)[moved]
-    taxi = traj.taxi_time_s[moved]
+    conflicts["sample"] = conflicts["sample"] + first_sample
     n_samples = max(int(traj.sample.max()) + 1 if traj.n_aircraft else 1, 1)
+    return FlightPart(conflicts, traj.moved, traj.arrival_s - traj.scheduled_s - reference_s,
+                      traj.taxi_time_s, traj.delay_s, n_samples, seconds)
+
+
+def summarize_parts(parts: list[FlightPart]) -> dict[str, float]:
+    """The figures of :func:`summarize_flight` over parts, as if flown at once (same floats)."""
+    conflicts = pd.concat([p.conflicts for p in parts], ignore_index=True)
+    moved = np.concatenate([p.moved for p in parts])
+    out = summarize_conflicts(conflicts, len(moved))
+    delay = np.concatenate([p.delay_s for p in parts])[moved]
+    taxi = np.concatenate([p.taxi_time_s for p in parts])[moved]
+    wait = np.concatenate([p.wait_s for p in parts])[moved]
+    n_samples = sum(p.n_samples for p in parts)
     out.update({
         "not_routed": int((~moved).sum()),
         "taxi_time_mean_s": float(taxi.mean()) if len(taxi) else float("nan"),
@@ -175,8 +210,45 @@ def summarize_flight(graph: StateGraph, traj: Trajectories, reference_s: np.ndar
         "delay_total_s_per_sample": float(delay.sum() / n_samples),
         "delay_max_s": float(delay.max()) if len(delay) else float("nan"),
         "delayed_share": float((delay > 1e-6).mean()) if len(delay) else float("nan"),
-        "wait_mean_s": float(traj.delay_s[moved].mean()) if len(delay) else float("nan"),
+        "wait_mean_s": float(wait.mean()) if len(delay) else float("nan"),
     })
+    return out
+
+
+@dataclass(frozen=True)
+class _Flying:
+    """What every chunk task of :func:`traffic_experiment` shares (one object-store copy)."""
+
+    graph: StateGraph
+    routes: RouteTable
+    route_fn: RouteFn
+    sim: SimulateConfig
+    reservation: bool
+
+
+@dataclass(frozen=True)
+class Chunk:
+    """Samples ``[first, first + len)`` of one aircraft count, drawn in the driver."""
+
+    aircraft: int
+    first: int
+    traffic: Traffic
+    reference_s: np.ndarray
+
+
+def fly_chunk(flying: _Flying, chunk: Chunk) -> dict[str, FlightPart]:
+    """Fly one chunk of samples each way (``shared``, ``reservation``): the task of the table."""
+    graph, sim, traffic = flying.graph, flying.sim, chunk.traffic
+    tic = time.perf_counter()
+    shared = fly_shared(graph, traffic, flying.route_fn, sim)
+    out = {"shared": flight_part(graph, shared, chunk.reference_s, sim, first_sample=chunk.first,
+                                 seconds=time.perf_counter() - tic)}
+    if flying.reservation:
+        tic = time.perf_counter()
+        booked = fly_reservation(graph, traffic, flying.routes, sim)
+        out["reservation"] = flight_part(graph, booked, chunk.reference_s, sim,
+                                         first_sample=chunk.first,
+                                         seconds=time.perf_counter() - tic)
     return out
 
 
@@ -185,8 +257,16 @@ def traffic_experiment(graph: StateGraph, sim: SimulateConfig, *,
                        route_fn: RouteFn | None = None, route_source: str = "router",
                        reservation: bool = True, routes: RouteTable | None = None,
                        departure_ok: np.ndarray | None = None,
+                       execution: ExecutionConfig | None = None,
                        progress: ProgressCallback = no_progress) -> pd.DataFrame:
     """The conflicts / delay table: one row per (aircraft count, way of flying).
+
+    The traffic of every size is drawn here (seeded, as one draw per size), then
+    flown in chunks of ``execution.chunk_samples`` samples (:func:`fly_chunk`) on the
+    ``execution`` engine (:func:`pipeline.execution.map_tasks`) and summarised per size
+    as if flown at once. The table does not depend on the engine (``seconds`` aside,
+    which is measured); another chunk size may change its floats in the last bits
+    (trajectory times are accumulated per chunk).
 
     Parameters
     ----------
@@ -201,38 +281,59 @@ def traffic_experiment(graph: StateGraph, sim: SimulateConfig, *,
         Also fly the reservation baseline.
     departure_ok
         Nodes aircraft may depart from (:func:`draw_traffic`).
+    execution
+        Where the chunks are flown (``execution`` section; default local).
 
     Returns
     -------
     DataFrame
         Columns ``aircraft, method, route_source, samples, seconds`` then the
         figures of :func:`summarize_flight`.
+
+    Raises
+    ------
+    AirgroundError
+        The first error a chunk failed with (the table needs every sample).
     """
+    from pipeline.execution import map_tasks
+
     routes = routes or RouteTable(graph)
-    route_fn = route_fn or routes.routes
-    rows = []
+    execution = execution or ExecutionConfig()
+    flying = _Flying(graph, routes, route_fn or routes.routes, sim, reservation)
+    chunks = []
     for n in sizes or sim.sizes:
         traffic = draw_traffic(routes, n, samples or sim.samples, sim, seed=sim.seed + n,
                                departure_ok=departure_ok)
-        reference = free_flow_s(routes, traffic)
-        tic = time.perf_counter()
-        shared = fly_shared(graph, traffic, route_fn, sim)
-        row = summarize_flight(graph, shared, reference, sim)
-        rows.append({"aircraft": n, "method": "shared", "route_source": route_source,
-                     "samples": traffic.n_samples, "seconds": time.perf_counter() - tic, **row})
-        log.info("Flew %s samples of %d aircraft on shared routes: %.2f conflicts per 100 "
-                 "movements", f"{traffic.n_samples:,}", n, row["conflicts_per_100"])
-        if reservation:
-            tic = time.perf_counter()
-            booked = fly_reservation(graph, traffic, routes, sim, progress)
-            row = summarize_flight(graph, booked, reference, sim)
-            rows.append({"aircraft": n, "method": "reservation", "route_source": "reservation",
-                         "samples": traffic.n_samples, "seconds": time.perf_counter() - tic,
-                         **row})
-            log.info("Flew %s samples of %d aircraft with reservations: %d conflicts, mean "
-                     "delay %.1f s", f"{traffic.n_samples:,}", n, row["conflicts"],
+        reference = free_flow_s(routes, traffic).reshape(traffic.origin.shape)
+        step = execution.chunk_samples
+        chunks += [Chunk(n, lo, _samples(traffic, lo, lo + step), reference[lo:lo + step].ravel())
+                   for lo in range(0, traffic.n_samples, step)]
+    outcomes = map_tasks(fly_chunk, chunks, execution, context=flying,
+                         on_done=lambda k, total: progress("experiment", k, total,
+                                                           step="sample chunks"))
+    for outcome in outcomes:
+        if not outcome.ok:
+            raise outcome.exception or AirgroundError(
+                f"a chunk of traffic samples failed ({outcome.error}); run again, or with "
+                "execution.engine=local to see the error where it happens.")
+    rows = []
+    for n in dict.fromkeys(c.aircraft for c in chunks):
+        mine = [o.value for c, o in zip(chunks, outcomes, strict=True) if c.aircraft == n]
+        for method in ("shared", "reservation") if reservation else ("shared",):
+            parts = [m[method] for m in mine]
+            row = summarize_parts(parts)
+            rows.append({"aircraft": n, "method": method,
+                         "route_source": route_source if method == "shared" else method,
+                         "samples": sum(p.n_samples for p in parts),
+                         "seconds": sum(p.seconds for p in parts), **row})
+            log.info("Flew %s samples of %d aircraft (%s): %d conflicts, mean delay %.1f s",
+                     f"{rows[-1]['samples']:,}", n, method, row["conflicts"],
                      row["delay_mean_s"])
     table = pd.DataFrame(rows)
     ordered = ["aircraft", "method", "route_source", "samples", "movements", "conflicts",
                *[f"{k}_per_100" for k in CONFLICT_TYPES], "conflicts_per_100"]
     return table[ordered + [c for c in table.columns if c not in ordered]]
+
+
+def _samples(traffic: Traffic, lo: int, hi: int) -> Traffic:
+    return Traffic(traffic.origin[lo:hi], traffic.destination[lo:hi], traffic.scheduled_s[lo:hi])

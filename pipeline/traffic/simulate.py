@@ -139,7 +139,8 @@ def run_simulate(store: ArtifactStore, config: Config, policy_ref: str = "latest
             route_fn = route_function(graph, policy, routes, sim.step_limit_alpha)
             table = traffic_experiment(graph, sim, route_fn=route_fn,
                                        route_source=route_source_name(policy), routes=routes,
-                                       departure_ok=departs, progress=progress)
+                                       departure_ok=departs, execution=config.execution,
+                                       progress=progress)
             writer.write_table("experiment.parquet", table)
             summary["experiment_rows"] = len(table)
         result = store.finish(writer, summary)
