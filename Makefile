@@ -12,11 +12,12 @@ AG := $(BIN)/airground
 
 install: $(VENV)/.installed
 
-# torch first and explicitly (the CPU build on disk), then the project with its dev extra.
+# torch first and explicitly (the CPU build on disk), then the project with its dev and ray
+# extras (the tests start a local Ray: tests/test_ray.py).
 $(VENV)/.installed: pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q torch==2.13.0
-	$(BIN)/python -m pip install -q -e '.[dev]'
+	$(BIN)/python -m pip install -q -e '.[dev,ray]'
 	@touch $@
 
 # The whole pipeline on one real airport; stages already up to date are skipped.

@@ -35,3 +35,18 @@ def osm_mirror() -> Path:
 def airport_params() -> list[str]:
     """ICAO codes to parametrize over; a placeholder keeps the test (and its failure) visible."""
     return AIRPORTS or ["MISSING-MIRROR"]
+
+
+@pytest.fixture(scope="session")
+def local_ray():
+    """A local Ray (2 CPUs, 127.0.0.1, no dashboard), started once per test session.
+
+    :func:`pipeline.execution.connect` uses a Ray already initialised as it is, so
+    every ``execution.engine: ray`` call of the session runs on this one.
+    """
+    ray = pytest.importorskip("ray") if not os.environ.get("CI") else __import__("ray")
+    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+    ray.init(num_cpus=2, include_dashboard=False, _node_ip_address="127.0.0.1",
+             configure_logging=False, log_to_driver=False)
+    yield ray
+    ray.shutdown()
