@@ -508,9 +508,16 @@ def _commit(store: ArtifactStore, writer: ArtifactWriter, config: Config, policy
 
 
 def _plain_records(records: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
-    """Per-airport figures without the NaN a failed airport's empty cells hold."""
-    return {airport: {k: v for k, v in row.items() if not _is_missing(v)}
+    """Per-airport figures as plain JSON values (lists, not the arrays a table read gives),
+    without the empty cells of a failed airport's row."""
+    return {airport: {k: _plain(v) for k, v in row.items() if not _is_missing(v)}
             for airport, row in records.items()}
+
+
+def _plain(value: Any) -> Any:
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    return value.item() if isinstance(value, np.generic) else value
 
 
 def _is_missing(value: Any) -> bool:

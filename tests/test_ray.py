@@ -120,3 +120,21 @@ def test_dead_worker_is_reported_and_ctrl_c_cancels(local_ray: Any, tmp_path: Pa
     again = map_tasks(ray_tasks.die_or_sleep, [0, 0], ray_cfg, context=str(tmp_path))
     assert [o.value for o in again] == [0, 0]
     assert not list(tmp_path.glob("done-*"))
+
+
+def test_train_seeds_on_ray_write_the_local_policies(local_ray: Any, tmp_path: Path) -> None:
+    from pipeline.train_seeds import run_train_seeds
+    from tests.cli.test_fanout_cli import TINY_TRAIN
+    from tests.pipeline.rl.nets import grid_frames, write_graph_artifact
+
+    policies = {}
+    for engine in ("local", "ray"):
+        store = ArtifactStore(tmp_path / engine)
+        write_graph_artifact(store, "GRID", *grid_frames(3, 4))
+        cfg = load_config(overrides=[*TINY_TRAIN, *(RAY if engine == "ray" else [])])
+        table = run_train_seeds(store, cfg, [0, 1])
+        assert table["error"].tolist() == ["", ""] and not table["reused"].any()
+        arts = [store.resolve("train", p) for p in table["artifact"]]
+        policies[engine] = [(a.id, sha256_file(a.file("policy.pt"))) for a in arts]
+    assert policies["ray"] == policies["local"]
+    assert policies["local"][0] != policies["local"][1]  # two seeds, two policies
