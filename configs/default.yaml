@@ -143,3 +143,12 @@ report:
   co2_kg_per_kg_fuel: 3.16  # CO2 per kg of jet fuel burnt (ICAO: 3.16).
   aircraft: A320-class, 2 x CFM56-5B  # Aircraft the fuel figures stand for (shown in the report).
   dpi: 110  # Resolution of the PNG figures.
+
+# execution: where fan-out work runs (validate airports, experiment samples, seeds).
+execution:
+  engine: local  # local: one process, in order (no Ray needed); ray: one task per airport / sample chunk / seed (`pip install -e '.[ray]'`).
+  address: null  # Ray only. null: start a local Ray on this machine; "auto": join the cluster this machine belongs to; "ray://HOST:10001": a Ray client address.
+  num_cpus: null  # CPUs of a local Ray (null: all of this machine).
+  max_retries: 1  # Ray only: retries of a task whose worker died (a task that raised is never retried).
+  chunk_samples: 25  # Traffic samples per experiment task, on either engine (the table's floats may differ in their last bits with another value, not by engine).
+  fetch_interval_s: 1.0  # fetch-osm --airports: seconds between two Overpass requests (one request at a time per endpoint; mirrors and files are not throttled).
