@@ -78,7 +78,7 @@ def run_item(fn: Callable[[Any, Any], T], context: Any, item: Any) -> Outcome[T]
     try:
         return Outcome(value=fn(context, item))
     except Exception as exc:
-        log.warning("task %r failed: %s", item, error_line(exc))
+        log.warning("task %s failed: %s", getattr(item, "label", repr(item)), error_line(exc))
         return Outcome(error=error_line(exc), exception=_travels(exc))
 
 

@@ -532,8 +532,11 @@ def check_thresholds(result: ValidationResult) -> None:
     if not any(result.missed.values()):
         return
     parts = [f"{airport}: {', '.join(figs)}" for airport, figs in result.missed.items() if figs]
+    failed = any(f.startswith("failed: ") for figs in result.missed.values() for f in figs)
+    fix = ("Fix or drop the failed airports; retrain or adjust validate.thresholds for the "
+           "others." if failed else "Retrain or adjust validate.thresholds.")
     raise ValidationFailed(f"validation thresholds missed ({'; '.join(parts)}); evidence in "
-                           f"{result.artifact.path}. Retrain or adjust validate.thresholds.")
+                           f"{result.artifact.path}. {fix}")
 
 
 def _config_read(config: Config) -> dict[str, Any]:

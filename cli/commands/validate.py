@@ -73,8 +73,9 @@ def validate_command(
                                  for k, v in records.items()}})
     else:
         frame = result.table[list(SHOWN)].copy()
+        frame["scenarios"] = ["-" if v != v else f"{v:,.0f}" for v in frame["scenarios"]]
         for column in SHOWN[2:]:  # two decimals keep the table within 80 columns
-            frame[column] = [f"{v:.2f}" for v in frame[column]]
+            frame[column] = ["-" if v != v else f"{v:.2f}" for v in frame[column]]
         frame = frame.rename(columns=HEADERS)
         frame["gate"] = ["missed" if result.missed.get(a) else "ok"
                          for a in result.table["airport"]]  # details: the error line
