@@ -22,6 +22,14 @@ per-airport figures and the thresholds missed. Thresholds are checked *after*
 the artifact is written, so a failed CI gate still leaves its evidence:
 :func:`check_thresholds` raises :class:`~pipeline.errors.ValidationFailed`
 (exit 1) naming the airport and the figure.
+
+Each airport is one task of :func:`pipeline.execution.map_tasks` (this process,
+or a Ray task with ``execution.engine: ray``; docs/ray.md): :func:`validate_one`
+builds or reuses its graph and writes that airport's own validation artifact
+(the one a validation of that airport alone writes, so a re-run reuses it);
+the driver gathers them, in order, into the artifact of all airports. An
+airport that fails is a ``summary.parquet`` row with its ``error`` and misses
+the gate (``failed: <error>``).
 """
 
 from __future__ import annotations
@@ -40,7 +48,7 @@ from pipeline import metrics
 from pipeline.artifacts import Artifact, ArtifactStore, ArtifactWriter, StageResult
 from pipeline.config import Config, section_dict
 from pipeline.cost_model import StateGraph
-from pipeline.errors import GraphError, ValidationFailed
+from pipeline.errors import AirgroundError, GraphError, ValidationFailed
 from pipeline.execution import Outcome, map_tasks
 from pipeline.network import Network, load_network
 from pipeline.plain_route import plain_routes as plain
@@ -374,7 +382,7 @@ class _Shared:
 
 
 def run_validate(store: ArtifactStore, config: Config, policy_ref: str = "latest",
-                 graph_refs: Sequence[str] = ("latest",), *, targets: Sequence[str] = (),
+                 graph_refs: Sequence[str] = (), *, targets: Sequence[str] = (),
                  mirror: str | Path | None = None, force: bool = False,
                  progress: ProgressCallback = no_progress) -> ValidationResult:
     """Validate a policy on one or more airports and write the validation artifact.
@@ -396,7 +404,8 @@ def run_validate(store: ArtifactStore, config: Config, policy_ref: str = "latest
     policy_ref
         A train artifact: ``latest``, id (prefix) or folder.
     graph_refs
-        Annotate-segments artifacts, one per airport (``latest``, id, folder).
+        Annotate-segments artifacts, one per airport (``latest``, id, folder); ``latest``
+        when neither these nor ``targets`` are given.
     targets
         ICAO codes or ``.osm`` paths whose graphs the tasks fetch, build and annotate.
     mirror
@@ -405,11 +414,10 @@ def run_validate(store: ArtifactStore, config: Config, policy_ref: str = "latest
     Raises
     ------
     ArtifactError
-        A missing, corrupt or stale policy or graph artifact.
-    TrainingError
-        The policy's signature does not fit a graph (from ``Policy.check_compatible``).
-    GraphError
-        No scenario can be drawn at an airport.
+        A missing, corrupt or stale policy or graph artifact (checked in the driver).
+    AirgroundError
+        Every airport failed: the first one's error, e.g. ``TrainingError`` (the
+        policy's signature does not fit the graph) or ``GraphError`` (no scenario).
     """
     from pipeline.rl.policy import load_policy
 
@@ -426,7 +434,7 @@ def run_validate(store: ArtifactStore, config: Config, policy_ref: str = "latest
         first = outcomes[0]
         if first.exception is not None:
             raise first.exception
-        raise GraphError(f"{jobs[0].label}: {first.error}")
+        raise AirgroundError(f"{jobs[0].label}: {first.error}; no airport could be validated.")
     if len(jobs) == 1:
         path, _, reused = outcomes[0].value
         return _result(store.resolve(VALIDATE, path), config, reused=reused)
