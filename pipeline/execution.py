@@ -60,6 +60,12 @@ class Outcome(Generic[T]):
     def ok(self) -> bool:
         return self.error is None
 
+    def get(self) -> T:
+        """The value; the item's exception (or an :class:`AirgroundError`) when it failed."""
+        if self.error is not None:
+            raise self.exception or AirgroundError(self.error)
+        return self.value  # type: ignore[return-value]
+
 
 def error_line(exc: BaseException) -> str:
     """The one line an item's failure is reported with.

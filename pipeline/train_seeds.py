@@ -89,7 +89,7 @@ def run_train_seeds(store: ArtifactStore, config: Config, seeds: Sequence[int], 
                          on_done=lambda k, n: progress("train seeds", k, n))
     rows = []
     for seed, outcome in zip(seeds, outcomes, strict=True):
-        path, reused, summary = outcome.value if outcome.ok else ("", False, {})
+        path, reused, summary = outcome.get() if outcome.ok else ("", False, {})
         rows.append({"seed": seed, "artifact": path, "reused": reused,
                      "error": outcome.error or "",
                      **{k: summary.get(k) for k in SUMMARY_FIGURES}})
@@ -98,10 +98,10 @@ def run_train_seeds(store: ArtifactStore, config: Config, seeds: Sequence[int], 
 
 def resolve_graphs(store: ArtifactStore, config: Config, graph_ref: str | None) -> list[str]:
     """Folders of the graphs to train on: ``graph_ref``, else the latest of each airport."""
+    refs: list[tuple[str, str | None]] = [("latest", code.upper())
+                                          for code in config.env.airports]
     if graph_ref is not None and graph_ref != "latest":
         refs = [(graph_ref, None)]
-    else:
-        refs = [("latest", code.upper()) for code in config.env.airports]
     return [str(store.require_fresh(store.resolve(ANNOTATE_SEGMENTS, ref, label=label)).path)
             for ref, label in refs]
 

@@ -422,6 +422,7 @@ def run_validate(store: ArtifactStore, config: Config, policy_ref: str = "latest
     from pipeline.rl.policy import load_policy
 
     policy = load_policy(store, policy_ref)
+    assert policy.artifact is not None  # a policy loaded from the store has its artifact
     if section_dict(config.route) != policy.signature.get("cost_model"):
         log.warning("validating with route %s, the policy was trained with %s",
                     section_dict(config.route), policy.signature.get("cost_model"))
@@ -436,7 +437,7 @@ def run_validate(store: ArtifactStore, config: Config, policy_ref: str = "latest
             raise first.exception
         raise AirgroundError(f"{jobs[0].label}: {first.error}; no airport could be validated.")
     if len(jobs) == 1:
-        path, _, reused = outcomes[0].value
+        path, _, reused = outcomes[0].get()
         return _result(store.resolve(VALIDATE, path), config, reused=reused)
     return _gather(store, config, policy.artifact, jobs, outcomes, force)
 
@@ -454,6 +455,7 @@ def validate_one(shared: _Shared, job: AirportJob) -> tuple[str, str, bool]:
     graph_ref = (build_target(store, config, job.ref, mirror=shared.mirror) if job.build
                  else job.ref)
     policy = load_policy(store, shared.policy)
+    assert policy.artifact is not None
     net, art = load_network(store, graph_ref)
     writer, done = store.begin(VALIDATE, art.label, config=_config_read(config),
                                inputs=[policy.artifact, art], force=shared.force)
@@ -483,8 +485,8 @@ def _jobs(store: ArtifactStore, graph_refs: Sequence[str], targets: Sequence[str
 def _gather(store: ArtifactStore, config: Config, policy: Artifact, jobs: list[AirportJob],
             outcomes: list[Outcome], force: bool) -> ValidationResult:
     """The one artifact of several airports from their one-airport artifacts, in order."""
-    parts = [None if o.value is None else store.resolve(VALIDATE, o.value[0]) for o in outcomes]
-    graphs = [store.resolve(ANNOTATE_SEGMENTS, o.value[1]) for o in outcomes if o.ok]
+    parts = [store.resolve(VALIDATE, o.get()[0]) if o.ok else None for o in outcomes]
+    graphs = [store.resolve(ANNOTATE_SEGMENTS, o.get()[1]) for o in outcomes if o.ok]
     labels = [job.label if p is None else p.label for job, p in zip(jobs, parts, strict=True)]
     errors = {label: o.error for label, o in zip(labels, outcomes, strict=True) if not o.ok}
     read = _config_read(config)

@@ -318,7 +318,7 @@ def traffic_experiment(graph: StateGraph, sim: SimulateConfig, *,
                 "execution.engine=local to see the error where it happens.")
     rows = []
     for n in dict.fromkeys(c.aircraft for c in chunks):
-        mine = [o.value for c, o in zip(chunks, outcomes, strict=True) if c.aircraft == n]
+        mine = [o.get() for c, o in zip(chunks, outcomes, strict=True) if c.aircraft == n]
         for method in ("shared", "reservation") if reservation else ("shared",):
             parts = [m[method] for m in mine]
             row = summarize_parts(parts)
