@@ -92,11 +92,14 @@ def test_experiment_on_ray_gives_the_local_table(local_ray: Any, local_run: Any,
     tables = {}
     for engine in ("local", "ray"):
         store = copy_without(base, tmp_path / engine)
+        policy = store.list("train")[0]  # the oracle: its rollout runs inside the tasks
         sets = RAY if engine == "ray" else []
-        result = run_simulate(store, config(*sets), "router", str(graph.path), samples=20)
+        result = run_simulate(store, config(*sets), str(policy.path), str(graph.path),
+                              samples=20)
         tables[engine] = result.artifact.read_table("experiment.parquet")
     local, ray = tables["local"], tables["ray"]
     assert local["samples"].tolist() == [20] * 4  # 4 chunks of 5 samples per size
+    assert local["route_source"].tolist()[::2] == [f"policy:{policy.id}"] * 2
     assert local["conflicts"].sum() > 0  # 20 aircraft at once do meet on shared routes
     pd.testing.assert_frame_equal(local.drop(columns="seconds"), ray.drop(columns="seconds"),
                                   check_exact=True)
