@@ -28,8 +28,10 @@ or a Ray task with ``execution.engine: ray``; docs/ray.md): :func:`validate_one`
 builds or reuses its graph and writes that airport's own validation artifact
 (the one a validation of that airport alone writes, so a re-run reuses it);
 the driver gathers them, in order, into the artifact of all airports. An
-airport that fails is a ``summary.parquet`` row with its ``error`` and misses
-the gate (``failed: <error>``).
+airport that fails is a row of ``failed.parquet`` (``airport``, ``error``; the
+manifest summary's ``failed``), is shown after the others in
+:attr:`ValidationResult.table`, and misses the gate (``failed: <error>``);
+``summary.parquet`` keeps only the airports that were validated.
 """
 
 from __future__ import annotations
@@ -63,6 +65,8 @@ if TYPE_CHECKING:
 
 log = logging.getLogger(__name__)
 
+FAILED_FILE = "failed.parquet"  # airports that could not be validated: airport, error
+
 
 
 @dataclass(frozen=True)
@@ -72,7 +76,8 @@ class ValidationResult(StageResult):
     Attributes
     ----------
     table : DataFrame
-        One row per airport (the figures of :func:`pipeline.metrics.summarize`).
+        One row per airport (the figures of :func:`pipeline.metrics.summarize`), then
+        one per airport that failed (its ``error``; the other figures empty).
     missed : dict[str, list[str]]
         Per airport, the thresholds it missed (``"delta_mean 98.1 < 99"``).
     """
@@ -496,42 +501,50 @@ def _gather(store: ArtifactStore, config: Config, policy: Artifact, jobs: list[A
                                inputs=[policy, *graphs], force=force)
     if done is not None:
         return _result(done.artifact, config, reused=True)
-    scenarios = pd.concat([p.read_table("scenarios.parquet") for p in parts if p is not None],
+    done_parts = [p for p in parts if p is not None]
+    scenarios = pd.concat([p.read_table("scenarios.parquet") for p in done_parts],
                           ignore_index=True)
-    rows = [p.read_table("summary.parquet") if p is not None
-            else pd.DataFrame([{"airport": label, "error": errors[label]}])
-            for p, label in zip(parts, labels, strict=True)]
-    summary = pd.concat(rows, ignore_index=True)
-    return _result(_commit(store, writer, config, policy.id, scenarios, summary), config,
-                   reused=False)
+    summary = pd.concat([p.read_table("summary.parquet") for p in done_parts],
+                        ignore_index=True)
+    failed = pd.DataFrame({"airport": list(errors), "error": list(errors.values())})
+    return _result(_commit(store, writer, config, policy.id, scenarios, summary, failed),
+                   config, reused=False)
 
 
 def _commit(store: ArtifactStore, writer: ArtifactWriter, config: Config, policy_id: str,
-            scenarios: pd.DataFrame, summary: pd.DataFrame) -> Artifact:
+            scenarios: pd.DataFrame, summary: pd.DataFrame,
+            failed: pd.DataFrame | None = None) -> Artifact:
+    """Write the tables (``failed.parquet`` only when an airport failed) and the manifest."""
     with writer:
         writer.write_table("scenarios.parquet", scenarios)
         writer.write_table("summary.parquet", summary)
+        errors: dict[str, str] = {}
+        if failed is not None and len(failed):
+            writer.write_table(FAILED_FILE, failed)
+            errors = dict(zip(failed["airport"], failed["error"], strict=True))
         records = summary.set_index("airport").to_dict("index")
-        return store.finish(writer, {"airports": _plain_records(records),
-                                     "missed": _missed(summary, config), "policy": policy_id,
+        table = _with_failed(summary, failed)
+        return store.finish(writer, {"airports": _plain_records(records), "failed": errors,
+                                     "missed": _missed(table, config), "policy": policy_id,
                                      "greedy": config.validate.greedy}).artifact
 
 
+def _with_failed(summary: pd.DataFrame, failed: pd.DataFrame | None) -> pd.DataFrame:
+    """The per-airport table with the failed airports' rows (``error``) after the others."""
+    if failed is None or not len(failed):
+        return summary
+    return pd.concat([summary, failed], ignore_index=True)
+
+
 def _plain_records(records: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
-    """Per-airport figures as plain JSON values (lists, not the arrays a table read gives),
-    without the empty cells of a failed airport's row."""
-    return {airport: {k: _plain(v) for k, v in row.items() if not _is_missing(v)}
-            for airport, row in records.items()}
+    """Per-airport figures as plain JSON values (lists, not the arrays a table read gives)."""
+    return {airport: {k: _plain(v) for k, v in row.items()} for airport, row in records.items()}
 
 
 def _plain(value: Any) -> Any:
     if isinstance(value, np.ndarray):
         return value.tolist()
     return value.item() if isinstance(value, np.generic) else value
-
-
-def _is_missing(value: Any) -> bool:
-    return value is None or (isinstance(value, float) and math.isnan(value))
 
 
 def check_thresholds(result: ValidationResult) -> None:
@@ -565,8 +578,9 @@ def _missed(summary: pd.DataFrame, config: Config) -> dict[str, list[str]]:
 
 
 def _result(art: Artifact, config: Config, *, reused: bool) -> ValidationResult:
-    summary = art.read_table("summary.parquet")
-    return ValidationResult(art, reused, summary, _missed(summary, config))
+    failed = art.read_table(FAILED_FILE) if FAILED_FILE in art.manifest["outputs"] else None
+    table = _with_failed(art.read_table("summary.parquet"), failed)
+    return ValidationResult(art, reused, table, _missed(table, config))
 
 
 def load_validation(store: ArtifactStore, ref: str = "latest") -> Artifact:

@@ -69,7 +69,8 @@ def validate_command(
         print_json({"artifact": str(result.artifact.path), "reused": result.reused,
                     "policy": policy_id,
                     "passed": not any(result.missed.values()), "missed": result.missed,
-                    "airports": {k: {f: v[f] for f in (*JSON_FIGURES, "error") if f in v}
+                    "failed": result.artifact.summary.get("failed", {}),
+                    "airports": {k: {f: v[f] for f in JSON_FIGURES if f in v}
                                  for k, v in records.items()}})
     else:
         frame = result.table[list(SHOWN)].copy()

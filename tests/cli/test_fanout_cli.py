@@ -59,9 +59,9 @@ def test_validate_airport_list_reports_the_failed_one(tmp_path: Path, osm_mirror
                     "--set", "validate.scenarios=20", "--json")
     assert result.exit_code == 1  # the broken airport misses the gate
     out = json.loads(result.stdout)
-    assert sorted(out["airports"]) == ["BAD", "EHLE", "KJFK"]  # JSON keys are sorted
+    assert sorted(out["airports"]) == ["EHLE", "KJFK"]  # the validated ones
     assert out["airports"]["EHLE"]["delta_mean"] == 100.0
-    assert "bad.osm" in out["airports"]["BAD"]["error"]
+    assert list(out["failed"]) == ["BAD"] and "bad.osm" in out["failed"]["BAD"]
     assert out["missed"]["BAD"][0].startswith("failed: ") and out["missed"]["EHLE"] == []
     assert "BAD: failed" in result.stderr
 

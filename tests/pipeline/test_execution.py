@@ -112,7 +112,7 @@ def test_failing_airport_is_a_row_with_its_error(tmp_path: Path) -> None:
                           [str(detour.path), str(loop.path), str(square.path)],
                           targets=[str(bad)])
     table = result.table.set_index("airport")
-    assert list(table.index) == ["DTR", "LOOP", "SQR", "BAD"]
+    assert list(table.index) == ["DTR", "SQR", "LOOP", "BAD"]  # the failed ones last
     assert table.loc[["DTR", "SQR"], "delta_mean"].tolist() == [100.0, 100.0]
     assert "LOOP: no validation scenario can be drawn" in table.loc["LOOP", "error"]
     assert "bad.osm" in table.loc["BAD", "error"] and "not" in table.loc["BAD", "error"]
@@ -120,8 +120,19 @@ def test_failing_airport_is_a_row_with_its_error(tmp_path: Path) -> None:
     assert scenarios.groupby("airport").size().to_dict() == {"DTR": 30, "SQR": 30}
     assert result.missed["DTR"] == [] and result.missed["LOOP"][0].startswith("failed: LOOP")
     assert sorted(result.artifact.manifest["config"]["failed"]) == ["BAD", "LOOP"]
+    assert result.artifact.read_table("summary.parquet")["airport"].tolist() == ["DTR", "SQR"]
+    failed = result.artifact.read_table("failed.parquet")
+    assert failed["airport"].tolist() == ["LOOP", "BAD"]
+    assert sorted(result.artifact.summary["failed"]) == ["BAD", "LOOP"]
+    assert sorted(result.artifact.summary["airports"]) == ["DTR", "SQR"]
     with pytest.raises(Exception, match=r"LOOP: failed: LOOP: no validation scenario"):
         check_thresholds(result)
+    # the report reads the validated airports only
+    from pipeline.report import run_report
+
+    report = run_report(store, small(), validation_ref=str(result.artifact.path))
+    sections = report.artifact.summary["sections"]
+    assert sections["airports"] == "ok" and sections["scenarios"] == "ok"
 
 
 def test_rerun_reuses_each_airport_and_the_whole(tmp_path: Path) -> None:
