@@ -150,7 +150,7 @@ def connect(execution: ExecutionConfig) -> Any:
     try:
         if execution.address is None:
             ray.init(num_cpus=execution.num_cpus, include_dashboard=False,
-                     _node_ip_address="127.0.0.1", configure_logging=False)
+                     configure_logging=False)
             log.info("Started a local Ray with %s CPUs", ray.cluster_resources().get("CPU"))
         else:
             ray.init(address=execution.address, configure_logging=False)

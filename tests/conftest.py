@@ -39,10 +39,13 @@ def airport_params() -> list[str]:
 
 @pytest.fixture(scope="session")
 def local_ray():
-    """A local Ray (2 CPUs, 127.0.0.1, no dashboard), started once per test session.
+    """A local Ray (2 CPUs, no dashboard), started once per test session.
 
     :func:`pipeline.execution.connect` uses a Ray already initialised as it is, so
-    every ``execution.engine: ray`` call of the session runs on this one.
+    every ``execution.engine: ray`` call of the session runs on this one. The node is
+    asked for 127.0.0.1, but Ray 2.60 maps a loopback node address to the machine's
+    reachable one (``services.resolve_ip_for_localhost``) and its servers listen on
+    every interface, guarded by Ray's token authentication.
     """
     ray = pytest.importorskip("ray") if not os.environ.get("CI") else __import__("ray")
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
