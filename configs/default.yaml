@@ -188,3 +188,12 @@ zones:
   best_of_k: 8  # Priority orders tried by the prioritised planner (fcfs, shortest/longest first, then seeded random orders); the plan with the least total delay is kept.
   max_expansions: 20000  # Labels one aircraft's route-free search may expand; past it the aircraft is planned on its fastest route (waits only; counted as a fallback).
   pbs_time_limit_s: 30.0  # Wall-clock limit of the priority-based search (coordinated planner) per sample; past it the sample gets no PBS plan.
+
+# execution: where fan-out work runs (validate airports, experiment samples, seeds).
+execution:
+  engine: local  # local: one process, in order (no Ray needed); ray: one task per airport / sample chunk / seed (`pip install -e '.[ray]'`).
+  address: null  # Ray only. null: start a local Ray on this machine; "auto": join the cluster this machine belongs to; "ray://HOST:10001": a Ray client address.
+  num_cpus: null  # CPUs of a local Ray (null: all of this machine).
+  max_retries: 1  # Ray only: retries of a task whose worker died (a task that raised is never retried).
+  chunk_samples: 25  # Traffic samples per experiment task, on either engine (the table's floats may differ in their last bits with another value, not by engine).
+  fetch_interval_s: 1.0  # fetch-osm --airports: seconds between two Overpass requests (one request at a time per endpoint; mirrors and files are not throttled).

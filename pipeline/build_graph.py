@@ -37,7 +37,14 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from pipeline import geo
-from pipeline.artifacts import Artifact, ArtifactStore, ArtifactWriter, StageResult, sha256_file
+from pipeline.artifacts import (
+    MANIFEST,
+    Artifact,
+    ArtifactStore,
+    ArtifactWriter,
+    StageResult,
+    sha256_file,
+)
 from pipeline.config import BuildGraphConfig, Config, section_dict
 from pipeline.errors import ArtifactError, InputDataError
 from pipeline.osm_reader import OsmData, read_osm
@@ -192,6 +199,10 @@ def _resolve_source(store: ArtifactStore, source: str | Path
     path = Path(source)
     if path.is_file():
         return path, path.name.split(".")[0].upper(), [], {path.name: sha256_file(path)}
+    if path.is_dir() and (path / MANIFEST).is_file():
+        # a fetch-osm artifact folder (fan-out workers never read "latest")
+        fetched = store.resolve(FETCH_OSM, str(path))
+        return fetched.file("extract.osm"), fetched.label, [fetched], {}
     icao = str(source).strip().upper()
     # a label of any length: a fetched file's label is its name (LELYSTAD for lelystad.osm)
     if path.is_dir() or path.suffix or "/" in str(source) or \

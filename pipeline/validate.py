@@ -22,6 +22,16 @@ per-airport figures and the thresholds missed. Thresholds are checked *after*
 the artifact is written, so a failed CI gate still leaves its evidence:
 :func:`check_thresholds` raises :class:`~pipeline.errors.ValidationFailed`
 (exit 1) naming the airport and the figure.
+
+Each airport is one task of :func:`pipeline.execution.map_tasks` (this process,
+or a Ray task with ``execution.engine: ray``; docs/ray.md): :func:`validate_one`
+builds or reuses its graph and writes that airport's own validation artifact
+(the one a validation of that airport alone writes, so a re-run reuses it);
+the driver gathers them, in order, into the artifact of all airports. An
+airport that fails is a row of ``failed.parquet`` (``airport``, ``error``; the
+manifest summary's ``failed``), is shown after the others in
+:attr:`ValidationResult.table`, and misses the gate (``failed: <error>``);
+``summary.parquet`` keeps only the airports that were validated.
 """
 
 from __future__ import annotations
@@ -37,22 +47,25 @@ import numpy as np
 import pandas as pd
 
 from pipeline import metrics
-from pipeline.artifacts import Artifact, ArtifactStore, StageResult
+from pipeline.artifacts import Artifact, ArtifactStore, ArtifactWriter, StageResult
 from pipeline.config import Config, section_dict
 from pipeline.cost_model import StateGraph
-from pipeline.errors import GraphError, ValidationFailed
+from pipeline.errors import AirgroundError, GraphError, ValidationFailed
+from pipeline.execution import Outcome, map_tasks
 from pipeline.network import Network, load_network
 from pipeline.plain_route import plain_routes as plain
 from pipeline.plain_route import sharp_turns
 from pipeline.progress import ProgressCallback, no_progress
 from pipeline.rl import slots
 from pipeline.router import cost_to_go_table, follow_table, make_route
-from pipeline.stages import TRAIN, VALIDATE
+from pipeline.stages import ANNOTATE_SEGMENTS, TRAIN, VALIDATE
 
 if TYPE_CHECKING:
     from pipeline.rl.policy import Policy
 
 log = logging.getLogger(__name__)
+
+FAILED_FILE = "failed.parquet"  # airports that could not be validated: airport, error
 
 
 
@@ -63,7 +76,8 @@ class ValidationResult(StageResult):
     Attributes
     ----------
     table : DataFrame
-        One row per airport (the figures of :func:`pipeline.metrics.summarize`).
+        One row per airport (the figures of :func:`pipeline.metrics.summarize`), then
+        one per airport that failed (its ``error``; the other figures empty).
     missed : dict[str, list[str]]
         Per airport, the thresholds it missed (``"delta_mean 98.1 < 99"``).
     """
@@ -341,63 +355,196 @@ def _pair_columns(label: str, net: Network, pairs: np.ndarray) -> pd.DataFrame:
 # ---------------------------------------------------------------------------------- stage
 
 
+@dataclass(frozen=True)
+class AirportJob:
+    """One airport of a validation: a graph artifact folder, or a target to build first.
+
+    ``build``: ``ref`` is an ICAO code or an ``.osm`` path, fetched, built and annotated
+    (each stage reused when up to date) by the task itself. ``label`` names the airport
+    in the table (until its graph is known, for a target).
+    """
+
+    ref: str
+    label: str
+    build: bool = False
+
+    @classmethod
+    def target(cls, target: str) -> AirportJob:
+        """A job that builds ``target`` (labelled by the file's stem or the code)."""
+        path = Path(target)
+        return cls(target, (path.stem if path.suffix else path.name).upper(), build=True)
+
+
+@dataclass(frozen=True)
+class _Shared:
+    """What every airport task reads: by artifact folder, never by ``latest``."""
+
+    root: str
+    config: Config
+    policy: str
+    mirror: str | None
+    force: bool
+
+
 def run_validate(store: ArtifactStore, config: Config, policy_ref: str = "latest",
-                 graph_refs: Sequence[str] = ("latest",), *, force: bool = False,
+                 graph_refs: Sequence[str] = (), *, targets: Sequence[str] = (),
+                 mirror: str | Path | None = None, force: bool = False,
                  progress: ProgressCallback = no_progress) -> ValidationResult:
-    """Validate a policy on one or more graphs and write the validation artifact.
+    """Validate a policy on one or more airports and write the validation artifact.
+
+    Each airport is one task of :func:`pipeline.execution.map_tasks` (local or Ray, from
+    ``execution``): its graph built or reused, then its own one-airport validation
+    artifact (reused by a re-run); the driver gathers them into the one artifact. An
+    airport that fails is a row of the summary with its ``error`` (and a missed
+    threshold) when another airport succeeded; when every airport fails, the first
+    error is raised.
 
     Parameters
     ----------
     store
         The artifact store.
     config
-        Reads ``validate``, ``route`` (the cost model) and ``env.n_max`` (fallback).
+        Reads ``validate``, ``route`` (the cost model), ``env.n_max`` (fallback) and
+        ``execution``.
     policy_ref
         A train artifact: ``latest``, id (prefix) or folder.
     graph_refs
-        Annotate-segments artifacts, one per airport (``latest``, id, folder).
+        Annotate-segments artifacts, one per airport (``latest``, id, folder); ``latest``
+        when neither these nor ``targets`` are given.
+    targets
+        ICAO codes or ``.osm`` paths whose graphs the tasks fetch, build and annotate.
+    mirror
+        A folder of ``<ICAO>.osm`` files for ``targets``.
 
     Raises
     ------
     ArtifactError
-        A missing, corrupt or stale policy or graph artifact.
-    TrainingError
-        The policy's signature does not fit a graph (from ``Policy.check_compatible``).
-    GraphError
-        No scenario can be drawn at an airport.
+        A missing, corrupt or stale policy or graph artifact (checked in the driver).
+    AirgroundError
+        Every airport failed: the first one's error, e.g. ``TrainingError`` (the
+        policy's signature does not fit the graph) or ``GraphError`` (no scenario).
     """
     from pipeline.rl.policy import load_policy
 
     policy = load_policy(store, policy_ref)
-    assert policy.artifact is not None  # load_policy always sets it
-    graphs = _load_graphs(store, graph_refs)
+    assert policy.artifact is not None  # a policy loaded from the store has its artifact
     if section_dict(config.route) != policy.signature.get("cost_model"):
         log.warning("validating with route %s, the policy was trained with %s",
                     section_dict(config.route), policy.signature.get("cost_model"))
-    prepared = []
-    for label, net, _ in graphs:
-        graph = policy.prepare_graph(net, config.route, label)
-        policy.check_compatible(graph, label=label)
-        prepared.append(graph)
-    arts = [art for _, _, art in graphs]
-    labels = [label for label, _, _ in graphs]
-    writer, done = store.begin(VALIDATE, _label(labels), config=_config_read(config),
-                               inputs=[policy.artifact, *arts], force=force)
+    jobs = _jobs(store, graph_refs if graph_refs or targets else ("latest",), targets)
+    shared = _Shared(str(store.root), config, str(policy.artifact.path),
+                     None if mirror is None else str(mirror), force)
+    outcomes = map_tasks(validate_one, jobs, config.execution, context=shared,
+                         on_done=lambda k, n: progress("validate", k, n, step="airports"))
+    if not any(o.ok for o in outcomes):
+        first = outcomes[0]
+        if first.exception is not None:
+            raise first.exception
+        raise AirgroundError(f"{jobs[0].label}: {first.error}; no airport could be validated.")
+    if len(jobs) == 1:
+        path, _, reused = outcomes[0].get()
+        return _result(store.resolve(VALIDATE, path), config, reused=reused)
+    return _gather(store, config, policy.artifact, jobs, outcomes, force)
+
+
+def validate_one(shared: _Shared, job: AirportJob) -> tuple[str, str, bool]:
+    """One airport's validation artifact, its graph built or reused first.
+
+    Returns ``(validation folder, graph folder, reused)``.
+
+    The task of :func:`run_validate`; reads the policy and graph by artifact folder.
+    """
+    from pipeline.rl.policy import load_policy
+
+    store, config = ArtifactStore(shared.root), shared.config
+    graph_ref = (build_target(store, config, job.ref, mirror=shared.mirror) if job.build
+                 else job.ref)
+    policy = load_policy(store, shared.policy)
+    assert policy.artifact is not None
+    net, art = load_network(store, graph_ref)
+    writer, done = store.begin(VALIDATE, art.label, config=_config_read(config),
+                               inputs=[policy.artifact, art], force=shared.force)
+    if done is not None:
+        return str(done.artifact.path), str(art.path), True
+    graph = policy.prepare_graph(net, config.route, art.label)
+    policy.check_compatible(graph, label=art.label)
+    frame = validate_airport(art.label, graph, policy, config)
+    summary = pd.DataFrame([summarize_airport(art.label, frame)])
+    written = _commit(store, writer, config, policy.artifact.id, frame, summary)
+    return str(written.path), str(art.path), False
+
+
+def _jobs(store: ArtifactStore, graph_refs: Sequence[str], targets: Sequence[str]
+          ) -> list[AirportJob]:
+    """Graph refs resolved to folders in the driver (and deduplicated), then the targets."""
+    jobs, seen = [], set()
+    for ref in graph_refs:
+        art = store.require_fresh(store.resolve(ANNOTATE_SEGMENTS, ref))
+        if art.id not in seen:
+            seen.add(art.id)
+            jobs.append(AirportJob(str(art.path), art.label))
+    jobs += [AirportJob.target(t) for t in dict.fromkeys(targets)]
+    return jobs
+
+
+def _gather(store: ArtifactStore, config: Config, policy: Artifact, jobs: list[AirportJob],
+            outcomes: list[Outcome], force: bool) -> ValidationResult:
+    """The one artifact of several airports from their one-airport artifacts, in order."""
+    parts = [store.resolve(VALIDATE, o.get()[0]) if o.ok else None for o in outcomes]
+    graphs = [store.resolve(ANNOTATE_SEGMENTS, o.get()[1]) for o in outcomes if o.ok]
+    labels = [job.label if p is None else p.label for job, p in zip(jobs, parts, strict=True)]
+    errors = {label: o.error for label, o in zip(labels, outcomes, strict=True) if not o.ok}
+    read = _config_read(config)
+    if errors:
+        read["failed"] = dict(sorted(errors.items()))
+    writer, done = store.begin(VALIDATE, _label(labels), config=read,
+                               inputs=[policy, *graphs], force=force)
     if done is not None:
         return _result(done.artifact, config, reused=True)
-    frames = [validate_airport(label, graph, policy, config, progress)
-              for label, graph in zip(labels, prepared, strict=True)]
-    scenarios = pd.concat(frames, ignore_index=True)
-    summary = pd.DataFrame([summarize_airport(label, f) for label, f in
-                            zip(labels, frames, strict=True)])
-    missed = _missed(summary, config)
+    done_parts = [p for p in parts if p is not None]
+    scenarios = pd.concat([p.read_table("scenarios.parquet") for p in done_parts],
+                          ignore_index=True)
+    summary = pd.concat([p.read_table("summary.parquet") for p in done_parts],
+                        ignore_index=True)
+    failed = pd.DataFrame({"airport": list(errors), "error": list(errors.values())})
+    return _result(_commit(store, writer, config, policy.id, scenarios, summary, failed),
+                   config, reused=False)
+
+
+def _commit(store: ArtifactStore, writer: ArtifactWriter, config: Config, policy_id: str,
+            scenarios: pd.DataFrame, summary: pd.DataFrame,
+            failed: pd.DataFrame | None = None) -> Artifact:
+    """Write the tables (``failed.parquet`` only when an airport failed) and the manifest."""
     with writer:
         writer.write_table("scenarios.parquet", scenarios)
         writer.write_table("summary.parquet", summary)
-        done = store.finish(writer, {"airports": summary.set_index("airport").to_dict("index"),
-                                     "missed": missed, "policy": policy.artifact.id,
-                                     "greedy": config.validate.greedy})
-    return ValidationResult(done.artifact, False, summary, missed)
+        errors: dict[str, str] = {}
+        if failed is not None and len(failed):
+            writer.write_table(FAILED_FILE, failed)
+            errors = dict(zip(failed["airport"], failed["error"], strict=True))
+        records = summary.set_index("airport").to_dict("index")
+        table = _with_failed(summary, failed)
+        return store.finish(writer, {"airports": _plain_records(records), "failed": errors,
+                                     "missed": _missed(table, config), "policy": policy_id,
+                                     "greedy": config.validate.greedy}).artifact
+
+
+def _with_failed(summary: pd.DataFrame, failed: pd.DataFrame | None) -> pd.DataFrame:
+    """The per-airport table with the failed airports' rows (``error``) after the others."""
+    if failed is None or not len(failed):
+        return summary
+    return pd.concat([summary, failed], ignore_index=True)
+
+
+def _plain_records(records: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    """Per-airport figures as plain JSON values (lists, not the arrays a table read gives)."""
+    return {airport: {k: _plain(v) for k, v in row.items()} for airport, row in records.items()}
+
+
+def _plain(value: Any) -> Any:
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    return value.item() if isinstance(value, np.generic) else value
 
 
 def check_thresholds(result: ValidationResult) -> None:
@@ -408,20 +555,11 @@ def check_thresholds(result: ValidationResult) -> None:
     if not any(result.missed.values()):
         return
     parts = [f"{airport}: {', '.join(figs)}" for airport, figs in result.missed.items() if figs]
+    failed = any(f.startswith("failed: ") for figs in result.missed.values() for f in figs)
+    fix = ("Fix or drop the failed airports; retrain or adjust validate.thresholds for the "
+           "others." if failed else "Retrain or adjust validate.thresholds.")
     raise ValidationFailed(f"validation thresholds missed ({'; '.join(parts)}); evidence in "
-                           f"{result.artifact.path}. Retrain or adjust validate.thresholds.")
-
-
-def _load_graphs(store: ArtifactStore, refs: Sequence[str]
-                 ) -> list[tuple[str, Network, Artifact]]:
-    graphs, seen = [], set()
-    for ref in refs or ("latest",):
-        net, art = load_network(store, ref)
-        if art.id in seen:
-            continue
-        seen.add(art.id)
-        graphs.append((art.label, net, art))
-    return graphs
+                           f"{result.artifact.path}. {fix}")
 
 
 def _config_read(config: Config) -> dict[str, Any]:
@@ -433,13 +571,16 @@ def _label(labels: list[str]) -> str:
 
 
 def _missed(summary: pd.DataFrame, config: Config) -> dict[str, list[str]]:
-    return {row["airport"]: metrics.missed_thresholds(row, config.validate.minimums(
-        row["airport"])) for row in summary.to_dict("records")}
+    """Thresholds missed per airport; an airport that failed misses with its error."""
+    return {row["airport"]: [f"failed: {row['error']}"] if isinstance(row.get("error"), str)
+            else metrics.missed_thresholds(row, config.validate.minimums(row["airport"]))
+            for row in summary.to_dict("records")}
 
 
 def _result(art: Artifact, config: Config, *, reused: bool) -> ValidationResult:
-    summary = art.read_table("summary.parquet")
-    return ValidationResult(art, reused, summary, _missed(summary, config))
+    failed = art.read_table(FAILED_FILE) if FAILED_FILE in art.manifest["outputs"] else None
+    table = _with_failed(art.read_table("summary.parquet"), failed)
+    return ValidationResult(art, reused, table, _missed(table, config))
 
 
 def load_validation(store: ArtifactStore, ref: str = "latest") -> Artifact:
@@ -447,27 +588,32 @@ def load_validation(store: ArtifactStore, ref: str = "latest") -> Artifact:
     return store.resolve(VALIDATE, ref)
 
 
-def graph_targets(store: ArtifactStore, config: Config, targets: Sequence[str], *,
-                  mirror: str | Path | None = None,
-                  progress: ProgressCallback = no_progress) -> list[str]:
-    """Graph artifact ids for ICAO codes or OSM paths: fetch, build, annotate (reusing).
+def build_target(store: ArtifactStore, config: Config, target: str, *,
+                 mirror: str | Path | None = None,
+                 progress: ProgressCallback = no_progress) -> str:
+    """The graph artifact folder of an ICAO code or OSM path: fetch, build, annotate (reusing).
 
-    Each stage is skipped when its artifact is up to date, so this is cheap on
-    a second run.
+    Each stage is skipped when its artifact is up to date, so this is cheap on a second
+    run; each stage reads the previous one by artifact folder.
     """
     from pipeline.annotate_segments import run_annotate_segments
     from pipeline.build_graph import run_build_graph
     from pipeline.fetch_osm import run_fetch_osm
 
-    ids = []
-    for target in targets:
-        fetched = run_fetch_osm(store, config, target, mirror=mirror).artifact
-        built = run_build_graph(store, config, fetched.label, progress=progress).artifact
-        graph = run_annotate_segments(store, config, built.id, progress=progress).artifact
-        ids.append(str(graph.path))
-    return ids
+    fetched = run_fetch_osm(store, config, target, mirror=mirror).artifact
+    built = run_build_graph(store, config, str(fetched.path), progress=progress).artifact
+    return str(run_annotate_segments(store, config, str(built.path), progress=progress)
+               .artifact.path)
 
 
-__all__ = ["Scenarios", "ValidationResult", "agent_routes", "check_thresholds",
-           "draw_scenarios", "graph_targets", "load_validation", "optimal_routes",
-           "run_validate", "score", "summarize_airport", "validate_airport"]
+def graph_targets(store: ArtifactStore, config: Config, targets: Sequence[str], *,
+                  mirror: str | Path | None = None,
+                  progress: ProgressCallback = no_progress) -> list[str]:
+    """Graph artifact folders for ICAO codes or OSM paths (:func:`build_target`, in order)."""
+    return [build_target(store, config, t, mirror=mirror, progress=progress) for t in targets]
+
+
+__all__ = ["AirportJob", "Scenarios", "ValidationResult", "agent_routes", "build_target",
+           "check_thresholds", "draw_scenarios", "graph_targets", "load_validation",
+           "optimal_routes", "run_validate", "score", "summarize_airport", "validate_airport",
+           "validate_one"]

@@ -13,6 +13,7 @@ from cli.common import (
     SetOpt,
     config_from,
     console,
+    examples,
     frame_table,
     print_json,
     progress,
@@ -75,4 +76,7 @@ def match_command(
 
 
 def register(app: typer.Typer) -> None:
-    app.command("match")(match_command)
+    app.command("match", epilog=examples(
+        "airground match tracks.parquet --airport LFPO --mirror ../shared/osm",
+        "airground match day1.csv.gz day2.jsonl --graph latest --json",
+    ))(match_command)

@@ -26,6 +26,7 @@ import logging
 import math
 import os
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -347,12 +348,14 @@ def _report(progress: ProgressCallback, state: LoopState, row: dict[str, float],
 
 # ----------------------------------------------------------------------------- the stage
 
-def load_graphs(store: ArtifactStore, airports: list[str], graph_ref: str | None
-                ) -> list[tuple[Network, Artifact]]:
-    """Graphs to train on: ``graph_ref`` alone, else the latest of each airport."""
-    if graph_ref is not None and graph_ref != "latest":
+def load_graphs(store: ArtifactStore, airports: list[str],
+                graph_ref: str | Sequence[str] | None) -> list[tuple[Network, Artifact]]:
+    """Graphs to train on: ``graph_ref`` alone (or a list of them), else the latest of each."""
+    if graph_ref is None or graph_ref == "latest":
+        return [load_network(store, "latest", label=code.upper()) for code in airports]
+    if isinstance(graph_ref, str):
         return [load_network(store, graph_ref)]
-    return [load_network(store, "latest", label=code.upper()) for code in airports]
+    return [load_network(store, ref) for ref in graph_ref]  # folders resolved by a driver
 
 
 def env_graph(net: Network, label: str, cfg: Config) -> StateGraph:
@@ -377,7 +380,8 @@ def save_checkpoint(path: Path, snapshot: dict[str, Any]) -> None:
     os.replace(tmp, path)
 
 
-def run_train(store: ArtifactStore, cfg: Config, *, graph_ref: str | None = None,
+def run_train(store: ArtifactStore, cfg: Config, *,
+              graph_ref: str | Sequence[str] | None = None,
               force: bool = False, resume: bool = False,
               progress: ProgressCallback = no_progress) -> StageResult:
     """The ``train`` stage: PPO on the configured airports into a policy artifact.
@@ -385,7 +389,8 @@ def run_train(store: ArtifactStore, cfg: Config, *, graph_ref: str | None = None
     Parameters
     ----------
     graph_ref
-        An annotate-segments artifact (id or path) to train on instead of ``env.airports``.
+        An annotate-segments artifact (id or path), or a list of them, to train on instead
+        of the latest graph of each of ``env.airports``.
     force
         Retrain even when an artifact with the same fingerprint exists.
     resume
