@@ -25,6 +25,14 @@ and is checked by the detector in the tests. Waiting is allowed at every
 node, runway nodes included (not modelled: runway occupancy rules). Every
 reserved interval is widened by :data:`EPS` seconds, so times recomputed by
 :func:`~pipeline.traffic.trajectory.build_trajectories` cannot touch.
+
+Speed (issue 14): each state's moves are unpacked once per graph into Python
+tuples (:class:`_Moves`), forbidden entry intervals are cached per segment
+until a new reservation lands on it, and the common case (no reservation on
+the segment, one endless free window at its head) skips the interval
+arithmetic. The plans are those of the previous, array-per-label version
+(kept as ``tests/pipeline/traffic/reservation_reference.py`` and compared
+with this one on seeded schedules).
 """
 
 from __future__ import annotations
@@ -32,6 +40,7 @@ from __future__ import annotations
 import bisect
 import heapq
 import logging
+import weakref
 from collections import defaultdict
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -53,78 +62,153 @@ log = logging.getLogger(__name__)
 
 EPS = 1e-4
 INF = float("inf")
+_FREE = ([-INF], [INF])  # the windows of a node nobody holds
+_NONE: list[tuple[float, float]] = []  # the forbidden entries of a segment nobody uses
+
+# one move: next state, speed (m/s), transition cost, turn delay (s), length (m),
+# drive time (s), head node, segment, forward, separation time d / speed (s)
+Move = tuple[int, float, float, float, float, float, int, int, bool, float]
+# one booked leg: tail node, its hold (t0, t1), segment, enter, exit, forward, speed
+Leg = tuple[int, float, float, int, float, float, bool, float]
+
+
+@dataclass(frozen=True)
+class _Moves:
+    """Every state's moves as Python tuples, for one graph and one ``simulate`` section."""
+
+    succ: list[list[Move]]
+    head: list[int]
+    tail: list[int]
+    first_turn_s: float  # the turn delay of a first leg (heading change 0)
+
+    @classmethod
+    def of(cls, graph: StateGraph, sim: SimulateConfig) -> _Moves:
+        key = (id(graph), sim.separation_m, sim.turn_delay_s)
+        hit = _MOVES.get(key)
+        if hit is not None and hit[0]() is graph:
+            return hit[1]
+        speed = (graph.trans_speed_kt * KNOT_M_S).tolist()
+        delay = turn_delay_s(graph, graph.trans_theta, sim).tolist()
+        cost, dst = graph.trans_cost.tolist(), graph.trans_dst.tolist()
+        ptr = graph.trans_ptr.tolist()
+        moves = [_move(graph, b, v, c, t, sim) for b, v, c, t in zip(dst, speed, cost, delay,
+                                                                     strict=True)]
+        succ = [moves[ptr[a]:ptr[a + 1]] for a in range(len(ptr) - 1)]
+        out = cls(succ, graph.head.tolist(), graph.tail.tolist(),
+                  float(turn_delay_s(graph, np.zeros(1), sim)[0]))
+        _MOVES.clear()  # one graph at a time is what the experiments use
+        _MOVES[key] = (weakref.ref(graph), out)
+        return out
+
+    def first(self, graph: StateGraph, origin: int, sim: SimulateConfig) -> list[Move]:
+        """The moves out of the gate: start cost and speed, no turn delay."""
+        first, first_cost = graph.departure_costs(origin)
+        speed = (graph.start_speed_kt[first] * KNOT_M_S).tolist()
+        return [_move(graph, b, v, c, 0.0, sim)
+                for b, v, c in zip(first.tolist(), speed, first_cost.tolist(), strict=True)]
+
+
+_MOVES: dict[tuple, tuple[weakref.ref, _Moves]] = {}
+
+
+def _move(graph: StateGraph, b: int, speed: float, cost: float, delay: float,
+          sim: SimulateConfig) -> Move:
+    length = float(graph.length_m[b])
+    return (b, speed, cost, delay, length, length / speed, int(graph.head[b]), b // 2,
+            b % 2 == 0, sim.separation_m / speed)
 
 
 @dataclass
 class Reservations:
-    """Node holds and segment occupancies of the aircraft routed so far (one sample)."""
+    """Node holds and segment occupancies of the aircraft routed so far (one sample).
+
+    The free windows of every held node and the forbidden entry intervals of
+    every segment already asked about are kept up to date as holds and
+    occupancies are added (not recomputed from all reservations).
+    """
 
     sim: SimulateConfig
     nodes: dict[int, list[tuple[float, float]]] = field(default_factory=lambda: defaultdict(list))
     segments: dict[int, list[tuple[float, float, bool, float]]] = field(
         default_factory=lambda: defaultdict(list))
     _windows: dict[int, tuple[list[float], list[float]]] = field(default_factory=dict)
-    _moves: dict[str, np.ndarray] = field(default_factory=dict)
-
-    def trans_speed_m_s(self, graph: StateGraph) -> np.ndarray:
-        """Speed of every transition of the state graph in m/s (the cost model's, cached)."""
-        if "speed" not in self._moves:
-            self._moves["speed"] = graph.trans_speed_kt * KNOT_M_S
-        return self._moves["speed"]
-
-    def trans_delay_s(self, graph: StateGraph) -> np.ndarray:
-        """Turn delay of every transition (:func:`~pipeline.traffic.trajectory.turn_delay_s`)."""
-        if "delay" not in self._moves:
-            self._moves["delay"] = turn_delay_s(graph, graph.trans_theta, self.sim)
-        return self._moves["delay"]
+    _forbidden: dict[int, dict[tuple[bool, float, float], list[tuple[float, float]]]] = field(
+        default_factory=dict)
 
     def add(self, traj: Trajectories) -> None:
         """Reserve everything one (or more) aircraft's trajectory uses."""
         holds = node_holds(traj, self.sim)
         for v, t0, t1 in zip(holds.node.tolist(), holds.t0.tolist(), holds.t1.tolist(),
                              strict=True):
-            self.nodes[v].append((t0, t1))
-            self._windows.pop(v, None)
+            self.hold(v, t0, t1)
         for k, t0, t1, fw, sp in zip(traj.segment.tolist(), traj.t_enter.tolist(),
                                      traj.t_exit.tolist(), traj.forward.tolist(),
                                      traj.speed_m_s.tolist(), strict=True):
-            self.segments[k].append((t0, t1, fw, sp))
+            self.occupy(k, t0, t1, fw, sp)
+
+    def hold(self, node: int, t0: float, t1: float) -> None:
+        """Reserve ``node`` over ``[t0, t1]`` (widened by :data:`EPS`; ``t1 >= FAR_S``: for ever)."""
+        self.nodes[node].append((t0, t1))
+        lo, hi = t0 - EPS, (INF if t1 >= FAR_S else t1 + EPS)
+        windows = self._windows.get(node)
+        if windows is None:  # the first hold: copy the shared endless window
+            windows = self._windows[node] = ([-INF], [INF])
+        starts, ends = windows
+        i = bisect.bisect_right(ends, lo)  # the first window ending after lo
+        j = bisect.bisect_left(starts, hi)  # past the last window starting before hi
+        if i >= j:
+            return
+        new_s, new_e = [], []  # what is left of windows i..j-1 around [lo, hi]
+        if starts[i] < lo:
+            new_s.append(starts[i])
+            new_e.append(lo)
+        if ends[j - 1] > hi:
+            new_s.append(hi)
+            new_e.append(ends[j - 1])
+        starts[i:j], ends[i:j] = new_s, new_e
+
+    def occupy(self, segment: int, t0: float, t1: float, forward: bool, speed: float) -> None:
+        """Reserve ``segment`` from ``t0`` to ``t1`` for a move at ``speed`` m/s."""
+        self.segments[segment].append((t0, t1, forward, speed))
+        for (fw, sp, length), out in self._forbidden.get(segment, {}).items():
+            bisect.insort(out, self._interval(t0, t1, forward, speed, fw, sp, length))
+
+    def book(self, legs: list[Leg], destination: int, t_hold: float, t_free: float) -> None:
+        """Reserve one aircraft's legs and its destination hold ``[t_hold, t_free]``."""
+        for tail, h0, h1, seg, t0, t1, fw, sp in legs:
+            self.hold(tail, h0, h1)
+            self.occupy(seg, t0, t1, fw, sp)
+        self.hold(destination, t_hold, t_free)
 
     def windows(self, node: int) -> tuple[list[float], list[float]]:
         """Free windows ``(starts, ends)`` of a node, sorted (complement of its holds)."""
-        cached = self._windows.get(node)
-        if cached is not None:
-            return cached
-        starts, ends = [-INF], []
-        for t0, t1 in sorted(self.nodes.get(node, [])):
-            lo, hi = t0 - EPS, (INF if t1 >= FAR_S else t1 + EPS)
-            if lo <= starts[-1]:
-                starts[-1] = max(starts[-1], hi)
-                continue
-            ends.append(lo)
-            starts.append(hi)
-        ends.append(INF)
-        # drop windows that collapsed (a hold swallowed the next one's start)
-        keep = [i for i in range(len(starts)) if starts[i] < ends[i]]
-        out = ([starts[i] for i in keep], [ends[i] for i in keep])
-        self._windows[node] = out
-        return out
+        return self._windows.get(node, _FREE)
 
     def forbidden(self, segment: int, forward: bool, speed: float, length: float
                   ) -> list[tuple[float, float]]:
         """Open intervals of entry times forbidden on a segment, sorted by start."""
-        d = self.sim.separation_m
+        booked = self.segments.get(segment)
+        if not booked:
+            return _NONE
+        per_move = self._forbidden.setdefault(segment, {})
+        key = (forward, speed, length)
+        cached = per_move.get(key)
+        if cached is None:
+            cached = sorted(self._interval(r0, r1, fw, vr, forward, speed, length)
+                            for r0, r1, fw, vr in booked)
+            per_move[key] = cached
+        return cached
+
+    def _interval(self, r0: float, r1: float, fw: float, vr: float, forward: bool,
+                  speed: float, length: float) -> tuple[float, float]:
+        """Entry times forbidden by one occupancy ``(r0, r1, fw, vr)`` to a move (open)."""
         dur = length / speed
-        out = []
-        for r0, r1, fw, vr in self.segments.get(segment, []):
-            if fw != forward:
-                out.append((r0 - dur - EPS, r1 + EPS))
-                continue
-            late = max(r0 + d / vr, r1 - (length - d) / speed)
-            early = min(r0 - d / speed, r0 - dur + (length - d) / vr)
-            out.append((early - EPS, late + EPS))
-        out.sort()
-        return out
+        if fw != forward:
+            return (r0 - dur - EPS, r1 + EPS)
+        d = self.sim.separation_m
+        late = max(r0 + d / vr, r1 - (length - d) / speed)
+        early = min(r0 - d / speed, r0 - dur + (length - d) / vr)
+        return (early - EPS, late + EPS)
 
 
 def earliest_entry(t_lo: float, forbidden: list[tuple[float, float]]) -> float:
@@ -152,7 +236,7 @@ class Plan:
 
 
 def plan_aircraft(graph: StateGraph, res: Reservations, origin: int, destination: int,
-                  scheduled_s: float, ctg: np.ndarray) -> Plan:
+                  scheduled_s: float, ctg: np.ndarray | list[float]) -> Plan:
     """The cheapest reservation-respecting plan of one aircraft (A* over time windows).
 
     Parameters
@@ -166,26 +250,28 @@ def plan_aircraft(graph: StateGraph, res: Reservations, origin: int, destination
         No plan exists (the destination is unreachable, or blocked for ever in
         ``after_arrival="stay"`` mode).
     """
-    search = _Search(graph, res, destination, ctg)
-    first, first_cost = graph.departure_costs(origin)
-    first_speed = graph.start_speed_kt[first] * KNOT_M_S
+    return _plan(graph, res, origin, destination, scheduled_s, ctg)[0]
+
+
+def _plan(graph: StateGraph, res: Reservations, origin: int, destination: int,
+          scheduled_s: float, ctg: np.ndarray | list[float]
+          ) -> tuple[Plan, list[Leg], float, float]:
+    """:func:`plan_aircraft` and what it books: legs and the destination hold."""
+    moves = _Moves.of(graph, res.sim)
+    search = _Search(res, destination, ctg.tolist() if isinstance(ctg, np.ndarray) else ctg)
+    first = moves.first(graph, origin, res.sim)
     starts, ends = res.windows(origin)
     for ws, we in zip(starts, ends, strict=True):
         if we > scheduled_s:  # every origin window after the schedule: a gate delay
-            search.expand(-1, scheduled_s, max(ws, scheduled_s), we, 0.0, first, first_speed,
-                          first_cost, np.zeros(len(first)))
-    ptr, dst = graph.trans_ptr, graph.trans_dst
-    speed, cost, delay = res.trans_speed_m_s(graph), graph.trans_cost, res.trans_delay_s(graph)
-    while search.heap:
-        _, _, lid = heapq.heappop(search.heap)
-        state, t_arr, g, _, _, w = search.labels[lid]
-        v = int(graph.head[state])
+            search.expand(-1, scheduled_s, max(ws, scheduled_s), we, 0.0, first)
+    succ, head, labels, heap = moves.succ, moves.head, search.labels, search.heap
+    while heap:
+        _, _, lid = heapq.heappop(heap)
+        move, t_arr, g, _, _, w = labels[lid]
+        v = move[6]
         if v == destination:
-            return _unwind(search.labels, lid, scheduled_s, graph, res.sim)
-        _, ends = res.windows(v)
-        lo, hi = ptr[state], ptr[state + 1]
-        search.expand(lid, t_arr, t_arr, ends[w], g, dst[lo:hi], speed[lo:hi], cost[lo:hi],
-                      delay[lo:hi])
+            return _unwind(labels, lid, scheduled_s, origin, moves, res.sim)
+        search.expand(lid, t_arr, t_arr, res.windows(v)[1][w], g, succ[move[0]])
     raise RoutingError(f"no reservation-respecting route from node {graph.net.node_ids[origin]} "
                        f"to node {graph.net.node_ids[destination]}; check the pair is "
                        "reachable (and use simulate.after_arrival=vacate).")
@@ -194,54 +280,55 @@ def plan_aircraft(graph: StateGraph, res: Reservations, origin: int, destination
 class _Search:
     """Labels, heap and the expansion rule of one :func:`plan_aircraft` call."""
 
-    def __init__(self, graph: StateGraph, res: Reservations, destination: int,
-                 ctg: np.ndarray):
-        self.graph, self.res, self.destination, self.ctg = graph, res, destination, ctg
+    def __init__(self, res: Reservations, destination: int, ctg: list[float]):
+        self.res, self.destination, self.ctg = res, destination, ctg
+        self.stay = res.sim.after_arrival == "stay"
         self.heap: list[tuple[float, int, int]] = []
-        # label: state, arrival at its head, cost so far, parent label, departure time,
+        # label: move, arrival at its head, cost so far, parent label, departure time,
         # free window of the head it arrived in (kept: recomputing it by bisection can fall
         # a rounding error before the window's start)
-        self.labels: list[tuple[int, float, float, int, float, int]] = []
+        self.labels: list[tuple[Move, float, float, int, float, int]] = []
         self.best: dict[tuple[int, int], float] = {}
 
     def expand(self, parent: int, t_arr: float, t_from: float, w_end: float, g: float,
-               nxt: np.ndarray, speed_m_s: np.ndarray, cost: np.ndarray, delay: np.ndarray
-               ) -> None:
+               moves: list[Move]) -> None:
         """Push one label per (next state, reachable free window of its head).
 
         ``t_arr`` is when the aircraft reached the node (its schedule at the
         gate), ``t_from`` the earliest it can hold the node, ``w_end`` the end
-        of the node's free window its hold must fit in. ``speed_m_s``, ``cost`` and
-        ``delay`` are each move's speed, transition cost (the cost model's arrays)
-        and turn delay.
+        of the node's free window its hold must fit in; ``moves`` the node's
+        moves (:data:`Move`).
         """
-        graph, res, sim = self.graph, self.res, self.res.sim
-        for b, speed, c, turn_delay in zip(nxt.tolist(), speed_m_s.tolist(), cost.tolist(),
-                                           delay.tolist(), strict=True):
-            if not np.isfinite(self.ctg[b]):
+        res, ctg, best, labels, heap = self.res, self.ctg, self.best, self.labels, self.heap
+        free, segments = res._windows, res.segments
+        for move in moves:
+            b, speed, c, turn_delay, length, dur, head, seg, fw, sep_dt = move
+            h = ctg[b]
+            if not h < INF:
                 continue
-            length = float(graph.length_m[b])
-            dur = length / speed
             t_lo = t_from + turn_delay
-            t_hi = w_end - sim.separation_m / speed  # the hold here ends inside the window
+            t_hi = w_end - sep_dt  # the hold here ends inside the window
             if t_lo > t_hi:
                 continue
-            head = int(graph.head[b])
-            margin = 0.0
-            if head == self.destination:
-                margin = INF if sim.after_arrival == "stay" else sim.separation_m / speed
-            forbidden = res.forbidden(b // 2, b % 2 == 0, speed, length)
-            windows = res.windows(head)
-            for t_dep, w in _departures(t_lo, t_hi, dur, forbidden, windows, margin):
+            windows = free.get(head, _FREE)
+            if windows is _FREE and not segments.get(seg):  # nothing booked: go now
+                found = [(t_lo, 0)]
+            else:
+                margin = 0.0
+                if head == self.destination:
+                    margin = INF if self.stay else sep_dt
+                found = _departures(t_lo, t_hi, dur, res.forbidden(seg, fw, speed, length),
+                                    windows, margin)
+            for t_dep, w in found:
                 key = (b, w)
                 g_new = g + (t_dep - t_arr) + c
-                if g_new >= self.best.get(key, INF):
+                if g_new >= best.get(key, INF):
                     continue
-                self.best[key] = g_new
+                best[key] = g_new
                 arrive = max(t_dep + dur, windows[0][w])
-                self.labels.append((b, arrive, g_new, parent, t_dep, w))
-                lid = len(self.labels) - 1
-                heapq.heappush(self.heap, (g_new + float(self.ctg[b]), lid, lid))
+                labels.append((move, arrive, g_new, parent, t_dep, w))
+                lid = len(labels) - 1
+                heapq.heappush(heap, (g_new + h, lid, lid))
 
 
 def _departures(t_lo: float, t_hi: float, dur: float, forbidden: list[tuple[float, float]],
@@ -267,23 +354,39 @@ def _departures(t_lo: float, t_hi: float, dur: float, forbidden: list[tuple[floa
     return out
 
 
-def _unwind(labels: list, lid: int, scheduled: float, graph: StateGraph, sim: SimulateConfig
-            ) -> Plan:
+def _unwind(labels: list, lid: int, scheduled: float, origin: int, moves: _Moves,
+            sim: SimulateConfig) -> tuple[Plan, list[Leg], float, float]:
+    """The plan ending at label ``lid`` and the reservations it makes.
+
+    The times are :func:`~pipeline.traffic.trajectory.build_trajectories`'s for
+    the plan, computed the same way (wait = turn delay + wait, cumulative sum of
+    wait + length / speed), so they are the floats the detector later sees.
+    """
     chain = []
     while lid >= 0:
         chain.append(labels[lid])
         lid = labels[lid][3]
     chain.reverse()
-    states = [c[0] for c in chain]
-    first = np.zeros(len(states), bool)
-    first[0] = True
-    theta, _ = leg_speeds(graph, np.asarray(states, np.int64), first)
-    waits, t_prev = [], scheduled
-    for (_, t_arr, _, _, t_dep, _), turn in zip(chain, turn_delay_s(graph, theta, sim).tolist(),
-                                                strict=True):
-        waits.append(max(t_dep - t_prev - turn, 0.0))
+    waits, legs = [], []
+    t_prev, done, tail, turn = scheduled, 0.0, origin, moves.first_turn_s
+    t_hold = 0.0
+    for k, (move, t_arr, _, _, t_dep, _) in enumerate(chain):
+        if k:
+            turn = move[3]
+        wait = max(t_dep - t_prev - turn, 0.0)
+        waits.append(wait)
         t_prev = t_arr
-    return Plan(states, waits, chain[-1][2])
+        dur = move[5]
+        done += (turn + wait) + dur
+        t_exit = scheduled + done
+        t_enter = t_exit - dur
+        legs.append((tail, t_enter if k == 0 else t_hold, t_enter + move[9], move[7],
+                     t_enter, t_exit, move[8], move[1]))
+        t_hold, tail = t_exit, move[6]
+    last = chain[-1][0]
+    t_free = FAR_S if sim.after_arrival == "stay" else t_hold + last[9]
+    plan = Plan([c[0][0] for c in chain], waits, chain[-1][2])
+    return plan, legs, t_hold, t_free
 
 
 def reserve_routes(graph: StateGraph, origins: Sequence[int], destinations: Sequence[int],
@@ -318,21 +421,23 @@ def reserve_routes(graph: StateGraph, origins: Sequence[int], destinations: Sequ
     res = Reservations(sim)
     order = sorted(range(len(origins)), key=lambda i: (float(scheduled_s[i]), i))
     plans: dict[int, Plan] = {}
+    ctg_lists: dict[int, list[float]] = {}
     blocked = {} if unrouted is None else unrouted
     for i in order:
         dest = int(destinations[i])
         if dest not in ctg_of:
             ctg_of[dest] = cost_to_go(graph, dest)
+        if dest not in ctg_lists:
+            ctg_lists[dest] = np.asarray(ctg_of[dest]).tolist()
         try:
-            plan = plan_aircraft(graph, res, int(origins[i]), dest, float(scheduled_s[i]),
-                                 ctg_of[dest])
+            plan, legs, t_hold, t_free = _plan(graph, res, int(origins[i]), dest,
+                                               float(scheduled_s[i]), ctg_lists[dest])
         except RoutingError as exc:
             blocked[i] = str(exc)
             plans[i] = Plan([], [], INF)
             continue
         plans[i] = plan
-        res.add(build_trajectories(graph, [plan.states], [scheduled_s[i]], sim,
-                                   waits=[np.asarray(plan.waits)]))
+        res.book(legs, dest, t_hold, t_free)
     if blocked:
         log.info("Reserved routes for %d of %d aircraft (%d not routable)",
                  len(origins) - len(blocked), len(origins), len(blocked))
