@@ -108,7 +108,8 @@ def bench(label: str, net: Network, policy: Policy, cfg: Config, repeat: int) ->
     scen = draw_scenarios(graph, label, cfg.validate.scenarios, cfg.validate.seed,
                           policy.slots_for(graph), pool)
     pairs = scen.pairs
-    kw = {"label": label, "greedy": True, "alpha": cfg.validate.step_limit_alpha, "seed": 0}
+    kw = {"label": label, "greedy": True, "alpha": cfg.validate.step_limit_alpha, "seed": 0,
+          "optimal": optimal_routes(graph, scen)}
     row = {
         "airport": label, "nodes": net.n_nodes, "states": graph.n_states,
         "scenarios": len(pairs),

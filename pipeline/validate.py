@@ -237,25 +237,40 @@ def plain_routes(graph: StateGraph, pairs: np.ndarray) -> pd.DataFrame:
 
 
 def agent_routes(graph: StateGraph, policy: Policy, scenarios: Scenarios, *, label: str,
-                 greedy: bool, alpha: float, seed: int) -> pd.DataFrame:
+                 greedy: bool, alpha: float, seed: int,
+                 optimal: pd.DataFrame | None = None) -> pd.DataFrame:
     """Run the policy on every scenario at once and price each route with the cost model.
 
     The env tables are built for the scenarios' destinations from their exact
     cost-to-go (no second Dijkstra), then :func:`pipeline.rl.policy.rollout`.
+    With ``optimal`` (:func:`optimal_routes` of the scenarios) its costs are
+    the optimal ones, so the rollout skips its optimal pass, and the tables skip
+    the hop counts of every state: the step limits are then the tables' counts
+    walked for the scenarios' departures only
+    (:func:`pipeline.rl.scenarios.walk_hops`). Without it both come from the
+    full tables (the same numbers).
 
     Columns: ``reached``, ``steps``, ``invalid_actions``, ``n_agent``,
     ``cost_agent_s`` (inf when not reached), ``taxi_time_agent_s``,
     ``length_agent_m``, ``agent_nodes``, ``agent_states``, ``reward``.
     """
+    import torch
+
     from pipeline.rl.policy import rollout
     from pipeline.rl.scenarios import build_tables
 
     ctg = scenarios.ctg.astype(np.float32)
     tables = build_tables([(label, graph)], policy.slots_for(graph),
                           destinations=[scenarios.destinations], departures_per_destination=0,
-                          ctg_fn=lambda _graph, _dest: ctg)
+                          ctg_fn=lambda _graph, _dest: ctg, hops=optimal is None)
+    known = None
+    if optimal is not None:  # the step limits from the tables' counts, as without it
+        ap = tables.airports[0]
+        sp = tables.sp_nodes(torch.as_tensor(ap.dest_offset + scenarios.row),
+                             torch.as_tensor(ap.departure_state(scenarios.pairs[:, 0])))
+        known = {"n_optimal": sp.numpy(), "cost_optimal_s": optimal["cost_optimal_s"]}
     raw = rollout(policy, tables, scenarios.pairs, greedy=greedy, alpha=alpha, seed=seed,
-                  label=label)
+                  label=label, optimal=known)
     rows = []
     for rec in raw.to_dict("records"):
         states = [int(x) for x in rec["state_path"]]
@@ -310,7 +325,7 @@ def validate_airport(label: str, graph: StateGraph, policy: Policy, config: Conf
     optimal = optimal_routes(graph, scenarios)
     progress("validate", 1, 3, airport=label, step="agent")
     agent = agent_routes(graph, policy, scenarios, label=label, greedy=cfg.greedy,
-                         alpha=cfg.step_limit_alpha, seed=cfg.seed)
+                         alpha=cfg.step_limit_alpha, seed=cfg.seed, optimal=optimal)
     progress("validate", 2, 3, airport=label, step="baseline")
     frame = pd.concat([_pair_columns(label, net, pairs), optimal, agent], axis=1)
     frame = pd.concat([frame, plain_routes(graph, pairs)], axis=1)

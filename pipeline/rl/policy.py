@@ -394,9 +394,9 @@ def _check_pairs(tables: TaxiTables, ap: Any, pairs: np.ndarray, rows: np.ndarra
                                f"n_max={tables.n_max}; pick another departure.")
         if dep == dest:
             raise RoutingError(f"departure and destination are both node {node_ids[dep]}.")
-        hop = tables.hops[int(tables.dest_base[ap.dest_offset + row])
-                          + int(ap.departure_state(dep)) - ap.state_offset]
-        if hop < 0:
+        ctg = tables.ctg[int(tables.dest_base[ap.dest_offset + row])
+                         + int(ap.departure_state(dep)) - ap.state_offset]
+        if not torch.isfinite(ctg):  # the tables' hop count is -1 exactly there
             raise RoutingError(f"node {node_ids[dest]} cannot be reached from node "
                                f"{node_ids[dep]}; pick a reachable pair.")
 

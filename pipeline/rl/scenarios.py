@@ -141,6 +141,9 @@ class TaxiTables:
 
     def sp_nodes(self, dest: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
         """Node count of the optimal route from ``state`` to destination row ``dest``."""
+        if self.hops.numel() == 0 and self.ctg.numel() > 0:  # built with hops=False
+            return torch.as_tensor(walk_hops(self, np.asarray(dest), np.asarray(state)),
+                                   dtype=torch.int64) + 1
         return self.hops[self.flat_index(dest, state)].to(torch.int64) + 1
 
     def with_pairs(self, states: np.ndarray | torch.Tensor, dests: np.ndarray | torch.Tensor
@@ -155,7 +158,8 @@ class TaxiTables:
 def build_tables(graphs: Sequence[tuple[str, StateGraph]], n_max: int, *,
                  destinations_per_airport: int = 512, departures_per_destination: int = 64,
                  seed: int = 0, destinations: Sequence[np.ndarray] | None = None,
-                 ctg_fn: CtgFn | None = None, obs_power: float = 1.0) -> TaxiTables:
+                 ctg_fn: CtgFn | None = None, obs_power: float = 1.0,
+                 hops: bool = True) -> TaxiTables:
     """Precompute slots, cost-to-go, hops and the training pair pool for some airports.
 
     Parameters
@@ -173,6 +177,10 @@ def build_tables(graphs: Sequence[tuple[str, StateGraph]], n_max: int, *,
         :func:`pipeline.router.cost_to_go_table`.
     obs_power
         Observation sharpening exponent (see :func:`pipeline.rl.env.observe`).
+    hops
+        Also count the optimal moves of every (destination, state) (``TaxiTables.hops``, the
+        step limits of sampled pairs); ``False`` for a caller that knows its pairs'
+        optimal routes (validation): the tables then hold no hops and no training pool.
 
     Raises
     ------
@@ -188,7 +196,7 @@ def build_tables(graphs: Sequence[tuple[str, StateGraph]], n_max: int, *,
     for k, (label, graph) in enumerate(graphs):
         part = _airport_part(label, graph, n_max, rng, destinations_per_airport,
                              None if destinations is None else np.asarray(destinations[k]),
-                             departures_per_destination, ctg_fn)
+                             departures_per_destination if hops else 0, ctg_fn, hops)
         part["offsets"] = (state_off, node_off, dest_off, flat_off)
         airports.append(AirportTables(label, graph, state_off, node_off, part["n_states"],
                                       part["dest"], dest_off, part["departure_ok"]))
@@ -210,7 +218,7 @@ def _router_ctg(graph: StateGraph, destinations: np.ndarray) -> np.ndarray:
 
 def _airport_part(label: str, graph: StateGraph, n_max: int, rng: np.random.Generator,
                   n_dest: int, destinations: np.ndarray | None, per_dest: int,
-                  ctg_fn: CtgFn) -> dict:
+                  ctg_fn: CtgFn, with_hops: bool = True) -> dict:
     try:
         seg_slots, seg_cost = candidates(graph, n_max)
     except GraphError as exc:
@@ -240,11 +248,12 @@ def _airport_part(label: str, graph: StateGraph, n_max: int, rng: np.random.Gene
     ctg_seg = np.asarray(ctg_fn(graph, destinations), np.float32)
     ctg = np.empty((len(destinations), n_seg + n_nodes), np.float32)
     ctg[:, :n_seg] = ctg_seg
-    hops = np.empty(ctg.shape, np.int32)
+    hops = np.empty(ctg.shape if with_hops else (len(destinations), 0), np.int32)
     for lo in range(0, len(destinations), _CHUNK):
         hi = min(lo + _CHUNK, len(destinations))
         ctg[lo:hi, n_seg:] = _slot_best(dep_slots, dep_cost, ctg_seg[lo:hi])[0]
-        hops[lo:hi] = _hops(slots, cost, ctg[lo:hi], head, destinations[lo:hi])
+        if with_hops:
+            hops[lo:hi] = _hops(slots, cost, ctg[lo:hi], head, destinations[lo:hi])
     pairs = _pair_pool(rng, ctg[:, n_seg:], departure_ok, destinations, per_dest)
     if per_dest > 0 and len(pairs) == 0:
         raise TrainingError(f"{label}: no reachable departure/destination pair (among "
@@ -281,6 +290,40 @@ def _hops(slots: np.ndarray, cost: np.ndarray, ctg: np.ndarray, head: np.ndarray
         dist = dist + np.take_along_axis(dist, jump, 1)
         jump = np.take_along_axis(jump, jump, 1)
     return np.where(reach, np.minimum(dist, 2**31 - 1), -1).astype(np.int32)
+
+
+def walk_hops(tables: TaxiTables, dest: np.ndarray, state: np.ndarray) -> np.ndarray:
+    """``tables.hops`` at (destination row, global state) pairs, without the full table.
+
+    Follows the same arg-min slot (float64 slot cost + float32 cost-to-go, first
+    minimum) from each state until it stands at its destination or at a state
+    without a finite move, counting the moves (capped like :func:`_hops`'s
+    pointer doubling); -1 where the state cannot reach the destination.
+    """
+    dest, cur = np.asarray(dest, np.int64).ravel(), np.asarray(state, np.int64).ravel()
+    slots, cost, ctg = tables.slots.numpy(), tables.slot_cost64, tables.ctg.numpy()
+    head, dest_node = tables.head_node.numpy(), tables.dest_node.numpy()
+    base = tables.dest_base.numpy()[dest] - tables.dest_state_offset.numpy()[dest]
+    reach = np.isfinite(ctg[base + cur])
+    count = np.zeros(len(cur), np.int64)
+    live = reach.copy()
+    cap = 2 ** (int(np.ceil(np.log2(max(len(slots), 2)))) + 1)
+    for _ in range(cap):
+        idx = np.flatnonzero(live)
+        if len(idx) == 0:
+            break
+        at, b = cur[idx], base[idx]
+        sl = slots[at]
+        nxt = ctg[b[:, None] + np.where(sl >= 0, sl, 0)]
+        total = np.where(sl >= 0, cost[at] + nxt, np.inf)
+        arg = total.argmin(axis=1)
+        best = total[np.arange(len(idx)), arg]
+        stop = ((head[at] == dest_node[dest[idx]]) | ~np.isfinite(ctg[b + at])
+                | ~np.isfinite(best))
+        count[idx[~stop]] += 1
+        live[idx[stop]] = False
+        cur[idx[~stop]] = sl[np.arange(len(idx)), arg][~stop]
+    return np.where(reach, np.minimum(count, 2**31 - 1), -1)
 
 
 def _pair_pool(rng: np.random.Generator, dep_ctg: np.ndarray, departure_ok: np.ndarray,
