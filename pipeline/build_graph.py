@@ -32,9 +32,6 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 from numpy.typing import NDArray
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
-from scipy.spatial import cKDTree
 
 from pipeline import geo
 from pipeline.artifacts import Artifact, ArtifactStore, ArtifactWriter, StageResult, sha256_file
@@ -298,6 +295,10 @@ def _make_nodes(osm: OsmData, ways: _Ways) -> tuple[_Net, NDArray, NDArray]:
 def _merge_duplicates(net: _Net, osm: OsmData, ways: _Ways, vertex_node: NDArray,
                       tagged_node: NDArray, cfg: BuildGraphConfig, counts: dict[str, Any]) -> None:
     """Fold nodes at the same place (and level) into one; tagged nodes win."""
+    from scipy.sparse import coo_matrix  # scipy here only: annotate-segments starts faster
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
     counts["repeated_node_entries"] = osm.repeated_nodes
     counts["duplicate_nodes_merged"] = 0
     pairs = cKDTree(net.xy).query_pairs(cfg.duplicate_tolerance_m, output_type="ndarray")
@@ -378,6 +379,8 @@ def _crossings(net: _Net, osm: OsmData, ways: _Ways, cfg: BuildGraphConfig,
 
 def _crossing_pairs(net: _Net) -> tuple[NDArray, NDArray, NDArray, NDArray]:
     """Edge pairs that cross properly and share no endpoint, with the crossing fractions."""
+    from scipy.spatial import cKDTree
+
     empty = np.zeros(0, np.int64)
     if len(net.ea) < 2:
         return empty, empty, np.zeros(0), np.zeros(0)
@@ -419,6 +422,9 @@ def _split_edges(net: _Net, cuts: list[tuple[int, float, int]]) -> None:
 def _components(net: _Net, osm: OsmData, ways: _Ways, cfg: BuildGraphConfig,
                 counts: dict[str, Any], problems: list[str]) -> pd.DataFrame:
     """Label connected components; keep the largest (by nodes) unless ``keep_components=all``."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
     n = len(net.osm_id)
     graph = coo_matrix((np.ones(len(net.ea)), (net.ea, net.eb)), shape=(n, n))
     _, label = connected_components(graph, directed=False)
@@ -476,6 +482,8 @@ class _Snapper:
     """Nearest points on the kept network; cuts are applied to the edges at the end."""
 
     def __init__(self, net: _Net, max_m: float):
+        from scipy.spatial import cKDTree
+
         self.net, self.max_m = net, max_m
         self.on_net = np.zeros(len(net.osm_id), dtype=bool)
         self.on_net[net.ea] = True

@@ -47,37 +47,60 @@ def render_graph(path: str | Path, nodes: pd.DataFrame, lines: list[NDArray],
     import matplotlib
 
     matplotlib.use("Agg")
-    from matplotlib.collections import LineCollection
+    from matplotlib.collections import LineCollection, PathCollection
     from matplotlib.figure import Figure
+    from matplotlib.lines import Line2D
 
     lat0 = float(nodes["lat"].mean())
     wide = max(float(np.ptp(nodes["lon"])) * np.cos(np.radians(lat0)), 1e-6)
     height = float(np.clip(8.5 * float(np.ptp(nodes["lat"])) / wide / 0.89, 5.0, 14.0))
     fig = Figure(figsize=(12, height), dpi=100)
     ax = fig.add_subplot()
+    aeroway = np.asarray(aeroway)
+    handles = []
     for kind, (colour, width, label) in SEGMENT_STYLE.items():
-        chosen = [line for line, a in zip(lines, aeroway, strict=True) if a == kind]
-        if chosen:
-            ax.add_collection(LineCollection(chosen, colors=colour, linewidths=width,
-                                             label=f"{label} ({len(chosen)})"))
+        chosen = np.flatnonzero(aeroway == kind)
+        if len(chosen):  # one compound path per style: one artist, drawn in one pass
+            ax.add_collection(PathCollection([polyline_path([lines[i] for i in chosen])],
+                                             facecolors="none", edgecolors=colour,
+                                             linewidths=width))
+            handles.append(Line2D([], [], color=colour, linewidth=width,
+                                  label=f"{label} ({len(chosen)})"))
     if len(dropped):
         pieces = dropped[["a_lon", "a_lat", "b_lon", "b_lat"]].to_numpy().reshape(-1, 2, 2)
-        ax.add_collection(LineCollection(pieces, colors=DROPPED_COLOUR, linewidths=1.2,
-                                         linestyles="dashed",
-                                         label=f"dropped components ({len(dropped)} edges)"))
+        handles.append(ax.add_collection(LineCollection(
+            pieces, colors=DROPPED_COLOUR, linewidths=1.2, linestyles="dashed",
+            label=f"dropped components ({len(dropped)} edges)")))
     for kind, (marker, colour, size, label) in NODE_STYLE.items():
         chosen = nodes[nodes["kind"] == kind]
         if len(chosen):
-            ax.scatter(chosen["lon"], chosen["lat"], s=size, marker=marker, c=colour,
-                       linewidths=0, zorder=3, label=f"{label} ({len(chosen)})")
-    ax.autoscale()
+            handles.append(ax.scatter(chosen["lon"], chosen["lat"], s=size, marker=marker,
+                                      c=colour, linewidths=0, zorder=3,
+                                      label=f"{label} ({len(chosen)})"))
+    ax.autoscale_view()
     ax.set_aspect(1.0 / np.cos(np.radians(lat0)))
     ax.set_title(title)
     ax.set_xlabel("longitude")
     ax.set_ylabel("latitude")
-    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, markerscale=2)
+    ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, markerscale=2)
     ax.text(0.99, 0.01, "© OpenStreetMap contributors", transform=ax.transAxes, ha="right",
             va="bottom", fontsize=7, color="#444444")
     fig.subplots_adjust(left=0.08, right=0.78, bottom=0.07, top=0.94)
     fig.savefig(path, pil_kwargs={"compress_level": 1})
     return Path(path)
+
+
+def polyline_path(lines: list[NDArray]):
+    """One matplotlib ``Path`` of many polylines (a MOVETO at the start of each).
+
+    >>> path = polyline_path([np.zeros((2, 2)), np.ones((3, 2))])
+    >>> path.codes.tolist()
+    [1, 2, 1, 2, 2]
+    """
+    from matplotlib.path import Path as MplPath
+
+    vertices = np.concatenate(lines) if lines else np.zeros((0, 2))
+    codes = np.full(len(vertices), MplPath.LINETO, np.uint8)
+    starts = np.cumsum([0] + [len(line) for line in lines[:-1]]) if lines else []
+    codes[np.asarray(starts, np.int64)] = MplPath.MOVETO
+    return MplPath(vertices, codes)

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import pandas as pd
 import typer
 
 from cli.common import (
@@ -22,18 +22,11 @@ from cli.common import (
     summary_table,
 )
 from pipeline.errors import UsageError
-from pipeline.route import (
-    Router,
-    batch_summary,
-    check_output,
-    load_router,
-    read_pairs,
-    route_geojson,
-    route_pair,
-    route_pairs,
-    route_steps,
-    write_routes,
-)
+
+if TYPE_CHECKING:  # pipeline.route (networkx, scipy) is imported when the command runs
+    import pandas as pd
+
+    from pipeline.route import Router
 
 ENDPOINT_HELP = ("OSM node id, stand/gate ref, holding-position ref or runway designator "
                  "(prefixes node:, stand:, gate:, hold:, runway: when ambiguous).")
@@ -64,6 +57,9 @@ def route_command(
     json_out: bool = JsonOpt,
 ) -> None:
     """Route between two endpoints (A*, docs/design.md §4), or every pair of a CSV (--pairs)."""
+    from pipeline.route import (check_output, load_router, read_pairs, route_geojson,
+                                route_pair, route_steps)
+
     state = state_of(ctx)
     cfg = config_from(config, sets).route
     if pairs is None and (origin is None or destination is None):
@@ -103,6 +99,8 @@ def route_command(
 
 def _batch(state: State, router: Router, frame: pd.DataFrame, target: Path, plain: bool,
            json_out: bool) -> None:
+    from pipeline.route import batch_summary, route_pairs, write_routes
+
     with progress(state, enabled=not json_out) as callback:
         routes = route_pairs(router, frame, plain=plain, progress=callback)
     meta = {**router.meta, "plain": plain}
