@@ -76,7 +76,7 @@ def main() -> None:
         times["reference"].append(t)
         t, got = cpu_s(plan(reservation))
         times["planner"].append(t)
-        t, found = cpu_s(lambda: [detect_conflicts(graph, g, sim) for g in got])
+        t, found = cpu_s(lambda got=got: [detect_conflicts(graph, g, sim) for g in got])
         times["detector"].append(t)
     same = all(np.array_equal(getattr(a, k), getattr(b, k)) for a, b in zip(got, want, strict=True)
                for k in ("state", "wait_s", "t_enter", "t_exit"))

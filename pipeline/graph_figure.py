@@ -82,7 +82,8 @@ def render_graph(path: str | Path, nodes: pd.DataFrame, lines: list[NDArray],
     ax.set_title(title)
     ax.set_xlabel("longitude")
     ax.set_ylabel("latitude")
-    ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, markerscale=2)
+    ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8,
+              markerscale=2)
     ax.text(0.99, 0.01, "© OpenStreetMap contributors", transform=ax.transAxes, ha="right",
             va="bottom", fontsize=7, color="#444444")
     fig.subplots_adjust(left=0.08, right=0.78, bottom=0.07, top=0.94)

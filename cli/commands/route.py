@@ -57,8 +57,14 @@ def route_command(
     json_out: bool = JsonOpt,
 ) -> None:
     """Route between two endpoints (A*, docs/design.md §4), or every pair of a CSV (--pairs)."""
-    from pipeline.route import (check_output, load_router, read_pairs, route_geojson,
-                                route_pair, route_steps)
+    from pipeline.route import (
+        check_output,
+        load_router,
+        read_pairs,
+        route_geojson,
+        route_pair,
+        route_steps,
+    )
 
     state = state_of(ctx)
     cfg = config_from(config, sets).route

@@ -131,7 +131,8 @@ def make_optimizer(actor_net: nn.Module, critic_net: nn.Module, cfg: Config
                    ) -> torch.optim.Adam:
     """Adam with separate actor and critic learning rates."""
     return torch.optim.Adam([{"params": actor_net.parameters(), "lr": cfg.optim.lr_actor},
-                             {"params": critic_net.parameters(), "lr": cfg.optim.lr_critic}])
+                             {"params": critic_net.parameters(), "lr": cfg.optim.lr_critic}],
+                            foreach=True)
 
 
 def seed_everything(cfg: Config) -> None:
@@ -200,7 +201,7 @@ def ppo_update(data: TensorDictBase, loss_module: ClipPPOLoss, gae: GAE,
         gae(data)
     flat = data.reshape(-1)
     buffer.empty()
-    buffer.extend(flat)
+    buffer.extend(flat.select(*loss_keys(loss_module, flat)))
     params = [p for group in optimizer.param_groups for p in group["params"]]
     sums: dict[str, float] = {}
     count = 0
@@ -225,6 +226,18 @@ def ppo_update(data: TensorDictBase, loss_module: ClipPPOLoss, gae: GAE,
     result["loss/explained_variance"] = (1.0 - float((target - value).var()) / var
                                          if var > 0 else float("nan"))
     return result
+
+
+def loss_keys(loss_module: ClipPPOLoss, data: TensorDictBase) -> list[Any]:
+    """The keys of a batch the loss reads once GAE has run (minibatches copy only these).
+
+    The loss' own ``in_keys`` without the ``next`` ones (read by the value estimator,
+    which has already run), plus the advantage, value target and state value.
+    """
+    keys = [k for k in loss_module.in_keys if not (isinstance(k, tuple) and k[0] == "next")]
+    keys += ["advantage", "value_target", "state_value"]
+    present = set(data.keys(include_nested=True))
+    return [k for k in dict.fromkeys(keys) if k in present]
 
 
 def train_loop(cfg: Config, tables: TaxiTables, *, state: LoopState | None = None,

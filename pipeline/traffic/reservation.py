@@ -54,7 +54,6 @@ from pipeline.traffic.conflicts import FAR_S, node_holds
 from pipeline.traffic.trajectory import (
     Trajectories,
     build_trajectories,
-    leg_speeds,
     turn_delay_s,
 )
 
@@ -77,8 +76,6 @@ class _Moves:
     """Every state's moves as Python tuples, for one graph and one ``simulate`` section."""
 
     succ: list[list[Move]]
-    head: list[int]
-    tail: list[int]
     first_turn_s: float  # the turn delay of a first leg (heading change 0)
 
     @classmethod
@@ -94,8 +91,7 @@ class _Moves:
         moves = [_move(graph, b, v, c, t, sim) for b, v, c, t in zip(dst, speed, cost, delay,
                                                                      strict=True)]
         succ = [moves[ptr[a]:ptr[a + 1]] for a in range(len(ptr) - 1)]
-        out = cls(succ, graph.head.tolist(), graph.tail.tolist(),
-                  float(turn_delay_s(graph, np.zeros(1), sim)[0]))
+        out = cls(succ, float(turn_delay_s(graph, np.zeros(1), sim)[0]))
         _MOVES.clear()  # one graph at a time is what the experiments use
         _MOVES[key] = (weakref.ref(graph), out)
         return out
@@ -147,7 +143,7 @@ class Reservations:
             self.occupy(k, t0, t1, fw, sp)
 
     def hold(self, node: int, t0: float, t1: float) -> None:
-        """Reserve ``node`` over ``[t0, t1]`` (widened by :data:`EPS`; ``t1 >= FAR_S``: for ever)."""
+        """Reserve ``node`` over ``[t0, t1]`` widened by :data:`EPS` (``t1 >= FAR_S``: for ever)."""
         self.nodes[node].append((t0, t1))
         lo, hi = t0 - EPS, (INF if t1 >= FAR_S else t1 + EPS)
         windows = self._windows.get(node)
@@ -264,7 +260,7 @@ def _plan(graph: StateGraph, res: Reservations, origin: int, destination: int,
     for ws, we in zip(starts, ends, strict=True):
         if we > scheduled_s:  # every origin window after the schedule: a gate delay
             search.expand(-1, scheduled_s, max(ws, scheduled_s), we, 0.0, first)
-    succ, head, labels, heap = moves.succ, moves.head, search.labels, search.heap
+    succ, labels, heap = moves.succ, search.labels, search.heap
     while heap:
         _, _, lid = heapq.heappop(heap)
         move, t_arr, g, _, _, w = labels[lid]

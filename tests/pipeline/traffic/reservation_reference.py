@@ -1,4 +1,4 @@
-"""The reference: reservation.py as it was before issue 14 (tests compare the planner's plans with it).
+"""The reference planner: reservation.py before issue 14 (tests compare the new plans with it).
 
 Test-only copy, kept on purpose so the faster planner has an independent check; do not
 import it from pipeline/. The original module doc follows.

@@ -33,7 +33,7 @@ def assert_same(graph: StateGraph, origins, dests, starts, sim: SimulateConfig) 
         np.testing.assert_array_equal(getattr(got, name), getattr(want, name), err_msg=name)
     assert detect_conflicts(graph, got, sim, locate=False).empty
     turns = reservation.turn_delay_s(graph, got.theta_deg, sim)
-    return int(len(np.unique(got.leg_aircraft[got.wait_s - turns > 0])))
+    return len(np.unique(got.leg_aircraft[got.wait_s - turns > 0]))
 
 
 @pytest.mark.parametrize("after", ["vacate", "stay"])
