@@ -5,7 +5,7 @@
                                   [--write-results | --check-results]
 
 For each airport (graph built in memory with the default config, not timed),
-in the same process, best of ``--repeat``:
+in the same process, best of ``--repeat`` CPU times (torch runs on one thread):
 
 - baseline ``router``: the same pairs routed with the router alone, the fast
   way: :func:`pipeline.router.cost_to_go_table` for the distinct destinations
@@ -18,7 +18,8 @@ in the same process, best of ``--repeat``:
 The policy is ``--policy`` (a train artifact folder), else a candidate scorer
 whose weights are set by hand to pick the best observation (an "oracle"
 written through the RL API into a temporary store): its routes are as long as
-a well-trained policy's. Target: under 2 s on the largest airport.
+a well-trained policy's. Targets: under 2 s on the largest airport, and within 2x the
+router alone there.
 """
 
 from __future__ import annotations
@@ -87,11 +88,12 @@ def oracle_policy(root: Path) -> Policy:
 
 
 def best_s(fn: Callable[[], object], repeat: int) -> float:
+    """Best CPU seconds of ``repeat`` runs (steadier than wall seconds on a shared machine)."""
     times = []
     for _ in range(repeat):
-        start = time.perf_counter()
+        start = time.process_time()
         fn()
-        times.append(time.perf_counter() - start)
+        times.append(time.process_time() - start)
     return min(times)
 
 
@@ -158,16 +160,17 @@ def main() -> None:
         print(frame.to_string(index=False))
     for row in rows:
         verdict = "meets" if row["validate_s"] < 2.0 else "misses"
+        verdict += " / " + ("meets" if row["ratio_to_router"] <= 2.0 else "misses")
         print(f"{row['airport']}: {row['scenarios']} scenarios validated in "
               f"{row['validate_s']:.2f} s = {row['ratio_to_router']:.1f} x the router alone "
               f"({row['router_s']:.2f} s), {row['ratio_to_astar']:.2f} x one A* per pair "
-              f"({row['astar_s']:.2f} s); {verdict} the 2 s target")
+              f"({row['astar_s']:.2f} s); {verdict} the 2 s / 2x targets (CPU s)")
     shown = [{k: (f"{v:.3f}" if isinstance(v, float) else v) for k, v in row.items()}
              for row in rows]
     publish(args, "validate", shown, list(shown[0]) if shown else [],
             stable=("airport", "nodes", "states", "scenarios"),
             note=f"Measured with the {policy_name}; best of {args.repeat} (astar_s: one run). "
-                 "Target: under 2 s on the largest airport.")
+                 "Targets: under 2 s on the largest airport, within 2x the router alone.")
 
 
 if __name__ == "__main__":
