@@ -123,7 +123,8 @@ def make_loss(actor: Any, critic: Any, cfg: Config) -> tuple[ClipPPOLoss, GAE]:
     module = ClipPPOLoss(actor, critic, clip_epsilon=loss.clip_epsilon,
                          entropy_bonus=loss.entropy_coef > 0, entropy_coeff=loss.entropy_coef,
                          critic_coeff=loss.critic_coef, loss_critic_type=loss.critic_loss,
-                         normalize_advantage=loss.normalize_advantage)
+                         normalize_advantage=loss.normalize_advantage,
+                         log_explained_variance=False)  # ppo_update computes it per batch
     return module, gae
 
 
