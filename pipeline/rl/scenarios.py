@@ -251,7 +251,7 @@ def _airport_part(label: str, graph: StateGraph, n_max: int, rng: np.random.Gene
     hops = np.empty(ctg.shape if with_hops else (len(destinations), 0), np.int32)
     for lo in range(0, len(destinations), _CHUNK):
         hi = min(lo + _CHUNK, len(destinations))
-        ctg[lo:hi, n_seg:] = _slot_best(dep_slots, dep_cost, ctg_seg[lo:hi])[0]
+        ctg[lo:hi, n_seg:] = slot_min(dep_slots, dep_cost, ctg_seg[lo:hi])
         if with_hops:
             hops[lo:hi] = _hops(slots, cost, ctg[lo:hi], head, destinations[lo:hi])
     pairs = _pair_pool(rng, ctg[:, n_seg:], departure_ok, destinations, per_dest)
@@ -273,6 +273,12 @@ def _slot_best(slots: np.ndarray, cost: np.ndarray, ctg: np.ndarray
     total = np.where(slots >= 0, cost + nxt, np.inf)
     arg = total.argmin(axis=2)
     return np.take_along_axis(total, arg[..., None], 2)[..., 0], arg
+
+
+def slot_min(slots: np.ndarray, cost: np.ndarray, ctg: np.ndarray) -> np.ndarray:
+    """The first array of :func:`_slot_best` (the min over slots), without the arg-min."""
+    nxt = ctg[:, np.where(slots >= 0, slots, 0)]                # [d, rows, n_max]
+    return np.where(slots >= 0, cost + nxt, np.inf).min(axis=2)
 
 
 def _hops(slots: np.ndarray, cost: np.ndarray, ctg: np.ndarray, head: np.ndarray,
