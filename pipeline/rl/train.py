@@ -127,7 +127,8 @@ def make_loss(actor: Any, critic: Any, cfg: Config) -> tuple[ClipPPOLoss, GAE]:
     module = ClipPPOLoss(actor, critic, clip_epsilon=loss.clip_epsilon,
                          entropy_bonus=loss.entropy_coef > 0, entropy_coeff=loss.entropy_coef,
                          critic_coeff=loss.critic_coef, loss_critic_type=loss.critic_loss,
-                         normalize_advantage=loss.normalize_advantage)
+                         normalize_advantage=loss.normalize_advantage,
+                         log_explained_variance=False)  # ppo_update computes it per batch
     return module, gae
 
 
@@ -135,7 +136,8 @@ def make_optimizer(actor_net: nn.Module, critic_net: nn.Module, cfg: Config
                    ) -> torch.optim.Adam:
     """Adam with separate actor and critic learning rates."""
     return torch.optim.Adam([{"params": actor_net.parameters(), "lr": cfg.optim.lr_actor},
-                             {"params": critic_net.parameters(), "lr": cfg.optim.lr_critic}])
+                             {"params": critic_net.parameters(), "lr": cfg.optim.lr_critic}],
+                            foreach=True)
 
 
 def seed_everything(cfg: Config) -> None:
@@ -204,7 +206,7 @@ def ppo_update(data: TensorDictBase, loss_module: ClipPPOLoss, gae: GAE,
         gae(data)
     flat = data.reshape(-1)
     buffer.empty()
-    buffer.extend(flat)
+    buffer.extend(flat.select(*loss_keys(loss_module, flat)))
     params = [p for group in optimizer.param_groups for p in group["params"]]
     sums: dict[str, float] = {}
     count = 0
@@ -229,6 +231,18 @@ def ppo_update(data: TensorDictBase, loss_module: ClipPPOLoss, gae: GAE,
     result["loss/explained_variance"] = (1.0 - float((target - value).var()) / var
                                          if var > 0 else float("nan"))
     return result
+
+
+def loss_keys(loss_module: ClipPPOLoss, data: TensorDictBase) -> list[Any]:
+    """The keys of a batch the loss reads once GAE has run (minibatches copy only these).
+
+    The loss' own ``in_keys`` without the ``next`` ones (read by the value estimator,
+    which has already run), plus the advantage, value target and state value.
+    """
+    keys = [k for k in loss_module.in_keys if not (isinstance(k, tuple) and k[0] == "next")]
+    keys += ["advantage", "value_target", "state_value"]
+    present = set(data.keys(include_nested=True))
+    return [k for k in dict.fromkeys(keys) if k in present]
 
 
 def train_loop(cfg: Config, tables: TaxiTables, *, state: LoopState | None = None,
