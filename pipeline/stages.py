@@ -33,9 +33,11 @@ class Stage:
 FETCH_OSM = Stage("fetch-osm")
 BUILD_GRAPH = Stage("build-graph")
 ANNOTATE_SEGMENTS = Stage("annotate-segments")  # "the graph"
-TRAIN = Stage("train")  # train and train-multi: a policy
-VALIDATE = Stage("validate")
-SIMULATE = Stage("simulate")
+# version 2 (2026-12-15): segment speed limits and the runway rules in the cost model, the
+# episode clock; the same config and inputs now compute something else
+TRAIN = Stage("train", version=2)  # train and train-multi: a policy
+VALIDATE = Stage("validate", version=2)
+SIMULATE = Stage("simulate", version=2)
 REPORT = Stage("report", version=2)  # 2: interactive maps
 MATCH = Stage("match")  # real surface tracks matched onto a graph
 
