@@ -24,13 +24,11 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.annotate_segments import annotate
-from pipeline.build_graph import build_graph
+from pipeline.annotate_segments import graph_from_osm
 from pipeline.config import SimulateConfig, ZonesConfig
 from pipeline.cost_model import StateGraph
-from pipeline.network import Network
-from pipeline.osm_reader import read_osm
-from pipeline.traffic.experiment import RouteTable, draw_traffic, fly_shared
+from pipeline.router import RouteTable
+from pipeline.traffic.experiment import draw_traffic, fly_shared
 from pipeline.traffic.plan_fcfs import plan_fcfs
 from pipeline.traffic.plan_pbs import plan_pbs
 from pipeline.traffic.plan_priority import plan_best_of_k
@@ -45,9 +43,7 @@ MIRROR = Path(os.environ.get("AIRGROUND_OSM_MIRROR",
 
 
 def load(icao: str) -> StateGraph:
-    built = build_graph(read_osm(MIRROR / f"{icao}.osm"))
-    nodes, segments = annotate(built.nodes, built.segments)
-    return StateGraph.build(Network.from_frames(nodes, segments.to_pandas()))
+    return StateGraph.build(graph_from_osm(MIRROR / f"{icao}.osm"))
 
 
 def main() -> None:

@@ -25,8 +25,9 @@ import numpy as np
 
 from benchmarks.simulate import load
 from pipeline.config import SimulateConfig
+from pipeline.router import RouteTable
 from pipeline.traffic.conflicts import detect_conflicts
-from pipeline.traffic.experiment import RouteTable, draw_traffic
+from pipeline.traffic.experiment import draw_traffic
 from pipeline.traffic.reservation import reserve_routes
 from pipeline.traffic.trajectory import build_trajectories
 

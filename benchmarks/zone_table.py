@@ -21,13 +21,11 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from pipeline.annotate_segments import annotate
-from pipeline.build_graph import build_graph
+from pipeline.annotate_segments import graph_from_osm
 from pipeline.config import SimulateConfig, ZonesConfig
 from pipeline.cost_model import StateGraph
-from pipeline.network import Network
-from pipeline.osm_reader import read_osm
-from pipeline.traffic.experiment import RouteTable, draw_traffic
+from pipeline.router import RouteTable
+from pipeline.traffic.experiment import draw_traffic
 from pipeline.traffic.zone_experiment import METHODS, zone_table
 from pipeline.traffic.zones import ConflictZones
 
@@ -36,9 +34,7 @@ MIRROR = Path(os.environ.get("AIRGROUND_OSM_MIRROR",
 
 
 def load(icao: str) -> StateGraph:
-    built = build_graph(read_osm(MIRROR / f"{icao}.osm"))
-    nodes, segments = annotate(built.nodes, built.segments)
-    return StateGraph.build(Network.from_frames(nodes, segments.to_pandas()))
+    return StateGraph.build(graph_from_osm(MIRROR / f"{icao}.osm"))
 
 
 def main() -> None:

@@ -107,6 +107,13 @@ def route_command(
     if json_out:
         print_json({"artifact": str(router.artifact.path), **result.to_dict()})
         return
+    _show(router, result, cfg.max_turn_deg, plain=plain, segments=segments, wide=wide,
+          written={"geojson": geojson, "map": html_out})
+
+
+def _show(router: Router, result: RouteResult, max_turn_deg: float, *, plain: bool,
+          segments: bool, wide: bool, written: dict[str, Path | None]) -> None:
+    """The route's table (instructions, or every segment with --segments) and its totals."""
     import pandas as pd
 
     from pipeline.route import route_steps
@@ -127,12 +134,9 @@ def route_command(
         "cost (s)": r.cost_s, "taxi time (s)": r.taxi_time_s, "length (m)": r.length_m,
         "nodes": r.n_nodes, "largest turn (deg)": r.max_turn_deg}
     if plain:
-        totals[f"turns over {cfg.max_turn_deg:g} deg"] = result.sharp_turns
+        totals[f"turns over {max_turn_deg:g} deg"] = result.sharp_turns
         totals["one-way segments driven backwards"] = result.wrong_way
-    if geojson is not None:
-        totals["geojson"] = str(geojson)
-    if html_out is not None:
-        totals["map"] = str(html_out)
+    totals.update({name: str(path) for name, path in written.items() if path is not None})
     console.print(summary_table("totals", totals))
 
 

@@ -27,7 +27,8 @@ import numpy as np
 import pandas as pd
 
 from pipeline.config import SimulateConfig, ZonesConfig
-from pipeline.traffic.experiment import RouteTable, Traffic
+from pipeline.router import RouteTable
+from pipeline.traffic.experiment import Traffic
 from pipeline.traffic.plan_fcfs import plan_fcfs
 from pipeline.traffic.plan_pbs import plan_pbs
 from pipeline.traffic.plan_priority import plan_best_of_k

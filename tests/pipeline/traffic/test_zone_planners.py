@@ -15,8 +15,8 @@ import pytest
 from pipeline.config import SimulateConfig, ZonesConfig
 from pipeline.cost_model import KNOT_M_S, StateGraph
 from pipeline.geo import EARTH_RADIUS_M
-from pipeline.router import astar
-from pipeline.traffic.experiment import RouteTable, draw_traffic
+from pipeline.router import RouteTable, astar
+from pipeline.traffic.experiment import draw_traffic
 from pipeline.traffic.plan_fcfs import plan_fcfs
 from pipeline.traffic.plan_pbs import plan_pbs
 from pipeline.traffic.plan_priority import plan_best_of_k, priority_orders
