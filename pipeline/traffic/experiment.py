@@ -6,8 +6,9 @@ node and a scheduled start drawn uniformly in ``[0, simulate.horizon_s)``.
 reachable node pairs (unlike validation, which draws a pool of destinations
 first, then departures for them), ``"operational"`` draws half departures
 (stand or gate -> holding position or runway end) and half arrivals (the
-reverse). Every pair is reachable under the cost model, and every departure
-fits ``n_max`` candidate slots (so a policy can fly it).
+reverse). Every pair is reachable under the cost model; when a policy flies
+the sample, its departures are also limited to the nodes whose first moves fit
+its slots (``departure_ok``, :func:`pipeline.rl.slots.departure_ok`).
 
 Two ways to fly a sample:
 
