@@ -23,6 +23,8 @@ from tests.pipeline.traffic.sampled_separation import (
     sampled_positions,
 )
 
+pytestmark = pytest.mark.airports
+
 SEED, AIRCRAFT = 1, 50  # LFPO 50/h: simulate.horizon_s is 3600 s
 
 

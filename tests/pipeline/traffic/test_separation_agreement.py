@@ -1,0 +1,207 @@
+"""The exact detector (pipeline/traffic/separation.py) against the brute-force sampled checker.
+
+On seeded LFPO and LFPG schedules (shared routes with no conflict management,
+the reservation baseline's plans with their waits, and near-passes staged on
+segment pairs that share no node), both must see the same losses of separation:
+
+- every tick the checker finds under 60 m (less the projection tolerance) lies
+  inside an encounter of that pair reported by the detector;
+- every encounter the detector reports under ``60 m - tol`` and lasting ``dt`` or
+  more holds a tick the checker finds under 60 m, and the closest such tick is
+  within ``tol`` of the detector's exact minimum, never closer than it (less the
+  projection tolerance). A shorter one may fall between two ticks; it can only be
+  deep where an aircraft appears or leaves (an interior minimum ``m`` lasts at
+  least ``(60 - m) / v_max`` seconds).
+
+``tol = 2 v_max dt``: two aircraft driving at most ``v_max`` change their
+distance by at most ``2 v_max`` per second, and a tick of the encounter lies
+within ``dt`` of the exact minimum (``dt / 2`` when the minimum is inside the
+encounter, up to ``dt`` when it is where an aircraft appears or leaves the
+movement area, as a departure entering next to another). The projections differ
+(the checker's own equirectangular around the bounding box centre):
+``PROJECTION_M`` covers that over an airport.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from pipeline.annotate_segments import run_annotate_segments
+from pipeline.artifacts import ArtifactStore
+from pipeline.build_graph import run_build_graph
+from pipeline.config import Config, SimulateConfig
+from pipeline.cost_model import StateGraph
+from pipeline.fetch_osm import fetch_osm
+from pipeline.network import load_network
+from pipeline.traffic.experiment import RouteTable, draw_traffic, fly_reservation, fly_shared
+from pipeline.traffic.separation import detect_encounters
+from pipeline.traffic.trajectory import Trajectories, build_trajectories
+from pipeline.traffic.zones import ConflictZones
+from tests.pipeline.traffic.sampled_separation import (
+    Lines,
+    close_samples,
+    equal_pairs,
+    sampled_positions,
+)
+
+pytestmark = pytest.mark.airports
+
+SEPARATION_M, DT = 60.0, 0.1
+PROJECTION_M = 0.02
+TOUCH_S = 1e-6
+
+
+@pytest.fixture(scope="module")
+def lfpg_graph(osm_mirror: Path, tmp_path_factory: pytest.TempPathFactory) -> StateGraph:
+    store, cfg = ArtifactStore(tmp_path_factory.mktemp("lfpg-artifacts")), Config()
+    fetch_osm("LFPG", store, cfg.fetch_osm, mirror=osm_mirror, environ={})
+    run_build_graph(store, "LFPG", cfg.build_graph)
+    run_annotate_segments(store, "latest", cfg.annotate_segments)
+    return StateGraph.build(load_network(store)[0])
+
+
+@pytest.fixture(scope="module")
+def graphs(lfpo_graph: StateGraph, lfpg_graph: StateGraph) -> dict[str, StateGraph]:
+    return {"LFPO": lfpo_graph, "LFPG": lfpg_graph}
+
+
+@pytest.fixture(scope="module")
+def route_tables(graphs: dict[str, StateGraph]) -> dict[str, RouteTable]:
+    return {name: RouteTable(graph) for name, graph in graphs.items()}
+
+
+@pytest.fixture(scope="module")
+def zones(graphs: dict[str, StateGraph]) -> dict[str, ConflictZones]:
+    return {name: ConflictZones.build(graph, SEPARATION_M) for name, graph in graphs.items()}
+
+
+# (airport, aircraft per sample, samples, horizon_s, pairs, seed): dense enough for encounters
+SCHEDULES = [("LFPO", 40, 3, 1200.0, "random", 5), ("LFPG", 60, 3, 1200.0, "operational", 5)]
+
+
+def compare(graph: StateGraph, zones: ConflictZones, traj: Trajectories) -> pd.DataFrame:
+    """Assert the two agree on ``traj`` (module doc); returns the detector's encounters."""
+    found = detect_encounters(zones, traj)
+    lines = Lines.from_segments(graph.net.segments)
+    ticks = close_samples(sampled_positions(traj.legs_frame(graph), lines, DT), SEPARATION_M)
+    tol = 2 * float(traj.speed_m_s.max()) * DT + PROJECTION_M
+    # each close tick inside a detector encounter of its pair
+    sure = ticks[ticks["distance_m"] < SEPARATION_M - PROJECTION_M]
+    inside = _ticks_inside(sure, found)
+    assert inside.all(), ("ticks under 60 m the detector does not report:\n"
+                          + sure.loc[~inside, ["sample", "a", "b", "t_s", "distance_m",
+                                               "segment_id_a", "segment_id_b"]].to_string())
+    # each detector encounter under 60 m - tol that lasts a tick or more seen by the checker,
+    # its minimum within tol
+    deep = found[(found["min_distance_m"] < SEPARATION_M - tol)
+                 & (found["end_s"] - found["start_s"] >= DT)].reset_index(drop=True)
+    seen = _closest_tick(ticks, deep)
+    missed = ~np.isfinite(seen)
+    assert not missed.any(), f"encounters the checker never sees:\n{deep[missed].to_string()}"
+    far = seen > deep["min_distance_m"] + tol
+    assert not far.any(), f"no tick within {tol:.2f} m of the minimum:\n{deep[far].to_string()}"
+    under = seen < deep["min_distance_m"] - PROJECTION_M
+    assert not under.any(), f"ticks closer than the exact minimum:\n{deep[under].to_string()}"
+    return found
+
+
+def _ticks_inside(ticks: pd.DataFrame, found: pd.DataFrame) -> np.ndarray:
+    """For each close tick: is it within an encounter of the same sample and pair?"""
+    key_t = _pair_key(ticks)
+    key_f = _pair_key(found)
+    i, j = equal_pairs(key_t, key_f)
+    t = ticks["t_s"].to_numpy()[i]
+    hit = ((found["start_s"].to_numpy()[j] - TOUCH_S <= t)
+           & (t <= found["end_s"].to_numpy()[j] + TOUCH_S))
+    return np.bincount(i[hit], minlength=len(ticks)) > 0
+
+
+def _closest_tick(ticks: pd.DataFrame, found: pd.DataFrame) -> np.ndarray:
+    """For each encounter: the smallest distance of a close tick of its pair inside it (inf)."""
+    i, j = equal_pairs(_pair_key(found), _pair_key(ticks))
+    t = ticks["t_s"].to_numpy()[j]
+    hit = ((found["start_s"].to_numpy()[i] - TOUCH_S <= t)
+           & (t <= found["end_s"].to_numpy()[i] + TOUCH_S))
+    out = np.full(len(found), np.inf)
+    np.minimum.at(out, i[hit], ticks["distance_m"].to_numpy()[j][hit])
+    return out
+
+
+def _pair_key(frame: pd.DataFrame) -> np.ndarray:
+    a, b = frame["a"].to_numpy(np.int64), frame["b"].to_numpy(np.int64)
+    return (frame["sample"].to_numpy(np.int64) * 1_000_000 + a) * 1_000_000 + b
+
+
+@pytest.mark.parametrize("airport, n, samples, horizon, pairs, seed", SCHEDULES)
+def test_detector_agrees_with_the_checker_on_seeded_schedules(
+        graphs, route_tables, zones, airport, n, samples, horizon, pairs, seed):
+    graph, routes = graphs[airport], route_tables[airport]
+    sim = SimulateConfig(horizon_s=horizon, pairs=pairs, seed=seed)
+    traffic = draw_traffic(routes, n, samples, sim)
+    shared = compare(graph, zones[airport], fly_shared(graph, traffic, routes.routes, sim))
+    booked = compare(graph, zones[airport], fly_reservation(graph, traffic, routes, sim))
+    # not vacuous: many encounters, aircraft waiting at nodes among them
+    assert len(shared) >= 40 and len(booked) >= 20
+    assert {"head_on", "converging", "at_node"} <= set(booked["kind"]) | set(shared["kind"])
+
+
+def near_passes(graph: StateGraph, lines: Lines, n: int, seed: int) -> pd.DataFrame:
+    """``n`` seeded pairs of segments ``p < q`` sharing no node whose polylines pass within 20 m.
+
+    Points every 5 m along each polyline, binned in 20 m cells (the checker's grid
+    join); per pair, the fractions along ``p`` and ``q`` of its closest two points.
+    """
+    count = np.maximum(np.ceil(lines.length / 5.0).astype(np.int64), 1) + 1
+    row = np.repeat(np.arange(len(count)), count)
+    fraction = (np.arange(len(row)) - np.repeat(np.cumsum(count) - count, count)) / (
+        count[row] - 1)
+    xy = lines.point(row, fraction)
+    cell = np.floor(xy / 20.0).astype(np.int64)
+    cell -= cell.min(axis=0) - 1
+    height = int(cell[:, 1].max()) + 2
+    code = cell[:, 0] * height + cell[:, 1]
+    parts = []
+    for dx in (-1, 0, 1):
+        for dy in (-1, 0, 1):
+            i, j = equal_pairs(code + dx * height + dy, code)
+            gap = np.hypot(*(xy[i] - xy[j]).T)
+            ok = (row[i] < row[j]) & (gap < 20.0)
+            parts.append(pd.DataFrame({"p": row[i][ok], "q": row[j][ok], "f_p": fraction[i][ok],
+                                       "f_q": fraction[j][ok], "gap": gap[ok]}))
+    close = pd.concat(parts, ignore_index=True)
+    close = close.loc[close.groupby(["p", "q"])["gap"].idxmin()]
+    ends_p = np.column_stack([graph.net.seg_u[close["p"]], graph.net.seg_v[close["p"]]])
+    ends_q = np.column_stack([graph.net.seg_u[close["q"]], graph.net.seg_v[close["q"]]])
+    shared = (ends_p[:, :, None] == ends_q[:, None, :]).any(axis=(1, 2))
+    apart = close[~shared].reset_index(drop=True)
+    pick = np.random.default_rng(seed).choice(len(apart), size=min(n, len(apart)), replace=False)
+    return apart.iloc[np.sort(pick)].reset_index(drop=True)
+
+
+@pytest.mark.parametrize("airport", ["LFPO", "LFPG"])
+def test_detector_agrees_on_near_passes_of_segments_without_a_shared_node(
+        graphs, zones, airport):
+    # one sample per segment pair: aircraft 2k drives segment p forward, 2k + 1 drives q
+    # backward, both timed to reach their closest points at t = 300 s (crossings without a
+    # node, parallel taxiways). A closest point at the end of a route is reached up to 1 s
+    # later, one at its start up to 1 s earlier (at most half the leg), so that both are out
+    # there at 300 s, less than 20 + 2 * 15.4 m apart, not only at the instant one leaves as
+    # the other appears (no duration: the detector does not report it, a tick could).
+    graph = graphs[airport]
+    pairs = near_passes(graph, Lines.from_segments(graph.net.segments), 60, seed=11)
+    routes = [[s] for p, q in zip(pairs["p"], pairs["q"], strict=True)
+              for s in (2 * p, 2 * q + 1)]
+    along = np.column_stack([pairs["f_p"], 1.0 - pairs["f_q"]]).ravel()
+    sample = np.repeat(np.arange(len(pairs)), 2)
+    flat = build_trajectories(graph, routes, sample=sample)
+    there = flat.t_enter + along * (flat.t_exit - flat.t_enter)
+    shift = np.minimum(1.0, (flat.t_exit - flat.t_enter) / 2)
+    meet = 300.0 + np.where(along == 1.0, shift, 0.0) - np.where(along == 0.0, shift, 0.0)
+    traj = build_trajectories(graph, routes, meet - there, sample=sample)
+    found = compare(graph, zones[airport], traj)
+    assert len(pairs) == 60
+    assert found["sample"].nunique() == len(pairs)  # each staged pair comes within 20 m
