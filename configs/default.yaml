@@ -143,3 +143,11 @@ report:
   co2_kg_per_kg_fuel: 3.16  # CO2 per kg of jet fuel burnt (ICAO: 3.16).
   aircraft: A320-class, 2 x CFM56-5B  # Aircraft the fuel figures stand for (shown in the report).
   dpi: 110  # Resolution of the PNG figures.
+
+# zones: geometric conflict zones, waiting rules and the zone planners (issue 10).
+zones:
+  piece_m: 10.0  # Longest straight piece the polylines are cut into; zone intervals and planner reservations are exact to about one piece.
+  strip_half_width_m: 75.0  # Runway strip half-width from the centreline: no waiting inside (holding positions stand 88 m or more from the centrelines at LFPO and LFPG).
+  best_of_k: 8  # Priority orders tried by the prioritised planner (fcfs, shortest/longest first, then seeded random orders); the plan with the least total delay is kept.
+  max_expansions: 20000  # Labels one aircraft's route-free search may expand; past it the aircraft is planned on its fastest route (waits only; counted as a fallback).
+  pbs_time_limit_s: 30.0  # Wall-clock limit of the priority-based search (coordinated planner) per sample; past it the sample gets no PBS plan.
