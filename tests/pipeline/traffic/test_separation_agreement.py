@@ -33,18 +33,24 @@ import pytest
 from pipeline.annotate_segments import run_annotate_segments
 from pipeline.artifacts import ArtifactStore
 from pipeline.build_graph import run_build_graph
-from pipeline.config import Config, SimulateConfig
+from pipeline.config import Config, SimulateConfig, ZonesConfig
 from pipeline.cost_model import StateGraph
 from pipeline.fetch_osm import fetch_osm
 from pipeline.network import load_network
 from pipeline.traffic.experiment import RouteTable, draw_traffic, fly_reservation, fly_shared
+from pipeline.traffic.plan_fcfs import plan_fcfs
+from pipeline.traffic.plan_pbs import plan_pbs
+from pipeline.traffic.plan_priority import plan_best_of_k
+from pipeline.traffic.plan_sipp import plan_sipp
 from pipeline.traffic.separation import detect_encounters
 from pipeline.traffic.trajectory import Trajectories, build_trajectories
+from pipeline.traffic.zone_search import TimeModel
 from pipeline.traffic.zones import ConflictZones
 from tests.pipeline.traffic.sampled_separation import (
     Lines,
     close_samples,
     equal_pairs,
+    sampled_encounters,
     sampled_positions,
 )
 
@@ -205,3 +211,36 @@ def test_detector_agrees_on_near_passes_of_segments_without_a_shared_node(
     found = compare(graph, zones[airport], traj)
     assert len(pairs) == 60
     assert found["sample"].nunique() == len(pairs)  # each staged pair comes within 20 m
+
+
+PLANNERS = {
+    "fcfs": lambda *args, s: plan_fcfs(*args, sample=s),
+    "sipp": lambda *args, s: plan_sipp(*args, sample=s),
+    "best_of_k": lambda *args, s: plan_best_of_k(*args, sample=s,
+                                                 cfg=ZonesConfig(best_of_k=3))[0],
+    "pbs": lambda *args, s: plan_pbs(*args, sample=s, cfg=ZonesConfig(pbs_time_limit_s=600)),
+}
+
+
+# (airport, aircraft, horizon_s, pairs, seed): LFPO 60/h random pairs, LFPG 120/h operational
+PLANNED = [("LFPO", 30, 1800.0, "random", 5), ("LFPG", 40, 1200.0, "operational", 5)]
+
+
+@pytest.mark.parametrize("airport, n, horizon, pairs, seed", PLANNED)
+def test_every_planner_keeps_60_m_by_the_checker(graphs, route_tables, zones, airport, n,
+                                                 horizon, pairs, seed):
+    graph, routes = graphs[airport], route_tables[airport]
+    sim = SimulateConfig(horizon_s=horizon, pairs=pairs, seed=seed)
+    traffic = draw_traffic(routes, n, 1, sim)
+    shared = fly_shared(graph, traffic, routes.routes, sim)
+    segments = graph.net.segments
+    assert len(sampled_encounters(shared.legs_frame(graph), segments)) >= 5  # traffic conflicts
+    args = (zones[airport], TimeModel(graph, sim), traffic.origin[0], traffic.destination[0],
+            traffic.scheduled_s[0])
+    for name, planner in PLANNERS.items():
+        plan = planner(*args, s=0)
+        assert plan is not None, f"{name} found no plan"
+        assert plan.traj.moved.all()
+        found = sampled_encounters(plan.traj.legs_frame(graph), segments)
+        assert found.empty, f"{name}: encounters under 60 m\n{found.to_string()}"
+        assert compare(graph, zones[airport], plan.traj).empty
