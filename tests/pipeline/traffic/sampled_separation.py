@@ -78,11 +78,11 @@ class Projection:
 class Lines:
     """Every segment's polyline in metres, with arc length, for points along segments.
 
-    The points of all segments are concatenated (``first[r]`` is where row ``r``
-    starts). ``key`` puts every point on one increasing axis: the points of row
+    The points of all segments (rows of the table, in its order) are concatenated
+    in ``xy``. ``key`` puts every point on one increasing axis: the points of row
     ``r`` sit at ``base[r] + (arc length from u)``, and rows are separated by a
     gap of 1 m, so interpolating ``key -> x, y`` at ``base[r] + s`` with
-    ``0 <= s <= length[r]`` only ever uses two points of row ``r``.
+    ``0 <= s <= length[r]`` (polyline length) only ever uses points of row ``r``.
     """
 
     projection: Projection
