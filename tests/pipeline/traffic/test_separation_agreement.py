@@ -222,15 +222,17 @@ PLANNERS = {
 }
 
 
-# (airport, aircraft, horizon_s, pairs, seed): LFPO 60/h random pairs, LFPG 120/h operational
-PLANNED = [("LFPO", 30, 1800.0, "random", 5), ("LFPG", 40, 1200.0, "operational", 5)]
+# (airport, aircraft, horizon_s, pairs, turn_delay_s, seed): LFPO 60/h random pairs, the
+# same operational with Nottingham's 5 s stop before each turn, LFPG 120/h operational
+PLANNED = [("LFPO", 30, 1800.0, "random", 0.0, 5), ("LFPO", 30, 1800.0, "operational", 5.0, 6),
+           ("LFPG", 40, 1200.0, "operational", 0.0, 5)]
 
 
-@pytest.mark.parametrize("airport, n, horizon, pairs, seed", PLANNED)
+@pytest.mark.parametrize("airport, n, horizon, pairs, turn_delay, seed", PLANNED)
 def test_every_planner_keeps_60_m_by_the_checker(graphs, route_tables, zones, airport, n,
-                                                 horizon, pairs, seed):
+                                                 horizon, pairs, turn_delay, seed):
     graph, routes = graphs[airport], route_tables[airport]
-    sim = SimulateConfig(horizon_s=horizon, pairs=pairs, seed=seed)
+    sim = SimulateConfig(horizon_s=horizon, pairs=pairs, turn_delay_s=turn_delay, seed=seed)
     traffic = draw_traffic(routes, n, 1, sim)
     shared = fly_shared(graph, traffic, routes.routes, sim)
     segments = graph.net.segments
