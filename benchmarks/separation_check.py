@@ -33,7 +33,7 @@ from pipeline.annotate_segments import run_annotate_segments
 from pipeline.artifacts import ArtifactStore
 from pipeline.build_graph import run_build_graph
 from pipeline.config import Config, load_config
-from pipeline.fetch_osm import fetch_osm
+from pipeline.fetch_osm import run_fetch_osm
 from pipeline.traffic.simulate import run_simulate
 from tests.pipeline.traffic.sampled_separation import (
     Lines,
@@ -62,9 +62,9 @@ def main() -> None:
     cfg = load_config(overrides=args.sets)
     with tempfile.TemporaryDirectory() as tmp:
         store = ArtifactStore(tmp)
-        fetch_osm(args.airport, store, cfg.fetch_osm, mirror=args.mirror, environ={})
-        run_build_graph(store, args.airport, cfg.build_graph)
-        run_annotate_segments(store, "latest", cfg.annotate_segments)
+        run_fetch_osm(store, cfg, args.airport, mirror=args.mirror, environ={})
+        run_build_graph(store, cfg, args.airport)
+        run_annotate_segments(store, cfg, "latest")
         if args.planners:
             check_planners(store, cfg, args)
         else:
@@ -102,7 +102,8 @@ def check_planners(store: ArtifactStore, cfg: Config, args: argparse.Namespace) 
     """The zone planners on one drawn sample per seed, their plans checked."""
     from pipeline.cost_model import StateGraph
     from pipeline.network import load_network
-    from pipeline.traffic.experiment import RouteTable, draw_traffic
+    from pipeline.router import RouteTable
+    from pipeline.traffic.experiment import draw_traffic
     from pipeline.traffic.plan_fcfs import plan_fcfs
     from pipeline.traffic.plan_pbs import plan_pbs
     from pipeline.traffic.plan_priority import plan_best_of_k

@@ -35,9 +35,10 @@ from pipeline.artifacts import ArtifactStore
 from pipeline.build_graph import run_build_graph
 from pipeline.config import Config, SimulateConfig, ZonesConfig
 from pipeline.cost_model import StateGraph
-from pipeline.fetch_osm import fetch_osm
+from pipeline.fetch_osm import run_fetch_osm
 from pipeline.network import load_network
-from pipeline.traffic.experiment import RouteTable, draw_traffic, fly_reservation, fly_shared
+from pipeline.router import RouteTable
+from pipeline.traffic.experiment import draw_traffic, fly_reservation, fly_shared
 from pipeline.traffic.plan_fcfs import plan_fcfs
 from pipeline.traffic.plan_pbs import plan_pbs
 from pipeline.traffic.plan_priority import plan_best_of_k
@@ -64,9 +65,9 @@ TOUCH_S = 1e-6
 @pytest.fixture(scope="module")
 def lfpg_graph(osm_mirror: Path, tmp_path_factory: pytest.TempPathFactory) -> StateGraph:
     store, cfg = ArtifactStore(tmp_path_factory.mktemp("lfpg-artifacts")), Config()
-    fetch_osm("LFPG", store, cfg.fetch_osm, mirror=osm_mirror, environ={})
-    run_build_graph(store, "LFPG", cfg.build_graph)
-    run_annotate_segments(store, "latest", cfg.annotate_segments)
+    run_fetch_osm(store, cfg, "LFPG", mirror=osm_mirror, environ={})
+    run_build_graph(store, cfg, "LFPG")
+    run_annotate_segments(store, cfg, "latest")
     return StateGraph.build(load_network(store)[0])
 
 
