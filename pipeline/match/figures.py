@@ -14,7 +14,7 @@ import pandas as pd
 from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 
-from pipeline.report.figures import AGENT, NETWORK, OPTIMAL, OSM_ATTRIBUTION, save
+from pipeline.report.figures import AGENT, NETWORK, OPTIMAL, finish_map, save
 
 
 def paths_map(graph_geometry: list[np.ndarray], paths: dict[str, Any], title: str,
@@ -40,14 +40,7 @@ def paths_map(graph_geometry: list[np.ndarray], paths: dict[str, Any], title: st
     ax.add_collection(LineCollection(lines["real"], colors=AGENT, linewidths=1.3, alpha=0.8,
                                      label=f"real, map-matched ({len(lines['real'])})"))
     ax.autoscale()
-    ax.set_aspect("equal")
-    ax.set_xticks([])
-    ax.set_yticks([])
-    ax.legend(loc="best", fontsize=8, framealpha=0.85)
-    ax.set_title(title, fontsize=10)
-    ax.text(0.99, 0.01, OSM_ATTRIBUTION, transform=ax.transAxes, ha="right", va="bottom",
-            fontsize=7, color="#555555")
-    return save(fig, path, dpi)
+    return finish_map(fig, ax, title, path, dpi)
 
 
 def additional_time(flights: pd.DataFrame, path: Path, dpi: int = 110) -> Path:

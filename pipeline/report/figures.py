@@ -223,6 +223,11 @@ def route_map(nodes: pd.DataFrame, geometry: Sequence[np.ndarray], agent: Sequen
         ax.plot(nodes["lon"].iloc[node] * scale, nodes["lat"].iloc[node], "s", ms=11,
                 color=color, mec="black", label=label, zorder=5)
     _zoom(ax, [geometry[k] * [scale, 1] for k in [*agent, *optimal]])
+    return finish_map(fig, ax, title, path, dpi)
+
+
+def finish_map(fig: Figure, ax: Axes, title: str, path: Path, dpi: int) -> Path:
+    """A map's finish: equal axes without ticks, the legend, the title, the OSM credit."""
     ax.set_aspect("equal")
     ax.set_xticks([])
     ax.set_yticks([])
