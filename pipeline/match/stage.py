@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from pipeline.artifacts import Artifact, ArtifactStore, StageResult, sha256_file
+from pipeline.artifacts import ArtifactStore, StageResult, sha256_file
 from pipeline.config import Config, MatchConfig, section_dict
 from pipeline.cost_model import StateGraph
 from pipeline.errors import InputDataError
@@ -270,7 +270,3 @@ def summarize(tables: MatchTables) -> dict[str, Any]:
         "calibration": calibration_overrides(tables.calibration),
     }
 
-
-def load_match(store: ArtifactStore, ref: str = "latest") -> Artifact:
-    """A match artifact by ``latest``, id or folder (checked)."""
-    return store.resolve(MATCH, ref)

@@ -61,11 +61,6 @@ class MetricsLogger:
                               f"({exc}); pip install {package}, or set logger.backend=csv."
                               ) from None
 
-    @property
-    def run_dir(self) -> Path:
-        """Where this run's files are (csv and tensorboard: ``log_dir/exp_name``)."""
-        return self.log_dir / self.exp_name
-
     def log_row(self, row: Mapping[str, float]) -> None:
         """Log one metrics row at ``step = row["frames"]``; non-finite values are skipped."""
         if self.logger is None:

@@ -185,10 +185,6 @@ class ConflictZones:
     def n_pieces(self) -> int:
         return len(self.piece_segment)
 
-    def close_to(self, piece: int) -> np.ndarray:
-        """Pieces closer than ``separation_m`` to ``piece`` (itself included)."""
-        return self.close_idx[self.close_ptr[piece]:self.close_ptr[piece + 1]]
-
     def counts(self) -> dict[str, int]:
         """Zone counts by kind, pieces, close pairs and the node/strip marks (for reports)."""
         out = {"pieces": self.n_pieces, "close_piece_pairs": int((len(self.close_idx)
