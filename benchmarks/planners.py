@@ -18,15 +18,12 @@ detector is also run on. Ratios are planner time / floor time.
 from __future__ import annotations
 
 import argparse
-import os
 import time
-from pathlib import Path
 
 import numpy as np
+from results import mirror_graph
 
-from pipeline.annotate_segments import graph_from_osm
 from pipeline.config import SimulateConfig, ZonesConfig
-from pipeline.cost_model import StateGraph
 from pipeline.router import RouteTable
 from pipeline.traffic.experiment import draw_traffic, fly_shared
 from pipeline.traffic.plan_fcfs import plan_fcfs
@@ -37,13 +34,6 @@ from pipeline.traffic.reservation import reserve_routes
 from pipeline.traffic.separation import detect_encounters
 from pipeline.traffic.zone_search import TimeModel, delays_s, free_flow_s
 from pipeline.traffic.zones import ConflictZones
-
-MIRROR = Path(os.environ.get("AIRGROUND_OSM_MIRROR",
-                             Path(__file__).resolve().parents[2] / "shared" / "osm"))
-
-
-def load(icao: str) -> StateGraph:
-    return StateGraph.build(graph_from_osm(MIRROR / f"{icao}.osm"))
 
 
 def main() -> None:
@@ -57,7 +47,7 @@ def main() -> None:
     parser.add_argument("--pbs-limit", type=float, default=60.0,
                         help="PBS time limit per sample, seconds")
     args = parser.parse_args()
-    graph = load(args.airport)
+    graph = mirror_graph(args.airport)
     sim = SimulateConfig(pairs=args.pairs, seed=args.seed)
     cfg = ZonesConfig(best_of_k=args.k, pbs_time_limit_s=args.pbs_limit)
     tic = time.perf_counter()

@@ -32,6 +32,7 @@ import subprocess
 import sys
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 REPO = Path(__file__).resolve().parents[1]
 RESULTS = REPO / "docs" / "results.md"
@@ -201,3 +202,19 @@ def publish(args: argparse.Namespace, name: str, rows: Sequence[Mapping[str, obj
         print(f"{path} block '{name}' differs: " + "; ".join(problems), file=sys.stderr)
         raise SystemExit(1)
     print(f"block '{name}' of {path}: the {', '.join(stable) or 'no'} columns agree")
+
+
+if TYPE_CHECKING:
+    from pipeline.cost_model import StateGraph
+
+# The local OSM mirror the benchmarks read: $AIRGROUND_OSM_MIRROR, else ../shared/osm.
+MIRROR = Path(os.environ.get("AIRGROUND_OSM_MIRROR",
+                             Path(__file__).resolve().parents[2] / "shared" / "osm"))
+
+
+def mirror_graph(icao: str) -> StateGraph:
+    """The state graph (default route config) of one mirror airport, built in memory."""
+    from pipeline.annotate_segments import graph_from_osm
+    from pipeline.cost_model import StateGraph
+
+    return StateGraph.build(graph_from_osm(MIRROR / f"{icao}.osm"))

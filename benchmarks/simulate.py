@@ -16,28 +16,18 @@ detector on its schedule). Target: under 5 s for simulate + check.
 from __future__ import annotations
 
 import argparse
-import os
 import statistics
 import time
-from pathlib import Path
 
 import numpy as np
-from results import add_arguments, publish
+from results import add_arguments, mirror_graph, publish
 
-from pipeline.annotate_segments import graph_from_osm
 from pipeline.config import SimulateConfig
 from pipeline.cost_model import StateGraph
 from pipeline.router import cost_to_go, route_from_cost_to_go
 from pipeline.traffic.conflicts import detect_conflicts
 from pipeline.traffic.reservation import reserve_routes
 from pipeline.traffic.trajectory import build_trajectories
-
-MIRROR = Path(os.environ.get("AIRGROUND_OSM_MIRROR",
-                             Path(__file__).resolve().parents[2] / "shared" / "osm"))
-
-
-def load(icao: str) -> StateGraph:
-    return StateGraph.build(graph_from_osm(MIRROR / f"{icao}.osm"))
 
 
 def draw_pairs(graph: StateGraph, n: int, seed: int) -> np.ndarray:
@@ -80,7 +70,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     add_arguments(parser)
     args = parser.parse_args()
-    graph = load(args.airport)
+    graph = mirror_graph(args.airport)
     sim = SimulateConfig(n_aircraft=args.aircraft)
     print(f"{args.airport}: {graph.net.n_nodes:,} nodes, {graph.net.n_segments:,} segments, "
           f"{args.aircraft} aircraft over {sim.horizon_s:.0f} s")

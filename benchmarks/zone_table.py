@@ -14,27 +14,17 @@ allowed (must be 0).
 from __future__ import annotations
 
 import argparse
-import os
 import time
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from results import mirror_graph
 
-from pipeline.annotate_segments import graph_from_osm
 from pipeline.config import SimulateConfig, ZonesConfig
-from pipeline.cost_model import StateGraph
 from pipeline.router import RouteTable
 from pipeline.traffic.experiment import draw_traffic
 from pipeline.traffic.zone_experiment import METHODS, zone_table
 from pipeline.traffic.zones import ConflictZones
-
-MIRROR = Path(os.environ.get("AIRGROUND_OSM_MIRROR",
-                             Path(__file__).resolve().parents[2] / "shared" / "osm"))
-
-
-def load(icao: str) -> StateGraph:
-    return StateGraph.build(graph_from_osm(MIRROR / f"{icao}.osm"))
 
 
 def main() -> None:
@@ -47,7 +37,7 @@ def main() -> None:
     parser.add_argument("--pbs-limit", type=float, default=30.0)
     parser.add_argument("--methods", default=",".join(METHODS))
     args = parser.parse_args()
-    graph = load(args.airport)
+    graph = mirror_graph(args.airport)
     sim = SimulateConfig(pairs=args.pairs, seed=args.seed, horizon_s=3600.0)
     cfg = ZonesConfig(pbs_time_limit_s=args.pbs_limit)
     zones = ConflictZones.build(graph, sim.separation_m, piece_m=cfg.piece_m,
