@@ -170,7 +170,8 @@ def build_trajectories(graph: StateGraph, routes: Sequence[Sequence[int] | np.nd
                        sim: SimulateConfig | None = None, *,
                        waits: Sequence[np.ndarray] | None = None,
                        sample: Sequence[int] | np.ndarray | None = None,
-                       origins: Sequence[int] | np.ndarray | None = None) -> Trajectories:
+                       origins: Sequence[int] | np.ndarray | None = None,
+                       speed_factors: Sequence[np.ndarray] | None = None) -> Trajectories:
     """Time-stamp routes with the cost model's speeds.
 
     Parameters
@@ -193,6 +194,9 @@ def build_trajectories(graph: StateGraph, routes: Sequence[Sequence[int] | np.nd
         looked for within a sample.
     origins
         Dense origin of each aircraft; needed when a route is empty.
+    speed_factors
+        Optional multiplier of the cost model's speed on each leg, one array per
+        aircraft (execution noise, ``simulate.noise``); default 1.
 
     Raises
     ------
@@ -221,6 +225,8 @@ def build_trajectories(graph: StateGraph, routes: Sequence[Sequence[int] | np.nd
         raise RoutingError(f"route of aircraft {bad} does not chain head to tail; pass "
                            "consecutive states.")
     theta, speed = leg_speeds(graph, states, first)
+    if speed_factors is not None and n_air:
+        speed = speed * np.concatenate([np.asarray(f, float) for f in speed_factors])
     wait = turn_delay_s(graph, theta, sim)
     if waits is not None:
         wait = wait + np.concatenate([np.asarray(w, float) for w in waits])
