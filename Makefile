@@ -8,7 +8,7 @@ MIRROR ?= $(or $(AIRGROUND_OSM_MIRROR),$(wildcard ../shared/osm))
 MIRROR_OPT := $(if $(MIRROR),--mirror $(MIRROR),)
 AG := $(BIN)/airground
 
-.PHONY: install demo test lint validate paper browser configs clean-artifacts
+.PHONY: install demo test separation lint validate paper browser configs clean-artifacts
 
 install: $(VENV)/.installed
 
@@ -32,7 +32,12 @@ demo: install
 	@echo "report: $$(ls -td $${AIRGROUND_ARTIFACTS:-artifacts}/report/*/ | head -1)index.html"
 
 test: install
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -m "not long"
+
+# The minutes-long separation checks (tests marked long): where planned aircraft wait over
+# 100 seeded operational schedules at LFPO 70/h and LFPG 120/h, checked from the geometry.
+separation: install
+	$(BIN)/python -m pytest -q -m long
 
 # ruff on all the code; mypy ([tool.mypy] in pyproject.toml) on the typed library and CLI.
 lint: install

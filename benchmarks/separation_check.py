@@ -8,7 +8,7 @@ For each seed in ``0 .. seeds-1``: ``simulate --policy router --aircraft N --see
 then :func:`tests.pipeline.traffic.sampled_separation.sampled_encounters` on its
 ``trajectories.parquet`` alone (positions every ``dt`` seconds along the
 polylines). Prints, per method (``shared``: every aircraft on its optimal route,
-no conflict management; ``reservation``: the "conflict-free" baseline), the mean
+no conflict management; the planner ``simulate.planner``, FCFS by default), the mean
 per traffic sample of encounters, distinct unordered pairs, pairs under 30 m and
 under 10 m, the samples with at least one pair, the smallest distance, and the
 closest encounters of the first seed.
@@ -44,7 +44,6 @@ from tests.pipeline.traffic.sampled_separation import (
 )
 
 REPO = Path(__file__).resolve().parents[1]
-METHODS = ("shared", "reservation")
 
 
 def main() -> None:
@@ -72,14 +71,15 @@ def main() -> None:
 
 
 def check_simulate(store: ArtifactStore, cfg: Config, args: argparse.Namespace) -> None:
-    """``simulate --policy router`` per seed; its shared and reservation legs checked."""
+    """``simulate --policy router`` per seed; its shared and planned legs checked."""
     segments = store.resolve("annotate-segments", "latest").read_table("segments.parquet")
+    methods = ("shared", cfg.simulate.planner)
     rows, first = [], None
     for seed in range(args.seeds):
         art = run_simulate(store, cfg, "router", n_aircraft=args.aircraft, seed=seed).artifact
         found = sampled_encounters(art.read_table("trajectories.parquet"), segments, dt=args.dt)
         first = found if first is None else first
-        for method in METHODS:
+        for method in methods:
             mine = found[found["method"] == method]
             rows.append({"method": method, "seed": seed, **pair_summary(mine),
                          "min_m": mine["min_distance_m"].min() if len(mine) else np.nan})
@@ -87,13 +87,13 @@ def check_simulate(store: ArtifactStore, cfg: Config, args: argparse.Namespace) 
     print(f"{_title(cfg, args)}; means per traffic sample:")
     print(f"{'method':12} {'encounters':>10} {'pairs':>6} {'<30m':>6} {'<10m':>6} "
           f"{'with pairs':>10} {'min_m':>6}")
-    for method in METHODS:
+    for method in methods:
         t = table[table["method"] == method]
         print(f"{method:12} {t['encounters'].mean():10.2f} {t['pairs'].mean():6.2f} "
               f"{t['pairs_under_30_m'].mean():6.2f} {t['pairs_under_10_m'].mean():6.2f} "
               f"{(t['pairs'] > 0).sum():>4d} of {len(t):<3d} {t['min_m'].min():6.2f}")
-    closest = first[first["method"] == "reservation"].nsmallest(5, "min_distance_m")
-    print("closest reservation encounters, seed 0:")
+    closest = first[first["method"] == methods[1]].nsmallest(5, "min_distance_m")
+    print(f"closest {methods[1]} encounters, seed 0:")
     print(closest[["a", "b", "start_s", "end_s", "min_distance_m", "t_min_s", "segment_a",
                    "segment_b", "moving_a", "moving_b", "lon", "lat"]].to_string(index=False))
 
@@ -124,7 +124,7 @@ def check_planners(store: ArtifactStore, cfg: Config, args: argparse.Namespace) 
         plan_args = (zones, model, traffic.origin[0], traffic.destination[0],
                      traffic.scheduled_s[0])
         for name, planner in planners.items():
-            plan = planner(*plan_args, cfg=cfg.zones)
+            plan = planner(*plan_args, cfg=cfg.zones, ops=traffic.ops(zones, 0, cfg.simulate))
             if plan is None:
                 rows.append({"planner": name, "seed": seed, "planned": False})
                 continue

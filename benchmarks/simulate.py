@@ -8,9 +8,11 @@ $AIRGROUND_OSM_MIRROR). Baseline, measured in the same process: the
 single-aircraft validation of the same routes (exact cost-to-go per
 destination and the optimal route of every pair, as ``validate`` does).
 Measured: the multi-aircraft simulation of those routes (time-stamped
-trajectories, conflict detection with locations) and the reservation
-baseline (routing every aircraft through reservations, then the same
-detector on its schedule). Target: under 5 s for simulate + check.
+trajectories, the exact geometric detector of losses of separation, with the
+conflict zones built beforehand and not timed) and the FCFS zone planner
+(the reservation baseline: every aircraft through zone-time reservations,
+then the same detector on its plan). Random pairs (no runway operations).
+Target: under 5 s for simulate + check + baseline.
 """
 
 from __future__ import annotations
@@ -25,9 +27,11 @@ from results import add_arguments, mirror_graph, publish
 from pipeline.config import SimulateConfig
 from pipeline.cost_model import StateGraph
 from pipeline.router import cost_to_go, route_from_cost_to_go
-from pipeline.traffic.conflicts import detect_conflicts
-from pipeline.traffic.reservation import reserve_routes
+from pipeline.traffic.plan_fcfs import plan_fcfs
+from pipeline.traffic.separation import detect_encounters
 from pipeline.traffic.trajectory import build_trajectories
+from pipeline.traffic.zone_search import TimeModel
+from pipeline.traffic.zones import ConflictZones
 
 
 def draw_pairs(graph: StateGraph, n: int, seed: int) -> np.ndarray:
@@ -75,23 +79,26 @@ def main() -> None:
     print(f"{args.airport}: {graph.net.n_nodes:,} nodes, {graph.net.n_segments:,} segments, "
           f"{args.aircraft} aircraft over {sim.horizon_s:.0f} s")
     pairs = draw_pairs(graph, args.aircraft, args.seed)
-    t_val, (routes, ctgs) = timed(lambda: validation(graph, pairs), args.repeat)
+    t_val, (routes, _ctgs) = timed(lambda: validation(graph, pairs), args.repeat)
     start = np.random.default_rng(args.seed).uniform(0, sim.horizon_s, args.aircraft)
+
+    zones = ConflictZones.build(graph, sim.separation_m)
+    model = TimeModel(graph, sim)
 
     def simulate():
         traj = build_trajectories(graph, routes, start, sim)
-        return detect_conflicts(graph, traj, sim)
+        return detect_encounters(zones, traj)
 
     def reserve():
-        booked = reserve_routes(graph, pairs[:, 0], pairs[:, 1], start, ctgs, sim)
-        return detect_conflicts(graph, booked, sim)
+        plan = plan_fcfs(zones, model, pairs[:, 0], pairs[:, 1], start)
+        return detect_encounters(zones, plan.traj)
 
     t_sim, found = timed(simulate, args.repeat)
     t_res, booked = timed(reserve, args.repeat)
     print(f"single-aircraft validation of the {args.aircraft} routes (baseline): {t_val:8.3f} s")
-    print(f"simulate + check (trajectories, {len(found)} conflicts located): {t_sim:8.3f} s"
+    print(f"simulate + check (trajectories, {len(found)} encounters):   {t_sim:8.3f} s"
           f"  ratio {t_sim / t_val:6.3f}")
-    print(f"reservation baseline + check ({len(booked)} conflicts):          {t_res:8.3f} s"
+    print(f"FCFS zone planner + check ({len(booked)} encounters):        {t_res:8.3f} s"
           f"  ratio {t_res / t_val:6.3f}")
     total = t_sim + t_res
     print(f"simulate + check + baseline:                              {total:8.3f} s"
@@ -99,12 +106,12 @@ def main() -> None:
     rows = [{"airport": args.airport, "nodes": graph.net.n_nodes,
              "segments": graph.net.n_segments, "aircraft": args.aircraft,
              "validation s (baseline)": f"{t_val:.3f}", "simulate + check s": f"{t_sim:.3f}",
-             "conflicts": len(found), "reservation + check s": f"{t_res:.3f}",
-             "reservation conflicts": len(booked), "total s": f"{total:.3f}",
+             "encounters": len(found), "fcfs + check s": f"{t_res:.3f}",
+             "fcfs encounters": len(booked), "total s": f"{total:.3f}",
              "total / baseline": f"{total / t_val:.2f}"}]
     publish(args, "simulate", rows, list(rows[0]),
-            stable=("airport", "nodes", "segments", "aircraft", "conflicts",
-                    "reservation conflicts"),
+            stable=("airport", "nodes", "segments", "aircraft", "encounters",
+                    "fcfs encounters"),
             note=f"Median of {args.repeat} runs, seed {args.seed}, one-hour schedule. "
                  "Target: simulate + check + baseline under 5 s.")
 

@@ -7,7 +7,9 @@ The graph is built in memory from the OSM mirror (../shared/osm or
 $AIRGROUND_OSM_MIRROR). Each size is drawn as ``simulate`` draws it
 (``draw_traffic``, default config: one hour) and each step of
 ``simulate_traffic`` is timed on its own: optimal routes (``RouteTable``),
-shared trajectories, conflict detection, and the reservation planner. The
+shared trajectories, the exact detector of losses of separation
+(``detect_encounters``, conflict zones built once beforehand, not timed) and
+the default planner (FCFS zone reservations with runway occupancy). The
 figure per step is its growth against n log n from the smallest size,
 measured in this process: ``(t(n) / t(n0)) / (n log n / (n0 log n0))``; 1 or
 less is "no worse than n log n". A step whose time at the next size, predicted
@@ -21,32 +23,33 @@ import argparse
 import math
 import time
 
-import numpy as np
+from results import mirror_graph
 
-from benchmarks.simulate import load
 from pipeline.config import SimulateConfig
 from pipeline.router import RouteTable
-from pipeline.traffic.conflicts import detect_conflicts
 from pipeline.traffic.experiment import draw_traffic
-from pipeline.traffic.reservation import reserve_routes
+from pipeline.traffic.plan_fcfs import plan_fcfs
+from pipeline.traffic.separation import detect_encounters
 from pipeline.traffic.trajectory import build_trajectories
+from pipeline.traffic.zone_search import TimeModel
+from pipeline.traffic.zones import ConflictZones
 
-STEPS = ("routes", "trajectories", "conflicts", "reservations")
+STEPS = ("routes", "trajectories", "encounters", "fcfs")
 
 
-def run_step(step: str, graph, routes: RouteTable, traffic, sim: SimulateConfig,
-             cache: dict) -> float:
+def run_step(step: str, zones: ConflictZones, routes: RouteTable, traffic,
+             sim: SimulateConfig, cache: dict) -> float:
+    graph = zones.graph
     origin, dest, start = traffic.origin[0], traffic.destination[0], traffic.scheduled_s[0]
     tic = time.perf_counter()
     if step == "routes":
         cache["routes"] = routes.routes(origin, dest)
     elif step == "trajectories":
         cache["shared"] = build_trajectories(graph, cache["routes"], start, sim, origins=origin)
-    elif step == "conflicts":
-        detect_conflicts(graph, cache["shared"], sim)
+    elif step == "encounters":
+        detect_encounters(zones, cache["shared"])
     else:
-        reserve_routes(graph, origin, dest, start,
-                       {int(d): routes.ctg(int(d)) for d in np.unique(dest)}, sim)
+        plan_fcfs(zones, TimeModel(graph, sim), origin, dest, start, ops=traffic.ops(zones, 0, sim))
     return time.perf_counter() - tic
 
 
@@ -56,8 +59,9 @@ def main() -> None:
     parser.add_argument("--sizes", type=int, nargs="+", default=[100, 300, 1000, 3000, 10000])
     parser.add_argument("--budget-s", type=float, default=120.0)
     args = parser.parse_args()
-    graph = load(args.airport)
+    graph = mirror_graph(args.airport)
     routes = RouteTable(graph)
+    zones = ConflictZones.build(graph, SimulateConfig().separation_m)
     print(f"{args.airport}: {graph.net.n_nodes:,} nodes; growth = (t/t0) / (n log n / n0 log n0)")
     print(f"{'aircraft':>9} " + " ".join(f"{s:>22}" for s in STEPS))
     n0 = args.sizes[0]
@@ -75,7 +79,7 @@ def main() -> None:
                 if predicted > args.budget_s:
                     cells.append(f"skip (~{predicted:,.0f} s)")
                     continue
-            took = run_step(step, graph, routes, traffic, sim, cache)
+            took = run_step(step, zones, routes, traffic, sim, cache)
             if step in last:
                 exponent[step] = math.log(took / last[step][1]) / math.log(n / last[step][0])
             last[step] = (n, took)

@@ -18,7 +18,7 @@ import time
 
 import numpy as np
 import pandas as pd
-from results import mirror_graph
+from results import add_arguments, mirror_graph, publish
 
 from pipeline.config import SimulateConfig, ZonesConfig
 from pipeline.router import RouteTable
@@ -36,6 +36,10 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--pbs-limit", type=float, default=30.0)
     parser.add_argument("--methods", default=",".join(METHODS))
+    parser.add_argument("--out", default=None, help="also write the table as CSV here")
+    parser.add_argument("--block", default="traffic",
+                        help="docs/results.md block to write or check (traffic, traffic_lfpg, ...)")
+    add_arguments(parser)
     args = parser.parse_args()
     graph = mirror_graph(args.airport)
     sim = SimulateConfig(pairs=args.pairs, seed=args.seed, horizon_s=3600.0)
@@ -50,10 +54,34 @@ def main() -> None:
     print(f"{args.airport} {args.per_hour}/h, {args.samples} samples ({args.pairs}, seed "
           f"{args.seed}), {time.perf_counter() - tic:.0f} s")
     print(table.round(2).to_string(index=False))
+    if args.out:
+        table.assign(airport=args.airport, per_hour=args.per_hour).to_csv(args.out, index=False)
+    rows = [{"airport": args.airport, "movements / h": args.per_hour, "method": r["method"],
+             "samples": int(r["samples"]), "unsolved": int(r["unsolved"]),
+             "encounters / 100": f"{r['encounters_per_100']:.2f} ± "
+                                 f"{r.get('encounters_per_100_ci', float('nan')):.2f}",
+             "in a loss": f"{100 * r['loss_share']:.1f} %",
+             "min m": "-" if pd.isna(r["min_distance_m"]) else f"{r['min_distance_m']:.1f}",
+             "delay mean s": f"{r['delay_mean_s']:.1f} ± {r['delay_mean_s_ci']:.1f}",
+             "delay p95 s": f"{r['delay_p95_s']:.0f}",
+             "makespan s": f"{r['makespan_s']:.0f}",
+             "stops / aircraft": f"{r['stops_per_aircraft']:.2f}",
+             "forbidden waits": f"{r['forbidden_waits']:.2f}",
+             "runway incursions": f"{r.get('runway_incursions', float('nan')):.2f}",
+             "runway busy": f"{100 * r.get('runway_occupancy', float('nan')):.0f} %",
+             "arrivals held": f"{r.get('arrival_holds', float('nan')):.2f}",
+             "plan ms / aircraft": f"{r['plan_ms_per_aircraft']:.1f}"}
+            for r in table.to_dict("records")]
+    publish(args, "traffic" if args.block == "traffic" else args.block, rows, list(rows[0]),
+            stable=("airport", "movements / h", "method", "samples", "unsolved"),
+            note=f"Means per sample over {args.samples} seeded samples (95 % half-widths "
+                 "after ±); every method on the same traffic; encounters by the exact "
+                 "detector.")
     planned = table[table["method"] != "shared"]
-    print(f"zone planners: {float(np.nansum(planned['encounters_per_100'])):.1f} encounters "
-          f"per 100 movements, {float(np.nansum(planned['forbidden_waits'])):.1f} forbidden "
-          "waits per sample (both must be 0)")
+    print(f"zone planners: {float(np.nansum(planned['encounters_per_100'])):g} encounters "
+          f"per 100 movements, {float(np.nansum(planned['forbidden_waits'])):g} forbidden "
+          f"waits and {float(np.nansum(planned.get('runway_incursions', 0))):g} runway "
+          "incursions per sample (all must be 0)")
 
 
 if __name__ == "__main__":

@@ -114,14 +114,21 @@ logger:
 simulate:
   n_aircraft: 5  # Aircraft per traffic sample.
   horizon_s: 3600.0  # Schedule window: start times are drawn uniformly in [0, horizon_s); 0 starts every aircraft at t = 0 (the study).
-  pairs: random  # random: uniform over reachable node pairs (validation instead draws a destination pool first); operational: stand <-> runway-side nodes, half departures, half arrivals.
+  pairs: operational  # operational: half departures (stand or gate to the line-up entry of a departure runway), half arrivals (a runway exit to a stand or gate), with runway occupancy; random: uniform over reachable node pairs (validation instead draws a destination pool first).
+  departure_runways: null  # Designators departures line up on (e.g. [24]); null: segregated by length (longest for departures, next for arrivals, in pairs; one runway: both), in the direction of the first designator of each ref.
+  arrival_runways: null  # Designators arrivals land on; null: as departure_runways' default.
+  exit_min_m: 1500.0  # An arrival vacates at an exit drawn uniformly among those at least this far from the threshold (the farthest one if none is).
+  takeoff_s: 40.0  # A departure occupies its runway this long from reaching the line-up entry (line-up and take-off roll).
+  landing_s: 50.0  # An arrival occupies its runway this long before it leaves its exit (touchdown to vacating); its scheduled start is when it leaves the exit.
+  final_approach_s: 60.0  # No line-up or crossing of a runway this long before an arrival's touchdown on it (>= takeoff_s keeps a departure clear of the landing).
   seed: 0  # Seed of the traffic draws (pairs and start times).
-  separation_m: 60.0  # Ground separation (Nottingham benchmark: 60 m). A node is held from arrival until the aircraft is this far along its next segment.
+  separation_m: 60.0  # Ground separation (Nottingham benchmark: 60 m), straight-line distance between two aircraft anywhere on the movement area (conflict zones).
   turn_delay_s: 0.0  # Seconds spent at a node before a turn over route.turn_threshold_deg (Nottingham uses 5); 0 keeps taxi time = cost-model time.
-  after_arrival: vacate  # vacate: an arrived aircraft leaves the movement area (holds its destination for separation_m only); stay: it holds its destination to the end.
   step_limit_alpha: 3.0  # A policy's aircraft stops after ceil(alpha * N_optimal) moves (as validate.step_limit_alpha); it then counts as not reached.
-  samples: 1000  # Traffic samples per size (experiment).
-  sizes: [5, 20, 50]  # Aircraft per sample in the experiment table.
+  planner: fcfs  # The planner simulate flies beside the shared routes: fcfs (zone reservations on the fastest routes, first come first served), sipp (safe-interval search, routes free), best_of_k (priority orders), pbs (priority-based search; past zones.pbs_time_limit_s it falls back to best_of_k).
+  samples: 200  # Traffic samples per size (experiment).
+  sizes: [35, 70]  # Aircraft per sample in the experiment table (per hour with the default horizon_s).
+  methods: [shared, fcfs, sipp]  # Ways of flying each sample in the experiment table (best_of_k and pbs cost 8x and more; see docs/results.md).
 
 # tracks: simulate's position samples (tracks.parquet, the layout of traffic).
 tracks:

@@ -240,25 +240,51 @@ class SimulateConfig(Section):
         3600.0, ge=0, description="Schedule window: start times are drawn uniformly in "
         "[0, horizon_s); 0 starts every aircraft at t = 0 (the study).")
     pairs: Literal["random", "operational"] = Field(
-        "random", description="random: uniform over reachable node pairs (validation "
-        "instead draws a destination pool first); "
-        "operational: stand <-> runway-side nodes, half departures, half arrivals.")
+        "operational", description="operational: half departures (stand or gate to the "
+        "line-up entry of a departure runway), half arrivals (a runway exit to a stand or "
+        "gate), with runway occupancy; random: uniform over reachable node pairs "
+        "(validation instead draws a destination pool first).")
+    departure_runways: list[str] | None = Field(
+        None, description="Designators departures line up on (e.g. [24]); null: "
+        "segregated by length (longest for departures, next for arrivals, in pairs; one "
+        "runway: both), in the direction of the first designator of each ref.")
+    arrival_runways: list[str] | None = Field(
+        None, description="Designators arrivals land on; null: as departure_runways' default.")
+    exit_min_m: float = Field(
+        1500.0, ge=0, description="An arrival vacates at an exit drawn uniformly among those "
+        "at least this far from the threshold (the farthest one if none is).")
+    takeoff_s: float = Field(
+        40.0, ge=0, description="A departure occupies its runway this long from reaching "
+        "the line-up entry (line-up and take-off roll).")
+    landing_s: float = Field(
+        50.0, ge=0, description="An arrival occupies its runway this long before it leaves "
+        "its exit (touchdown to vacating); its scheduled start is when it leaves the exit.")
+    final_approach_s: float = Field(
+        60.0, ge=0, description="No line-up or crossing of a runway this long before an "
+        "arrival's touchdown on it (>= takeoff_s keeps a departure clear of the landing).")
     seed: int = Field(0, ge=0, description="Seed of the traffic draws (pairs and start times).")
     separation_m: float = Field(
-        60.0, gt=0, description="Ground separation (Nottingham benchmark: 60 m). A node is "
-        "held from arrival until the aircraft is this far along its next segment.")
+        60.0, gt=0, description="Ground separation (Nottingham benchmark: 60 m), straight-line "
+        "distance between two aircraft anywhere on the movement area (conflict zones).")
     turn_delay_s: float = Field(
         0.0, ge=0, description="Seconds spent at a node before a turn over "
         "route.turn_threshold_deg (Nottingham uses 5); 0 keeps taxi time = cost-model time.")
-    after_arrival: Literal["vacate", "stay"] = Field(
-        "vacate", description="vacate: an arrived aircraft leaves the movement area (holds "
-        "its destination for separation_m only); stay: it holds its destination to the end.")
     step_limit_alpha: float = Field(
         3.0, ge=1, le=100, description="A policy's aircraft stops after ceil(alpha * "
         "N_optimal) moves (as validate.step_limit_alpha); it then counts as not reached.")
-    samples: int = Field(1000, ge=1, description="Traffic samples per size (experiment).")
-    sizes: list[int] = Field([5, 20, 50], min_length=1,
-                             description="Aircraft per sample in the experiment table.")
+    planner: Literal["fcfs", "sipp", "best_of_k", "pbs"] = Field(
+        "fcfs", description="The planner simulate flies beside the shared routes: fcfs "
+        "(zone reservations on the fastest routes, first come first served), sipp "
+        "(safe-interval search, routes free), best_of_k (priority orders), pbs "
+        "(priority-based search; past zones.pbs_time_limit_s it falls back to best_of_k).")
+    samples: int = Field(200, ge=1, description="Traffic samples per size (experiment).")
+    sizes: list[int] = Field([35, 70], min_length=1,
+                             description="Aircraft per sample in the experiment table (per "
+                             "hour with the default horizon_s).")
+    methods: list[Literal["shared", "fcfs", "sipp", "best_of_k", "pbs"]] = Field(
+        ["shared", "fcfs", "sipp"], min_length=1,
+        description="Ways of flying each sample in the experiment table (best_of_k and pbs "
+        "cost 8x and more; see docs/results.md).")
 
 
 # --- validate and report (issue 5) ---

@@ -164,29 +164,63 @@ def _local_heading(graph: StateGraph, runway: Designator, node: int, *, leaving:
     return float(bearing[close][0]) if close.any() else runway.bearing_deg
 
 
+def departure_entry(graph: StateGraph, runway: Designator) -> int:
+    """The entry a departure to ``runway`` lines up at: the one nearest its threshold.
+
+    Raises
+    ------
+    RoutingError
+        No taxiway reaches the runway near its threshold (:func:`lineup_ends`).
+    """
+    states, _ = lineup_ends(graph, runway)
+    nodes = np.unique(graph.head[states])
+    return int(nodes[np.argmin(_from_threshold(graph, runway, nodes))])
+
+
+def arrival_exits(graph: StateGraph, runway: Designator, min_from_threshold_m: float = 0.0
+                  ) -> np.ndarray:
+    """Exits an arrival on ``runway`` may vacate at, nearest the threshold first.
+
+    The nodes of :func:`exit_starts` at least ``min_from_threshold_m`` from the
+    threshold (an aircraft that has just touched down cannot turn off); the
+    farthest exit alone when none is that far.
+
+    Raises
+    ------
+    RoutingError
+        No taxiway leaves the runway.
+    """
+    nodes = np.array([n for n, _ in exit_starts(graph, runway)], np.int64)
+    if len(nodes) == 0:
+        raise RoutingError(f"runway {runway.name}: no taxiway leaves the runway; "
+                           "pick another arrival runway.")
+    dist = _from_threshold(graph, runway, nodes)
+    order = np.argsort(dist, kind="stable")
+    nodes, dist = nodes[order], dist[order]
+    far = dist >= min_from_threshold_m
+    return nodes[far] if far.any() else nodes[-1:]
+
+
+def _from_threshold(graph: StateGraph, runway: Designator, nodes: np.ndarray) -> np.ndarray:
+    net = graph.net
+    return haversine_m(net.lat[nodes], net.lon[nodes], net.lat[runway.threshold],
+                       net.lon[runway.threshold])
+
+
 def schedule_node(graph: StateGraph, end: Any, role: str) -> int:
     """The node a traffic schedule's endpoint stands for (simulate routes node to node).
 
     A runway designator as a destination is the entry a departure lines up at nearest
-    to its threshold; as a departure (an arrival on that runway) the exit farthest from
-    the threshold (the aircraft rolled out and vacates at the last exit). Any other
-    endpoint is its node.
+    to its threshold (:func:`departure_entry`); as a departure (an arrival on that
+    runway) the exit farthest from the threshold (the aircraft rolled out and vacates
+    at the last exit). Any other endpoint is its node.
     """
     runway = getattr(end, "runway", None)
     if runway is None:
         return int(end.node)
-    net = graph.net
     if role == "destination":
-        states, _ = lineup_ends(graph, runway)
-        nodes = np.unique(graph.head[states])
-    else:
-        nodes = np.array([n for n, _ in exit_starts(graph, runway)], np.int64)
-        if len(nodes) == 0:
-            raise RoutingError(f"runway {runway.name}: no taxiway leaves the runway; "
-                               "pick another arrival runway.")
-    dist = haversine_m(net.lat[nodes], net.lon[nodes], net.lat[runway.threshold],
-                       net.lon[runway.threshold])
-    return int(nodes[np.argmin(dist)] if role == "destination" else nodes[np.argmax(dist)])
+        return departure_entry(graph, runway)
+    return int(arrival_exits(graph, runway)[-1])
 
 
 def crossed_runways(graph: StateGraph, states: np.ndarray) -> list[tuple[int, str]]:

@@ -98,10 +98,13 @@ def test_experiment_on_ray_gives_the_local_table(local_ray: Any, local_run: Any,
                               samples=20)
         tables[engine] = result.artifact.read_table("experiment.parquet")
     local, ray = tables["local"], tables["ray"]
-    assert local["samples"].tolist() == [20] * 4  # 4 chunks of 5 samples per size
-    assert local["route_source"].tolist()[::2] == [f"policy:{policy.id}"] * 2
-    assert local["conflicts"].sum() > 0  # 20 aircraft at once do meet on shared routes
-    pd.testing.assert_frame_equal(local.drop(columns="seconds"), ray.drop(columns="seconds"),
+    assert local["samples"].tolist() == [20] * 6  # 4 chunks of 5 samples per size and method
+    assert local["route_source"].tolist()[::3] == [f"policy:{policy.id}"] * 2
+    shared = local[local["method"] == "shared"]
+    assert shared["encounters_per_100"].sum() > 0  # aircraft do meet on shared routes
+    assert (local[local["method"] != "shared"]["encounters_per_100"] == 0).all()
+    timing = ["plan_ms_per_aircraft"]
+    pd.testing.assert_frame_equal(local.drop(columns=timing), ray.drop(columns=timing),
                                   check_exact=True)
 
 

@@ -1,4 +1,4 @@
-"""``airground simulate``: many aircraft sharing one policy, in time, with conflicts."""
+"""``airground simulate``: many aircraft in time, separation checked in metres."""
 
 from __future__ import annotations
 
@@ -23,12 +23,17 @@ from cli.common import (
     summary_table,
 )
 
-_AIRCRAFT_COLUMNS = ("aircraft", "origin", "destination", "reached", "n_nodes", "n_optimal",
-                     "delta", "scheduled_s", "arrival_s", "taxi_time_s",
-                     "reservation_arrival_s", "reservation_delay_s")
+_AIRCRAFT_COLUMNS = ("aircraft", "role", "runway", "origin", "destination", "reached", "n_nodes",
+                     "n_optimal", "delta", "scheduled_s", "arrival_s", "taxi_time_s",
+                     "planned_arrival_s", "planned_delay_s")
 # The table's columns at 80 columns, by importance (--wide: all of _AIRCRAFT_COLUMNS + names).
-_PRIORITY = ("aircraft", "callsign", "reached", "delta", "taxi_time_s", "reservation_delay_s",
-             "scheduled_s", "arrival_s", "n_nodes", "n_optimal")
+_PRIORITY = ("aircraft", "callsign", "role", "runway", "reached", "delta", "taxi_time_s",
+             "planned_delay_s", "scheduled_s", "arrival_s", "n_nodes", "n_optimal")
+_EXPERIMENT_COLUMNS = ("aircraft", "method", "samples", "encounters_per_100",
+                       "encounters_per_100_ci", "loss_share", "min_distance_m", "delay_mean_s",
+                       "delay_mean_s_ci", "delay_p95_s", "makespan_s", "stops_per_aircraft",
+                       "runway_occupancy", "runway_incursions", "forbidden_waits",
+                       "plan_ms_per_aircraft", "unsolved")
 
 
 def simulate_command(
@@ -46,17 +51,20 @@ def simulate_command(
     seed: int | None = typer.Option(None, "--seed", help="Seed of the draw (simulate.seed)."),
     samples: int | None = typer.Option(
         None, "--samples",
-        help="Also run the experiment table: this many samples per size in simulate.sizes."),
+        help="Also run the planners' table: this many samples per size in simulate.sizes, "
+             "methods simulate.methods."),
     config: Path | None = ConfigOpt,
     sets: list[str] | None = SetOpt,
     json_out: bool = JsonOpt,
     force: bool = ForceOpt,
     wide: bool = WideOpt,
 ) -> None:
-    """Fly N aircraft with one shared policy; time-stamp, sample and check them for conflicts.
+    """Fly N aircraft with one shared policy and with a planner; check separation in metres.
 
-    Compares with the conflict-free reservation baseline. Writes the legs, the
-    conflicts and 1 Hz position samples (tracks.parquet, as the traffic library).
+    The planner (simulate.planner: fcfs, sipp, best_of_k, pbs) reserves conflict
+    zones and runways. Writes the legs, every loss of separation (encounters),
+    runway incursions and 1 Hz position samples (tracks.parquet, as the traffic
+    library).
     """
     from pipeline.traffic.simulate import run_simulate
     state = state_of(ctx)
@@ -68,7 +76,8 @@ def simulate_command(
     artifact = result.artifact
     aircraft_frame = artifact.read_table("aircraft.parquet")
     names = [c for c in ("flight", "callsign") if c in aircraft_frame]
-    shown = aircraft_frame[["aircraft", *names, *_AIRCRAFT_COLUMNS[1:]]]
+    shown = aircraft_frame[["aircraft", *names, *[c for c in _AIRCRAFT_COLUMNS[1:]
+                                                   if c in aircraft_frame]]]
     if json_out:
         print_json({"artifact": str(artifact.path), "reused": result.reused,
                     "summary": artifact.summary,
@@ -80,14 +89,16 @@ def simulate_command(
     show(frame_table("aircraft", shown, wide=wide, priority=_PRIORITY))
     if "experiment.parquet" in artifact.manifest["outputs"]:
         table = artifact.read_table("experiment.parquet")
-        columns = ["aircraft", "method", "samples", "node_per_100", "head_on_per_100",
-                   "closing_per_100", "conflicts_per_100", "taxi_time_mean_s", "delay_mean_s"]
-        show(frame_table("experiment", table[columns], wide=wide, priority=(
-            "aircraft", "method", "samples", "conflicts_per_100", "delay_mean_s")))
+        columns = [c for c in _EXPERIMENT_COLUMNS if c in table]
+        show(frame_table("planners", table[columns], wide=wide, priority=(
+            "aircraft", "method", "samples", "encounters_per_100", "delay_mean_s",
+            "delay_p95_s", "runway_incursions")))
 
 
 def register(app: typer.Typer) -> None:
     app.command("simulate", epilog=examples(
         "airground simulate --policy router --aircraft 20",
+        "airground simulate --policy router --aircraft 70 --set simulate.planner=sipp",
+        "airground simulate --policy router --samples 200 --set 'simulate.sizes=[70]'",
         "airground simulate --schedule flights.csv --set tracks.rate_s=0.5",
     ))(simulate_command)

@@ -4,7 +4,8 @@
   in its own colour over the airport's segments, departures as orange
   squares, destinations as green squares;
 - :func:`time_distance_figure`: distance along its route against time, one
-  line per aircraft (waits are flat steps), conflicts marked by type.
+  line per aircraft (waits are flat steps), losses of separation marked by kind;
+- :func:`experiment_figure`: the planners' table against traffic density.
 
 Both take the artifact and an output path and return the path written. The
 background network comes from the artifact's graph input when it is still in
@@ -26,7 +27,9 @@ from pipeline.artifacts import Artifact, ArtifactStore
 from pipeline.errors import AirgroundError
 from pipeline.stages import ANNOTATE_SEGMENTS
 
-TYPE_STYLE = {"node": ("o", "tab:red"), "head_on": ("X", "black"), "closing": ("^", "tab:purple")}
+KIND_STYLE = {"at_node": ("o", "tab:red"), "following": ("^", "tab:purple"),
+              "head_on": ("X", "black"), "converging": ("v", "tab:brown"),
+              "crossing": ("D", "tab:olive")}
 MAX_AIRCRAFT_DRAWN = 60
 
 
@@ -41,7 +44,7 @@ def aircraft_routes_figure(art: Artifact, path: str | Path, *, dpi: int = 120,
     path
         PNG to write (folders are created).
     method
-        ``shared`` (the policy's routes) or ``reservation``.
+        ``shared`` (the policy's routes) or the planner's name.
     """
     routes = _routes(art, method)
     fig, ax = plt.subplots(figsize=(9, 7))
@@ -64,7 +67,7 @@ def aircraft_routes_figure(art: Artifact, path: str | Path, *, dpi: int = 120,
     summary = art.summary
     ax.set_title(f"{art.label}: {summary.get('aircraft', len(routes))} aircraft, one shared "
                  f"policy ({summary.get('routes_from', '?')}); "
-                 f"{summary.get('conflicts', '?')} conflicts")
+                 f"{summary.get('encounters', '?')} losses of separation")
     ax.legend(loc="center left", bbox_to_anchor=(1.01, 0.5), fontsize=8, frameon=False,
               ncol=1 + len(routes) // 25)
     return _save(fig, path, dpi)
@@ -72,11 +75,14 @@ def aircraft_routes_figure(art: Artifact, path: str | Path, *, dpi: int = 120,
 
 def time_distance_figure(art: Artifact, path: str | Path, *, dpi: int = 120,
                          method: str = "shared") -> Path:
-    """Distance along each aircraft's route against time, with its conflicts marked."""
+    """Distance along each aircraft's route against time, losses of separation marked.
+
+    Each encounter is marked on both aircraft's curves at its closest approach.
+    """
     legs = art.read_table("trajectories.parquet")
     legs = legs[legs["method"] == method]
-    conflicts = art.read_table("conflicts.parquet")
-    conflicts = conflicts[conflicts["method"] == method]
+    found = art.read_table("encounters.parquet")
+    found = found[found["method"] == method]
     fig, ax = plt.subplots(figsize=(10, 6))
     colours = plt.get_cmap("tab10")
     curves = {}
@@ -85,45 +91,43 @@ def time_distance_figure(art: Artifact, path: str | Path, *, dpi: int = 120,
         curves[aircraft] = (t, s)
         if i < MAX_AIRCRAFT_DRAWN:
             ax.plot(t, s, color=colours(i % 10), lw=1.6, label=f"aircraft {aircraft}")
-    for kind, (marker, colour) in TYPE_STYLE.items():
-        rows = conflicts[conflicts["type"] == kind]
+    for kind, (marker, colour) in KIND_STYLE.items():
+        rows = found[found["kind"] == kind]
         if rows.empty:
             continue
         for col in ("aircraft_a", "aircraft_b"):
             dist = [np.interp(t0, *curves[a]) if a in curves else np.nan
-                    for t0, a in zip(rows["time_s"], rows[col], strict=True)]
-            ax.scatter(rows["time_s"], dist, marker=marker, color=colour, s=45, zorder=5,
-                       label=f"{kind} conflict ({len(rows)})" if col == "aircraft_a" else None)
+                    for t0, a in zip(rows["t_min_s"], rows[col], strict=True)]
+            ax.scatter(rows["t_min_s"], dist, marker=marker, color=colour, s=45, zorder=5,
+                       label=f"{kind} ({len(rows)})" if col == "aircraft_a" else None)
     ax.set_xlabel("time (s)")
     ax.set_ylabel("distance along route (m)")
     ax.set_title(f"{art.label}: time-distance of {len(curves)} aircraft ({method}), "
-                 f"{len(conflicts)} conflicts")
+                 f"{len(found)} losses of separation")
     ax.grid(alpha=0.3)
     ax.legend(loc="center left", bbox_to_anchor=(1.01, 0.5), fontsize=8, frameon=False)
     return _save(fig, path, dpi)
 
 
 def experiment_figure(table: pd.DataFrame, path: str | Path, *, dpi: int = 120) -> Path:
-    """Conflicts per 100 movements by type (shared) and mean delay (reservation) vs traffic."""
-    shared = table[table["method"] == "shared"].sort_values("aircraft")
-    booked = table[table["method"] == "reservation"].sort_values("aircraft")
+    """Encounters per 100 movements and mean delay of each method against traffic."""
     fig, (left, right) = plt.subplots(1, 2, figsize=(11, 4.2))
-    x = np.arange(len(shared))
-    for k, kind in enumerate(TYPE_STYLE):
-        left.bar(x + (k - 1) * 0.27, shared[f"{kind}_per_100"], 0.27, label=kind,
-                 color=TYPE_STYLE[kind][1])
-    left.set_xticks(x, [str(n) for n in shared["aircraft"]])
-    left.set_xlabel("aircraft per hour")
-    left.set_ylabel("conflicts per 100 movements")
-    left.set_title("shared policy, no conflict management")
-    left.legend(frameon=False)
-    right.plot(booked["aircraft"], booked["delay_mean_s"], "o-", label="mean delay")
-    right.plot(booked["aircraft"], booked["delay_max_s"], "s--", label="max delay")
-    right.set_xlabel("aircraft per hour")
-    right.set_ylabel("seconds per aircraft")
-    right.set_title("reservation baseline (0 conflicts)")
-    right.legend(frameon=False)
-    right.grid(alpha=0.3)
+    for method, rows in table.groupby("method", sort=False):
+        rows = rows.sort_values("aircraft")
+        left.errorbar(rows["aircraft"], rows["encounters_per_100"],
+                      yerr=rows.get("encounters_per_100_ci"), marker="o", capsize=3,
+                      label=str(method))
+        right.errorbar(rows["aircraft"], rows["delay_mean_s"], yerr=rows.get("delay_mean_s_ci"),
+                       marker="s", capsize=3, label=str(method))
+    left.set_xlabel("movements per hour")
+    left.set_ylabel("losses of separation per 100 movements")
+    left.set_title("encounters < separation (exact detector)")
+    right.set_xlabel("movements per hour")
+    right.set_ylabel("mean delay per aircraft (s)")
+    right.set_title("delay against the fastest free-flow route")
+    for ax in (left, right):
+        ax.grid(alpha=0.3)
+        ax.legend(frameon=False)
     return _save(fig, path, dpi)
 
 

@@ -26,8 +26,8 @@ MARL tutorials:
 Each aircraft has its own departure and destination, drawn from the tables'
 training pair pool. As in the study the observation does not see the other
 aircraft, so training here is the single-aircraft task with N aircraft per
-episode; conflicts are measured by timing the routes
-(:mod:`pipeline.traffic.trajectory`, :mod:`pipeline.traffic.conflicts`).
+episode; separation is measured by timing the routes
+(:mod:`pipeline.traffic.trajectory`, :mod:`pipeline.traffic.separation`).
 """
 
 from __future__ import annotations

@@ -16,7 +16,12 @@ past ``zones.pbs_time_limit_s`` it returns ``None`` (the caller falls back to
 a prioritised plan).
 
 For small and medium instances: each replanning rebuilds the reservation
-table of the aircraft above.
+table of the aircraft above. With runway use (``ops``,
+:mod:`pipeline.traffic.operations`), each table also holds the landing
+windows (but those of the aircraft's own arrival runway) and the take-off
+rolls of the aircraft above, and a runway incursion
+(:func:`~pipeline.traffic.operations.runway_incursions`) branches like an
+encounter.
 """
 
 from __future__ import annotations
@@ -26,9 +31,11 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+import pandas as pd
 
 from pipeline.config import ZonesConfig
 from pipeline.errors import RoutingError
+from pipeline.traffic.operations import RunwayOps, runway_incursions
 from pipeline.traffic.separation import detect_encounters
 from pipeline.traffic.trajectory import Trajectories, build_trajectories
 from pipeline.traffic.zone_search import (
@@ -38,6 +45,7 @@ from pipeline.traffic.zone_search import (
     ZoneTable,
     delays_s,
     free_flow_s,
+    join_blocks,
     plan_one,
 )
 from pipeline.traffic.zones import ConflictZones
@@ -54,8 +62,9 @@ class _Node:
 
 class _PBS:
     def __init__(self, zones: ConflictZones, model: TimeModel, origins: Sequence[int],
-                 destinations: Sequence[int], scheduled_s: Sequence[float], cfg: ZonesConfig):
-        self.zones, self.model, self.cfg = zones, model, cfg
+                 destinations: Sequence[int], scheduled_s: Sequence[float], cfg: ZonesConfig,
+                 ops: RunwayOps | None = None):
+        self.zones, self.model, self.cfg, self.ops = zones, model, cfg, ops
         self.o = [int(x) for x in origins]
         self.d = [int(x) for x in destinations]
         self.t = [float(x) for x in scheduled_s]
@@ -72,21 +81,31 @@ class _PBS:
         key = (i, id(node.plans[i]))
         hit = self._blocks.get(key)
         if hit is None or hit[0] is not node.plans[i]:
-            hit = (node.plans[i], table.blocks(node.legs[i]))
+            legs = node.legs[i]
+            blocks = table.blocks(legs)
+            if self.ops is not None:
+                extra = table.occupied_blocks(*self.ops.after_plan(
+                    i, float(legs.start_s[0]), float(legs.arrival_s[0])))
+                blocks = join_blocks(blocks, extra)
+            hit = (node.plans[i], blocks)
             self._blocks[key] = hit
         return hit[1]
 
     def plan(self, i: int, higher: set[int], node: _Node) -> ZonePlan:
         table = ZoneTable(self.zones)
+        if self.ops is not None:
+            table.add_blocks(table.occupied_blocks(*self.ops.landing_windows(
+                exclude_ref=self.ops.table_key(i))))
         for h in sorted(higher):
             table.add_blocks(self.blocks(table, h, node))
+        hold = self.ops.final_hold(i) if self.ops is not None else None
         try:
             return plan_one(table, self.model, self.o[i], self.d[i], self.t[i],
-                            max_expansions=self.cfg.max_expansions)
+                            max_expansions=self.cfg.max_expansions, final_hold=hold)
         except RoutingError:
             route = self.model.fastest_route(self.o[i], self.d[i])
             return plan_one(table, self.model, self.o[i], self.d[i], self.t[i], route=route,
-                            max_expansions=100 * self.cfg.max_expansions)
+                            max_expansions=100 * self.cfg.max_expansions, final_hold=hold)
 
     def ancestors(self, above: dict[int, set[int]], i: int) -> set[int]:
         seen: set[int] = set()
@@ -103,9 +122,14 @@ class _PBS:
         delay = arrival - np.asarray(self.t) - self.free
         return float(np.where(np.abs(delay) < 1e-6, 0.0, delay).sum())
 
-    def encounters(self, node: _Node):
+    def encounters(self, node: _Node) -> pd.DataFrame:
+        """Encounters and runway incursions of the node's plans: ``start_s, a, b``, by time."""
         traj = _concat(self.model, node, self.t, self.o)
-        return detect_encounters(self.zones, traj)
+        enc = detect_encounters(self.zones, traj)[["start_s", "a", "b"]]
+        if self.ops is not None:
+            inc = runway_incursions(self.zones, traj, self.ops)[["start_s", "a", "b"]]
+            enc = pd.concat([enc, inc.astype(enc.dtypes.to_dict())], ignore_index=True)
+        return enc.sort_values(["start_s", "a", "b"], kind="stable").reset_index(drop=True)
 
     def root(self) -> _Node:
         node = _Node({}, [], [])
@@ -135,9 +159,19 @@ class _PBS:
             lower = [j for j in range(self.n) if i in self.ancestors(above, j)]
             if lower:
                 hit = _pairs_with(self.zones, self.model, kid, i, lower, self.t, self.o)
-                todo |= hit
+                todo |= hit | self.incursions_with(kid, i, lower)
         kid.cost = self.cost(kid)
         return kid
+
+    def incursions_with(self, node: _Node, i: int, others: list[int]) -> set[int]:
+        """Which of ``others`` now meet aircraft ``i`` on a runway (either way)."""
+        if self.ops is None:
+            return set()
+        inc = runway_incursions(self.zones, _concat(self.model, node, self.t, self.o), self.ops)
+        mine = set(others)
+        return ({int(b) for a, b in zip(inc["a"], inc["b"], strict=True) if a == i and b in mine}
+                | {int(a) for a, b in zip(inc["a"], inc["b"], strict=True)
+                   if b == i and a in mine})
 
 
 def _concat(model: TimeModel, node: _Node, scheduled: list[float], origins: list[int]
@@ -162,7 +196,8 @@ def _pairs_with(zones: ConflictZones, model: TimeModel, node: _Node, i: int,
 
 def plan_pbs(zones: ConflictZones, model: TimeModel, origins: Sequence[int],
              destinations: Sequence[int], scheduled_s: Sequence[float], *, sample: int = 0,
-             cfg: ZonesConfig | None = None) -> PlanResult | None:
+             cfg: ZonesConfig | None = None, ops: RunwayOps | None = None
+             ) -> PlanResult | None:
     """Priority-based search for one sample; None past ``cfg.pbs_time_limit_s``.
 
     Returns
@@ -174,7 +209,7 @@ def plan_pbs(zones: ConflictZones, model: TimeModel, origins: Sequence[int],
     """
     cfg = cfg or ZonesConfig()
     tic = time.perf_counter()
-    pbs = _PBS(zones, model, origins, destinations, scheduled_s, cfg)
+    pbs = _PBS(zones, model, origins, destinations, scheduled_s, cfg, ops)
     stack = [pbs.root()]
     effort = np.zeros(pbs.n, np.int64)
     while stack:

@@ -6,7 +6,8 @@ first, then seeded random permutations (``seed`` + sample). Each order plans
 every aircraft in turn with :func:`~pipeline.traffic.zone_search.plan_in_order`
 (the safe-interval search, or fixed fastest routes), and the plan with the
 least total delay is kept (ties: the earlier order). FCFS is the first order,
-so the kept plan is never worse than the FCFS one.
+so the kept plan is never worse than the FCFS one. With runway use
+(``ops``), arrivals go before departures in every order.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from pipeline.config import ZonesConfig
+from pipeline.traffic.operations import RunwayOps
 from pipeline.traffic.plan_fcfs import fcfs_order
 from pipeline.traffic.zone_search import (
     PlanResult,
@@ -55,7 +57,8 @@ def priority_orders(scheduled_s: Sequence[float], free_flow: np.ndarray, k: int,
 def plan_best_of_k(zones: ConflictZones, model: TimeModel, origins: Sequence[int],
                    destinations: Sequence[int], scheduled_s: Sequence[float], *,
                    sample: int = 0, seed: int = 0, cfg: ZonesConfig | None = None,
-                   fixed_routes: bool = False) -> tuple[PlanResult, list[dict]]:
+                   fixed_routes: bool = False, ops: RunwayOps | None = None
+                   ) -> tuple[PlanResult, list[dict]]:
     """Plan one sample in ``cfg.best_of_k`` priority orders; keep the least total delay.
 
     Returns
@@ -71,7 +74,7 @@ def plan_best_of_k(zones: ConflictZones, model: TimeModel, origins: Sequence[int
     for name, order in priority_orders(scheduled_s, free, cfg.best_of_k, seed + sample):
         traj, expansions, fallbacks = plan_in_order(
             zones, model, origins, destinations, scheduled_s, order, fixed_routes=fixed_routes,
-            sample=sample, max_expansions=cfg.max_expansions)
+            sample=sample, max_expansions=cfg.max_expansions, ops=ops)
         delay = delays_s(traj, free)
         tried.append({"order": name, "total_delay_s": float(delay.sum())})
         if best is None or delay.sum() < best[1].sum() - 1e-9:

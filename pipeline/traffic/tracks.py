@@ -4,7 +4,7 @@
 and sample time: ``flight_id``, ``callsign``, ``timestamp`` (UTC datetime:
 ``tracks.start`` plus simulation seconds), ``latitude``, ``longitude``,
 ``groundspeed`` (kt), ``track`` (deg true), ``onground`` (always true here),
-then ``flight``, ``method`` (``shared`` or ``reservation``), ``aircraft`` and
+then ``flight``, ``method`` (``shared`` or the planner), ``aircraft`` and
 ``t_s``. ``flight_id`` is ``<flight>-<method>`` so each trajectory is one
 flight for ``traffic.core.Traffic``; select one method with
 ``tracks[tracks.method == "shared"]``.

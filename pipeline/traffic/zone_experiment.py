@@ -1,6 +1,6 @@
 """The planners' table on the zone model: one row per method, over seeded samples.
 
-For the lead to wire into ``simulate --samples`` (issue 10, item 6). Every
+``simulate --samples`` prints it (:func:`pipeline.traffic.simulate.experiment_table`). Every
 method flies the same :class:`~pipeline.traffic.experiment.Traffic` (paired
 comparison) and is judged by the same exact detector:
 
@@ -13,7 +13,10 @@ Per sample: encounters per 100 movements, aircraft with a loss of separation
 fastest route), makespan (last arrival - first scheduled start), stops per
 aircraft (en-route waits, the gate delay excluded), waits where waiting is not
 allowed, planning milliseconds per aircraft. The table gives their mean over
-samples and, for encounters and delay, a 95 % normal confidence half-width.
+samples (the minimum distance: the minimum) and, for encounters and delay, a
+95 % normal confidence half-width. Operational traffic adds the runway
+figures (runway incursions, arrivals held in the air, occupancy of the
+busiest runway).
 A PBS sample past its time limit counts in ``unsolved`` and is left out of
 PBS's figures.
 """
@@ -22,13 +25,17 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
 
-from pipeline.config import SimulateConfig, ZonesConfig
+from pipeline.config import ExecutionConfig, SimulateConfig, ZonesConfig
+from pipeline.errors import AirgroundError
+from pipeline.progress import ProgressCallback, no_progress
 from pipeline.router import RouteTable
 from pipeline.traffic.experiment import Traffic
+from pipeline.traffic.operations import RunwayOps, runway_incursions
 from pipeline.traffic.plan_fcfs import plan_fcfs
 from pipeline.traffic.plan_pbs import plan_pbs
 from pipeline.traffic.plan_priority import plan_best_of_k
@@ -42,16 +49,28 @@ METHODS = ("shared", "fcfs", "sipp", "best_of_k", "pbs")
 
 
 def sample_figures(zones: ConflictZones, traj: Trajectories, free_flow: np.ndarray,
-                   seconds: float, sim: SimulateConfig) -> dict[str, float]:
+                   seconds: float, sim: SimulateConfig, ops: RunwayOps | None = None,
+                   destination: np.ndarray | None = None) -> dict[str, float]:
     """The figures of one flown sample (see module doc).
+
+    ``reached_share``: aircraft that reached ``destination`` (a policy may not);
+    delays are over those.
 
     ``forbidden_waits``: en-route waits (turn delays of ``simulate.turn_delay_s``
     aside) at nodes where :func:`~pipeline.traffic.zones.waiting_allowed` is False.
+    Runway figures (with ``ops``): ``runway_incursions``
+    (:func:`~pipeline.traffic.operations.runway_incursions`), ``arrival_holds`` and
+    ``arrival_hold_s`` (arrivals held in the air: landing later than scheduled,
+    their seconds; an arrival never waits on the runway) and ``runway_occupancy``
+    (share of ``simulate.horizon_s`` the busiest runway is occupied by take-off
+    rolls and landing windows).
     """
     n = traj.n_aircraft
     enc = detect_encounters(zones, traj)
     involved = set(enc["a"].tolist()) | set(enc["b"].tolist())
-    delay = delays_s(traj, free_flow)
+    reached = (traj.moved & (traj.destination == destination) if destination is not None
+               else traj.moved)
+    delay = delays_s(traj, free_flow)[reached]
     en_route = np.ones(len(traj.state), bool)
     en_route[traj.first_leg[traj.moved]] = False
     turn = np.where(traj.theta_deg > zones.graph.params.turn_threshold_deg, sim.turn_delay_s,
@@ -59,23 +78,125 @@ def sample_figures(zones: ConflictZones, traj: Trajectories, free_flow: np.ndarr
     waited = (traj.wait_s - turn > 1e-9) & en_route
     stops = int(waited.sum())
     forbidden = int((waited & ~waiting_allowed(zones)[traj.tail]).sum())
-    return {
+    out = {
         "encounters_per_100": 100.0 * len(enc) / max(n, 1),
         "loss_share": len(involved) / max(n, 1),
         "min_distance_m": float(enc["min_distance_m"].min()) if len(enc) else float("nan"),
-        "delay_mean_s": float(delay.mean()),
-        "delay_p95_s": float(np.percentile(delay, 95)),
-        "makespan_s": float(np.nanmax(traj.arrival_s) - np.min(traj.scheduled_s)),
+        "reached_share": float(reached.mean()) if n else float("nan"),
+        "delay_mean_s": float(delay.mean()) if len(delay) else float("nan"),
+        "delay_p95_s": float(np.percentile(delay, 95)) if len(delay) else float("nan"),
+        "makespan_s": float(np.nanmax(traj.arrival_s) - np.min(traj.scheduled_s))
+        if reached.any() else float("nan"),
         "stops_per_aircraft": stops / max(n, 1),
         "forbidden_waits": forbidden,
         "plan_ms_per_aircraft": 1000.0 * seconds / max(n, 1),
     }
+    if ops is not None:
+        held = ops.arrival_holds_s(traj.start_s)
+        uses = ops.uses(traj.start_s, traj.arrival_s)
+        out.update({
+            "runway_incursions": len(runway_incursions(zones, traj, ops)),
+            "arrival_holds": int((held > 0).sum()),
+            "arrival_hold_s": float(held.sum()),
+            "runway_occupancy": _busiest_share(uses, sim.horizon_s),
+        })
+    return out
+
+
+def _busiest_share(uses: pd.DataFrame, horizon_s: float) -> float:
+    """Share of ``horizon_s`` the busiest runway is occupied (union of its intervals)."""
+    if uses.empty or horizon_s <= 0:
+        return float("nan")
+    best = 0.0
+    for _, group in uses.groupby("runway"):
+        total, end = 0.0, -np.inf
+        for lo, hi in sorted(zip(group["lo_s"], group["hi_s"], strict=True)):
+            lo = max(lo, end)
+            if hi > lo:
+                total += hi - lo
+                end = hi
+        best = max(best, total)
+    return best / horizon_s
+
+
+@dataclass(frozen=True)
+class _Planning:
+    """What every chunk of :func:`zone_table` shares (one object-store copy on Ray)."""
+
+    zones: ConflictZones
+    routes: RouteTable
+    traffic: Traffic
+    sim: SimulateConfig
+    cfg: ZonesConfig
+    methods: tuple[str, ...]
+    route_fn: Callable[[np.ndarray, np.ndarray], list[np.ndarray]] | None = None
+
+
+def plan_sample(method: str, zones: ConflictZones, model: TimeModel, routes: RouteTable,
+                traffic: Traffic, s: int, sim: SimulateConfig, cfg: ZonesConfig,
+                route_fn: Callable[[np.ndarray, np.ndarray], list[np.ndarray]] | None = None
+                ) -> tuple[Trajectories, float] | None:
+    """Fly sample ``s`` of ``traffic`` one way: its trajectories and planning seconds.
+
+    ``shared`` flies ``route_fn(origins, destinations)`` (a policy's rollout; the
+    router's routes by default) with no control. None when the method found no
+    plan (PBS past its time limit).
+    """
+    o, d, t = traffic.origin[s], traffic.destination[s], traffic.scheduled_s[s]
+    ops = traffic.ops(zones, s, sim)
+    tic = time.perf_counter()
+    if method == "shared":
+        flown = (route_fn or routes.routes)(o, d)
+        traj = build_trajectories(zones.graph, flown, t, sim, sample=np.full(len(o), s),
+                                  origins=o)
+        return traj, time.perf_counter() - tic
+    if method == "fcfs":
+        res = plan_fcfs(zones, model, o, d, t, sample=s, cfg=cfg, ops=ops)
+    elif method == "sipp":
+        res = plan_sipp(zones, model, o, d, t, sample=s, cfg=cfg, ops=ops)
+    elif method == "best_of_k":
+        res = plan_best_of_k(zones, model, o, d, t, sample=s, seed=sim.seed, cfg=cfg, ops=ops)[0]
+    elif method == "pbs":
+        found = plan_pbs(zones, model, o, d, t, sample=s, cfg=cfg, ops=ops)
+        if found is None:
+            return None
+        res = found
+    else:
+        raise ValueError(f"unknown method {method!r}")
+    return res.traj, res.seconds
+
+
+def plan_chunk(planning: _Planning, samples: tuple[int, int]) -> dict[str, list[dict | None]]:
+    """Figures of samples ``[lo, hi)`` for every method (None: no plan): a chunk task."""
+    zones, sim, traffic = planning.zones, planning.sim, planning.traffic
+    model = TimeModel(zones.graph, sim)
+    out: dict[str, list[dict | None]] = {m: [] for m in planning.methods}
+    for s in range(*samples):
+        o, d = traffic.origin[s], traffic.destination[s]
+        free = free_flow_s(model, o, d)
+        ops = traffic.ops(zones, s, sim)
+        for method in planning.methods:
+            flown = plan_sample(method, zones, model, planning.routes, traffic, s, sim,
+                                planning.cfg, planning.route_fn)
+            out[method].append(None if flown is None else sample_figures(
+                zones, flown[0], free, flown[1], sim, ops, d))
+    return out
 
 
 def zone_table(zones: ConflictZones, routes: RouteTable, traffic: Traffic,
                sim: SimulateConfig, cfg: ZonesConfig,
-               methods: Sequence[str] = METHODS) -> pd.DataFrame:
+               methods: Sequence[str] = METHODS, execution: ExecutionConfig | None = None,
+               progress: ProgressCallback = no_progress,
+               route_fn: Callable[[np.ndarray, np.ndarray], list[np.ndarray]] | None = None,
+               route_source: str = "router") -> pd.DataFrame:
     """One row per method over every sample of ``traffic`` (see module doc).
+
+    ``route_fn``: the ``shared`` rows' routes (a policy's rollout, recorded as
+    ``route_source``); the router's by default.
+
+    Samples are flown in chunks of ``execution.chunk_samples`` on the
+    ``execution`` engine (:func:`pipeline.execution.map_tasks`); the table does
+    not depend on the engine (``plan_ms_per_aircraft`` aside, which is measured).
 
     Returns
     -------
@@ -83,38 +204,40 @@ def zone_table(zones: ConflictZones, routes: RouteTable, traffic: Traffic,
         ``method, samples, unsolved`` then the mean of each figure of
         :func:`sample_figures`, and ``encounters_per_100_ci``, ``delay_mean_s_ci``
         (95 % half-widths).
+
+    Raises
+    ------
+    AirgroundError
+        The first error a chunk failed with.
     """
-    model = TimeModel(zones.graph, sim)
-    runs: dict[str, Callable] = {
-        "fcfs": lambda *a, s: plan_fcfs(*a, sample=s, cfg=cfg),
-        "sipp": lambda *a, s: plan_sipp(*a, sample=s, cfg=cfg),
-        "best_of_k": lambda *a, s: plan_best_of_k(*a, sample=s, seed=sim.seed, cfg=cfg)[0],
-        "pbs": lambda *a, s: plan_pbs(*a, sample=s, cfg=cfg),
-    }
+    from pipeline.execution import map_tasks
+
+    execution = execution or ExecutionConfig()
+    planning = _Planning(zones, routes, traffic, sim, cfg, tuple(methods), route_fn)
+    step = execution.chunk_samples
+    chunks = [(lo, min(lo + step, traffic.n_samples)) for lo in range(0, traffic.n_samples, step)]
+    outcomes = map_tasks(plan_chunk, chunks, execution, context=planning,
+                         on_done=lambda k, total: progress("experiment", k, total,
+                                                           step="sample chunks"))
     per: dict[str, list[dict]] = {m: [] for m in methods}
     unsolved = dict.fromkeys(methods, 0)
-    for s in range(traffic.n_samples):
-        o, d, t = traffic.origin[s], traffic.destination[s], traffic.scheduled_s[s]
-        free = free_flow_s(model, o, d)
-        for method in methods:
-            tic = time.perf_counter()
-            if method == "shared":
-                traj = build_trajectories(zones.graph, routes.routes(o, d), t, sim)
-                per[method].append(sample_figures(zones, traj, free,
-                                                  time.perf_counter() - tic, sim))
-                continue
-            res = runs[method](zones, model, o, d, t, s=s)
-            if res is None:
-                unsolved[method] += 1
-                continue
-            per[method].append(sample_figures(zones, res.traj, free, res.seconds, sim))
+    for outcome in outcomes:
+        if not outcome.ok:
+            raise outcome.exception or AirgroundError(
+                f"a chunk of traffic samples failed ({outcome.error}); run again, or with "
+                "execution.engine=local to see the error where it happens.")
+        for method, figures in outcome.get().items():
+            per[method] += [f for f in figures if f is not None]
+            unsolved[method] += sum(f is None for f in figures)
     rows = []
     for method in methods:
         frame = pd.DataFrame(per[method])
-        row: dict[str, float | str] = {"method": method, "samples": len(frame),
-                                       "unsolved": unsolved[method]}
+        row: dict[str, float | str] = {
+            "method": method, "route_source": route_source if method == "shared" else method,
+            "samples": len(frame), "unsolved": unsolved[method]}
         if len(frame):
             row.update(frame.mean().to_dict())
+            row["min_distance_m"] = float(frame["min_distance_m"].min())
             for col in ("encounters_per_100", "delay_mean_s"):
                 half = 1.96 * frame[col].std(ddof=1) / np.sqrt(len(frame)) if len(frame) > 1 \
                     else float("nan")

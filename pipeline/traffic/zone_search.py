@@ -40,6 +40,7 @@ import bisect
 import heapq
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -48,6 +49,9 @@ from pipeline.cost_model import KNOT_M_S, StateGraph
 from pipeline.errors import RoutingError
 from pipeline.traffic.trajectory import Trajectories, build_trajectories, turn_delay_s
 from pipeline.traffic.zones import ConflictZones, wait_at_head
+
+if TYPE_CHECKING:
+    from pipeline.traffic.operations import RunwayOps
 
 EPS = 1e-3  # seconds every reserved interval is widened by (re-timed plans may drift)
 INF = float("inf")
@@ -128,9 +132,13 @@ class ZoneTable:
         layout = _layout(zones)
         self.state_pieces, self.state_frac, self.wait_ok = layout
 
-    def occupancy(self, traj: Trajectories) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Pieces each leg occupies and when (waits at the last piece included)."""
-        pieces, t0, t1 = [], [], []
+    def occupancy_rows(self, traj: Trajectories
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Per leg, the pieces it occupies and when (waits at the last piece included).
+
+        Returns (leg, piece, start, end), one row per (leg, piece).
+        """
+        legs, pieces, t0, t1 = [], [], [], []
         last = len(traj.state) - 1
         for leg in range(len(traj.state)):
             s = int(traj.state[leg])
@@ -141,23 +149,28 @@ class ZoneTable:
             if leg < last and traj.leg_aircraft[leg + 1] == traj.leg_aircraft[leg]:
                 end = end.copy()
                 end[-1] = max(end[-1], float(traj.t_enter[leg + 1]))  # waiting at the head
+            legs.append(np.full(len(p), leg, np.int64))
             pieces.append(p)
             t0.append(start)
             t1.append(end)
         if not pieces:
-            return np.zeros(0, np.int64), np.zeros(0), np.zeros(0)
-        return np.concatenate(pieces), np.concatenate(t0), np.concatenate(t1)
+            return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0), np.zeros(0)
+        return (np.concatenate(legs), np.concatenate(pieces), np.concatenate(t0),
+                np.concatenate(t1))
+
+    def occupancy(self, traj: Trajectories) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Pieces each leg occupies and when (waits at the last piece included)."""
+        return self.occupancy_rows(traj)[1:]
 
     def blocks(self, traj: Trajectories) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """What an aircraft's trajectory blocks: (piece, start, end), merged per piece."""
-        zones = self.zones
-        pieces, t0, t1 = self.occupancy(traj)
-        fan = zones.close_ptr[pieces + 1] - zones.close_ptr[pieces]
-        at = np.repeat(zones.close_ptr[pieces], fan) + (
-            np.arange(int(fan.sum())) - np.repeat(np.cumsum(fan) - fan, fan))
-        target = zones.close_idx[at]
-        lo, hi = np.repeat(t0 - EPS, fan), np.repeat(t1 + EPS, fan)
-        return _merge_by_key(target, lo, hi)
+        return self.occupied_blocks(*self.occupancy(traj))
+
+    def occupied_blocks(self, pieces: np.ndarray, t0: np.ndarray, t1: np.ndarray
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """What occupying ``pieces`` over ``[t0, t1]`` blocks: every close piece, merged."""
+        target, lo, hi = fan_out(self.zones, pieces, t0, t1)
+        return _merge_by_key(target, lo - EPS, hi + EPS)
 
     def add(self, traj: Trajectories) -> None:
         """Reserve what a planned aircraft occupies: block every close piece meanwhile."""
@@ -211,14 +224,27 @@ class ZoneTable:
                            (f1 * duration).tolist(), strict=True):
             starts, ends = self.blocked(p)
             bad.extend((s - b, e - a) for s, e in zip(starts, ends, strict=True))
-        bad.sort()
-        windows, t = [], -INF
-        for s, e in bad:
-            if s > t:
-                windows.append((t, s))
-            t = max(t, e)
-        windows.append((t, INF))
+        windows = _free_windows(bad)
         self._windows[(state, duration)] = windows
+        return windows
+
+    def hold_windows(self, pieces: np.ndarray, lead: float, hold: float
+                     ) -> list[tuple[float, float]]:
+        """Allowed times ``t`` such that ``pieces`` are free over ``[t + lead, t + lead + hold]``.
+
+        What a departure entering its last state at ``t`` (driven in ``lead`` s)
+        needs: its runway free for its take-off roll once it lines up.
+        """
+        key = (-1 - id(pieces), lead + 1e-9 * hold)
+        hit = self._windows.get(key)
+        if hit is not None:
+            return hit
+        bad: list[tuple[float, float]] = []
+        for p in np.asarray(pieces).tolist():
+            starts, ends = self.blocked(p)
+            bad.extend((s - lead - hold, e - lead) for s, e in zip(starts, ends, strict=True))
+        windows = _free_windows(bad)
+        self._windows[key] = windows
         return windows
 
     def safe_until(self, piece: int, t: float) -> tuple[float, int]:
@@ -226,6 +252,54 @@ class ZoneTable:
         starts, _ = self.blocked(piece)
         i = bisect.bisect_right(starts, t)
         return (starts[i] if i < len(starts) else INF), i
+
+
+def _free_windows(bad: list[tuple[float, float]]) -> list[tuple[float, float]]:
+    """The complement of open intervals ``bad``: sorted windows, the last one open-ended."""
+    bad.sort()
+    windows, t = [], -INF
+    for s, e in bad:
+        if s > t:
+            windows.append((t, s))
+        t = max(t, e)
+    windows.append((t, INF))
+    return windows
+
+
+def _intersect(a: list[tuple[float, float]], b: list[tuple[float, float]]
+               ) -> list[tuple[float, float]]:
+    """Intersection of two sorted lists of disjoint windows.
+
+    >>> _intersect([(0.0, 5.0), (8.0, INF)], [(3.0, 9.0)])
+    [(3.0, 5.0), (8.0, 9.0)]
+    """
+    out, i, j = [], 0, 0
+    while i < len(a) and j < len(b):
+        lo, hi = max(a[i][0], b[j][0]), min(a[i][1], b[j][1])
+        if lo < hi:
+            out.append((lo, hi))
+        if a[i][1] < b[j][1]:
+            i += 1
+        else:
+            j += 1
+    return out
+
+
+def join_blocks(*parts: tuple[np.ndarray, np.ndarray, np.ndarray]
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Several (piece, start, end) block arrays as one."""
+    return (np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts]),
+            np.concatenate([p[2] for p in parts]))
+
+
+def fan_out(zones: ConflictZones, pieces: np.ndarray, t0: np.ndarray, t1: np.ndarray
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every piece close to each of ``pieces`` (itself included), with its interval."""
+    pieces = np.asarray(pieces, np.int64)
+    fan = zones.close_ptr[pieces + 1] - zones.close_ptr[pieces]
+    at = np.repeat(zones.close_ptr[pieces], fan) + (
+        np.arange(int(fan.sum())) - np.repeat(np.cumsum(fan) - fan, fan))
+    return zones.close_idx[at], np.repeat(t0, fan), np.repeat(t1, fan)
 
 
 def _merge_by_key(key: np.ndarray, lo: np.ndarray, hi: np.ndarray
@@ -299,13 +373,19 @@ class ZonePlan:
 
 def plan_one(table: ZoneTable, model: TimeModel, origin: int, destination: int,
              scheduled_s: float, *, route: Sequence[int] | None = None,
-             max_expansions: int = 20_000) -> ZonePlan:
+             max_expansions: int = 20_000,
+             final_hold: tuple[np.ndarray, float] | None = None) -> ZonePlan:
     """Earliest-arrival plan of one aircraft through the reservations (see module doc).
 
     Parameters
     ----------
     route
         Fix the route (states); only the waits are searched. Default: any route.
+    final_hold
+        ``(pieces, seconds)``: on reaching the destination the aircraft goes on
+        occupying those pieces that long (a departure's take-off roll,
+        :meth:`~pipeline.traffic.operations.RunwayOps.final_hold`), so the last
+        state is entered only when they are free for it.
 
     Raises
     ------
@@ -334,13 +414,19 @@ def plan_one(table: ZoneTable, model: TimeModel, origin: int, destination: int,
         labels.append((state, t_arr, slack, parent, t_dep))
         heapq.heappush(heap, (t_arr + float(ttg[state]), len(labels) - 1))
 
+    def windows(state: int, duration: float) -> list[tuple[float, float]]:
+        free = table.entry_windows(state, duration)
+        if final_hold is not None and int(graph.head[state]) == destination:
+            free = _intersect(free, table.hold_windows(final_hold[0], duration, final_hold[1]))
+        return free
+
     first = graph.leaving(origin)
     first = first[graph.enabled[first]]
     if on_route is not None and route is not None:
         first = first[first == int(route[0])]
     for s in first.tolist():
         speed = float(model.start_speed[s])
-        for w0, w1 in table.entry_windows(s, float(graph.length_m[s]) / speed):
+        for w0, w1 in windows(s, float(graph.length_m[s]) / speed):
             if w1 > scheduled_s:
                 t_dep = max(w0, scheduled_s)
                 push(s, t_dep, w1 - t_dep, -1, speed)
@@ -365,7 +451,7 @@ def plan_one(table: ZoneTable, model: TimeModel, origin: int, destination: int,
                                                       safe_end if turn > 0 else INF)
             if t_lo > t_hi:
                 continue
-            for w0, w1 in table.entry_windows(nxt, float(graph.length_m[nxt]) / speed):
+            for w0, w1 in windows(nxt, float(graph.length_m[nxt]) / speed):
                 if w1 <= t_lo:
                     continue
                 if w0 > t_hi:
@@ -417,7 +503,7 @@ def plan_in_order(zones: ConflictZones, model: TimeModel, origins: Sequence[int]
                   destinations: Sequence[int] | np.ndarray,
                   scheduled_s: Sequence[float] | np.ndarray,
                   order: Sequence[int] | np.ndarray, *, fixed_routes: bool = False, sample: int = 0,
-                  max_expansions: int = 20_000
+                  max_expansions: int = 20_000, ops: RunwayOps | None = None
                   ) -> tuple[Trajectories, np.ndarray, np.ndarray]:
     """Plan aircraft one after another in ``order`` through one reservation table.
 
@@ -425,6 +511,11 @@ def plan_in_order(zones: ConflictZones, model: TimeModel, origins: Sequence[int]
     ----------
     fixed_routes
         Keep every aircraft on its fastest route (only waits are planned).
+    ops
+        Runway use of the sample (:mod:`pipeline.traffic.operations`): the
+        arrivals' landing windows are reserved first, arrivals are planned
+        before departures (each group in ``order``), and each planned
+        aircraft's take-off roll (or wait on the runway) is reserved with it.
 
     Returns
     -------
@@ -433,32 +524,59 @@ def plan_in_order(zones: ConflictZones, model: TimeModel, origins: Sequence[int]
         fell back to its fastest route (the route-free search expanded
         ``max_expansions`` labels; the route-restricted one always finds a plan).
     """
-    table = ZoneTable(zones)
+    tables = _op_tables(zones, ops)
     sim = model.sim
     n = len(origins)
     plans: list[ZonePlan | None] = [None] * n
+    if ops is not None:
+        order = ops.arrivals_first(np.asarray(order))
     for i in order:
+        table = tables[ops.table_key(int(i)) if ops is not None else None]
         o, d, t = int(origins[i]), int(destinations[i]), float(scheduled_s[i])
         fastest = model.fastest_route(o, d)
+        hold = ops.final_hold(int(i)) if ops is not None else None
         try:
             plan = plan_one(table, model, o, d, t, route=fastest if fixed_routes else None,
-                            max_expansions=max_expansions)
+                            max_expansions=max_expansions, final_hold=hold)
         except RoutingError:
             if fixed_routes:
                 raise
             # the free search ran out of budget: the fastest route's waits (complete, small)
             plan = plan_one(table, model, o, d, t, route=fastest,
-                            max_expansions=100 * max_expansions)
+                            max_expansions=100 * max_expansions, final_hold=hold)
             plan = replace(plan, fallback=True)
         plans[i] = plan
-        table.add(build_trajectories(model.graph, [plan.states], [t], sim,
-                                     waits=[np.asarray(plan.waits)]))
+        legs = build_trajectories(model.graph, [plan.states], [t], sim,
+                                  waits=[np.asarray(plan.waits)])
+        blocks = table.blocks(legs)
+        if ops is not None:
+            extra = table.occupied_blocks(*ops.after_plan(int(i), float(legs.start_s[0]),
+                                                          float(legs.arrival_s[0])))
+            blocks = join_blocks(blocks, extra)
+        if ops is not None and ops.table_key(int(i)) is None and len(tables) > 1:
+            tables = {None: tables[None]}  # the arrivals are planned: one table from here
+        for each in tables.values():
+            each.add_blocks(blocks)
     done = [p for p in plans if p is not None]
     traj = build_trajectories(model.graph, [p.states for p in done], scheduled_s, sim,
                               waits=[np.asarray(p.waits) for p in done],
                               sample=np.full(n, sample), origins=origins)
     return (traj, np.array([p.expansions for p in done], np.int64),
             np.array([p.fallback for p in done], bool))
+
+
+def _op_tables(zones: ConflictZones, ops: RunwayOps | None) -> dict[str | None, ZoneTable]:
+    """One reservation table, or with runway ops one per table key of
+    :meth:`~pipeline.traffic.operations.RunwayOps.table_key` (every landing window but
+    those of the key's runway reserved in it)."""
+    tables: dict[str | None, ZoneTable] = {}
+    keys: list[str | None] = [None] if ops is None else ops.table_keys()
+    for key in keys:
+        table = ZoneTable(zones)
+        if ops is not None:
+            table.add_blocks(table.occupied_blocks(*ops.landing_windows(exclude_ref=key)))
+        tables[key] = table
+    return tables
 
 
 def delays_s(traj: Trajectories, free_flow: np.ndarray) -> np.ndarray:

@@ -103,7 +103,8 @@ def test_simulate_table_at_80_columns(tmp_path: Path) -> None:
     store = ArtifactStore(tmp_path)
     write_hand_graph(store, "GRID", GRID_NODES, GRID_SEGMENTS)
     result = runner.invoke(app, ["--artifacts", str(tmp_path), "-q", "simulate", "--policy",
-                                 "router", "--aircraft", "4", "--set", "simulate.horizon_s=30"],
+                                 "router", "--aircraft", "4", "--set", "simulate.horizon_s=30",
+                                 "--set", "simulate.pairs=random"],
                            terminal_width=80)
     assert result.exit_code == 0, result.output
     assert widest(result.stdout) <= 80

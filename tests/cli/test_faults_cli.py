@@ -50,7 +50,7 @@ def stale_policy_root(tmp_path: Path) -> Path:
 
 @pytest.mark.parametrize("command", [
     ["validate", "--graph", "latest", "--set", "validate.scenarios=5"],
-    ["simulate", "--policy", "latest", "--aircraft", "2"],
+    ["simulate", "--policy", "latest", "--aircraft", "2", "--set", "simulate.pairs=random"],
     ["report"],
 ])
 def test_a_stale_latest_policy_is_refused(stale_policy_root: Path, command: list[str]) -> None:
@@ -162,7 +162,8 @@ def test_a_full_disk_is_one_line_and_leaves_nothing(tmp_path: Path,
         raise OSError(errno.ENOSPC, "No space left on device", str(path))
 
     monkeypatch.setattr("pandas.DataFrame.to_parquet", full)
-    result = invoke(root, "simulate", "--policy", "router", "--aircraft", "3")
+    result = invoke(root, "simulate", "--policy", "router", "--aircraft", "3",
+                    "--set", "simulate.pairs=random")
     assert result.exit_code == 1, result.output
     line = one_error(result)
     assert "No space left on device" in line and "free space" in line and str(root) in line
@@ -384,11 +385,12 @@ def test_graph_targets_take_an_osm_file_of_any_name(tmp_path: Path, osm_mirror: 
 def test_simulate_prints_progress_lines_without_a_tty(tmp_path: Path) -> None:
     from tests.policies import grid_root
     root = grid_root(tmp_path)
-    result = invoke(root, "simulate", "--policy", "router", "--aircraft", "4")
+    result = invoke(root, "simulate", "--policy", "router", "--aircraft", "4",
+                    "--set", "simulate.pairs=random")
     assert result.exit_code == 0, result.output
     lines = [line for line in result.stderr.splitlines() if line.startswith("simulate ")]
     steps = [line.split("step ")[1].split()[0] for line in lines]
-    assert steps == ["routes", "trajectories", "reservations", "conflicts", "writing", "done"]
+    assert steps == ["routes", "trajectories", "planning", "encounters", "writing", "done"]
     assert lines[-1].startswith("simulate 3/3")
 
 

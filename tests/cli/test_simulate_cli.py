@@ -13,7 +13,7 @@ from tests.policies import grid_root
 
 @pytest.fixture
 def command() -> list[str]:
-    return ["simulate", "--policy", "router"]
+    return ["simulate", "--policy", "router", "--set", "simulate.pairs=random"]
 
 
 def test_json_prints_only_the_artifact_summary_and_aircraft(tmp_path: Path, invoke):
@@ -22,7 +22,7 @@ def test_json_prints_only_the_artifact_summary_and_aircraft(tmp_path: Path, invo
     out = json.loads(result.stdout)
     assert Path(out["artifact"]).is_dir()
     assert out["summary"]["aircraft"] == 6
-    assert out["summary"]["reservation_conflicts"] == 0
+    assert out["summary"]["planner_encounters"] == 0
     assert len(out["aircraft"]) == 6 and all(a["reached"] for a in out["aircraft"])
 
 
@@ -30,7 +30,7 @@ def test_table_output_names_the_artifact(tmp_path: Path, invoke):
     result = invoke(grid_root(tmp_path), "--samples", "3", "--set", "simulate.sizes=[2,4]")
     assert result.exit_code == 0, result.output
     assert "simulate GRID: wrote" in result.stdout
-    assert "experiment" in result.stdout
+    assert "planners" in result.stdout and "fcfs" in result.stdout
 
 
 def test_schedule_with_unknown_node_fails_with_one_error_line(tmp_path: Path, invoke,

@@ -217,7 +217,8 @@ def test_simulation_section_uses_the_traffic_figures(tmp_path: Path) -> None:
 
     store = ArtifactStore(tmp_path)
     graph = write_graph(store, "DTR", DETOUR_NODES, DETOUR_SEGMENTS)
-    run_simulate(store, load_config(), "router", str(graph.path), n_aircraft=3)
+    run_simulate(store, load_config(overrides=["simulate.pairs=random"]), "router",
+                 str(graph.path), n_aircraft=3)
     result = run_report(store, load_config())
     assert result.sections["simulation"] == "ok"
     assert result.sections["validation"] == "missing" and result.sections["training"] == "missing"
@@ -280,7 +281,7 @@ def test_simulation_map_slider_moves_the_aircraft(tmp_path: Path) -> None:
 
     store = ArtifactStore(tmp_path / "artifacts")
     graph = write_graph(store, "DTR", DETOUR_NODES, DETOUR_SEGMENTS)
-    cfg = load_config(overrides=["simulate.horizon_s=20"])
+    cfg = load_config(overrides=["simulate.horizon_s=20", "simulate.pairs=random"])
     sim = run_simulate(store, cfg, "router", str(graph.path), n_aircraft=3, seed=1).artifact
     page = run_report(store, cfg).artifact
     tracks = sim.read_table("tracks.parquet")

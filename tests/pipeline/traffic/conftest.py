@@ -1,4 +1,4 @@
-"""The real LFPO graph in an artifact store, built once per session from the OSM mirror."""
+"""The real LFPO (and LFPG) graphs, built once per session from the OSM mirror."""
 
 from __future__ import annotations
 
@@ -39,6 +39,15 @@ def lfpo_store(lfpo_root: Path, tmp_path: Path) -> ArtifactStore:
 def lfpo_graph(lfpo_root: Path) -> StateGraph:
     net, _ = load_network(ArtifactStore(lfpo_root))
     return StateGraph.build(net)
+
+
+@pytest.fixture(scope="session")
+def lfpg_graph(osm_mirror: Path, tmp_path_factory: pytest.TempPathFactory) -> StateGraph:
+    store, cfg = ArtifactStore(tmp_path_factory.mktemp("lfpg-artifacts")), Config()
+    run_fetch_osm(store, cfg, "LFPG", mirror=osm_mirror, environ={})
+    run_build_graph(store, cfg, "LFPG")
+    run_annotate_segments(store, cfg, "latest")
+    return StateGraph.build(load_network(store)[0])
 
 
 @pytest.fixture(scope="session")

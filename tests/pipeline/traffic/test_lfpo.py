@@ -1,4 +1,4 @@
-"""Many aircraft on the real LFPO graph: the study's 5-aircraft result and the baseline."""
+"""Many aircraft on the real LFPO graph: the study's 5-aircraft result, the planner in simulate."""
 
 from __future__ import annotations
 
@@ -6,17 +6,12 @@ import numpy as np
 import pytest
 
 from pipeline.artifacts import ArtifactStore
-from pipeline.config import SimulateConfig, load_config
+from pipeline.config import Config, SimulateConfig, load_config
 from pipeline.cost_model import StateGraph
 from pipeline.router import RouteTable
-from pipeline.traffic.conflicts import detect_conflicts
-from pipeline.traffic.experiment import (
-    draw_traffic,
-    fly_reservation,
-    fly_shared,
-    traffic_experiment,
-)
-from pipeline.traffic.simulate import run_simulate, simulate_traffic
+from pipeline.traffic.experiment import draw_traffic
+from pipeline.traffic.simulate import experiment_table, run_simulate, simulate_traffic
+from pipeline.traffic.zones import ConflictZones
 
 pytestmark = pytest.mark.airports
 
@@ -26,11 +21,16 @@ def routes(lfpo_graph: StateGraph) -> RouteTable:
     return RouteTable(lfpo_graph)
 
 
+@pytest.fixture(scope="module")
+def zones(lfpo_graph: StateGraph) -> ConflictZones:
+    return ConflictZones.build(lfpo_graph, 60.0)
+
+
 def test_five_aircraft_flown_by_a_trained_policy_reach_on_optimal_routes(lfpo_trained_root):
     """configs/ppo.yaml trained at LFPO: the study's five aircraft starting together."""
     store = ArtifactStore(lfpo_trained_root)
     policy = store.resolve("train", "latest")
-    cfg = load_config(overrides=["simulate.horizon_s=0"])
+    cfg = load_config(overrides=["simulate.horizon_s=0", "simulate.pairs=random"])
     art = run_simulate(store, cfg, policy.id, n_aircraft=5, seed=0).artifact
     table = art.read_table("aircraft.parquet")
     assert art.summary["routes_from"] == f"policy:{policy.id}"
@@ -38,59 +38,39 @@ def test_five_aircraft_flown_by_a_trained_policy_reach_on_optimal_routes(lfpo_tr
     assert (table["delta"] == 100.0).all()  # as few nodes as the optimal route
     assert np.allclose(table["cost_s"], table["cost_optimal_s"])
     assert (table["scheduled_s"] == 0).all()
-    assert art.summary["reservation_conflicts"] == 0
+    assert art.summary["planner_encounters"] == 0
 
 
-@pytest.mark.parametrize(("n", "after", "blocked"),
-                         [(20, "vacate", False), (50, "vacate", False), (20, "stay", True)])
-def test_reservation_schedules_have_no_conflict(lfpo_graph, routes, n, after, blocked):
-    sim = SimulateConfig(after_arrival=after, turn_delay_s=5.0 if n == 20 else 0.0)
-    traffic = draw_traffic(routes, n, 3, sim, seed=n)
-    booked = fly_reservation(lfpo_graph, traffic, routes, sim)
-    # stay: an aircraft parked on another's only way blocks it; it is not routable, the
-    # others are still routed without conflict
-    moved = booked.moved
-    # vacate never blocks; stay blocked 7 (before the speed limits), 5, then 10 with the
-    # runway rules: the count follows the cost model, the rule is that some are blocked
-    assert bool((~moved).any()) == blocked
-    assert booked.n_aircraft == 3 * n and (booked.n_legs[~moved] == 0).all()
-    assert detect_conflicts(lfpo_graph, booked, sim, locate=False).empty
-    assert (booked.destination[moved] == traffic.destination.ravel()[moved]).all()
-    assert (booked.start_s[moved] >= traffic.scheduled_s.ravel()[moved] - 1e-9).all()
-    shared = fly_shared(lfpo_graph, traffic, routes.routes, sim)
-    # cost model + waiting: never below the optimal cost (a route may be quicker in time)
-    booked_cost = (np.array([lfpo_graph.route_cost(r) for r in booked.routes() if len(r)])
-                   + booked.delay_s[moved])
-    best_cost = np.array([lfpo_graph.route_cost(r) for r in shared.routes()])[moved]
-    assert (booked_cost >= best_cost - 1e-6).all()
+def test_seventy_operational_movements_planned_without_encounters(zones, routes):
+    sim = SimulateConfig(n_aircraft=70)
+    traffic = draw_traffic(routes, 70, 1, sim, seed=4)
+    flight = simulate_traffic(zones, traffic, routes, sim)
+    table, summary = flight.aircraft, flight.summary
+    assert summary["encounters"] > 0 and summary["runway_incursions"] > 0  # unplanned
+    assert summary["planner_encounters"] == 0 and summary["planner_runway_incursions"] == 0
+    assert set(table["role"]) == {"departure", "arrival"}
+    assert (table["planned_delay_s"] >= 0).all() and table["planned_delay_s"].max() > 0
+    # the planner's delay is against the fastest route: the unplanned routes have none
+    unplanned = table["arrival_s"] - table["scheduled_s"] - table["free_flow_s"]
+    assert (unplanned > -1e-6).all()
 
 
-def test_stay_mode_records_why_an_aircraft_is_not_routable(lfpo_graph, routes):
-    sim = SimulateConfig(after_arrival="stay", turn_delay_s=5.0)
-    traffic = draw_traffic(routes, 20, 1, sim, seed=20)
-    flight = simulate_traffic(lfpo_graph, traffic, routes, sim)
-    table = flight.aircraft
-    blocked = table.index[~table["reservation_routed"]].tolist()
-    assert len(blocked) >= 1  # seed 20: aircraft 1 (six of them before the speed limits)
-    assert table.loc[blocked, "reservation_reason"].str.startswith(
-        "no reservation-respecting route").all()
-    assert table["reservation_reason"].isna().sum() == 20 - len(blocked)
-    assert table.loc[blocked, "reservation_arrival_s"].isna().all()
-    assert table.loc[table["reservation_routed"], "reservation_arrival_s"].notna().all()
-    assert flight.summary["reservation_not_routable"] == len(blocked)
-    assert flight.summary["reservation_conflicts"] == 0
-
-
-def test_experiment_table_has_both_methods_and_zero_baseline_conflicts(lfpo_graph, routes):
-    table = traffic_experiment(lfpo_graph, SimulateConfig(), sizes=[5, 20], samples=20,
-                               routes=routes)
+def test_experiment_table_has_every_method_and_zero_planner_encounters(zones, routes):
+    cfg = Config()
+    sim = SimulateConfig(samples=3, sizes=[20, 50], methods=["shared", "fcfs", "sipp"])
+    table = experiment_table(zones, routes, sim, cfg.zones, cfg)
     assert list(zip(table["aircraft"], table["method"], strict=True)) == [
-        (5, "shared"), (5, "reservation"), (20, "shared"), (20, "reservation")]
-    booked = table[table["method"] == "reservation"]
-    assert (booked["conflicts"] == 0).all()
-    assert (booked["delay_mean_s"] >= 0).all()
+        (20, "shared"), (20, "fcfs"), (20, "sipp"), (50, "shared"), (50, "fcfs"), (50, "sipp")]
+    planned = table[table["method"] != "shared"]
+    assert (planned["encounters_per_100"] == 0).all()
+    assert (planned["runway_incursions"] == 0).all() and (planned["forbidden_waits"] == 0).all()
     shared = table[table["method"] == "shared"].set_index("aircraft")
-    assert shared.loc[20, "conflicts_per_100"] > shared.loc[5, "conflicts_per_100"]
+    fcfs = table[table["method"] == "fcfs"].set_index("aircraft")
+    assert (shared["encounters_per_100"] > 0).all()
+    # the router's cheapest routes are a little slower than the fastest, never faster
+    assert (shared["delay_mean_s"] >= 0).all()
+    assert (shared["delay_mean_s"] < fcfs["delay_mean_s"]).all()
+    assert (table["samples"] == 3).all()
 
 
 def test_route_table_follows_the_table_as_the_router_does(lfpo_graph, routes):
@@ -108,14 +88,23 @@ def test_route_table_follows_the_table_as_the_router_does(lfpo_graph, routes):
     assert np.isinf(moves["dep_cost"][origin[0], len(first):]).all()
 
 
-def test_operational_pairs_join_stands_and_the_runway_side(lfpo_graph, routes):
-    sim = SimulateConfig(pairs="operational")
+def test_operational_pairs_join_stands_and_the_runways(lfpo_graph, routes):
+    from pipeline.traffic.operations import ARRIVAL, DEPARTURE, runway_setup
+
+    sim = SimulateConfig()
+    setup = runway_setup(lfpo_graph, sim)
     traffic = draw_traffic(routes, 10, 20, sim)
     kinds = lfpo_graph.net.nodes["kind"].to_numpy()
-    origin, dest = kinds[traffic.origin], kinds[traffic.destination]
-    gate, runway = {"stand", "gate"}, {"holding_position", "runway_end"}
-    out = np.isin(origin, list(gate)) & np.isin(dest, list(runway))
-    back = np.isin(origin, list(runway)) & np.isin(dest, list(gate))
-    assert (out | back).all()
-    assert out.any() and back.any()
+    gate = np.isin(kinds, ["stand", "gate"])
+    dep, arr = traffic.role == DEPARTURE, traffic.role == ARRIVAL
+    assert (dep | arr).all() and dep.sum() == arr.sum() == 100
+    assert gate[traffic.origin[dep]].all() and gate[traffic.destination[arr]].all()
+    entry = np.array([setup.entry.get(int(r), -1) for r in traffic.runway[dep]])
+    assert (traffic.destination[dep] == entry).all()
+    assert all(int(o) in setup.exits[int(r)] for o, r in
+               zip(traffic.origin[arr], traffic.runway[arr], strict=True))
     assert np.isfinite(routes.reach_cost[traffic.origin, traffic.destination]).all()
+    for s in range(traffic.n_samples):  # one arrival on a runway at a time (landing_s apart)
+        for r in np.unique(traffic.runway[s][arr[s]]):
+            t = np.sort(traffic.scheduled_s[s][arr[s] & (traffic.runway[s] == r)])
+            assert (np.diff(t) >= sim.landing_s - 1e-9).all()

@@ -1,8 +1,8 @@
 """The exact detector (pipeline/traffic/separation.py) against the brute-force sampled checker.
 
 On seeded LFPO and LFPG schedules (shared routes with no conflict management,
-the reservation baseline's plans with their waits, and near-passes staged on
-segment pairs that share no node), both must see the same losses of separation:
+the same with seeded waits at nodes, and near-passes staged on segment pairs
+that share no node), both must see the same losses of separation:
 
 - every tick the checker finds under 60 m (less the projection tolerance) lies
   inside an encounter of that pair reported by the detector;
@@ -24,21 +24,14 @@ movement area, as a departure entering next to another). The projections differ
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pandas as pd
 import pytest
 
-from pipeline.annotate_segments import run_annotate_segments
-from pipeline.artifacts import ArtifactStore
-from pipeline.build_graph import run_build_graph
-from pipeline.config import Config, SimulateConfig, ZonesConfig
+from pipeline.config import SimulateConfig, ZonesConfig
 from pipeline.cost_model import StateGraph
-from pipeline.fetch_osm import run_fetch_osm
-from pipeline.network import load_network
 from pipeline.router import RouteTable
-from pipeline.traffic.experiment import draw_traffic, fly_reservation, fly_shared
+from pipeline.traffic.experiment import Traffic, draw_traffic
 from pipeline.traffic.plan_fcfs import plan_fcfs
 from pipeline.traffic.plan_pbs import plan_pbs
 from pipeline.traffic.plan_priority import plan_best_of_k
@@ -47,6 +40,7 @@ from pipeline.traffic.separation import detect_encounters
 from pipeline.traffic.trajectory import Trajectories, build_trajectories
 from pipeline.traffic.zone_search import TimeModel
 from pipeline.traffic.zones import ConflictZones
+from tests.pipeline.traffic.sampled_runways import runway_violations
 from tests.pipeline.traffic.sampled_separation import (
     Lines,
     close_samples,
@@ -60,15 +54,6 @@ pytestmark = pytest.mark.airports
 SEPARATION_M, DT = 60.0, 0.1
 PROJECTION_M = 0.02
 TOUCH_S = 1e-6
-
-
-@pytest.fixture(scope="module")
-def lfpg_graph(osm_mirror: Path, tmp_path_factory: pytest.TempPathFactory) -> StateGraph:
-    store, cfg = ArtifactStore(tmp_path_factory.mktemp("lfpg-artifacts")), Config()
-    run_fetch_osm(store, cfg, "LFPG", mirror=osm_mirror, environ={})
-    run_build_graph(store, cfg, "LFPG")
-    run_annotate_segments(store, cfg, "latest")
-    return StateGraph.build(load_network(store)[0])
 
 
 @pytest.fixture(scope="module")
@@ -143,17 +128,32 @@ def _pair_key(frame: pd.DataFrame) -> np.ndarray:
     return (frame["sample"].to_numpy(np.int64) * 1_000_000 + a) * 1_000_000 + b
 
 
+def fly_shared(graph: StateGraph, traffic: Traffic, routes: RouteTable, sim: SimulateConfig,
+               wait_seed: int | None = None) -> Trajectories:
+    """Every aircraft of every sample on its optimal route; with ``wait_seed``, a seeded
+    wait (exponential, mean 30 s) before 10 % of the legs, so that aircraft stand at nodes."""
+    flown = routes.routes(traffic.origin.ravel(), traffic.destination.ravel())
+    waits = None
+    if wait_seed is not None:
+        rng = np.random.default_rng(wait_seed)
+        waits = [np.where(rng.random(len(r)) < 0.1, rng.exponential(30.0, len(r)), 0.0)
+                 for r in flown]
+    sample = np.repeat(np.arange(traffic.n_samples), traffic.n_aircraft)
+    return build_trajectories(graph, flown, traffic.scheduled_s.ravel(), sim, waits=waits,
+                              sample=sample)
+
+
 @pytest.mark.parametrize("airport, n, samples, horizon, pairs, seed", SCHEDULES)
 def test_detector_agrees_with_the_checker_on_seeded_schedules(
         graphs, route_tables, zones, airport, n, samples, horizon, pairs, seed):
     graph, routes = graphs[airport], route_tables[airport]
     sim = SimulateConfig(horizon_s=horizon, pairs=pairs, seed=seed)
     traffic = draw_traffic(routes, n, samples, sim)
-    shared = compare(graph, zones[airport], fly_shared(graph, traffic, routes.routes, sim))
-    booked = compare(graph, zones[airport], fly_reservation(graph, traffic, routes, sim))
+    shared = compare(graph, zones[airport], fly_shared(graph, traffic, routes, sim))
+    waiting = compare(graph, zones[airport], fly_shared(graph, traffic, routes, sim, seed))
     # not vacuous: many encounters, aircraft waiting at nodes among them
-    assert len(shared) >= 40 and len(booked) >= 20
-    assert {"head_on", "converging", "at_node"} <= set(booked["kind"]) | set(shared["kind"])
+    assert len(shared) >= 40 and len(waiting) >= 20
+    assert {"head_on", "converging", "at_node"} <= set(waiting["kind"]) | set(shared["kind"])
 
 
 def near_passes(graph: StateGraph, lines: Lines, n: int, seed: int) -> pd.DataFrame:
@@ -215,11 +215,12 @@ def test_detector_agrees_on_near_passes_of_segments_without_a_shared_node(
 
 
 PLANNERS = {
-    "fcfs": lambda *args, s: plan_fcfs(*args, sample=s),
-    "sipp": lambda *args, s: plan_sipp(*args, sample=s),
-    "best_of_k": lambda *args, s: plan_best_of_k(*args, sample=s,
-                                                 cfg=ZonesConfig(best_of_k=3))[0],
-    "pbs": lambda *args, s: plan_pbs(*args, sample=s, cfg=ZonesConfig(pbs_time_limit_s=600)),
+    "fcfs": lambda *args, s, ops: plan_fcfs(*args, sample=s, ops=ops),
+    "sipp": lambda *args, s, ops: plan_sipp(*args, sample=s, ops=ops),
+    "best_of_k": lambda *args, s, ops: plan_best_of_k(*args, sample=s, ops=ops,
+                                                      cfg=ZonesConfig(best_of_k=3))[0],
+    "pbs": lambda *args, s, ops: plan_pbs(*args, sample=s, ops=ops,
+                                          cfg=ZonesConfig(pbs_time_limit_s=600)),
 }
 
 
@@ -229,21 +230,36 @@ PLANNED = [("LFPO", 30, 1800.0, "random", 0.0, 5), ("LFPO", 30, 1800.0, "operati
            ("LFPG", 40, 1200.0, "operational", 0.0, 5)]
 
 
+def runway_check(graph: StateGraph, traffic: Traffic, traj: Trajectories,
+                 sim: SimulateConfig) -> pd.DataFrame:
+    """The independent runway checker on one sample's trajectories."""
+    refs = [traffic.refs[int(r)] if r >= 0 else None for r in traffic.runway[0]]
+    return runway_violations(traj.legs_frame(graph), graph.net.segments, traffic.role[0], refs,
+                             traffic.scheduled_s[0], takeoff_s=sim.takeoff_s,
+                             landing_s=sim.landing_s, final_approach_s=sim.final_approach_s)
+
+
 @pytest.mark.parametrize("airport, n, horizon, pairs, turn_delay, seed", PLANNED)
 def test_every_planner_keeps_60_m_by_the_checker(graphs, route_tables, zones, airport, n,
                                                  horizon, pairs, turn_delay, seed):
     graph, routes = graphs[airport], route_tables[airport]
     sim = SimulateConfig(horizon_s=horizon, pairs=pairs, turn_delay_s=turn_delay, seed=seed)
     traffic = draw_traffic(routes, n, 1, sim)
-    shared = fly_shared(graph, traffic, routes.routes, sim)
+    shared = fly_shared(graph, traffic, routes, sim)
     segments = graph.net.segments
     assert len(sampled_encounters(shared.legs_frame(graph), segments)) >= 5  # traffic conflicts
+    ops = traffic.ops(zones[airport], 0, sim)
+    if pairs == "operational":  # the runway checker finds the unplanned runway conflicts
+        assert len(runway_check(graph, traffic, shared, sim)) > 0
     args = (zones[airport], TimeModel(graph, sim), traffic.origin[0], traffic.destination[0],
             traffic.scheduled_s[0])
     for name, planner in PLANNERS.items():
-        plan = planner(*args, s=0)
+        plan = planner(*args, s=0, ops=ops)
         assert plan is not None, f"{name} found no plan"
         assert plan.traj.moved.all()
         found = sampled_encounters(plan.traj.legs_frame(graph), segments)
         assert found.empty, f"{name}: encounters under 60 m\n{found.to_string()}"
         assert compare(graph, zones[airport], plan.traj).empty
+        if pairs == "operational":
+            bad = runway_check(graph, traffic, plan.traj, sim)
+            assert bad.empty, f"{name}: runway occupied\n{bad.head(20).to_string()}"

@@ -1,10 +1,10 @@
-"""Today's simulate at LFPO 50/h, checked in metres by the brute-force sampled checker.
+"""``simulate`` at LFPO 50/h, checked in metres by the brute-force sampled checker.
 
 The checker (:mod:`tests.pipeline.traffic.sampled_separation`) reads only the
 artifact's ``trajectories.parquet`` and the graph's polylines. Issue 10 asks
-for plans with no pair of aircraft under 60 m; the reservation baseline does
-not meet it yet, so that test is a strict xfail: it turns into an XPASS
-failure (drop the marker) the day the plans hold 60 m.
+for plans with no pair of aircraft under 60 m: the planner's (``fcfs``, the
+zone-reservation baseline that replaced the node holds, which had 6.35 pairs
+under 60 m per sample here) must have none, the unplanned shared routes some.
 """
 
 from __future__ import annotations
@@ -50,8 +50,8 @@ def test_checker_reads_a_real_artifact(lfpo_store: ArtifactStore):
     # sampled every 0.1 s: present exactly from the first entry to the last exit, and never
     # faster than the leg's speed between ticks (waits sit at the node, no jumps)
     dt = 0.1
-    positions = sampled_positions(legs[legs["method"] == "reservation"], lines, dt)
-    spans = legs[legs["method"] == "reservation"].groupby("aircraft").agg(
+    positions = sampled_positions(legs[legs["method"] == "fcfs"], lines, dt)
+    spans = legs[legs["method"] == "fcfs"].groupby("aircraft").agg(
         t0=("t_enter_s", "min"), t1=("t_exit_s", "max"), v=("speed_kt", "max"))
     ticks = positions.groupby("aircraft")["tick"].agg(["min", "max", "size"])
     assert ticks["size"].tolist() == (ticks["max"] - ticks["min"] + 1).tolist()
@@ -65,15 +65,13 @@ def test_checker_reads_a_real_artifact(lfpo_store: ArtifactStore):
     assert (step <= fastest * 1.01 + 1e-6).all()
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
-    "issue 10: the reservation baseline holds nodes, not 60 m; measured at LFPO 50/h seed 1: "
-    "13 encounters, 9 pairs, down to 0.34 m (seeds 0-19: 6.35 pairs per sample, "
-    "docs/separation-check.md)"))
-def test_reservation_plans_keep_60_m_at_lfpo_50_per_hour(lfpo_store: ArtifactStore,
-                                                        record_property):
+def test_planned_plans_keep_60_m_at_lfpo_50_per_hour(lfpo_store: ArtifactStore,
+                                                    record_property):
     legs, segments, _ = simulate(lfpo_store)
-    found = sampled_encounters(legs[legs["method"] == "reservation"], segments)
+    found = sampled_encounters(legs[legs["method"] == "fcfs"], segments)
     summary = pair_summary(found)
     for key, value in summary.items():
         record_property(key, value)
     assert summary["encounters"] == 0, found.sort_values("min_distance_m").head(10).to_string()
+    unplanned = pair_summary(sampled_encounters(legs[legs["method"] == "shared"], segments))
+    assert unplanned["encounters"] > 0  # the same checker does find losses of separation

@@ -1,4 +1,7 @@
-"""The simulate stage on a hand-made grid: artifact files, reuse, schedules, a policy."""
+"""The simulate stage on a hand-made grid: artifact files, reuse, schedules, a policy.
+
+The grid has no runway, so these runs draw ``simulate.pairs=random``.
+"""
 
 from __future__ import annotations
 
@@ -24,13 +27,16 @@ def store(tmp_path: Path) -> ArtifactStore:
     return store
 
 
-def test_router_run_writes_trajectories_conflicts_and_is_reused(store: ArtifactStore):
-    cfg = load_config(overrides=["simulate.horizon_s=60"])
+RANDOM = ["simulate.pairs=random"]
+
+
+def test_router_run_writes_trajectories_encounters_and_is_reused(store: ArtifactStore):
+    cfg = load_config(overrides=["simulate.horizon_s=60", *RANDOM])
     result = run_simulate(store, cfg, "router", n_aircraft=8, seed=3)
     art = result.artifact
     assert not result.reused
-    assert {"aircraft.parquet", "trajectories.parquet", "conflicts.parquet",
-            "routes.json"} <= set(art.manifest["outputs"])
+    assert {"aircraft.parquet", "trajectories.parquet", "encounters.parquet",
+            "incursions.parquet", "routes.json"} <= set(art.manifest["outputs"])
     aircraft = art.read_table("aircraft.parquet")
     assert len(aircraft) == 8 and aircraft["reached"].all()
     # by hand: on the grid a shortest route is a staircase of |rows| + |columns| segments
@@ -38,12 +44,14 @@ def test_router_run_writes_trajectories_conflicts_and_is_reused(store: ArtifactS
     hops = np.abs(row[0] - row[1]) + np.abs(col[0] - col[1])
     assert aircraft["n_nodes"].tolist() == (hops + 1).tolist()
     legs = art.read_table("trajectories.parquet")
-    assert set(legs["method"]) == {"shared", "reservation"}
-    conflicts = art.read_table("conflicts.parquet")
-    assert (conflicts["method"] == "shared").all()  # none for the reservation baseline
+    assert set(legs["method"]) == {"shared", "fcfs"}
+    found = art.read_table("encounters.parquet")
+    assert len(found) and (found["method"] == "shared").all()  # none for the planner
+    assert (found["min_distance_m"] < 60.0).all()
     summary = art.summary
-    assert summary["conflicts"] == len(conflicts)
-    assert summary["reservation_conflicts"] == 0
+    assert summary["encounters"] == len(found) and summary["planner"] == "fcfs"
+    assert summary["planner_encounters"] == 0
+    assert (aircraft["planned_delay_s"] >= 0).all()
     again = run_simulate(store, cfg, "router", n_aircraft=8, seed=3)
     assert again.reused and again.artifact.id == art.id
 
@@ -57,10 +65,11 @@ def test_schedule_file_sets_pairs_and_start_times(store: ArtifactStore, tmp_path
     aircraft = art.read_table("aircraft.parquet")
     assert aircraft["origin"].tolist() == [5, 8]
     assert aircraft["scheduled_s"].tolist() == [0.0, 1.0]
-    conflicts = art.read_table("conflicts.parquet")
-    assert "head_on" in set(conflicts["type"])
-    # the reservation baseline holds the second one back until the row is clear
-    assert aircraft["reservation_delay_s"].iloc[1] > 0
+    found = art.read_table("encounters.parquet")
+    assert found[found["method"] == "shared"]["kind"].tolist() == ["head_on"]
+    # the planner holds the second one at its gate until the row is clear
+    assert aircraft["planned_delay_s"].iloc[0] == 0 and aircraft["planned_delay_s"].iloc[1] > 0
+    assert art.summary["planner_encounters"] == 0
 
 
 def test_bad_schedule_and_counts_are_refused(store: ArtifactStore, tmp_path: Path):
@@ -73,12 +82,13 @@ def test_bad_schedule_and_counts_are_refused(store: ArtifactStore, tmp_path: Pat
     with pytest.raises(InputDataError, match="999"):
         run_simulate(store, load_config(), "router", schedule=unknown)
     with pytest.raises(UsageError, match="--aircraft 0"):
-        run_simulate(store, load_config(), "router", n_aircraft=0)
+        run_simulate(store, load_config(overrides=RANDOM), "router", n_aircraft=0)
 
 
 def test_an_optimal_policy_flies_optimal_routes(store: ArtifactStore):
     policy = hand_policy(store, "oracle")
-    art = run_simulate(store, load_config(), policy.id, n_aircraft=5, seed=1).artifact
+    art = run_simulate(store, load_config(overrides=RANDOM), policy.id, n_aircraft=5,
+                       seed=1).artifact
     aircraft = art.read_table("aircraft.parquet")
     assert aircraft["reached"].all()
     assert np.allclose(aircraft["cost_s"], aircraft["cost_optimal_s"])
@@ -92,9 +102,10 @@ def test_figures_and_routes_geojson(store: ArtifactStore, tmp_path: Path):
 
     from pipeline.traffic.figures import aircraft_routes_figure, time_distance_figure
 
-    art = run_simulate(store, load_config(), "router", n_aircraft=4, seed=5).artifact
+    art = run_simulate(store, load_config(overrides=RANDOM), "router", n_aircraft=4,
+                       seed=5).artifact
     features = art.read_json("routes.geojson")["features"]
-    assert sorted({f["properties"]["method"] for f in features}) == ["reservation", "shared"]
+    assert sorted({f["properties"]["method"] for f in features}) == ["fcfs", "shared"]
     aircraft = art.read_table("aircraft.parquet")
     graph = store.resolve("annotate-segments", "latest").read_table("nodes.parquet")
     where = graph.set_index("node_id")
@@ -117,17 +128,18 @@ def test_figures_and_routes_geojson(store: ArtifactStore, tmp_path: Path):
 def test_aircraft_whose_policy_never_moves_is_not_reached_and_the_run_goes_on(
         store: ArtifactStore, tmp_path: Path):
     policy = hand_policy(store, "stuck")  # scores an invalid slot highest: no valid move
-    art = run_simulate(store, load_config(), policy.id, n_aircraft=3, seed=2).artifact
+    art = run_simulate(store, load_config(overrides=RANDOM), policy.id, n_aircraft=3,
+                       seed=2).artifact
     aircraft = art.read_table("aircraft.parquet")
     assert not aircraft["reached"].any() and aircraft["no_move"].all()
     assert aircraft["not_reached_reason"].tolist() == ["no valid move"] * 3
     assert (aircraft["delta"] == 0).all() and (aircraft["n_nodes"] == 1).all()
     assert aircraft["arrival_s"].isna().all() and aircraft["cost_s"].isna().all()
     summary = art.summary
-    assert (summary["reached"], summary["no_move"], summary["conflicts"]) == (0, 3, 0)
-    # the reservation baseline beside it still routes every aircraft
-    assert aircraft["reservation_routed"].all() and summary["reservation_not_routable"] == 0
-    assert (art.read_table("trajectories.parquet")["method"] == "reservation").all()
+    assert (summary["reached"], summary["no_move"], summary["encounters"]) == (0, 3, 0)
+    # the planner beside it still routes every aircraft
+    assert aircraft["planned_arrival_s"].notna().all()
+    assert (art.read_table("trajectories.parquet")["method"] == "fcfs").all()
     nodes = [a["nodes"] for a in art.read_json("routes.json")["aircraft"]]
     assert nodes == [[o] for o in aircraft["origin"]]
     from pipeline.traffic.figures import aircraft_routes_figure, time_distance_figure

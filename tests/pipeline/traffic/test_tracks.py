@@ -107,12 +107,12 @@ def test_lfpo_schedule_names_reach_every_output(lfpo_store: ArtifactStore,
             ] == ["AF1234", "U24567"]
     features = json.loads(art.file("routes.geojson").read_text())["features"]
     assert {(f["properties"]["method"], f["properties"]["callsign"]) for f in features} == {
-        (m, c) for m in ("shared", "reservation") for c in ("AFR1234", "EZY4567")}
+        (m, c) for m in ("shared", "fcfs") for c in ("AFR1234", "EZY4567")}
     assert {"flight_a", "callsign_a", "flight_b", "callsign_b"} <= set(
-        art.read_table("conflicts.parquet").columns)
+        art.read_table("encounters.parquet").columns)
     tracks = art.read_table("tracks.parquet")
     assert set(tracks["flight_id"]) == {f"{f}-{m}" for f in ("AF1234", "U24567")
-                                        for m in ("shared", "reservation")}
+                                        for m in ("shared", "fcfs")}
     shared = tracks[tracks["method"] == "shared"]
     for a, row in aircraft.iterrows():  # one sample a second from entry to arrival
         mine = shared[shared["aircraft"] == a]
