@@ -29,29 +29,14 @@ import time
 from pathlib import Path
 
 import numpy as np
+from results import mirror_graph
 
-from pipeline.annotate_segments import run_annotate_segments
-from pipeline.artifacts import ArtifactStore
-from pipeline.build_graph import run_build_graph
 from pipeline.config import Config
 from pipeline.cost_model import StateGraph
-from pipeline.fetch_osm import run_fetch_osm
 from pipeline.match.stage import match_flights
 from pipeline.match.synthetic import SyntheticConfig, generate_tracks, lcs_share
 from pipeline.match.tracks import read_tracks, split_flights
-from pipeline.network import load_network
 from pipeline.router import astar
-
-MIRROR = Path(__file__).resolve().parents[2] / "shared" / "osm"
-
-
-def graph_of(store: ArtifactStore, icao: str, mirror: Path) -> StateGraph:
-    cfg = Config()
-    fetched = run_fetch_osm(store, cfg, icao, mirror=mirror, environ={}).artifact
-    built, _ = run_build_graph(store, cfg, fetched.label)
-    art, _ = run_annotate_segments(store, cfg, built.id)
-    net, _ = load_network(store, str(art.path))
-    return StateGraph.build(net)
 
 
 def bench(icao: str, graph: StateGraph, n: int, noise: float, period: float, seed: int,
@@ -94,7 +79,6 @@ def main() -> None:
     parser.add_argument("--noise", type=float, default=10.0)
     parser.add_argument("--period", type=float, default=4.0)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--mirror", type=Path, default=MIRROR)
     parser.add_argument("--sweep", action="store_true",
                         help="Instead: noise 5/10/15 m x one report every 1/4/10 s at the "
                              "first airport (--flights each).")
@@ -102,16 +86,15 @@ def main() -> None:
                         help="With --sweep: set match.sigma_m to the noise (at least 10 m).")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
-        store = ArtifactStore(Path(tmp) / "artifacts")
         if args.sweep:
-            graph = graph_of(store, args.airports[0], args.mirror)
+            graph = mirror_graph(args.airports[0])
             rows = [{"noise_m": noise, "period_s": period,
                      **bench(args.airports[0], graph, args.flights, noise, period, args.seed,
                              Path(tmp), sigma=max(noise, 10.0) if args.sigma_from_noise
                              else None)}
                     for noise in (5.0, 10.0, 15.0) for period in (1.0, 4.0, 10.0)]
         else:
-            rows = [bench(icao, graph_of(store, icao, args.mirror), args.flights, args.noise,
+            rows = [bench(icao, mirror_graph(icao), args.flights, args.noise,
                           args.period, args.seed, Path(tmp)) for icao in args.airports]
     keys = list(rows[0])
     if not args.sweep:

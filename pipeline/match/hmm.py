@@ -44,6 +44,7 @@ from pipeline.match.tracks import Flight
 from pipeline.traffic.trajectory import Polylines
 
 PIECE_M = 20.0  # polyline pieces are cut to at most this length for the candidate search
+STILL_KT = 3.0  # a report with a ground speed at or over this is moving (stationary periods)
 
 
 @dataclass(frozen=True)
@@ -499,12 +500,14 @@ def _thin(xy: np.ndarray, count: np.ndarray, spacing_m: float) -> np.ndarray:
 
 
 def still_groups(xy: np.ndarray, groundspeed_kt: np.ndarray, radius_m: float,
-                 still_kt: float = 3.0) -> np.ndarray:
+                 still_kt: float = STILL_KT) -> np.ndarray:
     """Group id of each report: consecutive reports of one stationary period share one.
 
     A report joins the current group while it lies within ``radius_m`` of the group's
     mean position and within twice that of its first report (a slow mover drifts away
-    from both) and its ground speed (where reported) is under ``still_kt``; a single
+    from both) and its ground speed (where reported) is under ``still_kt``; a group
+    begins only at such a still report (the last moving report before a stop stays
+    alone: at a 5 kt stand link it is only metres from the stop); a single
     report out of reach, followed by one within it, stays in the group (an outlier)
     without moving its mean.
 
@@ -515,11 +518,11 @@ def still_groups(xy: np.ndarray, groundspeed_kt: np.ndarray, radius_m: float,
     group = np.zeros(len(xy), np.int64)
     total, count = xy[0].astype(float).copy(), 1
     still = ~(groundspeed_kt >= still_kt)  # NaN (not reported) counts as still
-    anchor = xy[0]
+    anchor, begun = xy[0], 0  # the current group's first report
     for i in range(1, len(xy)):
         near = (np.hypot(*(xy[i] - total / count)) <= radius_m
                 and np.hypot(*(xy[i] - anchor)) <= 2.0 * radius_m)
-        if still[i] and near:
+        if still[i] and still[begun] and near:
             total += xy[i]
             count += 1
             group[i] = group[i - 1]
@@ -529,7 +532,7 @@ def still_groups(xy: np.ndarray, groundspeed_kt: np.ndarray, radius_m: float,
             group[i] = group[i - 1]  # one outlying report inside a stationary period
         else:
             group[i] = group[i - 1] + 1
-            total, count, anchor = xy[i].astype(float).copy(), 1, xy[i]
+            total, count, anchor, begun = xy[i].astype(float).copy(), 1, xy[i], i
     moving = ~still | np.isnan(groundspeed_kt)  # reported still: never trimmed off
     return _merge(_trim(group, xy, 2.0 * radius_m / 3.0, moving), xy, 2.0 * radius_m / 3.0)
 

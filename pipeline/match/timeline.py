@@ -37,7 +37,7 @@ import pandas as pd
 
 from pipeline.config import MatchConfig
 from pipeline.cost_model import KNOT_M_S, STAND_KINDS, StateGraph, heading_change
-from pipeline.match.hmm import Matched
+from pipeline.match.hmm import STILL_KT, Matched
 from pipeline.match.tracks import Flight
 
 
@@ -153,20 +153,23 @@ def _taxi_window(graph: StateGraph, path: np.ndarray, offset: np.ndarray, t: np.
     first, last = span
     h = cfg.stop_radius_m
     dead = graph.net.degree() == 1
+    still = ~(gs >= STILL_KT * KNOT_M_S)  # not reported moving (NaN: not reported)
     if landed:
         t_start = crossing(t, fit, offset[first])
     else:
         origin = max(offset[first], fit[0])
+        parked = still & (fit <= origin + 1e-6)  # reports at the first position
         if dead[graph.tail[path[first]]] and origin - offset[first] < h:
             origin = offset[first]  # parked at a dead end (a stand): at its node
-        t_start = _leave(t, fit, raw, gs, origin, h, clock)
+        t_start = _leave(t, fit, raw, gs, origin, h, clock, parked)
     if trail_start is not None:
         t_end = crossing(t, fit, offset[trail_start])
     else:
         end = min(offset[last + 1], fit[-1])
+        parked = still & (fit >= end - 1e-6)  # reports at the last position
         if dead[graph.head[path[last]]] and offset[last + 1] - end < h:
             end = offset[last + 1]
-        t_end = _arrive(t, fit, raw, gs, end, h, clock)
+        t_end = _arrive(t, fit, raw, gs, end, h, clock, parked)
     return t_start, max(t_end, t_start)
 
 
@@ -226,13 +229,14 @@ def _pace(t: np.ndarray, raw: np.ndarray, gs: np.ndarray, rows: np.ndarray,
 
 
 def _leave(t: np.ndarray, s: np.ndarray, raw: np.ndarray, gs: np.ndarray, level: float,
-           h: float, clock: _Clock) -> float:
+           h: float, clock: _Clock, parked: np.ndarray) -> float:
     """When the aircraft leaves ``level`` (see the module doc).
 
     The first reports past ``level + h`` (found on the fit ``s``) are each moved back
     from their own position ``raw`` to ``level`` (the cost model's speed profile at the
-    measured pace, :func:`_pace`); their mean, never before the last report at
-    ``level`` (:func:`_trusted`: a lone one may be noise after the aircraft left).
+    measured pace, :func:`_pace`); their mean, never before the last ``parked`` report
+    (still at the first position, not reported moving; :func:`_trusted`: a lone one may
+    be noise after the aircraft left).
     """
     k = int(np.searchsorted(s, level + h, side="right"))
     if k >= len(s) or k == 0:
@@ -240,23 +244,23 @@ def _leave(t: np.ndarray, s: np.ndarray, raw: np.ndarray, gs: np.ndarray, level:
     rows = np.arange(k, min(k + EXTRAPOLATE, len(s)))
     pace = _pace(t, raw, gs, rows, clock)
     back = [clock.seconds(level, max(raw[i], level)) * pace for i in rows]
-    at = np.flatnonzero(s <= level + 1e-6)  # reports still at ``level``
-    floor = t[_trusted(at, last=True)] if len(at) >= 2 else t[max(k - 2, 0)]
+    at = np.flatnonzero(parked[:k])
+    floor = t[_trusted(at, last=True)] if len(at) >= 2 else t[0]
     return float(np.clip(np.mean(t[rows] - np.asarray(back)), floor, t[k]))
 
 
 def _arrive(t: np.ndarray, s: np.ndarray, raw: np.ndarray, gs: np.ndarray, level: float,
-            h: float, clock: _Clock) -> float:
+            h: float, clock: _Clock, parked: np.ndarray) -> float:
     """When the aircraft reaches ``level``: from the last reports short of ``level - h``,
-    moved on to ``level`` (as :func:`_leave`)."""
+    moved on to ``level``, never after the first ``parked`` report (as :func:`_leave`)."""
     k = int(np.searchsorted(s, level - h, side="left")) - 1
     if k < 0 or k >= len(s) - 1:
         return float(t[max(min(k, len(t) - 1), 0)])
     rows = np.arange(max(k - EXTRAPOLATE + 1, 0), k + 1)
     pace = _pace(t, raw, gs, rows, clock)
     on = [clock.seconds(min(raw[i], level), level) * pace for i in rows]
-    at = np.flatnonzero(s >= level - 1e-6)  # reports already at ``level``
-    ceiling = t[_trusted(at, last=False)] if len(at) >= 2 else t[min(k + 2, len(t) - 1)]
+    at = k + 1 + np.flatnonzero(parked[k + 1:])
+    ceiling = t[_trusted(at, last=False)] if len(at) >= 2 else t[-1]
     return float(np.clip(np.mean(t[rows] + np.asarray(on)), t[k], ceiling))
 
 

@@ -202,7 +202,6 @@ def test_optimal_drivers_score_delta_100_and_no_extra_time(lfpo_matched):
     assert len(held) and np.allclose(held["extra_time_s"], held["hold_s"], atol=10.0)
 
 
-@pytest.mark.xfail(strict=True, reason=AFTER_SPEED_LIMITS)
 @pytest.mark.airports
 def test_noise_free_tracks_give_exact_times(lfpo_match_graph):
     tracks, truth = generate_tracks(lfpo_match_graph, 8, seed=3, cfg=SyntheticConfig(
