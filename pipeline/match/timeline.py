@@ -29,6 +29,7 @@ all times are read off that fit by linear interpolation between reports
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -154,6 +155,7 @@ def _taxi_window(graph: StateGraph, path: np.ndarray, offset: np.ndarray, t: np.
     h = cfg.stop_radius_m
     dead = graph.net.degree() == 1
     still = ~(gs >= STILL_KT * KNOT_M_S)  # not reported moving (NaN: not reported)
+    ends = _Ends(t, fit, raw, gs, h, clock, cfg.sigma_m)
     if landed:
         t_start = crossing(t, fit, offset[first])
     else:
@@ -161,7 +163,7 @@ def _taxi_window(graph: StateGraph, path: np.ndarray, offset: np.ndarray, t: np.
         parked = still & (fit <= origin + 1e-6)  # reports at the first position
         if dead[graph.tail[path[first]]] and origin - offset[first] < h:
             origin = offset[first]  # parked at a dead end (a stand): at its node
-        t_start = _leave(t, fit, raw, gs, origin, h, clock, parked)
+        t_start = ends.leave(origin, parked)
     if trail_start is not None:
         t_end = crossing(t, fit, offset[trail_start])
     else:
@@ -169,7 +171,7 @@ def _taxi_window(graph: StateGraph, path: np.ndarray, offset: np.ndarray, t: np.
         parked = still & (fit >= end - 1e-6)  # reports at the last position
         if dead[graph.head[path[last]]] and offset[last + 1] - end < h:
             end = offset[last + 1]
-        t_end = _arrive(t, fit, raw, gs, end, h, clock, parked)
+        t_end = ends.arrive(end, parked)
     return t_start, max(t_end, t_start)
 
 
@@ -228,40 +230,143 @@ def _pace(t: np.ndarray, raw: np.ndarray, gs: np.ndarray, rows: np.ndarray,
     return float(np.mean(clock.speed_at(raw[rows])) / v) if np.isfinite(v) else 1.0
 
 
-def _leave(t: np.ndarray, s: np.ndarray, raw: np.ndarray, gs: np.ndarray, level: float,
-           h: float, clock: _Clock, parked: np.ndarray) -> float:
-    """When the aircraft leaves ``level`` (see the module doc).
+@dataclass(frozen=True)
+class _Ends:
+    """When a flight leaves its first position and reaches its last (see the module doc).
 
-    The first reports past ``level + h`` (found on the fit ``s``) are each moved back
-    from their own position ``raw`` to ``level`` (the cost model's speed profile at the
-    measured pace, :func:`_pace`); their mean, never before the last ``parked`` report
-    (still at the first position, not reported moving; :func:`_trusted`: a lone one may
-    be noise after the aircraft left).
+    ``t``, ``s``, ``raw``, ``gs``: per report its time, fitted and own along-path
+    position and reported ground speed (m/s, NaN: none); ``h``: ``stop_radius_m``;
+    ``sigma_m``: the position noise (``match.sigma_m``).
     """
-    k = int(np.searchsorted(s, level + h, side="right"))
-    if k >= len(s) or k == 0:
-        return float(t[min(k, len(t) - 1)])
-    rows = np.arange(k, min(k + EXTRAPOLATE, len(s)))
-    pace = _pace(t, raw, gs, rows, clock)
-    back = [clock.seconds(level, max(raw[i], level)) * pace for i in rows]
-    at = np.flatnonzero(parked[:k])
-    floor = t[_trusted(at, last=True)] if len(at) >= 2 else t[0]
-    return float(np.clip(np.mean(t[rows] - np.asarray(back)), floor, t[k]))
+
+    t: np.ndarray
+    s: np.ndarray
+    raw: np.ndarray
+    gs: np.ndarray
+    h: float
+    clock: _Clock
+    sigma_m: float = 0.0
+
+    @property
+    def moving(self) -> np.ndarray:
+        """Reported moving: a ground speed at or over :data:`STILL_KT`."""
+        return self.gs >= STILL_KT * KNOT_M_S
+
+    @property
+    def still(self) -> np.ndarray:
+        """Reported still: a ground speed under :data:`STILL_KT` (NaN: not reported)."""
+        return self.gs < STILL_KT * KNOT_M_S
+
+    def _rows(self, rows: np.ndarray) -> np.ndarray:
+        """The reports extrapolated from: those not reported still, if any."""
+        live = rows[~self.still[rows]]
+        return live if len(live) else rows
+
+    def _spread(self, rows: np.ndarray, pace: float) -> float:
+        """Standard error (s) of an end time moved from ``rows``: ``sigma_m`` of each
+        position at the measured speed, averaged over the rows."""
+        speed = float(np.mean(self.clock.speed_at(self.raw[rows]))) / pace
+        return self.sigma_m / max(speed, 0.1) / np.sqrt(len(rows))
+
+    def _switch(self, rows: np.ndarray, *, to_moving: bool) -> tuple[float, float] | None:
+        """When the reported ground speed switches between still and moving over
+        ``rows`` (consecutive reports): between the two reports of the split that
+        leaves the fewest reports on the wrong side; a tie widens the span, no
+        reported speed gives None.
+
+        >>> e = _Ends(np.arange(6.0), np.zeros(6), np.zeros(6),
+        ...           np.array([0, 0, 3, 0, 3, 3.0]), 1.0, None)
+        >>> e._switch(np.arange(6), to_moving=True)  # 2 or 4: one report off either way
+        (1.0, 4.0)
+        """
+        t, before, after = self.t, self.still[rows], self.moving[rows]
+        if not (before | after).any():
+            return None
+        if not to_moving:
+            before, after = after, before
+        score = np.r_[0, np.cumsum(before)] + np.r_[np.cumsum(after[::-1])[::-1], 0]
+        best = np.flatnonzero(score == score.max())
+        lo, hi = int(best[0]), int(best[-1])
+        return (float(t[rows[lo - 1]] if lo > 0 else t[max(int(rows[0]) - 1, 0)]),
+                float(t[rows[hi]] if hi < len(rows) else t[-1]))
+
+    def leave(self, level: float, parked: np.ndarray) -> float:
+        """When the aircraft leaves ``level``.
+
+        The first reports past ``level + h`` (found on the fit ``s``) are each moved back
+        from their own position ``raw`` to ``level`` (the cost model's speed profile at
+        the measured pace, :func:`_pace`); their mean, within the last ``parked`` report
+        (still at the first position) and the first report moving after it
+        (:func:`_trusted`: a lone one may be noise).
+        """
+        t, s = self.t, self.s
+        k = int(np.searchsorted(s, level + self.h, side="right"))
+        if k >= len(s) or k == 0:
+            return float(t[min(k, len(t) - 1)])
+        rows = self._rows(np.arange(k, min(k + EXTRAPOLATE, len(s))))
+        pace = _pace(t, self.raw, self.gs, rows, self.clock)
+        back = [self.clock.seconds(level, max(self.raw[i], level)) * pace for i in rows]
+        at = np.flatnonzero(parked[:k])
+        floor, ceiling = (t[_trusted(at, last=True)] if len(at) >= 2 else t[0]), t[k]
+        # the speeds switch from still to moving before the first reports moved away
+        span = self._switch(np.arange(min(k + EXTRAPOLATE, len(t))), to_moving=True)
+        if span is not None:
+            floor, ceiling = _within((floor, ceiling), span)
+        return _settle(float(np.mean(t[rows] - np.asarray(back))),
+                       self._spread(rows, pace), floor, ceiling)
+
+    def arrive(self, level: float, parked: np.ndarray) -> float:
+        """When the aircraft reaches ``level``: from the last reports short of
+        ``level - h``, moved on to ``level``, within the last report moving and the
+        first ``parked`` one (as :meth:`leave`)."""
+        t, s = self.t, self.s
+        k = int(np.searchsorted(s, level - self.h, side="left")) - 1
+        if k < 0 or k >= len(s) - 1:
+            return float(t[max(min(k, len(t) - 1), 0)])
+        rows = self._rows(np.arange(max(k - EXTRAPOLATE + 1, 0), k + 1))
+        pace = _pace(t, self.raw, self.gs, rows, self.clock)
+        on = [self.clock.seconds(min(self.raw[i], level), level) * pace for i in rows]
+        at = k + 1 + np.flatnonzero(parked[k + 1:])
+        floor, ceiling = t[k], (t[_trusted(at, last=False)] if len(at) >= 2 else t[-1])
+        # the speeds switch from moving to still after the last reports on the way
+        span = self._switch(np.arange(max(k - EXTRAPOLATE + 1, 0), len(t)), to_moving=False)
+        if span is not None:
+            floor, ceiling = _within((floor, ceiling), span)
+        return _settle(float(np.mean(t[rows] + np.asarray(on))), self._spread(rows, pace),
+                       floor, ceiling)
 
 
-def _arrive(t: np.ndarray, s: np.ndarray, raw: np.ndarray, gs: np.ndarray, level: float,
-            h: float, clock: _Clock, parked: np.ndarray) -> float:
-    """When the aircraft reaches ``level``: from the last reports short of ``level - h``,
-    moved on to ``level``, never after the first ``parked`` report (as :func:`_leave`)."""
-    k = int(np.searchsorted(s, level - h, side="left")) - 1
-    if k < 0 or k >= len(s) - 1:
-        return float(t[max(min(k, len(t) - 1), 0)])
-    rows = np.arange(max(k - EXTRAPOLATE + 1, 0), k + 1)
-    pace = _pace(t, raw, gs, rows, clock)
-    on = [clock.seconds(min(raw[i], level), level) * pace for i in rows]
-    at = k + 1 + np.flatnonzero(parked[k + 1:])
-    ceiling = t[_trusted(at, last=False)] if len(at) >= 2 else t[-1]
-    return float(np.clip(np.mean(t[rows] + np.asarray(on)), t[k], ceiling))
+def _settle(estimate: float, sd: float, lo: float, hi: float) -> float:
+    """The expected time of an end estimated at ``estimate`` (standard error ``sd``) that
+    lies in ``[lo, hi]``: the mean of the normal truncated to the span (its clip when the
+    span is a point or the estimate is far outside it).
+
+    >>> _settle(5.0, 1.0, 0.0, 10.0), _settle(-1.0, 0.0, 0.0, 10.0)
+    (5.0, 0.0)
+    >>> round(_settle(0.0, 2.0, 0.0, 4.0), 2)  # at the floor: pulled into the span
+    1.45
+    """
+    if sd <= 0 or hi - lo <= 1e-9:
+        return float(np.clip(estimate, lo, hi))
+    a, b = (lo - estimate) / sd, (hi - estimate) / sd
+    mass = 0.5 * (math.erf(b / math.sqrt(2)) - math.erf(a / math.sqrt(2)))
+    if mass < 1e-9:
+        return float(np.clip(estimate, lo, hi))
+    density = (math.exp(-0.5 * a * a) - math.exp(-0.5 * b * b)) / math.sqrt(2 * math.pi)
+    return float(np.clip(estimate + sd * density / mass, lo, hi))
+
+
+def _within(positions: tuple[float, float], speeds: tuple[float, float]
+            ) -> tuple[float, float]:
+    """Where an end can lie: what the positions allow, within what the reported ground
+    speeds allow (they decide when the two disagree: a position is noise metres off, a
+    speed tells moving from still at any pace).
+
+    >>> _within((0.0, 10.0), (4.0, 8.0)), _within((0.0, 3.0), (4.0, 8.0))
+    ((4.0, 8.0), (4.0, 8.0))
+    """
+    lo, hi = max(positions[0], speeds[0]), min(positions[1], speeds[1])
+    return (lo, hi) if lo <= hi else speeds
 
 
 def _rolls(graph: StateGraph, path: np.ndarray, theta: np.ndarray, m: Matched,

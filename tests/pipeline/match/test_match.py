@@ -33,12 +33,6 @@ NODES = {1: (0, 0), 2: (0, 200), 3: (0, 400), 4: (200, 200), 5: (-200, 200), 6: 
 SEGMENTS = [(1, 2), (2, 3), (2, 4), (2, 5), (2, 6, [(20, 225)]), (4, 3), (6, 3)]
 
 
-# Known gap, measured 2026-12-15 after segment speed limits landed (5 kt stand links, 15 kt
-# taxilanes): matched taxi times come out 0.3-2.8 s short and optimal drivers show up to
-# 6.7 s of extra time at LFPO; the matcher's taxi window is not re-tuned yet (issue 16 open).
-AFTER_SPEED_LIMITS = "taxi window not re-tuned for segment speed limits (issue 16)"
-
-
 def _hand_graph() -> StateGraph:
     net = make_network(NODES, SEGMENTS)
     net.nodes.loc[0, "kind"] = "stand"
@@ -180,7 +174,6 @@ def test_lfpo_matched_paths_obey_the_turn_rules(lfpo_matched, lfpo_match_graph):
     assert unchained == lfpo_matched["n_breaks"].sum() <= 3
 
 
-@pytest.mark.xfail(strict=True, reason=AFTER_SPEED_LIMITS)
 @pytest.mark.airports
 def test_optimal_drivers_score_delta_100_and_no_extra_time(lfpo_matched):
     """Synthetic aircraft drive the optimal route: where the taxi path was recovered exactly
