@@ -514,6 +514,12 @@ def still_groups(xy: np.ndarray, groundspeed_kt: np.ndarray, radius_m: float,
     >>> still_groups(np.array([[0, 0], [1, 0], [0, 1], [50, 0], [100, 0]]),
     ...              np.full(5, np.nan), 10.0).tolist()
     [0, 0, 0, 1, 2]
+
+    The last report of a slow approach (5 kt: 4 m before the stop) stays on its own:
+
+    >>> still_groups(np.array([[-8, 0], [-4, 0], [0, 0], [0, 1], [1, 0]]),
+    ...              np.array([5.0, 5.0, 0.0, 0.0, 0.0]), 30.0).tolist()
+    [0, 1, 2, 2, 2]
     """
     group = np.zeros(len(xy), np.int64)
     total, count = xy[0].astype(float).copy(), 1

@@ -14,7 +14,7 @@ import pandas as pd
 import pytest
 
 from pipeline.config import MatchConfig, RouteConfig
-from pipeline.cost_model import StateGraph
+from pipeline.cost_model import KNOT_M_S, StateGraph
 from pipeline.match.compare import compare_flight, lineup_route
 from pipeline.match.hmm import Matcher
 from pipeline.match.stage import match_flights
@@ -73,6 +73,32 @@ def test_hand_junction_route_and_taxi_time_are_recovered(seed: int):
     assert tl.figures["taxi_start_t"] == pytest.approx(60.0, abs=2.0)
     assert tl.figures["taxi_end_t"] == pytest.approx(60.0 + moving_s, abs=2.0)
     assert [s["phase"] for s in tl.stops][:1] == ["parked"]
+
+
+def test_leaving_a_slow_stand_link_is_timed_within_a_report_interval():
+    """The stand link is limited to 5 kt: 10 m of noise is 4 s of driving there. The
+    reported ground speeds (1 kt of noise) bracket the start between two reports, so
+    each of 40 departures seen every 4 s is timed within one interval, most within a
+    quarter (before the bracket: up to 4.8 s off, median 1.35 s)."""
+    net = make_network(NODES, SEGMENTS)
+    net.nodes.loc[0, "kind"] = "stand"
+    net.speed_limit_kt[0] = 5.0
+    graph = StateGraph.build(net)
+    lines, speed, cfg = Polylines.of(graph), 5.0 * KNOT_M_S, MatchConfig()
+    errors = []
+    for seed in range(40):
+        rng = np.random.default_rng(seed)
+        park = 60.0 + rng.uniform(0.0, 4.0)
+        t = np.arange(0.0, park + 200.0 / speed + 20.0, 4.0)
+        along = np.clip((t - park) * speed, 0.0, 200.0)
+        xy = lines.point(np.zeros(len(t), np.int64), along / 200.0)
+        lonlat = lines.lonlat(xy + rng.normal(0.0, 10.0, xy.shape))
+        moving = (t > park) & (along < 200.0)
+        gs = np.abs(np.where(moving, 5.0, 0.0) + rng.normal(0.0, 1.0, len(t)))
+        flight = Flight("f", "abc", "X", t, lonlat[:, 1], lonlat[:, 0], gs)
+        tl = timeline(graph, flight, Matcher(graph, cfg).match(flight), cfg)
+        errors.append(abs(tl.figures["taxi_start_t"] - park))
+    assert max(errors) <= 4.0 and np.median(errors) <= 1.0
 
 
 def test_hand_junction_never_takes_a_forbidden_turn():
