@@ -1,6 +1,7 @@
 """Map matching on synthetic tracks with known routes: recovery, taxi-time error, speed.
 
-For each airport: build (or reuse) its graph from the OSM mirror, generate
+For each airport: build its graph in memory from the OSM mirror
+(``results.mirror_graph``), generate
 ``--flights`` synthetic flights (:mod:`pipeline.match.synthetic`: optimal routes,
 holding, stationary periods at the stand, gaps, the runway roll; ``--noise``
 metres per axis, one report every ``--period`` seconds), write them as a gzip CSV
@@ -17,26 +18,33 @@ compare with the truth:
 
 Usage::
 
-    nice python benchmarks/match.py [--airports LFPO EDDF] [--flights 200]
-    nice python benchmarks/match.py --airports LFPO --flights 60 --sweep [--sigma-from-noise]
+    nice python benchmarks/match.py [--airports LFPO EDDF] [--flights 200] [--write-results]
+    nice python benchmarks/match.py --airports LFPO --flights 60 --sweep --sigma-from-noise
+
+``--write-results`` replaces the ``match`` (or ``match_sweep``) block of docs/results.md;
+``--check-results`` compares every column but the two timing ones.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
-from results import mirror_graph
+from results import add_arguments, markdown_table, mirror_graph, publish
 
 from pipeline.config import Config
 from pipeline.cost_model import StateGraph
+from pipeline.errors import RoutingError
 from pipeline.match.stage import match_flights
 from pipeline.match.synthetic import SyntheticConfig, generate_tracks, lcs_share
 from pipeline.match.tracks import read_tracks, split_flights
 from pipeline.router import astar
+
+TIMING = ("flights_per_s", "vs_astar_floor")  # the columns --check-results leaves out
 
 
 def bench(icao: str, graph: StateGraph, n: int, noise: float, period: float, seed: int,
@@ -57,8 +65,10 @@ def bench(icao: str, graph: StateGraph, n: int, noise: float, period: float, see
     true_len = out["path_states"].map(len).to_numpy()
     error = np.abs(out["taxi_time_s"] / out["taxi_time_s_true"] - 1.0)
     started = time.perf_counter()
-    for row in out.itertuples():
-        astar(graph, graph.net.node_index(row.origin_id), graph.net.node_index(row.destination_id))
+    for row in out.itertuples():  # a matched end pair may have no legal route: timed anyway
+        with contextlib.suppress(RoutingError):
+            astar(graph, graph.net.node_index(row.origin_id),
+                  graph.net.node_index(row.destination_id))
     floor = time.perf_counter() - started
     return {"airport": icao, "flights": n, "reports": len(tracks),
             "segments": int(true_len.sum()),
@@ -84,6 +94,7 @@ def main() -> None:
                              "first airport (--flights each).")
     parser.add_argument("--sigma-from-noise", action="store_true",
                         help="With --sweep: set match.sigma_m to the noise (at least 10 m).")
+    add_arguments(parser)
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         if args.sweep:
@@ -97,15 +108,17 @@ def main() -> None:
             rows = [bench(icao, mirror_graph(icao), args.flights, args.noise,
                           args.period, args.seed, Path(tmp)) for icao in args.airports]
     keys = list(rows[0])
-    if not args.sweep:
-        print(f"noise {args.noise:g} m per axis, one report every {args.period:g} s, "
-              f"seed {args.seed}")
-    print("| " + " | ".join(keys) + " |")
-    print("|" + "---|" * len(keys))
-    for row in rows:
-        print("| " + " | ".join(f"{v:.2f}" if isinstance(v, float) else str(v)
-                                for v in row.values()) + " |")
-
+    cells = [{k: f"{v:.2f}" if isinstance(v, float) else str(v) for k, v in row.items()}
+             for row in rows]
+    note = ("" if args.sweep else f"Noise {args.noise:g} m per axis, one report every "
+            f"{args.period:g} s, seed {args.seed}.")
+    print(note)
+    print(markdown_table(cells, keys))
+    stable = [k for k in keys if k not in TIMING]
+    if args.sweep:
+        publish(args, "match_sweep", cells, keys, stable=stable)
+    else:
+        publish(args, "match", cells, keys, stable=stable, note=note)
 
 if __name__ == "__main__":
     main()

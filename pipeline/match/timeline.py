@@ -16,10 +16,18 @@ all times are read off that fit by linear interpolation between reports
   reaches its last position or, before a take-off roll, when it passes the
   runway entry node. Leaving and reaching are read from the first (last)
   reports more than ``stop_radius_m`` away, moved back (on) over the rest of
-  the distance at the cost model's speed profile of the segments in between,
-  scaled to the pace measured at those reports (their reported ground speed,
-  else the speed of their positions): the reports do not see that stretch (up
-  to one report interval, or a gap);
+  the distance at the cost model's speed profile of the segments in between
+  (segment speed limits included), scaled to the pace measured at those
+  reports (their reported ground speed, else the speed of their positions):
+  the reports do not see that stretch (up to one report interval, or a gap).
+  That estimate is kept between the last report still at the first position
+  and the first one past it (the first report at the last position and the
+  last one before it), and, where ground speeds are reported, between the two
+  reports where they switch from still to moving (moving to still; under
+  :data:`~pipeline.match.hmm.STILL_KT` is still): at a 5 kt stand link 10 m of
+  position noise is 4 s, and the speeds tell moving from still at any pace.
+  Inside that span it is settled as the mean of a normal of its standard
+  error (``sigma_m`` at the measured speed) truncated to the span;
   the taxi time includes holding, as the "actual taxi time" of performance
   reviews;
 - a **stop** is a stretch of at least ``stop_min_s`` over which the fit moves
@@ -295,9 +303,10 @@ class _Ends:
 
         The first reports past ``level + h`` (found on the fit ``s``) are each moved back
         from their own position ``raw`` to ``level`` (the cost model's speed profile at
-        the measured pace, :func:`_pace`); their mean, within the last ``parked`` report
-        (still at the first position) and the first report moving after it
-        (:func:`_trusted`: a lone one may be noise).
+        the measured pace, :func:`_pace`); their mean, between the last ``parked``
+        report (still at the first position; :func:`_trusted`: a lone one may be noise)
+        and the first of those reports, within the switch of the reported speeds
+        (:meth:`_switch`, :func:`_within`), settled in that span (:func:`_settle`).
         """
         t, s = self.t, self.s
         k = int(np.searchsorted(s, level + self.h, side="right"))
@@ -317,8 +326,8 @@ class _Ends:
 
     def arrive(self, level: float, parked: np.ndarray) -> float:
         """When the aircraft reaches ``level``: from the last reports short of
-        ``level - h``, moved on to ``level``, within the last report moving and the
-        first ``parked`` one (as :meth:`leave`)."""
+        ``level - h``, moved on to ``level``, between the last of them and the first
+        ``parked`` report, within the switch of the reported speeds (as :meth:`leave`)."""
         t, s = self.t, self.s
         k = int(np.searchsorted(s, level - self.h, side="left")) - 1
         if k < 0 or k >= len(s) - 1:
