@@ -230,6 +230,8 @@ def test_noise_free_tracks_give_exact_times(lfpo_match_graph):
     out = match_flights(lfpo_match_graph, flights, cfg).flights.merge(
         truth, on=["icao24", "callsign"], suffixes=("", "_true"))
     assert [list(t) for t in out["taxi_states"]] == [list(t) for t in out["taxi_states_true"]]
+    # the simulated clock and the router price the same route alike (speed limits included)
+    assert np.allclose(out["taxi_time_optimal_s"], out["taxi_time_s_true"], atol=1e-6)
     assert np.allclose(out["taxi_time_s"], out["taxi_time_s_true"], atol=1.0)
     assert (out["delta"] == 100.0).all() and (out["extra_time_s"].abs() < 1.0).all()
 
