@@ -162,13 +162,13 @@ def _taxi_window(graph: StateGraph, path: np.ndarray, offset: np.ndarray, t: np.
     first, last = span
     h = cfg.stop_radius_m
     dead = graph.net.degree() == 1
-    still = ~(gs >= STILL_KT * KNOT_M_S)  # not reported moving (NaN: not reported)
+    halted = ~(gs >= STILL_KT * KNOT_M_S)  # not reported moving (NaN: not reported)
     ends = _Ends(t, fit, raw, gs, h, clock, cfg.sigma_m)
     if landed:
         t_start = crossing(t, fit, offset[first])
     else:
         origin = max(offset[first], fit[0])
-        parked = still & (fit <= origin + 1e-6)  # reports at the first position
+        parked = halted & (fit <= origin + 1e-6)  # reports at the first position
         if dead[graph.tail[path[first]]] and origin - offset[first] < h:
             origin = offset[first]  # parked at a dead end (a stand): at its node
         t_start = ends.leave(origin, parked)
@@ -176,7 +176,7 @@ def _taxi_window(graph: StateGraph, path: np.ndarray, offset: np.ndarray, t: np.
         t_end = crossing(t, fit, offset[trail_start])
     else:
         end = min(offset[last + 1], fit[-1])
-        parked = still & (fit >= end - 1e-6)  # reports at the last position
+        parked = halted & (fit >= end - 1e-6)  # reports at the last position
         if dead[graph.head[path[last]]] and offset[last + 1] - end < h:
             end = offset[last + 1]
         t_end = ends.arrive(end, parked)
