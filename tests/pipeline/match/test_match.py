@@ -14,7 +14,7 @@ import pandas as pd
 import pytest
 
 from pipeline.config import MatchConfig, RouteConfig
-from pipeline.cost_model import StateGraph
+from pipeline.cost_model import KNOT_M_S, StateGraph
 from pipeline.match.compare import compare_flight, lineup_route
 from pipeline.match.hmm import Matcher
 from pipeline.match.stage import match_flights
@@ -31,12 +31,6 @@ from tests.graphs import make_network
 # twin of 2 -> 4 (via 6) runs 25 m north of it.
 NODES = {1: (0, 0), 2: (0, 200), 3: (0, 400), 4: (200, 200), 5: (-200, 200), 6: (200, 225)}
 SEGMENTS = [(1, 2), (2, 3), (2, 4), (2, 5), (2, 6, [(20, 225)]), (4, 3), (6, 3)]
-
-
-# Known gap, measured 2026-12-15 after segment speed limits landed (5 kt stand links, 15 kt
-# taxilanes): matched taxi times come out 0.3-2.8 s short and optimal drivers show up to
-# 6.7 s of extra time at LFPO; the matcher's taxi window is not re-tuned yet (issue 16 open).
-AFTER_SPEED_LIMITS = "taxi window not re-tuned for segment speed limits (issue 16)"
 
 
 def _hand_graph() -> StateGraph:
@@ -79,6 +73,32 @@ def test_hand_junction_route_and_taxi_time_are_recovered(seed: int):
     assert tl.figures["taxi_start_t"] == pytest.approx(60.0, abs=2.0)
     assert tl.figures["taxi_end_t"] == pytest.approx(60.0 + moving_s, abs=2.0)
     assert [s["phase"] for s in tl.stops][:1] == ["parked"]
+
+
+def test_leaving_a_slow_stand_link_is_timed_within_a_report_interval():
+    """The stand link is limited to 5 kt: 10 m of noise is 4 s of driving there. The
+    reported ground speeds (1 kt of noise) bracket the start between two reports, so
+    each of 40 departures seen every 4 s is timed within one interval, most within a
+    quarter (before the bracket: up to 4.8 s off, median 1.35 s)."""
+    net = make_network(NODES, SEGMENTS)
+    net.nodes.loc[0, "kind"] = "stand"
+    net.speed_limit_kt[0] = 5.0
+    graph = StateGraph.build(net)
+    lines, speed, cfg = Polylines.of(graph), 5.0 * KNOT_M_S, MatchConfig()
+    errors = []
+    for seed in range(40):
+        rng = np.random.default_rng(seed)
+        park = 60.0 + rng.uniform(0.0, 4.0)
+        t = np.arange(0.0, park + 200.0 / speed + 20.0, 4.0)
+        along = np.clip((t - park) * speed, 0.0, 200.0)
+        xy = lines.point(np.zeros(len(t), np.int64), along / 200.0)
+        lonlat = lines.lonlat(xy + rng.normal(0.0, 10.0, xy.shape))
+        moving = (t > park) & (along < 200.0)
+        gs = np.abs(np.where(moving, 5.0, 0.0) + rng.normal(0.0, 1.0, len(t)))
+        flight = Flight("f", "abc", "X", t, lonlat[:, 1], lonlat[:, 0], gs)
+        tl = timeline(graph, flight, Matcher(graph, cfg).match(flight), cfg)
+        errors.append(abs(tl.figures["taxi_start_t"] - park))
+    assert max(errors) <= 4.0 and np.median(errors) <= 1.0
 
 
 def test_hand_junction_never_takes_a_forbidden_turn():
@@ -180,7 +200,6 @@ def test_lfpo_matched_paths_obey_the_turn_rules(lfpo_matched, lfpo_match_graph):
     assert unchained == lfpo_matched["n_breaks"].sum() <= 3
 
 
-@pytest.mark.xfail(strict=True, reason=AFTER_SPEED_LIMITS)
 @pytest.mark.airports
 def test_optimal_drivers_score_delta_100_and_no_extra_time(lfpo_matched):
     """Synthetic aircraft drive the optimal route: where the taxi path was recovered exactly
@@ -202,7 +221,6 @@ def test_optimal_drivers_score_delta_100_and_no_extra_time(lfpo_matched):
     assert len(held) and np.allclose(held["extra_time_s"], held["hold_s"], atol=10.0)
 
 
-@pytest.mark.xfail(strict=True, reason=AFTER_SPEED_LIMITS)
 @pytest.mark.airports
 def test_noise_free_tracks_give_exact_times(lfpo_match_graph):
     tracks, truth = generate_tracks(lfpo_match_graph, 8, seed=3, cfg=SyntheticConfig(
@@ -212,6 +230,8 @@ def test_noise_free_tracks_give_exact_times(lfpo_match_graph):
     out = match_flights(lfpo_match_graph, flights, cfg).flights.merge(
         truth, on=["icao24", "callsign"], suffixes=("", "_true"))
     assert [list(t) for t in out["taxi_states"]] == [list(t) for t in out["taxi_states_true"]]
+    # the simulated clock and the router price the same route alike (speed limits included)
+    assert np.allclose(out["taxi_time_optimal_s"], out["taxi_time_s_true"], atol=1e-6)
     assert np.allclose(out["taxi_time_s"], out["taxi_time_s_true"], atol=1.0)
     assert (out["delta"] == 100.0).all() and (out["extra_time_s"].abs() < 1.0).all()
 
