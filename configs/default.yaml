@@ -37,6 +37,8 @@ route:
   runway_backtrack_s_per_m: 0.5  # penalize: seconds of cost per metre taxied along a runway.
   runway_crossing_max_m: 100.0  # A single runway segment at most this long between two taxiways is a crossing link (the runway is crossed, not taxied along).
   lineup_max_from_threshold_m: 600.0  # A departure lines up at a runway entry at most this far from the threshold of its designator.
+  closed: []  # Taxiway (or runway) refs closed to traffic: no segment of these refs is driven (`route --avoid` adds to it).
+  oneway: {}  # One-way overrides by ref: forward (only in the direction its OSM way is drawn, as oneway=yes) or backward (as oneway=-1); replaces the OSM oneway tag.
 
 # train: the single-aircraft taxi environment (docs/design.md §5).
 env:

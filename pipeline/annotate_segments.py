@@ -98,7 +98,9 @@ def annotate(nodes: pd.DataFrame, segments: pa.Table,
     columns["speed_limit_kt"] = pa.array(speed)
     turning = measures["curvature_deg"] > cfg.turning_curvature_deg
     columns["turning"] = pa.array(turning)
-    table = pa.table({name: columns[name] for name in SEGMENT_COLUMNS})
+    # way_forward (route.oneway overrides) is absent from graphs built before it existed
+    table = pa.table({name: columns[name] for name in [*SEGMENT_COLUMNS, "way_forward"]
+                      if name in columns})
     log.info("Annotated %s segments (%.1f km, %s turning)", f"{table.num_rows:,}",
              measures["length_m"].sum() / 1000, f"{int(turning.sum()):,}")
     return nodes[NODE_COLUMNS].reset_index(drop=True), table

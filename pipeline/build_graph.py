@@ -687,12 +687,16 @@ def _contract(net: _Net, osm: OsmData, ways: _Ways, links: list[_Link],
     keeper = _keepers(net, ways, degree, start, inc_edge)
     chains, chain_edges = _walk(net, keeper, start, inc_edge)
     seg_way = [int(net.ew[e[0]]) for e in chain_edges]
-    # Oneway segments run in the way's direction (reversed for oneway=-1).
+    # Oneway segments run in the way's direction (reversed for oneway=-1); way_forward
+    # records whether u -> v is the direction the (first) OSM way is drawn in.
+    way_forward = []
     for i, (chain, edges) in enumerate(zip(chains, chain_edges, strict=True)):
         sign = ways.oneway[seg_way[i]]
         forward = int(net.ea[edges[0]]) == chain[0] and int(net.eb[edges[0]]) == chain[1]
         if sign and forward != (sign > 0):
             chains[i] = chain[::-1]
+            forward = not forward
+        way_forward.append(forward)
     seg_aeroway = [str(ways.aeroway[w]) for w in seg_way]
     seg_tags = [osm.way_tags[w] for w in seg_way]
     seg_wayid = [int(osm.way_id[w]) for w in seg_way]
@@ -703,7 +707,9 @@ def _contract(net: _Net, osm: OsmData, ways: _Ways, links: list[_Link],
         seg_tags.append(link.tags)
         seg_wayid.append(link.way_id)
         seg_oneway.append(False)
+        way_forward.append(True)
     segments = _segment_table(net, chains, seg_aeroway, seg_tags, seg_wayid, seg_oneway)
+    segments = segments.append_column("way_forward", pa.array(way_forward, pa.bool_()))
     nodes = _node_table(net, ways, chains, seg_aeroway)
     counts.update(junctions=len(nodes), segments=segments.num_rows,
                   loops=int(sum(c[0] == c[-1] for c in chains)),

@@ -115,6 +115,14 @@ class RouteConfig(Section):
         600.0, ge=0, le=5000, description="A departure lines up at a runway entry at most this "
         "far from the threshold of its designator."
     )
+    closed: list[str] = Field(
+        [], description="Taxiway (or runway) refs closed to traffic: no segment of these refs "
+        "is driven (`route --avoid` adds to it)."
+    )
+    oneway: dict[str, Literal["forward", "backward"]] = Field(
+        {}, description="One-way overrides by ref: forward (only in the direction its OSM way "
+        "is drawn, as oneway=yes) or backward (as oneway=-1); replaces the OSM oneway tag."
+    )
 
 
 # --- train (issue 4): one section per component, in build order (env, model, collector,

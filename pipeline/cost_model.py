@@ -36,11 +36,14 @@ model is exactly docs/design.md §4 everywhere.
 
 from __future__ import annotations
 
+import difflib
+import re
 from dataclasses import dataclass
 
 import numpy as np
 
 from pipeline.config import RouteConfig
+from pipeline.errors import ConfigError
 from pipeline.network import Network
 
 KNOT_M_S = 1852.0 / 3600.0
@@ -79,8 +82,10 @@ class StateGraph:
         (``penalize``: a segment longer than ``runway_crossing_max_m``), see
         :func:`runway_rules`.
     enabled : bool [2S]
-        False for a one-way segment driven backwards, or (``runway_backtrack: forbid``) a
-        runway segment longer than ``runway_crossing_max_m``.
+        False for a one-way segment driven backwards (``route.oneway`` overrides the OSM
+        tag), a segment of a closed ref (``route.closed``), or (``runway_backtrack:
+        forbid``) a runway segment longer than ``runway_crossing_max_m``
+        (:func:`ref_rules`).
     off_stand, onto_stand : bool [2S]
         The state leaves / reaches a stand or gate node of degree 1 (apron manoeuvres,
         see module doc); a stand that other segments pass through is an ordinary node.
@@ -138,6 +143,7 @@ class StateGraph:
         limit = np.repeat(net.speed_limit_kt, 2)
         enabled = np.ones(2 * s, bool)
         enabled[1::2] = ~net.oneway
+        enabled = ref_rules(net, params, enabled)
         runway, runway_extra, long_runway = runway_rules(net, length, params)
         if params.runway_backtrack == "forbid":
             enabled &= ~long_runway
@@ -253,6 +259,79 @@ class StateGraph:
         for a, b in zip(states, states[1:], strict=False):
             total += self.transition_cost(a, b)
         return total
+
+
+def normalise(text: str) -> str:
+    """Case- and space-insensitive form of a name or ref (how refs and names are matched).
+
+    >>> normalise(" 05L / 23r ")
+    '05L/23R'
+    """
+    return re.sub(r"\s+", "", str(text)).upper()
+
+
+def segment_refs(net: Network) -> np.ndarray:
+    """The ref of every segment, normalised (``""`` where it has none), object [S]."""
+    if "ref" not in net.segments:
+        return np.full(net.n_segments, "", object)
+    return np.array([normalise(r) if isinstance(r, str) else "" for r in net.segments["ref"]],
+                    object)
+
+
+def check_refs(net: Network, refs: list[str], what: str) -> list[str]:
+    """``refs`` by :func:`normalise`, each checked to be a segment ref of ``net``.
+
+    Raises
+    ------
+    ConfigError
+        A ref no segment has (with close matches and the refs that exist).
+    """
+    known = sorted(set(segment_refs(net)) - {""})
+    keys = [normalise(r) for r in refs]
+    unknown = [r for r, key in zip(refs, keys, strict=True) if key not in known]
+    if unknown:
+        close = sorted({m for r in unknown for m in difflib.get_close_matches(
+            normalise(r), known, n=4, cutoff=0.5)})
+        hint = f"close matches: {', '.join(close)}; " if close else ""
+        shown = ", ".join(known[:30]) + (f" ... ({len(known)} in all)" if len(known) > 30 else "")
+        raise ConfigError(f"{what}: {', '.join(map(repr, unknown))} is not a taxiway or runway "
+                          f"ref of this graph ({hint}its refs: {shown or 'none'}); pass refs "
+                          "as `airground export` or `route --segments` show them.")
+    return keys
+
+
+def ref_rules(net: Network, params: RouteConfig, enabled: np.ndarray) -> np.ndarray:
+    """``enabled`` [2S] with ``route.oneway`` overrides and ``route.closed`` refs applied.
+
+    A ref in ``oneway`` may be driven only in the direction its OSM way is drawn
+    (``forward``, the segments table's ``way_forward``: whether u -> v follows the way)
+    or only against it (``backward``), whatever its OSM ``oneway`` tag says; a ref in
+    ``closed`` is not driven at all. Refs are matched by :func:`normalise`.
+
+    Raises
+    ------
+    ConfigError
+        An unknown ref, or ``oneway`` overrides on a graph built without ``way_forward``.
+    """
+    if not params.closed and not params.oneway:
+        return enabled
+    enabled = enabled.copy()
+    refs = np.repeat(segment_refs(net), 2)
+    if params.oneway:
+        if "way_forward" not in net.segments:
+            raise ConfigError("route.oneway needs the OSM way directions, which this graph "
+                              "predates; re-run `airground build-graph --force` and "
+                              "`airground annotate-segments --force`.")
+        keys = check_refs(net, list(params.oneway), "route.oneway")
+        way_forward = net.segments["way_forward"].fillna(True).to_numpy(bool)
+        drawn = np.empty(len(enabled), bool)  # the state drives its way's drawn direction
+        drawn[0::2], drawn[1::2] = way_forward, ~way_forward
+        for key, direction in zip(keys, params.oneway.values(), strict=True):
+            hit = refs == key
+            enabled[hit] = drawn[hit] == (direction == "forward")
+    if params.closed:
+        enabled &= ~np.isin(refs, check_refs(net, params.closed, "route.closed"))
+    return enabled
 
 
 def _allowed(src: np.ndarray, dst: np.ndarray, theta: np.ndarray, limited: np.ndarray,

@@ -45,6 +45,7 @@ from pipeline.router import (
     no_route_reason,
     node_ends,
     route_between,
+    route_via,
 )
 from pipeline.runways import exit_starts, lineup_ends
 
@@ -115,14 +116,22 @@ def load_router(store: ArtifactStore, graph_ref: str = "latest", cfg: RouteConfi
 
 
 def route_pair(router: Router, origin: str, destination: str, *,
-               heading_deg: float | None = None, plain: bool = False) -> RouteResult:
+               heading_deg: float | None = None, plain: bool = False,
+               via: list[str] | None = None) -> RouteResult:
     """Route one pair of endpoint names (see :mod:`pipeline.endpoints`).
+
+    ``via``: taxiway refs the route must drive in that order
+    (:func:`pipeline.router.route_via`; not with ``plain``).
 
     Raises
     ------
     RoutingError
         Unknown or ambiguous names, the same node twice, or no legal route (says why).
+    UsageError
+        ``via`` with ``plain``.
     """
+    if via and plain:
+        raise UsageError("--via constrains the optimal route; drop --plain or --via.")
     a = router.endpoints.resolve(origin, "departure")
     b = router.endpoints.resolve(destination, "destination")
     if a.node == b.node:
@@ -132,14 +141,15 @@ def route_pair(router: Router, origin: str, destination: str, *,
     line_up = None
     if plain:
         route = plain_route(graph, a.node, b.node)
-    elif a.runway is None and b.runway is None:
+    elif a.runway is None and b.runway is None and not via:
         route = astar(graph, a.node, b.node, heading_deg)
     else:
         origins: list[tuple[int, float | None]] = (
             list(exit_starts(graph, a.runway)) if a.runway is not None
             else [(a.node, heading_deg)])
         ends = lineup_ends(graph, b.runway) if b.runway is not None else node_ends(graph, b.node)
-        route = route_between(graph, origins, ends, b.label)
+        route = (route_via(graph, origins, ends, via, b.label) if via
+                 else route_between(graph, origins, ends, b.label))
         line_up = b.runway.name if b.runway is not None else None
     return RouteResult(a, b, route, plain, sharp_turns(route, graph.params.max_turn_deg),
                        wrong_way(graph, route), describe(graph, route, line_up=line_up))

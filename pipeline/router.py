@@ -48,7 +48,14 @@ from scipy.sparse.csgraph import connected_components, dijkstra
 
 from pipeline.artifacts import sha256_file
 from pipeline.config import section_dict
-from pipeline.cost_model import KNOT_M_S, StateGraph, heading_change
+from pipeline.cost_model import (
+    KNOT_M_S,
+    StateGraph,
+    check_refs,
+    heading_change,
+    normalise,
+    segment_refs,
+)
 from pipeline.errors import RoutingError
 from pipeline.geo import haversine_m
 
@@ -518,8 +525,9 @@ def route_between(graph: StateGraph, origins: list[tuple[int, float | None]],
     if best is None:
         node = origins[0][0] if origins else -1
         raise RoutingError(f"no legal route from node {int(graph.net.node_ids[node])} to "
-                           f"{what} under the turn, one-way and runway rules; pick other "
-                           "endpoints or relax route.runway_backtrack / route.max_turn_deg.")
+                           f"{what} under the turn, one-way and runway rules{_closed(graph)}; "
+                           "pick other endpoints or relax route.runway_backtrack / "
+                           "route.max_turn_deg.")
     _, state, heading = best
     states = [state]
     while not end_of.get(states[-1], np.inf) <= ctg[states[-1]]:
@@ -529,6 +537,74 @@ def route_between(graph: StateGraph, origins: list[tuple[int, float | None]],
         states.append(_pick(nxt, cost, ctg))
     route = make_route(graph, states, heading)
     extra = end_of[states[-1]]
+    return dataclasses.replace(route, cost_s=route.cost_s + extra, end_cost_s=extra)
+
+
+def route_via(graph: StateGraph, origins: list[tuple[int, float | None]],
+              ends: tuple[np.ndarray, np.ndarray], via: list[str],
+              what: str = "the destination") -> Route:
+    """The optimal route from any origin to any end that drives the refs ``via`` in order.
+
+    Exact: a Dijkstra over layered states ``(state, k)``, ``k`` the number of refs of
+    ``via`` already driven; a move onto a segment whose ref is ``via[k]`` goes up one
+    layer (the first match of the rest of the list, so every route has one layer at
+    each step and the layers hold every route). The route ends in layer ``len(via)``
+    with one of ``ends`` (:func:`route_between`'s ends and origins). Consecutive
+    duplicates of ``via`` are merged first (``W2,W2`` = ``W2``).
+
+    Raises
+    ------
+    ConfigError
+        A ref of ``via`` is not a segment ref of the graph.
+    RoutingError
+        A ref of ``via`` is closed, or no route drives them in that order.
+    """
+    pairs = [(ref, key) for i, (ref, key) in enumerate(zip(
+        via, check_refs(graph.net, via, "--via"), strict=True)) if i == 0 or key != normalise(
+        via[i - 1])]
+    keys = [key for _, key in pairs]
+    refs = np.repeat(segment_refs(graph.net), 2)
+    for ref, key in pairs:
+        if not graph.enabled[refs == key].any():
+            raise RoutingError(f"--via {ref}: every segment of {ref} is closed or one-way "
+                               "the other way (route.closed, --avoid, route.oneway); drop it "
+                               "from --via or reopen it.")
+    n, m = graph.n_states, len(keys)
+    src = np.repeat(np.arange(n), np.diff(graph.trans_ptr))
+    rows, cols, data = [], [], []
+    for k in range(m + 1):  # layer k -> k (or k + 1 onto a segment of via[k])
+        up = (refs[graph.trans_dst] == keys[k]) if k < m else np.zeros(len(src), bool)
+        rows.append(k * n + src)
+        cols.append((k + up) * n + graph.trans_dst)
+        data.append(graph.trans_cost)
+    source = (m + 1) * n
+    heading_of: dict[int, float | None] = {}
+    for node, heading in origins:
+        first, cost = graph.departure_costs(node, heading)
+        up = (refs[first] == keys[0]) if m else np.zeros(len(first), bool)
+        rows.append(np.full(len(first), source))
+        cols.append(up * n + first)
+        data.append(cost)
+        heading_of[int(node)] = heading
+    matrix = csr_matrix((np.concatenate(data), (np.concatenate(rows), np.concatenate(cols))),
+                        shape=(source + 1, source + 1))
+    dist, pred = dijkstra(matrix, directed=True, indices=source, return_predecessors=True)
+    end_states, end_cost = np.asarray(ends[0], np.int64), np.asarray(ends[1], float)
+    total = dist[m * n + end_states] + end_cost
+    if len(total) == 0 or not np.isfinite(total).any():
+        said = " then ".join(via)
+        raise RoutingError(f"no legal route from node {int(graph.net.node_ids[origins[0][0]])} "
+                           f"to {what} via {said} in that order under the turn, one-way and "
+                           "runway rules; change the order of --via, drop a ref, or check "
+                           "that the pair has a route without --via.")
+    best = int(np.lexsort((end_states, total))[0])
+    vertex, states = m * n + int(end_states[best]), []
+    while vertex != source:
+        states.append(vertex % n)
+        vertex = int(pred[vertex])
+    states = states[::-1]
+    route = make_route(graph, states, heading_of[int(graph.tail[states[0]])])
+    extra = float(end_cost[best])
     return dataclasses.replace(route, cost_s=route.cost_s + extra, end_cost_s=extra)
 
 
@@ -587,8 +663,14 @@ def _unreachable_reason(graph: StateGraph, origin: int, destination: int,
                 "components of the graph; pick endpoints on the same network.")
     heading = "" if heading_deg is None else f" from departure heading {heading_deg:g}°"
     return (f"no route from node {a} to node {b}{heading} that respects max_turn_deg="
-            f"{graph.params.max_turn_deg:g} and no U-turns (or one-way segments); "
-            "pick other endpoints or raise route.max_turn_deg.")
+            f"{graph.params.max_turn_deg:g} and no U-turns (or one-way segments)"
+            f"{_closed(graph)}; pick other endpoints or raise route.max_turn_deg.")
+
+
+def _closed(graph: StateGraph) -> str:
+    """`` with W2, W3 closed`` when ``route.closed`` / ``--avoid`` closed refs."""
+    closed = graph.params.closed
+    return f" with {', '.join(closed)} closed (route.closed / --avoid)" if closed else ""
 
 
 def _undirected_reachable(graph: StateGraph, origin: int, destination: int) -> bool:

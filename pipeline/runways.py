@@ -31,19 +31,10 @@ from typing import Any
 
 import numpy as np
 
-from pipeline.cost_model import StateGraph, heading_change
+from pipeline.cost_model import StateGraph, heading_change, normalise
 from pipeline.errors import RoutingError
 from pipeline.geo import haversine_m
 from pipeline.network import Network
-
-
-def normalise(text: str) -> str:
-    """Case- and space-insensitive form of a name.
-
-    >>> normalise(" 05L / 23r ")
-    '05L/23R'
-    """
-    return re.sub(r"\s+", "", str(text)).upper()
 
 
 def normalise_designator(text: str) -> str:

@@ -67,6 +67,12 @@ def route_command(
     wide: bool = WideOpt,
     segments: bool = typer.Option(False, "--segments",
                                   help="List every segment driven instead of the instructions."),
+    via: str | None = typer.Option(None, "--via",
+                                   help="Taxiway refs to drive in this order (W2,W3): the "
+                                        "optimal route that does."),
+    avoid: str | None = typer.Option(None, "--avoid",
+                                     help="Taxiway refs closed for this run (W5,W6); added to "
+                                          "route.closed."),
 ) -> None:
     """Route between two endpoints (A*, docs/design.md §4), or every pair of a CSV (--pairs).
 
@@ -79,6 +85,11 @@ def route_command(
 
     state = state_of(ctx)
     cfg = config_from(config, sets).route
+    via_refs = ref_list(via, "--via")
+    if avoid is not None:
+        cfg = cfg.model_copy(update={"closed": [*cfg.closed, *ref_list(avoid, "--avoid")]})
+    if via_refs and pairs is not None:
+        raise UsageError("--via constrains one route; pass --from and --to, not --pairs.")
     if pairs is None and (origin is None or destination is None):
         raise UsageError("pass --from and --to (or --pairs FILE for a batch).")
     if pairs is not None and (origin is not None or destination is not None):
@@ -98,7 +109,7 @@ def route_command(
         return
     router = load_router(state.store, graph, cfg, airport=airport)
     result = route_pair(router, str(origin), str(destination), heading_deg=heading,
-                        plain=plain)
+                        plain=plain, via=via_refs)
     if geojson is not None:
         geojson.parent.mkdir(parents=True, exist_ok=True)
         geojson.write_text(json.dumps(route_geojson(router, result)), encoding="utf-8")
@@ -109,6 +120,23 @@ def route_command(
         return
     _show(router, result, cfg.max_turn_deg, plain=plain, segments=segments, wide=wide,
           written={"geojson": geojson, "map": html_out})
+
+
+def ref_list(value: str | None, option: str) -> list[str]:
+    """Comma-separated refs of ``--via`` / ``--avoid`` (``None``: none).
+
+    Raises
+    ------
+    UsageError
+        The value names no ref (empty, or only commas).
+    """
+    if value is None:
+        return []
+    refs = [r.strip() for r in value.split(",") if r.strip()]
+    if not refs:
+        raise UsageError(f"{option} {value!r} names no taxiway; pass refs separated by commas "
+                         f"({option} W2,W3).")
+    return refs
 
 
 def _show(router: Router, result: RouteResult, max_turn_deg: float, *, plain: bool,
@@ -179,4 +207,5 @@ def register(app: typer.Typer) -> None:
         "airground route --from stand:K30 --to runway:06",
         "airground route --from K30 --to 06 --html route.html --geojson route.geojson",
         "airground route --pairs pairs.csv --out routes.parquet",
+        "airground route --from K30 --to 06 --via W2,W3 --avoid W1",
     ))(route_command)
