@@ -152,6 +152,29 @@ def test_unreachable_pair_says_why(root: Path, invoke, one_error) -> None:
     one_error(result, 1, "respects max_turn_deg=90")
 
 
+def test_via_and_avoid(root: Path, tmp_path: Path, invoke, one_error) -> None:
+    """The only legal way 1 -> S1 is T0 T2 T3 T4 (1-2-4-5-3)."""
+    data = json.loads(invoke(root, "--from", "1", "--to", "S1", "--via", "T2, T3",
+                             "--json").stdout)
+    assert data["nodes"] == [1, 2, 4, 5, 3] and data["via"] == ["T0", "T2", "T3", "T4"]
+    one_error(invoke(root, "--from", "1", "--to", "S1", "--via", "T3,T2"), 1,
+              "via T3 then T2 in that order")
+    one_error(invoke(root, "--from", "1", "--to", "S1", "--via", "W2"), 2,
+              "--via: 'W2' is not a taxiway or runway ref of this graph (close matches: T2; "
+              "its refs: T0, T1")
+    one_error(invoke(root, "--from", "1", "--to", "S1", "--via", ","), 2, "names no taxiway")
+    one_error(invoke(root, "--from", "1", "--to", "S1", "--avoid", "T3"), 1,
+              "with T3 closed (route.closed / --avoid)")
+    one_error(invoke(root, "--from", "1", "--to", "S1", "--set", "route.closed=[T3]"), 1,
+              "with T3 closed")
+    pairs = tmp_path / "pairs.csv"
+    pairs.write_text("from,to\n1,S1\n")
+    one_error(invoke(root, "--pairs", str(pairs), "--via", "T2"), 2, "not --pairs")
+    result = invoke(root, "--pairs", str(pairs), "--avoid", "T3", "--json")
+    assert result.exit_code == 0, result.output
+    assert json.loads(result.stdout)["without_route"] == 1  # the batch follows --avoid too
+
+
 def test_graph_of_an_older_schema(root: Path, invoke, one_error) -> None:
     (art,) = (root / ANNOTATE_SEGMENTS.name).iterdir()
     manifest = json.loads((art / "manifest.json").read_text())

@@ -14,17 +14,25 @@ from collections import Counter
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, event, given, settings
+from hypothesis import HealthCheck, assume, event, given, settings
 from hypothesis import strategies as st
 
 from pipeline.config import RouteConfig
 from pipeline.cost_model import StateGraph
 from pipeline.errors import RoutingError
 from pipeline.network import Network
-from pipeline.router import astar, cost_to_go, cost_to_go_table, route_from_cost_to_go
+from pipeline.router import (
+    astar,
+    cost_to_go,
+    cost_to_go_table,
+    node_ends,
+    route_from_cost_to_go,
+    route_via,
+)
 from tests.graphs import make_frames
 
 KNOT = 1852.0 / 3600.0  # m/s
+REFS = ["A", "B", "C", None, "A", "B"]  # segment refs drawn (None: an unnamed segment)
 EPS_DEG = 1e-9  # bearings of exact right angles come out of atan2 a hair over 90
 
 
@@ -48,6 +56,12 @@ def small_graphs(draw: st.DrawFn) -> tuple[StateGraph, int, int]:
         segments.append((u, v, via) if via else (u, v))
     oneway = draw(st.lists(st.integers(0, len(segments) - 1), max_size=2, unique=True))
     runway = draw(st.lists(st.integers(0, len(segments) - 1), max_size=3, unique=True))
+    refs = [draw(st.sampled_from(REFS)) for _ in segments]
+    used = sorted({r for r in refs if r is not None})
+    constrain = used and draw(st.integers(0, 2)) == 0  # a third: closed refs, overrides
+    closed = draw(st.lists(st.sampled_from(used), max_size=1, unique=True)) if constrain else []
+    turned = draw(st.lists(st.sampled_from(used), max_size=2, unique=True)) if constrain else []
+    overrides = {ref.lower(): draw(st.sampled_from(["forward", "backward"])) for ref in turned}
     params = RouteConfig(
         max_turn_deg=draw(st.sampled_from([60.0, 90.0, 90.0, 120.0, 180.0])),
         turn_penalty_s_per_deg=draw(st.sampled_from([0.0, 0.1, 1.0])),
@@ -55,6 +69,7 @@ def small_graphs(draw: st.DrawFn) -> tuple[StateGraph, int, int]:
         free_turns_at_stands=draw(st.sampled_from([True, True, True, False])),
         runway_backtrack=draw(st.sampled_from(["forbid", "penalize", "allow"])),
         runway_crossing_max_m=draw(st.sampled_from([0.0, 100.0, 250.0])),
+        closed=[f" {r.lower()}" for r in closed], oneway=overrides,  # matched as normalised
     )
     node_frame, segment_frame = make_frames(nodes, segments, oneway=oneway)
     # segment speed limits: none (the table's 30 kt), a stand link's 5 kt, a taxilane's 15 kt
@@ -62,6 +77,8 @@ def small_graphs(draw: st.DrawFn) -> tuple[StateGraph, int, int]:
                                        for _ in range(len(segment_frame))]
     segment_frame["aeroway"] = ["runway" if k in runway else "taxiway"
                                 for k in range(len(segment_frame))]
+    segment_frame["ref"] = refs
+    segment_frame["way_forward"] = [draw(st.booleans()) for _ in refs]
     degree = Counter(end for seg in pairs for end in seg)  # a loop counts twice
     kinds = ["junction", "stand", "gate", "holding_position"]
     node_frame["kind"] = [
@@ -84,18 +101,44 @@ def _turn(bearing_from: float, bearing_to: float) -> float:
     return min(d, 360.0 - d)
 
 
-def _moves(net: Network) -> list[tuple[int, int, int, float, float]]:
+def _ref(net: Network, k: int) -> str | None:
+    """Segment ``k``'s ref as the config matches it (upper case, no spaces)."""
+    ref = net.segments["ref"].iloc[k] if "ref" in net.segments else None
+    return ref.replace(" ", "").upper() if isinstance(ref, str) else None
+
+
+def _directions(net: Network, params: RouteConfig, k: int) -> tuple[bool, bool]:
+    """Whether segment ``k`` may be driven u -> v and v -> u.
+
+    A closed ref (``route.closed``): neither way. A ``route.oneway`` override: only the
+    way its OSM way is drawn (``forward``; ``way_forward`` says whether that is u -> v)
+    or only against it (``backward``). Otherwise u -> v, and v -> u unless one-way.
+    """
+    ref = _ref(net, k)
+    if ref in {c.replace(" ", "").upper() for c in params.closed}:
+        return False, False
+    override = {r.replace(" ", "").upper(): d for r, d in params.oneway.items()}.get(ref)
+    if override is None:
+        return True, not bool(net.oneway[k])
+    drawn_uv = bool(net.segments["way_forward"].iloc[k])
+    uv = drawn_uv == (override == "forward")
+    return uv, not uv
+
+
+def _moves(net: Network, params: RouteConfig) -> list[tuple[int, int, int, float, float]]:
     """Every drivable directed segment: (state, from node, to node, start, end bearing).
 
-    The state number ``2k`` (u -> v) / ``2k + 1`` (v -> u) only names it; a one-way
-    segment cannot be driven v -> u.
+    The state number ``2k`` (u -> v) / ``2k + 1`` (v -> u) only names it; which
+    directions are drivable is :func:`_directions`.
     """
     moves = []
     for k in range(net.n_segments):
         u, v = int(net.seg_u[k]), int(net.seg_v[k])
         b0, b1 = float(net.bearing_start_deg[k]), float(net.bearing_end_deg[k])
-        moves.append((2 * k, u, v, b0, b1))
-        if not net.oneway[k]:
+        uv, vu = _directions(net, params, k)
+        if uv:
+            moves.append((2 * k, u, v, b0, b1))
+        if vu:
             moves.append((2 * k + 1, v, u, (b1 + 180.0) % 360.0, (b0 + 180.0) % 360.0))
     return moves
 
@@ -140,17 +183,19 @@ def _price(net: Network, params: RouteConfig, k: int, theta: float) -> float:
 
 
 def brute_force(graph: StateGraph, origin: int, destination: int,
-                heading_deg: float | None = None) -> float:
-    """Cheapest legal route by enumerating every route that repeats no directed segment.
+                heading_deg: float | None = None, via: tuple[str, ...] = ()) -> float:
+    """Cheapest legal route by enumerating every route that repeats no directed segment
+    (with ``via``: none at the same count of ``via`` refs driven so far).
 
     Reads ``graph.net`` and ``graph.params`` only. A move ``a -> b`` is forbidden
     when ``b`` drives ``a``'s segment back (U-turn) or turns more than
     ``max_turn_deg`` unless ``a`` leaves an apron node (pushback, then the next
     segment) or ``b`` ends at one; the first move turns 0 degrees, or from
-    ``heading_deg``, limited unless it leaves an apron node.
+    ``heading_deg``, limited unless it leaves an apron node. With ``via`` a route
+    counts only if the refs it drives hold ``via`` in order (:func:`_driven`).
     """
     net, params = graph.net, graph.params
-    moves = _moves(net)
+    moves = _moves(net, params)
     apron = _apron_nodes(net, params)
     limit = params.max_turn_deg + EPS_DEG
     best = math.inf
@@ -163,15 +208,19 @@ def brute_force(graph: StateGraph, origin: int, destination: int,
             continue
         cost = _price(net, params, state // 2, theta) + _runway_price(net, params, None,
                                                                       state // 2)
+        done = _driven(via, 0, _ref(net, state // 2))
         if math.isfinite(cost):
-            stack.append((state, u, v, b1, cost, frozenset([state])))
+            stack.append((state, u, v, b1, cost, done, frozenset([(state, done)])))
     while stack:
-        state, tail, node, bearing, cost, seen = stack.pop()
-        if node == destination:
+        state, tail, node, bearing, cost, done, seen = stack.pop()
+        if cost >= best:  # no move costs less than nothing: this route cannot win
+            continue
+        if node == destination and done == len(via):
             best = min(best, cost)
             continue
         for nxt, u, v, b0, b1 in moves:
-            if u != node or nxt in seen or (nxt // 2 == state // 2 and nxt != state):
+            after = _driven(via, done, _ref(net, nxt // 2))
+            if u != node or (nxt, after) in seen or (nxt // 2 == state // 2 and nxt != state):
                 continue  # not from here, repeated, or the U-turn onto the same segment
             theta = _turn(bearing, b0)
             if theta > limit and tail not in apron and v not in apron:
@@ -179,8 +228,19 @@ def brute_force(graph: StateGraph, origin: int, destination: int,
             step = _price(net, params, nxt // 2, theta) + _runway_price(net, params, state // 2,
                                                                         nxt // 2)
             if math.isfinite(step):
-                stack.append((nxt, u, v, b1, cost + step, seen | {nxt}))
+                stack.append((nxt, u, v, b1, cost + step, after, seen | {(nxt, after)}))
     return best
+
+
+def _driven(via: tuple[str, ...], done: int, ref: str | None) -> int:
+    """How many refs of ``via`` the route has driven in order after a segment of ``ref``.
+
+    ``via`` is a subsequence of the refs driven iff matching each ref at its first chance
+    gets through the list (the textbook subsequence test), so a route's count after each
+    segment is this one number.
+    """
+    wanted = [r.replace(" ", "").upper() for r in via]
+    return done + 1 if done < len(wanted) and ref == wanted[done] else done
 
 
 def event_apron(graph: StateGraph, route) -> None:
@@ -194,7 +254,7 @@ def reprice(graph: StateGraph, route, heading_deg: float | None = None) -> list[
     """Seconds of each move of ``route``, priced by the brute force's rule (``_moves``,
     ``_turn``, ``_price``), not by the route's own figures; checks the moves chain up."""
     net, params = graph.net, graph.params
-    move = {state: (u, v, b0, b1) for state, u, v, b0, b1 in _moves(net)}
+    move = {state: (u, v, b0, b1) for state, u, v, b0, b1 in _moves(net, params)}
     seconds, bearing, prev = [], heading_deg, None
     for i, state in enumerate(route.states.tolist()):
         u, v, b0, b1 = move[state]
@@ -265,3 +325,39 @@ def test_with_a_departure_heading_the_three_still_agree(case: tuple[StateGraph, 
         assert route.cost_s == pytest.approx(expected, rel=1e-9)
         check_route(graph, route, origin, destination, heading)
         event_apron(graph, route)
+
+
+def _holds_in_order(via: list[str], driven: list[str | None]) -> bool:
+    """Whether ``via`` is a subsequence of the refs driven (checked on the route found)."""
+    rest = iter(driven)
+    return all(any(ref == want for ref in rest) for want in via)
+
+
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow,
+                                                                  HealthCheck.filter_too_much])
+@given(small_graphs(), st.data())
+def test_via_routes_agree_with_brute_force(case: tuple[StateGraph, int, int],
+                                           data: st.DataObject) -> None:
+    """route_via (a layered Dijkstra) against the brute force with its own via count."""
+    graph, origin, destination = case
+    used = sorted({r for r in graph.net.segments["ref"] if isinstance(r, str)})
+    assume(used)
+    drawn = data.draw(st.lists(st.sampled_from(used), max_size=3))
+    via = [r for i, r in enumerate(drawn) if i == 0 or r != drawn[i - 1]]
+    heading = data.draw(st.none() | st.floats(0.0, 359.0))
+    assume(math.isfinite(brute_force(graph, origin, destination, heading)))  # some route
+    expected = brute_force(graph, origin, destination, heading, via=tuple(via))
+    ends = node_ends(graph, destination)
+    event(f"via {len(via)} refs, " + ("unreachable" if math.isinf(expected) else "reachable"))
+    if math.isinf(expected):
+        with pytest.raises(RoutingError, match=r"closed|no legal route"):
+            route_via(graph, [(origin, heading)], ends, via)
+        return
+    route = route_via(graph, [(origin, heading)], ends, via)
+    assert route.cost_s == pytest.approx(expected, rel=1e-9)
+    check_route(graph, route, origin, destination, heading)
+    driven = [_ref(graph.net, int(k)) for k in route.segment_ids]
+    assert _holds_in_order(via, driven), (via, driven)
+    if not via:  # no constraint: the same optimum as A*
+        assert route.cost_s == pytest.approx(astar(graph, origin, destination, heading).cost_s,
+                                             rel=1e-9)
