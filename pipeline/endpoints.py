@@ -28,10 +28,18 @@ from collections import defaultdict
 from dataclasses import dataclass
 
 import numpy as np
+import pandas as pd
 
-from pipeline.errors import RoutingError
+from pipeline.cost_model import StateGraph
+from pipeline.errors import RoutingError, UsageError
 from pipeline.network import Network
-from pipeline.runways import Designator, designators, normalise, normalise_designator
+from pipeline.runways import (
+    Designator,
+    designators,
+    exit_starts,
+    normalise,
+    normalise_designator,
+)
 
 PREFIXES = {"node": "node", "stand": "stand", "gate": "gate", "hold": "holding_position",
             "holding": "holding_position", "runway": "runway", "rwy": "runway", "name": "name"}
@@ -55,8 +63,9 @@ class Endpoint:
 class EndpointIndex:
     """All the names of one network's nodes, for resolving many endpoints fast."""
 
-    def __init__(self, net: Network):
+    def __init__(self, net: Network, where: str = "this graph"):
         self.net = net
+        self.where = where  # how errors name the graph ("graph LFPO-0d5c5d1067")
         self.names: dict[str, dict[str, list[int]]] = defaultdict(lambda: defaultdict(list))
         self.shown: dict[tuple[str, str], str] = {}  # (category, key) -> name as in the data
         self._index_nodes()
@@ -138,9 +147,79 @@ class EndpointIndex:
         hint = f"close matches: {', '.join(shown)}" if shown else "no close match"
         scope = f" among {category} names" if category else ""
         return (f"{what} {text!r} is not a node id, stand, gate, holding position or runway "
-                f"of this graph{scope} ({hint}); pass a name listed there or an OSM node id.")
+                f"of {self.where}{scope} ({hint}); `airground endpoints` lists the names it "
+                "accepts (--airport picks the airport).")
 
 
 def resolve_endpoint(net: Network, name: str | int, what: str = "endpoint") -> Endpoint:
     """Resolve one name (see the module doc); build an :class:`EndpointIndex` for many."""
     return EndpointIndex(net).resolve(name, what)
+
+
+ENDPOINT_KINDS = ("stand", "gate", "hold", "runway", "exit")
+ENDPOINT_COLUMNS = ["name", "kind", "node_id", "runway", "heading_deg", "use"]
+
+
+def list_endpoints(index: EndpointIndex, graph: StateGraph | None = None,
+                   kind: str | None = None) -> pd.DataFrame:
+    """The names ``route --from/--to`` accepts, one row each (:data:`ENDPOINT_COLUMNS`).
+
+    ``name`` is the name as in the data, ``use`` the shortest form that resolves to that
+    node (the name, else ``prefix:name``, else the node id when several nodes share the
+    name); ``runway`` is a holding position's runway (after ``@`` in its ref), a
+    designator's runway ref, an exit's designator; ``heading_deg`` a designator's
+    take-off bearing and an exit's landing heading. Exits (``kind="exit"``, the nodes
+    an arrival may start at, :func:`pipeline.runways.exit_starts`) need ``graph``.
+
+    Raises
+    ------
+    UsageError
+        ``kind`` is not one of :data:`ENDPOINT_KINDS`.
+    """
+    check_kind(kind)
+    rows = []
+    for category in ("stand", "gate", "holding_position"):
+        shown = _SHOWN.get(category, category)
+        if kind not in (None, shown):
+            continue
+        for key, nodes in sorted(index.names.get(category, {}).items()):
+            name = index.shown.get((category, key), key)
+            runway = name.partition("@")[2] if category == "holding_position" else ""
+            rows += [(name, shown, node, runway, np.nan, _use(index, shown, name, node))
+                     for node in sorted(set(nodes))]
+    for runway in sorted(index.runways.values(), key=lambda r: (r.ref, r.name)):
+        if kind in (None, "runway"):
+            rows.append((runway.name, "runway", runway.threshold, runway.ref,
+                         round(runway.bearing_deg, 1),
+                         _use(index, "runway", runway.name, runway.threshold)))
+        if kind in (None, "exit") and graph is not None:
+            rows += [(f"exit of {runway.name}", "exit", node, runway.name, round(heading, 1),
+                      str(int(index.net.node_ids[node])))
+                     for node, heading in exit_starts(graph, runway)]
+    frame = pd.DataFrame(rows, columns=ENDPOINT_COLUMNS)
+    frame["node_id"] = index.net.node_ids[frame["node_id"].to_numpy(np.int64)]
+    return frame
+
+
+def check_kind(kind: str | None) -> None:
+    """Refuse a ``kind`` that is not one of :data:`ENDPOINT_KINDS` (None: all).
+
+    Raises
+    ------
+    UsageError
+        Naming the kinds there are.
+    """
+    if kind is not None and kind not in ENDPOINT_KINDS:
+        raise UsageError(f"--kind {kind!r} is not one of {', '.join(ENDPOINT_KINDS)}; pass one "
+                         "of them or leave it out for all.")
+
+
+def _use(index: EndpointIndex, prefix: str, name: str, node: int) -> str:
+    """The shortest name that resolves to ``node``: bare, prefixed, or the node id."""
+    for text in (name, f"{prefix}:{name}"):
+        try:
+            if index.resolve(text).node == node:
+                return text
+        except RoutingError:
+            continue
+    return str(int(index.net.node_ids[node]))

@@ -67,7 +67,7 @@ class Router:
     endpoints: EndpointIndex = field(init=False)
 
     def __post_init__(self) -> None:
-        self.endpoints = EndpointIndex(self.net)
+        self.endpoints = EndpointIndex(self.net, f"graph {self.artifact.id}")
 
     def table(self, destinations: np.ndarray) -> np.ndarray:
         """Cost-to-go table float32 [D, 2S] to these dense node indices, cached on disk."""
