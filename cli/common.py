@@ -90,6 +90,16 @@ def config_from(path: Path | None, overrides: list[str] | None) -> Config:
     return load_config(path, overrides or [])
 
 
+def graph_ids(artifact: Any) -> str:
+    """The graphs an artifact was computed on, for titles: ``graph LFPO-0d5c5d1067``, two
+    ids, or ``19 graphs`` (from its manifest's inputs)."""
+    ids = [i["artifact_id"] for i in artifact.manifest.get("inputs", [])
+           if i.get("stage") == "annotate-segments"]
+    if len(ids) > 2:
+        return f"{len(ids)} graphs"
+    return f"graph{'s' if len(ids) > 1 else ''} {', '.join(ids) or '?'}"
+
+
 def print_json(obj: Mapping[str, Any]) -> None:
     """One JSON object on stdout, nothing else."""
     sys.stdout.write(json.dumps(obj, indent=2, sort_keys=True, default=_jsonable) + "\n")

@@ -142,8 +142,22 @@ def load_network(store: ArtifactStore, ref: str = "latest", *, label: str | None
     ArtifactError
         Missing, corrupt, stale or of another schema version, naming the stage to re-run.
     """
-    artifact = store.require_fresh(
-        store.resolve(ANNOTATE_SEGMENTS, ref, label=label))
+    artifact = resolve_graph(store, ref, label)
     net = Network.from_frames(artifact.read_table("nodes.parquet"),
                               artifact.read_table("segments.parquet"))
     return net, artifact
+
+
+def resolve_graph(store: ArtifactStore, ref: str = "latest", label: str | None = None
+                  ) -> Artifact:
+    """The graph artifact :func:`load_network` reads (``latest`` of ``label``, id or path).
+
+    What ``--graph`` with ``--airport`` means in every command (route, endpoints,
+    validate, simulate).
+
+    Raises
+    ------
+    ArtifactError
+        Missing, corrupt, stale or of another schema version.
+    """
+    return store.require_fresh(store.resolve(ANNOTATE_SEGMENTS, ref, label=label))

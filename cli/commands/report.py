@@ -30,6 +30,9 @@ def report_command(
                                     "validation's policy)."),
     simulation: str = typer.Option("latest", "--simulation", metavar="latest|ID|PATH",
                                    help="The simulate artifact for the many-aircraft section."),
+    airport: str | None = typer.Option(None, "--airport", "-a",
+                                       help="ICAO label: report on the latest validation and "
+                                            "simulation of this airport."),
     config: Path | None = ConfigOpt,
     sets: list[str] | None = SetOpt,
     json_out: bool = JsonOpt,
@@ -45,7 +48,8 @@ def report_command(
     cfg = config_from(config, sets)
     with progress(state, enabled=not json_out) as callback:
         result = run_report(state.store, cfg, validation_ref=validation, policy_ref=policy,
-                            simulation_ref=simulation, force=force, progress=callback)
+                            simulation_ref=simulation, force=force, progress=callback,
+                            airport=airport)
     if json_out:
         print_json({"artifact": str(result.artifact.path), "page": str(result.page),
                     "reused": result.reused, "sections": result.sections,
@@ -55,7 +59,8 @@ def report_command(
     verb = "up to date (--force to redo)" if result.reused else "wrote"
     rows = {"page": str(result.page), **{f"section {k}": v for k, v in result.sections.items()},
             "figures": result.artifact.summary.get("figures", 0)}
-    console.print(summary_table(f"report: {verb} {result.artifact.path}", rows))
+    where = f" {airport}" if airport else ""
+    console.print(summary_table(f"report{where}: {verb} {result.artifact.path}", rows))
 
 
 def register(app: typer.Typer) -> None:

@@ -16,6 +16,7 @@ from cli.common import (
     console,
     examples,
     frame_table,
+    graph_ids,
     print_json,
     progress,
     show,
@@ -38,6 +39,8 @@ def simulate_command(
                                     "the optimal router's routes."),
     graph: str = typer.Option("latest", "--graph", "-g",
                               help="Graph (annotate-segments artifact): latest, id or path."),
+    airport: str | None = typer.Option(None, "--airport", "-a",
+                                       help="ICAO label: restrict 'latest' to this airport."),
     aircraft: int | None = typer.Option(None, "--aircraft", "-n",
                                         help="Aircraft in the sample (simulate.n_aircraft)."),
     schedule: Path | None = typer.Option(
@@ -58,9 +61,12 @@ def simulate_command(
     Compares with the conflict-free reservation baseline. Writes the legs, the
     conflicts and 1 Hz position samples (tracks.parquet, as the traffic library).
     """
+    from pipeline.network import resolve_graph
     from pipeline.traffic.simulate import run_simulate
     state = state_of(ctx)
     cfg = config_from(config, sets)
+    if airport is not None:
+        graph = str(resolve_graph(state.store, graph, airport).path)
     with progress(state, enabled=not json_out) as callback:
         result = run_simulate(state.store, cfg, policy, graph, n_aircraft=aircraft,
                               schedule=schedule, seed=seed, samples=samples, force=force,
@@ -75,7 +81,8 @@ def simulate_command(
                     "aircraft": shown.to_dict("records")})
         return
     verb = "reused (up to date; --force to redo)" if result.reused else "wrote"
-    console.print(summary_table(f"simulate {artifact.label}: {verb} {artifact.path}",
+    console.print(summary_table(f"simulate {artifact.label} on {graph_ids(artifact)}: "
+                                f"{verb} {artifact.path}",
                                 artifact.summary))
     show(frame_table("aircraft", shown, wide=wide, priority=_PRIORITY))
     if "experiment.parquet" in artifact.manifest["outputs"]:

@@ -15,6 +15,7 @@ from cli.common import (
     config_from,
     examples,
     frame_table,
+    graph_ids,
     print_json,
     progress,
     show,
@@ -43,6 +44,9 @@ def validate_command(
         None, "--graph", "-g", metavar="latest|ID|PATH",
         help="An annotate-segments artifact; repeatable (default: latest, when no airport "
              "is named)."),
+    airport: str | None = typer.Option(
+        None, "--airport", "-a",
+        help="ICAO label: restrict --graph latest (or an id prefix) to this airport."),
     airports: Path | None = typer.Option(
         None, "--airports", metavar="FILE",
         help="A list of airports, one ICAO code or .osm path a line (# comments)."),
@@ -63,6 +67,15 @@ def validate_command(
     state = state_of(ctx)
     cfg = config_from(config, sets)
     named = [*(targets or []), *(read_airport_list(airports) if airports else [])]
+    if airport is not None:  # --graph refs of that airport, resolved as route resolves them
+        from pipeline.errors import UsageError
+        from pipeline.network import resolve_graph
+
+        if named:
+            raise UsageError("--airport picks among built graphs (--graph); to build airports "
+                             "name them as arguments, without --airport.")
+        graphs = [str(resolve_graph(state.store, ref, airport).path)
+                  for ref in (graphs or ["latest"])]
     with progress(state, enabled=not json_out) as callback:
         result = run_validate(state.store, cfg, policy, list(graphs or []), targets=named,
                               mirror=mirror, force=force, progress=callback)
@@ -87,7 +100,8 @@ def validate_command(
             frame["gate"] = ["failed" if isinstance(e, str) else g
                              for e, g in zip(result.table["error"], frame["gate"], strict=True)]
         verb = "up to date (--force to redo)" if result.reused else "wrote"
-        show(frame_table(f"validate policy {policy_id}: {verb} {result.artifact.path}",
+        show(frame_table(f"validate policy {policy_id} on {graph_ids(result.artifact)}: "
+                         f"{verb} {result.artifact.path}",
                          frame, wide=wide))
     check_thresholds(result)
 

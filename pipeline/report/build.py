@@ -108,21 +108,25 @@ class ReportResult(StageResult):
 
 
 def collect_inputs(store: ArtifactStore, *, validation_ref: str = "latest",
-                   policy_ref: str = "latest", simulation_ref: str = "latest") -> ReportInputs:
+                   policy_ref: str = "latest", simulation_ref: str = "latest",
+                   airport: str | None = None) -> ReportInputs:
     """Resolve the artifacts to report on; an explicit ref that fails is an error.
+
+    ``airport`` restricts ``latest`` (or an id prefix) of the validation and the
+    simulation to that airport's label.
 
     Raises
     ------
     ArtifactError
         A named artifact is missing or corrupt, or there is nothing at all to report.
     """
-    validation = _optional(store, VALIDATE, validation_ref)
+    validation = _optional(store, VALIDATE, validation_ref, label=airport)
     policy = None
     if policy_ref == "latest" and validation is not None:
         policy = _input_of(store, validation, TRAIN)
     if policy is None:
         policy = _optional(store, TRAIN, policy_ref)
-    simulation = _optional(store, SIMULATE, simulation_ref)
+    simulation = _optional(store, SIMULATE, simulation_ref, label=airport)
     match = _optional(store, MATCH, "latest", quiet=True)
     if validation is None and policy is None and simulation is None and match is None:
         raise ArtifactError(f"nothing to report in {store.root}: no validate, train or simulate "
@@ -147,10 +151,10 @@ def collect_inputs(store: ArtifactStore, *, validation_ref: str = "latest",
                         sim_graph, match)
 
 
-def _optional(store: ArtifactStore, stage: Stage, ref: str, quiet: bool = False
-              ) -> Artifact | None:
+def _optional(store: ArtifactStore, stage: Stage, ref: str, quiet: bool = False,
+              label: str | None = None) -> Artifact | None:
     try:
-        return store.require_fresh(store.resolve(stage, ref))
+        return store.require_fresh(store.resolve(stage, ref, label=label))
     except ArtifactError as exc:
         if ref == "latest" and "no artifact" in str(exc):
             return None
@@ -471,8 +475,11 @@ def _traffic_figures(art: Artifact, out: Path, cfg: ReportConfig) -> dict[str, P
 
 def run_report(store: ArtifactStore, config: Config, *, validation_ref: str = "latest",
                policy_ref: str = "latest", simulation_ref: str = "latest", force: bool = False,
-               progress: ProgressCallback = no_progress) -> ReportResult:
+               progress: ProgressCallback = no_progress, airport: str | None = None
+               ) -> ReportResult:
     """Write the report artifact (skipped when one of the same inputs and config exists).
+
+    ``airport``: the validation and simulation of that airport (:func:`collect_inputs`).
 
     Raises
     ------
@@ -480,7 +487,7 @@ def run_report(store: ArtifactStore, config: Config, *, validation_ref: str = "l
         A named artifact is missing or corrupt, or there is nothing to report.
     """
     inputs = collect_inputs(store, validation_ref=validation_ref, policy_ref=policy_ref,
-                            simulation_ref=simulation_ref)
+                            simulation_ref=simulation_ref, airport=airport)
     used = inputs.all()
     label = (inputs.validation or inputs.policy or inputs.simulation  # type: ignore[union-attr]
              or inputs.match).label

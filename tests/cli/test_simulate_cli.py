@@ -29,7 +29,7 @@ def test_json_prints_only_the_artifact_summary_and_aircraft(tmp_path: Path, invo
 def test_table_output_names_the_artifact(tmp_path: Path, invoke):
     result = invoke(grid_root(tmp_path), "--samples", "3", "--set", "simulate.sizes=[2,4]")
     assert result.exit_code == 0, result.output
-    assert "simulate GRID: wrote" in result.stdout
+    assert "simulate GRID on graph GRID-" in result.stdout and ": wrote" in result.stdout
     assert "experiment" in result.stdout
 
 
