@@ -146,6 +146,8 @@ validate:
   destination_pool: 100  # Distinct destinations the scenarios share, drawn first (like the RL sampler's pool; bounds the tables the rollout builds); null: one per scenario.
   greedy: true  # Greedy actions (arg-max); false: sampled.
   step_limit_alpha: 3.0  # An episode fails after ceil(alpha * N_optimal) steps.
+  pairs: random  # Scenarios: random reachable node pairs, or operational ones (stand/gate to a runway entry, runway exit to stand/gate; pipeline/operational.py).
+  departure_share: 0.5  # operational: the share of departures (the rest arrive).
   thresholds:  # Minimums every airport must meet.
     delta_mean: 99.0  # Minimum mean success coefficient (%).
     delta_min: null  # Minimum success coefficient of any scenario.

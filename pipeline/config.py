@@ -303,6 +303,11 @@ class ValidateConfig(Section):
     greedy: bool = Field(True, description="Greedy actions (arg-max); false: sampled.")
     step_limit_alpha: float = Field(
         3.0, ge=1, le=100, description="An episode fails after ceil(alpha * N_optimal) steps.")
+    pairs: Literal["random", "operational"] = Field(
+        "random", description="Scenarios: random reachable node pairs, or operational ones "
+        "(stand/gate to a runway entry, runway exit to stand/gate; pipeline/operational.py).")
+    departure_share: float = Field(
+        0.5, ge=0, le=1, description="operational: the share of departures (the rest arrive).")
     thresholds: ThresholdsConfig = Field(ThresholdsConfig(),
                                          description="Minimums every airport must meet.")
     airport_thresholds: dict[str, dict[str, float | None]] = Field(

@@ -53,6 +53,7 @@ from pipeline.cost_model import StateGraph
 from pipeline.errors import AirgroundError, GraphError, ValidationFailed
 from pipeline.execution import Outcome, map_tasks
 from pipeline.network import Network, load_network
+from pipeline.operational import operational_pairs
 from pipeline.plain_route import plain_routes as plain
 from pipeline.plain_route import sharp_turns
 from pipeline.progress import ProgressCallback, no_progress
@@ -332,8 +333,13 @@ def validate_airport(label: str, graph: StateGraph, policy: Policy, config: Conf
     """
     cfg = config.validate
     net = graph.net
-    scenarios = draw_scenarios(graph, label, cfg.scenarios, cfg.seed, policy.slots_for(graph),
-                               cfg.destination_pool)
+    if cfg.pairs == "operational":  # stand/gate <-> runway (pipeline/operational.py)
+        pairs, _ = operational_pairs(graph, label, cfg.scenarios, cfg.seed, cfg.departure_share,
+                                     slots.departure_ok(graph, policy.slots_for(graph)))
+        scenarios = Scenarios.of_pairs(graph, pairs)
+    else:
+        scenarios = draw_scenarios(graph, label, cfg.scenarios, cfg.seed,
+                                   policy.slots_for(graph), cfg.destination_pool)
     pairs = scenarios.pairs
     progress("validate", 0, 3, airport=label, step="optimal routes")
     optimal = optimal_routes(graph, scenarios)
