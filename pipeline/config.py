@@ -15,7 +15,7 @@ import difflib
 import warnings
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, Literal, TypeVar
+from typing import Any, ClassVar, Literal, TypeVar
 
 import yaml
 from pydantic import (
@@ -123,6 +123,10 @@ class RouteConfig(Section):
         {}, description="One-way overrides by ref: forward (only in the direction its OSM way "
         "is drawn, as oneway=yes) or backward (as oneway=-1); replaces the OSM oneway tag."
     )
+
+    # section_dict leaves these out while empty, so that records made before they existed
+    # (fingerprints, cached route tables, policy signatures) still match
+    omit_when_empty: ClassVar[tuple[str, ...]] = ("closed", "oneway")
 
 
 # --- train (issue 4): one section per component, in build order (env, model, collector,
@@ -578,8 +582,15 @@ def validate_config(model: type[ModelT], data: Mapping[str, Any], source: str) -
 
 
 def section_dict(section: BaseModel) -> dict[str, Any]:
-    """The JSON-ready values of one section, as recorded in artifact manifests."""
-    return section.model_dump(mode="json")
+    """The JSON-ready values of one section, as recorded in artifact manifests.
+
+    Fields a section names in ``omit_when_empty`` are left out while empty.
+    """
+    data = section.model_dump(mode="json")
+    for name in getattr(section, "omit_when_empty", ()):
+        if not data.get(name):
+            data.pop(name, None)
+    return data
 
 
 class _UniqueKeyLoader(yaml.SafeLoader):

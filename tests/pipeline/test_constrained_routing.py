@@ -81,3 +81,13 @@ def test_via_in_order_and_out_of_order() -> None:
         route_via(detour(closed=["T1"]), [(0, None)], ends, ["T1"])
     with pytest.raises(ConfigError, match="--via: 'W2' is not"):
         route_via(graph, [(0, None)], ends, ["W2"])
+
+
+def test_recorded_route_config_omits_empty_overrides() -> None:
+    """Records made before closed/oneway existed keep matching (fingerprints, signatures)."""
+    from pipeline.config import section_dict
+
+    assert "closed" not in section_dict(RouteConfig())
+    assert "oneway" not in section_dict(RouteConfig())
+    assert section_dict(RouteConfig(closed=["T3"]))["closed"] == ["T3"]
+    assert section_dict(RouteConfig(oneway={"T2": "backward"}))["oneway"] == {"T2": "backward"}
