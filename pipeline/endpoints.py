@@ -63,7 +63,7 @@ class Endpoint:
 class EndpointIndex:
     """All the names of one network's nodes, for resolving many endpoints fast."""
 
-    def __init__(self, net: Network, where: str = "this graph"):
+    def __init__(self, net: Network, where: str = "the graph"):
         self.net = net
         self.where = where  # how errors name the graph ("graph LFPO-0d5c5d1067")
         self.names: dict[str, dict[str, list[int]]] = defaultdict(lambda: defaultdict(list))
@@ -147,8 +147,8 @@ class EndpointIndex:
         hint = f"close matches: {', '.join(shown)}" if shown else "no close match"
         scope = f" among {category} names" if category else ""
         return (f"{what} {text!r} is not a node id, stand, gate, holding position or runway "
-                f"of {self.where}{scope} ({hint}); `airground endpoints` lists the names it "
-                "accepts (--airport picks the airport).")
+                f"of this graph{scope} ({hint}); looked up in {self.where}: `airground "
+                "endpoints` lists the names it accepts (--airport picks the airport).")
 
 
 def resolve_endpoint(net: Network, name: str | int, what: str = "endpoint") -> Endpoint:

@@ -84,5 +84,5 @@ def test_bad_kind_and_unknown_names_point_here(root: Path, invoke, airground,
                                                one_error) -> None:
     one_error(invoke(root, "--kind", "apron"), 2, "is not one of stand, gate, hold, runway")
     result = airground("--artifacts", root, "-q", "route", "--from", "S9", "--to", "G1")
-    one_error(result, 1, "of graph TEST-")
+    one_error(result, 1, "looked up in graph TEST-")
     one_error(result, 1, "`airground endpoints` lists the names")
