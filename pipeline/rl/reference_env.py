@@ -52,8 +52,19 @@ class ReferenceTaxiEnv:
     # ------------------------------------------------------------------ the cost model
 
     def one_way_backwards(self, s: int) -> bool:
-        """State ``s`` drives its segment v -> u although the segment is one-way u -> v."""
-        return s % 2 == 1 and bool(self.graph.net.oneway[s // 2])
+        """State ``s`` drives its segment against its one-way direction: v -> u on a one-way
+        segment, or against a ``route.oneway`` override of its ref (``forward``: the way its
+        OSM way is drawn, ``way_forward``), or the segment's ref is in ``route.closed``."""
+        p, segments = self.graph.params, self.graph.net.segments
+        ref = segments["ref"].iloc[s // 2] if "ref" in segments else None
+        key = ref.replace(" ", "").upper() if isinstance(ref, str) else None
+        if key in {c.replace(" ", "").upper() for c in p.closed}:
+            return True
+        override = {r.replace(" ", "").upper(): d for r, d in p.oneway.items()}.get(key)
+        if override is None:
+            return s % 2 == 1 and bool(self.graph.net.oneway[s // 2])
+        drawn = (s % 2 == 0) == bool(segments["way_forward"].iloc[s // 2])
+        return drawn != (override == "forward")
 
     def on_runway(self, s: int) -> bool:
         """State ``s`` drives a segment whose ``aeroway`` is ``runway``."""

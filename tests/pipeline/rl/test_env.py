@@ -118,6 +118,24 @@ def test_batched_env_agrees_with_the_reference_step_by_step(power: float) -> Non
     assert _agree_step_by_step(graph, tables, 32, power) > 0
 
 
+def test_batched_env_agrees_with_the_reference_with_closed_and_one_way_refs() -> None:
+    """route.closed and route.oneway overrides: both envs follow them (the reference env
+    applies them on its own, from the refs and the config)."""
+    from pipeline.config import RouteConfig
+    from pipeline.network import Network
+    from tests.pipeline.rl.nets import grid_frames
+
+    nodes, segments = grid_frames(4, 5)
+    segments["way_forward"] = segments["segment_id"] % 3 != 0
+    refs = segments["ref"].tolist()
+    config = RouteConfig(closed=[refs[4], refs[11]],
+                         oneway={refs[2]: "forward", refs[7]: "backward", refs[9]: "backward"})
+    graph = StateGraph.build(Network.from_frames(nodes, segments), config)
+    assert (~graph.enabled).sum() == 2 * 2 + 3  # two closed segments, three one-way
+    tables = build_tables([("GRID", graph)], 5, departures_per_destination=6, seed=2)
+    assert _agree_step_by_step(graph, tables, 32, 1.0) > 0
+
+
 def _star_with_a_one_way_spoke() -> StateGraph:
     """Centre 0 with spokes to 1..6 at bearings 50, 125, 185, 240, 300, 0 (no tied turns),
     a ring 1-2-...-6-1 round them, and the spoke 6 -> 0 one-way into the centre."""
