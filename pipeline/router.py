@@ -668,9 +668,12 @@ def _unreachable_reason(graph: StateGraph, origin: int, destination: int,
 
 
 def _closed(graph: StateGraph) -> str:
-    """`` with W2, W3 closed`` when ``route.closed`` / ``--avoid`` closed refs."""
-    closed = graph.params.closed
-    return f" with {', '.join(closed)} closed (route.closed / --avoid)" if closed else ""
+    """`` with W2, W3 closed (...)`` / `` with W1 one-way (route.oneway)``: the config's
+    closed refs and one-way overrides, when there are some."""
+    closed, oneway = graph.params.closed, graph.params.oneway
+    parts = [f"{', '.join(closed)} closed (route.closed / --avoid)"] if closed else []
+    parts += [f"{', '.join(oneway)} one-way (route.oneway)"] if oneway else []
+    return f" with {' and '.join(parts)}" if parts else ""
 
 
 def _undirected_reachable(graph: StateGraph, origin: int, destination: int) -> bool:
