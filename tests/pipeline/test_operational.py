@@ -106,3 +106,25 @@ def test_validate_draws_operational_pairs(tmp_path) -> None:
     random = run_validate(store, load_config(overrides=["validate.scenarios=60"]),
                           str(policy.path), [str(art.path)])
     assert random.artifact.id != result.artifact.id  # the pairs setting is in the fingerprint
+
+
+def test_via_to_a_runway_line_up_and_from_an_exit() -> None:
+    """route_via with runway ends: S1 to 09 via taxiway A must go S1-T1-T0-R0 (the entry R1
+    cannot be reached after A without a U-turn), lining up east at R0 (a 90-degree turn,
+    9 s); from 27 to S2 via B1 the arrival leaves at R1, not R0."""
+    from pipeline.router import node_ends, route_between, route_via
+    from pipeline.runways import designators, exit_starts, lineup_ends
+
+    graph = runway_graph()
+    runways = designators(graph.net)
+    ends = lineup_ends(graph, runways["9"])
+    free = route_between(graph, [(S1, None)], ends)
+    assert free.nodes.tolist() == [S1, 4, R1]
+    forced = route_via(graph, [(S1, None)], ends, ["A"])
+    assert forced.nodes.tolist() == [S1, 4, 3, R0]
+    assert forced.end_cost_s == pytest.approx(9.0)
+    assert forced.cost_s == pytest.approx(graph.route_cost(forced.states) + 9.0)
+    starts = list(exit_starts(graph, runways["27"]))
+    assert route_between(graph, starts, node_ends(graph, S2)).nodes[0] == R0
+    assert route_via(graph, starts, node_ends(graph, S2), ["B1"]).nodes.tolist()[:3] == \
+        [R1, 4, 3]
