@@ -15,7 +15,7 @@ import difflib
 import warnings
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, Literal, TypeVar
+from typing import Any, ClassVar, Literal, TypeVar
 
 import yaml
 from pydantic import (
@@ -115,6 +115,18 @@ class RouteConfig(Section):
         600.0, ge=0, le=5000, description="A departure lines up at a runway entry at most this "
         "far from the threshold of its designator."
     )
+    closed: list[str] = Field(
+        [], description="Taxiway (or runway) refs closed to traffic: no segment of these refs "
+        "is driven (`route --avoid` adds to it)."
+    )
+    oneway: dict[str, Literal["forward", "backward"]] = Field(
+        {}, description="One-way overrides by ref: forward (only in the direction its OSM way "
+        "is drawn, as oneway=yes) or backward (as oneway=-1); replaces the OSM oneway tag."
+    )
+
+    # section_dict leaves these out while empty, so that records made before they existed
+    # (fingerprints, cached route tables, policy signatures) still match
+    omit_when_empty: ClassVar[tuple[str, ...]] = ("closed", "oneway")
 
 
 # --- train (issue 4): one section per component, in build order (env, model, collector,
@@ -321,6 +333,11 @@ class ValidateConfig(Section):
     greedy: bool = Field(True, description="Greedy actions (arg-max); false: sampled.")
     step_limit_alpha: float = Field(
         3.0, ge=1, le=100, description="An episode fails after ceil(alpha * N_optimal) steps.")
+    pairs: Literal["random", "operational"] = Field(
+        "random", description="Scenarios: random reachable node pairs, or operational ones "
+        "(stand/gate to a runway entry, runway exit to stand/gate; pipeline/operational.py).")
+    departure_share: float = Field(
+        0.5, ge=0, le=1, description="operational: the share of departures (the rest arrive).")
     thresholds: ThresholdsConfig = Field(ThresholdsConfig(),
                                          description="Minimums every airport must meet.")
     airport_thresholds: dict[str, dict[str, float | None]] = Field(
@@ -591,8 +608,15 @@ def validate_config(model: type[ModelT], data: Mapping[str, Any], source: str) -
 
 
 def section_dict(section: BaseModel) -> dict[str, Any]:
-    """The JSON-ready values of one section, as recorded in artifact manifests."""
-    return section.model_dump(mode="json")
+    """The JSON-ready values of one section, as recorded in artifact manifests.
+
+    Fields a section names in ``omit_when_empty`` are left out while empty.
+    """
+    data = section.model_dump(mode="json")
+    for name in getattr(section, "omit_when_empty", ()):
+        if not data.get(name):
+            data.pop(name, None)
+    return data
 
 
 class _UniqueKeyLoader(yaml.SafeLoader):
