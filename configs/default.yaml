@@ -122,6 +122,10 @@ simulate:
   step_limit_alpha: 3.0  # A policy's aircraft stops after ceil(alpha * N_optimal) moves (as validate.step_limit_alpha); it then counts as not reached.
   samples: 1000  # Traffic samples per size (experiment).
   sizes: [5, 20, 50]  # Aircraft per sample in the experiment table.
+  noise:  # Execution noise (open loop and reactive layer).
+    start_delay_mean_s: 0.0  # Mean of the exponential pushback/start delay added to every aircraft's start; 0: none.
+    speed_deviation: 0.0  # Each segment's speed is multiplied by U(1 - d, 1 + d), one factor per (aircraft, segment) whatever the route; 0: none.
+    seed: 0  # Seed of the noise draws (independent of simulate.seed, so one traffic can be flown under several noises).
 
 # tracks: simulate's position samples (tracks.parquet, the layout of traffic).
 tracks:

@@ -232,6 +232,19 @@ class TrainConfig(Section):
                                              description="Save a checkpoint every N batches.")
 
 
+class NoiseConfig(Section):
+    """``simulate.noise``: execution noise, drawn per (seed, sample, aircraft) (docs/noise.md)."""
+
+    start_delay_mean_s: float = Field(
+        0.0, ge=0, description="Mean of the exponential pushback/start delay added to every "
+        "aircraft's start; 0: none.")
+    speed_deviation: float = Field(
+        0.0, ge=0, lt=1, description="Each segment's speed is multiplied by U(1 - d, 1 + d), "
+        "one factor per (aircraft, segment) whatever the route; 0: none.")
+    seed: int = Field(0, ge=0, description="Seed of the noise draws (independent of "
+                      "simulate.seed, so one traffic can be flown under several noises).")
+
+
 class SimulateConfig(Section):
     """``simulate``: many aircraft in time, conflict detection and the reservation baseline."""
 
@@ -259,6 +272,8 @@ class SimulateConfig(Section):
     samples: int = Field(1000, ge=1, description="Traffic samples per size (experiment).")
     sizes: list[int] = Field([5, 20, 50], min_length=1,
                              description="Aircraft per sample in the experiment table.")
+    noise: NoiseConfig = Field(NoiseConfig(), description="Execution noise (open loop and "
+                               "reactive layer).")
 
 
 # --- validate and report (issue 5) ---
