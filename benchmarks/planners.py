@@ -2,6 +2,7 @@
 
     python benchmarks/planners.py [--airport LFPO] [--aircraft 50] [--samples 3]
                                   [--pairs operational] [--k 8] [--seed 0]
+                                  [--start-delay 60] [--speed-dev 0.1] [--noise-seed 0]
 
 The graph is built in memory from the OSM mirror (../shared/osm or
 $AIRGROUND_OSM_MIRROR). Measured on the same seeded samples (``--aircraft``
@@ -9,7 +10,12 @@ movements drawn over ``simulate.horizon_s`` = 1 h): the conflict-zone build,
 then each planner (FCFS zone reservation on the fastest routes, SIPP,
 best-of-K priority orders, priority-based search) with its planning time per
 aircraft, total and maximum delay (over the samples it solved), and the
-encounters the exact detector finds in its plans (must be 0). Floor,
+encounters the exact detector finds in its plans (must be 0). Under
+execution noise (``--start-delay``, ``--speed-dev``, ``--noise-seed``): the
+FCFS plans flown open loop (:func:`pipeline.traffic.noise.execute_open_loop`)
+and the rule-based reactive layer (:func:`pipeline.traffic.reactive.fly_reactive`
+on the fastest routes), with their flying time per aircraft, encounters and
+deadlocked aircraft. Floor,
 measured in the same process: the node-hold reservation baseline
 (:func:`pipeline.traffic.reservation.reserve_routes`), whose plans the
 detector is also run on. Ratios are planner time / floor time.
@@ -23,13 +29,15 @@ import time
 import numpy as np
 from results import mirror_graph
 
-from pipeline.config import SimulateConfig, ZonesConfig
+from pipeline.config import NoiseConfig, SimulateConfig, ZonesConfig
 from pipeline.router import RouteTable
 from pipeline.traffic.experiment import draw_traffic, fly_shared
+from pipeline.traffic.noise import execute_open_loop
 from pipeline.traffic.plan_fcfs import plan_fcfs
 from pipeline.traffic.plan_pbs import plan_pbs
 from pipeline.traffic.plan_priority import plan_best_of_k
 from pipeline.traffic.plan_sipp import plan_sipp
+from pipeline.traffic.reactive import fly_reactive
 from pipeline.traffic.reservation import reserve_routes
 from pipeline.traffic.separation import detect_encounters
 from pipeline.traffic.zone_search import TimeModel, delays_s, free_flow_s
@@ -46,9 +54,16 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--pbs-limit", type=float, default=60.0,
                         help="PBS time limit per sample, seconds")
+    parser.add_argument("--start-delay", type=float, default=60.0,
+                        help="noise: mean start delay, seconds")
+    parser.add_argument("--speed-dev", type=float, default=0.1,
+                        help="noise: speed deviation (fraction)")
+    parser.add_argument("--noise-seed", type=int, default=0)
     args = parser.parse_args()
     graph = mirror_graph(args.airport)
-    sim = SimulateConfig(pairs=args.pairs, seed=args.seed)
+    noise = NoiseConfig(start_delay_mean_s=args.start_delay, speed_deviation=args.speed_dev,
+                        seed=args.noise_seed)
+    sim = SimulateConfig(pairs=args.pairs, seed=args.seed, noise=noise)
     cfg = ZonesConfig(best_of_k=args.k, pbs_time_limit_s=args.pbs_limit)
     tic = time.perf_counter()
     zones = ConflictZones.build(graph, sim.separation_m, piece_m=cfg.piece_m,
@@ -67,6 +82,8 @@ def main() -> None:
           f"{len(detect_encounters(zones, shared))} encounters")
 
     rows = {}
+    noisy = {name: {"s": 0.0, "enc": 0, "dead": 0, "cycles": 0}
+             for name in ("fcfs_open_loop", "reactive")}
     floor_s, floor_enc, floor_delay = 0.0, 0, 0.0
     for s in range(args.samples):
         o, d, t = traffic.origin[s], traffic.destination[s], traffic.scheduled_s[s]
@@ -98,6 +115,18 @@ def main() -> None:
             acc["enc"] += len(detect_encounters(zones, res.traj))
             acc["delay"] += res.total_delay_s
             acc["max"] = max(acc["max"], float(res.delay_s.max()))
+            if name == "fcfs":
+                tic = time.perf_counter()
+                flown = execute_open_loop(graph, res.traj, noise, sim)
+                noisy["fcfs_open_loop"]["s"] += time.perf_counter() - tic
+                noisy["fcfs_open_loop"]["enc"] += len(detect_encounters(zones, flown))
+        fastest = [model.fastest_route(int(a), int(b)) for a, b in zip(o, d, strict=True)]
+        react = fly_reactive(zones, model, fastest, t, noise, sample=s)
+        acc = noisy["reactive"]
+        acc["s"] += react.seconds
+        acc["enc"] += len(detect_encounters(zones, react.traj))
+        acc["dead"] += int(react.deadlocked.sum())
+        acc["cycles"] += react.deadlocks
     n = args.aircraft * args.samples
     floor_ms = 1000 * floor_s / n
     print(f"{'planner':<22}{'ms/aircraft':>12}{'ratio':>8}{'delay/sample s':>16}"
@@ -112,6 +141,15 @@ def main() -> None:
         print(f"{name:<22}{ms:>12.1f}{ms / floor_ms:>8.2f}{per_sample:>16}"
               f"{worst:>13}{acc['enc']:>12}{acc['fallbacks']:>11}{acc['timeouts']:>10}")
     print(f"zone planners' encounters: {sum(a['enc'] for a in rows.values())} (must be 0)")
+    print(f"under noise (start delay mean {args.start_delay:.0f} s, speed +/- "
+          f"{100 * args.speed_dev:.0f} %, noise seed {args.noise_seed}):")
+    print(f"{'flight':<22}{'ms/aircraft':>12}{'ratio':>8}{'encounters':>12}"
+          f"{'deadlocked':>12}{'cycles':>8}")
+    for name, acc in noisy.items():
+        ms = 1000 * acc["s"] / n
+        print(f"{name:<22}{ms:>12.1f}{ms / floor_ms:>8.2f}{acc['enc']:>12}{acc['dead']:>12}"
+              f"{acc['cycles']:>8}")
+    print(f"reactive encounters: {noisy['reactive']['enc']} (must be 0)")
     assert np.isfinite(floor_ms)
 
 

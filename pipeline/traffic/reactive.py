@@ -41,8 +41,9 @@ Deadlocks
     An aircraft is *stuck* when its stretch is blocked by an open-ended interval
     (no time at which it would be free). Stuck aircraft waiting on each other in a
     cycle (each one's stretch blocked by the open-ended interval of the next) can
-    never move again: as soon as such a cycle closes, its aircraft are counted as
-    deadlocked and removed where they stand, at that moment: their trajectory ends
+    never move again: when the last aircraft of such a cycle checks and finds itself
+    stuck, the cycle's aircraft are counted as deadlocked and removed where they
+    stand, at that moment: their trajectory ends
     at the node they reached (the time they stood there until the removal is not in
     the trajectories; nothing came within separation meanwhile), their intervals end,
     and the others go on. Aircraft stuck behind a cycle without being on it are not
@@ -106,17 +107,46 @@ class ReactiveResult:
 
 @dataclass
 class _Stretch:
-    """Legs ``k0:k1`` of a route; occupancy relative to the moment the aircraft goes."""
+    """Legs ``k0:k1`` of a route; occupancy relative to the moment the aircraft goes.
+
+    ``pieces`` (sorted, with their ``lo``, ``hi``): what it occupies, in driving order
+    ``order``; ``end``: reaching the last node; ``first_enter``: entering the first leg.
+    """
 
     k0: int
     k1: int
     final: bool
-    pieces: list[int]
-    lo: list[float]
-    hi: list[float]
-    end: float  # reaching the stretch's last node
-    first_enter: float  # entering its first leg (after a turn delay)
-    piece_set: frozenset[int]
+    pieces: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+    end: float
+    first_enter: float
+
+
+@dataclass
+class _Batch:
+    """Blocks one commit made (``owner`` -1: fixed), sorted by piece; ``top`` = max end."""
+
+    owner: int
+    key: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+    top: float
+
+    def touches(self, pieces: np.ndarray) -> bool:
+        return _touches(self.key, pieces)
+
+
+def _touches(keys: np.ndarray, pieces: np.ndarray) -> bool:
+    """Whether any of ``pieces`` is in ``keys`` (sorted).
+
+    >>> _touches(np.array([2, 5, 9]), np.array([3, 9])), _touches(np.array([2]), np.array([1]))
+    (True, False)
+    """
+    if not len(keys):
+        return False
+    at = np.minimum(np.searchsorted(keys, pieces), len(keys) - 1)
+    return bool((keys[at] == pieces).any())
 
 
 def occupied_blocks(zones: ConflictZones, pieces: np.ndarray, t0: np.ndarray,
@@ -159,8 +189,8 @@ class _Flight:
         self.stuck = [False] * n
         self.holding: set[int] = set()
         self.waits = [[0.0] * len(r) for r in routes]
-        self.open: list[list[tuple[int, list]]] = [[] for _ in range(n)]  # open-ended blocks
-        self.blocks: dict[int, list[list]] = {}  # piece -> [lo, hi, owner] (owner -1: fixed)
+        self.batches: list[_Batch] = []  # every commit's blocks still in the future
+        self.open: list[_Batch | None] = [None] * n  # each aircraft's open-ended blocks
         self.deadlocked = np.zeros(n, bool)
         self.cycles = 0
         self.leftover = 0
@@ -177,16 +207,12 @@ class _Flight:
             raise RoutingError("fixed_blocks must have finite times; pass each occupancy's "
                                "start and end.")
         if len(piece):
-            self._store(*occupied_blocks(self.zones, piece, lo, hi), -1)
+            self._store(-1, *occupied_blocks(self.zones, piece, lo, hi))
 
-    def _store(self, key: np.ndarray, lo: np.ndarray, hi: np.ndarray, owner: int
-               ) -> list[tuple[int, list]]:
-        made = []
-        for p, a, b in zip(key.tolist(), lo.tolist(), hi.tolist(), strict=True):
-            block = [a, b, owner]
-            self.blocks.setdefault(p, []).append(block)
-            made.append((p, block))
-        return made
+    def _store(self, owner: int, key: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> _Batch:
+        batch = _Batch(owner, key, lo, hi, float(hi.max()) if len(hi) else -INF)
+        self.batches.append(batch)
+        return batch
 
     def _make_stretch(self, i: int) -> _Stretch:
         j = self.stretch_ix[i]
@@ -201,45 +227,51 @@ class _Flight:
             s, d = int(self.routes[i][k]), self.dur[i][k]
             f0, f1 = self.state_frac[s]
             if hi and k > k0:
-                hi[-1] = max(hi[-1], t)  # standing at the node through the turn delay
-            pieces.extend(self.state_pieces[s].tolist())
-            lo.extend((t + f0 * d).tolist())
-            hi.extend((t + f1 * d).tolist())
+                hi[-1][-1] = max(hi[-1][-1], t)  # standing at the node through the turn delay
+            pieces.append(self.state_pieces[s])
+            lo.append(t + f0 * d)
+            hi.append(t + f1 * d)
             t += d
         if not final:
-            hi[-1] = INF  # it may wait at the stretch's end
+            hi[-1][-1] = INF  # it may wait at the stretch's end
         elif self.after[i] is not None:
             extra, seconds = self.after[i]
-            extra = np.asarray(extra, np.int64).tolist()
+            extra = np.asarray(extra, np.int64)
             if not np.isfinite(seconds):
                 raise RoutingError(f"after_arrival of aircraft {i} is not finite; pass seconds.")
-            pieces.extend(extra)
-            lo.extend([t] * len(extra))
-            hi.extend([t + float(seconds)] * len(extra))
-        return _Stretch(k0, k1, final, pieces, lo, hi, t, first_enter, frozenset(pieces))
+            pieces.append(extra)
+            lo.append(np.full(len(extra), t))
+            hi.append(np.full(len(extra), t + float(seconds)))
+        p, a, b = np.concatenate(pieces), np.concatenate(lo), np.concatenate(hi)
+        order = np.argsort(p, kind="stable")
+        return _Stretch(k0, k1, final, p[order], a[order], b[order], t, first_enter)
 
     def earliest(self, i: int, st: _Stretch, now: float) -> float:
         """Earliest time >= now the aircraft may go: its stretch overlaps no other's block."""
-        bad = []
-        blocks = self.blocks
-        for p, a, b in zip(st.pieces, st.lo, st.hi, strict=True):
-            here = blocks.get(p)
-            if not here:
+        self.batches = [b for b in self.batches if b.top >= now]  # the past blocks nobody
+        starts, ends = [], []
+        for batch in self.batches:
+            if batch.owner == i:
                 continue
-            live = [blk for blk in here if blk[1] >= now]  # the past blocks nobody
-            if len(live) != len(here):
-                blocks[p] = live
-            for lo, hi, owner in live:
-                if owner != i and hi - a > now:
-                    bad.append((lo - b, hi - a))
-        bad.sort()
-        t = now
-        for s, e in bad:
-            if s >= t:
-                break
-            if e > t:
-                t = e
-        return t
+            left = np.searchsorted(batch.key, st.pieces, "left")
+            count = np.searchsorted(batch.key, st.pieces, "right") - left
+            total = int(count.sum())
+            if not total:
+                continue
+            mine = np.repeat(np.arange(len(count)), count)
+            at = np.repeat(left, count) + (np.arange(total) - np.repeat(np.cumsum(count) - count,
+                                                                        count))
+            starts.append(batch.lo[at] - st.hi[mine])
+            ends.append(batch.hi[at] - st.lo[mine])
+        if not starts:
+            return now
+        s, e = np.concatenate(starts), np.concatenate(ends)
+        order = np.argsort(s, kind="stable")
+        s, e = s[order], e[order]
+        # sweep: t starts at now and jumps to the end of every forbidden interval it is inside
+        reach = np.maximum.accumulate(np.concatenate([[now], e]))
+        free = np.flatnonzero(s >= reach[:-1])
+        return float(reach[free[0]] if len(free) else reach[-1])
 
     def push(self, t: float, i: int) -> None:
         self.version[i] += 1
@@ -299,47 +331,40 @@ class _Flight:
         self.stuck[i] = False
         self.waits[i][st.k0] = now - (self.scheduled[i] if st.k0 == 0 else self.ready[i])
         cut = self.cut_open(i, now + st.first_enter + EPS)
-        lo = np.asarray(st.lo) + now
-        hi = np.asarray(st.hi) + now
+        lo, hi = st.lo + now, st.hi + now
         finite = np.isfinite(hi)
-        pieces = np.asarray(st.pieces, np.int64)
-        self._store(*occupied_blocks(self.zones, pieces[finite], lo[finite], hi[finite]), i)
+        self._store(i, *occupied_blocks(self.zones, st.pieces[finite], lo[finite], hi[finite]))
         if not finite.all():
-            key, b_lo, _ = occupied_blocks(self.zones, pieces[~finite], lo[~finite],
-                                              lo[~finite])
-            self.open[i] = self._store(key, b_lo, np.full(len(key), INF), i)
+            key, b_lo, _ = occupied_blocks(self.zones, st.pieces[~finite], lo[~finite],
+                                           lo[~finite])
+            self.open[i] = self._store(i, key, b_lo, np.full(len(key), INF))
         self.status[i] = MOVING
         self.push(now + st.end, i)
-        self.wake(cut, now)
+        if cut is not None:
+            self.wake(cut, now)
 
-    def cut_open(self, i: int, until: float) -> set[int]:
+    def cut_open(self, i: int, until: float) -> np.ndarray | None:
         """End aircraft i's open-ended blocks at ``until``; the pieces they were on."""
-        for _, block in self.open[i]:
-            block[1] = until
-        cut = {p for p, _ in self.open[i]}
-        self.open[i] = []
-        return cut
+        batch = self.open[i]
+        if batch is None:
+            return None
+        batch.hi[:] = until
+        batch.top = until
+        self.open[i] = None
+        return batch.key
 
-    def wake(self, pieces: set[int], now: float) -> None:
-        """Holding aircraft whose stretch touches ``pieces`` check again now."""
-        if not pieces:
-            return
+    def wake(self, pieces: np.ndarray, now: float) -> None:
+        """Holding aircraft whose stretch touches ``pieces`` (sorted) check again now."""
         for h in sorted(self.holding):
             st = self.stretch[h]
-            if st is not None and not st.piece_set.isdisjoint(pieces):
+            if st is not None and _touches(pieces, st.pieces):
                 self.push(now, h)
 
     def blockers(self, h: int) -> set[int]:
         """Aircraft whose open-ended blocks lie on h's stretch."""
         st = self.stretch[h]
-        out = set()
-        if st is None:
-            return out
-        for p in st.piece_set:
-            for _, hi, owner in self.blocks.get(p, ()):
-                if hi == INF and owner != h and owner >= 0:
-                    out.add(owner)
-        return out
+        return {o for o, batch in enumerate(self.open)
+                if batch is not None and o != h and st is not None and batch.touches(st.pieces)}
 
     def find_cycles(self, i: int, now: float) -> None:
         """Remove the stuck aircraft on a cycle of waits reachable from i (see module doc)."""
@@ -364,7 +389,9 @@ class _Flight:
         self.status[i], self.stuck[i] = REMOVED, False
         self.deadlocked[i] = True
         self.version[i] += 1
-        self.wake(self.cut_open(i, now + EPS), now)
+        cut = self.cut_open(i, now + EPS)
+        if cut is not None:
+            self.wake(cut, now)
 
     def flown(self, i: int) -> int:
         """Legs aircraft i drove."""

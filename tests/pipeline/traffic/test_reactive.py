@@ -189,7 +189,7 @@ def test_noise_is_the_aircrafts_own():
 
 @pytest.mark.airports
 def test_lfpo_reactive_flight_under_noise_is_separated_and_waits_only_where_allowed(
-        lfpo_graph):
+        lfpo_graph, caplog):
     sim = SimulateConfig(pairs="operational",
                          noise=NoiseConfig(start_delay_mean_s=60.0, speed_deviation=0.1, seed=1))
     graph = lfpo_graph
@@ -201,6 +201,7 @@ def test_lfpo_reactive_flight_under_noise_is_separated_and_waits_only_where_allo
     open_loop = execute_open_loop(graph, plan.traj, sim=sim)
     assert len(detect_encounters(zones, open_loop)) > 0  # the noise does break the plan
     res = fly(zones, model, o, d, t)
+    assert "still holding" not in caplog.text  # every deadlock was a cycle, found as it closed
     traj = res.traj
     assert detect_encounters(zones, traj).empty
     found = sampled_encounters(traj.legs_frame(graph), graph.net.segments, sim.separation_m,
