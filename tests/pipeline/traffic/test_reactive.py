@@ -105,14 +105,15 @@ def test_it_holds_at_the_allowed_node_before_the_junction_never_inside():
 
 
 def chain():
-    """1 (0, 0) - 2 (0, 300) - 3 (0, 600) - 4 (0, 900): nodes 2 and 3 are waiting points."""
-    nodes = {1: (0, 0), 2: (0, 300), 3: (0, 600), 4: (0, 900)}
-    return setup(nodes, [(1, 2), (2, 3), (3, 4)])
+    """0 (0, -300) - 1 (0, 0) - 2 (0, 300) - 3 (0, 600) - 4 (0, 900): nodes 1, 2 and 3 are
+    waiting points."""
+    nodes = {0: (0, -300), 1: (0, 0), 2: (0, 300), 3: (0, 600), 4: (0, 900)}
+    return setup(nodes, [(0, 1), (1, 2), (2, 3), (3, 4)])
 
 
 def test_head_on_at_two_waiting_points_is_a_deadlock_counted_and_removed():
     graph, zones, model = chain()
-    assert waiting_allowed(zones, dense(graph, 2, 3)).all()
+    assert waiting_allowed(zones, dense(graph, 1, 2, 3)).all()
     # A 1 -> 4 and B 4 -> 1 leave at 0; each reaches its waiting point (A at 2, B at 3) at
     # 300 / v, where the next stretch runs into the other: a cycle of two. C (1 -> 4 at
     # 100 s) would wait behind A for ever; once A and B are removed it flies free.
@@ -129,6 +130,25 @@ def test_head_on_at_two_waiting_points_is_a_deadlock_counted_and_removed():
     late = fly(zones, model, dense(graph, 1, 4), dense(graph, 4, 1), [0.0, 60.0])
     assert not late.deadlocked.any() and late.deadlocks == 0
     assert late.traj.n_legs.tolist() == [3, 3]
+
+
+def test_an_aircraft_stuck_behind_a_deadlock_goes_on_once_it_is_removed():
+    graph, zones, model = chain()
+    # A 1 -> 4 at 0 reaches 2 at 300 / v and is stuck behind B (4 -> 1 at 5 s), which is on
+    # its way to 3; C 0 -> 4 at 0 reaches 1 at 300 / v and is stuck behind A. When B reaches
+    # 3 (5 + 300 / v) the cycle A <-> B closes and is removed; C, stuck but on no cycle,
+    # leaves node 1 then, 5 s late, and flies through.
+    res = fly(zones, model, dense(graph, 1, 4, 0), dense(graph, 4, 1, 4), [0.0, 5.0, 0.0])
+    assert res.deadlocked.tolist() == [True, True, False] and res.deadlocks == 1
+    traj = res.traj
+    assert traj.n_legs.tolist() == [1, 1, 4]
+    legs = slice(traj.first_leg[2], None)
+    wait_at = dict(zip(graph.net.node_ids[traj.tail[legs]].tolist(),
+                       traj.wait_s[legs].tolist(), strict=True))
+    assert wait_at == pytest.approx({0: 0.0, 1: 5.0, 2: 0.0, 3: 0.0}, abs=1e-9)
+    assert traj.arrival_s[2] == pytest.approx(5.0 + 1200 / V30)
+    assert bad_waits(zones, traj) == 0
+    assert detect_encounters(zones, traj).empty
 
 
 def line():
