@@ -130,7 +130,11 @@ simulate:
   planner: fcfs  # The planner simulate flies beside the shared routes: fcfs (zone reservations on the fastest routes, first come first served), sipp (safe-interval search, routes free), best_of_k (priority orders), pbs (priority-based search; past zones.pbs_time_limit_s it falls back to best_of_k).
   samples: 200  # Traffic samples per size (experiment).
   sizes: [35, 70]  # Aircraft per sample in the experiment table (per hour with the default horizon_s).
-  methods: [shared, fcfs, sipp]  # Ways of flying each sample in the experiment table (best_of_k and pbs cost 8x and more; see docs/results.md).
+  methods: [shared, fcfs, sipp]  # Ways of flying each sample in the experiment table (best_of_k and pbs cost 8x and more; fcfs_open_loop and reactive fly under simulate.noise; see docs/results.md).
+  noise:  # Execution noise (open loop and reactive layer).
+    start_delay_mean_s: 0.0  # Mean of the exponential pushback/start delay added to every aircraft's start; 0: none.
+    speed_deviation: 0.0  # Each segment's speed is multiplied by U(1 - d, 1 + d), one factor per (aircraft, segment) whatever the route; 0: none.
+    seed: 0  # Seed of the noise draws (independent of simulate.seed, so one traffic can be flown under several noises).
 
 # tracks: simulate's position samples (tracks.parquet, the layout of traffic).
 tracks:

@@ -244,6 +244,19 @@ class TrainConfig(Section):
                                              description="Save a checkpoint every N batches.")
 
 
+class NoiseConfig(Section):
+    """``simulate.noise``: execution noise, drawn per (seed, sample, aircraft) (docs/noise.md)."""
+
+    start_delay_mean_s: float = Field(
+        0.0, ge=0, description="Mean of the exponential pushback/start delay added to every "
+        "aircraft's start; 0: none.")
+    speed_deviation: float = Field(
+        0.0, ge=0, lt=1, description="Each segment's speed is multiplied by U(1 - d, 1 + d), "
+        "one factor per (aircraft, segment) whatever the route; 0: none.")
+    seed: int = Field(0, ge=0, description="Seed of the noise draws (independent of "
+                      "simulate.seed, so one traffic can be flown under several noises).")
+
+
 class SimulateConfig(Section):
     """``simulate``: many aircraft in time, conflict detection and the reservation baseline."""
 
@@ -293,10 +306,14 @@ class SimulateConfig(Section):
     sizes: list[int] = Field([35, 70], min_length=1,
                              description="Aircraft per sample in the experiment table (per "
                              "hour with the default horizon_s).")
-    methods: list[Literal["shared", "fcfs", "sipp", "best_of_k", "pbs"]] = Field(
+    methods: list[Literal["shared", "fcfs", "sipp", "best_of_k", "pbs", "fcfs_open_loop",
+                          "reactive"]] = Field(
         ["shared", "fcfs", "sipp"], min_length=1,
         description="Ways of flying each sample in the experiment table (best_of_k and pbs "
-        "cost 8x and more; see docs/results.md).")
+        "cost 8x and more; fcfs_open_loop and reactive fly under simulate.noise; see "
+        "docs/results.md).")
+    noise: NoiseConfig = Field(NoiseConfig(), description="Execution noise (open loop and "
+                               "reactive layer).")
 
 
 # --- validate and report (issue 5) ---

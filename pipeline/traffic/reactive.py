@@ -1,0 +1,462 @@
+"""A rule-based reactive layer: fly given routes under noise, holding where allowed (DESIGN §8).
+
+Rule
+    Every aircraft follows its given route (a list of states). A *stretch* is the
+    part of the route from a node where waiting is allowed
+    (:func:`~pipeline.traffic.zones.waiting_allowed`), or the origin (its gate),
+    to the next such node, or to the destination. At the start of each stretch,
+    at the actual (noisy, :mod:`pipeline.traffic.noise`) time it gets there, the
+    aircraft goes only if the stretch is *free*: the exact occupancy intervals
+    of the stretch's zone pieces (:class:`~pipeline.traffic.zones.ConflictZones`)
+    at its own noisy speeds (it knows its speed once it drives) overlap no
+    interval already committed by another aircraft on a close piece (within
+    ``separation_m``, widened by :data:`~pipeline.traffic.zone_search.EPS`). Going
+    *commits* the stretch. The last piece of a committed stretch stays occupied
+    open-ended (the aircraft may have to wait there) until the aircraft commits its
+    next stretch or, on the last stretch, until it arrives and vacates. Otherwise
+    it holds where it is (at its gate it has not pushed back and occupies
+    nothing) and checks again when the interval that blocks it ends or when
+    another aircraft's open-ended interval is cut short (it commits its next
+    stretch, or is removed). Decisions are taken in time order, first come first
+    served, ties by aircraft index. Turn delays (``simulate.turn_delay_s``) are
+    part of the stretch's timing; an aircraft never stops elsewhere than at the
+    start of a stretch.
+
+Exact, event-driven
+    No clock step: an aircraft that finds its stretch blocked computes the
+    earliest departure at which it would be free of every interval committed so
+    far (the end of the blocking intervals, in continuous time) and checks again
+    then; intervals committed meanwhile only push that later, and a cut-short
+    open-ended interval wakes the aircraft whose stretch it touches.
+
+Safety
+    At every instant an aircraft is inside a piece it has committed, and any two
+    committed intervals on close pieces of two aircraft were checked not to overlap
+    when the later one was committed (an open-ended interval only shrinks). So the
+    flown trajectories have no encounter under ``separation_m``, conservative by
+    about a piece, as the zone planners' plans (checked in the tests by the exact
+    detector and by the brute-force sampled checker).
+
+Deadlocks
+    An aircraft is *stuck* when its stretch is blocked by an open-ended interval
+    (no time at which it would be free). Stuck aircraft waiting on each other in a
+    cycle (each one's stretch blocked by the open-ended interval of the next) can
+    never move again: when the last aircraft of such a cycle checks and finds itself
+    stuck, the cycle's aircraft are counted as deadlocked and removed where they
+    stand, at that moment: their trajectory ends
+    at the node they reached (the time they stood there until the removal is not in
+    the trajectories; nothing came within separation meanwhile), their intervals end,
+    and the others go on. Aircraft stuck behind a cycle without being on it are not
+    deadlocked: they go on once it is removed.
+
+Hooks (the lead fills them with runway occupancy)
+    ``fixed_blocks``: pieces occupied over fixed intervals by something else
+    (landings): no aircraft is on a close piece meanwhile. ``after_arrival``: per
+    aircraft, pieces it keeps occupying for some seconds after it arrives (a
+    take-off roll); they are part of its last stretch's check.
+"""
+
+from __future__ import annotations
+
+import heapq
+import logging
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import networkx as nx
+import numpy as np
+
+from pipeline.config import NoiseConfig
+from pipeline.errors import RoutingError
+from pipeline.traffic.noise import sample_noise
+from pipeline.traffic.trajectory import Trajectories, build_trajectories
+from pipeline.traffic.zone_search import EPS, TimeModel, ZoneTable, _merge_by_key
+from pipeline.traffic.zones import ConflictZones
+
+log = logging.getLogger(__name__)
+
+INF = float("inf")
+HOLD, MOVING, DONE, REMOVED = range(4)
+
+
+@dataclass(frozen=True)
+class ReactiveResult:
+    """One sample flown by the reactive layer.
+
+    Attributes
+    ----------
+    traj : Trajectories
+        In input order; a deadlocked aircraft's ends where it was removed.
+    deadlocked : bool [N]
+        Removed from a deadlock cycle (their ``traj.destination`` is where they stood).
+    deadlocks : int
+        Cycles resolved.
+    start_delay_s : float64 [N]
+        The noise's start delays (included in the gate waits of ``traj``).
+    seconds : float
+        Wall-clock time of the flight.
+    """
+
+    traj: Trajectories
+    deadlocked: np.ndarray
+    deadlocks: int
+    start_delay_s: np.ndarray
+    seconds: float
+
+
+@dataclass
+class _Stretch:
+    """Legs ``k0:k1`` of a route; occupancy relative to the moment the aircraft goes.
+
+    ``pieces`` (sorted, with their ``lo``, ``hi``): what it occupies, in driving order
+    ``order``; ``end``: reaching the last node; ``first_enter``: entering the first leg.
+    """
+
+    k0: int
+    k1: int
+    final: bool
+    pieces: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+    end: float
+    first_enter: float
+
+
+@dataclass
+class _Batch:
+    """Blocks one commit made (``owner`` -1: fixed), sorted by piece; ``top`` = max end."""
+
+    owner: int
+    key: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+    top: float
+
+    def touches(self, pieces: np.ndarray) -> bool:
+        return _touches(self.key, pieces)
+
+
+def _touches(keys: np.ndarray, pieces: np.ndarray) -> bool:
+    """Whether any of ``pieces`` is in ``keys`` (sorted).
+
+    >>> _touches(np.array([2, 5, 9]), np.array([3, 9])), _touches(np.array([2]), np.array([1]))
+    (True, False)
+    """
+    if not len(keys):
+        return False
+    at = np.minimum(np.searchsorted(keys, pieces), len(keys) - 1)
+    return bool((keys[at] == pieces).any())
+
+
+def occupied_blocks(zones: ConflictZones, pieces: np.ndarray, t0: np.ndarray,
+                    t1: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """What occupying ``pieces`` over ``[t0, t1]`` blocks: every close piece, widened by EPS,
+    merged per piece (the zone planners' rule, :meth:`ZoneTable.blocks`; finite times)."""
+    pieces = np.asarray(pieces, np.int64)
+    fan = zones.close_ptr[pieces + 1] - zones.close_ptr[pieces]
+    at = np.repeat(zones.close_ptr[pieces], fan) + (
+        np.arange(int(fan.sum())) - np.repeat(np.cumsum(fan) - fan, fan))
+    return _merge_by_key(zones.close_idx[at], np.repeat(np.asarray(t0, float) - EPS, fan),
+                         np.repeat(np.asarray(t1, float) + EPS, fan))
+
+
+class _Flight:
+    """The event-driven state of one sample (see module doc)."""
+
+    def __init__(self, zones: ConflictZones, model: TimeModel, routes: list[np.ndarray],
+                 scheduled: np.ndarray, start_delay: np.ndarray, factors: list[np.ndarray],
+                 after_arrival: Sequence[tuple[np.ndarray, float] | None] | None):
+        self.zones, self.routes = zones, routes
+        table = ZoneTable(zones)
+        self.state_pieces, self.state_frac, self.wait_ok = (table.state_pieces, table.state_frac,
+                                                            table.wait_ok)
+        timed = build_trajectories(model.graph, routes, np.zeros(len(routes)), model.sim,
+                                   speed_factors=factors)
+        self.dur = [(timed.t_exit - timed.t_enter)[f:f + n].tolist()
+                    for f, n in zip(timed.first_leg, timed.n_legs, strict=True)]
+        self.turn = [timed.wait_s[f:f + n].tolist()
+                     for f, n in zip(timed.first_leg, timed.n_legs, strict=True)]
+        self.after = list(after_arrival) if after_arrival is not None else [None] * len(routes)
+        n = len(routes)
+        self.bounds = [self._bounds(r) for r in routes]
+        self.stretch_ix = [0] * n
+        self.stretch: list[_Stretch | None] = [None] * n
+        self.status = [HOLD] * n
+        self.ready = (scheduled + start_delay).tolist()
+        self.scheduled = scheduled.tolist()
+        self.version = [0] * n
+        self.stuck = [False] * n
+        self.holding: set[int] = set()
+        self.waits = [[0.0] * len(r) for r in routes]
+        self.batches: list[_Batch] = []  # every commit's blocks still in the future
+        self.open: list[_Batch | None] = [None] * n  # each aircraft's open-ended blocks
+        self.deadlocked = np.zeros(n, bool)
+        self.cycles = 0
+        self.leftover = 0
+        self.heap: list[tuple[float, int, int]] = []
+
+    def _bounds(self, route: np.ndarray) -> list[int]:
+        """Leg indices where stretches start, and the route's length."""
+        wait = self.wait_ok[route[:-1]]
+        return [0, *(np.flatnonzero(wait) + 1).tolist(), len(route)]
+
+    def add_fixed(self, fixed: tuple[np.ndarray, np.ndarray, np.ndarray]) -> None:
+        piece, lo, hi = (np.asarray(a) for a in fixed)
+        if len(piece) and not (np.isfinite(lo).all() and np.isfinite(hi).all()):
+            raise RoutingError("fixed_blocks must have finite times; pass each occupancy's "
+                               "start and end.")
+        if len(piece):
+            self._store(-1, *occupied_blocks(self.zones, piece, lo, hi))
+
+    def _store(self, owner: int, key: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> _Batch:
+        batch = _Batch(owner, key, lo, hi, float(hi.max()) if len(hi) else -INF)
+        self.batches.append(batch)
+        return batch
+
+    def _make_stretch(self, i: int) -> _Stretch:
+        j = self.stretch_ix[i]
+        k0, k1 = self.bounds[i][j], self.bounds[i][j + 1]
+        final = k1 == len(self.routes[i])
+        pieces, lo, hi = [], [], []
+        t, first_enter = 0.0, 0.0
+        for k in range(k0, k1):
+            t += self.turn[i][k]
+            if k == k0:
+                first_enter = t
+            s, d = int(self.routes[i][k]), self.dur[i][k]
+            f0, f1 = self.state_frac[s]
+            if hi and k > k0:
+                hi[-1][-1] = max(hi[-1][-1], t)  # standing at the node through the turn delay
+            pieces.append(self.state_pieces[s])
+            lo.append(t + f0 * d)
+            hi.append(t + f1 * d)
+            t += d
+        if not final:
+            hi[-1][-1] = INF  # it may wait at the stretch's end
+        elif self.after[i] is not None:
+            extra, seconds = self.after[i]
+            extra = np.asarray(extra, np.int64)
+            if not np.isfinite(seconds):
+                raise RoutingError(f"after_arrival of aircraft {i} is not finite; pass seconds.")
+            pieces.append(extra)
+            lo.append(np.full(len(extra), t))
+            hi.append(np.full(len(extra), t + float(seconds)))
+        p, a, b = np.concatenate(pieces), np.concatenate(lo), np.concatenate(hi)
+        order = np.argsort(p, kind="stable")
+        return _Stretch(k0, k1, final, p[order], a[order], b[order], t, first_enter)
+
+    def earliest(self, i: int, st: _Stretch, now: float) -> float:
+        """Earliest time >= now the aircraft may go: its stretch overlaps no other's block."""
+        self.batches = [b for b in self.batches if b.top >= now]  # the past blocks nobody
+        starts, ends = [], []
+        for batch in self.batches:
+            if batch.owner == i:
+                continue
+            left = np.searchsorted(batch.key, st.pieces, "left")
+            count = np.searchsorted(batch.key, st.pieces, "right") - left
+            total = int(count.sum())
+            if not total:
+                continue
+            mine = np.repeat(np.arange(len(count)), count)
+            at = np.repeat(left, count) + (np.arange(total) - np.repeat(np.cumsum(count) - count,
+                                                                        count))
+            starts.append(batch.lo[at] - st.hi[mine])
+            ends.append(batch.hi[at] - st.lo[mine])
+        if not starts:
+            return now
+        s, e = np.concatenate(starts), np.concatenate(ends)
+        order = np.argsort(s, kind="stable")
+        s, e = s[order], e[order]
+        # sweep: t starts at now and jumps to the end of every forbidden interval it is inside
+        reach = np.maximum.accumulate(np.concatenate([[now], e]))
+        free = np.flatnonzero(s >= reach[:-1])
+        return float(reach[free[0]] if len(free) else reach[-1])
+
+    def push(self, t: float, i: int) -> None:
+        self.version[i] += 1
+        heapq.heappush(self.heap, (t, i, self.version[i]))
+
+    def run(self) -> None:
+        for i, r in enumerate(self.routes):
+            if len(r):
+                self.push(self.ready[i], i)
+        now = 0.0
+        while True:
+            while self.heap:
+                now, i, v = heapq.heappop(self.heap)
+                if v != self.version[i]:
+                    continue
+                if self.status[i] == MOVING:
+                    self.reach(i, now)
+                elif self.status[i] == HOLD:
+                    self.attempt(i, now)
+            if not self.holding:
+                return
+            # not expected (a stuck aircraft waits on a cycle, removed when it closes):
+            # whoever still holds when nothing moves is deadlocked
+            self.leftover += len(self.holding)
+            log.warning("%d aircraft still holding with nothing moving: removed as deadlocked",
+                        len(self.holding))
+            self.cycles += 1
+            for i in sorted(self.holding):
+                self.remove(i, now)
+
+    def reach(self, i: int, now: float) -> None:
+        st = self.stretch[i]
+        if st is not None and st.final:
+            self.status[i] = DONE
+            return
+        self.status[i], self.ready[i] = HOLD, now
+        self.stretch_ix[i] += 1
+        self.stretch[i] = None
+        self.attempt(i, now)
+
+    def attempt(self, i: int, now: float) -> None:
+        st = self.stretch[i] or self._make_stretch(i)
+        self.stretch[i] = st
+        self.holding.add(i)
+        t = self.earliest(i, st, now)
+        if t <= now:
+            self.commit(i, st, now)
+        elif t < INF:
+            self.stuck[i] = False
+            self.push(t, i)
+        else:
+            self.stuck[i] = True
+            self.find_cycles(i, now)
+
+    def commit(self, i: int, st: _Stretch, now: float) -> None:
+        self.holding.discard(i)
+        self.stuck[i] = False
+        self.waits[i][st.k0] = now - (self.scheduled[i] if st.k0 == 0 else self.ready[i])
+        cut = self.cut_open(i, now + st.first_enter + EPS)
+        lo, hi = st.lo + now, st.hi + now
+        finite = np.isfinite(hi)
+        self._store(i, *occupied_blocks(self.zones, st.pieces[finite], lo[finite], hi[finite]))
+        if not finite.all():
+            key, b_lo, _ = occupied_blocks(self.zones, st.pieces[~finite], lo[~finite],
+                                           lo[~finite])
+            self.open[i] = self._store(i, key, b_lo, np.full(len(key), INF))
+        self.status[i] = MOVING
+        self.push(now + st.end, i)
+        if cut is not None:
+            self.wake(cut, now)
+
+    def cut_open(self, i: int, until: float) -> np.ndarray | None:
+        """End aircraft i's open-ended blocks at ``until``; the pieces they were on."""
+        batch = self.open[i]
+        if batch is None:
+            return None
+        batch.hi[:] = until
+        batch.top = until
+        self.open[i] = None
+        return batch.key
+
+    def wake(self, pieces: np.ndarray, now: float) -> None:
+        """Holding aircraft whose stretch touches ``pieces`` (sorted) check again now."""
+        for h in sorted(self.holding):
+            st = self.stretch[h]
+            if st is not None and _touches(pieces, st.pieces):
+                self.push(now, h)
+
+    def blockers(self, h: int) -> set[int]:
+        """Aircraft whose open-ended blocks lie on h's stretch."""
+        st = self.stretch[h]
+        return {o for o, batch in enumerate(self.open)
+                if batch is not None and o != h and st is not None and batch.touches(st.pieces)}
+
+    def find_cycles(self, i: int, now: float) -> None:
+        """Remove the stuck aircraft on a cycle of waits reachable from i (see module doc)."""
+        waits_for = nx.DiGraph()
+        todo, seen = [i], {i}
+        while todo:
+            h = todo.pop()
+            for o in self.blockers(h):
+                if self.status[o] == HOLD and self.stuck[o]:
+                    waits_for.add_edge(h, o)
+                    if o not in seen:
+                        seen.add(o)
+                        todo.append(o)
+        for group in nx.strongly_connected_components(waits_for):
+            if len(group) > 1:
+                self.cycles += 1
+                for c in sorted(group):
+                    self.remove(c, now)
+
+    def remove(self, i: int, now: float) -> None:
+        self.holding.discard(i)
+        self.status[i], self.stuck[i] = REMOVED, False
+        self.deadlocked[i] = True
+        self.version[i] += 1
+        cut = self.cut_open(i, now + EPS)
+        if cut is not None:
+            self.wake(cut, now)
+
+    def flown(self, i: int) -> int:
+        """Legs aircraft i drove."""
+        if self.status[i] == REMOVED:
+            return self.bounds[i][self.stretch_ix[i]]
+        return len(self.routes[i])
+
+
+def fly_reactive(zones: ConflictZones, model: TimeModel,
+                 routes: Sequence[Sequence[int] | np.ndarray],
+                 scheduled_s: Sequence[float] | np.ndarray, noise: NoiseConfig | None = None,
+                 *, sample: int = 0,
+                 fixed_blocks: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+                 after_arrival: Sequence[tuple[np.ndarray, float] | None] | None = None
+                 ) -> ReactiveResult:
+    """Fly one sample's routes under noise with the reactive rule (see module doc).
+
+    Parameters
+    ----------
+    zones, model
+        Conflict zones and time model of one graph (``model.sim``: turn delays).
+    routes
+        One non-empty list of consecutive states per aircraft (e.g. its fastest route).
+    scheduled_s
+        Planned start of each aircraft (its noisy start adds the start delay).
+    noise
+        Noise to fly under (default ``model.sim.noise``); aircraft ``k`` gets the noise
+        of aircraft ``k`` of sample ``sample`` (:func:`pipeline.traffic.noise.sample_noise`).
+    fixed_blocks
+        ``(piece, start, end)`` arrays: pieces occupied by something else over finite
+        intervals (landings).
+    after_arrival
+        Per aircraft ``None`` or ``(pieces, seconds)``: pieces it keeps occupying for
+        ``seconds`` after it arrives (a take-off roll).
+
+    Raises
+    ------
+    RoutingError
+        An empty or broken route, a hook with non-finite times.
+    """
+    tic = time.perf_counter()
+    noise = noise or model.sim.noise
+    routes = [np.asarray(r, np.int64) for r in routes]
+    n = len(routes)
+    if any(len(r) == 0 for r in routes):
+        raise RoutingError("fly_reactive needs a non-empty route per aircraft; drop the "
+                           "aircraft that do not move.")
+    if after_arrival is not None and len(after_arrival) != n:
+        raise RoutingError(f"after_arrival has {len(after_arrival)} entries for {n} aircraft; "
+                           "pass one (or None) per aircraft.")
+    scheduled = np.asarray(scheduled_s, float).reshape(n)
+    drawn = sample_noise(noise, model.graph.net.n_segments, sample, n)
+    factors = drawn.leg_factors(routes)
+    flight = _Flight(zones, model, routes, scheduled, drawn.start_delay_s, factors,
+                     after_arrival)
+    if fixed_blocks is not None:
+        flight.add_fixed(fixed_blocks)
+    flight.run()
+    legs = [flight.flown(i) for i in range(n)]
+    traj = build_trajectories(model.graph, [r[:k] for r, k in zip(routes, legs, strict=True)],
+                              scheduled, model.sim,
+                              waits=[np.asarray(w[:k]) for w, k in zip(flight.waits, legs,
+                                                                        strict=True)],
+                              sample=np.full(n, sample),
+                              origins=np.array([model.graph.tail[r[0]] for r in routes]),
+                              speed_factors=[f[:k] for f, k in zip(factors, legs, strict=True)])
+    return ReactiveResult(traj, flight.deadlocked, flight.cycles, drawn.start_delay_s,
+                          time.perf_counter() - tic)
