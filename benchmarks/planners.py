@@ -15,10 +15,11 @@ execution noise (``--start-delay``, ``--speed-dev``, ``--noise-seed``): the
 FCFS plans flown open loop (:func:`pipeline.traffic.noise.execute_open_loop`)
 and the rule-based reactive layer (:func:`pipeline.traffic.reactive.fly_reactive`
 on the fastest routes), with their flying time per aircraft, encounters and
-deadlocked aircraft. Floor,
-measured in the same process: the node-hold reservation baseline
-(:func:`pipeline.traffic.reservation.reserve_routes`), whose plans the
-detector is also run on. Ratios are planner time / floor time.
+deadlocked aircraft. Every planner and the reactive layer respect runway
+occupancy (operational pairs). Floor, measured in the same process: the exact
+detector (:func:`pipeline.traffic.separation.detect_encounters`) on the
+sample's unplanned trajectories, the cost of looking at a schedule once.
+Ratios are planner time / floor time.
 """
 
 from __future__ import annotations
@@ -31,16 +32,16 @@ from results import mirror_graph
 
 from pipeline.config import NoiseConfig, SimulateConfig, ZonesConfig
 from pipeline.router import RouteTable
-from pipeline.traffic.experiment import draw_traffic, fly_shared
+from pipeline.traffic.experiment import draw_traffic
 from pipeline.traffic.noise import execute_open_loop
 from pipeline.traffic.plan_fcfs import plan_fcfs
 from pipeline.traffic.plan_pbs import plan_pbs
 from pipeline.traffic.plan_priority import plan_best_of_k
 from pipeline.traffic.plan_sipp import plan_sipp
 from pipeline.traffic.reactive import fly_reactive
-from pipeline.traffic.reservation import reserve_routes
 from pipeline.traffic.separation import detect_encounters
-from pipeline.traffic.zone_search import TimeModel, delays_s, free_flow_s
+from pipeline.traffic.trajectory import build_trajectories
+from pipeline.traffic.zone_search import TimeModel
 from pipeline.traffic.zones import ConflictZones
 
 
@@ -76,7 +77,10 @@ def main() -> None:
     routes = RouteTable(graph)
     traffic = draw_traffic(routes, args.aircraft, args.samples, sim, seed=args.seed)
     model = TimeModel(graph, sim)
-    shared = fly_shared(graph, traffic, routes.routes, sim)
+    shared = build_trajectories(
+        graph, routes.routes(traffic.origin.ravel(), traffic.destination.ravel()),
+        traffic.scheduled_s.ravel(), sim,
+        sample=np.repeat(np.arange(traffic.n_samples), traffic.n_aircraft))
     print(f"{args.samples} samples x {args.aircraft} movements over {sim.horizon_s:.0f} s "
           f"({args.pairs} pairs); unplanned (optimal routes, no control): "
           f"{len(detect_encounters(zones, shared))} encounters")
@@ -84,14 +88,14 @@ def main() -> None:
     rows = {}
     noisy = {name: {"s": 0.0, "enc": 0, "dead": 0, "cycles": 0}
              for name in ("fcfs_open_loop", "reactive")}
-    floor_s, floor_enc, floor_delay = 0.0, 0, 0.0
+    floor_s, floor_enc = 0.0, 0
     for s in range(args.samples):
         o, d, t = traffic.origin[s], traffic.destination[s], traffic.scheduled_s[s]
+        ops = traffic.ops(zones, s, sim)
+        unplanned = build_trajectories(graph, routes.routes(o, d), t, sim)
         tic = time.perf_counter()
-        booked = reserve_routes(graph, o, d, t, None, sim, sample=s)
+        floor_enc += len(detect_encounters(zones, unplanned))
         floor_s += time.perf_counter() - tic
-        floor_enc += len(detect_encounters(zones, booked))
-        floor_delay += float(delays_s(booked, free_flow_s(model, o, d)).sum())
         args_s = (zones, model, o, d, t)
         plans = {
             "fcfs": (plan_fcfs, {}),
@@ -101,7 +105,7 @@ def main() -> None:
         }
         for name, (planner, extra) in plans.items():
             tic = time.perf_counter()
-            res = planner(*args_s, sample=s, cfg=cfg, **extra)
+            res = planner(*args_s, sample=s, cfg=cfg, ops=ops, **extra)
             res = res[0] if isinstance(res, tuple) else res
             acc = rows.setdefault(name, {"s": 0.0, "enc": 0, "delay": 0.0, "max": 0.0,
                                          "fallbacks": 0, "timeouts": 0, "solved": 0})
@@ -121,7 +125,7 @@ def main() -> None:
                 noisy["fcfs_open_loop"]["s"] += time.perf_counter() - tic
                 noisy["fcfs_open_loop"]["enc"] += len(detect_encounters(zones, flown))
         fastest = [model.fastest_route(int(a), int(b)) for a, b in zip(o, d, strict=True)]
-        react = fly_reactive(zones, model, fastest, t, noise, sample=s)
+        react = fly_reactive(zones, model, fastest, t, noise, sample=s, ops=ops)
         acc = noisy["reactive"]
         acc["s"] += react.seconds
         acc["enc"] += len(detect_encounters(zones, react.traj))
@@ -131,8 +135,8 @@ def main() -> None:
     floor_ms = 1000 * floor_s / n
     print(f"{'planner':<22}{'ms/aircraft':>12}{'ratio':>8}{'delay/sample s':>16}"
           f"{'max delay s':>13}{'encounters':>12}{'fallbacks':>11}{'timeouts':>10}")
-    print(f"{'node holds (floor)':<22}{floor_ms:>12.1f}{1.0:>8.2f}"
-          f"{floor_delay / args.samples:>16.1f}{'':>13}{floor_enc:>12}")
+    print(f"{'detector (floor)':<22}{floor_ms:>12.2f}{1.0:>8.2f}"
+          f"{'-':>16}{'':>13}{floor_enc:>12}")
     for name, acc in rows.items():
         ms = 1000 * acc["s"] / n
         solved = acc["solved"] > 0

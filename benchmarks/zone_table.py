@@ -20,7 +20,7 @@ import numpy as np
 import pandas as pd
 from results import add_arguments, mirror_graph, publish
 
-from pipeline.config import SimulateConfig, ZonesConfig
+from pipeline.config import NoiseConfig, SimulateConfig, ZonesConfig
 from pipeline.router import RouteTable
 from pipeline.traffic.experiment import draw_traffic
 from pipeline.traffic.zone_experiment import METHODS, zone_table
@@ -36,13 +36,18 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--pbs-limit", type=float, default=30.0)
     parser.add_argument("--methods", default=",".join(METHODS))
+    parser.add_argument("--start-delay", type=float, default=60.0,
+                        help="simulate.noise.start_delay_mean_s of the noise methods")
+    parser.add_argument("--speed-dev", type=float, default=0.1,
+                        help="simulate.noise.speed_deviation of the noise methods")
     parser.add_argument("--out", default=None, help="also write the table as CSV here")
     parser.add_argument("--block", default="traffic",
                         help="docs/results.md block to write or check (traffic, traffic_lfpg, ...)")
     add_arguments(parser)
     args = parser.parse_args()
     graph = mirror_graph(args.airport)
-    sim = SimulateConfig(pairs=args.pairs, seed=args.seed, horizon_s=3600.0)
+    sim = SimulateConfig(pairs=args.pairs, seed=args.seed, horizon_s=3600.0, noise=NoiseConfig(
+        start_delay_mean_s=args.start_delay, speed_deviation=args.speed_dev))
     cfg = ZonesConfig(pbs_time_limit_s=args.pbs_limit)
     zones = ConflictZones.build(graph, sim.separation_m, piece_m=cfg.piece_m,
                                 strip_half_width_m=cfg.strip_half_width_m)
@@ -70,13 +75,16 @@ def main() -> None:
              "runway incursions": f"{r.get('runway_incursions', float('nan')):.2f}",
              "runway busy": f"{100 * r.get('runway_occupancy', float('nan')):.0f} %",
              "arrivals held": f"{r.get('arrival_holds', float('nan')):.2f}",
+             "deadlocked": "-" if pd.isna(r.get("deadlocked_share", float("nan")))
+                           else f"{100 * r['deadlocked_share']:.1f} %",
              "plan ms / aircraft": f"{r['plan_ms_per_aircraft']:.1f}"}
             for r in table.to_dict("records")]
     publish(args, "traffic" if args.block == "traffic" else args.block, rows, list(rows[0]),
             stable=("airport", "movements / h", "method", "samples", "unsolved"),
             note=f"Means per sample over {args.samples} seeded samples (95 % half-widths "
                  "after ±); every method on the same traffic; encounters by the exact "
-                 "detector.")
+                 f"detector; fcfs_open_loop and reactive under noise (start delay mean "
+                 f"{args.start_delay:g} s, speed ±{100 * args.speed_dev:g} %).")
     planned = table[table["method"] != "shared"]
     print(f"zone planners: {float(np.nansum(planned['encounters_per_100'])):g} encounters "
           f"per 100 movements, {float(np.nansum(planned['forbidden_waits'])):g} forbidden "

@@ -187,15 +187,14 @@ def list_endpoints(index: EndpointIndex, graph: StateGraph | None = None,
             runway = name.partition("@")[2] if category == "holding_position" else ""
             rows += [(name, shown, node, runway, np.nan, _use(index, shown, name, node))
                      for node in sorted(set(nodes))]
-    for runway in sorted(index.runways.values(), key=lambda r: (r.ref, r.name)):
+    for rwy in sorted(index.runways.values(), key=lambda r: (r.ref, r.name)):
         if kind in (None, "runway"):
-            rows.append((runway.name, "runway", runway.threshold, runway.ref,
-                         round(runway.bearing_deg, 1),
-                         _use(index, "runway", runway.name, runway.threshold)))
+            rows.append((rwy.name, "runway", rwy.threshold, rwy.ref, round(rwy.bearing_deg, 1),
+                         _use(index, "runway", rwy.name, rwy.threshold)))
         if kind in (None, "exit") and graph is not None:
-            rows += [(f"exit of {runway.name}", "exit", node, runway.name, round(heading, 1),
+            rows += [(f"exit of {rwy.name}", "exit", node, rwy.name, round(heading, 1),
                       str(int(index.net.node_ids[node])))
-                     for node, heading in exit_starts(graph, runway)]
+                     for node, heading in exit_starts(graph, rwy)]
     frame = pd.DataFrame(rows, columns=ENDPOINT_COLUMNS)
     frame["node_id"] = index.net.node_ids[frame["node_id"].to_numpy(np.int64)]
     return frame

@@ -98,9 +98,10 @@ def _pair(graph: StateGraph, stand: int, runway: Designator, departure: bool,
         if departure:
             if runway.name not in ends:
                 ends[runway.name] = _lineup(graph, runway)
-            if ends[runway.name] is None:
+            lineup = ends[runway.name]
+            if lineup is None:
                 return None
-            route = route_between(graph, [(stand, None)], ends[runway.name], runway.name)
+            route = route_between(graph, [(stand, None)], lineup, runway.name)
             return stand, int(route.nodes[-1])
         route = route_between(graph, list(exit_starts(graph, runway)), node_ends(graph, stand))
         return int(route.nodes[0]), stand

@@ -60,7 +60,8 @@ class ReferenceTaxiEnv:
         key = ref.replace(" ", "").upper() if isinstance(ref, str) else None
         if key in {c.replace(" ", "").upper() for c in p.closed}:
             return True
-        override = {r.replace(" ", "").upper(): d for r, d in p.oneway.items()}.get(key)
+        override = ({r.replace(" ", "").upper(): d for r, d in p.oneway.items()}.get(key)
+                    if key is not None else None)
         if override is None:
             return s % 2 == 1 and bool(self.graph.net.oneway[s // 2])
         drawn = (s % 2 == 0) == bool(segments["way_forward"].iloc[s // 2])

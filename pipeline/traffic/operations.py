@@ -240,16 +240,17 @@ class RunwayOps:
         """None (every landing window reserved) and each arrival runway."""
         return [None, *sorted({self.refs[int(r)] for r in self.runway[self.role == ARRIVAL]})]
 
-    def landing_windows(self, exclude_ref: str | None = None
+    def landing_windows(self, exclude_ref: str | None = None, only_ref: str | None = None
                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Occupancy (piece, start, end) of every arrival's runway before it leaves its exit.
 
         ``exclude_ref``: leave out the arrivals on that runway (an arrival there is
-        planned against the others only).
+        planned against the others only); ``only_ref``: only those.
         """
         sim = self.sim
         arrivals = [int(i) for i in np.flatnonzero(self.role == ARRIVAL)
-                    if exclude_ref is None or self.ref_of(int(i)) != exclude_ref]
+                    if (exclude_ref is None or self.ref_of(int(i)) != exclude_ref)
+                    and (only_ref is None or self.ref_of(int(i)) == only_ref)]
         lead = sim.final_approach_s + sim.landing_s
         return self._occupy([(int(i), self.scheduled_s[i] - lead, self.scheduled_s[i] - EPS)
                              for i in arrivals])

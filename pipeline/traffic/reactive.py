@@ -62,7 +62,8 @@ import heapq
 import logging
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
 
 import networkx as nx
 import numpy as np
@@ -71,8 +72,11 @@ from pipeline.config import NoiseConfig
 from pipeline.errors import RoutingError
 from pipeline.traffic.noise import sample_noise
 from pipeline.traffic.trajectory import Trajectories, build_trajectories
-from pipeline.traffic.zone_search import EPS, TimeModel, ZoneTable, _merge_by_key
+from pipeline.traffic.zone_search import EPS, TimeModel, ZoneTable, occupied_blocks
 from pipeline.traffic.zones import ConflictZones
+
+if TYPE_CHECKING:
+    from pipeline.traffic.operations import RunwayOps
 
 log = logging.getLogger(__name__)
 
@@ -149,18 +153,6 @@ def _touches(keys: np.ndarray, pieces: np.ndarray) -> bool:
     return bool((keys[at] == pieces).any())
 
 
-def occupied_blocks(zones: ConflictZones, pieces: np.ndarray, t0: np.ndarray,
-                    t1: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """What occupying ``pieces`` over ``[t0, t1]`` blocks: every close piece, widened by EPS,
-    merged per piece (the zone planners' rule, :meth:`ZoneTable.blocks`; finite times)."""
-    pieces = np.asarray(pieces, np.int64)
-    fan = zones.close_ptr[pieces + 1] - zones.close_ptr[pieces]
-    at = np.repeat(zones.close_ptr[pieces], fan) + (
-        np.arange(int(fan.sum())) - np.repeat(np.cumsum(fan) - fan, fan))
-    return _merge_by_key(zones.close_idx[at], np.repeat(np.asarray(t0, float) - EPS, fan),
-                         np.repeat(np.asarray(t1, float) + EPS, fan))
-
-
 class _Flight:
     """The event-driven state of one sample (see module doc)."""
 
@@ -191,6 +183,7 @@ class _Flight:
         self.waits = [[0.0] * len(r) for r in routes]
         self.batches: list[_Batch] = []  # every commit's blocks still in the future
         self.open: list[_Batch | None] = [None] * n  # each aircraft's open-ended blocks
+        self.exempt: list[set[int]] = [set() for _ in range(n)]  # fixed owners it ignores
         self.deadlocked = np.zeros(n, bool)
         self.cycles = 0
         self.leftover = 0
@@ -201,13 +194,15 @@ class _Flight:
         wait = self.wait_ok[route[:-1]]
         return [0, *(np.flatnonzero(wait) + 1).tolist(), len(route)]
 
-    def add_fixed(self, fixed: tuple[np.ndarray, np.ndarray, np.ndarray]) -> None:
+    def add_fixed(self, fixed: tuple[np.ndarray, np.ndarray, np.ndarray],
+                  owner: int = -1) -> None:
+        """Occupancy by something else; ``owner`` (< 0) names it for :attr:`exempt`."""
         piece, lo, hi = (np.asarray(a) for a in fixed)
         if len(piece) and not (np.isfinite(lo).all() and np.isfinite(hi).all()):
             raise RoutingError("fixed_blocks must have finite times; pass each occupancy's "
                                "start and end.")
         if len(piece):
-            self._store(-1, *occupied_blocks(self.zones, piece, lo, hi))
+            self._store(owner, *occupied_blocks(self.zones, piece, lo, hi))
 
     def _store(self, owner: int, key: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> _Batch:
         batch = _Batch(owner, key, lo, hi, float(hi.max()) if len(hi) else -INF)
@@ -218,7 +213,9 @@ class _Flight:
         j = self.stretch_ix[i]
         k0, k1 = self.bounds[i][j], self.bounds[i][j + 1]
         final = k1 == len(self.routes[i])
-        pieces, lo, hi = [], [], []
+        pieces: list[np.ndarray] = []
+        lo: list[np.ndarray] = []
+        hi: list[np.ndarray] = []
         t, first_enter = 0.0, 0.0
         for k in range(k0, k1):
             t += self.turn[i][k]
@@ -234,9 +231,8 @@ class _Flight:
             t += d
         if not final:
             hi[-1][-1] = INF  # it may wait at the stretch's end
-        elif self.after[i] is not None:
-            extra, seconds = self.after[i]
-            extra = np.asarray(extra, np.int64)
+        elif (after := self.after[i]) is not None:
+            extra, seconds = np.asarray(after[0], np.int64), after[1]
             if not np.isfinite(seconds):
                 raise RoutingError(f"after_arrival of aircraft {i} is not finite; pass seconds.")
             pieces.append(extra)
@@ -251,7 +247,7 @@ class _Flight:
         self.batches = [b for b in self.batches if b.top >= now]  # the past blocks nobody
         starts, ends = [], []
         for batch in self.batches:
-            if batch.owner == i:
+            if batch.owner == i or batch.owner in self.exempt[i]:
                 continue
             left = np.searchsorted(batch.key, st.pieces, "left")
             count = np.searchsorted(batch.key, st.pieces, "right") - left
@@ -405,8 +401,8 @@ def fly_reactive(zones: ConflictZones, model: TimeModel,
                  scheduled_s: Sequence[float] | np.ndarray, noise: NoiseConfig | None = None,
                  *, sample: int = 0,
                  fixed_blocks: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
-                 after_arrival: Sequence[tuple[np.ndarray, float] | None] | None = None
-                 ) -> ReactiveResult:
+                 after_arrival: Sequence[tuple[np.ndarray, float] | None] | None = None,
+                 ops: RunwayOps | None = None) -> ReactiveResult:
     """Fly one sample's routes under noise with the reactive rule (see module doc).
 
     Parameters
@@ -426,6 +422,14 @@ def fly_reactive(zones: ConflictZones, model: TimeModel,
     after_arrival
         Per aircraft ``None`` or ``(pieces, seconds)``: pieces it keeps occupying for
         ``seconds`` after it arrives (a take-off roll).
+    ops
+        Runway use (:mod:`pipeline.traffic.operations`), which fills both hooks: the
+        arrivals' landing windows (an arrival ignores those of its own runway, as the
+        planners do) and the departures' take-off rolls. An arrival's start delay is a
+        later landing known beforehand (its landing window moves with it); one that
+        holds at its exit beyond that is held in the air too, but that further move
+        of its window is not re-checked (``runway_incursions`` on the result counts
+        any overlap it causes).
 
     Raises
     ------
@@ -434,9 +438,9 @@ def fly_reactive(zones: ConflictZones, model: TimeModel,
     """
     tic = time.perf_counter()
     noise = noise or model.sim.noise
-    routes = [np.asarray(r, np.int64) for r in routes]
-    n = len(routes)
-    if any(len(r) == 0 for r in routes):
+    flown = [np.asarray(r, np.int64) for r in routes]
+    n = len(flown)
+    if any(len(r) == 0 for r in flown):
         raise RoutingError("fly_reactive needs a non-empty route per aircraft; drop the "
                            "aircraft that do not move.")
     if after_arrival is not None and len(after_arrival) != n:
@@ -444,19 +448,29 @@ def fly_reactive(zones: ConflictZones, model: TimeModel,
                            "pass one (or None) per aircraft.")
     scheduled = np.asarray(scheduled_s, float).reshape(n)
     drawn = sample_noise(noise, model.graph.net.n_segments, sample, n)
-    factors = drawn.leg_factors(routes)
-    flight = _Flight(zones, model, routes, scheduled, drawn.start_delay_s, factors,
+    factors = drawn.leg_factors(flown)
+    if ops is not None:
+        after_arrival = [ops.final_hold(i) for i in range(n)]
+        # an arrival's start delay is a later landing, known beforehand (its new ETA)
+        ops = replace(ops, scheduled_s=scheduled + drawn.start_delay_s)
+    flight = _Flight(zones, model, flown, scheduled, drawn.start_delay_s, factors,
                      after_arrival)
     if fixed_blocks is not None:
         flight.add_fixed(fixed_blocks)
+    if ops is not None:
+        for g, ref in enumerate(ops.table_keys()[1:]):  # one owner per arrival runway
+            flight.add_fixed(ops.landing_windows(only_ref=ref), owner=-2 - g)
+            for i in range(n):
+                if ops.table_key(i) == ref:
+                    flight.exempt[i].add(-2 - g)
     flight.run()
     legs = [flight.flown(i) for i in range(n)]
-    traj = build_trajectories(model.graph, [r[:k] for r, k in zip(routes, legs, strict=True)],
+    traj = build_trajectories(model.graph, [r[:k] for r, k in zip(flown, legs, strict=True)],
                               scheduled, model.sim,
                               waits=[np.asarray(w[:k]) for w, k in zip(flight.waits, legs,
                                                                         strict=True)],
                               sample=np.full(n, sample),
-                              origins=np.array([model.graph.tail[r[0]] for r in routes]),
+                              origins=np.array([model.graph.tail[r[0]] for r in flown]),
                               speed_factors=[f[:k] for f, k in zip(factors, legs, strict=True)])
     return ReactiveResult(traj, flight.deadlocked, flight.cycles, drawn.start_delay_s,
                           time.perf_counter() - tic)

@@ -235,7 +235,7 @@ def simulate_traffic(zones: ConflictZones, traffic: Traffic, routes: RouteTable,
         planner, fallback = "best_of_k", True
         plan = plan_sample(planner, zones, model, routes, traffic, 0, sim, zcfg)
     assert plan is not None  # only PBS gives up
-    planned, seconds = plan
+    planned, seconds = plan.traj, plan.seconds
     progress("simulate", 0, 3, step="encounters", aircraft=len(origin))
     ops = traffic.ops(zones, 0, sim)
     flights = {"shared": shared, sim.planner: planned}

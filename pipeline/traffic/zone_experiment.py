@@ -6,7 +6,12 @@ comparison) and is judged by the same exact detector:
 
 - ``shared``: the optimal routes, no control (the study);
 - ``fcfs``, ``sipp``, ``best_of_k``, ``pbs``: the zone planners
-  (:mod:`plan_fcfs`, :mod:`plan_sipp`, :mod:`plan_priority`, :mod:`plan_pbs`).
+  (:mod:`plan_fcfs`, :mod:`plan_sipp`, :mod:`plan_priority`, :mod:`plan_pbs`);
+- under execution noise (``simulate.noise``, :mod:`pipeline.traffic.noise`):
+  ``fcfs_open_loop`` (the FCFS plan executed as planned) and ``reactive`` (the
+  rule-based reactive layer, :mod:`pipeline.traffic.reactive`; its deadlocked
+  aircraft, removed where they stand, count in ``deadlocked_share`` and not in
+  the delays).
 
 Per sample: encounters per 100 movements, aircraft with a loss of separation
 (share), minimum distance, mean and 95th-percentile delay (free flow is the
@@ -35,17 +40,19 @@ from pipeline.errors import AirgroundError
 from pipeline.progress import ProgressCallback, no_progress
 from pipeline.router import RouteTable
 from pipeline.traffic.experiment import Traffic
+from pipeline.traffic.noise import execute_open_loop
 from pipeline.traffic.operations import RunwayOps, runway_incursions
 from pipeline.traffic.plan_fcfs import plan_fcfs
 from pipeline.traffic.plan_pbs import plan_pbs
 from pipeline.traffic.plan_priority import plan_best_of_k
 from pipeline.traffic.plan_sipp import plan_sipp
+from pipeline.traffic.reactive import fly_reactive
 from pipeline.traffic.separation import detect_encounters
 from pipeline.traffic.trajectory import Trajectories, build_trajectories
 from pipeline.traffic.zone_search import TimeModel, delays_s, free_flow_s
 from pipeline.traffic.zones import ConflictZones, waiting_allowed
 
-METHODS = ("shared", "fcfs", "sipp", "best_of_k", "pbs")
+METHODS = ("shared", "fcfs", "sipp", "best_of_k", "pbs", "fcfs_open_loop", "reactive")
 
 
 def sample_figures(zones: ConflictZones, traj: Trajectories, free_flow: np.ndarray,
@@ -132,15 +139,28 @@ class _Planning:
     route_fn: Callable[[np.ndarray, np.ndarray], list[np.ndarray]] | None = None
 
 
+@dataclass(frozen=True)
+class Flown:
+    """One sample flown one way: trajectories, planning (or flying) seconds, deadlocks."""
+
+    traj: Trajectories
+    seconds: float
+    deadlocked: np.ndarray | None = None
+
+
 def plan_sample(method: str, zones: ConflictZones, model: TimeModel, routes: RouteTable,
                 traffic: Traffic, s: int, sim: SimulateConfig, cfg: ZonesConfig,
                 route_fn: Callable[[np.ndarray, np.ndarray], list[np.ndarray]] | None = None
-                ) -> tuple[Trajectories, float] | None:
-    """Fly sample ``s`` of ``traffic`` one way: its trajectories and planning seconds.
+                ) -> Flown | None:
+    """Fly sample ``s`` of ``traffic`` one way (see module doc).
 
     ``shared`` flies ``route_fn(origins, destinations)`` (a policy's rollout; the
-    router's routes by default) with no control. None when the method found no
-    plan (PBS past its time limit).
+    router's routes by default) with no control; ``fcfs_open_loop`` executes the
+    FCFS plan under ``simulate.noise`` without knowing it
+    (:func:`~pipeline.traffic.noise.execute_open_loop`); ``reactive`` flies the
+    fastest routes under that noise with the rule-based reactive layer
+    (:func:`~pipeline.traffic.reactive.fly_reactive`). None when the method found
+    no plan (PBS past its time limit).
     """
     o, d, t = traffic.origin[s], traffic.destination[s], traffic.scheduled_s[s]
     ops = traffic.ops(zones, s, sim)
@@ -149,7 +169,14 @@ def plan_sample(method: str, zones: ConflictZones, model: TimeModel, routes: Rou
         flown = (route_fn or routes.routes)(o, d)
         traj = build_trajectories(zones.graph, flown, t, sim, sample=np.full(len(o), s),
                                   origins=o)
-        return traj, time.perf_counter() - tic
+        return Flown(traj, time.perf_counter() - tic)
+    if method == "reactive":
+        fastest = [model.fastest_route(int(a), int(b)) for a, b in zip(o, d, strict=True)]
+        react = fly_reactive(zones, model, fastest, t, sim.noise, sample=s, ops=ops)
+        return Flown(react.traj, time.perf_counter() - tic, react.deadlocked)
+    if method == "fcfs_open_loop":
+        plan = plan_fcfs(zones, model, o, d, t, sample=s, cfg=cfg, ops=ops)
+        return Flown(execute_open_loop(zones.graph, plan.traj, sim.noise, sim), plan.seconds)
     if method == "fcfs":
         res = plan_fcfs(zones, model, o, d, t, sample=s, cfg=cfg, ops=ops)
     elif method == "sipp":
@@ -163,7 +190,7 @@ def plan_sample(method: str, zones: ConflictZones, model: TimeModel, routes: Rou
         res = found
     else:
         raise ValueError(f"unknown method {method!r}")
-    return res.traj, res.seconds
+    return Flown(res.traj, res.seconds)
 
 
 def plan_chunk(planning: _Planning, samples: tuple[int, int]) -> dict[str, list[dict | None]]:
@@ -178,8 +205,13 @@ def plan_chunk(planning: _Planning, samples: tuple[int, int]) -> dict[str, list[
         for method in planning.methods:
             flown = plan_sample(method, zones, model, planning.routes, traffic, s, sim,
                                 planning.cfg, planning.route_fn)
-            out[method].append(None if flown is None else sample_figures(
-                zones, flown[0], free, flown[1], sim, ops, d))
+            if flown is None:
+                out[method].append(None)
+                continue
+            figures = sample_figures(zones, flown.traj, free, flown.seconds, sim, ops, d)
+            if flown.deadlocked is not None:
+                figures["deadlocked_share"] = float(flown.deadlocked.mean())
+            out[method].append(figures)
     return out
 
 

@@ -168,9 +168,8 @@ class ZoneTable:
 
     def occupied_blocks(self, pieces: np.ndarray, t0: np.ndarray, t1: np.ndarray
                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """What occupying ``pieces`` over ``[t0, t1]`` blocks: every close piece, merged."""
-        target, lo, hi = fan_out(self.zones, pieces, t0, t1)
-        return _merge_by_key(target, lo - EPS, hi + EPS)
+        """What occupying ``pieces`` over ``[t0, t1]`` blocks (:func:`occupied_blocks`)."""
+        return occupied_blocks(self.zones, pieces, t0, t1)
 
     def add(self, traj: Trajectories) -> None:
         """Reserve what a planned aircraft occupies: block every close piece meanwhile."""
@@ -283,6 +282,15 @@ def _intersect(a: list[tuple[float, float]], b: list[tuple[float, float]]
         else:
             j += 1
     return out
+
+
+def occupied_blocks(zones: ConflictZones, pieces: np.ndarray, t0: np.ndarray, t1: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """What occupying ``pieces`` over ``[t0, t1]`` blocks: every close piece, its interval
+    widened by :data:`EPS`, merged per piece (the one blocking rule of the planners and
+    the reactive layer)."""
+    target, lo, hi = fan_out(zones, pieces, np.asarray(t0, float), np.asarray(t1, float))
+    return _merge_by_key(target, lo - EPS, hi + EPS)
 
 
 def join_blocks(*parts: tuple[np.ndarray, np.ndarray, np.ndarray]

@@ -28,7 +28,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from pipeline.config import SimulateConfig, ZonesConfig
+from pipeline.config import NoiseConfig, SimulateConfig, ZonesConfig
 from pipeline.cost_model import StateGraph
 from pipeline.router import RouteTable
 from pipeline.traffic.experiment import Traffic, draw_traffic
@@ -36,6 +36,7 @@ from pipeline.traffic.plan_fcfs import plan_fcfs
 from pipeline.traffic.plan_pbs import plan_pbs
 from pipeline.traffic.plan_priority import plan_best_of_k
 from pipeline.traffic.plan_sipp import plan_sipp
+from pipeline.traffic.reactive import fly_reactive
 from pipeline.traffic.separation import detect_encounters
 from pipeline.traffic.trajectory import Trajectories, build_trajectories
 from pipeline.traffic.zone_search import TimeModel
@@ -263,3 +264,24 @@ def test_every_planner_keeps_60_m_by_the_checker(graphs, route_tables, zones, ai
         if pairs == "operational":
             bad = runway_check(graph, traffic, plan.traj, sim)
             assert bad.empty, f"{name}: runway occupied\n{bad.head(20).to_string()}"
+    # the reactive layer under noise, on the fastest routes: no encounter either
+    noisy = sim.model_copy(update={"noise": NoiseConfig(start_delay_mean_s=60.0,
+                                                        speed_deviation=0.1)})
+    model = TimeModel(graph, noisy)
+    fastest = [model.fastest_route(int(o), int(d))
+               for o, d in zip(traffic.origin[0], traffic.destination[0], strict=True)]
+    react = fly_reactive(zones[airport], model, fastest, traffic.scheduled_s[0], sample=0,
+                         ops=ops)
+    assert sampled_encounters(react.traj.legs_frame(graph), segments).empty
+    if pairs == "operational":
+        # an arrival's landing window ends when it leaves its exit; the reactive layer
+        # knows its delayed landing beforehand (the start delay) but not a further hold
+        # at its exit (documented): only such arrivals' windows may be intruded upon
+        exit_s = np.where(traffic.role[0] == 2, react.traj.start_s, traffic.scheduled_s[0])
+        late = Traffic(traffic.origin, traffic.destination, exit_s[None, :], traffic.role,
+                       traffic.runway, traffic.runways, traffic.refs)
+        bad = runway_check(graph, late, react.traj, sim)
+        eta = traffic.scheduled_s[0] + react.start_delay_s
+        held = set(np.flatnonzero((traffic.role[0] == 2)
+                                  & (react.traj.start_s > eta + 1e-6)).tolist())
+        assert set(bad["user"]) <= held, f"reactive: runway occupied\n{bad.head(20)}"
