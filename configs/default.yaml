@@ -149,6 +149,7 @@ multi:
   num_envs: 64  # Episodes stepped together.
   total_frames: 120000  # Aircraft-steps of continued training (done aircraft waiting for the others included).
   alpha: 1.0  # Difficulty coefficient (step budget ceil(alpha * SP_nodes) per aircraft).
+  other_airport: false  # Continue a policy on a graph of an airport it was not trained on (refused by default: latest may be another airport's graph).
 
 # validate: seeded scenarios against the optimal router, and the CI thresholds.
 validate:

@@ -445,6 +445,9 @@ class MultiConfig(Section):
                                           "aircraft waiting for the others included).")
     alpha: float = Field(1.0, ge=1, description="Difficulty coefficient (step budget "
                                                 "ceil(alpha * SP_nodes) per aircraft).")
+    other_airport: bool = Field(
+        False, description="Continue a policy on a graph of an airport it was not trained "
+        "on (refused by default: latest may be another airport's graph).")
 
 
 # --- interop (issue 13): TorchRL loggers for train, traffic-style tracks for simulate ---

@@ -101,7 +101,8 @@ def summarize(delta: Any, ratio: Any, exact: Any, reached: Any) -> dict[str, Any
         raise ValueError("summarize needs at least one scenario")
     return {
         "scenarios": len(delta),
-        "delta_mean": float(delta.mean()),
+        # a float mean of equal values can fall an ulp outside them: keep it within
+        "delta_mean": float(np.clip(delta.mean(), delta.min(), delta.max())),
         "delta_std": float(delta.std(ddof=0)),
         "delta_min": float(delta.min()),
         "delta_median": float(np.median(delta)),

@@ -13,6 +13,7 @@ from cli.common import (
     config_from,
     console,
     examples,
+    graph_ids,
     print_json,
     progress,
     state_of,
@@ -45,7 +46,8 @@ def train_multi_command(
         return
     verb = "reused (up to date; --force to redo)" if reused else "wrote"
     rows = {k: v for k, v in artifact.summary.items() if not isinstance(v, list | dict)}
-    console.print(summary_table(f"train-multi {artifact.label}: {verb} {artifact.path}", rows))
+    console.print(summary_table(f"train-multi {artifact.label} on {graph_ids(artifact)}: "
+                                f"{verb} {artifact.path}", rows))
 
 
 def register(app: typer.Typer) -> None:

@@ -32,7 +32,7 @@ from torchrl.modules import MaskedCategorical, ProbabilisticActor
 
 from pipeline.artifacts import ArtifactStore, StageResult
 from pipeline.config import Config, ModelConfig, RouteConfig, section_dict
-from pipeline.errors import TrainingError
+from pipeline.errors import TrainingError, UsageError
 from pipeline.network import load_network
 from pipeline.progress import ProgressCallback, no_progress
 from pipeline.rl.env import Rewards
@@ -149,6 +149,15 @@ def multi_train_loop(cfg: Config, tables: Any, actor_net: torch.nn.Module,
     return rows
 
 
+def _trained_airports(art: Any) -> list[str]:
+    """The airports a policy was trained on: its summary's, else its graph inputs' labels."""
+    found = list(art.summary.get("airports") or [])
+    if not found:
+        found = [i["artifact_id"].rsplit("-", 1)[0] for i in art.manifest.get("inputs", [])
+                 if i.get("stage") == "annotate-segments"]
+    return found
+
+
 def run_train_multi(store: ArtifactStore, cfg: Config, *, policy_ref: str | None = None,
                     graph_ref: str = "latest", force: bool = False,
                     progress: ProgressCallback = no_progress) -> StageResult:
@@ -158,6 +167,9 @@ def run_train_multi(store: ArtifactStore, cfg: Config, *, policy_ref: str | None
     ------
     ArtifactError
         Missing graph or policy.
+    UsageError
+        The graph is of an airport the policy was not trained on (unless
+        ``multi.other_airport``).
     TrainingError
         The graph does not fit the policy's signature, or no reachable pair.
     """
@@ -174,6 +186,14 @@ def run_train_multi(store: ArtifactStore, cfg: Config, *, policy_ref: str | None
 
     policy = load_policy(store, policy_ref or cfg.multi.policy)
     net, graph_art = load_network(store, graph_ref)
+    parent = policy.artifact
+    trained = _trained_airports(parent) if parent is not None else []
+    if parent is not None and trained and graph_art.label not in trained \
+            and not cfg.multi.other_airport:
+        raise UsageError(
+            f"policy {parent.id} was trained on {', '.join(trained)}, but graph "
+            f"{graph_art.id} is {graph_art.label}; pass --graph with a {trained[0]} graph, or "
+            "--set multi.other_airport=true to continue it at another airport.")
     sig = policy.signature
     cfg = cfg.model_copy(update={
         "model": ModelConfig(**sig["model"]), "route": RouteConfig(**sig["cost_model"]),

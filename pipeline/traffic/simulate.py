@@ -55,6 +55,7 @@ Artifact (stage ``simulate``, schema 3):
 from __future__ import annotations
 
 import logging
+import shutil
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -62,7 +63,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from pipeline.artifacts import ArtifactStore, StageResult, sha256_file
+from pipeline.artifacts import CACHE, ArtifactStore, StageResult, sha256_file
 from pipeline.config import Config, SimulateConfig, ZonesConfig, section_dict, validate_config
 from pipeline.cost_model import StateGraph
 from pipeline.errors import InputDataError, UsageError
@@ -175,14 +176,16 @@ def run_simulate(store: ArtifactStore, config: Config, policy_ref: str = "latest
             graph.net.segments, graph.net.node_ids,
             {m: t.routes() for m, t in methods.items()}), names))
         summary = dict(flight.summary)
+        chunks = store.root / CACHE / f"simulate-{writer.fingerprint}"
         if samples is not None:
             table = experiment_table(zones, routes, sim, zcfg, config, progress,
                                      route_fn=route_function(graph, policy, routes,
                                                              sim.step_limit_alpha),
-                                     route_source=route_source_name(policy))
+                                     route_source=route_source_name(policy), cache_dir=chunks)
             writer.write_table("experiment.parquet", table)
             summary["experiment_rows"] = len(table)
         result = store.finish(writer, summary)
+    shutil.rmtree(chunks, ignore_errors=True)  # the artifact holds the table now
     progress("simulate", 3, 3, step="done")
     return result
 
@@ -190,17 +193,20 @@ def run_simulate(store: ArtifactStore, config: Config, policy_ref: str = "latest
 def experiment_table(zones: ConflictZones, routes: RouteTable, sim: SimulateConfig,
                      zcfg: ZonesConfig, config: Config,
                      progress: ProgressCallback = no_progress, *, route_fn: Any = None,
-                     route_source: str = ROUTER) -> pd.DataFrame:
+                     route_source: str = ROUTER, cache_dir: Path | None = None) -> pd.DataFrame:
     """The planners' table for every size in ``simulate.sizes`` (seed ``simulate.seed + size``).
 
-    ``route_fn``: the shared rows' routes (:func:`route_function`).
+    ``route_fn``: the shared rows' routes (:func:`route_function`); ``cache_dir``: where
+    finished chunks are kept, one folder per size (a re-run of an interrupted
+    ``simulate --samples`` re-plans only the rest).
     """
     parts = []
     for n in sim.sizes:
         traffic = draw_traffic(routes, n, sim.samples, sim, seed=sim.seed + n)
         table = zone_table(zones, routes, traffic, sim, zcfg, sim.methods,
                            execution=config.execution, progress=progress, route_fn=route_fn,
-                           route_source=route_source)
+                           route_source=route_source,
+                           cache_dir=None if cache_dir is None else cache_dir / f"size-{n}")
         parts.append(table.assign(aircraft=n))
         log.info("Planned %s samples of %d aircraft with %s", f"{sim.samples:,}", n,
                  ", ".join(sim.methods))

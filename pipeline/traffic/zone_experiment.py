@@ -28,9 +28,12 @@ PBS's figures.
 
 from __future__ import annotations
 
+import json
+import os
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -137,6 +140,7 @@ class _Planning:
     cfg: ZonesConfig
     methods: tuple[str, ...]
     route_fn: Callable[[np.ndarray, np.ndarray], list[np.ndarray]] | None = None
+    cache_dir: Path | None = None
 
 
 @dataclass(frozen=True)
@@ -194,7 +198,31 @@ def plan_sample(method: str, zones: ConflictZones, model: TimeModel, routes: Rou
 
 
 def plan_chunk(planning: _Planning, samples: tuple[int, int]) -> dict[str, list[dict | None]]:
-    """Figures of samples ``[lo, hi)`` for every method (None: no plan): a chunk task."""
+    """Figures of samples ``[lo, hi)`` for every method (None: no plan): a chunk task.
+
+    With ``planning.cache_dir`` the result is also written there (atomically, one
+    JSON file per chunk) and read back instead of recomputed, so a run that was
+    interrupted or failed re-plans only the chunks it had not finished.
+    """
+    done = _chunk_file(planning, samples)
+    if done is not None and done.exists():
+        return json.loads(done.read_text(encoding="utf-8"))
+    out = _plan_chunk(planning, samples)
+    if done is not None:
+        done.parent.mkdir(parents=True, exist_ok=True)
+        part = done.with_suffix(f".{os.getpid()}.part")
+        part.write_text(json.dumps(out), encoding="utf-8")
+        os.replace(part, done)
+    return out
+
+
+def _chunk_file(planning: _Planning, samples: tuple[int, int]) -> Path | None:
+    if planning.cache_dir is None:
+        return None
+    return planning.cache_dir / f"chunk-{samples[0]}-{samples[1]}.json"
+
+
+def _plan_chunk(planning: _Planning, samples: tuple[int, int]) -> dict[str, list[dict | None]]:
     zones, sim, traffic = planning.zones, planning.sim, planning.traffic
     model = TimeModel(zones.graph, sim)
     out: dict[str, list[dict | None]] = {m: [] for m in planning.methods}
@@ -220,11 +248,14 @@ def zone_table(zones: ConflictZones, routes: RouteTable, traffic: Traffic,
                methods: Sequence[str] = METHODS, execution: ExecutionConfig | None = None,
                progress: ProgressCallback = no_progress,
                route_fn: Callable[[np.ndarray, np.ndarray], list[np.ndarray]] | None = None,
-               route_source: str = "router") -> pd.DataFrame:
+               route_source: str = "router", cache_dir: Path | None = None) -> pd.DataFrame:
     """One row per method over every sample of ``traffic`` (see module doc).
 
     ``route_fn``: the ``shared`` rows' routes (a policy's rollout, recorded as
-    ``route_source``); the router's by default.
+    ``route_source``); the router's by default. ``cache_dir``: where finished chunks
+    are kept (:func:`plan_chunk`); the caller names it after everything the table
+    depends on. Figures read back from it equal the computed ones (JSON floats
+    round-trip exactly).
 
     Samples are flown in chunks of ``execution.chunk_samples`` on the
     ``execution`` engine (:func:`pipeline.execution.map_tasks`); the table does
@@ -245,7 +276,7 @@ def zone_table(zones: ConflictZones, routes: RouteTable, traffic: Traffic,
     from pipeline.execution import map_tasks
 
     execution = execution or ExecutionConfig()
-    planning = _Planning(zones, routes, traffic, sim, cfg, tuple(methods), route_fn)
+    planning = _Planning(zones, routes, traffic, sim, cfg, tuple(methods), route_fn, cache_dir)
     step = execution.chunk_samples
     chunks = [(lo, min(lo + step, traffic.n_samples)) for lo in range(0, traffic.n_samples, step)]
     outcomes = map_tasks(plan_chunk, chunks, execution, context=planning,

@@ -51,3 +51,21 @@ def test_continued_training_writes_a_policy_artifact_from_the_parent(store: Arti
     assert int(child.actor_net(obs).argmax()) == 0
     again = run_train_multi(store, cfg, policy_ref=parent.id)
     assert again.reused and again.artifact.id == art.id
+
+
+def test_a_policy_of_another_airport_is_refused_unless_told(store: ArtifactStore):
+    from pipeline.errors import UsageError
+
+    grid = store.resolve("annotate-segments", "latest")
+    parent = hand_policy(store, "oracle", inputs=(grid,))  # trained on GRID
+    other = write_graph(store, "GRID2", GRID_NODES, GRID_SEGMENTS)  # now the latest graph
+    cfg = load_config(overrides=["multi.total_frames=400", "collector.frames_per_batch=400",
+                                 "multi.num_envs=4", "loss.mini_batch_size=100",
+                                 "loss.ppo_epochs=1", "train.eval_pairs=20",
+                                 "env.destinations_per_airport=16",
+                                 "env.departures_per_destination=8"])
+    with pytest.raises(UsageError, match=rf"trained on GRID, but graph {other.id} is GRID2"):
+        run_train_multi(store, cfg, policy_ref=parent.id)
+    told = cfg.model_copy(update={"multi": cfg.multi.model_copy(update={"other_airport": True})})
+    art = run_train_multi(store, told, policy_ref=parent.id).artifact
+    assert art.label == "GRID2" and art.summary["started_from"] == parent.id

@@ -13,6 +13,7 @@ import pytest
 
 from pipeline.artifacts import ArtifactStore
 from pipeline.config import load_config
+from pipeline.cost_model import StateGraph
 from pipeline.errors import InputDataError, UsageError
 from pipeline.traffic.simulate import run_simulate
 from tests.figures import assert_drawn, colour_pixels, over_white
@@ -146,3 +147,41 @@ def test_aircraft_whose_policy_never_moves_is_not_reached_and_the_run_goes_on(
 
     for draw in (aircraft_routes_figure, time_distance_figure):  # nobody moved: empty plots
         assert_drawn(draw(art, tmp_path / f"{draw.__name__}.png", dpi=40))  # axes, no crash
+
+
+def test_planners_table_reuses_finished_chunks(store: ArtifactStore, tmp_path: Path):
+    """An interrupted ``simulate --samples`` re-plans only the chunks it had not finished."""
+    import json
+
+    from pipeline.config import Config, ExecutionConfig, SimulateConfig
+    from pipeline.network import load_network
+    from pipeline.router import RouteTable
+    from pipeline.traffic.experiment import draw_traffic
+    from pipeline.traffic.zone_experiment import _Planning, plan_chunk, zone_table
+    from pipeline.traffic.zones import ConflictZones
+
+    graph = StateGraph.build(load_network(store)[0])
+    zones, routes = ConflictZones.build(graph, 60.0), RouteTable(graph)
+    sim = SimulateConfig(pairs="random", horizon_s=60.0)
+    traffic = draw_traffic(routes, 6, 4, sim)
+    cfg, run = Config().zones, ExecutionConfig(chunk_samples=2)
+    methods = ("shared", "fcfs")
+    plain = zone_table(zones, routes, traffic, sim, cfg, methods, execution=run)
+    cache = tmp_path / "chunks"
+    # the first run stopped after its first chunk: that chunk's figures are on disk
+    plan_chunk(_Planning(zones, routes, traffic, sim, cfg, methods, None, cache), (0, 2))
+    assert sorted(p.name for p in cache.iterdir()) == ["chunk-0-2.json"]
+    again = zone_table(zones, routes, traffic, sim, cfg, methods, execution=run, cache_dir=cache)
+    timing = ["plan_ms_per_aircraft"]
+    pd.testing.assert_frame_equal(plain.drop(columns=timing), again.drop(columns=timing),
+                                  check_exact=True)
+    assert sorted(p.name for p in cache.iterdir()) == ["chunk-0-2.json", "chunk-2-4.json"]
+    # what is read back is the file's: a changed figure shows in the next table
+    done = json.loads((cache / "chunk-0-2.json").read_text())
+    done["shared"][0]["encounters_per_100"] += 400.0
+    (cache / "chunk-0-2.json").write_text(json.dumps(done))
+    moved = zone_table(zones, routes, traffic, sim, cfg, methods, execution=run, cache_dir=cache)
+    def shared(table: pd.DataFrame) -> float:
+        return float(table.loc[table["method"] == "shared", "encounters_per_100"].iloc[0])
+
+    assert shared(moved) == pytest.approx(shared(plain) + 100.0)  # +400 in one of 4 samples
