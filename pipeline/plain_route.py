@@ -81,8 +81,8 @@ def plain_routes(graph: StateGraph, origins: np.ndarray, destinations: np.ndarra
     # explicit zeros are edges for csgraph (see pipeline.router); each pair appears once
     adj = csr_matrix((np.concatenate([net.length_m[seg], net.length_m[seg]]),
                       (np.concatenate([u, v]), np.concatenate([v, u]))), shape=(n, n))
-    seg_of = {(int(a), int(b)): int(k) for a, b, k in zip(u, v, seg, strict=True)}
-    seg_of.update({(b, a): k for (a, b), k in list(seg_of.items())})
+    seg_of = dict(zip(zip(u.tolist(), v.tolist(), strict=True), seg.tolist(), strict=True))
+    seg_of.update(zip(zip(v.tolist(), u.tolist(), strict=True), seg.tolist(), strict=True))
     origins = np.asarray(origins, np.int64).reshape(-1)
     destinations = np.asarray(destinations, np.int64).reshape(-1)
     unique = np.unique(origins)
