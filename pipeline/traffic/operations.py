@@ -277,6 +277,12 @@ class RunwayOps:
             return None
         return self.pieces[int(self.runway[i])], self.sim.takeoff_s
 
+    def start_hold(self, i: int) -> tuple[np.ndarray, float] | None:
+        """An arrival's runway pieces and landing window length (what a later start needs)."""
+        if self.role[i] != ARRIVAL:
+            return None
+        return self.pieces[int(self.runway[i])], self.sim.final_approach_s + self.sim.landing_s
+
     def held_s(self, i: int, start_s: float) -> float:
         """Seconds arrival ``i`` lands later than scheduled (0 for the others)."""
         if self.role[i] != ARRIVAL or not np.isfinite(start_s):

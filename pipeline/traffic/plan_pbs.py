@@ -99,13 +99,16 @@ class _PBS:
         for h in sorted(higher):
             table.add_blocks(self.blocks(table, h, node))
         hold = self.ops.final_hold(i) if self.ops is not None else None
+        landing = self.ops.start_hold(i) if self.ops is not None else None
         try:
             return plan_one(table, self.model, self.o[i], self.d[i], self.t[i],
-                            max_expansions=self.cfg.max_expansions, final_hold=hold)
+                            max_expansions=self.cfg.max_expansions, final_hold=hold,
+                            start_hold=landing)
         except RoutingError:
             route = self.model.fastest_route(self.o[i], self.d[i])
             return plan_one(table, self.model, self.o[i], self.d[i], self.t[i], route=route,
-                            max_expansions=100 * self.cfg.max_expansions, final_hold=hold)
+                            max_expansions=100 * self.cfg.max_expansions, final_hold=hold,
+                            start_hold=landing)
 
     def ancestors(self, above: dict[int, set[int]], i: int) -> set[int]:
         seen: set[int] = set()

@@ -382,7 +382,8 @@ class ZonePlan:
 def plan_one(table: ZoneTable, model: TimeModel, origin: int, destination: int,
              scheduled_s: float, *, route: Sequence[int] | None = None,
              max_expansions: int = 20_000,
-             final_hold: tuple[np.ndarray, float] | None = None) -> ZonePlan:
+             final_hold: tuple[np.ndarray, float] | None = None,
+             start_hold: tuple[np.ndarray, float] | None = None) -> ZonePlan:
     """Earliest-arrival plan of one aircraft through the reservations (see module doc).
 
     Parameters
@@ -394,6 +395,11 @@ def plan_one(table: ZoneTable, model: TimeModel, origin: int, destination: int,
         occupying those pieces that long (a departure's take-off roll,
         :meth:`~pipeline.traffic.operations.RunwayOps.final_hold`), so the last
         state is entered only when they are free for it.
+    start_hold
+        ``(pieces, seconds)``: an arrival's runway pieces and landing window
+        (:meth:`~pipeline.traffic.operations.RunwayOps.start_hold`). It starts at
+        ``scheduled_s`` (its window was reserved beforehand) or, held in the air, at a
+        later time when those pieces are free for the ``seconds`` before it.
 
     Raises
     ------
@@ -432,9 +438,18 @@ def plan_one(table: ZoneTable, model: TimeModel, origin: int, destination: int,
     first = first[graph.enabled[first]]
     if on_route is not None and route is not None:
         first = first[first == int(route[0])]
+    def start_windows(state: int, duration: float) -> list[tuple[float, float]]:
+        free = windows(state, duration)
+        if start_hold is None:
+            return free
+        on_time = _intersect(free, [(scheduled_s, scheduled_s + 1e-9)])
+        later = _intersect(free, table.hold_windows(start_hold[0], -start_hold[1],
+                                                    start_hold[1]))
+        return sorted(on_time + [w for w in later if w[1] > scheduled_s + 1e-9])
+
     for s in first.tolist():
         speed = float(model.start_speed[s])
-        for w0, w1 in windows(s, float(graph.length_m[s]) / speed):
+        for w0, w1 in start_windows(s, float(graph.length_m[s]) / speed):
             if w1 > scheduled_s:
                 t_dep = max(w0, scheduled_s)
                 push(s, t_dep, w1 - t_dep, -1, speed)
@@ -543,15 +558,18 @@ def plan_in_order(zones: ConflictZones, model: TimeModel, origins: Sequence[int]
         o, d, t = int(origins[i]), int(destinations[i]), float(scheduled_s[i])
         fastest = model.fastest_route(o, d)
         hold = ops.final_hold(int(i)) if ops is not None else None
+        landing = ops.start_hold(int(i)) if ops is not None else None
         try:
             plan = plan_one(table, model, o, d, t, route=fastest if fixed_routes else None,
-                            max_expansions=max_expansions, final_hold=hold)
+                            max_expansions=max_expansions, final_hold=hold,
+                            start_hold=landing)
         except RoutingError:
             if fixed_routes:
                 raise
             # the free search ran out of budget: the fastest route's waits (complete, small)
             plan = plan_one(table, model, o, d, t, route=fastest,
-                            max_expansions=100 * max_expansions, final_hold=hold)
+                            max_expansions=100 * max_expansions, final_hold=hold,
+                            start_hold=landing)
             plan = replace(plan, fallback=True)
         plans[i] = plan
         legs = build_trajectories(model.graph, [plan.states], [t], sim,
