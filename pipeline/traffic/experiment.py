@@ -16,6 +16,7 @@ whatever flies it (paired comparisons); how it is flown is
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pandas as pd
@@ -23,6 +24,10 @@ import pandas as pd
 from pipeline.config import SimulateConfig
 from pipeline.errors import GraphError
 from pipeline.router import RouteTable
+
+if TYPE_CHECKING:
+    from pipeline.traffic.operations import RunwayOps
+    from pipeline.traffic.zones import ConflictZones
 
 DEPARTURE_KINDS = ("stand", "gate")
 
@@ -59,7 +64,7 @@ class Traffic:
         return Traffic(self.origin[lo:hi], self.destination[lo:hi], self.scheduled_s[lo:hi],
                        role, runway, self.runways, self.refs)
 
-    def ops(self, zones, s: int, sim: SimulateConfig):
+    def ops(self, zones: ConflictZones, s: int, sim: SimulateConfig) -> RunwayOps | None:
         """The runway use of sample ``s`` (:class:`~pipeline.traffic.operations.RunwayOps`),
         None for traffic without runways."""
         from pipeline.traffic.operations import RunwayOps

@@ -36,6 +36,7 @@ plans have none; the tests check it with an independent sampler).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pandas as pd
@@ -51,6 +52,10 @@ from pipeline.runways import (
     normalise,
     normalise_designator,
 )
+
+if TYPE_CHECKING:
+    from pipeline.traffic.trajectory import Trajectories
+    from pipeline.traffic.zones import ConflictZones
 
 NONE, DEPARTURE, ARRIVAL = 0, 1, 2
 ROLE_NAMES = {NONE: "other", DEPARTURE: "departure", ARRIVAL: "arrival"}
@@ -179,7 +184,7 @@ def space_arrivals(scheduled_s: np.ndarray, role: np.ndarray, runway: np.ndarray
     return out
 
 
-def runway_pieces(zones, ref: str) -> np.ndarray:
+def runway_pieces(zones: ConflictZones, ref: str) -> np.ndarray:
     """Zone pieces of the segments of runway ``ref`` (normalised ref)."""
     seg = zones.graph.net.segments
     if "aeroway" not in seg or "ref" not in seg:
@@ -217,7 +222,7 @@ class RunwayOps:
     sim: SimulateConfig
 
     @classmethod
-    def of(cls, zones, role: np.ndarray | None, runway: np.ndarray | None,
+    def of(cls, zones: ConflictZones, role: np.ndarray | None, runway: np.ndarray | None,
            refs: tuple[str, ...], scheduled_s: np.ndarray, sim: SimulateConfig
            ) -> RunwayOps | None:
         """The ops of one sample; None when no aircraft uses a runway."""
@@ -227,6 +232,11 @@ class RunwayOps:
         pieces = {int(r): _cached_pieces(zones, refs[int(r)]) for r in used}
         return cls(np.asarray(role, np.int8), np.asarray(runway, np.int64),
                    np.asarray(scheduled_s, float), tuple(refs), pieces, sim)
+
+    @property
+    def window_s(self) -> float:
+        """Length of a landing window: short final, then touchdown to vacating."""
+        return self.sim.final_approach_s + self.sim.landing_s
 
     def ref_of(self, i: int) -> str | None:
         """The runway aircraft ``i`` uses, None for none."""
@@ -247,13 +257,11 @@ class RunwayOps:
         ``exclude_ref``: leave out the arrivals on that runway (an arrival there is
         planned against the others only); ``only_ref``: only those.
         """
-        sim = self.sim
         arrivals = [int(i) for i in np.flatnonzero(self.role == ARRIVAL)
                     if (exclude_ref is None or self.ref_of(int(i)) != exclude_ref)
                     and (only_ref is None or self.ref_of(int(i)) == only_ref)]
-        lead = sim.final_approach_s + sim.landing_s
-        return self._occupy([(int(i), self.scheduled_s[i] - lead, self.scheduled_s[i] - EPS)
-                             for i in arrivals])
+        return self._occupy([(int(i), self.scheduled_s[i] - self.window_s,
+                              self.scheduled_s[i] - EPS) for i in arrivals])
 
     def after_plan(self, i: int, start_s: float, arrival_s: float
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -267,8 +275,7 @@ class RunwayOps:
         if role == DEPARTURE and np.isfinite(arrival_s):
             return self._occupy([(i, arrival_s, arrival_s + self.sim.takeoff_s)])
         if role == ARRIVAL and self.held_s(i, start_s) > 0:
-            lead = self.sim.final_approach_s + self.sim.landing_s
-            return self._occupy([(i, start_s - lead, start_s - EPS)])
+            return self._occupy([(i, start_s - self.window_s, start_s - EPS)])
         return self._occupy([])
 
     def final_hold(self, i: int) -> tuple[np.ndarray, float] | None:
@@ -281,7 +288,7 @@ class RunwayOps:
         """An arrival's runway pieces and landing window length (what a later start needs)."""
         if self.role[i] != ARRIVAL:
             return None
-        return self.pieces[int(self.runway[i])], self.sim.final_approach_s + self.sim.landing_s
+        return self.pieces[int(self.runway[i])], self.window_s
 
     def held_s(self, i: int, start_s: float) -> float:
         """Seconds arrival ``i`` lands later than scheduled (0 for the others)."""
@@ -307,7 +314,6 @@ class RunwayOps:
         start, later when it was held in the air (:meth:`held_s`).
         """
         rows = []
-        lead = self.sim.final_approach_s + self.sim.landing_s
         for i in np.flatnonzero(self.role != NONE).tolist():
             if self.role[i] == DEPARTURE:
                 if np.isfinite(arrival_s[i]):
@@ -315,7 +321,7 @@ class RunwayOps:
                                  float(arrival_s[i] + self.sim.takeoff_s)))
             else:
                 end = float(self.scheduled_s[i]) + self.held_s(i, float(start_s[i]))
-                rows.append((i, int(self.runway[i]), "landing", end - lead, end - EPS))
+                rows.append((i, int(self.runway[i]), "landing", end - self.window_s, end - EPS))
         return pd.DataFrame(rows, columns=["aircraft", "runway", "kind", "lo_s", "hi_s"])
 
     def _occupy(self, spans: list[tuple[int, float, float]]
@@ -331,7 +337,7 @@ class RunwayOps:
 _PIECES: dict[tuple[int, str], np.ndarray] = {}
 
 
-def _cached_pieces(zones, ref: str) -> np.ndarray:
+def _cached_pieces(zones: ConflictZones, ref: str) -> np.ndarray:
     key = (id(zones.seg_piece_ptr), ref)
     if key not in _PIECES:
         if len(_PIECES) > 64:
@@ -340,7 +346,8 @@ def _cached_pieces(zones, ref: str) -> np.ndarray:
     return _PIECES[key]
 
 
-def runway_incursions(zones, traj, ops: RunwayOps | None) -> pd.DataFrame:
+def runway_incursions(zones: ConflictZones, traj: Trajectories, ops: RunwayOps | None
+                      ) -> pd.DataFrame:
     """Aircraft inside a piece blocked by another's runway occupancy, meanwhile.
 
     One row per (runway user, intruder, occupancy): ``a`` (the user), ``b``,
