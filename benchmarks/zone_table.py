@@ -7,8 +7,9 @@
 Seeded samples of ``--per-hour`` movements over one hour, every method on the
 same samples (:func:`pipeline.traffic.zone_experiment.zone_table`), all
 judged by the exact detector. Prints the table and a check line: the zone
-planners' encounters (must be 0) and their en-route waits where waiting is not
-allowed (must be 0).
+planners' encounters, en-route waits where waiting is not allowed and runway
+incursions (all must be 0; the noise methods fcfs_open_loop and reactive are
+not planners and are left out of it).
 """
 
 from __future__ import annotations
@@ -85,7 +86,7 @@ def main() -> None:
                  "after ±); every method on the same traffic; encounters by the exact "
                  f"detector; fcfs_open_loop and reactive under noise (start delay mean "
                  f"{args.start_delay:g} s, speed ±{100 * args.speed_dev:g} %).")
-    planned = table[table["method"] != "shared"]
+    planned = table[table["method"].isin(["fcfs", "sipp", "best_of_k", "pbs"])]
     print(f"zone planners: {float(np.nansum(planned['encounters_per_100'])):g} encounters "
           f"per 100 movements, {float(np.nansum(planned['forbidden_waits'])):g} forbidden "
           f"waits and {float(np.nansum(planned.get('runway_incursions', 0))):g} runway "
