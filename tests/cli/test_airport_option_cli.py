@@ -48,7 +48,8 @@ def test_validate_on_one_airport(root: Path, invoke, one_error) -> None:
 
 
 def test_simulate_on_one_airport(root: Path, invoke) -> None:
-    args = ["-q", "simulate", "--policy", "router", "--aircraft", "2", "--seed", "1"]
+    args = ["-q", "simulate", "--policy", "router", "--aircraft", "2", "--seed", "1",
+            "--set", "simulate.pairs=random"]  # the grids have no runway
     out = json.loads(invoke(root, *args, "--airport", "DTR", "--json").stdout)
     assert Path(out["artifact"]).name.startswith("DTR-")
     table = invoke(root, *args, "--airport", "DTR")
@@ -60,7 +61,8 @@ def test_simulate_on_one_airport(root: Path, invoke) -> None:
 
 def test_report_on_one_airport(root: Path, invoke) -> None:
     assert invoke(root, "-q", "validate", *SMALL, "--airport", "DTR").exit_code == 0
-    assert invoke(root, "-q", "simulate", "--policy", "router", "--aircraft", "2",
+    assert invoke(root, "-q", "simulate", "--policy", "router", "--set", "simulate.pairs=random",
+                  "--aircraft", "2",
                   "--airport", "GRID").exit_code == 0
     result = invoke(root, "-q", "report", "--airport", "DTR", "--json",
                     "--set", "report.route_maps=1")

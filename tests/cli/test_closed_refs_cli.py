@@ -16,7 +16,8 @@ import pandas as pd
 from pipeline.artifacts import ArtifactStore
 from tests.policies import grid_root, hand_policy
 
-SIM = ["-q", "simulate", "--policy", "router", "--aircraft", "8", "--seed", "2", "--json"]
+SIM = ["-q", "simulate", "--policy", "router", "--aircraft", "8", "--seed", "2", "--json",
+       "--set", "simulate.pairs=random"]  # the graph has no runway
 
 
 def _busiest(segments: pd.Series, n: int = 3) -> list[int]:
