@@ -114,7 +114,13 @@ def sample_figures(zones: ConflictZones, traj: Trajectories, free_flow: np.ndarr
 
 
 def _busiest_share(uses: pd.DataFrame, horizon_s: float) -> float:
-    """Share of ``horizon_s`` the busiest runway is occupied (union of its intervals)."""
+    """Share of ``horizon_s`` the busiest runway is occupied (union of its intervals).
+
+    >>> uses = pd.DataFrame({"runway": [0, 0, 0, 1], "lo_s": [0.0, 50.0, 200.0, 0.0],
+    ...                      "hi_s": [100.0, 150.0, 210.0, 20.0]})
+    >>> _busiest_share(uses, 1000.0)  # runway 0: [0, 150] and [200, 210]
+    0.16
+    """
     if uses.empty or horizon_s <= 0:
         return float("nan")
     best = 0.0
