@@ -44,7 +44,8 @@ def test_top_level_help_offers_completion() -> None:
     assert "--install-completion" in result.output and "--show-completion" in result.output
     assert "<bool>" not in result.output
     script = runner.invoke(app, ["--show-completion", "bash"], prog_name="airground")
-    assert script.exit_code == 0 and "_AIRGROUND_COMPLETE" in script.output
+    assert script.exit_code == 0, (script.output, repr(script.exception))
+    assert "_AIRGROUND_COMPLETE" in script.output
 
 
 @pytest.mark.parametrize("args", [["--version"], ["--help"], ["route", "--help"]])
