@@ -43,9 +43,13 @@ def test_top_level_help_offers_completion() -> None:
     assert result.exit_code == 0 and widest(result.output) <= 80
     assert "--install-completion" in result.output and "--show-completion" in result.output
     assert "<bool>" not in result.output
-    script = runner.invoke(app, ["--show-completion", "bash"], prog_name="airground")
+    # the script --show-completion prints for bash (asked for by name: --show-completion
+    # itself detects the calling shell, which is sh under make)
+    script = runner.invoke(app, [], prog_name="airground",
+                           env={"_AIRGROUND_COMPLETE": "source_bash"})
     assert script.exit_code == 0, (script.output, repr(script.exception))
-    assert "_AIRGROUND_COMPLETE" in script.output
+    assert "_AIRGROUND_COMPLETE=complete_bash" in script.output
+    assert "complete -o default -F _airground_completion airground" in script.output
 
 
 @pytest.mark.parametrize("args", [["--version"], ["--help"], ["route", "--help"]])
