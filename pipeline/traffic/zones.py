@@ -44,7 +44,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
-from pipeline.cost_model import STAND_KINDS, StateGraph
+from pipeline.cost_model import StateGraph
 from pipeline.errors import ConfigError
 from pipeline.geo import project_on_segments, segment_intersections
 from pipeline.traffic.trajectory import Polylines
@@ -399,10 +399,11 @@ def _node_clear(graph: StateGraph, node_xy: np.ndarray, seg: np.ndarray, p0: np.
 def waiting_allowed(zones: ConflictZones, nodes: np.ndarray | None = None) -> np.ndarray:
     """Where an aircraft may stop and wait, per dense node (DESIGN §8).
 
-    - stands, gates and holding positions;
-    - any other node outside the runway strips (``strip_half_width_m``) and
-      clear of every other segment (no piece of a segment not incident to the
-      node within ``separation_m``);
+    - holding positions;
+    - any other node (a stand or gate passed on the way included: those are
+      waited at before pushback only, as a gate delay) outside the runway strips
+      (``strip_half_width_m``) and clear of every other segment (no piece of a
+      segment not incident to the node within ``separation_m``);
     - but never at a junction of degree >= 3 (inside an intersection: within
       0 m of three segments), a stand on a taxilane included, and never on a
       runway (a node of a runway segment).
@@ -422,7 +423,7 @@ def waiting_allowed(zones: ConflictZones, nodes: np.ndarray | None = None) -> np
     net = zones.graph.net
     kind = (net.nodes["kind"].astype(str).to_numpy() if "kind" in net.nodes
             else np.full(net.n_nodes, "junction"))
-    named = np.isin(kind, STAND_KINDS) | np.isin(kind, HOLDING_KINDS)
+    named = np.isin(kind, HOLDING_KINDS)
     clear_taxiway = ~zones.node_in_strip & zones.node_clear
     allowed = (named | clear_taxiway) & ~zones.intersection & ~zones.node_on_runway
     return allowed if nodes is None else allowed[np.asarray(nodes, np.int64)]

@@ -301,5 +301,8 @@ def test_lfpo_zones_find_the_six_taxiway_crossings_without_a_node(lfpo_graph):
     assert not allowed[zones.node_on_runway].any()
     kind = net.nodes["kind"].astype(str).to_numpy()
     stand = np.isin(kind, ["stand", "gate"])
-    assert allowed[stand & (net.degree() <= 2) & ~zones.node_on_runway].all()
-    assert stand.sum() > 200 and allowed[stand].mean() > 0.9
+    # a stand or gate passed on the way is waited at only if clear of other segments
+    # (before pushback an aircraft waits there as a gate delay, whatever the node)
+    assert not allowed[stand & ~zones.node_clear].any()
+    assert allowed[stand & zones.node_clear & (net.degree() <= 2) & ~zones.node_in_strip].all()
+    assert stand.sum() > 200 and (stand & ~zones.node_clear).sum() > 0
