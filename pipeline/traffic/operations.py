@@ -334,16 +334,21 @@ class RunwayOps:
                 np.repeat([hi for _, _, hi in spans], fan).astype(float))
 
 
-_PIECES: dict[tuple[int, str], np.ndarray] = {}
+_PIECES: dict[tuple[int, str], tuple[np.ndarray, np.ndarray]] = {}
 
 
 def _cached_pieces(zones: ConflictZones, ref: str) -> np.ndarray:
+    """:func:`runway_pieces`, kept per zones object (the same array each time, so that
+    reservation tables can cache windows by it)."""
     key = (id(zones.seg_piece_ptr), ref)
-    if key not in _PIECES:
-        if len(_PIECES) > 64:
-            _PIECES.clear()
-        _PIECES[key] = runway_pieces(zones, ref)
-    return _PIECES[key]
+    hit = _PIECES.get(key)
+    if hit is not None and hit[0] is zones.seg_piece_ptr:  # an id reused after GC misses
+        return hit[1]
+    if len(_PIECES) > 64:
+        _PIECES.clear()
+    pieces = runway_pieces(zones, ref)
+    _PIECES[key] = (zones.seg_piece_ptr, pieces)
+    return pieces
 
 
 def runway_incursions(zones: ConflictZones, traj: Trajectories, ops: RunwayOps | None

@@ -128,7 +128,7 @@ class ZoneTable:
         self._ptr = np.zeros(self.n_pieces + 1, np.int64)
         self._pending: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
         self._merged: dict[int, tuple[list[float], list[float]]] = {}
-        self._windows: dict[tuple[int, float], list[tuple[float, float]]] = {}
+        self._windows: dict[tuple, list[tuple[float, float]]] = {}
         layout = _layout(zones)
         self.state_pieces, self.state_frac, self.wait_ok = layout
 
@@ -232,9 +232,12 @@ class ZoneTable:
         """Allowed times ``t`` such that ``pieces`` are free over ``[t + lead, t + lead + hold]``.
 
         What a departure entering its last state at ``t`` (driven in ``lead`` s)
-        needs: its runway free for its take-off roll once it lines up.
+        needs: its runway free for its take-off roll once it lines up; with
+        ``lead = -hold``, what an arrival held in the air needs: its runway free for
+        its landing window before it leaves the exit at ``t``. Cached by the
+        ``pieces`` array's identity until the table changes.
         """
-        key = (-1 - id(pieces), lead + 1e-9 * hold)
+        key = ("hold", id(pieces), lead, hold)
         hit = self._windows.get(key)
         if hit is not None:
             return hit
@@ -434,10 +437,6 @@ def plan_one(table: ZoneTable, model: TimeModel, origin: int, destination: int,
             free = _intersect(free, table.hold_windows(final_hold[0], duration, final_hold[1]))
         return free
 
-    first = graph.leaving(origin)
-    first = first[graph.enabled[first]]
-    if on_route is not None and route is not None:
-        first = first[first == int(route[0])]
     def start_windows(state: int, duration: float) -> list[tuple[float, float]]:
         free = windows(state, duration)
         if start_hold is None:
@@ -447,6 +446,10 @@ def plan_one(table: ZoneTable, model: TimeModel, origin: int, destination: int,
                                                     start_hold[1]))
         return sorted(on_time + [w for w in later if w[1] > scheduled_s + 1e-9])
 
+    first = graph.leaving(origin)
+    first = first[graph.enabled[first]]
+    if on_route is not None and route is not None:
+        first = first[first == int(route[0])]
     for s in first.tolist():
         speed = float(model.start_speed[s])
         for w0, w1 in start_windows(s, float(graph.length_m[s]) / speed):
