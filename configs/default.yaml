@@ -98,6 +98,7 @@ curriculum:
 # train: seeds, evaluation, early stop and checkpoints.
 train:
   seed: 0  # Seed of torch, numpy and the env's scenario draws.
+  task: single  # single: the single-aircraft taxi agent; traffic: continue traffic.policy as a traffic-aware agent (go / slow / hold, the traffic section).
   torch_threads: 1  # torch.set_num_threads (determinism).
   eval_interval_frames: 60000  # Greedy evaluation every this many frames (0: at the end).
   eval_pairs: 400  # Held-back pairs per evaluation (total).
@@ -130,7 +131,7 @@ simulate:
   planner: fcfs  # The planner simulate flies beside the shared routes: fcfs (zone reservations on the fastest routes, first come first served), sipp (safe-interval search, routes free), best_of_k (priority orders), pbs (priority-based search; past zones.pbs_time_limit_s it falls back to best_of_k).
   samples: 200  # Traffic samples per size (experiment).
   sizes: [35, 70]  # Aircraft per sample in the experiment table (per hour with the default horizon_s).
-  methods: [shared, fcfs, sipp]  # Ways of flying each sample in the experiment table (best_of_k and pbs cost 8x and more; fcfs_open_loop and reactive fly under simulate.noise; see docs/results.md).
+  methods: [shared, fcfs, sipp]  # Ways of flying each sample in the experiment table (best_of_k and pbs cost 8x and more; fcfs_open_loop, reactive and traffic_policy_noise fly under simulate.noise; traffic_policy* need --policy a traffic policy, added when it is one; see docs/results.md).
   noise:  # Execution noise (open loop and reactive layer).
     start_delay_mean_s: 0.0  # Mean of the exponential pushback/start delay added to every aircraft's start; 0: none.
     speed_deviation: 0.0  # Each segment's speed is multiplied by U(1 - d, 1 + d), one factor per (aircraft, segment) whatever the route; 0: none.
@@ -204,6 +205,26 @@ zones:
   best_of_k: 8  # Priority orders tried by the prioritised planner (fcfs, shortest/longest first, then seeded random orders); the plan with the least total delay is kept.
   max_expansions: 20000  # Labels one aircraft's route-free search may expand; past it the aircraft is planned on its fastest route (waits only; counted as a fallback).
   pbs_time_limit_s: 30.0  # Wall-clock limit of the priority-based search (coordinated planner) per sample; past it the sample gets no PBS plan.
+
+# traffic: traffic-aware agents (issue 11): go / slow / hold, traffic in the view.
+traffic:
+  policy: latest  # Single-aircraft train artifact to continue.
+  n_agents: 8  # Aircraft per episode.
+  num_envs: 32  # Episodes stepped together.
+  hold_s: 5.0  # Seconds of one hold action.
+  slow_fraction: 0.5  # Speed of the slow action as a fraction of the cost model's.
+  horizon_s: [0.0, 2.5, 5.0, 7.5, 10.0, 12.5, 15.0, 17.5, 20.0, 22.5, 25.0, 27.5, 30.0, 35.0, 40.0, 45.0, 50.0, 55.0, 60.0, 75.0, 90.0, 105.0, 120.0]  # Look-ahead times of the traffic features (own and others' predicted positions; up to 15 s counts as near).
+  runway_lookahead_s: 30.0  # A move into a runway's blocked area is masked while the runway is occupied (take-off roll, landing window) within its drive time plus this.
+  max_taxi_s: 1800.0  # An aircraft not arrived this many seconds after it was ready is truncated.
+  pool_samples: 128  # Traffic samples drawn per stage.
+  critic: ippo  # ippo: the value sees the aircraft's own observation; mappo: also the episode's (mean of every aircraft's own features).
+  reward_time_per_min: 1.0  # Penalty per minute an aircraft is ready and not arrived, less its cost-to-go gain.
+  reward_loss: 10.0  # Penalty per loss of separation (each aircraft of the pair, when it starts).
+  reward_stop: 0.1  # Penalty per stop (a hold en route after moving).
+  reward_arrival: 1.0  # Reward on arrival.
+  stages: [{frames: 60000, per_hour: 30.0, start_delay_mean_s: 0.0, speed_deviation: 0.0}, {frames: 60000, per_hour: 60.0, start_delay_mean_s: 0.0, speed_deviation: 0.0}, {frames: 80000, per_hour: 70.0, start_delay_mean_s: 30.0, speed_deviation: 0.1}]  # Curriculum over traffic density and noise, in order.
+  eval_samples: 16  # Held-out samples of the last stage flown greedily at the end of training.
+  other_airport: false  # Continue a policy trained at another airport (refused by default).
 
 # execution: where fan-out work runs (validate airports, experiment samples, seeds).
 execution:

@@ -232,6 +232,9 @@ class TrainConfig(Section):
     """``train``: seeds, evaluation, early stop and checkpoints."""
 
     seed: int = Field(0, ge=0, description="Seed of torch, numpy and the env's scenario draws.")
+    task: Literal["single", "traffic"] = Field(
+        "single", description="single: the single-aircraft taxi agent; traffic: continue "
+        "traffic.policy as a traffic-aware agent (go / slow / hold, the traffic section).")
     torch_threads: int = Field(1, ge=1, le=64, description="torch.set_num_threads (determinism).")
     eval_interval_frames: int = Field(
         60_000, ge=0, description="Greedy evaluation every this many frames (0: at the end).")
@@ -307,11 +310,12 @@ class SimulateConfig(Section):
                              description="Aircraft per sample in the experiment table (per "
                              "hour with the default horizon_s).")
     methods: list[Literal["shared", "fcfs", "sipp", "best_of_k", "pbs", "fcfs_open_loop",
-                          "reactive"]] = Field(
+                          "reactive", "traffic_policy", "traffic_policy_noise"]] = Field(
         ["shared", "fcfs", "sipp"], min_length=1,
         description="Ways of flying each sample in the experiment table (best_of_k and pbs "
-        "cost 8x and more; fcfs_open_loop and reactive fly under simulate.noise; see "
-        "docs/results.md).")
+        "cost 8x and more; fcfs_open_loop, reactive and traffic_policy_noise fly under "
+        "simulate.noise; traffic_policy* need --policy a traffic policy, added when it is "
+        "one; see docs/results.md).")
     noise: NoiseConfig = Field(NoiseConfig(), description="Execution noise (open loop and "
                                "reactive layer).")
 
@@ -448,6 +452,68 @@ class MultiConfig(Section):
     other_airport: bool = Field(
         False, description="Continue a policy on a graph of an airport it was not trained "
         "on (refused by default: latest may be another airport's graph).")
+
+
+class TrafficStage(Section):
+    """One stage of the traffic curriculum: density and noise, for some frames."""
+
+    frames: int = Field(50_000, ge=1, description="Aircraft-steps spent at this stage.")
+    per_hour: float = Field(40.0, gt=0, le=1000, description="Movements per hour (an "
+                            "episode's n_agents start times are spread over "
+                            "n_agents * 3600 / per_hour seconds).")
+    start_delay_mean_s: float = Field(0.0, ge=0, description="Execution noise: mean start "
+                                      "delay (simulate.noise.start_delay_mean_s).")
+    speed_deviation: float = Field(0.0, ge=0, lt=1, description="Execution noise: speed "
+                                   "factor U(1 - d, 1 + d) per segment.")
+
+
+class TrafficConfig(Section):
+    """``traffic``: traffic-aware agents (issue 11): go / slow / hold, traffic in the view.
+
+    ``airground train configs/traffic.yaml`` continues the single-aircraft policy
+    ``traffic.policy`` in :class:`pipeline.traffic.traffic_env.TrafficEnv` with
+    multi-agent PPO (shared parameters; ``critic: ippo`` per aircraft, ``mappo``
+    centralised). PPO reads ``loss``, ``optim`` and ``train.seed``;
+    ``collector.frames_per_batch`` sets the aircraft-steps per update.
+    """
+
+    policy: str = Field("latest", description="Single-aircraft train artifact to continue.")
+    n_agents: int = Field(8, ge=1, le=256, description="Aircraft per episode.")
+    num_envs: int = Field(32, ge=1, le=4096, description="Episodes stepped together.")
+    hold_s: float = Field(5.0, gt=0, le=120, description="Seconds of one hold action.")
+    slow_fraction: float = Field(0.5, gt=0, lt=1, description="Speed of the slow action as "
+                                 "a fraction of the cost model's.")
+    horizon_s: list[float] = Field(
+        [0.0, 2.5, 5.0, 7.5, 10.0, 12.5, 15.0, 17.5, 20.0, 22.5, 25.0, 27.5, 30.0, 35.0, 40.0,
+         45.0, 50.0, 55.0, 60.0, 75.0, 90.0, 105.0, 120.0], min_length=1,
+        description="Look-ahead times of the traffic features (own and others' predicted "
+        "positions; up to 15 s counts as near).")
+    runway_lookahead_s: float = Field(
+        30.0, ge=0, description="A move into a runway's blocked area is masked while the runway "
+        "is occupied (take-off roll, landing window) within its drive time plus this.")
+    max_taxi_s: float = Field(1800.0, gt=0, description="An aircraft not arrived this many "
+                              "seconds after it was ready is truncated.")
+    pool_samples: int = Field(128, ge=1, description="Traffic samples drawn per stage.")
+    critic: Literal["ippo", "mappo"] = Field(
+        "ippo", description="ippo: the value sees the aircraft's own observation; mappo: "
+        "also the episode's (mean of every aircraft's own features).")
+    reward_time_per_min: float = Field(1.0, ge=0, description="Penalty per minute an aircraft "
+                                       "is ready and not arrived, less its cost-to-go gain.")
+    reward_loss: float = Field(10.0, ge=0, description="Penalty per loss of separation "
+                               "(each aircraft of the pair, when it starts).")
+    reward_stop: float = Field(0.1, ge=0, description="Penalty per stop (a hold en route "
+                               "after moving).")
+    reward_arrival: float = Field(1.0, description="Reward on arrival.")
+    stages: list[TrafficStage] = Field(
+        default_factory=lambda: [TrafficStage(frames=60_000, per_hour=30.0),
+                                 TrafficStage(frames=60_000, per_hour=60.0),
+                                 TrafficStage(frames=80_000, per_hour=70.0,
+                                              start_delay_mean_s=30.0, speed_deviation=0.1)],
+        min_length=1, description="Curriculum over traffic density and noise, in order.")
+    eval_samples: int = Field(16, ge=1, description="Held-out samples of the last stage "
+                              "flown greedily at the end of training.")
+    other_airport: bool = Field(False, description="Continue a policy trained at another "
+                                "airport (refused by default).")
 
 
 # --- interop (issue 13): TorchRL loggers for train, traffic-style tracks for simulate ---
@@ -593,6 +659,7 @@ class Config(Section):
     report: ReportConfig = ReportConfig()
     match: MatchConfig = MatchConfig()
     zones: ZonesConfig = ZonesConfig()
+    traffic: TrafficConfig = TrafficConfig()
     execution: ExecutionConfig = ExecutionConfig()
 
 

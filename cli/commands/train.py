@@ -56,6 +56,9 @@ def train_command(
     if seeds is not None:
         _train_seeds(state, cfg, seeds, graph, json_out, force, resume)
         return
+    if cfg.train.task == "traffic":
+        _train_traffic(state, cfg, graph, json_out, force, resume)
+        return
     with progress(state, enabled=not json_out) as callback:
         result = run_train(state.store, cfg, graph_ref=None if graph == "latest" else graph,
                            force=force, resume=resume, progress=callback)
@@ -67,6 +70,31 @@ def train_command(
     rows = {k: summary[k] for k in _SHOWN if summary.get(k) is not None}
     console.print(summary_table(f"train {result.artifact.label}: {verb} {result.artifact.path}",
                                 rows))
+
+
+def _train_traffic(state: State, cfg: Config, graph: str, json_out: bool, force: bool,
+                   resume: bool) -> None:
+    """``train.task: traffic``: continue a single-aircraft policy as a traffic-aware one."""
+    from pipeline.traffic.traffic_train import run_train_traffic
+    if resume:
+        raise UsageError("--resume is for single-aircraft training; a traffic run restarts "
+                         "(drop --resume).")
+    with progress(state, enabled=not json_out) as callback:
+        result = run_train_traffic(state.store, cfg, graph_ref=graph, force=force,
+                                   progress=callback)
+    summary = result.summary
+    if json_out:
+        print_json({"artifact": str(result.artifact.path), "reused": result.reused, **summary})
+        return
+    verb = "up to date (--force to retrain)" if result.reused else "wrote"
+    shown = {k: v for k, v in summary.items() if k in _TRAFFIC_SHOWN and v is not None}
+    console.print(summary_table(f"train (traffic) {result.artifact.label}: {verb} "
+                                f"{result.artifact.path}", shown))
+
+
+_TRAFFIC_SHOWN = ("airports", "started_from", "traffic_agents", "critic", "env_steps", "batches",
+                  "wall_s", "eval_encounters_per_100", "eval_reached_share", "eval_delay_mean_s",
+                  "eval_stops_per_aircraft", "eval_forbidden_waits", "eval_runway_incursions")
 
 
 def _train_seeds(state: State, cfg: Config, seeds: str, graph: str, json_out: bool,

@@ -183,8 +183,13 @@ def load_policy(store: ArtifactStore, ref: str = "latest", *, label: str | None 
     artifact = store.require_fresh(store.resolve(TRAIN, ref, label=label))
     signature = read_signature(artifact)
     path = artifact.file(POLICY_FILE)
-    actor, critic = make_networks(ModelConfig(**signature["model"]),
-                                  int(signature["action"]["n"]))
+    if "traffic" in signature:  # a traffic-aware policy (issue 11)
+        from pipeline.traffic.traffic_train import traffic_networks
+
+        actor, critic = traffic_networks(signature)
+    else:
+        actor, critic = make_networks(ModelConfig(**signature["model"]),
+                                      int(signature["action"]["n"]))
     try:
         state = torch.load(path, map_location="cpu", weights_only=True)
         actor.load_state_dict(state["actor"])

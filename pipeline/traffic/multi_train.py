@@ -61,8 +61,10 @@ def make_multi_actor(actor_net: torch.nn.Module, masked: bool) -> ProbabilisticA
 def per_aircraft(data: TensorDictBase, log_prob_key: str) -> tuple[TensorDict, torch.Tensor]:
     """``[E, T]`` multi-agent batch -> ``[E * N, T]`` single-aircraft trajectories.
 
-    Returns the trajectories (single-aircraft keys, as :mod:`pipeline.rl.train`'s loss
-    reads them) and the ``[E * N, T]`` mask of steps where the aircraft was still moving.
+    Every key of the ``"agents"`` group (and of ``("next", "agents")``) is laid out
+    under its own name, the log-probability under ``log_prob_key`` (as
+    :mod:`pipeline.rl.train`'s loss reads it). Returns the trajectories and the
+    ``[E * N, T]`` mask of steps where the aircraft was not done yet.
     """
     agents, nxt = data[AGENTS], data["next", AGENTS]
     e, t, n = agents.batch_size
@@ -70,17 +72,11 @@ def per_aircraft(data: TensorDictBase, log_prob_key: str) -> tuple[TensorDict, t
     def lay(x: torch.Tensor) -> torch.Tensor:  # [E, T, N, ...] -> [E * N, T, ...]
         return x.transpose(1, 2).reshape(e * n, t, *x.shape[3:])
 
-    log_prob = next(v for k, v in agents.items() if str(k).endswith("log_prob"))
-    flat = TensorDict({
-        "observation": lay(agents["observation"]), "action_mask": lay(agents["action_mask"]),
-        "action": lay(agents["action"]), log_prob_key: lay(log_prob),
-        "next": TensorDict({
-            "observation": lay(nxt["observation"]), "action_mask": lay(nxt["action_mask"]),
-            "reward": lay(nxt["reward"]), "done": lay(nxt["done"]),
-            "terminated": lay(nxt["terminated"]), "truncated": lay(nxt["truncated"]),
-            "step_count": lay(nxt["step_count"]), "episode_reward": lay(nxt["episode_reward"]),
-        }, batch_size=(e * n, t)),
-    }, batch_size=(e * n, t))
+    now = {(log_prob_key if str(k).endswith("log_prob") else k): lay(v)
+           for k, v in agents.items()}
+    later = {k: lay(v) for k, v in nxt.items()}
+    flat = TensorDict({**now, "next": TensorDict(later, batch_size=(e * n, t))},
+                      batch_size=(e * n, t))
     return flat, ~lay(agents["done"])[..., 0]
 
 

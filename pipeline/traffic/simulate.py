@@ -79,7 +79,8 @@ from pipeline.traffic.operations import ROLE_NAMES, runway_incursions
 from pipeline.traffic.separation import detect_encounters, summarize_encounters
 from pipeline.traffic.tracks import flight_names, named_features, sample_tracks, with_flights
 from pipeline.traffic.trajectory import Trajectories, build_trajectories
-from pipeline.traffic.zone_experiment import plan_sample, zone_table
+from pipeline.traffic.traffic_train import as_agent
+from pipeline.traffic.zone_experiment import AGENT_METHODS, plan_sample, zone_table
 from pipeline.traffic.zone_search import TimeModel, delays_s, free_flow_s
 from pipeline.traffic.zones import ConflictZones, zones_for
 
@@ -178,10 +179,13 @@ def run_simulate(store: ArtifactStore, config: Config, policy_ref: str = "latest
         summary = dict(flight.summary)
         chunks = store.root / CACHE / f"simulate-{writer.fingerprint}"
         if samples is not None:
+            agent = as_agent(policy)
             table = experiment_table(zones, routes, sim, zcfg, config, progress,
-                                     route_fn=route_function(graph, policy, routes,
-                                                             sim.step_limit_alpha),
-                                     route_source=route_source_name(policy), cache_dir=chunks)
+                                     route_fn=None if agent is not None else route_function(
+                                         graph, policy, routes, sim.step_limit_alpha),
+                                     route_source=ROUTER if agent is not None
+                                     else route_source_name(policy), cache_dir=chunks,
+                                     agent=agent)
             writer.write_table("experiment.parquet", table)
             summary["experiment_rows"] = len(table)
         result = store.finish(writer, summary)
@@ -193,23 +197,30 @@ def run_simulate(store: ArtifactStore, config: Config, policy_ref: str = "latest
 def experiment_table(zones: ConflictZones, routes: RouteTable, sim: SimulateConfig,
                      zcfg: ZonesConfig, config: Config,
                      progress: ProgressCallback = no_progress, *, route_fn: Any = None,
-                     route_source: str = ROUTER, cache_dir: Path | None = None) -> pd.DataFrame:
+                     route_source: str = ROUTER, cache_dir: Path | None = None,
+                     agent: Any = None) -> pd.DataFrame:
     """The planners' table for every size in ``simulate.sizes`` (seed ``simulate.seed + size``).
 
     ``route_fn``: the shared rows' routes (:func:`route_function`); ``cache_dir``: where
     finished chunks are kept, one folder per size (a re-run of an interrupted
-    ``simulate --samples`` re-plans only the rest).
+    ``simulate --samples`` re-plans only the rest). ``agent``: a traffic-aware policy
+    (:func:`pipeline.traffic.traffic_train.as_agent`), whose rows ``traffic_policy``
+    and ``traffic_policy_noise`` are added to ``simulate.methods``.
     """
+    methods = list(sim.methods)
+    if agent is not None:
+        methods += [m for m in AGENT_METHODS if m not in methods]
     parts = []
     for n in sim.sizes:
         traffic = draw_traffic(routes, n, sim.samples, sim, seed=sim.seed + n)
-        table = zone_table(zones, routes, traffic, sim, zcfg, sim.methods,
+        table = zone_table(zones, routes, traffic, sim, zcfg, methods,
                            execution=config.execution, progress=progress, route_fn=route_fn,
                            route_source=route_source,
-                           cache_dir=None if cache_dir is None else cache_dir / f"size-{n}")
+                           cache_dir=None if cache_dir is None else cache_dir / f"size-{n}",
+                           agent=agent)
         parts.append(table.assign(aircraft=n))
         log.info("Planned %s samples of %d aircraft with %s", f"{sim.samples:,}", n,
-                 ", ".join(sim.methods))
+                 ", ".join(methods))
     table = pd.concat(parts, ignore_index=True)
     return table[["aircraft", *[c for c in table.columns if c != "aircraft"]]]
 
@@ -226,13 +237,21 @@ def simulate_traffic(zones: ConflictZones, traffic: Traffic, routes: RouteTable,
     origin, dest = traffic.origin[0], traffic.destination[0]
     start = traffic.scheduled_s[0]
     optimal = routes.routes(origin, dest)
-    if policy is None:
+    agent = as_agent(policy)
+    if agent is not None:  # a traffic-aware policy flies (and holds, slows) as it goes
+        progress("simulate", 0, 3, step="traffic policy", aircraft=len(origin))
+        shared = agent.fly_sample(zones, traffic, 0, sim)[0]
+        flown = shared.routes()
+        reached = np.array([len(r) > 0 and graph.head[r[-1]] == d
+                            for r, d in zip(flown, dest, strict=True)], bool)
+    elif policy is None:
         flown, reached = optimal, np.ones(len(origin), bool)
     else:
         progress("simulate", 0, 3, step="policy routes", aircraft=len(origin))
         flown, reached = policy_routes(graph, policy, origin, dest, sim.step_limit_alpha)
-    progress("simulate", 0, 3, step="trajectories", aircraft=len(origin))
-    shared = build_trajectories(graph, flown, start, sim, origins=origin)
+    if agent is None:
+        progress("simulate", 0, 3, step="trajectories", aircraft=len(origin))
+        shared = build_trajectories(graph, flown, start, sim, origins=origin)
     progress("simulate", 0, 3, step=f"planning ({sim.planner})", aircraft=len(origin))
     model = TimeModel(graph, sim)
     planner, fallback = sim.planner, False

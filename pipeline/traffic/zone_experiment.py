@@ -11,7 +11,11 @@ comparison) and is judged by the same exact detector:
   ``fcfs_open_loop`` (the FCFS plan executed as planned) and ``reactive`` (the
   rule-based reactive layer, :mod:`pipeline.traffic.reactive`; its deadlocked
   aircraft, removed where they stand, count in ``deadlocked_share`` and not in
-  the delays).
+  the delays);
+- a traffic-aware policy (:mod:`pipeline.traffic.traffic_train`, ``simulate
+  --policy`` one): ``traffic_policy`` without noise, ``traffic_policy_noise``
+  under it; its decisions are taken as it flies (``plan_ms_per_aircraft`` is its
+  flying time), and an aircraft it did not bring home counts in ``reached_share``.
 
 Per sample: encounters per 100 movements, aircraft with a loss of separation
 (share), minimum distance, mean and 95th-percentile delay (free flow is the
@@ -32,6 +36,7 @@ import json
 import os
 import time
 from collections.abc import Callable, Sequence
+from typing import Any
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -39,7 +44,7 @@ import numpy as np
 import pandas as pd
 
 from pipeline.config import ExecutionConfig, SimulateConfig, ZonesConfig
-from pipeline.errors import AirgroundError
+from pipeline.errors import AirgroundError, UsageError
 from pipeline.progress import ProgressCallback, no_progress
 from pipeline.router import RouteTable
 from pipeline.traffic.experiment import Traffic
@@ -55,7 +60,9 @@ from pipeline.traffic.trajectory import Trajectories, build_trajectories
 from pipeline.traffic.zone_search import TimeModel, delays_s, free_flow_s
 from pipeline.traffic.zones import ConflictZones, waiting_allowed
 
-METHODS = ("shared", "fcfs", "sipp", "best_of_k", "pbs", "fcfs_open_loop", "reactive")
+METHODS = ("shared", "fcfs", "sipp", "best_of_k", "pbs", "fcfs_open_loop", "reactive",
+           "traffic_policy", "traffic_policy_noise")
+AGENT_METHODS = ("traffic_policy", "traffic_policy_noise")
 
 
 def sample_figures(zones: ConflictZones, traj: Trajectories, free_flow: np.ndarray,
@@ -147,6 +154,7 @@ class _Planning:
     methods: tuple[str, ...]
     route_fn: Callable[[np.ndarray, np.ndarray], list[np.ndarray]] | None = None
     cache_dir: Path | None = None
+    agent: Any = None
 
 
 @dataclass(frozen=True)
@@ -160,8 +168,8 @@ class Flown:
 
 def plan_sample(method: str, zones: ConflictZones, model: TimeModel, routes: RouteTable,
                 traffic: Traffic, s: int, sim: SimulateConfig, cfg: ZonesConfig,
-                route_fn: Callable[[np.ndarray, np.ndarray], list[np.ndarray]] | None = None
-                ) -> Flown | None:
+                route_fn: Callable[[np.ndarray, np.ndarray], list[np.ndarray]] | None = None,
+                agent: Any = None) -> Flown | None:
     """Fly sample ``s`` of ``traffic`` one way (see module doc).
 
     ``shared`` flies ``route_fn(origins, destinations)`` (a policy's rollout; the
@@ -175,6 +183,13 @@ def plan_sample(method: str, zones: ConflictZones, model: TimeModel, routes: Rou
     o, d, t = traffic.origin[s], traffic.destination[s], traffic.scheduled_s[s]
     ops = traffic.ops(zones, s, sim)
     tic = time.perf_counter()
+    if method in AGENT_METHODS:
+        if agent is None:
+            raise UsageError(f"method {method} flies a traffic-aware policy; pass simulate "
+                             "--policy with one (airground train configs/traffic.yaml).")
+        traj, seconds = agent.fly_sample(zones, traffic, s, sim,
+                                         sim.noise if method == "traffic_policy_noise" else None)
+        return Flown(traj, seconds)
     if method == "shared":
         flown = (route_fn or routes.routes)(o, d)
         traj = build_trajectories(zones.graph, flown, t, sim, sample=np.full(len(o), s),
@@ -232,13 +247,15 @@ def _plan_chunk(planning: _Planning, samples: tuple[int, int]) -> dict[str, list
     zones, sim, traffic = planning.zones, planning.sim, planning.traffic
     model = TimeModel(zones.graph, sim)
     out: dict[str, list[dict | None]] = {m: [] for m in planning.methods}
+    flights = _agent_flights(planning, samples)
     for s in range(*samples):
         o, d = traffic.origin[s], traffic.destination[s]
         free = free_flow_s(model, o, d)
         ops = traffic.ops(zones, s, sim)
         for method in planning.methods:
-            flown = plan_sample(method, zones, model, planning.routes, traffic, s, sim,
-                                planning.cfg, planning.route_fn)
+            flown = flights[method][s - samples[0]] if method in flights else plan_sample(
+                method, zones, model, planning.routes, traffic, s, sim, planning.cfg,
+                planning.route_fn, planning.agent)
             if flown is None:
                 out[method].append(None)
                 continue
@@ -249,12 +266,27 @@ def _plan_chunk(planning: _Planning, samples: tuple[int, int]) -> dict[str, list
     return out
 
 
+def _agent_flights(planning: _Planning, samples: tuple[int, int]) -> dict[str, list[Flown]]:
+    """The traffic policy's flights of a chunk, all its samples flown together (batched)."""
+    out: dict[str, list[Flown]] = {}
+    if planning.agent is None:
+        return out
+    which = np.arange(*samples)
+    for method in (m for m in planning.methods if m in AGENT_METHODS):
+        noise = planning.sim.noise if method == "traffic_policy_noise" else None
+        trajs, seconds = planning.agent.fly_samples(planning.zones, planning.traffic, which,
+                                                    planning.sim, noise)
+        out[method] = [Flown(t, seconds / len(which)) for t in trajs]
+    return out
+
+
 def zone_table(zones: ConflictZones, routes: RouteTable, traffic: Traffic,
                sim: SimulateConfig, cfg: ZonesConfig,
                methods: Sequence[str] = METHODS, execution: ExecutionConfig | None = None,
                progress: ProgressCallback = no_progress,
                route_fn: Callable[[np.ndarray, np.ndarray], list[np.ndarray]] | None = None,
-               route_source: str = "router", cache_dir: Path | None = None) -> pd.DataFrame:
+               route_source: str = "router", cache_dir: Path | None = None,
+               agent: Any = None) -> pd.DataFrame:
     """One row per method over every sample of ``traffic`` (see module doc).
 
     ``route_fn``: the ``shared`` rows' routes (a policy's rollout, recorded as
@@ -282,7 +314,8 @@ def zone_table(zones: ConflictZones, routes: RouteTable, traffic: Traffic,
     from pipeline.execution import map_tasks
 
     execution = execution or ExecutionConfig()
-    planning = _Planning(zones, routes, traffic, sim, cfg, tuple(methods), route_fn, cache_dir)
+    planning = _Planning(zones, routes, traffic, sim, cfg, tuple(methods), route_fn, cache_dir,
+                         agent)
     step = execution.chunk_samples
     chunks = [(lo, min(lo + step, traffic.n_samples)) for lo in range(0, traffic.n_samples, step)]
     outcomes = map_tasks(plan_chunk, chunks, execution, context=planning,

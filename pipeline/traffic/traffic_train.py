@@ -1,0 +1,484 @@
+"""Traffic-aware agents: the networks, multi-agent PPO and flying them (issue 11).
+
+``airground train configs/traffic.yaml`` (``train.task: traffic``) loads the
+single-aircraft policy ``traffic.policy``, wraps its slot scorer in
+:class:`TrafficActor` and continues it with PPO in
+:class:`~pipeline.traffic.traffic_env.TrafficEnv` (shared parameters: IPPO;
+``traffic.critic: mappo`` adds the episode's mean own features to the value's
+input, a centralised critic), over the curriculum ``traffic.stages`` (density
+and noise). Each batch ``[E, T]`` of ``N`` aircraft is laid out as ``E * N``
+trajectories (:func:`pipeline.traffic.multi_train.per_aircraft`), GAE runs on
+them, and only the steps where the aircraft decided (and was not done) enter
+the PPO epochs: the others had one allowed action and carry no gradient.
+
+The result is a ``train`` artifact like any other: ``policy.pt`` (the traffic
+networks), ``signature.json`` (the base policy's, plus a ``traffic`` block that
+:func:`pipeline.rl.policy.load_policy` reads), ``curves.parquet``; ``simulate
+--policy`` flies it (:class:`TrafficAgent`).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from pipeline.artifacts import ArtifactStore, StageResult
+from pipeline.config import Config, ModelConfig, NoiseConfig, RouteConfig, SimulateConfig, \
+    TrafficConfig, section_dict
+from pipeline.cost_model import StateGraph
+from pipeline.errors import TrainingError, UsageError
+from pipeline.network import load_network
+from pipeline.progress import ProgressCallback, no_progress
+from pipeline.rl.models import make_networks, mlp
+from pipeline.stages import TRAIN
+from pipeline.traffic.experiment import Traffic
+from pipeline.traffic.traffic_env import AGENTS, N_OWN, N_SLOT, Pool, TrafficEnv, World, obs_size
+
+log = logging.getLogger(__name__)
+
+OBS_LAYOUT = "traffic_v1"
+PER_SLOT = N_SLOT + N_OWN
+
+
+class TrafficActor(nn.Module):
+    """Logits ``[..., 2 n_max + 1]`` from a traffic observation (see the env's module doc).
+
+    ``base`` (the single-aircraft slot scorer) scores the slots' cost-to-go ratios;
+    one MLP on each slot's features (ratio, approaches if it goes and if it goes slow,
+    runway blocked) and the own features adds a go and a slow term; another on the
+    own features and the slots' best approaches gives the hold logit. The base scores
+    enter as log-probabilities over the valid slots; the heads start at 0 (go), -2
+    (slow) and -2 (hold), so the policy starts as the single-aircraft one, mostly going.
+    """
+
+    def __init__(self, base: nn.Module, n_max: int, hidden: int):
+        super().__init__()
+        self.base, self.n_max = base, n_max
+        self.slot = mlp(PER_SLOT, hidden, 2)
+        self.hold = mlp(N_OWN + N_SLOT - 2, hidden, 1)
+        for head, bias in ((self.slot, [0.0, -2.0]), (self.hold, [-2.0])):
+            nn.init.zeros_(head[-1].weight)
+            with torch.no_grad():
+                head[-1].bias.copy_(torch.tensor(bias))
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        k = self.n_max
+        slots, own = split_obs(obs, k)                                # [..., K, 6], [..., 6]
+        ratio = slots[..., 0]
+        # the single-aircraft scores as log-probabilities over the valid slots (about 0 for
+        # the best one), so that holding and slowing are on the same scale and explored
+        scores = self.base(ratio).masked_fill(ratio < 0, -30.0)
+        route = torch.log_softmax(scores, dim=-1)                      # [..., K]
+        per = torch.cat([slots, own[..., None, :].expand(*own.shape[:-1], k, N_OWN)], -1)
+        moves = (route[..., None] + self.slot(per)).reshape(*route.shape[:-1], 2 * k)
+        best = slots[..., 1:N_SLOT - 1].max(dim=-2).values            # best approaches
+        hold = self.hold(torch.cat([own, best], -1))
+        return torch.cat([moves, hold], -1)
+
+
+def split_obs(obs: torch.Tensor, n_max: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """``[..., K, N_SLOT]`` per-slot features and ``[..., N_OWN]`` own features."""
+    k = n_max
+    slots = obs[..., :N_SLOT * k].reshape(*obs.shape[:-1], N_SLOT, k).transpose(-1, -2)
+    return slots, obs[..., N_SLOT * k:]
+
+
+class TrafficCritic(nn.Module):
+    """State value from the slots (pooled: any slot order) and the own features.
+
+    ``central``: also the episode's mean own features and share of aircraft present
+    (``global_obs``, MAPPO's centralised critic).
+    """
+
+    def __init__(self, n_max: int, hidden: int, central: bool = False):
+        super().__init__()
+        self.n_max, self.central = n_max, central
+        self.embed = mlp(N_SLOT, hidden, hidden)
+        self.head = mlp(hidden + N_OWN + (N_OWN + 1 if central else 0), hidden, 1)
+
+    def forward(self, obs: torch.Tensor, global_obs: torch.Tensor | None = None
+                ) -> torch.Tensor:
+        slots, own = split_obs(obs, self.n_max)
+        pooled = self.embed(slots).max(dim=-2).values
+        parts = [pooled, own]
+        if self.central:
+            if global_obs is None:
+                raise ValueError("the centralised critic needs global_obs.")
+            parts.append(global_obs)
+        return self.head(torch.cat(parts, -1))
+
+
+def traffic_networks(signature: dict[str, Any]) -> tuple[TrafficActor, TrafficCritic]:
+    """Fresh networks of the shape a traffic signature describes."""
+    n = int(signature["action"]["n"])
+    base, _ = make_networks(ModelConfig(**signature["model"]), n)
+    block = signature["traffic"]
+    return (TrafficActor(base, n, int(block["hidden"])),
+            TrafficCritic(n, int(block["hidden"]), block["critic"] == "mappo"))
+
+
+def traffic_signature(base: dict[str, Any], cfg: TrafficConfig, sim: SimulateConfig,
+                      hidden: int) -> dict[str, Any]:
+    """The base policy's signature plus what the traffic networks and env need."""
+    n = int(base["action"]["n"])
+    return {**base, "traffic": {
+        "observation": OBS_LAYOUT, "n_obs": obs_size(n), "n_actions": 2 * n + 1,
+        "hidden": hidden, "critic": cfg.critic, "hold_s": cfg.hold_s,
+        "slow_fraction": cfg.slow_fraction, "horizon_s": list(cfg.horizon_s),
+        "runway_lookahead_s": cfg.runway_lookahead_s, "max_taxi_s": cfg.max_taxi_s,
+        "separation_m": sim.separation_m}}
+
+
+def env_config(block: dict[str, Any], base: TrafficConfig | None = None) -> TrafficConfig:
+    """The ``traffic`` section a trained policy was trained with (its signature's block)."""
+    base = base or TrafficConfig()
+    return base.model_copy(update={k: block[k] for k in (
+        "hold_s", "slow_fraction", "horizon_s", "runway_lookahead_s", "max_taxi_s")
+        if k in block})
+
+
+# --------------------------------------------------------------------------- training
+
+def draw_pools(graph: StateGraph, cfg: Config, seed: int) -> list[Any]:
+    """One traffic sample set per curriculum stage (``simulate.pairs``, ``n_agents`` each)."""
+    from pipeline.router import RouteTable
+    from pipeline.traffic.experiment import draw_traffic
+
+    routes = RouteTable(graph)
+    t = cfg.traffic
+    out = []
+    for k, stage in enumerate(t.stages):
+        sim = cfg.simulate.model_copy(update={
+            "horizon_s": t.n_agents * 3600.0 / stage.per_hour})
+        out.append(draw_traffic(routes, t.n_agents, t.pool_samples, sim, seed=seed + 1000 * k))
+    return out
+
+
+def _destinations(traffics: list[Any]) -> np.ndarray:
+    return np.unique(np.concatenate([tr.destination.ravel() for tr in traffics]))
+
+
+def make_pools(world: World, traffics: list[Any], cfg: Config, seed: int) -> list[Pool]:
+    stages = cfg.traffic.stages
+    n_seg = world.graph.net.n_segments
+    return [Pool.of(tr, n_seg, st.start_delay_mean_s, st.speed_deviation, seed + k)
+            for k, (tr, st) in enumerate(zip(traffics, stages, strict=True))]
+
+
+def traffic_loop(cfg: Config, world: World, pools: list[Pool], actor: TrafficActor,
+                 critic: TrafficCritic, eval_pool: Pool, *,
+                 progress: ProgressCallback = no_progress) -> list[dict[str, float]]:
+    """Multi-agent PPO over the curriculum; updates the networks in place (module doc)."""
+    from tensordict.nn import TensorDictModule
+    from torchrl.collectors import Collector
+    from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
+    from torchrl.data.replay_buffers.samplers import SamplerWithoutReplacement
+    from torchrl.modules import MaskedCategorical, ProbabilisticActor, ValueOperator
+
+    from pipeline.rl import train as single
+    from pipeline.traffic.multi_train import make_multi_actor, per_aircraft
+
+    single.seed_everything(cfg)
+    t = cfg.traffic
+    env = TrafficEnv(world, pools, t, t.num_envs, seed=cfg.train.seed)
+    logits = TensorDictModule(actor, in_keys=["observation"], out_keys=["logits"])
+    flat_actor = ProbabilisticActor(logits, in_keys={"logits": "logits", "mask": "action_mask"},
+                                    out_keys=["action"], distribution_class=MaskedCategorical,
+                                    return_log_prob=True)
+    keys = ["observation", "global_obs"] if t.critic == "mappo" else ["observation"]
+    value = ValueOperator(critic, in_keys=keys)
+    loss_module, gae = single.make_loss(flat_actor, value, cfg)
+    optimizer = single.make_optimizer(actor, critic, cfg)
+    per_step = t.num_envs * env.n_agents
+    steps = max(1, math.ceil(cfg.collector.frames_per_batch / per_step))
+    ends = np.cumsum([s.frames for s in t.stages])
+    batches = max(1, math.ceil(int(ends[-1]) / (steps * per_step)))
+    collector = Collector(env, make_multi_actor(actor, True),
+                          frames_per_batch=steps * t.num_envs,
+                          total_frames=batches * steps * t.num_envs,
+                          auto_register_policy_transforms=False)
+    size = steps * per_step
+    buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(size),
+                                    sampler=SamplerWithoutReplacement(drop_last=False),
+                                    batch_size=min(cfg.loss.mini_batch_size, size))
+    key = loss_module.tensor_keys.sample_log_prob
+    rows: list[dict[str, float]] = []
+    frames, start = 0, time.perf_counter()
+    try:
+        for batch, data in enumerate(collector, start=1):
+            flat, live = per_aircraft(data, key)
+            with torch.no_grad():
+                decision_gae(flat, value, cfg.loss.gamma, cfg.loss.lmbda)
+            decided = live & flat["deciding"][..., 0]
+            frames += int(live.sum())
+            row = batch_metrics(data, env)
+            if decided.any():  # forced steps train the critic; their actor gradient is 0
+                row.update(single.ppo_update(flat[live], loss_module, lambda td: td,
+                                             optimizer, buffer, cfg))
+            collector.update_policy_weights_()
+            wall = time.perf_counter() - start
+            row.update({"frames": float(frames), "batch": float(batch),
+                        "train/stage": float(env.stage),
+                        "train/per_hour": t.stages[env.stage].per_hour,
+                        "train/decisions": float(decided.sum()), "time/wall_s": wall,
+                        "time/frames_per_s": frames / max(wall, 1e-9)})
+            if batch == batches:
+                row.update({f"eval/{k}": v for k, v in
+                            evaluate(actor, world, eval_pool, t, cfg.simulate).items()})
+            rows.append(row)
+            env.set_stage(int(np.searchsorted(ends, frames, side="right").clip(
+                max=len(ends) - 1)))
+            progress("train-traffic", frames, int(ends[-1]), stage=env.stage)
+            if batch >= batches:
+                break
+    finally:
+        collector.shutdown()
+    return rows
+
+
+@torch.no_grad()
+def decision_gae(flat: Any, value: Any, gamma: float, lmbda: float) -> None:
+    """GAE with discounting per decision: ``advantage`` and ``value_target`` of ``[B, T]``.
+
+    A step where the aircraft did not decide (one allowed action) passes the
+    future on undiscounted (gamma = lambda = 1), so an aircraft's horizon counts
+    its own decisions, not the events of the others. Done steps cut the future.
+    """
+    value(flat)
+    value(flat["next"])
+    v, v_next = flat["state_value"][..., 0], flat["next", "state_value"][..., 0]
+    r = flat["next", "reward"][..., 0]
+    done = flat["next", "done"][..., 0].float()
+    dec = flat["deciding"][..., 0]
+    g = torch.where(dec, torch.full_like(v, gamma), torch.ones_like(v))
+    gl = torch.where(dec, torch.full_like(v, gamma * lmbda), torch.ones_like(v))
+    delta = r + g * (1 - done) * v_next - v
+    adv = torch.zeros_like(v)
+    running = torch.zeros_like(v[:, 0])
+    for t in range(v.shape[1] - 1, -1, -1):
+        running = delta[:, t] + gl[:, t] * (1 - done[:, t]) * running
+        adv[:, t] = running
+    flat["advantage"] = adv[..., None]
+    flat["value_target"] = (adv + v)[..., None]
+
+
+def batch_metrics(data: Any, env: TrafficEnv) -> dict[str, float]:
+    """Per batch: reward, hold and slow shares of decisions, finished aircraft's outcomes."""
+    agents, nxt = data[AGENTS], data["next", AGENTS]
+    decided = agents["deciding"][..., 0]
+    action = agents["action"]
+    k = env.n_max
+    out = {"train/reward_per_step": float(nxt["reward"].mean())}
+    if decided.any():
+        a = action[decided]
+        out["train/hold_share"] = float((a == 2 * k).float().mean())
+        out["train/slow_share"] = float(((a < 2 * k) & (a % 2 == 1)).float().mean())
+    ended = nxt["done"][..., 0] & ~agents["done"][..., 0]
+    if ended.any():
+        out["train/arrived_share"] = float(nxt["terminated"][..., 0][ended].float().mean())
+        out["train/episode_reward"] = float(nxt["episode_reward"][..., 0][ended].mean())
+    return out
+
+
+# ----------------------------------------------------------------------------- flying
+
+@torch.no_grad()
+def fly(actor: nn.Module, world: World, pool: Pool, cfg: TrafficConfig, samples: np.ndarray,
+        greedy: bool = True) -> tuple[list[Any], TrafficEnv, float]:
+    """Fly ``samples`` of ``pool`` (one episode each, batched); their trajectories.
+
+    Returns the trajectories per sample, the env (its counters) and the wall seconds.
+    """
+    samples = np.asarray(samples, np.int64)
+    env = TrafficEnv(world, [pool], cfg, len(samples), record=True, observe_all=False)
+    tic = time.perf_counter()
+    env.start_samples(torch.ones(len(samples), dtype=torch.bool), torch.from_numpy(samples))
+    td = env._out(None)
+    while not bool(td["done"].all()):
+        obs, mask = td[AGENTS, "observation"], td[AGENTS, "action_mask"]
+        logits = actor(obs).masked_fill(~mask, float("-inf"))
+        if greedy:
+            action = logits.argmax(-1)
+        else:
+            action = torch.distributions.Categorical(logits=logits).sample()
+        td = env.step(td.set((AGENTS, "action"), action))["next"]
+    seconds = time.perf_counter() - tic
+    return [env.trajectories(e, int(s)) for e, s in enumerate(samples)], env, seconds
+
+
+def evaluate(actor: nn.Module, world: World, pool: Pool, cfg: TrafficConfig,
+             sim: SimulateConfig) -> dict[str, float]:
+    """Greedy flights of every sample of ``pool``: the planners' table figures, averaged."""
+    from pipeline.traffic.zone_experiment import sample_figures
+    from pipeline.traffic.zone_search import TimeModel, free_flow_s
+
+    actor.eval()
+    samples = np.arange(pool.traffic.n_samples)
+    trajs, _, seconds = fly(actor, world, pool, cfg, samples)
+    actor.train()
+    model = TimeModel(world.graph, sim)
+    rows = []
+    for s, traj in zip(samples, trajs, strict=True):
+        tr = pool.traffic
+        free = free_flow_s(model, tr.origin[s], tr.destination[s])
+        rows.append(sample_figures(world.zones, traj, free, seconds / len(samples), sim,
+                                   tr.ops(world.zones, int(s), sim), tr.destination[s]))
+    import pandas as pd
+
+    return {k: float(v) for k, v in pd.DataFrame(rows).mean().items()}
+
+
+@dataclass
+class TrafficAgent:
+    """A trained traffic policy ready to fly traffic samples of a graph (``simulate``)."""
+
+    actor: nn.Module
+    signature: dict[str, Any]
+
+    def fly_sample(self, zones: Any, traffic: Any, s: int, sim: SimulateConfig,
+                   noise: NoiseConfig | None = None) -> tuple[Any, float]:
+        """Sample ``s`` of ``traffic`` flown greedily (under ``noise``): trajectories, seconds."""
+        trajs, seconds = self.fly_samples(zones, traffic, np.array([s]), sim, noise)
+        return trajs[0], seconds
+
+    def fly_samples(self, zones: Any, traffic: Any, samples: np.ndarray, sim: SimulateConfig,
+                    noise: NoiseConfig | None = None) -> tuple[list[Any], float]:
+        """Samples ``samples`` of ``traffic`` flown together (one episode each), greedily.
+
+        The noise is ``simulate.noise``'s draw for (seed, sample, aircraft), the one every
+        other method flies (paired). Returns the trajectories (``sample`` set) and the
+        seconds of flying (world building excluded).
+        """
+        from dataclasses import replace
+
+        from pipeline.traffic.noise import draw_noise
+
+        samples = np.asarray(samples, np.int64)
+        cfg = env_config(self.signature["traffic"])
+        part = Traffic(*(None if a is None else a[samples] for a in (
+            traffic.origin, traffic.destination, traffic.scheduled_s, traffic.role,
+            traffic.runway)), traffic.runways, traffic.refs)
+        world = World.build("simulate", zones.graph, zones, part.destination.ravel(), part.refs,
+                            sim, int(self.signature["action"]["n"]),
+                            float(self.signature["observation"].get("power", 1.0)))
+        n, n_seg = part.n_aircraft, zones.graph.net.n_segments
+        noise = noise or NoiseConfig(start_delay_mean_s=0.0, speed_deviation=0.0)
+        drawn = draw_noise(noise, n_seg, np.repeat(samples, n), np.tile(np.arange(n),
+                                                                        len(samples)))
+        pool = Pool(part, torch.from_numpy(drawn.start_delay_s.reshape(len(samples), n)),
+                    torch.from_numpy(drawn.segment_factor.reshape(len(samples), n, n_seg)
+                                     .astype(np.float32)))
+        trajs, _, seconds = fly(self.actor, world, pool, cfg, np.arange(len(samples)))
+        return [replace(t, sample=np.full(t.n_aircraft, int(s)))
+                for t, s in zip(trajs, samples, strict=True)], seconds
+
+
+def as_agent(policy: Any) -> TrafficAgent | None:
+    """The :class:`TrafficAgent` of a loaded traffic policy; None for any other policy."""
+    if policy is None or "traffic" not in getattr(policy, "signature", {}):
+        return None
+    return TrafficAgent(policy.actor_net, policy.signature)
+
+
+# ------------------------------------------------------------------------------ stage
+
+def run_train_traffic(store: ArtifactStore, cfg: Config, *, policy_ref: str | None = None,
+                      graph_ref: str = "latest", force: bool = False,
+                      progress: ProgressCallback = no_progress) -> StageResult:
+    """Continue a single-aircraft policy as a traffic-aware one; write a ``train`` artifact.
+
+    Raises
+    ------
+    ArtifactError
+        Missing graph or policy.
+    UsageError
+        The graph is of an airport the policy was not trained on (unless
+        ``traffic.other_airport``), or the policy is already a traffic policy.
+    TrainingError
+        The graph does not fit the policy's signature, or has no runway traffic.
+    """
+    import pandas as pd
+
+    from pipeline.rl import train as single
+    from pipeline.rl.policy import CURVES_FILE, POLICY_FILE, SIGNATURE_FILE, load_policy
+    from pipeline.traffic.multi_train import _trained_airports
+    from pipeline.traffic.zones import zones_for
+
+    t = cfg.traffic
+    ref = policy_ref or t.policy
+    found = store.resolve(TRAIN, ref)
+    parent = found.summary.get("started_from") if found.summary.get("task") == "traffic" \
+        else None
+    if ref == "latest" and parent:  # latest is a traffic policy: continue what it started from
+        log.info("The latest policy %s is a traffic policy; continuing %s, the single-aircraft "
+                 "policy it started from.", found.id, parent)
+        ref = parent
+    policy = load_policy(store, ref)
+    if "traffic" in policy.signature:
+        raise UsageError(f"{policy.name} is already a traffic policy; start from a "
+                         "single-aircraft one (--set traffic.policy=<train id>).")
+    net, graph_art = load_network(store, graph_ref)
+    trained = _trained_airports(policy.artifact) if policy.artifact is not None else []
+    if trained and graph_art.label not in trained and not t.other_airport:
+        raise UsageError(
+            f"policy {policy.name} was trained on {', '.join(trained)}, but graph "
+            f"{graph_art.id} is {graph_art.label}; pass --graph with a {trained[0]} graph, or "
+            "--set traffic.other_airport=true.")
+    sig = policy.signature
+    cfg = cfg.model_copy(update={
+        "model": ModelConfig(**sig["model"]), "route": RouteConfig(**sig["cost_model"]),
+        "env": cfg.env.model_copy(update={"n_max": int(sig["action"]["n"]), "masked": True,
+                                          "oversize": sig.get("oversize", "error"),
+                                          "obs_power": float(sig["observation"].get("power",
+                                                                                    1.0))})})
+    read = {name: section_dict(getattr(cfg, name)) for name in
+            ("traffic", "simulate", "collector", "loss", "optim", "train", "model", "route")}
+    inputs = [graph_art] + ([policy.artifact] if policy.artifact is not None else [])
+    writer, done = store.begin(TRAIN, graph_art.label, config={"train_traffic": read},
+                               inputs=inputs, force=force)
+    if done is not None:
+        return done
+    graph = single.env_graph(net, graph_art.label, cfg)
+    sim = cfg.simulate
+    zones = zones_for(graph, sim.separation_m, piece_m=cfg.zones.piece_m,
+                      strip_half_width_m=cfg.zones.strip_half_width_m)
+    traffics = draw_pools(graph, cfg, cfg.train.seed)
+    held = draw_pools(graph, cfg.model_copy(update={"traffic": t.model_copy(update={
+        "pool_samples": t.eval_samples})}), cfg.train.seed + 7919)[-1]
+    world = World.build(graph_art.label, graph, zones,
+                        _destinations([*traffics, held]), traffics[0].refs, sim,
+                        cfg.env.n_max, cfg.env.obs_power)
+    pools = make_pools(world, traffics, cfg, cfg.simulate.noise.seed)
+    last = t.stages[-1]
+    eval_pool = Pool.of(held, graph.net.n_segments, last.start_delay_mean_s,
+                        last.speed_deviation, cfg.simulate.noise.seed + 99)
+    hidden = max(16, cfg.model.hidden)
+    signature = traffic_signature(sig, t, sim, hidden)
+    actor, critic = traffic_networks(signature)
+    actor.base.load_state_dict(policy.actor_net.state_dict())
+    rows = traffic_loop(cfg, world, pools, actor, critic, eval_pool, progress=progress)
+    final = rows[-1]
+    with writer:
+        torch.save({"actor": actor.state_dict(), "critic": critic.state_dict()},
+                   writer.path / POLICY_FILE)
+        writer.write_json(SIGNATURE_FILE, signature)
+        writer.write_table(CURVES_FILE, pd.DataFrame(rows))
+        result = store.finish(writer, {
+            "airports": [graph_art.label], "task": "traffic",
+            "started_from": policy.artifact.id if policy.artifact else None,
+            "traffic_agents": t.n_agents, "critic": t.critic,
+            "env_steps": int(final["frames"]), "batches": len(rows),
+            "wall_s": round(final["time/wall_s"], 3),
+            **{k.replace("/", "_"): round(v, 4) for k, v in final.items()
+               if k.startswith("eval/")},
+            "model_kind": cfg.model.kind, "seed": cfg.train.seed})
+    log.info("Trained traffic policy from %s: %s aircraft-steps", result.summary["started_from"],
+             f"{int(final['frames']):,}")
+    return result
