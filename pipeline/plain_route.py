@@ -1,8 +1,9 @@
 """The plain baseline: shortest path by length on the undirected graph, turns ignored.
 
 The undirected simple graph is built with networkx (:func:`plain_graph`), the
-shortest paths come from scipy's csgraph Dijkstra, for one pair and for a
-batch alike, so all callers break ties between equally long paths the same way.
+shortest paths come from scipy's csgraph Dijkstra rooted at each destination
+(:func:`plain_paths`), for one pair and for a batch alike, so all callers break
+ties between equally long paths the same way.
 
 Priced with the same cost model (:func:`pipeline.router.make_route` with
 ``allow_forbidden=True``), so its heading changes, cost and taxi time compare
@@ -21,7 +22,7 @@ from scipy.sparse.csgraph import dijkstra
 
 from pipeline.cost_model import StateGraph
 from pipeline.errors import RoutingError
-from pipeline.router import Route, make_route
+from pipeline.router import Route, RouteBatch, make_route
 
 
 def plain_graph(graph: StateGraph) -> nx.Graph:
@@ -64,12 +65,24 @@ def plain_route(graph: StateGraph, origin: int, destination: int) -> Route:
 
 def plain_routes(graph: StateGraph, origins: np.ndarray, destinations: np.ndarray
                  ) -> list[Route | None]:
-    """Plain routes for many pairs at once (scipy's Dijkstra, one run per origin).
+    """Plain routes for many pairs at once (:func:`plain_paths`, each priced by make_route).
 
-    Between equally long paths the choice is scipy's, and it depends only on
-    the graph and the origin (each origin is a separate run), so a pair gets
-    the same path alone (:func:`plain_route`) or in any batch. ``None`` for a
-    pair with no path or origin == destination.
+    ``None`` for a pair with no path or origin == destination.
+    """
+    return [make_route(graph, states, allow_forbidden=True) if len(states) else None
+            for states in plain_paths(graph, origins, destinations)]
+
+
+def plain_paths(graph: StateGraph, origins: np.ndarray, destinations: np.ndarray
+                ) -> list[np.ndarray]:
+    """The states of the plain route of every pair (scipy's Dijkstra, one run per destination).
+
+    The graph is undirected, so the shortest-path tree rooted at the destination
+    holds a shortest path from every origin: each origin follows its predecessors
+    there. Between equally long paths the choice is scipy's, and it depends only on
+    the graph and the destination (each destination is a separate run), so a pair
+    gets the same path alone (:func:`plain_route`) or in any batch. An empty array
+    for a pair with no path or origin == destination.
     """
     net = graph.net
     g = plain_graph(graph)
@@ -81,28 +94,55 @@ def plain_routes(graph: StateGraph, origins: np.ndarray, destinations: np.ndarra
     # explicit zeros are edges for csgraph (see pipeline.router); each pair appears once
     adj = csr_matrix((np.concatenate([net.length_m[seg], net.length_m[seg]]),
                       (np.concatenate([u, v]), np.concatenate([v, u]))), shape=(n, n))
-    seg_of = dict(zip(zip(u.tolist(), v.tolist(), strict=True), seg.tolist(), strict=True))
-    seg_of.update(zip(zip(v.tolist(), u.tolist(), strict=True), seg.tolist(), strict=True))
     origins = np.asarray(origins, np.int64).reshape(-1)
     destinations = np.asarray(destinations, np.int64).reshape(-1)
-    unique = np.unique(origins)
+    if len(origins) == 0:
+        return []
+    unique, row = np.unique(destinations, return_inverse=True)
     _, pred = dijkstra(adj, directed=False, indices=unique, return_predecessors=True)
     pred = np.atleast_2d(pred)
-    row_of = {int(o): i for i, o in enumerate(unique)}
-    routes: list[Route | None] = []
-    for o, d in zip(origins.tolist(), destinations.tolist(), strict=True):
-        path = _path(pred[row_of[o]], o, d)
-        if path is None:
-            routes.append(None)
-            continue
-        segments = [seg_of[(a, b)] for a, b in zip(path, path[1:], strict=False)]
-        routes.append(make_route(graph, _states(graph, path, segments), allow_forbidden=True))
-    return routes
+    row = row.reshape(-1)
+    ok = (origins != destinations) & (pred[row, origins] >= 0)
+    # walk every origin towards its destination together, one node a step
+    steps = [np.where(ok, origins, -1)]
+    cur = steps[0].copy()
+    live = np.flatnonzero(ok)
+    while len(live):
+        cur[live] = pred[row[live], cur[live]]
+        step = np.full(len(origins), -1, np.int64)
+        step[live] = cur[live]
+        steps.append(step)
+        live = live[cur[live] != destinations[live]]
+    path = np.stack(steps, axis=1)
+    a, b = path[:, :-1], path[:, 1:]
+    moved = b >= 0
+    # the segment joining each (a, b): edges sorted by (lo, hi) node key
+    lo, hi = np.minimum(u, v), np.maximum(u, v)
+    key = lo * n + hi
+    order = np.argsort(key)
+    pos = order[np.searchsorted(key[order],
+                                np.minimum(a, b)[moved] * n + np.maximum(a, b)[moved])]
+    k = seg[pos]
+    state = 2 * k + (net.seg_u[k] != a[moved])  # forward when driven from seg_u
+    counts = moved.sum(axis=1)
+    return np.split(state.astype(np.int64), np.cumsum(counts)[:-1])
 
 
 def sharp_turns(route: Route, max_turn_deg: float) -> int:
     """Number of heading changes over ``max_turn_deg`` where the limit applies (not at stands)."""
-    return int(np.sum((route.theta_deg[1:] > max_turn_deg + 1e-9) & route.turn_limited[1:]))
+    return int(np.sum(_sharp(route.theta_deg[1:], route.turn_limited[1:], max_turn_deg)))
+
+
+def sharp_turns_batch(batch: RouteBatch, max_turn_deg: float) -> np.ndarray:
+    """:func:`sharp_turns` of every route of a :class:`~pipeline.router.RouteBatch`, int64 [R]."""
+    sharp = _sharp(batch.theta_deg, batch.turn_limited, max_turn_deg) & ~batch.first
+    if len(batch) == 0:
+        return np.zeros(0, np.int64)
+    return np.add.reduceat(sharp.astype(np.int64), batch.start[:-1])
+
+
+def _sharp(theta_deg: np.ndarray, turn_limited: np.ndarray, max_turn_deg: float) -> np.ndarray:
+    return (theta_deg > max_turn_deg + 1e-9) & turn_limited
 
 
 def wrong_way(graph: StateGraph, route: Route) -> int:
@@ -121,18 +161,3 @@ def runway_taxiing(graph: StateGraph, route: Route) -> int:
     long = graph.runway[states] & (graph.length_m[states] > graph.params.runway_crossing_max_m)
     after = np.concatenate([[False], graph.runway[states[1:]] & graph.runway[states[:-1]]])
     return int(np.sum(long | after))
-
-
-def _path(pred: np.ndarray, origin: int, destination: int) -> list[int] | None:
-    if origin == destination or pred[destination] < 0:
-        return None
-    path = [destination]
-    while path[-1] != origin:
-        path.append(int(pred[path[-1]]))
-    return path[::-1]
-
-
-def _states(graph: StateGraph, path: list[int], segments: list[int]) -> list[int]:
-    net = graph.net
-    return [2 * k + (0 if net.seg_u[k] == a else 1)
-            for a, k in zip(path, segments, strict=False)]

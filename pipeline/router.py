@@ -156,36 +156,142 @@ def make_route(graph: StateGraph, states: list[int] | np.ndarray,
     states = np.asarray(states, np.int64)
     if len(states) == 0:
         raise RoutingError("a route needs at least one segment.")
-    if (graph.head[states[:-1]] != graph.tail[states[1:]]).any():
+    first = np.zeros(len(states), bool)
+    first[0] = True
+    moves = _price_moves(graph, states, first, heading_deg, allow_forbidden)
+    theta, seconds, drive_s = moves["theta_deg"], moves["seconds"], moves["drive_s"]
+    nodes = np.concatenate([[graph.tail[states[0]]], graph.head[states]]).astype(np.int64)
+    return Route(
+        states=states, nodes=nodes, node_ids=graph.net.node_ids[nodes],
+        segment_ids=states // 2, forward=states % 2 == 0, theta_deg=theta,
+        speed_kt=moves["speed_kt"], drive_s=drive_s, seconds=seconds, cost_s=float(seconds.sum()),
+        taxi_time_s=float(drive_s.sum()), length_m=float(graph.length_m[states].sum()),
+        n_nodes=len(nodes), max_turn_deg=float(theta.max()), turn_limited=moves["turn_limited"],
+    )
+
+
+@dataclass(frozen=True)
+class RouteBatch:
+    """Many routes priced at once: :func:`make_route`'s figures, per move and per route.
+
+    The moves of all routes lie one route after the other; route ``r`` is
+    ``states[start[r]:start[r + 1]]``. Every figure equals (bit for bit) the one
+    :func:`make_route` gives for that route alone: the same per-move rule, and each
+    route's sums taken over its own contiguous moves (numpy's pairwise sum of a row).
+
+    Attributes
+    ----------
+    states, theta_deg, turn_limited, seconds, drive_s, first : [M]
+        Per move, as in :class:`Route`; ``first`` marks each route's first move.
+    start : int64 [R + 1]
+    cost_s, taxi_time_s, length_m, max_turn_deg : float64 [R]; n_nodes : int64 [R]
+    """
+
+    states: np.ndarray
+    start: np.ndarray
+    first: np.ndarray
+    theta_deg: np.ndarray
+    turn_limited: np.ndarray
+    seconds: np.ndarray
+    drive_s: np.ndarray
+    cost_s: np.ndarray
+    taxi_time_s: np.ndarray
+    length_m: np.ndarray
+    n_nodes: np.ndarray
+    max_turn_deg: np.ndarray
+    nodes: np.ndarray  # int64 [M + R]: each route's nodes, departure first
+
+    def __len__(self) -> int:
+        return len(self.start) - 1
+
+    def state_lists(self) -> list[list[int]]:
+        """Each route's states as a list of ints."""
+        return [a.tolist() for a in np.split(self.states, self.start[1:-1])]
+
+    def node_lists(self) -> list[list[int]]:
+        """Each route's dense node indices (departure first) as a list of ints."""
+        bounds = self.start[1:-1] + np.arange(1, len(self))
+        return [a.tolist() for a in np.split(self.nodes, bounds)]
+
+    def per_route_sum(self, values: np.ndarray) -> np.ndarray:
+        """Sum of a per-move array over each route (what ``values[route].sum()`` gives)."""
+        lengths = np.diff(self.start)
+        out = np.empty(len(lengths), np.asarray(values).dtype)
+        for n in np.unique(lengths).tolist():
+            rows = np.flatnonzero(lengths == n)
+            out[rows] = values[self.start[rows][:, None] + np.arange(n)].sum(axis=1)
+        return out
+
+
+def price_routes(graph: StateGraph, routes: list[np.ndarray] | list[list[int]], *,
+                 allow_forbidden: bool = False) -> RouteBatch:
+    """:func:`make_route` for many routes at once (no departure heading).
+
+    Raises
+    ------
+    RoutingError
+        An empty route, states that do not chain, or a forbidden move (unless
+        ``allow_forbidden``), as :func:`make_route`.
+    """
+    lengths = np.fromiter((len(r) for r in routes), np.int64, len(routes))
+    if (lengths == 0).any():
+        raise RoutingError("a route needs at least one segment.")
+    start = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
+    states = (np.concatenate([np.asarray(r, np.int64) for r in routes]) if len(routes)
+              else np.zeros(0, np.int64))
+    first = np.zeros(len(states), bool)
+    first[start[:-1]] = True
+    moves = _price_moves(graph, states, first, None, allow_forbidden)
+    theta = moves["theta_deg"]
+    n = len(routes)
+    nodes = np.insert(graph.head[states], start[:-1], graph.tail[states[start[:-1]]])
+    batch = RouteBatch(
+        states=states, start=start, first=first, theta_deg=theta,
+        turn_limited=moves["turn_limited"], seconds=moves["seconds"], drive_s=moves["drive_s"],
+        cost_s=np.zeros(n), taxi_time_s=np.zeros(n), length_m=np.zeros(n), n_nodes=lengths + 1,
+        max_turn_deg=(np.maximum.reduceat(theta, start[:-1]) if n else np.zeros(0)),
+        nodes=nodes.astype(np.int64))
+    batch.cost_s[:] = batch.per_route_sum(batch.seconds)
+    batch.taxi_time_s[:] = batch.per_route_sum(batch.drive_s)
+    batch.length_m[:] = batch.per_route_sum(graph.length_m[states])
+    return batch
+
+
+def _price_moves(graph: StateGraph, states: np.ndarray, first: np.ndarray,
+                 heading_deg: float | None, allow_forbidden: bool) -> dict[str, np.ndarray]:
+    """The per-move figures of routes laid one after the other (``first``: a route's first move).
+
+    The one pricing rule of :func:`make_route` and :func:`price_routes`: heading change
+    from the previous move (the first: 0, or from ``heading_deg``), speed, drive time and
+    transition cost (the runway taxiing cost only after a move). Checks that the states
+    chain and, unless ``allow_forbidden``, that no move is forbidden.
+    """
+    prev = np.concatenate([[0], states[:-1]])
+    prev = np.where(first, states, prev)  # a first move has no previous state (masked below)
+    later = ~first
+    if (graph.head[prev[later]] != graph.tail[states[later]]).any():
         raise RoutingError("route states do not chain head to tail.")
-    prev_bearing = np.concatenate([[np.nan], graph.bearing_end[states[:-1]]])
-    theta = heading_change(prev_bearing, graph.bearing_start[states])
-    theta[0] = 0.0 if heading_deg is None else heading_change(heading_deg,
-                                                              graph.bearing_start[states[0]])
-    first_limited = heading_deg is not None and not graph.off_stand[states[0]]
-    limited = np.concatenate([[first_limited],
-                              graph.turn_limited(states[:-1], states[1:])])
+    theta = np.where(first, 0.0,
+                     heading_change(graph.bearing_end[prev], graph.bearing_start[states]))
+    limited = later & graph.turn_limited(prev, states)
+    if heading_deg is not None:  # one route (make_route)
+        theta[0] = heading_change(heading_deg, graph.bearing_start[states[0]])
+        limited[0] = not graph.off_stand[states[0]]
     if not allow_forbidden:
-        uturn = states[1:] == np.bitwise_xor(states[:-1], 1)
+        uturn = later & (states == np.bitwise_xor(prev, 1))
         if ((theta > graph.params.max_turn_deg + 1e-9) & limited).any() or uturn.any():
             raise RoutingError("route has a U-turn or a turn over max_turn_deg.")
-        along = graph.runway[states[1:]] & graph.runway[states[:-1]]
+        along = later & graph.runway[states] & graph.runway[prev]
         if not graph.enabled[states].all() or (
                 graph.params.runway_backtrack == "forbid" and along.any()):
             raise RoutingError("route drives a one-way segment backwards or taxis along a "
                                "runway (route.runway_backtrack: forbid).")
     speed_kt = graph.speed_kt(states, theta)
     drive_s = graph.length_m[states] / (speed_kt * KNOT_M_S)
-    seconds = graph.drive_cost(states, theta)
-    seconds[1:] = graph.drive_cost(states[1:], theta[1:], states[:-1])  # moves after a move
-    nodes = np.concatenate([[graph.tail[states[0]]], graph.head[states]]).astype(np.int64)
-    return Route(
-        states=states, nodes=nodes, node_ids=graph.net.node_ids[nodes],
-        segment_ids=states // 2, forward=states % 2 == 0, theta_deg=theta, speed_kt=speed_kt,
-        drive_s=drive_s, seconds=seconds, cost_s=float(seconds.sum()),
-        taxi_time_s=float(drive_s.sum()), length_m=float(graph.length_m[states].sum()),
-        n_nodes=len(nodes), max_turn_deg=float(theta.max()), turn_limited=limited,
-    )
+    seconds = np.where(first, graph.drive_cost(states, theta),
+                       graph.drive_cost(states, theta, prev))  # moves after a move
+    return {"theta_deg": theta, "turn_limited": limited, "speed_kt": speed_kt,
+            "drive_s": drive_s, "seconds": seconds}
 
 
 def heuristic(graph: StateGraph, destination: int) -> np.ndarray:

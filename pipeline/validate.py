@@ -54,11 +54,10 @@ from pipeline.errors import AirgroundError, GraphError, ValidationFailed
 from pipeline.execution import Outcome, map_tasks
 from pipeline.network import Network, load_network
 from pipeline.operational import operational_pairs
-from pipeline.plain_route import plain_routes as plain
-from pipeline.plain_route import sharp_turns
+from pipeline.plain_route import plain_paths, sharp_turns_batch
 from pipeline.progress import ProgressCallback, no_progress
 from pipeline.rl import slots
-from pipeline.router import cost_to_go_table, follow_table, make_route
+from pipeline.router import cost_to_go_table, follow_table, price_routes
 from pipeline.stages import ANNOTATE_SEGMENTS, TRAIN, VALIDATE
 
 if TYPE_CHECKING:
@@ -211,17 +210,14 @@ def optimal_routes(graph: StateGraph, scenarios: Scenarios) -> pd.DataFrame:
     ``length_optimal_m``, ``optimal_nodes`` (dense node indices),
     ``optimal_states``.
     """
-    rows = []
     found = follow_table(graph, scenarios.ctg, scenarios.row, scenarios.pairs[:, 0],
                          scenarios.pairs[:, 1])
-    for states in found:
-        route = make_route(graph, states)
-        rows.append({"n_optimal": route.n_nodes, "cost_optimal_s": route.cost_s,
-                     "taxi_time_optimal_s": route.taxi_time_s,
-                     "length_optimal_m": route.length_m,
-                     "optimal_nodes": route.nodes.tolist(),
-                     "optimal_states": route.states.tolist()})
-    return pd.DataFrame(rows)
+    batch = price_routes(graph, found)
+    return pd.DataFrame({"n_optimal": batch.n_nodes, "cost_optimal_s": batch.cost_s,
+                         "taxi_time_optimal_s": batch.taxi_time_s,
+                         "length_optimal_m": batch.length_m,
+                         "optimal_nodes": batch.node_lists(),
+                         "optimal_states": batch.state_lists()})
 
 
 def plain_routes(graph: StateGraph, pairs: np.ndarray) -> pd.DataFrame:
@@ -230,22 +226,27 @@ def plain_routes(graph: StateGraph, pairs: np.ndarray) -> pd.DataFrame:
     Columns: ``n_plain``, ``cost_plain_s`` (U-turns and sharp turns priced too),
     ``length_plain_m``, ``taxi_time_plain_s``, ``max_turn_plain_deg``,
     ``sharp_turns_plain`` (turns over ``max_turn_deg``) and ``sharp_turn_plain`` (at
-    least one).
+    least one). A pair without a path: 0 nodes, inf figures, no turn.
     """
-    limit = graph.params.max_turn_deg
-    rows = []
-    for route in plain(graph, pairs[:, 0], pairs[:, 1]):
-        if route is None:
-            rows.append({"n_plain": 0, "cost_plain_s": math.inf, "length_plain_m": math.inf,
-                         "taxi_time_plain_s": math.inf, "max_turn_plain_deg": math.nan,
-                         "sharp_turns_plain": 0, "sharp_turn_plain": False})
-            continue
-        turns = sharp_turns(route, limit)
-        rows.append({"n_plain": route.n_nodes, "cost_plain_s": route.cost_s,
-                     "length_plain_m": route.length_m, "taxi_time_plain_s": route.taxi_time_s,
-                     "max_turn_plain_deg": float(route.theta_deg[1:].max(initial=0.0)),
-                     "sharp_turns_plain": turns, "sharp_turn_plain": turns > 0})
-    return pd.DataFrame(rows)
+    paths = plain_paths(graph, pairs[:, 0], pairs[:, 1])
+    found = np.array([len(p) > 0 for p in paths], bool)
+    batch = price_routes(graph, [p for p in paths if len(p)], allow_forbidden=True)
+    turn = np.where(batch.first, 0.0, batch.theta_deg)  # the first move's 0 is not a turn
+    columns = {
+        "n_plain": (batch.n_nodes, 0), "cost_plain_s": (batch.cost_s, math.inf),
+        "length_plain_m": (batch.length_m, math.inf),
+        "taxi_time_plain_s": (batch.taxi_time_s, math.inf),
+        "max_turn_plain_deg": ((np.maximum.reduceat(turn, batch.start[:-1]) if len(batch)
+                                else np.zeros(0)), math.nan),
+        "sharp_turns_plain": (sharp_turns_batch(batch, graph.params.max_turn_deg), 0),
+    }
+    frame = {}
+    for name, (values, missing) in columns.items():
+        full = np.full(len(paths), missing, values.dtype)
+        full[found] = values
+        frame[name] = full
+    frame["sharp_turn_plain"] = frame["sharp_turns_plain"] > 0
+    return pd.DataFrame(frame)
 
 
 # ------------------------------------------------------------------------------ the agent
@@ -257,13 +258,12 @@ def agent_routes(graph: StateGraph, policy: Policy, scenarios: Scenarios, *, lab
     """Run the policy on every scenario at once and price each route with the cost model.
 
     The env tables are built for the scenarios' destinations from their exact
-    cost-to-go (no second Dijkstra), then :func:`pipeline.rl.policy.rollout`.
-    With ``optimal`` (:func:`optimal_routes` of the scenarios) its costs are
-    the optimal ones, so the rollout skips its optimal pass, and the tables skip
-    the hop counts of every state: the step limits are then the tables' counts
-    walked for the scenarios' departures only
-    (:func:`pipeline.rl.scenarios.walk_hops`). Without it both come from the
-    full tables (the same numbers).
+    cost-to-go (no second Dijkstra), then :func:`pipeline.rl.policy.run_pairs`.
+    With ``optimal`` (:func:`optimal_routes` of the scenarios) the tables skip
+    the hop counts of every state and the cost-to-go of every departure state
+    but the scenarios' own: the step limits are then the tables' counts walked
+    for the scenarios' departures only (:func:`pipeline.rl.scenarios.walk_hops`).
+    Without it both come from the full tables (the same numbers).
 
     Columns: ``reached``, ``steps``, ``invalid_actions``, ``n_agent``,
     ``cost_agent_s`` (inf when not reached), ``taxi_time_agent_s``,
@@ -271,36 +271,48 @@ def agent_routes(graph: StateGraph, policy: Policy, scenarios: Scenarios, *, lab
     """
     import torch
 
-    from pipeline.rl.policy import rollout
+    from pipeline.rl.policy import run_pairs
     from pipeline.rl.scenarios import build_tables
 
     ctg = scenarios.ctg.astype(np.float32)
+    pairs = scenarios.pairs
+    known = optimal is not None
     tables = build_tables([(label, graph)], policy.slots_for(graph),
                           destinations=[scenarios.destinations], departures_per_destination=0,
-                          ctg_fn=lambda _graph, _dest: ctg, hops=optimal is None)
-    known = None
-    if optimal is not None:  # the step limits from the tables' counts, as without it
-        ap = tables.airports[0]
-        sp = tables.sp_nodes(torch.as_tensor(ap.dest_offset + scenarios.row),
-                             torch.as_tensor(ap.departure_state(scenarios.pairs[:, 0])))
-        known = {"n_optimal": sp.numpy(), "cost_optimal_s": optimal["cost_optimal_s"]}
-    raw = rollout(policy, tables, scenarios.pairs, greedy=greedy, alpha=alpha, seed=seed,
-                  label=label, optimal=known)
-    rows = []
-    for rec in raw.to_dict("records"):
-        states = [int(x) for x in rec["state_path"]]
-        reached = bool(rec["reached"])
-        cost = taxi = length = math.inf
-        if reached and states:
-            route = make_route(graph, states)
-            cost, taxi, length = route.cost_s, route.taxi_time_s, route.length_m
-        rows.append({"reached": reached, "steps": int(rec["steps"]),
-                     "invalid_actions": int(rec["invalid_actions"]),
-                     "n_agent": int(rec["N_agent"]), "cost_agent_s": cost,
-                     "taxi_time_agent_s": taxi, "length_agent_m": length,
-                     "agent_nodes": [int(x) for x in rec["node_path"]], "agent_states": states,
-                     "reward": float(rec["reward"])})
-    return pd.DataFrame(rows)
+                          ctg_fn=lambda _graph, _dest: ctg, hops=not known,
+                          departures=([np.stack([scenarios.row, pairs[:, 0]], 1)] if known
+                                      else None))
+    policy.check_compatible(tables, label)
+    ap = tables.airports[0]
+    n_optimal = None
+    if known:  # the step limits from the tables' counts, as without it
+        n_optimal = tables.sp_nodes(torch.as_tensor(ap.dest_offset + scenarios.row),
+                                    torch.as_tensor(ap.departure_state(pairs[:, 0]))).numpy()
+    run = run_pairs(policy, tables, pairs, greedy=greedy, alpha=alpha, seed=seed,
+                    n_optimal=n_optimal)
+    moved = run.moved >= 0
+    counts = moved.sum(axis=1)
+    states = run.moved[moved] - ap.state_offset  # row by row, in order
+    state_lists = np.split(states, np.cumsum(counts)[:-1])
+    starts = np.cumsum(counts) - counts
+    nodes = np.insert(graph.head[states], starts, pairs[:, 0])
+    node_lists = np.split(nodes, (starts + counts + np.arange(1, len(pairs) + 1))[:-1])
+    reached = run.reached.astype(bool)
+    priced = reached & (counts > 0)
+    batch = price_routes(graph, [state_lists[i] for i in np.flatnonzero(priced)])
+    figures = {}
+    for name, values in (("cost_agent_s", batch.cost_s),
+                         ("taxi_time_agent_s", batch.taxi_time_s),
+                         ("length_agent_m", batch.length_m)):
+        figures[name] = np.full(len(pairs), math.inf)
+        figures[name][priced] = values
+    return pd.DataFrame({
+        "reached": reached, "steps": run.steps.astype(np.int64),
+        "invalid_actions": run.invalid.astype(np.int64),
+        "n_agent": (counts + 1).astype(np.int64), **figures,
+        "agent_nodes": [a.tolist() for a in node_lists],
+        "agent_states": [a.tolist() for a in state_lists],
+        "reward": run.reward.astype(np.float64)})
 
 
 def score(frame: pd.DataFrame) -> pd.DataFrame:

@@ -18,9 +18,10 @@ Public API (validation, multi-aircraft):
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import io
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -350,26 +351,60 @@ def rollout(policy: Policy, graph_or_tables: StateGraph | TaxiTables, pairs: np.
     else:
         # The policy's observation sharpening applies whatever the tables were built with.
         tables = dataclasses.replace(graph_or_tables, obs_power=policy.obs_power)
+    run = run_pairs(policy, tables, pairs, greedy=greedy, alpha=alpha, seed=seed,
+                    n_optimal=n_optimal)
     ap = tables.airports[0]
-    graph = ap.graph
+    if cost_optimal is None:
+        states, dests = _starts(ap, pairs)
+        with _one_thread():
+            cost_optimal = run_batch(oracle_act, tables, states, dests, 1.0).cost
+    return _frame(ap.graph, ap.state_offset, pairs, run, cost_optimal)
+
+
+def run_pairs(policy: Policy, tables: TaxiTables, pairs: np.ndarray, *, greedy: bool = True,
+              alpha: float = 1.0, seed: int = 0, n_optimal: np.ndarray | None = None
+              ) -> Rollout:
+    """The raw :class:`Rollout` of :func:`rollout` on tables already built (pairs checked).
+
+    ``tables``' first airport holds every destination of ``pairs``; ``n_optimal`` (node
+    counts per pair) gives the step limits, else the tables' optimal hop counts do.
+
+    Raises
+    ------
+    RoutingError
+        As :func:`rollout`.
+    """
+    pairs = np.asarray(pairs, np.int64).reshape(-1, 2)
+    # The policy's observation sharpening applies whatever the tables were built with.
+    tables = dataclasses.replace(tables, obs_power=policy.obs_power)
+    ap = tables.airports[0]
+    states, dests = _starts(ap, pairs)
+    _check_pairs(tables, ap, pairs, dests.numpy() - ap.dest_offset)
+    gen = torch.Generator().manual_seed(seed)
+    with _one_thread():
+        return run_batch(lambda obs: policy.act(obs, greedy, gen), tables, states, dests, alpha,
+                         sp_nodes=None if n_optimal is None else torch.as_tensor(n_optimal))
+
+
+def _starts(ap: Any, pairs: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+    """Departure states and destination rows of ``pairs`` in one airport's tables."""
     rows = np.searchsorted(ap.destinations, pairs[:, 1])
     rows = np.minimum(rows, len(ap.destinations) - 1)
     if len(pairs) and (ap.destinations[rows] != pairs[:, 1]).any():
         raise RoutingError("the tables lack a destination of the pairs; pass the graph instead.")
-    _check_pairs(tables, ap, pairs, rows)
-    states = torch.as_tensor(ap.departure_state(pairs[:, 0]), dtype=torch.int64)
-    dests = torch.as_tensor(ap.dest_offset + rows, dtype=torch.int64)
-    gen = torch.Generator().manual_seed(seed)
+    return (torch.as_tensor(ap.departure_state(pairs[:, 0]), dtype=torch.int64),
+            torch.as_tensor(ap.dest_offset + rows, dtype=torch.int64))
+
+
+@contextlib.contextmanager
+def _one_thread() -> Iterator[None]:
+    """Small tensors: one thread is faster and deterministic."""
     threads = torch.get_num_threads()
-    torch.set_num_threads(1)   # small tensors: one thread is faster and deterministic
+    torch.set_num_threads(1)
     try:
-        run = run_batch(lambda obs: policy.act(obs, greedy, gen), tables, states, dests, alpha,
-                        sp_nodes=None if n_optimal is None else torch.as_tensor(n_optimal))
-        if cost_optimal is None:
-            cost_optimal = run_batch(oracle_act, tables, states, dests, 1.0).cost
+        yield
     finally:
         torch.set_num_threads(threads)
-    return _frame(graph, ap.state_offset, pairs, run, cost_optimal)
 
 
 def _optimal_columns(optimal: pd.DataFrame | Mapping[str, Any] | None, k: int
@@ -387,18 +422,27 @@ def _optimal_columns(optimal: pd.DataFrame | Mapping[str, Any] | None, k: int
 
 
 def _check_pairs(tables: TaxiTables, ap: Any, pairs: np.ndarray, rows: np.ndarray) -> None:
+    """Refuse the first pair (in order) whose departure does not fit, equals its
+    destination, or cannot reach it."""
+    if len(pairs) == 0:
+        return
     node_ids = ap.graph.net.node_ids
-    for (dep, dest), row in zip(pairs, rows, strict=True):
-        if not ap.departure_ok[dep]:
-            raise RoutingError(f"departure node {node_ids[dep]} has no departure that fits "
-                               f"n_max={tables.n_max}; pick another departure.")
-        if dep == dest:
-            raise RoutingError(f"departure and destination are both node {node_ids[dep]}.")
-        ctg = tables.ctg[int(tables.dest_base[ap.dest_offset + row])
-                         + int(ap.departure_state(dep)) - ap.state_offset]
-        if not torch.isfinite(ctg):  # the tables' hop count is -1 exactly there
-            raise RoutingError(f"node {node_ids[dest]} cannot be reached from node "
-                               f"{node_ids[dep]}; pick a reachable pair.")
+    dep, dest = pairs[:, 0], pairs[:, 1]
+    flat = (tables.dest_base.numpy()[ap.dest_offset + rows]
+            + ap.departure_state(dep) - ap.state_offset)
+    # the tables' hop count is -1 exactly where the cost-to-go is not finite
+    bad = [~ap.departure_ok[dep], dep == dest, ~np.isfinite(tables.ctg.numpy()[flat])]
+    which = np.flatnonzero(np.logical_or.reduce(bad))
+    if len(which) == 0:
+        return
+    i = int(which[0])
+    if bad[0][i]:
+        raise RoutingError(f"departure node {node_ids[dep[i]]} has no departure that fits "
+                           f"n_max={tables.n_max}; pick another departure.")
+    if bad[1][i]:
+        raise RoutingError(f"departure and destination are both node {node_ids[dep[i]]}.")
+    raise RoutingError(f"node {node_ids[dest[i]]} cannot be reached from node "
+                       f"{node_ids[dep[i]]}; pick a reachable pair.")
 
 
 def _frame(graph: StateGraph, state_offset: int, pairs: np.ndarray, run: Rollout,

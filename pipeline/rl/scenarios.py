@@ -159,7 +159,8 @@ def build_tables(graphs: Sequence[tuple[str, StateGraph]], n_max: int, *,
                  destinations_per_airport: int = 512, departures_per_destination: int = 64,
                  seed: int = 0, destinations: Sequence[np.ndarray] | None = None,
                  ctg_fn: CtgFn | None = None, obs_power: float = 1.0,
-                 hops: bool = True) -> TaxiTables:
+                 hops: bool = True, departures: Sequence[np.ndarray] | None = None
+                 ) -> TaxiTables:
     """Precompute slots, cost-to-go, hops and the training pair pool for some airports.
 
     Parameters
@@ -181,6 +182,13 @@ def build_tables(graphs: Sequence[tuple[str, StateGraph]], n_max: int, *,
         Also count the optimal moves of every (destination, state) (``TaxiTables.hops``, the
         step limits of sampled pairs); ``False`` for a caller that knows its pairs'
         optimal routes (validation): the tables then hold no hops and no training pool.
+    departures
+        With ``hops=False``: per airport, ``[P, 2]`` (destination row, departure node) of
+        the only episodes the caller will start (validation's scenarios). The cost-to-go
+        of the departure states is then computed for those pairs only (the same values)
+        and left inf for every other (destination, departure state): the full rows
+        (a min over the slots of every node, for every destination) are what the hop
+        counts and the training pool need.
 
     Raises
     ------
@@ -191,12 +199,15 @@ def build_tables(graphs: Sequence[tuple[str, StateGraph]], n_max: int, *,
     """
     rng = np.random.default_rng(seed)
     ctg_fn = ctg_fn or _router_ctg
+    if departures is not None and hops:
+        raise ValueError("build_tables(departures=...) needs hops=False.")
     parts, airports = [], []
     state_off = node_off = dest_off = flat_off = 0
     for k, (label, graph) in enumerate(graphs):
         part = _airport_part(label, graph, n_max, rng, destinations_per_airport,
                              None if destinations is None else np.asarray(destinations[k]),
-                             departures_per_destination if hops else 0, ctg_fn, hops)
+                             departures_per_destination if hops else 0, ctg_fn, hops,
+                             None if departures is None else np.asarray(departures[k], np.int64))
         part["offsets"] = (state_off, node_off, dest_off, flat_off)
         airports.append(AirportTables(label, graph, state_off, node_off, part["n_states"],
                                       part["dest"], dest_off, part["departure_ok"]))
@@ -218,7 +229,8 @@ def _router_ctg(graph: StateGraph, destinations: np.ndarray) -> np.ndarray:
 
 def _airport_part(label: str, graph: StateGraph, n_max: int, rng: np.random.Generator,
                   n_dest: int, destinations: np.ndarray | None, per_dest: int,
-                  ctg_fn: CtgFn, with_hops: bool = True) -> dict:
+                  ctg_fn: CtgFn, with_hops: bool = True,
+                  only: np.ndarray | None = None) -> dict:
     try:
         seg_slots, seg_cost = candidates(graph, n_max)
     except GraphError as exc:
@@ -249,7 +261,11 @@ def _airport_part(label: str, graph: StateGraph, n_max: int, rng: np.random.Gene
     ctg = np.empty((len(destinations), n_seg + n_nodes), np.float32)
     ctg[:, :n_seg] = ctg_seg
     hops = np.empty(ctg.shape if with_hops else (len(destinations), 0), np.int32)
-    for lo in range(0, len(destinations), _CHUNK):
+    if only is not None:  # the departure states of the caller's pairs only
+        ctg[:, n_seg:] = np.inf
+        row, node = only.reshape(-1, 2).T
+        ctg[row, n_seg + node] = pair_slot_min(dep_slots[node], dep_cost[node], ctg_seg, row)
+    for lo in range(0, len(destinations) if only is None else 0, _CHUNK):
         hi = min(lo + _CHUNK, len(destinations))
         ctg[lo:hi, n_seg:] = slot_min(dep_slots, dep_cost, ctg_seg[lo:hi])
         if with_hops:
@@ -279,6 +295,17 @@ def slot_min(slots: np.ndarray, cost: np.ndarray, ctg: np.ndarray) -> np.ndarray
     """The first array of :func:`_slot_best` (the min over slots), without the arg-min."""
     nxt = ctg[:, np.where(slots >= 0, slots, 0)]                # [d, rows, n_max]
     return np.where(slots >= 0, cost + nxt, np.inf).min(axis=2)
+
+
+def pair_slot_min(slots: np.ndarray, cost: np.ndarray, ctg: np.ndarray, rows: np.ndarray
+                  ) -> np.ndarray:
+    """:func:`slot_min` of slot row ``p`` against its own cost-to-go row ``ctg[rows[p]]`` only.
+
+    ``slots``/``cost`` ``[P, n_max]``, ``ctg`` ``[D, T]``: the value ``slot_min`` gives at
+    ``[rows[p], p]``, computed the same way (float64 cost + cost-to-go, min over slots).
+    """
+    nxt = ctg[np.asarray(rows)[:, None], np.where(slots >= 0, slots, 0)]  # [P, n_max]
+    return np.where(slots >= 0, cost + nxt, np.inf).min(axis=1)
 
 
 def _hops(slots: np.ndarray, cost: np.ndarray, ctg: np.ndarray, head: np.ndarray,
