@@ -22,6 +22,7 @@ from scipy.sparse.csgraph import dijkstra
 
 from pipeline.cost_model import StateGraph
 from pipeline.errors import RoutingError
+from pipeline.network import Network
 from pipeline.router import Route, RouteBatch, make_route
 
 
@@ -29,15 +30,40 @@ def plain_graph(graph: StateGraph) -> nx.Graph:
     """Undirected simple graph, each edge the shortest of its parallel segments.
 
     Edge attributes: ``length_m`` and ``segment`` (its segment id). Loops are left out.
+    The edges are :func:`plain_edges`'s, in its order.
     """
     net = graph.net
+    u, v, seg = plain_edges(net)
     g = nx.Graph()
     g.add_nodes_from(range(net.n_nodes))
-    for k in np.argsort(-net.length_m, kind="stable"):  # longest first: the shortest wins
-        u, v = int(net.seg_u[k]), int(net.seg_v[k])
-        if u != v:
-            g.add_edge(u, v, length_m=float(net.length_m[k]), segment=int(k))
+    g.add_edges_from((a, b, {"length_m": float(net.length_m[k]), "segment": k})
+                     for a, b, k in zip(u.tolist(), v.tolist(), seg.tolist(), strict=True))
     return g
+
+
+def plain_edges(net: Network) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The plain graph's edges ``(u, v, segment)``, ``u < v``, int64 each (loops left out).
+
+    Between two nodes joined by parallel segments the shortest one (of equal ones, the
+    highest id). The order is the one networkx gave when this graph was built by adding
+    the segments longest first (the shortest last, so it won): by ``u``, then by when
+    the pair was first met in that order. The csgraph matrix is built in this order,
+    which is how scipy's Dijkstra breaks ties between equally long paths.
+    """
+    order = np.argsort(-net.length_m, kind="stable")  # longest first
+    su, sv = net.seg_u[order].astype(np.int64), net.seg_v[order].astype(np.int64)
+    keep = su != sv
+    order, su, sv = order[keep], su[keep], sv[keep]
+    lo, hi = np.minimum(su, sv), np.maximum(su, sv)
+    key = lo * net.n_nodes + hi
+    pos = np.arange(len(key))
+    by_key = np.lexsort((pos, key))  # each pair's segments in the order they were added
+    key_sorted = key[by_key]
+    head = np.flatnonzero(np.r_[True, key_sorted[1:] != key_sorted[:-1]])
+    tail = np.r_[head[1:], len(key_sorted)] - 1
+    first_pos, last = pos[by_key[head]], by_key[tail]  # first met; added last (it wins)
+    edges = np.lexsort((first_pos, lo[last]))
+    return lo[last][edges], hi[last][edges], order[last][edges].astype(np.int64)
 
 
 def plain_route(graph: StateGraph, origin: int, destination: int) -> Route:
@@ -85,11 +111,7 @@ def plain_paths(graph: StateGraph, origins: np.ndarray, destinations: np.ndarray
     for a pair with no path or origin == destination.
     """
     net = graph.net
-    g = plain_graph(graph)
-    edges = list(g.edges(data="segment"))
-    u = np.array([e[0] for e in edges], np.int64)
-    v = np.array([e[1] for e in edges], np.int64)
-    seg = np.array([e[2] for e in edges], np.int64)
+    u, v, seg = plain_edges(net)
     n = net.n_nodes
     # explicit zeros are edges for csgraph (see pipeline.router); each pair appears once
     adj = csr_matrix((np.concatenate([net.length_m[seg], net.length_m[seg]]),
@@ -116,9 +138,8 @@ def plain_paths(graph: StateGraph, origins: np.ndarray, destinations: np.ndarray
     path = np.stack(steps, axis=1)
     a, b = path[:, :-1], path[:, 1:]
     moved = b >= 0
-    # the segment joining each (a, b): edges sorted by (lo, hi) node key
-    lo, hi = np.minimum(u, v), np.maximum(u, v)
-    key = lo * n + hi
+    # the segment joining each (a, b): edges sorted by their (u, v) node key, u < v
+    key = u * n + v
     order = np.argsort(key)
     pos = order[np.searchsorted(key[order],
                                 np.minimum(a, b)[moved] * n + np.maximum(a, b)[moved])]

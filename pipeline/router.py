@@ -213,13 +213,21 @@ class RouteBatch:
         bounds = self.start[1:-1] + np.arange(1, len(self))
         return [a.tolist() for a in np.split(self.nodes, bounds)]
 
-    def per_route_sum(self, values: np.ndarray) -> np.ndarray:
-        """Sum of a per-move array over each route (what ``values[route].sum()`` gives)."""
+    def per_route_sum(self, *values: np.ndarray) -> np.ndarray:
+        """Sums of per-move arrays over each route, ``[len(values), R]``.
+
+        Each is what ``values[i][route].sum()`` gives: the routes of one length are
+        gathered into the rows of a C-contiguous ``[routes, length]`` array, and numpy sums
+        each row as it sums that route alone (its pairwise sum along a contiguous axis;
+        tested bit for bit against ``make_route``).
+        """
         lengths = np.diff(self.start)
-        out = np.empty(len(lengths), np.asarray(values).dtype)
+        out = np.empty((len(values), len(lengths)))
         for n in np.unique(lengths).tolist():
             rows = np.flatnonzero(lengths == n)
-            out[rows] = values[self.start[rows][:, None] + np.arange(n)].sum(axis=1)
+            moves = self.start[rows][:, None] + np.arange(n)
+            for i, v in enumerate(values):
+                out[i, rows] = np.ascontiguousarray(np.asarray(v, np.float64)[moves]).sum(axis=1)
         return out
 
 
@@ -251,9 +259,8 @@ def price_routes(graph: StateGraph, routes: list[np.ndarray] | list[list[int]], 
         cost_s=np.zeros(n), taxi_time_s=np.zeros(n), length_m=np.zeros(n), n_nodes=lengths + 1,
         max_turn_deg=(np.maximum.reduceat(theta, start[:-1]) if n else np.zeros(0)),
         nodes=nodes.astype(np.int64))
-    batch.cost_s[:] = batch.per_route_sum(batch.seconds)
-    batch.taxi_time_s[:] = batch.per_route_sum(batch.drive_s)
-    batch.length_m[:] = batch.per_route_sum(graph.length_m[states])
+    batch.cost_s[:], batch.taxi_time_s[:], batch.length_m[:] = batch.per_route_sum(
+        batch.seconds, batch.drive_s, graph.length_m[states])
     return batch
 
 

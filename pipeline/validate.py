@@ -254,7 +254,7 @@ def plain_routes(graph: StateGraph, pairs: np.ndarray) -> pd.DataFrame:
 
 def agent_routes(graph: StateGraph, policy: Policy, scenarios: Scenarios, *, label: str,
                  greedy: bool, alpha: float, seed: int,
-                 optimal: pd.DataFrame | None = None) -> pd.DataFrame:
+                 optimal: pd.DataFrame | None = None, n_max: int | None = None) -> pd.DataFrame:
     """Run the policy on every scenario at once and price each route with the cost model.
 
     The env tables are built for the scenarios' destinations from their exact
@@ -264,6 +264,8 @@ def agent_routes(graph: StateGraph, policy: Policy, scenarios: Scenarios, *, lab
     but the scenarios' own: the step limits are then the tables' counts walked
     for the scenarios' departures only (:func:`pipeline.rl.scenarios.walk_hops`).
     Without it both come from the full tables (the same numbers).
+
+    ``n_max`` is ``policy.slots_for(graph)`` when the caller has it already.
 
     Columns: ``reached``, ``steps``, ``invalid_actions``, ``n_agent``,
     ``cost_agent_s`` (inf when not reached), ``taxi_time_agent_s``,
@@ -277,7 +279,7 @@ def agent_routes(graph: StateGraph, policy: Policy, scenarios: Scenarios, *, lab
     ctg = scenarios.ctg.astype(np.float32)
     pairs = scenarios.pairs
     known = optimal is not None
-    tables = build_tables([(label, graph)], policy.slots_for(graph),
+    tables = build_tables([(label, graph)], n_max or policy.slots_for(graph),
                           destinations=[scenarios.destinations], departures_per_destination=0,
                           ctg_fn=lambda _graph, _dest: ctg, hops=not known,
                           departures=([np.stack([scenarios.row, pairs[:, 0]], 1)] if known
@@ -345,19 +347,20 @@ def validate_airport(label: str, graph: StateGraph, policy: Policy, config: Conf
     """
     cfg = config.validate
     net = graph.net
+    n_max = policy.slots_for(graph)
     if cfg.pairs == "operational":  # stand/gate <-> runway (pipeline/operational.py)
         pairs, _ = operational_pairs(graph, label, cfg.scenarios, cfg.seed, cfg.departure_share,
-                                     slots.departure_ok(graph, policy.slots_for(graph)))
+                                     slots.departure_ok(graph, n_max))
         scenarios = Scenarios.of_pairs(graph, pairs)
     else:
-        scenarios = draw_scenarios(graph, label, cfg.scenarios, cfg.seed,
-                                   policy.slots_for(graph), cfg.destination_pool)
+        scenarios = draw_scenarios(graph, label, cfg.scenarios, cfg.seed, n_max,
+                                   cfg.destination_pool)
     pairs = scenarios.pairs
     progress("validate", 0, 3, airport=label, step="optimal routes")
     optimal = optimal_routes(graph, scenarios)
     progress("validate", 1, 3, airport=label, step="agent")
     agent = agent_routes(graph, policy, scenarios, label=label, greedy=cfg.greedy,
-                         alpha=cfg.step_limit_alpha, seed=cfg.seed, optimal=optimal)
+                         alpha=cfg.step_limit_alpha, seed=cfg.seed, optimal=optimal, n_max=n_max)
     progress("validate", 2, 3, airport=label, step="baseline")
     frame = pd.concat([_pair_columns(label, net, pairs), optimal, agent], axis=1)
     frame = pd.concat([frame, plain_routes(graph, pairs)], axis=1)

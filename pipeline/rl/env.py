@@ -83,10 +83,10 @@ def observe_slots(tables: TaxiTables, state: torch.Tensor, dest: torch.Tensor
     total = tables.slot_cost[state] + tables.ctg[idx]           # inf where invalid
     valid = ok & torch.isfinite(total)
     best = total.min(dim=-1, keepdim=True).values
-    ratio = torch.where(total > 0, best / total, torch.ones_like(total))
+    ratio = torch.where(total > 0, best / total, 1.0)
     if tables.obs_power != 1.0:
         ratio = ratio.pow(tables.obs_power)
-    return torch.where(valid, ratio, torch.full_like(total, INVALID_OBS)), valid
+    return torch.where(valid, ratio, INVALID_OBS), valid
 
 
 def observe(tables: TaxiTables, state: torch.Tensor, dest: torch.Tensor) -> torch.Tensor:
@@ -112,14 +112,13 @@ def transition(tables: TaxiTables, state: torch.Tensor, obs: torch.Tensor,
         viable = valid_slots(obs)
     chosen = obs.gather(1, action[:, None])[:, 0]
     valid = viable.gather(1, action[:, None])[:, 0]
-    best = torch.where(viable, obs, torch.full_like(obs, -2.0)).max(dim=-1).values
-    worst = torch.where(viable, obs, torch.full_like(obs, 2.0)).min(dim=-1).values
+    best = obs.masked_fill(~viable, -2.0).amax(dim=-1)
+    worst = obs.masked_fill(~viable, 2.0).amin(dim=-1)
     optimal = chosen >= best - OPTIMAL_TOL
     is_worst = (viable.sum(-1) >= 2) & ~optimal & (chosen <= worst + OPTIMAL_TOL)
-    reward = torch.full_like(chosen, rewards.viable)
-    reward = torch.where(is_worst, torch.full_like(chosen, rewards.worst), reward)
-    reward = torch.where(optimal, torch.full_like(chosen, rewards.optimal), reward)
-    reward = torch.where(valid, reward, torch.full_like(chosen, rewards.invalid))
+    reward = torch.where(is_worst, rewards.worst, rewards.viable)
+    reward = torch.where(optimal, rewards.optimal, reward)
+    reward = torch.where(valid, reward, rewards.invalid)
     nxt = tables.slots[state].gather(1, action[:, None])[:, 0]
     return torch.where(valid, nxt, state), reward, valid
 

@@ -43,3 +43,27 @@ def test_same_node_or_no_path() -> None:
     with pytest.raises(RoutingError, match="different connected components"):
         plain_route(graph, 0, graph.net.node_index(5))
     assert plain_routes(graph, np.array([0, 0]), np.array([0, 4])) == [None, None]
+
+
+def test_plain_edges_are_the_networkx_construction() -> None:
+    """The shortest of parallel segments (of equal ones the highest id), in networkx's order.
+
+    Checked against the graph built as the baseline first was: ``add_edge`` in longest-first
+    order (the last one added, the shortest, wins), edges read back from networkx.
+    """
+    import networkx as nx
+
+    from pipeline.plain_route import plain_edges
+
+    nodes = {**SQUARE, 5: (50, 150), 6: (200, 0)}
+    segments = [(4, 2), (1, 3), (2, 1), (3, 4), (2, 4, [(50, 150)]),  # a longer 2-4 via a bend
+                (1, 2), (2, 1), (4, 6), (6, 3), (3, 6), (5, 4)]       # equal parallels 1-2, 3-6
+    net = make_network(nodes, segments)
+    g = nx.Graph()
+    g.add_nodes_from(range(net.n_nodes))
+    for k in np.argsort(-net.length_m, kind="stable"):
+        g.add_edge(int(net.seg_u[k]), int(net.seg_v[k]), segment=int(k))
+    u, v, seg = plain_edges(net)
+    assert list(zip(u.tolist(), v.tolist(), seg.tolist(), strict=True)) == list(
+        g.edges(data="segment"))
+    assert len(seg) == 7 and 4 not in seg.tolist()  # the bent 2-4 loses to the straight one
