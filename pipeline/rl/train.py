@@ -21,12 +21,13 @@ its own id.
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import logging
 import math
 import os
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -128,7 +129,8 @@ def make_loss(actor: Any, critic: Any, cfg: Config) -> tuple[ClipPPOLoss, GAE]:
                          entropy_bonus=loss.entropy_coef > 0, entropy_coeff=loss.entropy_coef,
                          critic_coeff=loss.critic_coef, loss_critic_type=loss.critic_loss,
                          normalize_advantage=loss.normalize_advantage,
-                         log_explained_variance=False)  # ppo_update computes it per batch
+                         log_explained_variance=False,  # ppo_update computes it per batch
+                         functional=False)  # the modules' own parameters, no swap per call
     return module, gae
 
 
@@ -201,28 +203,40 @@ def episode_metrics(data: TensorDictBase, invalid_reward: float = Rewards.invali
 def ppo_update(data: TensorDictBase, loss_module: ClipPPOLoss, gae: GAE,
                optimizer: torch.optim.Optimizer, buffer: TensorDictReplayBuffer,
                cfg: Config) -> dict[str, float]:
-    """GAE on the batch, then ``ppo_epochs`` passes of minibatches without replacement."""
+    """GAE on the batch, then ``ppo_epochs`` passes of minibatches without replacement.
+
+    The loss' distributions skip their argument checks meanwhile (``validate_args``: the
+    logits and actions are the networks' and the env's own; the figures are the same),
+    and the diagnostics are summed once at the end (each minibatch's value, in order).
+    """
     with torch.no_grad():
         gae(data)
     flat = data.reshape(-1)
     buffer.empty()
     buffer.extend(flat.select(*loss_keys(loss_module, flat)))
     params = [p for group in optimizer.param_groups for p in group["params"]]
-    sums: dict[str, float] = {}
+    logged: dict[str, list[torch.Tensor]] = {}
     count = 0
-    for _ in range(cfg.loss.ppo_epochs):
-        for batch in buffer:
-            out = loss_module(batch)
-            loss = out["loss_objective"] + out["loss_critic"] + out.get("loss_entropy", 0.0)
-            optimizer.zero_grad()
-            loss.backward()
-            nn.utils.clip_grad_norm_(params, cfg.optim.max_grad_norm)
-            optimizer.step()
-            for key in ("loss_objective", "loss_critic", "loss_entropy", "entropy",
-                        "kl_approx", "clip_fraction"):
-                if key in out:
-                    sums[key] = sums.get(key, 0.0) + float(out[key].detach())
-            count += 1
+    with _no_distribution_checks():
+        for _ in range(cfg.loss.ppo_epochs):
+            for batch in buffer:
+                out = loss_module(batch)
+                loss = out["loss_objective"] + out["loss_critic"] + out.get("loss_entropy", 0.0)
+                optimizer.zero_grad()
+                loss.backward()
+                nn.utils.clip_grad_norm_(params, cfg.optim.max_grad_norm)
+                optimizer.step()
+                for key in ("loss_objective", "loss_critic", "loss_entropy", "entropy",
+                            "kl_approx", "clip_fraction"):
+                    if key in out:
+                        logged.setdefault(key, []).append(out[key].detach())
+                count += 1
+    sums: dict[str, float] = {}
+    for key, values in logged.items():
+        total = 0.0
+        for v in torch.stack(values).tolist():  # in order, as a running float sum
+            total += v
+        sums[key] = total
     target, value = flat["value_target"], flat["state_value"]
     var = float(target.var())
     names = {"kl_approx": "approx_kl", "loss_objective": "objective", "loss_critic": "critic",
@@ -231,6 +245,17 @@ def ppo_update(data: TensorDictBase, loss_module: ClipPPOLoss, gae: GAE,
     result["loss/explained_variance"] = (1.0 - float((target - value).var()) / var
                                          if var > 0 else float("nan"))
     return result
+
+
+@contextlib.contextmanager
+def _no_distribution_checks() -> Iterator[None]:
+    """``torch.distributions`` without argument validation, restored after."""
+    before = torch.distributions.Distribution._validate_args
+    torch.distributions.Distribution.set_default_validate_args(False)
+    try:
+        yield
+    finally:
+        torch.distributions.Distribution.set_default_validate_args(before)
 
 
 def loss_keys(loss_module: ClipPPOLoss, data: TensorDictBase) -> list[Any]:
