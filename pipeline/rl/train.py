@@ -35,12 +35,13 @@ from typing import Any
 import numpy as np
 import pandas as pd
 import torch
-from tensordict import TensorDictBase
+from tensordict import TensorDictBase, is_tensor_collection
 from torch import nn
 from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.data.replay_buffers.samplers import SamplerWithoutReplacement
 from torchrl.objectives import ClipPPOLoss
+from torchrl.objectives.ppo import _broadcast_advantage_to_log_weight, _check_advantage_broadcast
 from torchrl.objectives.value import GAE
 
 from pipeline.artifacts import Artifact, ArtifactStore, ArtifactWriter, StageResult, sha256_file
@@ -121,16 +122,63 @@ def make_collector(env: TaxiEnv, actor: Any, cfg: Config, remaining: int) -> Col
                      auto_register_policy_transforms=False)
 
 
+class LeanClipPPOLoss(ClipPPOLoss):
+    """ClipPPOLoss computing only what :func:`ppo_update` reads.
+
+    With the advantage in the batch (GAE has run) the forward is ClipPPOLoss's own
+    (torchrl 0.15: the same helpers, in the same order, so the same values and
+    gradients), less the diagnostics nobody reads (ESS, max/mean ratio) and the
+    output TensorDict: a dict of ``loss_objective``, ``loss_critic``, ``clip_fraction``,
+    ``kl_approx`` (and ``loss_entropy``, ``entropy``). Anything else (no advantage,
+    a delayed actor, a composite action) takes ClipPPOLoss's forward. Held to the
+    stock loss in tests/pipeline/rl/test_ppo_update_reference.py.
+    """
+
+    def forward(self, tensordict: TensorDictBase) -> Any:
+        advantage = tensordict.get(self.tensor_keys.advantage, None)
+        if advantage is None or self.delay_actor or self.advantage_norm is not None:
+            return super().forward(tensordict)
+        tensordict = tensordict.clone(False)
+        advantage = self._maybe_normalize_advantage(advantage, tensordict, update_norm=False)
+        log_weight, dist, kl_approx, log_is_weight = self._log_weight(
+            tensordict, adv_shape=advantage.shape[:-1])
+        if is_tensor_collection(log_weight) or log_is_weight is not None:
+            return super().forward(tensordict)
+        advantage = _broadcast_advantage_to_log_weight(advantage, log_weight)
+        _check_advantage_broadcast(advantage, log_weight)
+        gain1 = log_weight.exp() * advantage
+        log_weight_clip = log_weight.clamp(*self._clip_bounds)
+        clip_fraction = (log_weight_clip != log_weight).to(log_weight.dtype).mean()
+        gain2 = log_weight_clip.exp() * advantage
+        gain = torch.stack([gain1, gain2], -1).min(dim=-1).values
+
+        def reduce(loss: torch.Tensor) -> torch.Tensor:
+            return self._reduce_loss(loss, tensordict).squeeze(-1)
+
+        out = {"loss_objective": reduce(-gain), "clip_fraction": clip_fraction,
+               "kl_approx": kl_approx.detach().mean()}
+        if self.entropy_bonus:
+            entropy = self._get_entropy(dist, adv_shape=advantage.shape[:-1])
+            if is_tensor_collection(entropy):
+                return super().forward(tensordict)
+            out["entropy"] = entropy.detach().mean()
+            out["loss_entropy"] = reduce(self._weighted_loss_entropy(entropy))
+        if self._has_critic:
+            out["loss_critic"] = reduce(self.loss_critic(tensordict)[0])
+        return out
+
+
 def make_loss(actor: Any, critic: Any, cfg: Config) -> tuple[ClipPPOLoss, GAE]:
     """ClipPPOLoss and its GAE estimator from the ``loss`` section."""
     loss = cfg.loss
     gae = GAE(gamma=loss.gamma, lmbda=loss.lmbda, value_network=critic, average_gae=False)
-    module = ClipPPOLoss(actor, critic, clip_epsilon=loss.clip_epsilon,
-                         entropy_bonus=loss.entropy_coef > 0, entropy_coeff=loss.entropy_coef,
-                         critic_coeff=loss.critic_coef, loss_critic_type=loss.critic_loss,
-                         normalize_advantage=loss.normalize_advantage,
-                         log_explained_variance=False,  # ppo_update computes it per batch
-                         functional=False)  # the modules' own parameters, no swap per call
+    module = LeanClipPPOLoss(actor, critic, clip_epsilon=loss.clip_epsilon,
+                             entropy_bonus=loss.entropy_coef > 0,
+                             entropy_coeff=loss.entropy_coef, critic_coeff=loss.critic_coef,
+                             loss_critic_type=loss.critic_loss,
+                             normalize_advantage=loss.normalize_advantage,
+                             log_explained_variance=False,  # ppo_update computes it per batch
+                             functional=False)  # the modules' own parameters, no swap per call
     return module, gae
 
 
