@@ -8,12 +8,14 @@ For each airport (an annotate-segments artifact) the stage
 2. routes every pair optimally: one float64 reverse Dijkstra per destination
    over the router's reversed line graph, then
    :func:`pipeline.router.follow_table` (exact, equal to ``astar``);
-3. runs the policy on all pairs at once (:func:`pipeline.rl.policy.rollout`,
+3. runs the policy on all pairs at once (:func:`pipeline.rl.policy.run_pairs`,
    greedy by default), an episode failing after
-   ``ceil(validate.step_limit_alpha * N_optimal)`` steps;
+   ``ceil(validate.step_limit_alpha * N_optimal)`` steps, and routes the
+   plain baseline (:func:`pipeline.plain_route.plain_paths`);
 4. scores each scenario with :mod:`pipeline.metrics` (delta, cost ratio, exact
-   match; the agent's cost and taxi time recomputed from its states with the
-   cost model) and summarises per airport.
+   match; every route's cost and taxi time recomputed from its states with the
+   cost model, one batch per pass: :func:`pipeline.router.price_routes`) and
+   summarises per airport.
 
 The artifact (stage ``validate``) records the policy and graph artifacts as
 inputs and holds ``scenarios.parquet`` (one row per scenario) and

@@ -13,7 +13,9 @@ Public API (validation, multi-aircraft):
   ``(graph | tables | n_max)`` raises TrainingError naming both signatures;
 - :func:`rollout` ``(policy, graph_or_tables, pairs [K, 2], greedy=True, alpha=1.0,
   seed=0, optimal=None) -> DataFrame``, all scenarios stepped together; ``optimal``
-  (``n_optimal`` and ``cost_optimal_s`` per scenario) spares the cost-to-go batch.
+  (``n_optimal`` and ``cost_optimal_s`` per scenario) spares the cost-to-go batch;
+- :func:`run_pairs` ``(policy, tables, pairs, ...) -> Rollout``: the same run on built
+  tables, its raw arrays (validation builds its columns from them).
 """
 
 from __future__ import annotations
