@@ -5,7 +5,8 @@
                                   [--write-results | --check-results]
 
 For each airport (graph built in memory with the default config, not timed),
-in the same process, best of ``--repeat`` CPU times (torch runs on one thread):
+in the same process, best of ``--repeat`` CPU times (torch runs on one thread;
+``router`` and ``validate``, the two figures of the ratio, interleaved):
 
 - baseline ``router``: the same pairs routed with the router alone, the fast
   way: :func:`pipeline.router.cost_to_go_table` for the distinct destinations
@@ -97,6 +98,17 @@ def best_s(fn: Callable[[], object], repeat: int) -> float:
     return min(times)
 
 
+def best_interleaved(fns: list[Callable[[], object]], repeat: int) -> list[float]:
+    """Best CPU seconds of each function, the functions run in turn ``repeat`` times."""
+    times: list[list[float]] = [[] for _ in fns]
+    for _ in range(repeat):
+        for fn, out in zip(fns, times, strict=True):
+            start = time.process_time()
+            fn()
+            out.append(time.process_time() - start)
+    return [min(t) for t in times]
+
+
 def router_alone(graph: StateGraph, pairs: np.ndarray) -> None:
     dests, row = np.unique(pairs[:, 1], return_inverse=True)
     table = cost_to_go_table(graph, dests)
@@ -112,17 +124,21 @@ def bench(label: str, net: Network, policy: Policy, cfg: Config, repeat: int) ->
     pairs = scen.pairs
     kw = {"label": label, "greedy": True, "alpha": cfg.validate.step_limit_alpha, "seed": 0,
           "optimal": optimal_routes(graph, scen)}
+    # the two figures of the ratio interleaved (A, B, A, B, ...): the same load on both
+    router_s, validate_s = best_interleaved(
+        [lambda: router_alone(graph, pairs), lambda: validate_airport(label, graph, policy, cfg)],
+        repeat)
     row = {
         "airport": label, "nodes": net.n_nodes, "states": graph.n_states,
         "scenarios": len(pairs),
-        "router_s": best_s(lambda: router_alone(graph, pairs), repeat),
+        "router_s": router_s,
         "astar_s": best_s(lambda: [astar(graph, int(a), int(b)) for a, b in pairs], 1),
         "draw_s": best_s(lambda: draw_scenarios(graph, label, len(pairs), cfg.validate.seed,
                                                 policy.slots_for(graph), pool), repeat),
         "optimal_s": best_s(lambda: optimal_routes(graph, scen), repeat),
         "rollout_s": best_s(lambda: agent_routes(graph, policy, scen, **kw), repeat),
         "plain_s": best_s(lambda: plain_routes(graph, pairs), repeat),
-        "validate_s": best_s(lambda: validate_airport(label, graph, policy, cfg), repeat),
+        "validate_s": validate_s,
     }
     row["ratio_to_router"] = row["validate_s"] / row["router_s"]
     row["ratio_to_astar"] = row["validate_s"] / row["astar_s"]

@@ -286,11 +286,12 @@ def run_batch(act, tables: TaxiTables, states: torch.Tensor, dests: torch.Tensor
         live = torch.nonzero(~done)[:, 0]
         if len(live) == 0:
             break
-        obs, viable = observe_slots(tables, ep.state[live], ep.dest[live])
+        state = ep.state[live]
+        obs, viable = observe_slots(tables, state, ep.dest[live])
         action = act(obs)
-        new, reward, valid = transition(tables, ep.state[live], obs, action, rewards, viable)
+        new, reward, valid = transition(tables, state, obs, action, rewards, viable)
         ep.advance(live, tables, action, new, reward, valid)
-        moved[live, t] = torch.where(valid, new, torch.full_like(new, -1))
+        moved[live, t] = torch.where(valid, new, -1)
         done[live] = ep.arrived(tables)[live] | ep.out_of_steps()[live]
     return Rollout(moved.numpy(), ep.arrived(tables).numpy(), ep.steps.numpy(),
                    ep.invalid.numpy(), ep.reward.numpy(), ep.sp_nodes.numpy(), ep.cost_s.numpy(),

@@ -43,8 +43,13 @@ import torch
 
 from pipeline.cost_model import StateGraph
 from pipeline.errors import GraphError, TrainingError
-from pipeline.rl.slots import arrival_ok, candidates, departure_candidates, slot_drive_s
-from pipeline.rl.slots import departure_ok as may_depart
+from pipeline.rl.slots import (
+    arrival_ok,
+    candidates,
+    departure_candidates,
+    departures_fit,
+    slot_drive_s,
+)
 
 log = logging.getLogger(__name__)
 
@@ -237,7 +242,7 @@ def _airport_part(label: str, graph: StateGraph, n_max: int, rng: np.random.Gene
         raise GraphError(f"{label}: {exc}") from None
     dep_slots, dep_cost, fits = departure_candidates(graph, n_max)
     n_seg, n_nodes = graph.n_states, graph.net.n_nodes
-    departure_ok = may_depart(graph, n_max)
+    departure_ok = departures_fit(dep_slots, fits)  # departure_ok(graph, n_max), computed once
     if (~fits).any():
         log.info("%s: %d nodes have more than n_max=%d departures and are not used as "
                  "departures", label, int((~fits).sum()), n_max)

@@ -78,7 +78,12 @@ def departure_ok(graph: StateGraph, n_max: int | None = None) -> np.ndarray:
     a policy with ``n_max`` slots also needs every first move to fit.
     """
     slots, _, fits = departure_candidates(graph, n_max or max(1, _max_departures(graph)))
-    return fits & (slots >= 0).any(axis=1)
+    return departures_fit(slots, fits)
+
+
+def departures_fit(slot_state: np.ndarray, fits: np.ndarray) -> np.ndarray:
+    """:func:`departure_ok` from :func:`departure_candidates`' slots and ``fits``."""
+    return fits & (slot_state >= 0).any(axis=1)
 
 
 def arrival_ok(graph: StateGraph) -> np.ndarray:
