@@ -3,6 +3,7 @@
     python benchmarks/zone_table.py [--airport LFPO] [--per-hour 50] [--samples 20]
                                     [--pairs operational] [--seed 0] [--pbs-limit 30]
                                     [--methods shared,fcfs,sipp,best_of_k,pbs]
+                                    [--policy artifacts/train/LFPO-...]  (traffic policy rows)
 
 Seeded samples of ``--per-hour`` movements over one hour, every method on the
 same samples (:func:`pipeline.traffic.zone_experiment.zone_table`), all
@@ -41,12 +42,33 @@ def main() -> None:
                         help="simulate.noise.start_delay_mean_s of the noise methods")
     parser.add_argument("--speed-dev", type=float, default=0.1,
                         help="simulate.noise.speed_deviation of the noise methods")
+    parser.add_argument("--policy", default=None,
+                        help="a traffic policy (train artifact folder): adds its rows "
+                             "traffic_policy and traffic_policy_noise; every method then flies "
+                             "the graph as the policy prepares it")
     parser.add_argument("--out", default=None, help="also write the table as CSV here")
     parser.add_argument("--block", default="traffic",
                         help="docs/results.md block to write or check (traffic, traffic_lfpg, ...)")
     add_arguments(parser)
     args = parser.parse_args()
     graph = mirror_graph(args.airport)
+    agent, methods = None, args.methods.split(",")
+    if args.policy:
+        from pathlib import Path
+
+        from pipeline.artifacts import ArtifactStore
+        from pipeline.rl.policy import load_policy
+        from pipeline.traffic.traffic_train import as_agent
+        from pipeline.traffic.zone_experiment import AGENT_METHODS
+
+        folder = Path(args.policy).resolve()
+        policy = load_policy(ArtifactStore(folder.parents[1]), str(folder))
+        agent = as_agent(policy)
+        if agent is None:
+            parser.error(f"{folder} is not a traffic policy (airground train "
+                         "configs/traffic.yaml writes one)")
+        graph = policy.prepare_graph(graph.net, label=args.airport)
+        methods += [m for m in AGENT_METHODS if m not in methods]
     sim = SimulateConfig(pairs=args.pairs, seed=args.seed, horizon_s=3600.0, noise=NoiseConfig(
         start_delay_mean_s=args.start_delay, speed_deviation=args.speed_dev))
     cfg = ZonesConfig(pbs_time_limit_s=args.pbs_limit)
@@ -55,7 +77,7 @@ def main() -> None:
     routes = RouteTable(graph)
     traffic = draw_traffic(routes, args.per_hour, args.samples, sim, seed=args.seed)
     tic = time.perf_counter()
-    table = zone_table(zones, routes, traffic, sim, cfg, args.methods.split(","))
+    table = zone_table(zones, routes, traffic, sim, cfg, methods, agent=agent)
     pd.set_option("display.width", 250)
     print(f"{args.airport} {args.per_hour}/h, {args.samples} samples ({args.pairs}, seed "
           f"{args.seed}), {time.perf_counter() - tic:.0f} s")
@@ -67,6 +89,7 @@ def main() -> None:
              "encounters / 100": f"{r['encounters_per_100']:.2f} ± "
                                  f"{r.get('encounters_per_100_ci', float('nan')):.2f}",
              "in a loss": f"{100 * r['loss_share']:.1f} %",
+             "reached": f"{100 * r.get('reached_share', float('nan')):.1f} %",
              "min m": "-" if pd.isna(r["min_distance_m"]) else f"{r['min_distance_m']:.1f}",
              "delay mean s": f"{r['delay_mean_s']:.1f} ± {r['delay_mean_s_ci']:.1f}",
              "delay p95 s": f"{r['delay_p95_s']:.0f}",
@@ -80,11 +103,16 @@ def main() -> None:
                            else f"{100 * r['deadlocked_share']:.1f} %",
              "plan ms / aircraft": f"{r['plan_ms_per_aircraft']:.1f}"}
             for r in table.to_dict("records")]
+    if agent is not None:
+        for row in rows:
+            if str(row["method"]).startswith("traffic_policy"):
+                row["method"] = f"{row['method']} ({folder.name})"
     publish(args, "traffic" if args.block == "traffic" else args.block, rows, list(rows[0]),
             stable=("airport", "movements / h", "method", "samples", "unsolved"),
             note=f"Means per sample over {args.samples} seeded samples (95 % half-widths "
                  "after ±); every method on the same traffic; encounters by the exact "
-                 f"detector; fcfs_open_loop and reactive under noise (start delay mean "
+                 "detector; fcfs_open_loop, reactive and traffic_policy_noise under noise "
+                 "(start delay mean "
                  f"{args.start_delay:g} s, speed ±{100 * args.speed_dev:g} %).")
     planned = table[table["method"].isin(["fcfs", "sipp", "best_of_k", "pbs"])]
     print(f"zone planners: {float(np.nansum(planned['encounters_per_100'])):g} encounters "

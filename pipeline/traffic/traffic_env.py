@@ -352,6 +352,7 @@ class TrafficEnv(EnvBase):
         self.episode_reward = z(shape, dtype=torch.float32)
         self.encounters = z(shape, dtype=torch.int64)
         self.stops = z(shape, dtype=torch.int64)
+        self.decisions = z(shape, dtype=torch.int64)
         self.factor = torch.ones((e, n, world.graph.net.n_segments), dtype=torch.float32)
         self._obs = z((e, n, obs_size(k)), dtype=torch.float32)
         self._mask = z((e, n, self.n_actions), dtype=torch.bool)
@@ -437,6 +438,7 @@ class TrafficEnv(EnvBase):
         self.episode_reward[rows] = 0.0
         self.encounters[rows] = 0
         self.stops[rows] = 0
+        self.decisions[rows] = 0
         self.factor[rows] = pool.factor[s]
         self.sample[rows] = s
         self.p_state[rows] = -1
@@ -501,6 +503,7 @@ class TrafficEnv(EnvBase):
         deciding = self.phase == DECIDE
         allowed = self._mask.gather(-1, action[..., None])[..., 0]
         action = torch.where(allowed, action, torch.full_like(action, 2 * k))
+        self.decisions += deciding.long()
         hold = deciding & (action == 2 * k)
         move = deciding & ~hold
         weight = cfg.reward_time_per_min / 60.0

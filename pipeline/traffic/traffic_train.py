@@ -69,7 +69,7 @@ class TrafficActor(nn.Module):
                 head[-1].bias.copy_(torch.tensor(bias))
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        k = self.n_max
+        k = n_slots(obs)                  # any number of slots: the same MLPs on each
         slots, own = split_obs(obs, k)                                # [..., K, 6], [..., 6]
         ratio = slots[..., 0]
         # the single-aircraft scores as log-probabilities over the valid slots (about 0 for
@@ -81,6 +81,11 @@ class TrafficActor(nn.Module):
         best = slots[..., 1:N_SLOT - 1].max(dim=-2).values            # best approaches
         hold = self.hold(torch.cat([own, best], -1))
         return torch.cat([moves, hold], -1)
+
+
+def n_slots(obs: torch.Tensor) -> int:
+    """Slots of a traffic observation (its length is ``N_SLOT * slots + N_OWN``)."""
+    return (obs.shape[-1] - N_OWN) // N_SLOT
 
 
 def split_obs(obs: torch.Tensor, n_max: int) -> tuple[torch.Tensor, torch.Tensor]:
@@ -105,7 +110,7 @@ class TrafficCritic(nn.Module):
 
     def forward(self, obs: torch.Tensor, global_obs: torch.Tensor | None = None
                 ) -> torch.Tensor:
-        slots, own = split_obs(obs, self.n_max)
+        slots, own = split_obs(obs, n_slots(obs))
         pooled = self.embed(slots).max(dim=-2).values
         parts = [pooled, own]
         if self.central:
@@ -342,6 +347,16 @@ class TrafficAgent:
     actor: nn.Module
     signature: dict[str, Any]
 
+    def slots_for(self, graph: StateGraph) -> int:
+        """Slots on ``graph``: the signature's, or all a node needs (the networks score
+        each slot alone, as the single-aircraft candidate scorer)."""
+        from pipeline.rl.slots import candidates_needed
+
+        n = int(self.signature["action"]["n"])
+        if self.signature["model"]["kind"] != "candidate_scorer":
+            return n
+        return max(n, int(candidates_needed(graph).max(initial=1)))
+
     def fly_sample(self, zones: Any, traffic: Any, s: int, sim: SimulateConfig,
                    noise: NoiseConfig | None = None) -> tuple[Any, float]:
         """Sample ``s`` of ``traffic`` flown greedily (under ``noise``): trajectories, seconds."""
@@ -366,7 +381,7 @@ class TrafficAgent:
             traffic.origin, traffic.destination, traffic.scheduled_s, traffic.role,
             traffic.runway)), traffic.runways, traffic.refs)
         world = World.build("simulate", zones.graph, zones, part.destination.ravel(), part.refs,
-                            sim, int(self.signature["action"]["n"]),
+                            sim, self.slots_for(zones.graph),
                             float(self.signature["observation"].get("power", 1.0)))
         n, n_seg = part.n_aircraft, zones.graph.net.n_segments
         noise = noise or NoiseConfig(start_delay_mean_s=0.0, speed_deviation=0.0)
