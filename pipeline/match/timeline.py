@@ -165,7 +165,7 @@ def _taxi_window(graph: StateGraph, path: np.ndarray, offset: np.ndarray, t: np.
     halted = ~(gs >= STILL_KT * KNOT_M_S)  # not reported moving (NaN: not reported)
     ends = _Ends(t, fit, raw, gs, h, clock, cfg.sigma_m)
     if landed:
-        t_start = crossing(t, fit, offset[first])
+        t_start = ends.passing(offset[first], steady_after=True)
     else:
         origin = max(offset[first], fit[0])
         parked = halted & (fit <= origin + 1e-6)  # reports at the first position
@@ -173,7 +173,7 @@ def _taxi_window(graph: StateGraph, path: np.ndarray, offset: np.ndarray, t: np.
             origin = offset[first]  # parked at a dead end (a stand): at its node
         t_start = ends.leave(origin, parked)
     if trail_start is not None:
-        t_end = crossing(t, fit, offset[trail_start])
+        t_end = ends.passing(offset[trail_start], steady_after=False)
     else:
         end = min(offset[last + 1], fit[-1])
         parked = halted & (fit >= end - 1e-6)  # reports at the last position
@@ -205,6 +205,8 @@ class _Clock:
 
 
 EXTRAPOLATE = 3  # reports each end time is averaged over
+PASS_WINDOW_S = 15.0  # reports within this of a runway entry (exit) time its passing
+GAP_FACTOR = 2.5  # an interval longer than this many typical ones is a gap in the reports
 
 
 def _speed(t: np.ndarray, raw: np.ndarray, gs_m_s: np.ndarray, rows: np.ndarray) -> float:
@@ -297,6 +299,50 @@ class _Ends:
         lo, hi = int(best[0]), int(best[-1])
         return (float(t[rows[lo - 1]] if lo > 0 else t[max(int(rows[0]) - 1, 0)]),
                 float(t[rows[hi]] if hi < len(rows) else t[-1]))
+
+    def passing(self, level: float, steady_after: bool) -> float:
+        """When the aircraft passes ``level`` while moving (a runway entry or exit).
+
+        Without reported ground speeds: where the fit crosses ``level``
+        (:func:`crossing`). With them, dead reckoning: the distance driven since the
+        first report of a window around that crossing (reports within
+        :data:`PASS_WINDOW_S`, none across a gap) is the integral of the reported speeds
+        (linear between reports), and the path position at the window's start is the
+        mean over its reports of their own position minus that distance; the time is
+        where start plus distance reaches ``level``. Each report's position noise is
+        averaged over the window, and the speeds carry the timing between reports (a
+        take-off roll accelerates past the entry, a landing roll slows down to the
+        exit), where a straight line between two reports does not. When ``level`` falls
+        in a gap (more than :data:`GAP_FACTOR` typical intervals), only the reports on
+        the taxi side (after ``level`` when ``steady_after``) are used, carried over the
+        gap at their speed: the roll side's speed changes too fast to carry.
+        """
+        t, s, raw, gs = self.t, self.s, self.raw, self.gs
+        linear = crossing(t, s, level)
+        k = int(np.searchsorted(s, level, side="left"))
+        if k == 0 or k >= len(s):
+            return linear
+        step = np.diff(t)
+        gap = step > GAP_FACTOR * float(np.median(step))
+        near = np.abs(t - linear) <= PASS_WINDOW_S
+        lo, hi = k - 1, k
+        if gap[k - 1]:  # the passing is unseen: from the taxi side alone
+            lo, hi = (k, k) if steady_after else (k - 1, k - 1)
+        while lo > 0 and not gap[lo - 1] and (near[lo - 1] or hi - lo < 3):
+            lo -= 1
+        while hi < len(t) - 1 and not gap[hi] and (near[hi + 1] or hi - lo < 3):
+            hi += 1
+        tw, vw = t[lo:hi + 1], gs[lo:hi + 1]
+        if not np.isfinite(vw).all() or (vw[[0, -1]] <= 0).any():
+            return linear
+        driven = np.r_[0.0, np.cumsum(np.diff(tw) * (vw[1:] + vw[:-1]) / 2.0)]
+        start = float(np.mean(raw[lo:hi + 1] - driven))
+        at = start + driven
+        if level < at[0]:  # carried back (before the window) at its first speed
+            return float(tw[0] - (at[0] - level) / vw[0])
+        if level > at[-1]:  # carried on at its last speed
+            return float(tw[-1] + (level - at[-1]) / vw[-1])
+        return crossing(tw, at, level)
 
     def leave(self, level: float, parked: np.ndarray) -> float:
         """When the aircraft leaves ``level``.
