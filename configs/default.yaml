@@ -189,6 +189,7 @@ match:
   turn_m_per_deg: 0.2  # Route distance added per degree of heading change between segments (apron manoeuvres excepted): of two near-parallel ways, the straighter one is more likely.
   stand_prior: 3.0  # Log-odds that a track starts (ends) at a stand: bonus of the first (last) report's candidates leaving (reaching) a stand node.
   runway_prior: 3.0  # Log-odds that a report faster than roll_speed_kt is on a runway: its candidates off runways lose this much.
+  heading_sigma_deg: 15.0  # Spread of the reported ground track (track column) about a candidate segment's driving direction (von Mises emission; 0: tracks unused). Reports under 3 kt and stationary periods are left out.
   backward_m: 15.0  # Backward jitter along one segment tolerated at no extra cost (stationary noise).
   roll_speed_kt: 50.0  # A run of straight runway segments at the start (arrival) or end (departure) of a flight, reached faster than this, is the runway roll; taxi time stops (starts) at its runway entry (exit).
   stop_radius_m: 10.0  # A stop: moving less than this along the path for at least stop_min_s.

@@ -532,6 +532,10 @@ class MatchConfig(Section):
     runway_prior: float = Field(
         3.0, ge=0, le=50, description="Log-odds that a report faster than roll_speed_kt is "
         "on a runway: its candidates off runways lose this much.")
+    heading_sigma_deg: float = Field(
+        15.0, ge=0, le=180, description="Spread of the reported ground track (track column) "
+        "about a candidate segment's driving direction (von Mises emission; 0: tracks "
+        "unused). Reports under 3 kt and stationary periods are left out.")
     backward_m: float = Field(
         15.0, ge=0, le=200, description="Backward jitter along one segment tolerated at no "
         "extra cost (stationary noise).")

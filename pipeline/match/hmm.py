@@ -122,6 +122,14 @@ class _Groups:
         np.maximum.at(t_last, group, flight.t)
         return cls(group, count, mean, t_first, t_last)
 
+    def track(self, flight: Flight) -> np.ndarray:
+        """The ground track of each group: its report's where it has one report that is
+        not reported still (a standing aircraft's track is noise), else NaN."""
+        out = np.full(len(self.count), np.nan)
+        alone = (self.count[self.id] == 1) & ~(flight.groundspeed_kt < STILL_KT)
+        out[self.id[alone]] = flight.track[alone]
+        return out
+
 
 class Matcher:
     """Candidate search, line-graph distances and Viterbi for one graph (reusable)."""
@@ -152,7 +160,7 @@ class Matcher:
         """
         lines, seg_ids, net = self.lines, [], self.graph.net
         dead = net.degree() == 1
-        a_list, b_list, s0_list, along_list = [], [], [], []
+        a_list, b_list, s0_list, along_list, sign_list = [], [], [], [], []
         for k in range(net.n_segments):
             lo, hi = lines.offset[k], lines.offset[k + 1]
             xy, cum = lines.xy[lo:hi], lines.cum[lo:hi]
@@ -166,6 +174,7 @@ class Matcher:
                 b_list.append(pts[1:])
                 s0_list.append(cum[i] + f[:-1] * (cum[i + 1] - cum[i]))
                 along_list.append(np.full(n_cut, 1.0))
+                sign_list.append(np.ones(n_cut))
                 seg_ids.append(np.full(n_cut, k, np.int64))
             for end, inner, at in ((0, 1, 0.0), (-1, -2, cum[-1])):
                 node = net.seg_u[k] if end == 0 else net.seg_v[k]
@@ -177,6 +186,7 @@ class Matcher:
                 b_list.append((xy[end] + step / norm * self.cfg.radius_m)[None])
                 s0_list.append(np.array([at]))
                 along_list.append(np.zeros(1))  # the whole stub is the node
+                sign_list.append(np.array([1.0 if end else -1.0]))  # u's stub points back
                 seg_ids.append(np.array([k], np.int64))
         self.piece_a = np.concatenate(a_list)
         self.piece_b = np.concatenate(b_list)
@@ -184,6 +194,9 @@ class Matcher:
         self.piece_seg = np.concatenate(seg_ids)
         self.piece_len = np.hypot(*(self.piece_b - self.piece_a).T)
         self.piece_along = self.piece_len * np.concatenate(along_list)
+        ahead = (self.piece_b - self.piece_a) * np.concatenate(sign_list)[:, None]
+        # driving direction u -> v of each piece, degrees clockwise from north (x east)
+        self.piece_bearing = np.degrees(np.arctan2(ahead[:, 0], ahead[:, 1])) % 360.0
         # pieces of segment k are piece_ptr[k]:piece_ptr[k + 1] (built in segment order)
         self.piece_ptr = np.r_[0, np.cumsum(np.bincount(self.piece_seg,
                                                         minlength=net.n_segments))]
@@ -201,10 +214,19 @@ class Matcher:
         """Reports in the local metric frame of the graph's polylines."""
         return local_xy(flight.lat, flight.lon, self.lines.lat0, self.lines.lon0)
 
-    def candidates(self, xy: np.ndarray) -> list[tuple[np.ndarray, np.ndarray, np.ndarray,
-                                                       np.ndarray]]:
-        """Per report: candidate states, positions along them, distances, matched xy."""
+    def candidates(self, xy: np.ndarray, track: np.ndarray | None = None
+                   ) -> list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
+        """Per report: candidate states, positions along them, distances, matched xy.
+
+        With ``track`` (the reported ground track of each report, degrees; NaN: none),
+        a candidate whose driving direction differs from it by ``delta`` is penalised
+        ``kappa (1 - cos delta)`` in log-likelihood (a von Mises density with
+        ``kappa = 1 / heading_sigma_deg^2`` in radians), carried in the distance as
+        the runway prior is (:meth:`_runway_prior`).
+        """
         cfg, graph = self.cfg, self.graph
+        if track is None or cfg.heading_sigma_deg == 0:
+            track = np.full(len(xy), np.nan)
         hits = self.tree.query_ball_point(xy, cfg.radius_m + self.half_max)
         out = []
         for i, near in enumerate(hits):
@@ -232,10 +254,20 @@ class Matcher:
             states = np.concatenate([2 * k, 2 * k + 1])
             pos = np.concatenate([s, graph.net.length_m[k] - s])
             dist = np.concatenate([d[keep], d[keep]])
+            if np.isfinite(track[i]):
+                bearing = self.piece_bearing[near][keep]
+                dist = np.hypot(dist, self._heading_m(np.r_[bearing, bearing + 180.0],
+                                                      float(track[i])))
             pxy = np.concatenate([proj[keep], proj[keep]])
             ok = graph.enabled[states]
             out.append((states[ok], pos[ok], dist[ok], pxy[ok]))
         return out
+
+    def _heading_m(self, bearing: np.ndarray, track: float) -> np.ndarray:
+        """The heading penalty as a distance: ``-0.5 (m / sigma)^2 = -kappa (1 - cos)``."""
+        kappa = 1.0 / np.radians(self.cfg.heading_sigma_deg) ** 2
+        return self.cfg.sigma_m * np.sqrt(2.0 * kappa * (1.0 - np.cos(np.radians(bearing
+                                                                                 - track))))
 
     # ------------------------------------------------------------------------ matching
 
@@ -250,7 +282,7 @@ class Matcher:
         """
         xy = self.xy_of(flight)
         groups = _Groups.of(xy, flight, 3.0 * self.cfg.sigma_m)
-        cands = self.candidates(groups.xy)
+        cands = self.candidates(groups.xy, groups.track(flight))
         reps = np.array([i for i, c in enumerate(cands) if len(c[0])], np.int64)
         if len(reps) == 0:
             return _nothing(flight.n_points)

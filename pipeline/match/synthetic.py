@@ -12,7 +12,13 @@ roll at a constant acceleration (take-off: from the taxi speed to lift-off at
 the exit). Reports are sampled every ``period_s`` seconds (plus a uniform
 jitter of ``jitter_s``), moved by Gaussian noise of ``noise_m`` metres per axis,
 thinned by gaps, and written in the traffic layout (:mod:`pipeline.match.tracks`);
-two airborne reports (``onground`` false) follow a lift-off.
+two airborne reports (``onground`` false) follow a lift-off. Each report carries
+the ground speed (the slope of the true motion, plus 1 kt of noise) and, as
+ADS-B surface messages do, the ground track (the direction of the true velocity
+plus Gaussian noise of ``track_noise_kt`` per axis, as the GNSS velocity it comes
+from has: a few degrees at taxi speeds, more when slow; in the messages' 360/128
+degree steps; none while the aircraft stands still). The track noise is drawn
+from its own random stream, so the flights and their positions do not depend on it.
 
 The truth table has, per flight, the states driven while observed, the taxi
 states, and the simulated taxi time (from the start of pushback / the runway
@@ -54,6 +60,7 @@ class SyntheticConfig:
     touchdown_kt: float = 130.0
     takeoff_accel_m_s2: float = 2.0
     spacing_s: float = 600.0  # between flight starts
+    track_noise_kt: float = 1.0  # velocity noise per axis the ground track is read from
 
 
 @dataclass(frozen=True)
@@ -114,6 +121,7 @@ def generate_tracks(graph: StateGraph, n_flights: int, seed: int = 0,
     """
     cfg = cfg or SyntheticConfig()
     rng = np.random.default_rng(seed)
+    track_rng = np.random.default_rng([seed, 1])  # the tracks' noise: apart from the rest
     moves = movement_graph(graph)  # the rolls run along runways
     runs = runway_runs(moves, min_m=800.0)
     kinds = graph.net.nodes.get("kind", pd.Series([""] * graph.net.n_nodes)).to_numpy()
@@ -135,7 +143,7 @@ def generate_tracks(graph: StateGraph, n_flights: int, seed: int = 0,
         if flight is None:
             continue
         start = EPOCH + k * cfg.spacing_s
-        rows, info = _sample(graph, lines, flight, rng, cfg, start)
+        rows, info = _sample(graph, lines, flight, (rng, track_rng), cfg, start)
         icao24 = f"{0x3c0000 + k:06x}"
         callsign = f"SIM{k:04d}"
         rows["icao24"], rows["callsign"] = icao24, callsign
@@ -200,8 +208,10 @@ def _draw_flight(graph: StateGraph, moves: StateGraph, rng: np.random.Generator,
                  parked_s=float(rng.uniform(*cfg.parked_s)), stand=stand)
 
 
-def _sample(graph: StateGraph, lines: Polylines, plan: _Plan, rng: np.random.Generator,
-            cfg: SyntheticConfig, start: float) -> tuple[pd.DataFrame, dict]:
+def _sample(graph: StateGraph, lines: Polylines, plan: _Plan,
+            rngs: tuple[np.random.Generator, np.random.Generator], cfg: SyntheticConfig,
+            start: float) -> tuple[pd.DataFrame, dict]:
+    rng, track_rng = rngs
     waits = np.zeros(len(plan.route))
     if plan.hold_leg >= 0:
         waits[plan.hold_leg] = plan.hold_s
@@ -232,6 +242,8 @@ def _sample(graph: StateGraph, lines: Polylines, plan: _Plan, rng: np.random.Gen
     times = _gaps(times, rng, cfg)
     along = np.interp(times, t, s)
     xy = _positions(graph, lines, path, along)
+    ahead = _positions(graph, lines, path, along + 0.5) - _positions(graph, lines, path,
+                                                                      along - 0.5)
     xy += rng.normal(0.0, cfg.noise_m, xy.shape)
     lonlat = lines.lonlat(xy)
     # instantaneous speed (as ADS-B reports it): the slope of s(t) at each report
@@ -241,6 +253,7 @@ def _sample(graph: StateGraph, lines: Polylines, plan: _Plan, rng: np.random.Gen
         "timestamp": pd.to_datetime(start + times, unit="s", utc=True),
         "latitude": lonlat[:, 1], "longitude": lonlat[:, 0],
         "groundspeed": np.abs(np.abs(speed) / KNOT_M_S + rng.normal(0, 1.0, len(times))),
+        "track": _track(ahead, np.abs(speed), track_rng, cfg.track_noise_kt * KNOT_M_S),
         "onground": True, "altitude": 0.0})
     if plan.departure:  # two airborne reports after lift-off
         air = rows.iloc[[-1, -1]].copy()
@@ -272,6 +285,19 @@ def _roll(plan: _Plan, cfg: SyntheticConfig, v_taxi: float) -> tuple[np.ndarray,
     duration = (np.sqrt(v0 ** 2 + 2 * a * dist) - v0) / a
     tk = np.linspace(0.0, duration, 80)
     return tk, v0 * tk + 0.5 * a * tk ** 2
+
+
+def _track(ahead: np.ndarray, speed_m_s: np.ndarray, rng: np.random.Generator,
+           noise_m_s: float) -> np.ndarray:
+    """Reported ground track (deg from north) of each report: the direction of the
+    velocity (``speed_m_s`` along ``ahead``, local x east, y north) plus Gaussian noise
+    of ``noise_m_s`` per axis, in steps of 360/128 degrees (ADS-B surface position
+    messages); NaN while still (the messages flag it invalid)."""
+    unit = ahead / np.maximum(np.hypot(*ahead.T), 1e-9)[:, None]
+    velocity = unit * speed_m_s[:, None] + rng.normal(0.0, noise_m_s, ahead.shape)
+    step = 360.0 / 128.0
+    track = np.round(np.degrees(np.arctan2(velocity[:, 0], velocity[:, 1])) / step) * step
+    return np.where(speed_m_s > 0, track % 360.0, np.nan)
 
 
 def _gaps(times: np.ndarray, rng: np.random.Generator, cfg: SyntheticConfig) -> np.ndarray:

@@ -56,6 +56,9 @@ class Flight:
     lat, lon : float64 [P]
     groundspeed_kt : float64 [P]
         NaN where not reported.
+    track_deg : float64 [P] or None
+        Ground track (degrees clockwise from north), NaN where not reported; None:
+        the column was not given.
     """
 
     flight_id: str
@@ -65,10 +68,16 @@ class Flight:
     lat: np.ndarray
     lon: np.ndarray
     groundspeed_kt: np.ndarray
+    track_deg: np.ndarray | None = None
 
     @property
     def n_points(self) -> int:
         return len(self.t)
+
+    @property
+    def track(self) -> np.ndarray:
+        """The ground track of every report (NaN where not reported)."""
+        return self.track_deg if self.track_deg is not None else np.full(len(self.t), np.nan)
 
 
 def read_tracks(paths: Sequence[str | Path]) -> pd.DataFrame:
@@ -119,6 +128,8 @@ def normalise_tracks(frame: pd.DataFrame, path: Path | str = "tracks") -> pd.Dat
         out[column] = _numbers(frame[column], column, path)
     out["groundspeed"] = (pd.to_numeric(frame["groundspeed"], errors="coerce")
                           if "groundspeed" in frame else np.nan)
+    out["track"] = (pd.to_numeric(frame["track"], errors="coerce") % 360.0
+                    if "track" in frame else np.nan)
     out["onground"] = (_booleans(frame["onground"]) if "onground" in frame else True)
     return out
 
@@ -235,7 +246,8 @@ def split_flights(tracks: pd.DataFrame, gap_s: float, min_points: int = 2) -> li
                 flight_id=f"{icao24}-{callsign or 'NOCALL'}-{start:%Y%m%dT%H%M%S}",
                 icao24=str(icao24), callsign=str(callsign), t=t[part],
                 lat=sub["latitude"].to_numpy(float), lon=sub["longitude"].to_numpy(float),
-                groundspeed_kt=sub["groundspeed"].to_numpy(float)))
+                groundspeed_kt=sub["groundspeed"].to_numpy(float),
+                track_deg=sub["track"].to_numpy(float) if "track" in sub else None))
     if short:
         log.info("Dropped %d track pieces with fewer than %d ground reports", short, min_points)
     flights.sort(key=lambda f: (f.t[0], f.flight_id))
