@@ -167,7 +167,7 @@ def _taxi_window(graph: StateGraph, path: np.ndarray, offset: np.ndarray, t: np.
     if landed:
         t_start = ends.passing(offset[first], steady_after=True)
     else:
-        origin = max(offset[first], fit[0])
+        origin = max(offset[first], _resting(fit, gs, last=False))
         parked = halted & (fit <= origin + 1e-6)  # reports at the first position
         if dead[graph.tail[path[first]]] and origin - offset[first] < h:
             origin = offset[first]  # parked at a dead end (a stand): at its node
@@ -175,12 +175,29 @@ def _taxi_window(graph: StateGraph, path: np.ndarray, offset: np.ndarray, t: np.
     if trail_start is not None:
         t_end = ends.passing(offset[trail_start], steady_after=False)
     else:
-        end = min(offset[last + 1], fit[-1])
+        end = min(offset[last + 1], _resting(fit, gs, last=True))
         parked = halted & (fit >= end - 1e-6)  # reports at the last position
         if dead[graph.head[path[last]]] and offset[last + 1] - end < h:
             end = offset[last + 1]
         t_end = ends.arrive(end, parked)
     return t_start, max(t_end, t_start)
+
+
+def _resting(fit: np.ndarray, gs: np.ndarray, *, last: bool) -> float:
+    """Where the flight stands at its start (``last``: its end): the median fitted
+    position of its leading (trailing) reports reported still, where there are at least
+    three (one noisy report split off a parked group must not move the stand), else the
+    first (last) fitted position.
+
+    >>> _resting(np.array([4.0, 20.0, 21.0, 21.0, 40.0]), np.array([0, 0, 1, 0, 9.0]),
+    ...          last=False)
+    20.5
+    """
+    still = gs < STILL_KT * KNOT_M_S
+    run = np.flatnonzero(np.cumprod(still[::-1] if last else still))
+    if len(run) < 3:
+        return float(fit[-1] if last else fit[0])
+    return float(np.median(fit[::-1][run] if last else fit[run]))
 
 
 @dataclass(frozen=True)
@@ -317,7 +334,7 @@ class _Ends:
         the taxi side (after ``level`` when ``steady_after``) are used, carried over the
         gap at their speed: the roll side's speed changes too fast to carry.
         """
-        t, s, raw, gs = self.t, self.s, self.raw, self.gs
+        t, s = self.t, self.s
         linear = crossing(t, s, level)
         k = int(np.searchsorted(s, level, side="left"))
         if k == 0 or k >= len(s):
@@ -332,17 +349,38 @@ class _Ends:
             lo -= 1
         while hi < len(t) - 1 and not gap[hi] and (near[hi + 1] or hi - lo < 3):
             hi += 1
-        tw, vw = t[lo:hi + 1], gs[lo:hi + 1]
+        reckoned = self._reckon(lo, hi, level)
+        return linear if reckoned is None else reckoned
+
+    def _reckon(self, lo: int, hi: int, level: float) -> float | None:
+        """When the path position reaches ``level``, dead-reckoned over the reports
+        ``lo..hi`` (see :meth:`passing`): carried on (back) at the last (first) speed
+        beyond them; None when a speed is missing or an end one is zero."""
+        tw, vw = self.t[lo:hi + 1], self.gs[lo:hi + 1]
         if not np.isfinite(vw).all() or (vw[[0, -1]] <= 0).any():
-            return linear
+            return None
         driven = np.r_[0.0, np.cumsum(np.diff(tw) * (vw[1:] + vw[:-1]) / 2.0)]
-        start = float(np.mean(raw[lo:hi + 1] - driven))
-        at = start + driven
+        at = float(np.mean(self.raw[lo:hi + 1] - driven)) + driven
         if level < at[0]:  # carried back (before the window) at its first speed
             return float(tw[0] - (at[0] - level) / vw[0])
         if level > at[-1]:  # carried on at its last speed
             return float(tw[-1] + (level - at[-1]) / vw[-1])
         return crossing(tw, at, level)
+
+    def _moving_run(self, i: int, *, forward: bool) -> tuple[int, int]:
+        """Reports reported moving from ``i`` on (back), no gap, within
+        :data:`PASS_WINDOW_S` of it: the window a stand end is dead-reckoned from."""
+        t, moving = self.t, self.moving
+        step = np.diff(t)
+        gap = step > GAP_FACTOR * float(np.median(step)) if len(step) else step > 0
+        j = i
+        while True:
+            nxt = j + 1 if forward else j - 1
+            if not 0 <= nxt < len(t) or not moving[nxt] or gap[min(j, nxt)] \
+                    or abs(t[nxt] - t[i]) > PASS_WINDOW_S:
+                break
+            j = nxt
+        return (i, j) if forward else (j, i)
 
     def leave(self, level: float, parked: np.ndarray) -> float:
         """When the aircraft leaves ``level``.
@@ -367,6 +405,13 @@ class _Ends:
         span = self._switch(np.arange(min(k + EXTRAPOLATE, len(t))), to_moving=True)
         if span is not None:
             floor, ceiling = _within((floor, ceiling), span)
+        first = min(int(np.searchsorted(t, ceiling, side="left")), len(t) - 1)
+        if self.moving[first]:  # from the first moving reports' own speeds
+            lo, hi = self._moving_run(first, forward=True)
+            reckoned = self._reckon(lo, hi, level)
+            if reckoned is not None:
+                sd = self.sigma_m / max(float(self.gs[first]), 0.1) / np.sqrt(hi - lo + 1)
+                return _settle(reckoned, sd, floor, ceiling)
         return _settle(float(np.mean(t[rows] - np.asarray(back))),
                        self._spread(rows, pace), floor, ceiling)
 
@@ -387,6 +432,13 @@ class _Ends:
         span = self._switch(np.arange(max(k - EXTRAPOLATE + 1, 0), len(t)), to_moving=False)
         if span is not None:
             floor, ceiling = _within((floor, ceiling), span)
+        last = max(int(np.searchsorted(t, floor, side="right")) - 1, 0)
+        if self.moving[last]:  # from the last moving reports' own speeds
+            lo, hi = self._moving_run(last, forward=False)
+            reckoned = self._reckon(lo, hi, level)
+            if reckoned is not None:
+                sd = self.sigma_m / max(float(self.gs[last]), 0.1) / np.sqrt(hi - lo + 1)
+                return _settle(reckoned, sd, floor, ceiling)
         return _settle(float(np.mean(t[rows] + np.asarray(on))), self._spread(rows, pace),
                        floor, ceiling)
 
