@@ -244,7 +244,6 @@ class Matcher:
             first = np.r_[True, seg[order][1:] != seg[order][:-1]]
             keep = order[first]
             keep = keep[d[keep] <= cfg.radius_m]
-            keep = keep[np.argsort(d[keep], kind="stable")[:cfg.max_candidates]]
             if len(keep) == 0:
                 out.append(_empty())
                 continue
@@ -259,7 +258,11 @@ class Matcher:
                 dist = np.hypot(dist, self._heading_m(np.r_[bearing, bearing + 180.0],
                                                       float(track[i])))
             pxy = np.concatenate([proj[keep], proj[keep]])
+            # the max_candidates segments whose likelier enabled direction is likeliest
             ok = graph.enabled[states]
+            score = np.where(ok, dist, np.inf).reshape(2, -1).min(axis=0)
+            top = np.argsort(score, kind="stable")[:cfg.max_candidates]
+            ok &= np.isin(np.arange(len(states)) % len(keep), top)
             out.append((states[ok], pos[ok], dist[ok], pxy[ok]))
         return out
 
