@@ -354,17 +354,19 @@ class _Ends:
 
     def _reckon(self, lo: int, hi: int, level: float) -> float | None:
         """When the path position reaches ``level``, dead-reckoned over the reports
-        ``lo..hi`` (see :meth:`passing`): carried on (back) at the last (first) speed
-        beyond them; None when a speed is missing or an end one is zero."""
+        ``lo..hi`` (see :meth:`passing`), carried on (back) beyond them at the median
+        speed of the :data:`EXTRAPOLATE` reports nearest that end (one report's speed
+        is noisy, the far ones' may be another segment's); None when a speed is
+        missing or an end one is zero."""
         tw, vw = self.t[lo:hi + 1], self.gs[lo:hi + 1]
         if not np.isfinite(vw).all() or (vw[[0, -1]] <= 0).any():
             return None
         driven = np.r_[0.0, np.cumsum(np.diff(tw) * (vw[1:] + vw[:-1]) / 2.0)]
         at = float(np.mean(self.raw[lo:hi + 1] - driven)) + driven
-        if level < at[0]:  # carried back (before the window) at its first speed
-            return float(tw[0] - (at[0] - level) / vw[0])
-        if level > at[-1]:  # carried on at its last speed
-            return float(tw[-1] + (level - at[-1]) / vw[-1])
+        if level < at[0]:  # before the window
+            return float(tw[0] - (at[0] - level) / np.median(vw[:EXTRAPOLATE]))
+        if level > at[-1]:  # after it
+            return float(tw[-1] + (level - at[-1]) / np.median(vw[-EXTRAPOLATE:]))
         return crossing(tw, at, level)
 
     def _moving_run(self, i: int, *, forward: bool) -> tuple[int, int]:
