@@ -168,16 +168,17 @@ def lfpo_matched(lfpo_match_graph, lfpo_synthetic) -> pd.DataFrame:
 @pytest.mark.airports
 def test_lfpo_synthetic_routes_and_taxi_times_are_recovered(lfpo_matched):
     """30 flights, 10 m noise per axis, 4 s reports: the benchmark's 200-flight figures
-    (docs/match.md) are >= 98 % recovered; 30 flights leave a margin of one bad flight."""
+    (docs/match.md) are >= 99 % recovered and 97.5-99.5 % of the taxi times within 2 %;
+    on these 30 (99.4 %, 30 of 30 within 2 %) the thresholds leave two bad flights."""
     out = lfpo_matched
     assert len(out) == 30 and out["matched"].all()
     assert (out["kind"] == out["kind_true"]).all()
     shares = np.array([lcs_share(t, m) for t, m in zip(out["path_states"], out["driven_states"],
                                                        strict=True)])
     sizes = out["path_states"].map(len).to_numpy()
-    assert np.dot(shares, sizes) / sizes.sum() >= 0.97
+    assert np.dot(shares, sizes) / sizes.sum() >= 0.98
     error = np.abs(out["taxi_time_s"] / out["taxi_time_s_true"] - 1.0)
-    assert np.median(error) < 0.01 and (error <= 0.02).mean() >= 0.85
+    assert np.median(error) < 0.01 and (error <= 0.02).mean() >= 0.93
     assert out["within_share"].mean() > 0.9
 
 
@@ -208,14 +209,15 @@ def test_optimal_drivers_score_delta_100_and_no_extra_time(lfpo_matched):
     exact = np.array([list(t) == list(m) for t, m in zip(out["taxi_states_true"],
                                                           out["taxi_states"], strict=True)])
     clean = out[exact & (out["hold_s"] == 0)]
-    assert len(clean) >= 10
+    assert len(clean) >= 12
     assert (clean["delta"] == 100.0).all() and clean["exact_match"].all()
     assert np.allclose(clean["cost_ratio"], 100.0)
     assert (clean["extra_distance_m"].abs() < 1e-6).all()
-    # the timing error only: with a report every 4 s and 10 m noise, an end is placed
-    # within one interval (4 s) in the worst case, the other end then within ~1 s
+    # the timing error only: with a report every 4 s and 10 m noise, a stand end is
+    # bracketed by the reported speeds within one interval, a runway end dead-reckoned
+    # from them within about a second (here: at most 3.0 s, median 0.55 s)
     error = clean["extra_time_s"].abs()
-    assert error.max() <= 5.0 and error.median() <= 1.5
+    assert error.max() <= 4.0 and error.median() <= 1.0
     assert (error <= 0.02 * clean["taxi_time_optimal_s"]).mean() >= 0.9
     held = out[exact & (out["hold_s"] > 0)]
     assert len(held) and np.allclose(held["extra_time_s"], held["hold_s"], atol=10.0)

@@ -56,6 +56,18 @@ def test_opensky_state_vector_names_and_units(tmp_path: Path):
     assert table["onground"].tolist() == [True, True, True, False, False]
     flights = split_flights(table, gap_s=600.0)
     assert [f.n_points for f in flights] == [3]  # airborne reports are not surface movement
+    assert np.allclose(flights[0].track, 45.0)  # heading -> track
+
+
+def test_the_ground_track_reaches_the_flights_and_may_be_missing(tmp_path: Path):
+    frame = _frame().assign(track=[90.0, 450.0, -90.0, None, 0.0, 359.0])
+    frame.to_csv(tmp_path / "t.csv", index=False)
+    frame.drop(columns="track").to_csv(tmp_path / "bare.csv", index=False)
+    (with_track,) = split_flights(read_tracks([tmp_path / "t.csv"]), gap_s=600.0)
+    assert np.allclose(with_track.track, [90.0, 90.0, 270.0, np.nan, 0.0, 359.0],
+                       equal_nan=True)  # wrapped to [0, 360), a blank is NaN
+    (bare,) = split_flights(read_tracks([tmp_path / "bare.csv"]), gap_s=600.0)
+    assert np.isnan(bare.track).all() and len(bare.track) == 6
 
 
 def test_flights_are_cut_by_aircraft_callsign_and_gap():
