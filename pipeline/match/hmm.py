@@ -261,8 +261,9 @@ class Matcher:
             # the max_candidates segments whose likelier enabled direction is likeliest
             ok = graph.enabled[states]
             score = np.where(ok, dist, np.inf).reshape(2, -1).min(axis=0)
-            top = np.argsort(score, kind="stable")[:cfg.max_candidates]
-            ok &= np.isin(np.arange(len(states)) % len(keep), top)
+            chosen = np.zeros(len(keep), bool)
+            chosen[np.argsort(score, kind="stable")[:cfg.max_candidates]] = True
+            ok &= np.r_[chosen, chosen]
             out.append((states[ok], pos[ok], dist[ok], pxy[ok]))
         return out
 
