@@ -20,8 +20,12 @@ Usage::
 
     nice python benchmarks/match.py [--airports LFPO EDDF] [--flights 200] [--write-results]
     nice python benchmarks/match.py --airports LFPO --flights 60 --sweep --sigma-from-noise
+    nice python benchmarks/match.py --airports LFPO EDDF --flights 200 --columns
 
-``--write-results`` replaces the ``match`` (or ``match_sweep``) block of docs/results.md;
+``--columns`` matches the same flights with all columns, without ``track``, and without
+``track`` and ``groundspeed`` (what each adds).
+``--write-results`` replaces the ``match`` (or ``match_sweep``, ``match_columns``) block of
+docs/results.md;
 ``--check-results`` compares every column but the two timing ones.
 """
 
@@ -48,11 +52,11 @@ TIMING = ("flights_per_s", "vs_astar_floor")  # the columns --check-results leav
 
 
 def bench(icao: str, graph: StateGraph, n: int, noise: float, period: float, seed: int,
-          folder: Path, sigma: float | None = None) -> dict:
+          folder: Path, sigma: float | None = None, without: tuple[str, ...] = ()) -> dict:
     tracks, truth = generate_tracks(graph, n, seed=seed,
                                     cfg=SyntheticConfig(noise_m=noise, period_s=period))
     path = folder / f"{icao}-tracks.csv.gz"
-    tracks.to_csv(path, index=False)
+    tracks.drop(columns=list(without)).to_csv(path, index=False)
     cfg = Config().match
     if sigma is not None:  # the noise of the data, as a user sets match.sigma_m
         cfg = cfg.model_copy(update={"sigma_m": sigma})
@@ -94,6 +98,9 @@ def main() -> None:
                              "first airport (--flights each).")
     parser.add_argument("--sigma-from-noise", action="store_true",
                         help="With --sweep: set match.sigma_m to the noise (at least 10 m).")
+    parser.add_argument("--columns", action="store_true",
+                        help="Instead: every airport with all columns, without track, and "
+                             "without track and groundspeed.")
     add_arguments(parser)
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
@@ -104,6 +111,14 @@ def main() -> None:
                              Path(tmp), sigma=max(noise, 10.0) if args.sigma_from_noise
                              else None)}
                     for noise in (5.0, 10.0, 15.0) for period in (1.0, 4.0, 10.0)]
+        elif args.columns:
+            rows = []
+            for icao in args.airports:
+                graph = mirror_graph(icao)
+                for without in ((), ("track",), ("track", "groundspeed")):
+                    rows.append({"without": "+".join(without) or "-",
+                                 **bench(icao, graph, args.flights, args.noise, args.period,
+                                         args.seed, Path(tmp), without=without)})
         else:
             rows = [bench(icao, mirror_graph(icao), args.flights, args.noise,
                           args.period, args.seed, Path(tmp)) for icao in args.airports]
@@ -117,6 +132,8 @@ def main() -> None:
     stable = [k for k in keys if k not in TIMING]
     if args.sweep:
         publish(args, "match_sweep", cells, keys, stable=stable)
+    elif args.columns:
+        publish(args, "match_columns", cells, keys, stable=stable, note=note)
     else:
         publish(args, "match", cells, keys, stable=stable, note=note)
 
