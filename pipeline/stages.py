@@ -39,7 +39,7 @@ TRAIN = Stage("train", version=2)  # train and train-multi: a policy
 VALIDATE = Stage("validate", version=2)
 SIMULATE = Stage("simulate", version=2)
 REPORT = Stage("report", version=2)  # 2: interactive maps
-MATCH = Stage("match")  # real surface tracks matched onto a graph
+MATCH = Stage("match", version=2)  # real tracks on a graph; v2: ground track, dead-reckoned ends
 
 ALL = (FETCH_OSM, BUILD_GRAPH, ANNOTATE_SEGMENTS, TRAIN, VALIDATE, SIMULATE, REPORT, MATCH)
 # Stages that derive data from data: a newer artifact of the same label supersedes the
