@@ -165,22 +165,39 @@ def _taxi_window(graph: StateGraph, path: np.ndarray, offset: np.ndarray, t: np.
     halted = ~(gs >= STILL_KT * KNOT_M_S)  # not reported moving (NaN: not reported)
     ends = _Ends(t, fit, raw, gs, h, clock, cfg.sigma_m)
     if landed:
-        t_start = crossing(t, fit, offset[first])
+        t_start = ends.passing(offset[first], steady_after=True)
     else:
-        origin = max(offset[first], fit[0])
+        origin = max(offset[first], _resting(fit, gs, last=False))
         parked = halted & (fit <= origin + 1e-6)  # reports at the first position
         if dead[graph.tail[path[first]]] and origin - offset[first] < h:
             origin = offset[first]  # parked at a dead end (a stand): at its node
         t_start = ends.leave(origin, parked)
     if trail_start is not None:
-        t_end = crossing(t, fit, offset[trail_start])
+        t_end = ends.passing(offset[trail_start], steady_after=False)
     else:
-        end = min(offset[last + 1], fit[-1])
+        end = min(offset[last + 1], _resting(fit, gs, last=True))
         parked = halted & (fit >= end - 1e-6)  # reports at the last position
         if dead[graph.head[path[last]]] and offset[last + 1] - end < h:
             end = offset[last + 1]
         t_end = ends.arrive(end, parked)
     return t_start, max(t_end, t_start)
+
+
+def _resting(fit: np.ndarray, gs: np.ndarray, *, last: bool) -> float:
+    """Where the flight stands at its start (``last``: its end): the median fitted
+    position of its leading (trailing) reports reported still, where there are at least
+    three (one noisy report split off a parked group must not move the stand), else the
+    first (last) fitted position.
+
+    >>> _resting(np.array([4.0, 20.0, 21.0, 21.0, 40.0]), np.array([0, 0, 1, 0, 9.0]),
+    ...          last=False)
+    20.5
+    """
+    still = gs < STILL_KT * KNOT_M_S
+    run = np.flatnonzero(np.cumprod(still[::-1] if last else still))
+    if len(run) < 3:
+        return float(fit[-1] if last else fit[0])
+    return float(np.median(fit[::-1][run] if last else fit[run]))
 
 
 @dataclass(frozen=True)
@@ -205,6 +222,8 @@ class _Clock:
 
 
 EXTRAPOLATE = 3  # reports each end time is averaged over
+PASS_WINDOW_S = 15.0  # reports within this of a runway entry (exit) time its passing
+GAP_FACTOR = 2.5  # an interval longer than this many typical ones is a gap in the reports
 
 
 def _speed(t: np.ndarray, raw: np.ndarray, gs_m_s: np.ndarray, rows: np.ndarray) -> float:
@@ -298,6 +317,73 @@ class _Ends:
         return (float(t[rows[lo - 1]] if lo > 0 else t[max(int(rows[0]) - 1, 0)]),
                 float(t[rows[hi]] if hi < len(rows) else t[-1]))
 
+    def passing(self, level: float, steady_after: bool) -> float:
+        """When the aircraft passes ``level`` while moving (a runway entry or exit).
+
+        Without reported ground speeds: where the fit crosses ``level``
+        (:func:`crossing`). With them, dead reckoning: the distance driven since the
+        first report of a window around that crossing (reports within
+        :data:`PASS_WINDOW_S`, none across a gap) is the integral of the reported speeds
+        (linear between reports), and the path position at the window's start is the
+        mean over its reports of their own position minus that distance; the time is
+        where start plus distance reaches ``level``. Each report's position noise is
+        averaged over the window, and the speeds carry the timing between reports (a
+        take-off roll accelerates past the entry, a landing roll slows down to the
+        exit), where a straight line between two reports does not. When ``level`` falls
+        in a gap (more than :data:`GAP_FACTOR` typical intervals), only the reports on
+        the taxi side (after ``level`` when ``steady_after``) are used, carried over the
+        gap at their speed: the roll side's speed changes too fast to carry.
+        """
+        t, s = self.t, self.s
+        linear = crossing(t, s, level)
+        k = int(np.searchsorted(s, level, side="left"))
+        if k == 0 or k >= len(s):
+            return linear
+        step = np.diff(t)
+        gap = step > GAP_FACTOR * float(np.median(step))
+        near = np.abs(t - linear) <= PASS_WINDOW_S
+        lo, hi = k - 1, k
+        if gap[k - 1]:  # the passing is unseen: from the taxi side alone
+            lo, hi = (k, k) if steady_after else (k - 1, k - 1)
+        while lo > 0 and not gap[lo - 1] and (near[lo - 1] or hi - lo < 3):
+            lo -= 1
+        while hi < len(t) - 1 and not gap[hi] and (near[hi + 1] or hi - lo < 3):
+            hi += 1
+        reckoned = self._reckon(lo, hi, level)
+        return linear if reckoned is None else reckoned
+
+    def _reckon(self, lo: int, hi: int, level: float) -> float | None:
+        """When the path position reaches ``level``, dead-reckoned over the reports
+        ``lo..hi`` (see :meth:`passing`), carried on (back) beyond them at the median
+        speed of the :data:`EXTRAPOLATE` reports nearest that end (one report's speed
+        is noisy, the far ones' may be another segment's); None when a speed is
+        missing or an end one is zero."""
+        tw, vw = self.t[lo:hi + 1], self.gs[lo:hi + 1]
+        if not np.isfinite(vw).all() or (vw[[0, -1]] <= 0).any():
+            return None
+        driven = np.r_[0.0, np.cumsum(np.diff(tw) * (vw[1:] + vw[:-1]) / 2.0)]
+        at = float(np.mean(self.raw[lo:hi + 1] - driven)) + driven
+        if level < at[0]:  # before the window
+            return float(tw[0] - (at[0] - level) / np.median(vw[:EXTRAPOLATE]))
+        if level > at[-1]:  # after it
+            return float(tw[-1] + (level - at[-1]) / np.median(vw[-EXTRAPOLATE:]))
+        return crossing(tw, at, level)
+
+    def _moving_run(self, i: int, *, forward: bool) -> tuple[int, int]:
+        """Reports reported moving from ``i`` on (back), no gap, within
+        :data:`PASS_WINDOW_S` of it: the window a stand end is dead-reckoned from."""
+        t, moving = self.t, self.moving
+        step = np.diff(t)
+        gap = step > GAP_FACTOR * float(np.median(step)) if len(step) else step > 0
+        j = i
+        while True:
+            nxt = j + 1 if forward else j - 1
+            if not 0 <= nxt < len(t) or not moving[nxt] or gap[min(j, nxt)] \
+                    or abs(t[nxt] - t[i]) > PASS_WINDOW_S:
+                break
+            j = nxt
+        return (i, j) if forward else (j, i)
+
     def leave(self, level: float, parked: np.ndarray) -> float:
         """When the aircraft leaves ``level``.
 
@@ -321,6 +407,13 @@ class _Ends:
         span = self._switch(np.arange(min(k + EXTRAPOLATE, len(t))), to_moving=True)
         if span is not None:
             floor, ceiling = _within((floor, ceiling), span)
+        first = min(int(np.searchsorted(t, ceiling, side="left")), len(t) - 1)
+        if self.moving[first]:  # from the first moving reports' own speeds
+            lo, hi = self._moving_run(first, forward=True)
+            reckoned = self._reckon(lo, hi, level)
+            if reckoned is not None:
+                sd = self.sigma_m / max(float(self.gs[first]), 0.1) / np.sqrt(hi - lo + 1)
+                return _settle(reckoned, sd, floor, ceiling)
         return _settle(float(np.mean(t[rows] - np.asarray(back))),
                        self._spread(rows, pace), floor, ceiling)
 
@@ -341,6 +434,13 @@ class _Ends:
         span = self._switch(np.arange(max(k - EXTRAPOLATE + 1, 0), len(t)), to_moving=False)
         if span is not None:
             floor, ceiling = _within((floor, ceiling), span)
+        last = max(int(np.searchsorted(t, floor, side="right")) - 1, 0)
+        if self.moving[last]:  # from the last moving reports' own speeds
+            lo, hi = self._moving_run(last, forward=False)
+            reckoned = self._reckon(lo, hi, level)
+            if reckoned is not None:
+                sd = self.sigma_m / max(float(self.gs[last]), 0.1) / np.sqrt(hi - lo + 1)
+                return _settle(reckoned, sd, floor, ceiling)
         return _settle(float(np.mean(t[rows] + np.asarray(on))), self._spread(rows, pace),
                        floor, ceiling)
 
