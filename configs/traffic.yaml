@@ -22,9 +22,9 @@ traffic:
   reward_stop: 0.1
   reward_arrival: 1.0
   stages:                 # curriculum: density (movements / h) and noise
-    - {frames: 150000, per_hour: 30.0, start_delay_mean_s: 0.0, speed_deviation: 0.0}
-    - {frames: 150000, per_hour: 60.0, start_delay_mean_s: 0.0, speed_deviation: 0.0}
-    - {frames: 300000, per_hour: 70.0, start_delay_mean_s: 30.0, speed_deviation: 0.1}
+    - {frames: 400000, per_hour: 30.0, start_delay_mean_s: 0.0, speed_deviation: 0.0}
+    - {frames: 600000, per_hour: 60.0, start_delay_mean_s: 0.0, speed_deviation: 0.0}
+    - {frames: 1000000, per_hour: 70.0, start_delay_mean_s: 30.0, speed_deviation: 0.1}
   eval_samples: 16
 
 collector:
