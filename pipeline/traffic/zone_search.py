@@ -115,22 +115,33 @@ def free_flow_s(model: TimeModel, origins: Sequence[int], destinations: Sequence
 
 
 class ZoneTable:
-    """Blocked intervals per zone piece, from the aircraft reserved so far (one sample)."""
+    """Blocked intervals per zone piece, from the aircraft reserved so far (one sample).
+
+    Each piece keeps its blocked intervals merged (sorted, disjoint; intervals that
+    touch are one), updated in place as aircraft are reserved, so a reservation costs
+    a bisection per blocked piece and a query reads only the stretch of time it asks
+    about: :attr:`since` (set by :func:`plan_one` to the aircraft's scheduled start;
+    no query of that search is earlier) bounds it below, the ``until`` of
+    :meth:`entry_windows` / :meth:`hold_windows` above. Neither depends on how many
+    aircraft were reserved before, only on those overlapping the asked times.
+    """
 
     def __init__(self, zones: ConflictZones):
         self.zones = zones
         self.n_pieces = zones.n_pieces
-        # blocked intervals as arrays grouped by piece with a CSR pointer; blocks
-        # added since the last query wait in _pending and are sorted in on the next query
-        self._key = np.zeros(0, np.int64)
-        self._lo = np.zeros(0)
-        self._hi = np.zeros(0)
-        self._ptr = np.zeros(self.n_pieces + 1, np.int64)
-        self._pending: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
-        self._merged: dict[int, tuple[list[float], list[float]]] = {}
-        self._windows: dict[tuple, list[tuple[float, float]]] = {}
+        self._starts: dict[int, list[float]] = {}  # piece -> merged starts (sorted)
+        self._ends: dict[int, list[float]] = {}  # piece -> merged ends (sorted)
+        # cache of windows: key -> (until they are exact for, windows); cleared on a change
+        self._windows: dict[tuple, tuple[float, list[tuple[float, float]]]] = {}
+        self.since = -INF
         layout = _layout(zones)
         self.state_pieces, self.state_frac, self.wait_ok = layout
+
+    def focus(self, since: float) -> None:
+        """Answer queries at times ``>= since`` only (windows before it may read merged)."""
+        if since != self.since:
+            self.since = since
+            self._windows.clear()
 
     def occupancy_rows(self, traj: Trajectories
                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -177,57 +188,82 @@ class ZoneTable:
 
     def add_blocks(self, blocks: tuple[np.ndarray, np.ndarray, np.ndarray]) -> None:
         """Reserve blocks from :meth:`blocks` (computed once, added to many tables)."""
-        self._pending.append(blocks)
-        self._merged.clear()
-        self._windows.clear()
-
-    def _sort_in(self) -> None:
-        parts = [(self._key, self._lo, self._hi), *self._pending]
-        key = np.concatenate([p[0] for p in parts])
-        lo = np.concatenate([p[1] for p in parts])
-        hi = np.concatenate([p[2] for p in parts])
-        # a few sorted runs (the table so far, each aircraft's blocks): timsort merges them
-        # in linear time; within a piece, blocked() sorts by start
-        order = np.argsort(key, kind="stable")
-        self._key, self._lo, self._hi = key[order], lo[order], hi[order]
-        self._ptr = np.searchsorted(self._key, np.arange(self.n_pieces + 1))
-        self._pending = []
-
-    def blocked(self, piece: int) -> tuple[list[float], list[float]]:
-        """Merged blocked intervals of a piece: sorted starts and ends (open intervals)."""
-        hit = self._merged.get(piece)
-        if hit is not None:
-            return hit
-        if self._pending:
-            self._sort_in()
-        a, b = self._ptr[piece], self._ptr[piece + 1]
-        starts: list[float] = []
-        ends: list[float] = []
-        for lo, hi in sorted(zip(self._lo[a:b].tolist(), self._hi[a:b].tolist(), strict=True)):
-            if starts and lo <= ends[-1]:
-                ends[-1] = max(ends[-1], hi)
-            else:
+        pieces, los, his = blocks
+        starts_of, ends_of = self._starts, self._ends
+        for p, lo, hi in zip(pieces.tolist(), los.tolist(), his.tolist(), strict=True):
+            starts = starts_of.get(p)
+            if starts is None:
+                starts_of[p], ends_of[p] = [lo], [hi]
+                continue
+            ends = ends_of[p]
+            if lo > ends[-1]:  # after everything reserved here (planning in time order)
                 starts.append(lo)
                 ends.append(hi)
-        self._merged[piece] = (starts, ends)
-        return starts, ends
+                continue
+            i = bisect.bisect_left(ends, lo)  # the first interval that ends at lo or later
+            j = bisect.bisect_right(starts, hi)  # past the last that starts at hi or earlier
+            if i < j:  # overlaps or touches intervals i..j-1: one interval from here
+                lo, hi = min(lo, starts[i]), max(hi, ends[j - 1])
+                starts[i:j] = [lo]
+                ends[i:j] = [hi]
+            else:
+                starts.insert(i, lo)
+                ends.insert(i, hi)
+        self._windows.clear()
 
-    def entry_windows(self, state: int, duration: float) -> list[tuple[float, float]]:
-        """Allowed times to enter ``state`` driven in ``duration`` seconds: sorted windows."""
-        hit = self._windows.get((state, duration))
+    def blocked(self, piece: int) -> tuple[list[float], list[float]]:
+        """Merged blocked intervals of a piece: sorted starts and ends (open intervals).
+
+        The table's own lists: read them, do not change them.
+        """
+        starts = self._starts.get(piece)
+        if starts is None:
+            return [], []
+        return starts, self._ends[piece]
+
+    def _cached(self, key: tuple, until: float) -> list[tuple[float, float]] | None:
+        hit = self._windows.get(key)
+        if hit is not None and (hit[0] == INF or hit[0] > until):
+            return hit[1]
+        return None
+
+    def _cover(self, key: tuple, until: float) -> float:
+        """How far to compute windows that must be exact up to ``until``: at least double
+        the stretch computed last time (so a growing query recomputes O(log) times)."""
+        if until == INF:
+            return INF
+        hit = self._windows.get(key)
+        done = hit[0] - self.since if hit is not None else 0.0
+        return max(until, self.since) + max(60.0, until - self.since, done)
+
+    def entry_windows(self, state: int, duration: float, until: float = INF
+                      ) -> list[tuple[float, float]]:
+        """Allowed times to enter ``state`` driven in ``duration`` seconds: sorted windows.
+
+        Exact over ``[since, until]``: a window that starts before :attr:`since` may
+        start earlier than it would with the whole table, and the last window is
+        open-ended but may truly end after ``until``.
+        """
+        key = (state, duration)
+        hit = self._cached(key, until)
         if hit is not None:
             return hit
+        upto, since = self._cover(key, until), self.since
         f0, f1 = self.state_frac[state]
         bad: list[tuple[float, float]] = []
         for p, a, b in zip(self.state_pieces[state].tolist(), (f0 * duration).tolist(),
                            (f1 * duration).tolist(), strict=True):
             starts, ends = self.blocked(p)
-            bad.extend((s - b, e - a) for s, e in zip(starts, ends, strict=True))
+            # an interval that ends before since forbids entries before it only (a >= 0)
+            for k in range(bisect.bisect_left(ends, since), len(starts)):
+                if starts[k] - b >= upto:
+                    break
+                bad.append((starts[k] - b, ends[k] - a))
         windows = _free_windows(bad)
-        self._windows[(state, duration)] = windows
+        self._windows[key] = (upto, windows)
         return windows
 
-    def hold_windows(self, pieces: np.ndarray, lead: float, hold: float
+    def hold_windows(self, pieces: np.ndarray, lead: float, hold: float, until: float = INF
                      ) -> list[tuple[float, float]]:
         """Allowed times ``t`` such that ``pieces`` are free over ``[t + lead, t + lead + hold]``.
 
@@ -235,18 +271,24 @@ class ZoneTable:
         needs: its runway free for its take-off roll once it lines up; with
         ``lead = -hold``, what an arrival held in the air needs: its runway free for
         its landing window before it leaves the exit at ``t``. Cached by the
-        ``pieces`` array's identity until the table changes.
+        ``pieces`` array's identity until the table changes; exact over
+        ``[since, until]`` as :meth:`entry_windows`.
         """
         key = ("hold", id(pieces), lead, hold)
-        hit = self._windows.get(key)
+        hit = self._cached(key, until)
         if hit is not None:
             return hit
+        upto, since = self._cover(key, until), self.since
+        low = since + lead - 1.0  # ends before it forbid times before since only
         bad: list[tuple[float, float]] = []
         for p in np.asarray(pieces).tolist():
             starts, ends = self.blocked(p)
-            bad.extend((s - lead - hold, e - lead) for s, e in zip(starts, ends, strict=True))
+            for k in range(bisect.bisect_left(ends, low), len(starts)):
+                if starts[k] - lead - hold >= upto:
+                    break
+                bad.append((starts[k] - lead - hold, ends[k] - lead))
         windows = _free_windows(bad)
-        self._windows[key] = windows
+        self._windows[key] = (upto, windows)
         return windows
 
     def safe_until(self, piece: int, t: float) -> tuple[float, int]:
@@ -412,6 +454,7 @@ def plan_one(table: ZoneTable, model: TimeModel, origin: int, destination: int,
     graph = model.graph
     ttg = model.time_to_go(destination)
     wait_ok = table.wait_ok
+    table.focus(scheduled_s)  # every time this search asks about is at or after it
     on_route = None if route is None else {int(s): i for i, s in enumerate(route)}
     labels: list[tuple[int, float, float, int, float]] = []  # state, t, slack, parent, t_dep
     seen: dict[tuple[int, int], list[tuple[float, float]]] = {}
@@ -431,10 +474,12 @@ def plan_one(table: ZoneTable, model: TimeModel, origin: int, destination: int,
         labels.append((state, t_arr, slack, parent, t_dep))
         heapq.heappush(heap, (t_arr + float(ttg[state]), len(labels) - 1))
 
-    def windows(state: int, duration: float) -> list[tuple[float, float]]:
-        free = table.entry_windows(state, duration)
+    def windows(state: int, duration: float, until: float = INF) -> list[tuple[float, float]]:
+        """Entry windows of ``state``, exact over ``[scheduled_s, until]``."""
+        free = table.entry_windows(state, duration, until)
         if final_hold is not None and int(graph.head[state]) == destination:
-            free = _intersect(free, table.hold_windows(final_hold[0], duration, final_hold[1]))
+            free = _intersect(free, table.hold_windows(final_hold[0], duration, final_hold[1],
+                                                       until))
         return free
 
     def start_windows(state: int, duration: float) -> list[tuple[float, float]]:
@@ -477,7 +522,7 @@ def plan_one(table: ZoneTable, model: TimeModel, origin: int, destination: int,
                                                       safe_end if turn > 0 else INF)
             if t_lo > t_hi:
                 continue
-            for w0, w1 in windows(nxt, float(graph.length_m[nxt]) / speed):
+            for w0, w1 in windows(nxt, float(graph.length_m[nxt]) / speed, t_hi):
                 if w1 <= t_lo:
                     continue
                 if w0 > t_hi:
