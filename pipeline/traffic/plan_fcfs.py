@@ -18,6 +18,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from pipeline.config import ZonesConfig
+from pipeline.progress import ProgressCallback, no_progress
 from pipeline.traffic.operations import RunwayOps
 from pipeline.traffic.zone_search import (
     PlanResult,
@@ -41,7 +42,8 @@ def fcfs_order(scheduled_s: Sequence[float] | np.ndarray) -> np.ndarray:
 def plan_fcfs(zones: ConflictZones, model: TimeModel, origins: Sequence[int],
               destinations: Sequence[int], scheduled_s: Sequence[float], *, sample: int = 0,
               cfg: ZonesConfig | None = None, fixed_routes: bool = True,
-              ops: RunwayOps | None = None) -> PlanResult:
+              ops: RunwayOps | None = None, progress: ProgressCallback = no_progress
+              ) -> PlanResult:
     """Plan one sample first come, first served (fixed fastest routes unless told).
 
     Parameters
@@ -54,13 +56,15 @@ def plan_fcfs(zones: ConflictZones, model: TimeModel, origins: Sequence[int],
         False lets each aircraft choose its route too (that is :mod:`plan_sipp`).
     ops
         Runway use (:func:`~pipeline.traffic.zone_search.plan_in_order`).
+    progress
+        Called per aircraft planned (:func:`~pipeline.traffic.zone_search.plan_in_order`).
     """
     cfg = cfg or ZonesConfig()
     tic = time.perf_counter()
     order = fcfs_order(scheduled_s)
     traj, expansions, fallbacks = plan_in_order(
         zones, model, origins, destinations, scheduled_s, order, fixed_routes=fixed_routes,
-        sample=sample, max_expansions=cfg.max_expansions, ops=ops)
+        sample=sample, max_expansions=cfg.max_expansions, ops=ops, progress=progress)
     free = free_flow_s(model, origins, destinations)
     return PlanResult(traj, free, delays_s(traj, free), order, time.perf_counter() - tic,
                       expansions, fallbacks)

@@ -12,6 +12,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 from pipeline.config import ZonesConfig
+from pipeline.progress import ProgressCallback, no_progress
 from pipeline.traffic.operations import RunwayOps
 from pipeline.traffic.plan_fcfs import plan_fcfs
 from pipeline.traffic.zone_search import PlanResult, TimeModel
@@ -20,7 +21,8 @@ from pipeline.traffic.zones import ConflictZones
 
 def plan_sipp(zones: ConflictZones, model: TimeModel, origins: Sequence[int],
               destinations: Sequence[int], scheduled_s: Sequence[float], *, sample: int = 0,
-              cfg: ZonesConfig | None = None, ops: RunwayOps | None = None) -> PlanResult:
+              cfg: ZonesConfig | None = None, ops: RunwayOps | None = None,
+              progress: ProgressCallback = no_progress) -> PlanResult:
     """Plan one sample in schedule order, routes free (see module doc)."""
     return plan_fcfs(zones, model, origins, destinations, scheduled_s, sample=sample, cfg=cfg,
-                     fixed_routes=False, ops=ops)
+                     fixed_routes=False, ops=ops, progress=progress)

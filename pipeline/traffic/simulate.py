@@ -236,7 +236,7 @@ def simulate_traffic(zones: ConflictZones, traffic: Traffic, routes: RouteTable,
     progress("simulate", 0, 3, step=f"planning ({sim.planner})", aircraft=len(origin))
     model = TimeModel(graph, sim)
     planner, fallback = sim.planner, False
-    plan = plan_sample(planner, zones, model, routes, traffic, 0, sim, zcfg)
+    plan = plan_sample(planner, zones, model, routes, traffic, 0, sim, zcfg, progress=progress)
     if plan is None:  # PBS past its time limit: the prioritised plan
         planner, fallback = "best_of_k", True
         plan = plan_sample(planner, zones, model, routes, traffic, 0, sim, zcfg)

@@ -160,8 +160,8 @@ class Flown:
 
 def plan_sample(method: str, zones: ConflictZones, model: TimeModel, routes: RouteTable,
                 traffic: Traffic, s: int, sim: SimulateConfig, cfg: ZonesConfig,
-                route_fn: Callable[[np.ndarray, np.ndarray], list[np.ndarray]] | None = None
-                ) -> Flown | None:
+                route_fn: Callable[[np.ndarray, np.ndarray], list[np.ndarray]] | None = None,
+                progress: ProgressCallback = no_progress) -> Flown | None:
     """Fly sample ``s`` of ``traffic`` one way (see module doc).
 
     ``shared`` flies ``route_fn(origins, destinations)`` (a policy's rollout; the
@@ -170,7 +170,7 @@ def plan_sample(method: str, zones: ConflictZones, model: TimeModel, routes: Rou
     (:func:`~pipeline.traffic.noise.execute_open_loop`); ``reactive`` flies the
     fastest routes under that noise with the rule-based reactive layer
     (:func:`~pipeline.traffic.reactive.fly_reactive`). None when the method found
-    no plan (PBS past its time limit).
+    no plan (PBS past its time limit). ``progress``: per aircraft planned (fcfs, sipp).
     """
     o, d, t = traffic.origin[s], traffic.destination[s], traffic.scheduled_s[s]
     ops = traffic.ops(zones, s, sim)
@@ -188,9 +188,9 @@ def plan_sample(method: str, zones: ConflictZones, model: TimeModel, routes: Rou
         plan = plan_fcfs(zones, model, o, d, t, sample=s, cfg=cfg, ops=ops)
         return Flown(execute_open_loop(zones.graph, plan.traj, sim.noise, sim), plan.seconds)
     if method == "fcfs":
-        res = plan_fcfs(zones, model, o, d, t, sample=s, cfg=cfg, ops=ops)
+        res = plan_fcfs(zones, model, o, d, t, sample=s, cfg=cfg, ops=ops, progress=progress)
     elif method == "sipp":
-        res = plan_sipp(zones, model, o, d, t, sample=s, cfg=cfg, ops=ops)
+        res = plan_sipp(zones, model, o, d, t, sample=s, cfg=cfg, ops=ops, progress=progress)
     elif method == "best_of_k":
         res = plan_best_of_k(zones, model, o, d, t, sample=s, seed=sim.seed, cfg=cfg, ops=ops)[0]
     elif method == "pbs":

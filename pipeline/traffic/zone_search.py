@@ -47,6 +47,7 @@ import numpy as np
 from pipeline.config import SimulateConfig
 from pipeline.cost_model import KNOT_M_S, StateGraph
 from pipeline.errors import RoutingError
+from pipeline.progress import ProgressCallback, no_progress
 from pipeline.traffic.trajectory import Trajectories, build_trajectories, turn_delay_s
 from pipeline.traffic.zones import ConflictZones, wait_at_head
 
@@ -574,7 +575,8 @@ def plan_in_order(zones: ConflictZones, model: TimeModel, origins: Sequence[int]
                   destinations: Sequence[int] | np.ndarray,
                   scheduled_s: Sequence[float] | np.ndarray,
                   order: Sequence[int] | np.ndarray, *, fixed_routes: bool = False, sample: int = 0,
-                  max_expansions: int = 20_000, ops: RunwayOps | None = None
+                  max_expansions: int = 20_000, ops: RunwayOps | None = None,
+                  progress: ProgressCallback = no_progress
                   ) -> tuple[Trajectories, np.ndarray, np.ndarray]:
     """Plan aircraft one after another in ``order`` through one reservation table.
 
@@ -587,6 +589,8 @@ def plan_in_order(zones: ConflictZones, model: TimeModel, origins: Sequence[int]
         arrivals' landing windows are reserved first, arrivals are planned
         before departures (each group in ``order``), and each planned
         aircraft's take-off roll (or wait on the runway) is reserved with it.
+    progress
+        Called ``progress("planning", k, n)`` as the ``k``-th of ``n`` aircraft is planned.
 
     Returns
     -------
@@ -601,7 +605,8 @@ def plan_in_order(zones: ConflictZones, model: TimeModel, origins: Sequence[int]
     plans: list[ZonePlan | None] = [None] * n
     if ops is not None:
         order = ops.arrivals_first(np.asarray(order))
-    for i in order:
+    for k, i in enumerate(order):
+        progress("planning", k, n)
         table = tables[ops.table_key(int(i)) if ops is not None else None]
         o, d, t = int(origins[i]), int(destinations[i]), float(scheduled_s[i])
         fastest = model.fastest_route(o, d)
@@ -631,6 +636,7 @@ def plan_in_order(zones: ConflictZones, model: TimeModel, origins: Sequence[int]
             tables = {None: tables[None]}  # the arrivals are planned: one table from here
         for each in tables.values():
             each.add_blocks(blocks)
+    progress("planning", n, n)
     done = [p for p in plans if p is not None]
     traj = build_trajectories(model.graph, [p.states for p in done], scheduled_s, sim,
                               waits=[np.asarray(p.waits) for p in done],

@@ -1,4 +1,13 @@
-"""Zone-time reservations and the safe-interval search the zone planners share (DESIGN §8).
+"""FROZEN: pipeline/traffic/zone_search.py as of commit 5a86459, the test oracle of the planners.
+
+Kept apart on purpose (issue 17, item 5): the reservation table here re-sorts
+the whole table on every query and scans every interval of a piece, the one in
+``pipeline/`` keeps merged intervals per piece and reads only the times a query
+asks about. ``test_zone_table_equivalence.py`` checks that both give the same
+plans, waits and expansions on seeded schedules. Do not import it from
+``pipeline/`` and do not "deduplicate" it with the module it checks.
+
+Zone-time reservations and the safe-interval search the zone planners share (DESIGN §8).
 
 Reservation table
     An aircraft *occupies* each zone piece (:class:`~pipeline.traffic.zones.ConflictZones`)
