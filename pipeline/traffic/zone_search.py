@@ -40,7 +40,7 @@ import bisect
 import heapq
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -132,8 +132,11 @@ class ZoneTable:
         self.n_pieces = zones.n_pieces
         self._starts: dict[int, list[float]] = {}  # piece -> merged starts (sorted)
         self._ends: dict[int, list[float]] = {}  # piece -> merged ends (sorted)
-        # cache of windows: key -> (until they are exact for, windows); cleared on a change
-        self._windows: dict[tuple, tuple[float, list[tuple[float, float]]]] = {}
+        # windows per query key, exact up to some time and extended on demand (_swept);
+        # cleared when the table changes or since moves
+        self._windows: dict[tuple, _Sweep] = {}
+        # piece sets (a runway's) whose union of intervals is kept (blocked_any)
+        self._unions: dict[int, tuple[np.ndarray, np.ndarray, list[float], list[float]]] = {}
         self.since = -INF
         layout = _layout(zones)
         self.state_pieces, self.state_frac, self.wait_ok = layout
@@ -197,19 +200,18 @@ class ZoneTable:
                 starts_of[p], ends_of[p] = [lo], [hi]
                 continue
             ends = ends_of[p]
-            if lo > ends[-1]:  # after everything reserved here (planning in time order)
+            if lo > ends[-1]:  # _insert's first case, inline: the common one
                 starts.append(lo)
                 ends.append(hi)
-                continue
-            i = bisect.bisect_left(ends, lo)  # the first interval that ends at lo or later
-            j = bisect.bisect_right(starts, hi)  # past the last that starts at hi or earlier
-            if i < j:  # overlaps or touches intervals i..j-1: one interval from here
-                lo, hi = min(lo, starts[i]), max(hi, ends[j - 1])
-                starts[i:j] = [lo]
-                ends[i:j] = [hi]
             else:
-                starts.insert(i, lo)
-                ends.insert(i, hi)
+                _insert(starts, ends, lo, hi)
+        for _, mask, starts, ends in self._unions.values():
+            hit = mask[pieces]
+            if hit.any():
+                _, u_lo, u_hi = _merge_by_key(np.zeros(int(hit.sum()), np.int64), los[hit],
+                                              his[hit])
+                for lo, hi in zip(u_lo.tolist(), u_hi.tolist(), strict=True):
+                    _insert(starts, ends, lo, hi)
         self._windows.clear()
 
     def blocked(self, piece: int) -> tuple[list[float], list[float]]:
@@ -222,20 +224,24 @@ class ZoneTable:
             return [], []
         return starts, self._ends[piece]
 
-    def _cached(self, key: tuple, until: float) -> list[tuple[float, float]] | None:
-        hit = self._windows.get(key)
-        if hit is not None and (hit[0] == INF or hit[0] > until):
-            return hit[1]
-        return None
+    def blocked_any(self, pieces: np.ndarray) -> tuple[list[float], list[float]]:
+        """Merged blocked intervals of the union of ``pieces`` (one array, e.g. a runway's).
 
-    def _cover(self, key: tuple, until: float) -> float:
-        """How far to compute windows that must be exact up to ``until``: at least double
-        the stretch computed last time (so a growing query recomputes O(log) times)."""
-        if until == INF:
-            return INF
-        hit = self._windows.get(key)
-        done = hit[0] - self.since if hit is not None else 0.0
-        return max(until, self.since) + max(60.0, until - self.since, done)
+        Built on the first call, then kept up to date by :meth:`add_blocks` (keyed by
+        the array's identity). The table's own lists: read them, do not change them.
+        """
+        hit = self._unions.get(id(pieces))
+        if hit is not None and hit[0] is pieces:
+            return hit[2], hit[3]
+        mask = np.zeros(self.n_pieces, bool)
+        mask[pieces] = True
+        parts = [self.blocked(p) for p in np.unique(pieces).tolist()]
+        lo = np.array([s for starts, _ in parts for s in starts], float)
+        hi = np.array([e for _, ends in parts for e in ends], float)
+        _, lo, hi = _merge_by_key(np.zeros(len(lo), np.int64), lo, hi)
+        union = (pieces, mask, lo.tolist(), hi.tolist())
+        self._unions[id(pieces)] = union
+        return union[2], union[3]
 
     def entry_windows(self, state: int, duration: float, until: float = INF
                       ) -> list[tuple[float, float]]:
@@ -245,24 +251,11 @@ class ZoneTable:
         start earlier than it would with the whole table, and the last window is
         open-ended but may truly end after ``until``.
         """
-        key = (state, duration)
-        hit = self._cached(key, until)
-        if hit is not None:
-            return hit
-        upto, since = self._cover(key, until), self.since
         f0, f1 = self.state_frac[state]
-        bad: list[tuple[float, float]] = []
-        for p, a, b in zip(self.state_pieces[state].tolist(), (f0 * duration).tolist(),
-                           (f1 * duration).tolist(), strict=True):
-            starts, ends = self.blocked(p)
-            # an interval that ends before since forbids entries before it only (a >= 0)
-            for k in range(bisect.bisect_left(ends, since), len(starts)):
-                if starts[k] - b >= upto:
-                    break
-                bad.append((starts[k] - b, ends[k] - a))
-        windows = _free_windows(bad)
-        self._windows[key] = (upto, windows)
-        return windows
+        return self._swept((state, duration), until, lambda: [
+            (*self.blocked(p), b, 0.0, a) for p, a, b in zip(
+                self.state_pieces[state].tolist(), (f0 * duration).tolist(),
+                (f1 * duration).tolist(), strict=True)])
 
     def hold_windows(self, pieces: np.ndarray, lead: float, hold: float, until: float = INF
                      ) -> list[tuple[float, float]]:
@@ -271,25 +264,53 @@ class ZoneTable:
         What a departure entering its last state at ``t`` (driven in ``lead`` s)
         needs: its runway free for its take-off roll once it lines up; with
         ``lead = -hold``, what an arrival held in the air needs: its runway free for
-        its landing window before it leaves the exit at ``t``. Cached by the
-        ``pieces`` array's identity until the table changes; exact over
-        ``[since, until]`` as :meth:`entry_windows`.
+        its landing window before it leaves the exit at ``t``. Read from the union of
+        the pieces' intervals (:meth:`blocked_any`: shifting a union is the union of
+        the shifted), cached by the ``pieces`` array's identity until the table
+        changes; exact over ``[since, until]`` as :meth:`entry_windows`.
         """
-        key = ("hold", id(pieces), lead, hold)
-        hit = self._cached(key, until)
-        if hit is not None:
-            return hit
-        upto, since = self._cover(key, until), self.since
-        low = since + lead - 1.0  # ends before it forbid times before since only
+        return self._swept(("hold", id(pieces), lead, hold), until,
+                           lambda: [(*self.blocked_any(pieces), lead, hold, lead)])
+
+    def _swept(self, key: tuple, until: float, sources: Any) -> list[tuple[float, float]]:
+        """The free windows of ``key`` exact up to ``until``, extending the sweep kept in
+        the cache rather than redoing it.
+
+        ``sources()``: per source of blocked intervals, ``(starts, ends, b, c, a)``: an
+        interval ``(s, e)`` forbids times in ``(s - b - c, e - a)`` (``b + c >= a``). Bad
+        intervals are taken in order of start up to ``upto`` (which at least doubles
+        on each extension); those that end before :attr:`since` are skipped (they
+        forbid earlier times only). Taking the rest in order of start continues one
+        sweep of :func:`_free_windows` over them all, so the windows are the same.
+        """
+        sweep = self._windows.get(key)
+        if sweep is not None and sweep.windows and (sweep.upto == INF or sweep.upto > until):
+            return sweep.windows
+        since = self.since
+        if sweep is None:
+            srcs = sources()
+            pos = [bisect.bisect_left(ends, since + a - 1.0) for _, ends, _, _, a in srcs]
+            sweep = _Sweep(srcs, pos, since, [])
+            self._windows[key] = sweep
+        done = sweep.upto - since if sweep.upto > -INF else 0.0
+        upto = INF if until == INF else max(until, since) + max(60.0, until - since, done)
         bad: list[tuple[float, float]] = []
-        for p in np.asarray(pieces).tolist():
-            starts, ends = self.blocked(p)
-            for k in range(bisect.bisect_left(ends, low), len(starts)):
-                if starts[k] - lead - hold >= upto:
-                    break
-                bad.append((starts[k] - lead - hold, ends[k] - lead))
-        windows = _free_windows(bad)
-        self._windows[key] = (upto, windows)
+        for k, (starts, ends, b, c, a) in enumerate(sweep.sources):
+            j, n = sweep.pos[k], len(starts)
+            while j < n and starts[j] - b - c < upto:
+                bad.append((starts[j] - b - c, ends[j] - a))
+                j += 1
+            sweep.pos[k] = j
+        bad.sort()
+        windows, t = sweep.windows, sweep.t
+        if windows:
+            windows.pop()  # the open-ended window: the sweep goes on from its start
+        for s, e in bad:
+            if s > t:
+                windows.append((t, s))
+            t = max(t, e)
+        windows.append((t, INF))
+        sweep.t, sweep.upto = t, upto
         return windows
 
     def safe_until(self, piece: int, t: float) -> tuple[float, int]:
@@ -309,6 +330,40 @@ def _free_windows(bad: list[tuple[float, float]]) -> list[tuple[float, float]]:
         t = max(t, e)
     windows.append((t, INF))
     return windows
+
+
+@dataclass
+class _Sweep:
+    """A sweep of :meth:`ZoneTable._swept`: its sources, how far each was read, the
+    sweep's running end ``t``, how far it is exact (``upto``) and its windows."""
+
+    sources: list[tuple[list[float], list[float], float, float, float]]
+    pos: list[int]
+    upto: float
+    windows: list[tuple[float, float]]
+    t: float = -INF
+
+
+def _insert(starts: list[float], ends: list[float], lo: float, hi: float) -> None:
+    """Add ``[lo, hi]`` to merged sorted intervals in place (touching intervals merge).
+
+    >>> s, e = [0.0, 10.0], [2.0, 12.0]
+    >>> _insert(s, e, 2.0, 5.0); _insert(s, e, 20.0, 21.0); _insert(s, e, 4.0, 10.0)
+    >>> s, e
+    ([0.0, 20.0], [12.0, 21.0])
+    """
+    if not ends or lo > ends[-1]:  # after everything reserved here (planning in time order)
+        starts.append(lo)
+        ends.append(hi)
+        return
+    i = bisect.bisect_left(ends, lo)  # the first interval that ends at lo or later
+    j = bisect.bisect_right(starts, hi)  # past the last that starts at hi or earlier
+    if i < j:  # overlaps or touches intervals i..j-1: one interval from here
+        starts[i:j] = [min(lo, starts[i])]
+        ends[i:j] = [max(hi, ends[j - 1])]
+    else:
+        starts.insert(i, lo)
+        ends.insert(i, hi)
 
 
 def _intersect(a: list[tuple[float, float]], b: list[tuple[float, float]]

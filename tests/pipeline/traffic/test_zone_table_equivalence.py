@@ -71,6 +71,7 @@ def test_incremental_merge_and_bounded_windows_match_the_full_table(lfpo_graph):
     rng = np.random.default_rng(5)
     a, b = new.ZoneTable(zones), old.ZoneTable(zones)
     pieces = rng.choice(zones.n_pieces, 40, replace=False)
+    a.hold_windows(pieces, 7.0, 40.0)  # the union of the pieces is kept from here on
     for _ in range(60):  # aircraft reserved out of time order, touching and nested intervals
         p = rng.choice(pieces, 30)
         lo = np.round(rng.uniform(0, 2000, 30), 0)
