@@ -35,15 +35,18 @@ purpose (an independent check); do not merge the two.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 import pandas as pd
 
+from pipeline.progress import ProgressCallback, no_progress
 from pipeline.traffic.trajectory import Trajectories
 from pipeline.traffic.zones import ConflictZones
 
 ENCOUNTER_KINDS = ("at_node", "following", "head_on", "converging", "crossing")
 TOUCH_S = 1e-6  # sub-intervals closer than this in time are one encounter
-_CHUNK_ROWS = 3_000_000
+_CHUNK_ROWS = 3_000_000  # probes (motion row x close edge) joined at once
 COLUMNS = ("sample", "a", "b", "start_s", "end_s", "min_distance_m", "t_min_s", "kind",
            "segment_a", "segment_b", "x_m", "y_m", "lon", "lat")
 
@@ -109,7 +112,9 @@ class MotionPieces:
         return len(self.t0)
 
 
-def detect_encounters(zones: ConflictZones, traj: Trajectories) -> pd.DataFrame:
+def detect_encounters(zones: ConflictZones, traj: Trajectories,
+                      progress: ProgressCallback = no_progress,
+                      label: str = "encounters") -> pd.DataFrame:
     """Every loss of separation between two aircraft of one sample (exact, continuous time).
 
     Parameters
@@ -118,6 +123,9 @@ def detect_encounters(zones: ConflictZones, traj: Trajectories) -> pd.DataFrame:
         Conflict zones of the trajectories' graph (``separation_m`` is theirs).
     traj
         Trajectories of one or many samples.
+    progress, label
+        Called ``progress(label, probes done, probes)`` as the join goes (it is done
+        in slices of at most ``_CHUNK_ROWS`` probes, so memory stays bounded).
 
     Returns
     -------
@@ -129,7 +137,16 @@ def detect_encounters(zones: ConflictZones, traj: Trajectories) -> pd.DataFrame:
         ``x_m, y_m`` (local metres, midpoint of the two) and ``lon, lat``.
     """
     motion = MotionPieces(zones, traj)
-    parts = [_chunk_intervals(zones, motion, rows) for rows in _sample_chunks(zones, motion)]
+    fan = zones.edge_close_ptr[motion.edge + 1] - zones.edge_close_ptr[motion.edge]
+    total, done = int(fan.sum()), [0]
+
+    def advance(probes: int) -> None:
+        progress(label, done[0], total)
+        done[0] += probes
+
+    parts = [_chunk_intervals(zones, motion, rows, advance)
+             for rows in _sample_chunks(zones, motion)]
+    progress(label, total, total)
     parts = [p for p in parts if len(p)]
     if not parts:
         return _empty()
@@ -152,36 +169,76 @@ def _sample_chunks(zones: ConflictZones, motion: MotionPieces) -> list[np.ndarra
     return chunks
 
 
-def _chunk_intervals(zones: ConflictZones, m: MotionPieces, rows: np.ndarray) -> pd.DataFrame:
-    """Sub-intervals below separation for the motion rows of some whole samples."""
+def _chunk_intervals(zones: ConflictZones, m: MotionPieces, rows: np.ndarray,
+                     advance: Callable[[int], None] = lambda probes: None) -> pd.DataFrame:
+    """Sub-intervals below separation for the motion rows of some whole samples.
+
+    The probes are joined in slices of consecutive rows (at most ``_CHUNK_ROWS`` probes
+    each, against all rows); the pairs come out in the order one join of all the probes
+    gives (its second part re-sorted by real row, probe key, start, probe), so the
+    encounters do not depend on the slicing.
+    """
     edge, t0, t1 = m.edge[rows], m.t0[rows], m.t1[rows]
     fan = zones.edge_close_ptr[edge + 1] - zones.edge_close_ptr[edge]
-    probe = np.repeat(np.arange(len(rows)), fan)
-    at = np.arange(len(probe)) - np.repeat(np.cumsum(fan) - fan, fan)
-    probe_edge = zones.edge_close_idx[zones.edge_close_ptr[edge][probe] + at]
     n_pts = len(zones.lines.xy)
     sample = m.sample[rows]
     real_key = sample * n_pts + edge
-    probe_key = sample[probe] * n_pts + probe_edge
-    i, j = _overlap_join(probe_key, t0[probe], t1[probe], real_key, t0, t1)
-    pi, rj = rows[probe[i]], rows[j]  # motion rows of the probing and the probed aircraft
+    first, second = [], []
+    before = np.cumsum(fan) - fan  # probes of the rows before each row
+    for lo, hi in _slices(fan, _CHUNK_ROWS):
+        advance(int(fan[lo:hi].sum()))
+        f = fan[lo:hi]
+        probe = lo + np.repeat(np.arange(hi - lo), f)
+        at = np.arange(len(probe)) - np.repeat(np.cumsum(f) - f, f)
+        probe_edge = zones.edge_close_idx[zones.edge_close_ptr[edge][probe] + at]
+        probe_key = sample[probe] * n_pts + probe_edge
+        (a_i, a_j), (b_i, b_j) = _overlap_join(probe_key, t0[probe], t1[probe], real_key, t0,
+                                               t1)
+        first.append((probe[a_i], a_j))
+        second.append((probe[b_i], b_j, probe_key[b_i], int(before[lo]) + b_i))
+    i = np.concatenate([p[0] for p in first] + [p[0] for p in second])
+    j = np.concatenate([p[1] for p in first] + [p[1] for p in second])
+    if len(second) > 1:  # the second part in one join's order
+        n_a = sum(len(p[0]) for p in first)
+        b_i, b_j = i[n_a:], j[n_a:]
+        key, gidx = (np.concatenate([p[k] for p in second]) for k in (2, 3))
+        order = np.lexsort((gidx, t0[b_i], key, b_j))
+        i[n_a:], j[n_a:] = b_i[order], b_j[order]
+    pi, rj = rows[i], rows[j]  # motion rows of the probing and the probed aircraft
     keep = m.aircraft[pi] < m.aircraft[rj]
     return _solve(zones.separation_m, m, pi[keep], rj[keep])
 
 
 def _overlap_join(key_p: np.ndarray, p0: np.ndarray, p1: np.ndarray, key_r: np.ndarray,
-                  r0: np.ndarray, r1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                  r0: np.ndarray, r1: np.ndarray
+                  ) -> tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]:
     """Pairs (probe i, real j) with equal keys and open time spans overlapping.
 
     In an overlapping pair one span starts inside the other: real starts in
     ``[p0, p1)`` (search the reals sorted by key, start), or probe starts in
-    ``(r0, r1)`` (search the probes); the two cases are disjoint.
+    ``(r0, r1)`` (search the probes); the two cases are disjoint and come back
+    apart: ``(i, j)`` of the first (by probe), then of the second (by real).
     """
     a_i, a_j = _starts_within(key_p, p0, p1, key_r, r0, right_open=True)
     b_j, b_i = _starts_within(key_r, r0, r1, key_p, p0, right_open=False)
-    i, j = np.concatenate([a_i, b_i]), np.concatenate([a_j, b_j])
-    ok = (np.maximum(p0[i], r0[j]) < np.minimum(p1[i], r1[j]))
-    return i[ok], j[ok]
+    a_ok = np.maximum(p0[a_i], r0[a_j]) < np.minimum(p1[a_i], r1[a_j])
+    b_ok = np.maximum(p0[b_i], r0[b_j]) < np.minimum(p1[b_i], r1[b_j])
+    return (a_i[a_ok], a_j[a_ok]), (b_i[b_ok], b_j[b_ok])
+
+
+def _slices(fan: np.ndarray, limit: int) -> list[tuple[int, int]]:
+    """Consecutive ranges of rows, a new one where the probes before a row pass a multiple
+    of ``limit`` (so a range holds at most ``limit`` probes plus its last row's).
+
+    >>> _slices(np.array([2, 2, 2, 5, 1]), 4)
+    [(0, 2), (2, 4), (4, 5)]
+    """
+    before = np.cumsum(fan) - fan
+    total = int(before[-1] + fan[-1]) if len(fan) else 0
+    cuts = np.unique(np.searchsorted(before, np.arange(0, max(total, 1), limit)))
+    bounds = [*cuts.tolist(), len(fan)]
+    return [(lo, hi) for lo, hi in zip(bounds[:-1], bounds[1:], strict=True) if hi > lo] or [
+        (0, len(fan))]
 
 
 def _starts_within(key_q: np.ndarray, q0: np.ndarray, q1: np.ndarray, key_s: np.ndarray,

@@ -245,7 +245,8 @@ def simulate_traffic(zones: ConflictZones, traffic: Traffic, routes: RouteTable,
     progress("simulate", 0, 3, step="encounters", aircraft=len(origin))
     ops = traffic.ops(zones, 0, sim)
     flights = {"shared": shared, sim.planner: planned}
-    found: dict[str, pd.DataFrame] = {m: detect_encounters(zones, t)
+    found: dict[str, pd.DataFrame] = {m: detect_encounters(zones, t, progress,
+                                                           f"encounters ({m})")
                                       for m, t in flights.items()}
     encounters = pd.concat([_named(f).assign(method=m) for m, f in found.items()],
                            ignore_index=True)

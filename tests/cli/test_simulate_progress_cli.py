@@ -37,3 +37,7 @@ def test_simulate_without_a_tty_prints_stage_and_planning_lines(tmp_path: Path) 
     last_plan = max(k for k, line in enumerate(lines) if line.startswith("planning "))
     step = [k for k, line in enumerate(lines) if line.startswith("simulate ")]
     assert step[2] < first_plan and last_plan < step[3]  # inside the planning stage
+    for method in ("shared", "fcfs"):  # the detector's join, in probes, from 0 to all
+        done = [m.groups() for line in lines
+                if (m := re.match(rf"encounters \({method}\) (\d+)/(\d+)", line))]
+        assert done[0][0] == "0" and done[-1][0] == done[-1][1] != "0", lines
