@@ -514,9 +514,12 @@ def plan_one(table: ZoneTable, model: TimeModel, origin: int, destination: int,
     on_route = None if route is None else {int(s): i for i, s in enumerate(route)}
     labels: list[tuple[int, float, float, int, float]] = []  # state, t, slack, parent, t_dep
     seen: dict[tuple[int, int], list[tuple[float, float]]] = {}
-    heap: list[tuple[float, int]] = []
+    # heap entries (f, *rank, label): a start label ranks (0, first state, window), any
+    # other (1,) then by label index: the order of labels all pushed before the search
+    heap: list[tuple] = []
 
-    def push(state: int, t_dep: float, slack: float, parent: int, speed: float) -> None:
+    def push(state: int, t_dep: float, slack: float, parent: int, speed: float,
+             rank: tuple = (1,)) -> None:
         t_arr = t_dep + float(graph.length_m[state]) / speed
         if not np.isfinite(ttg[state]):
             return
@@ -528,7 +531,7 @@ def plan_one(table: ZoneTable, model: TimeModel, origin: int, destination: int,
             return
         covers.append((t_arr, cover_hi))
         labels.append((state, t_arr, slack, parent, t_dep))
-        heapq.heappush(heap, (t_arr + float(ttg[state]), len(labels) - 1))
+        heapq.heappush(heap, (t_arr + float(ttg[state]), *rank, len(labels) - 1))
 
     def windows(state: int, duration: float, until: float = INF) -> list[tuple[float, float]]:
         """Entry windows of ``state``, exact over ``[scheduled_s, until]``."""
@@ -538,28 +541,44 @@ def plan_one(table: ZoneTable, model: TimeModel, origin: int, destination: int,
                                                        until))
         return free
 
-    def start_windows(state: int, duration: float) -> list[tuple[float, float]]:
-        free = windows(state, duration)
+    def start_windows(state: int, duration: float, until: float = INF
+                      ) -> list[tuple[float, float]]:
+        free = windows(state, duration, until)
         if start_hold is None:
             return free
         on_time = _intersect(free, [(scheduled_s, scheduled_s + 1e-9)])
         later = _intersect(free, table.hold_windows(start_hold[0], -start_hold[1],
-                                                    start_hold[1]))
+                                                    start_hold[1], until))
         return sorted(on_time + [w for w in later if w[1] > scheduled_s + 1e-9])
 
     first = graph.leaving(origin)
     first = first[graph.enabled[first]]
     if on_route is not None and route is not None:
         first = first[first == int(route[0])]
-    for s in first.tolist():
-        speed = float(model.start_speed[s])
-        for w0, w1 in start_windows(s, float(graph.length_m[s]) / speed):
-            if w1 > scheduled_s:
-                t_dep = max(w0, scheduled_s)
-                push(s, t_dep, w1 - t_dep, -1, speed)
+    # on a fixed route (no state twice) only start labels hold the first state, so they
+    # may be pushed as the search reaches their times rather than all at once
+    lazy = route is not None and len(set(route)) == len(route)
+    starts = [_StartWindows(start_windows, s, float(graph.length_m[s])
+                            / float(model.start_speed[s]), scheduled_s, lazy)
+              for s in first.tolist()]
+    if not lazy:
+        for q, stream in enumerate(starts):
+            while (w := stream.next()) is not None:
+                push(stream.state, w[0], w[1] - w[0], -1, stream.speed(model), (0, q, stream.k))
+    pending = starts[0].next() if lazy and starts else None
     expansions = 0
-    while heap:
-        _, lid = heapq.heappop(heap)
+    while heap or pending is not None:
+        while pending is not None:  # the start labels due before the heap's next one
+            s, speed = starts[0].state, starts[0].speed(model)
+            key = (pending[0] + float(graph.length_m[s]) / speed + float(ttg[s]), 0, 0,
+                   starts[0].k)
+            if heap and heap[0] < key:
+                break
+            push(s, pending[0], pending[1] - pending[0], -1, speed, key[1:])
+            pending = starts[0].next()
+        if not heap:
+            continue
+        lid = heapq.heappop(heap)[-1]
         state, t_arr, slack, _, _ = labels[lid]
         if int(graph.head[state]) == destination:
             return _unwind(labels, lid, model, wait_ok, scheduled_s, expansions)
@@ -588,6 +607,45 @@ def plan_one(table: ZoneTable, model: TimeModel, origin: int, destination: int,
     raise RoutingError(f"no plan from node {graph.net.node_ids[origin]} to node "
                        f"{graph.net.node_ids[destination]} within {max_expansions} expansions; "
                        "check the pair is reachable or raise zones.max_expansions.")
+
+
+class _StartWindows:
+    """The start windows of one first state after the scheduled start, in order, as
+    ``(departure, end)`` (:func:`plan_one`'s start labels).
+
+    ``lazy``: the windows are read from the table only as far as they are asked for (a
+    window is given once it is known to end: its end is at most ``until``, which grows
+    fourfold as needed); else all at once.
+    """
+
+    def __init__(self, windows: Any, state: int, duration: float, scheduled_s: float,
+                 lazy: bool):
+        self.windows, self.state, self.duration = windows, state, duration
+        self.scheduled_s = scheduled_s
+        self.until = scheduled_s + 60.0 if lazy else INF
+        self.found = self._read()
+        self.k = 0  # windows given so far
+
+    def _read(self) -> list[tuple[float, float]]:
+        return [w for w in self.windows(self.state, self.duration, self.until)
+                if w[1] > self.scheduled_s]
+
+    def speed(self, model: TimeModel) -> float:
+        return float(model.start_speed[self.state])
+
+    def next(self) -> tuple[float, float] | None:
+        """The next window as (departure time, end), None after the last."""
+        while True:
+            if self.k < len(self.found) and (self.until == INF
+                                             or self.found[self.k][1] <= self.until):
+                w0, w1 = self.found[self.k]
+                self.k += 1
+                return max(w0, self.scheduled_s), w1
+            if self.until == INF:
+                return None
+            span = self.until - self.scheduled_s
+            self.until = INF if span > 1e7 else self.scheduled_s + 4.0 * span
+            self.found = self._read()
 
 
 def _unwind(labels: list, lid: int, model: TimeModel, wait_ok: np.ndarray,
