@@ -12,7 +12,7 @@ flight for ``traffic.core.Traffic``; select one method with
 Samples are taken every ``tracks.rate_s`` seconds of the simulation clock
 (times ``k * rate_s``) while an aircraft is on the movement area (from when it
 enters its first segment to its arrival); positions are
-:func:`pipeline.traffic.trajectory.positions_at` (the segment polylines).
+:func:`pipeline.traffic.trajectory.positions_of` (the segment polylines).
 Ground speed and track come from the displacement over ``EPS_S`` seconds
 around each sample (forward, else backward where the aircraft stops just
 after); a waiting aircraft has speed 0 and keeps its last track.
@@ -34,7 +34,7 @@ import pandas as pd
 
 from pipeline.config import TracksConfig
 from pipeline.cost_model import KNOT_M_S, StateGraph
-from pipeline.traffic.trajectory import Polylines, Trajectories, positions_at
+from pipeline.traffic.trajectory import Polylines, Trajectories, positions_of
 
 EPS_S = 0.05
 FLIGHT_COLUMNS = ("flight", "callsign", "departure_name", "destination_name")
@@ -148,7 +148,7 @@ def _sample(traj: Trajectories, lines: Polylines, rate_s: float) -> pd.DataFrame
 
 
 def _one_aircraft(traj: Trajectories, a: int) -> Trajectories:
-    """Aircraft ``a`` alone (positions_at then looks at one aircraft per call)."""
+    """Aircraft ``a`` alone (its legs and figures, indexed from 0)."""
     legs = slice(int(traj.first_leg[a]), int(traj.first_leg[a] + traj.n_legs[a]))
     per_leg = {f: getattr(traj, f)[legs] for f in (
         "state", "segment", "tail", "head", "forward", "theta_deg", "speed_m_s", "length_m",
@@ -164,21 +164,15 @@ def _sample_one(one: Trajectories, lines: Polylines, rate_s: float) -> pd.DataFr
     times = np.arange(np.ceil(one.start_s[0] / rate_s),
                       np.floor(one.arrival_s[0] / rate_s) + 1) * rate_s
 
-    def at(t: float) -> tuple[np.ndarray, bool]:
-        row = positions_at(one, lines, t).iloc[0]
-        return np.array([row["x"], row["y"]], float), bool(row["moving"])
-
-    xy = np.empty((len(times), 2))
+    xy, moving = positions_of(one, lines, 0, times)
     speed = np.zeros(len(times))
-    track = np.full(len(times), np.nan)
-    for i, t in enumerate(times.tolist()):
-        xy[i], moving = at(t)
-        if not moving:
-            continue  # waiting: speed 0, track filled from the neighbours below
-        ahead, still = at(t + EPS_S)
-        d = ahead - xy[i] if still else xy[i] - at(t - EPS_S)[0]
-        speed[i] = np.hypot(*d) / EPS_S / KNOT_M_S
-        track[i] = np.degrees(np.arctan2(d[0], d[1])) % 360.0
+    track = np.full(len(times), np.nan)  # waiting: speed 0, track filled from the neighbours
+    if moving.any():
+        ahead, still = positions_of(one, lines, 0, times + EPS_S)
+        behind, _ = positions_of(one, lines, 0, times - EPS_S)
+        d = np.where(still[:, None], ahead - xy, xy - behind)[moving]
+        speed[moving] = np.hypot(d[:, 0], d[:, 1]) / EPS_S / KNOT_M_S
+        track[moving] = np.degrees(np.arctan2(d[:, 0], d[:, 1])) % 360.0
     lonlat = lines.lonlat(xy) if len(times) else np.zeros((0, 2))
     track = pd.Series(track).ffill().bfill().to_numpy()  # a standing aircraft keeps its track
     return pd.DataFrame({"t_s": times, "latitude": lonlat[:, 1], "longitude": lonlat[:, 0],

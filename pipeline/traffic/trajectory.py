@@ -295,12 +295,15 @@ class Polylines:
         segment = np.atleast_1d(np.asarray(segment, np.int64))
         fraction = np.clip(np.atleast_1d(np.asarray(fraction, float)), 0.0, 1.0)
         out = np.empty((len(segment), 2))
-        for i, (k, f) in enumerate(zip(segment, fraction, strict=True)):
+        order = np.argsort(segment, kind="stable")  # one interpolation per segment
+        cuts = np.flatnonzero(np.diff(segment[order])) + 1
+        for rows in np.split(order, cuts) if len(order) else []:
+            k = segment[rows[0]]
             lo, hi = self.offset[k], self.offset[k + 1]
             cum, xy = self.cum[lo:hi], self.xy[lo:hi]
-            target = f * cum[-1]
-            out[i, 0] = np.interp(target, cum, xy[:, 0])
-            out[i, 1] = np.interp(target, cum, xy[:, 1])
+            target = fraction[rows] * cum[-1]
+            out[rows, 0] = np.interp(target, cum, xy[:, 0])
+            out[rows, 1] = np.interp(target, cum, xy[:, 1])
         return out
 
     def lonlat(self, xy: np.ndarray) -> np.ndarray:
@@ -319,20 +322,23 @@ def positions_at(traj: Trajectories, lines: Polylines, t: float) -> pd.DataFrame
     """
     rows = []
     for a in np.flatnonzero(traj.moved).tolist():  # one that never moved is not out there
-        lo, n = traj.first_leg[a], traj.n_legs[a]
-        legs = slice(lo, lo + n)
-        t_in, t_out = traj.t_enter[legs], traj.t_exit[legs]
-        k = int(np.searchsorted(t_out, t, side="left"))
-        if k >= n:
-            seg, moving = traj.segment[lo + n - 1], False
-            frac = 1.0 if traj.forward[lo + n - 1] else 0.0
-        elif t < t_in[k]:
-            seg, moving = traj.segment[lo + k], False
-            frac = 0.0 if traj.forward[lo + k] else 1.0
-        else:
-            seg, moving = traj.segment[lo + k], True
-            along = (t - t_in[k]) / max(t_out[k] - t_in[k], 1e-12)
-            frac = along if traj.forward[lo + k] else 1.0 - along
-        x, y = lines.point(np.array([seg]), np.array([frac]))[0]
-        rows.append({"aircraft": a, "x": x, "y": y, "moving": moving})
+        xy, moving = positions_of(traj, lines, a, np.array([float(t)]))
+        rows.append({"aircraft": a, "x": xy[0, 0], "y": xy[0, 1], "moving": bool(moving[0])})
     return pd.DataFrame(rows)
+
+
+def positions_of(traj: Trajectories, lines: Polylines, a: int, times: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """Where aircraft ``a`` is at each of ``times`` (local metres, [m, 2]) and whether it
+    is moving there (as :func:`positions_at`, which asks this one time at a time)."""
+    lo, n = int(traj.first_leg[a]), int(traj.n_legs[a])
+    t_in, t_out = traj.t_enter[lo:lo + n], traj.t_exit[lo:lo + n]
+    k = np.searchsorted(t_out, times, side="left")
+    after = k >= n
+    k = np.minimum(k, n - 1)
+    before = ~after & (times < t_in[k])
+    forward = traj.forward[lo + k]
+    along = (times - t_in[k]) / np.maximum(t_out[k] - t_in[k], 1e-12)
+    frac = np.where(after, np.where(forward, 1.0, 0.0), np.where(
+        before, np.where(forward, 0.0, 1.0), np.where(forward, along, 1.0 - along)))
+    return lines.point(traj.segment[lo + k], frac), ~after & ~before
