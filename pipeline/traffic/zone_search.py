@@ -725,10 +725,10 @@ def plan_in_order(zones: ConflictZones, model: TimeModel, origins: Sequence[int]
         fastest = model.fastest_route(o, d)
         hold = ops.final_hold(int(i)) if ops is not None else None
         landing = ops.start_hold(int(i)) if ops is not None else None
-        try:
+        try:  # on a fixed route the budget of the fallback (the queue may be long)
             plan = plan_one(table, model, o, d, t, route=fastest if fixed_routes else None,
-                            max_expansions=max_expansions, final_hold=hold,
-                            start_hold=landing)
+                            max_expansions=(100 if fixed_routes else 1) * max_expansions,
+                            final_hold=hold, start_hold=landing)
         except RoutingError:
             if fixed_routes:
                 raise
