@@ -98,3 +98,24 @@ def _within(windows: list[tuple[float, float]], since: float, until: float
     """The windows clipped to ``[since, until]`` (what a search there can see)."""
     out = [(max(w0, since), min(w1, until)) for w0, w1 in windows]
     return [w for w in out if w[0] < w[1] or (w[0] == w[1] == since)]
+
+
+@pytest.mark.airports
+def test_a_fixed_route_is_not_cut_by_the_route_free_budget(lfpo):
+    """zones.max_expansions bounds the route-free search; FCFS on a fixed route always
+    finds its plan (it stopped with 'no plan within N expansions' in a long queue)."""
+    from pipeline.config import ZonesConfig
+    from pipeline.traffic.plan_fcfs import plan_fcfs
+
+    graph, zones, routes = lfpo
+    sim = SimulateConfig(n_aircraft=60, horizon_s=1800.0, seed=0)
+    traffic = draw_traffic(routes, 60, 1, sim)
+    args = (zones, new.TimeModel(graph, sim), traffic.origin[0], traffic.destination[0],
+            traffic.scheduled_s[0])
+    res = plan_fcfs(*args, cfg=ZonesConfig(max_expansions=100), ops=traffic.ops(zones, 0, sim))
+    assert res.expansions.max() > 100 and not res.fallbacks.any()
+    want = old.plan_in_order(zones, old.TimeModel(graph, sim), *args[2:],
+                             fcfs_order(traffic.scheduled_s[0]), fixed_routes=True,
+                             max_expansions=10_000, ops=traffic.ops(zones, 0, sim))[0]
+    for field in FIELDS:
+        assert np.array_equal(getattr(res.traj, field), getattr(want, field)), field
