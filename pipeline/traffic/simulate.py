@@ -255,7 +255,7 @@ def simulate_traffic(zones: ConflictZones, traffic: Traffic, routes: RouteTable,
     progress("simulate", 0, 3, step=f"planning ({sim.planner})", aircraft=len(origin))
     model = TimeModel(graph, sim)
     planner, fallback = sim.planner, False
-    plan = plan_sample(planner, zones, model, routes, traffic, 0, sim, zcfg)
+    plan = plan_sample(planner, zones, model, routes, traffic, 0, sim, zcfg, progress=progress)
     if plan is None:  # PBS past its time limit: the prioritised plan
         planner, fallback = "best_of_k", True
         plan = plan_sample(planner, zones, model, routes, traffic, 0, sim, zcfg)
@@ -264,7 +264,8 @@ def simulate_traffic(zones: ConflictZones, traffic: Traffic, routes: RouteTable,
     progress("simulate", 0, 3, step="encounters", aircraft=len(origin))
     ops = traffic.ops(zones, 0, sim)
     flights = {"shared": shared, sim.planner: planned}
-    found: dict[str, pd.DataFrame] = {m: detect_encounters(zones, t)
+    found: dict[str, pd.DataFrame] = {m: detect_encounters(zones, t, progress,
+                                                           f"encounters ({m})")
                                       for m, t in flights.items()}
     encounters = pd.concat([_named(f).assign(method=m) for m, f in found.items()],
                            ignore_index=True)

@@ -40,13 +40,14 @@ import bisect
 import heapq
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from pipeline.config import SimulateConfig
 from pipeline.cost_model import KNOT_M_S, StateGraph
 from pipeline.errors import RoutingError
+from pipeline.progress import ProgressCallback, no_progress
 from pipeline.traffic.trajectory import Trajectories, build_trajectories, turn_delay_s
 from pipeline.traffic.zones import ConflictZones, wait_at_head
 
@@ -115,22 +116,36 @@ def free_flow_s(model: TimeModel, origins: Sequence[int], destinations: Sequence
 
 
 class ZoneTable:
-    """Blocked intervals per zone piece, from the aircraft reserved so far (one sample)."""
+    """Blocked intervals per zone piece, from the aircraft reserved so far (one sample).
+
+    Each piece keeps its blocked intervals merged (sorted, disjoint; intervals that
+    touch are one), updated in place as aircraft are reserved, so a reservation costs
+    a bisection per blocked piece and a query reads only the stretch of time it asks
+    about: :attr:`since` (set by :func:`plan_one` to the aircraft's scheduled start;
+    no query of that search is earlier) bounds it below, the ``until`` of
+    :meth:`entry_windows` / :meth:`hold_windows` above. Neither depends on how many
+    aircraft were reserved before, only on those overlapping the asked times.
+    """
 
     def __init__(self, zones: ConflictZones):
         self.zones = zones
         self.n_pieces = zones.n_pieces
-        # blocked intervals as arrays grouped by piece with a CSR pointer; blocks
-        # added since the last query wait in _pending and are sorted in on the next query
-        self._key = np.zeros(0, np.int64)
-        self._lo = np.zeros(0)
-        self._hi = np.zeros(0)
-        self._ptr = np.zeros(self.n_pieces + 1, np.int64)
-        self._pending: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
-        self._merged: dict[int, tuple[list[float], list[float]]] = {}
-        self._windows: dict[tuple, list[tuple[float, float]]] = {}
+        self._starts: dict[int, list[float]] = {}  # piece -> merged starts (sorted)
+        self._ends: dict[int, list[float]] = {}  # piece -> merged ends (sorted)
+        # windows per query key, exact up to some time and extended on demand (_swept);
+        # cleared when the table changes or since moves
+        self._windows: dict[tuple, _Sweep] = {}
+        # piece sets (a runway's) whose union of intervals is kept (blocked_any)
+        self._unions: dict[int, tuple[np.ndarray, np.ndarray, list[float], list[float]]] = {}
+        self.since = -INF
         layout = _layout(zones)
         self.state_pieces, self.state_frac, self.wait_ok = layout
+
+    def focus(self, since: float) -> None:
+        """Answer queries at times ``>= since`` only (windows before it may read merged)."""
+        if since != self.since:
+            self.since = since
+            self._windows.clear()
 
     def occupancy_rows(self, traj: Trajectories
                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -177,76 +192,125 @@ class ZoneTable:
 
     def add_blocks(self, blocks: tuple[np.ndarray, np.ndarray, np.ndarray]) -> None:
         """Reserve blocks from :meth:`blocks` (computed once, added to many tables)."""
-        self._pending.append(blocks)
-        self._merged.clear()
-        self._windows.clear()
-
-    def _sort_in(self) -> None:
-        parts = [(self._key, self._lo, self._hi), *self._pending]
-        key = np.concatenate([p[0] for p in parts])
-        lo = np.concatenate([p[1] for p in parts])
-        hi = np.concatenate([p[2] for p in parts])
-        # a few sorted runs (the table so far, each aircraft's blocks): timsort merges them
-        # in linear time; within a piece, blocked() sorts by start
-        order = np.argsort(key, kind="stable")
-        self._key, self._lo, self._hi = key[order], lo[order], hi[order]
-        self._ptr = np.searchsorted(self._key, np.arange(self.n_pieces + 1))
-        self._pending = []
-
-    def blocked(self, piece: int) -> tuple[list[float], list[float]]:
-        """Merged blocked intervals of a piece: sorted starts and ends (open intervals)."""
-        hit = self._merged.get(piece)
-        if hit is not None:
-            return hit
-        if self._pending:
-            self._sort_in()
-        a, b = self._ptr[piece], self._ptr[piece + 1]
-        starts: list[float] = []
-        ends: list[float] = []
-        for lo, hi in sorted(zip(self._lo[a:b].tolist(), self._hi[a:b].tolist(), strict=True)):
-            if starts and lo <= ends[-1]:
-                ends[-1] = max(ends[-1], hi)
-            else:
+        pieces, los, his = blocks
+        starts_of, ends_of = self._starts, self._ends
+        for p, lo, hi in zip(pieces.tolist(), los.tolist(), his.tolist(), strict=True):
+            starts = starts_of.get(p)
+            if starts is None:
+                starts_of[p], ends_of[p] = [lo], [hi]
+                continue
+            ends = ends_of[p]
+            if lo > ends[-1]:  # _insert's first case, inline: the common one
                 starts.append(lo)
                 ends.append(hi)
-        self._merged[piece] = (starts, ends)
-        return starts, ends
+            else:
+                _insert(starts, ends, lo, hi)
+        for _, mask, starts, ends in self._unions.values():
+            hit = mask[pieces]
+            if hit.any():
+                _, u_lo, u_hi = _merge_by_key(np.zeros(int(hit.sum()), np.int64), los[hit],
+                                              his[hit])
+                for lo, hi in zip(u_lo.tolist(), u_hi.tolist(), strict=True):
+                    _insert(starts, ends, lo, hi)
+        self._windows.clear()
 
-    def entry_windows(self, state: int, duration: float) -> list[tuple[float, float]]:
-        """Allowed times to enter ``state`` driven in ``duration`` seconds: sorted windows."""
-        hit = self._windows.get((state, duration))
-        if hit is not None:
-            return hit
+    def blocked(self, piece: int) -> tuple[list[float], list[float]]:
+        """Merged blocked intervals of a piece: sorted starts and ends (open intervals).
+
+        The table's own lists: read them, do not change them.
+        """
+        starts = self._starts.get(piece)
+        if starts is None:
+            return [], []
+        return starts, self._ends[piece]
+
+    def blocked_any(self, pieces: np.ndarray) -> tuple[list[float], list[float]]:
+        """Merged blocked intervals of the union of ``pieces`` (one array, e.g. a runway's).
+
+        Built on the first call, then kept up to date by :meth:`add_blocks` (keyed by
+        the array's identity). The table's own lists: read them, do not change them.
+        """
+        hit = self._unions.get(id(pieces))
+        if hit is not None and hit[0] is pieces:
+            return hit[2], hit[3]
+        mask = np.zeros(self.n_pieces, bool)
+        mask[pieces] = True
+        parts = [self.blocked(p) for p in np.unique(pieces).tolist()]
+        lo = np.array([s for starts, _ in parts for s in starts], float)
+        hi = np.array([e for _, ends in parts for e in ends], float)
+        _, lo, hi = _merge_by_key(np.zeros(len(lo), np.int64), lo, hi)
+        union = (pieces, mask, lo.tolist(), hi.tolist())
+        self._unions[id(pieces)] = union
+        return union[2], union[3]
+
+    def entry_windows(self, state: int, duration: float, until: float = INF
+                      ) -> list[tuple[float, float]]:
+        """Allowed times to enter ``state`` driven in ``duration`` seconds: sorted windows.
+
+        Exact over ``[since, until]``: a window that starts before :attr:`since` may
+        start earlier than it would with the whole table, and the last window is
+        open-ended but may truly end after ``until``.
+        """
         f0, f1 = self.state_frac[state]
-        bad: list[tuple[float, float]] = []
-        for p, a, b in zip(self.state_pieces[state].tolist(), (f0 * duration).tolist(),
-                           (f1 * duration).tolist(), strict=True):
-            starts, ends = self.blocked(p)
-            bad.extend((s - b, e - a) for s, e in zip(starts, ends, strict=True))
-        windows = _free_windows(bad)
-        self._windows[(state, duration)] = windows
-        return windows
+        return self._swept((state, duration), until, lambda: [
+            (*self.blocked(p), b, 0.0, a) for p, a, b in zip(
+                self.state_pieces[state].tolist(), (f0 * duration).tolist(),
+                (f1 * duration).tolist(), strict=True)])
 
-    def hold_windows(self, pieces: np.ndarray, lead: float, hold: float
+    def hold_windows(self, pieces: np.ndarray, lead: float, hold: float, until: float = INF
                      ) -> list[tuple[float, float]]:
         """Allowed times ``t`` such that ``pieces`` are free over ``[t + lead, t + lead + hold]``.
 
         What a departure entering its last state at ``t`` (driven in ``lead`` s)
         needs: its runway free for its take-off roll once it lines up; with
         ``lead = -hold``, what an arrival held in the air needs: its runway free for
-        its landing window before it leaves the exit at ``t``. Cached by the
-        ``pieces`` array's identity until the table changes.
+        its landing window before it leaves the exit at ``t``. Read from the union of
+        the pieces' intervals (:meth:`blocked_any`: shifting a union is the union of
+        the shifted), cached by the ``pieces`` array's identity until the table
+        changes; exact over ``[since, until]`` as :meth:`entry_windows`.
         """
-        key = ("hold", id(pieces), lead, hold)
-        hit = self._windows.get(key)
-        if hit is not None:
-            return hit
+        return self._swept(("hold", id(pieces), lead, hold), until,
+                           lambda: [(*self.blocked_any(pieces), lead, hold, lead)])
+
+    def _swept(self, key: tuple, until: float, sources: Any) -> list[tuple[float, float]]:
+        """The free windows of ``key`` exact up to ``until``, extending the sweep kept in
+        the cache rather than redoing it.
+
+        ``sources()``: per source of blocked intervals, ``(starts, ends, b, c, a)``: an
+        interval ``(s, e)`` forbids times in ``(s - b - c, e - a)`` (``b + c >= a``). Bad
+        intervals are taken in order of start up to ``upto`` (which at least doubles
+        on each extension); those that end before :attr:`since` are skipped (they
+        forbid earlier times only). Taking the rest in order of start continues one
+        sweep of :func:`_free_windows` over them all, so the windows are the same.
+        """
+        sweep = self._windows.get(key)
+        if sweep is not None and sweep.windows and (sweep.upto == INF or sweep.upto > until):
+            return sweep.windows
+        since = self.since
+        if sweep is None:
+            srcs = sources()
+            pos = [bisect.bisect_left(ends, since + a - 1.0) for _, ends, _, _, a in srcs]
+            sweep = _Sweep(srcs, pos, since, [])
+            self._windows[key] = sweep
+        done = sweep.upto - since if sweep.upto > -INF else 0.0
+        upto = INF if until == INF else max(until, since) + max(60.0, until - since, done)
         bad: list[tuple[float, float]] = []
-        for p in np.asarray(pieces).tolist():
-            starts, ends = self.blocked(p)
-            bad.extend((s - lead - hold, e - lead) for s, e in zip(starts, ends, strict=True))
-        windows = _free_windows(bad)
-        self._windows[key] = windows
+        for k, (starts, ends, b, c, a) in enumerate(sweep.sources):
+            j, n = sweep.pos[k], len(starts)
+            while j < n and starts[j] - b - c < upto:
+                bad.append((starts[j] - b - c, ends[j] - a))
+                j += 1
+            sweep.pos[k] = j
+        bad.sort()
+        windows, t = sweep.windows, sweep.t
+        if windows:
+            windows.pop()  # the open-ended window: the sweep goes on from its start
+        for s, e in bad:
+            if s > t:
+                windows.append((t, s))
+            t = max(t, e)
+        windows.append((t, INF))
+        sweep.t, sweep.upto = t, upto
         return windows
 
     def safe_until(self, piece: int, t: float) -> tuple[float, int]:
@@ -266,6 +330,40 @@ def _free_windows(bad: list[tuple[float, float]]) -> list[tuple[float, float]]:
         t = max(t, e)
     windows.append((t, INF))
     return windows
+
+
+@dataclass
+class _Sweep:
+    """A sweep of :meth:`ZoneTable._swept`: its sources, how far each was read, the
+    sweep's running end ``t``, how far it is exact (``upto``) and its windows."""
+
+    sources: list[tuple[list[float], list[float], float, float, float]]
+    pos: list[int]
+    upto: float
+    windows: list[tuple[float, float]]
+    t: float = -INF
+
+
+def _insert(starts: list[float], ends: list[float], lo: float, hi: float) -> None:
+    """Add ``[lo, hi]`` to merged sorted intervals in place (touching intervals merge).
+
+    >>> s, e = [0.0, 10.0], [2.0, 12.0]
+    >>> _insert(s, e, 2.0, 5.0); _insert(s, e, 20.0, 21.0); _insert(s, e, 4.0, 10.0)
+    >>> s, e
+    ([0.0, 20.0], [12.0, 21.0])
+    """
+    if not ends or lo > ends[-1]:  # after everything reserved here (planning in time order)
+        starts.append(lo)
+        ends.append(hi)
+        return
+    i = bisect.bisect_left(ends, lo)  # the first interval that ends at lo or later
+    j = bisect.bisect_right(starts, hi)  # past the last that starts at hi or earlier
+    if i < j:  # overlaps or touches intervals i..j-1: one interval from here
+        starts[i:j] = [min(lo, starts[i])]
+        ends[i:j] = [max(hi, ends[j - 1])]
+    else:
+        starts.insert(i, lo)
+        ends.insert(i, hi)
 
 
 def _intersect(a: list[tuple[float, float]], b: list[tuple[float, float]]
@@ -412,12 +510,16 @@ def plan_one(table: ZoneTable, model: TimeModel, origin: int, destination: int,
     graph = model.graph
     ttg = model.time_to_go(destination)
     wait_ok = table.wait_ok
+    table.focus(scheduled_s)  # every time this search asks about is at or after it
     on_route = None if route is None else {int(s): i for i, s in enumerate(route)}
     labels: list[tuple[int, float, float, int, float]] = []  # state, t, slack, parent, t_dep
     seen: dict[tuple[int, int], list[tuple[float, float]]] = {}
-    heap: list[tuple[float, int]] = []
+    # heap entries (f, *rank, label): a start label ranks (0, first state, window), any
+    # other (1,) then by label index: the order of labels all pushed before the search
+    heap: list[tuple] = []
 
-    def push(state: int, t_dep: float, slack: float, parent: int, speed: float) -> None:
+    def push(state: int, t_dep: float, slack: float, parent: int, speed: float,
+             rank: tuple = (1,)) -> None:
         t_arr = t_dep + float(graph.length_m[state]) / speed
         if not np.isfinite(ttg[state]):
             return
@@ -429,36 +531,54 @@ def plan_one(table: ZoneTable, model: TimeModel, origin: int, destination: int,
             return
         covers.append((t_arr, cover_hi))
         labels.append((state, t_arr, slack, parent, t_dep))
-        heapq.heappush(heap, (t_arr + float(ttg[state]), len(labels) - 1))
+        heapq.heappush(heap, (t_arr + float(ttg[state]), *rank, len(labels) - 1))
 
-    def windows(state: int, duration: float) -> list[tuple[float, float]]:
-        free = table.entry_windows(state, duration)
+    def windows(state: int, duration: float, until: float = INF) -> list[tuple[float, float]]:
+        """Entry windows of ``state``, exact over ``[scheduled_s, until]``."""
+        free = table.entry_windows(state, duration, until)
         if final_hold is not None and int(graph.head[state]) == destination:
-            free = _intersect(free, table.hold_windows(final_hold[0], duration, final_hold[1]))
+            free = _intersect(free, table.hold_windows(final_hold[0], duration, final_hold[1],
+                                                       until))
         return free
 
-    def start_windows(state: int, duration: float) -> list[tuple[float, float]]:
-        free = windows(state, duration)
+    def start_windows(state: int, duration: float, until: float = INF
+                      ) -> list[tuple[float, float]]:
+        free = windows(state, duration, until)
         if start_hold is None:
             return free
         on_time = _intersect(free, [(scheduled_s, scheduled_s + 1e-9)])
         later = _intersect(free, table.hold_windows(start_hold[0], -start_hold[1],
-                                                    start_hold[1]))
+                                                    start_hold[1], until))
         return sorted(on_time + [w for w in later if w[1] > scheduled_s + 1e-9])
 
     first = graph.leaving(origin)
     first = first[graph.enabled[first]]
     if on_route is not None and route is not None:
         first = first[first == int(route[0])]
-    for s in first.tolist():
-        speed = float(model.start_speed[s])
-        for w0, w1 in start_windows(s, float(graph.length_m[s]) / speed):
-            if w1 > scheduled_s:
-                t_dep = max(w0, scheduled_s)
-                push(s, t_dep, w1 - t_dep, -1, speed)
+    # on a fixed route (no state twice) only start labels hold the first state, so they
+    # may be pushed as the search reaches their times rather than all at once
+    lazy = route is not None and len(set(route)) == len(route)
+    starts = [_StartWindows(start_windows, s, float(graph.length_m[s])
+                            / float(model.start_speed[s]), scheduled_s, lazy)
+              for s in first.tolist()]
+    if not lazy:
+        for q, stream in enumerate(starts):
+            while (w := stream.next()) is not None:
+                push(stream.state, w[0], w[1] - w[0], -1, stream.speed(model), (0, q, stream.k))
+    pending = starts[0].next() if lazy and starts else None
     expansions = 0
-    while heap:
-        _, lid = heapq.heappop(heap)
+    while heap or pending is not None:
+        while pending is not None:  # the start labels due before the heap's next one
+            s, speed = starts[0].state, starts[0].speed(model)
+            key = (pending[0] + float(graph.length_m[s]) / speed + float(ttg[s]), 0, 0,
+                   starts[0].k)
+            if heap and heap[0] < key:
+                break
+            push(s, pending[0], pending[1] - pending[0], -1, speed, key[1:])
+            pending = starts[0].next()
+        if not heap:
+            continue
+        lid = heapq.heappop(heap)[-1]
         state, t_arr, slack, _, _ = labels[lid]
         if int(graph.head[state]) == destination:
             return _unwind(labels, lid, model, wait_ok, scheduled_s, expansions)
@@ -477,7 +597,7 @@ def plan_one(table: ZoneTable, model: TimeModel, origin: int, destination: int,
                                                       safe_end if turn > 0 else INF)
             if t_lo > t_hi:
                 continue
-            for w0, w1 in windows(nxt, float(graph.length_m[nxt]) / speed):
+            for w0, w1 in windows(nxt, float(graph.length_m[nxt]) / speed, t_hi):
                 if w1 <= t_lo:
                     continue
                 if w0 > t_hi:
@@ -487,6 +607,45 @@ def plan_one(table: ZoneTable, model: TimeModel, origin: int, destination: int,
     raise RoutingError(f"no plan from node {graph.net.node_ids[origin]} to node "
                        f"{graph.net.node_ids[destination]} within {max_expansions} expansions; "
                        "check the pair is reachable or raise zones.max_expansions.")
+
+
+class _StartWindows:
+    """The start windows of one first state after the scheduled start, in order, as
+    ``(departure, end)`` (:func:`plan_one`'s start labels).
+
+    ``lazy``: the windows are read from the table only as far as they are asked for (a
+    window is given once it is known to end: its end is at most ``until``, which grows
+    fourfold as needed); else all at once.
+    """
+
+    def __init__(self, windows: Any, state: int, duration: float, scheduled_s: float,
+                 lazy: bool):
+        self.windows, self.state, self.duration = windows, state, duration
+        self.scheduled_s = scheduled_s
+        self.until = scheduled_s + 60.0 if lazy else INF
+        self.found = self._read()
+        self.k = 0  # windows given so far
+
+    def _read(self) -> list[tuple[float, float]]:
+        return [w for w in self.windows(self.state, self.duration, self.until)
+                if w[1] > self.scheduled_s]
+
+    def speed(self, model: TimeModel) -> float:
+        return float(model.start_speed[self.state])
+
+    def next(self) -> tuple[float, float] | None:
+        """The next window as (departure time, end), None after the last."""
+        while True:
+            if self.k < len(self.found) and (self.until == INF
+                                             or self.found[self.k][1] <= self.until):
+                w0, w1 = self.found[self.k]
+                self.k += 1
+                return max(w0, self.scheduled_s), w1
+            if self.until == INF:
+                return None
+            span = self.until - self.scheduled_s
+            self.until = INF if span > 1e7 else self.scheduled_s + 4.0 * span
+            self.found = self._read()
 
 
 def _unwind(labels: list, lid: int, model: TimeModel, wait_ok: np.ndarray,
@@ -529,7 +688,8 @@ def plan_in_order(zones: ConflictZones, model: TimeModel, origins: Sequence[int]
                   destinations: Sequence[int] | np.ndarray,
                   scheduled_s: Sequence[float] | np.ndarray,
                   order: Sequence[int] | np.ndarray, *, fixed_routes: bool = False, sample: int = 0,
-                  max_expansions: int = 20_000, ops: RunwayOps | None = None
+                  max_expansions: int = 20_000, ops: RunwayOps | None = None,
+                  progress: ProgressCallback = no_progress
                   ) -> tuple[Trajectories, np.ndarray, np.ndarray]:
     """Plan aircraft one after another in ``order`` through one reservation table.
 
@@ -542,6 +702,8 @@ def plan_in_order(zones: ConflictZones, model: TimeModel, origins: Sequence[int]
         arrivals' landing windows are reserved first, arrivals are planned
         before departures (each group in ``order``), and each planned
         aircraft's take-off roll (or wait on the runway) is reserved with it.
+    progress
+        Called ``progress("planning", k, n)`` as the ``k``-th of ``n`` aircraft is planned.
 
     Returns
     -------
@@ -556,16 +718,17 @@ def plan_in_order(zones: ConflictZones, model: TimeModel, origins: Sequence[int]
     plans: list[ZonePlan | None] = [None] * n
     if ops is not None:
         order = ops.arrivals_first(np.asarray(order))
-    for i in order:
+    for k, i in enumerate(order):
+        progress("planning", k, n)
         table = tables[ops.table_key(int(i)) if ops is not None else None]
         o, d, t = int(origins[i]), int(destinations[i]), float(scheduled_s[i])
         fastest = model.fastest_route(o, d)
         hold = ops.final_hold(int(i)) if ops is not None else None
         landing = ops.start_hold(int(i)) if ops is not None else None
-        try:
+        try:  # on a fixed route the budget of the fallback (the queue may be long)
             plan = plan_one(table, model, o, d, t, route=fastest if fixed_routes else None,
-                            max_expansions=max_expansions, final_hold=hold,
-                            start_hold=landing)
+                            max_expansions=(100 if fixed_routes else 1) * max_expansions,
+                            final_hold=hold, start_hold=landing)
         except RoutingError:
             if fixed_routes:
                 raise
@@ -586,6 +749,7 @@ def plan_in_order(zones: ConflictZones, model: TimeModel, origins: Sequence[int]
             tables = {None: tables[None]}  # the arrivals are planned: one table from here
         for each in tables.values():
             each.add_blocks(blocks)
+    progress("planning", n, n)
     done = [p for p in plans if p is not None]
     traj = build_trajectories(model.graph, [p.states for p in done], scheduled_s, sim,
                               waits=[np.asarray(p.waits) for p in done],
