@@ -186,6 +186,8 @@ def load_policy(store: ArtifactStore, ref: str = "latest", *, label: str | None 
     artifact = store.require_fresh(store.resolve(TRAIN, ref, label=label))
     signature = read_signature(artifact)
     path = artifact.file(POLICY_FILE)
+    actor: nn.Module
+    critic: nn.Module
     if "traffic" in signature:  # a traffic-aware policy (issue 11)
         from pipeline.traffic.traffic_train import traffic_networks
 

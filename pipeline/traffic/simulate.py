@@ -78,8 +78,8 @@ from pipeline.traffic.figures import routes_geojson
 from pipeline.traffic.operations import ROLE_NAMES, runway_incursions
 from pipeline.traffic.separation import detect_encounters, summarize_encounters
 from pipeline.traffic.tracks import flight_names, named_features, sample_tracks, with_flights
-from pipeline.traffic.trajectory import Trajectories, build_trajectories
 from pipeline.traffic.traffic_train import as_agent
+from pipeline.traffic.trajectory import Trajectories, build_trajectories
 from pipeline.traffic.zone_experiment import AGENT_METHODS, plan_sample, zone_table
 from pipeline.traffic.zone_search import TimeModel, delays_s, free_flow_s
 from pipeline.traffic.zones import ConflictZones, zones_for
@@ -207,7 +207,7 @@ def experiment_table(zones: ConflictZones, routes: RouteTable, sim: SimulateConf
     (:func:`pipeline.traffic.traffic_train.as_agent`), whose rows ``traffic_policy``
     and ``traffic_policy_noise`` are added to ``simulate.methods``.
     """
-    methods = list(sim.methods)
+    methods: list[str] = list(sim.methods)
     if agent is not None:
         methods += [m for m in AGENT_METHODS if m not in methods]
     parts = []

@@ -1,4 +1,4 @@
-"""A timed multi-aircraft environment with go / slow / hold actions and traffic in the view (issue 11).
+"""A timed multi-aircraft env: go / slow / hold actions, the traffic in the view (issue 11).
 
 :class:`TrafficEnv` is a TorchRL ``EnvBase`` in the multi-agent layout (keys
 under ``"agents"``, shape ``[E, N]``: ``E`` episodes stepped together, ``N``
@@ -273,7 +273,7 @@ def _best_moves(tables: TaxiTables) -> tuple[torch.Tensor, torch.Tensor]:
     drive_out = torch.full((n_dest, n_states + 1), INF, dtype=torch.float64)
     states = torch.arange(n_states)
     nxt = tables.slots                                               # [T, K]
-    drive = tables.slot_drive_s
+    drive = _drive(tables)
     for d in range(n_dest):
         idx = tables.flat_index(torch.full_like(nxt, d), nxt.clamp(min=0))
         total = torch.where(nxt >= 0, tables.slot_cost + tables.ctg[idx], torch.full(
@@ -284,6 +284,12 @@ def _best_moves(tables: TaxiTables) -> tuple[torch.Tensor, torch.Tensor]:
         nxt_out[d, :n_states] = torch.where(ok, nxt.gather(1, best[:, None])[:, 0], n_states)
         drive_out[d, :n_states] = torch.where(ok, drive.gather(1, best[:, None])[:, 0], INF)
     return nxt_out, drive_out
+
+
+def _drive(tables: TaxiTables) -> torch.Tensor:
+    if tables.slot_drive_s is None:
+        raise ValueError("the tables have no slot drive times; build them with build_tables.")
+    return tables.slot_drive_s
 
 
 @dataclass(frozen=True)
@@ -529,7 +535,7 @@ class TrafficEnv(EnvBase):
             slow = (action[e, i] % 2) == 1
             st = self.state[e, i]
             nxt = w.tables.slots[st, slot]
-            drive = w.tables.slot_drive_s[st, slot]
+            drive = _drive(w.tables)[st, slot]
             seg = w.seg_of[nxt]
             f_noise = self.factor[e, i, seg].double()
             f_slow = torch.where(slow, torch.full_like(drive, cfg.slow_fraction),
@@ -607,8 +613,7 @@ class TrafficEnv(EnvBase):
             area = self._on_area(pending)
             pair = area[:, :, None] & area[:, None, :] & other
             # positions sampled from the clock to t_new, at most SEP_STEP_S apart: [R, S, N, 2]
-            n_s = int(math.ceil(float((t_new - clock).max()) / SEP_STEP_S)) + 1 if len(
-                clock) else 1
+            n_s = math.ceil(float((t_new - clock).max()) / SEP_STEP_S) + 1 if len(clock) else 1
             frac = torch.linspace(0.0, 1.0, max(n_s, 2), dtype=torch.float64)
             when = clock[:, None] + (t_new - clock)[:, None] * frac
             xy = self._positions(pending, when)
@@ -653,7 +658,8 @@ class TrafficEnv(EnvBase):
         ph = self.phase[e, sub_i]
         now = self.clock[e]
         self.t_next[e, sub_i] = INF
-        arrived = (ph == MOVE) & (w.tables.head_node[self.state[e, sub_i]] == self.dest_node[e, sub_i])
+        arrived = (ph == MOVE) & (w.tables.head_node[self.state[e, sub_i]]
+                                  == self.dest_node[e, sub_i])
         self.phase[e, sub_i] = torch.where(arrived, torch.full_like(ph, DONE),
                                            torch.full_like(ph, DECIDE))
         if self.record:
@@ -724,7 +730,7 @@ class TrafficEnv(EnvBase):
             return ((near_d / sep).clamp(max=2.0) / 2.0,
                     (dist.amin(-1) / sep).clamp(max=2.0) / 2.0)
 
-        drive = tb.slot_drive_s[st]                                   # [P, K]
+        drive = _drive(tb)[st]                                        # [P, K]
         length = w.seg_len[w.seg_of[nxt.clamp(min=0)].clamp(min=0)]
         v = length / drive.clamp(min=1e-9)
         # own options in one batch: every slot going, every slot slow, standing here

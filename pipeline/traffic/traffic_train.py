@@ -30,10 +30,17 @@ import torch
 from torch import nn
 
 from pipeline.artifacts import ArtifactStore, StageResult
-from pipeline.config import Config, ModelConfig, NoiseConfig, RouteConfig, SimulateConfig, \
-    TrafficConfig, section_dict
+from pipeline.config import (
+    Config,
+    ModelConfig,
+    NoiseConfig,
+    RouteConfig,
+    SimulateConfig,
+    TrafficConfig,
+    section_dict,
+)
 from pipeline.cost_model import StateGraph
-from pipeline.errors import TrainingError, UsageError
+from pipeline.errors import UsageError
 from pipeline.network import load_network
 from pipeline.progress import ProgressCallback, no_progress
 from pipeline.rl.models import make_networks, mlp
@@ -64,9 +71,11 @@ class TrafficActor(nn.Module):
         self.slot = mlp(PER_SLOT, hidden, 2)
         self.hold = mlp(N_OWN + N_SLOT - 2, hidden, 1)
         for head, bias in ((self.slot, [0.0, -2.0]), (self.hold, [-2.0])):
-            nn.init.zeros_(head[-1].weight)
+            last = head[-1]
+            assert isinstance(last, nn.Linear)
+            nn.init.zeros_(last.weight)
             with torch.no_grad():
-                head[-1].bias.copy_(torch.tensor(bias))
+                last.bias.copy_(torch.tensor(bias))
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         k = n_slots(obs)                  # any number of slots: the same MLPs on each
@@ -199,7 +208,7 @@ def traffic_loop(cfg: Config, world: World, pools: list[Pool], actor: TrafficAct
                                     return_log_prob=True)
     keys = ["observation", "global_obs"] if t.critic == "mappo" else ["observation"]
     value = ValueOperator(critic, in_keys=keys)
-    loss_module, gae = single.make_loss(flat_actor, value, cfg)
+    loss_module, _ = single.make_loss(flat_actor, value, cfg)
     optimizer = single.make_optimizer(actor, critic, cfg)
     per_step = t.num_envs * env.n_agents
     steps = max(1, math.ceil(cfg.collector.frames_per_batch / per_step))
@@ -377,9 +386,11 @@ class TrafficAgent:
 
         samples = np.asarray(samples, np.int64)
         cfg = env_config(self.signature["traffic"])
-        part = Traffic(*(None if a is None else a[samples] for a in (
-            traffic.origin, traffic.destination, traffic.scheduled_s, traffic.role,
-            traffic.runway)), traffic.runways, traffic.refs)
+        part = Traffic(traffic.origin[samples], traffic.destination[samples],
+                       traffic.scheduled_s[samples],
+                       None if traffic.role is None else traffic.role[samples],
+                       None if traffic.runway is None else traffic.runway[samples],
+                       traffic.runways, traffic.refs)
         world = World.build("simulate", zones.graph, zones, part.destination.ravel(), part.refs,
                             sim, self.slots_for(zones.graph),
                             float(self.signature["observation"].get("power", 1.0)))

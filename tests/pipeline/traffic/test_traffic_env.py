@@ -99,7 +99,7 @@ def test_env_clock_is_the_trajectories_clock() -> None:
     # one aircraft across the grid: the env's arrival is the trajectories' and free flow's
     graph = grid(4, 200.0)
     traffic = _traffic(graph, [(1, 16, 10.0)])
-    zones, traj, env = _fly(graph, traffic, TrafficActor(Best(), N_MAX, 16))
+    _, traj, env = _fly(graph, traffic, TrafficActor(Best(), N_MAX, 16))
     free = free_flow_s(TimeModel(graph, SIM), traffic.origin[0], traffic.destination[0])
     assert bool(env.terminated.all())
     assert traj.arrival_s[0] == pytest.approx(float(env.arrived_at[0, 0]), abs=1e-6)
