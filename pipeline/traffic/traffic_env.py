@@ -34,25 +34,29 @@ Actions (``2 * n_max + 1``)
     aircraft is inside that area. With nothing allowed, holding is allowed.
 
 Observation (``("agents", "observation")``, ``6 n_max + 6`` floats)
-    Per slot: the single-aircraft cost-to-go ratio (``ctg_ratio_v1``, -1 for
-    an invalid slot); the nearest approach to any other aircraft over the
-    look-ahead times ``traffic.horizon_s`` if it goes, and if it goes slow
-    (own position along the slot's polyline at the planned speed against the
-    others' predicted positions: along their segment at their speed, stopping
-    at its end; ``min(d / separation, 2) / 2``); whether the move is blocked by
-    a runway. Own: the nearest approach if it holds, whether it may hold here,
-    seconds held in a row / 60 and the seconds since ready / 600 (both clipped to
-    1), the aircraft within twice the separation / 4. Fixed size, the same
-    network on every slot (equivariant), nothing that grows with the airport:
-    a policy trained at one airport runs at another.
+    Per slot (feature-major: each feature for every slot, then the next): the
+    single-aircraft cost-to-go ratio (``ctg_ratio_v1``, -1 for an invalid
+    slot); the nearest approach to any other aircraft on the movement area if
+    it goes, over the look-ahead times up to :data:`NEAR_S` and over all of
+    ``traffic.horizon_s``; the same if it goes slow; whether a runway blocks
+    the move. Approaches are ``min(d / separation, 2) / 2`` (0.5: exactly the
+    separation). Own: the nearest approach if it stands here (near, far),
+    whether it may hold here, seconds held in a row / 60 and seconds since
+    ready / 600 (both clipped to 1), the aircraft within twice the separation
+    / 4. Predicted positions (:class:`Path`) follow a segment at the speed
+    driven (or planned), then the optimal route to the destination at the cost
+    model's speeds; each aircraft's path is kept from its last decision (a hold:
+    standing, then on). Nothing grows with the airport, and the networks score
+    every slot alike, so a policy trained at one airport runs at another.
 
 Reward (``traffic.reward_*``)
     Per aircraft and step: minus ``reward_time_per_min`` per minute it was
     ready and not arrived, plus the same weight times the cost-to-go it gained
     by a move (so an unimpeded optimal move earns about 0, a hold or a slow
     move costs its lost seconds); minus ``reward_loss`` for each loss of
-    separation that starts (positions sampled between events, straight-line
-    distance under ``simulate.separation_m``); minus ``reward_stop`` per stop en
+    separation that starts (positions sampled between events at most
+    :data:`SEP_STEP_S` apart, straight-line distance under
+    ``simulate.separation_m``); minus ``reward_stop`` per stop en
     route; ``reward_arrival`` on arrival; minus the remaining cost-to-go (same
     weight) when truncated.
 
