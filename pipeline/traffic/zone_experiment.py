@@ -60,9 +60,8 @@ from pipeline.traffic.trajectory import Trajectories, build_trajectories
 from pipeline.traffic.zone_search import TimeModel, delays_s, free_flow_s
 from pipeline.traffic.zones import ConflictZones, waiting_allowed
 
-METHODS = ("shared", "fcfs", "sipp", "best_of_k", "pbs", "fcfs_open_loop", "reactive",
-           "traffic_policy", "traffic_policy_noise")
-AGENT_METHODS = ("traffic_policy", "traffic_policy_noise")
+METHODS = ("shared", "fcfs", "sipp", "best_of_k", "pbs", "fcfs_open_loop", "reactive")
+AGENT_METHODS = ("traffic_policy", "traffic_policy_noise")  # need a traffic policy (agent=)
 
 
 def sample_figures(zones: ConflictZones, traj: Trajectories, free_flow: np.ndarray,
