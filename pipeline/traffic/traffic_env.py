@@ -797,6 +797,9 @@ class TrafficEnv(EnvBase):
         not_me = torch.arange(n)[None, :] != i[:, None]               # [P, Nj]
         blk = w.blocked[rwy_j[:, None, :], seg_c[..., None]]          # [P, K, Nj]
         inside = w.blocked[rwy_j, seg_me.clamp(min=0)[:, None]] & (seg_me >= 0)[:, None]
+        # an arrival at its exit is on its runway: it vacates whatever lands next
+        exiting = (self.role[e, i] == ARRIVAL) & (seg_me < 0)
+        inside |= exiting[:, None] & (rwy_j == self.runway[e, i][:, None])
         overlap = (self.occ_lo[e][:, None, :] < hi[..., None]) & (
             self.occ_hi[e][:, None, :] > lo[..., None])
         hit = (blk & overlap & (not_me & ~inside)[:, None, :]).any(-1)
