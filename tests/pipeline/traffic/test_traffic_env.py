@@ -214,3 +214,30 @@ def test_a_small_traffic_policy_beats_the_blind_one_on_a_grid() -> None:
     assert rows[-1]["eval/reached_share"] == 1.0
     assert blind > 0.5
     assert encounters(actor) < 0.8 * blind
+
+
+@pytest.mark.parametrize("critic", ["ippo", "mappo"])
+def test_ppo_runs_with_either_critic(critic: str) -> None:
+    # a few PPO batches on the grid: rows with the PPO losses, and the centralised critic
+    # reads the episode's features (global_obs) through the same per-aircraft layout
+    cfg = Config()
+    cfg = cfg.model_copy(update={
+        "simulate": cfg.simulate.model_copy(update={"pairs": "random"}),
+        "traffic": cfg.traffic.model_copy(update={
+            "n_agents": 4, "num_envs": 4, "pool_samples": 8, "critic": critic,
+            "stages": [TrafficStage(frames=2_000, per_hour=120.0)]}),
+        "collector": cfg.collector.model_copy(update={"frames_per_batch": 512}),
+        "loss": cfg.loss.model_copy(update={"mini_batch_size": 256, "ppo_epochs": 1})})
+    graph = grid(3, 200.0)
+    zones = ConflictZones.build(graph, SIM.separation_m)
+    pools = draw_pools(graph, cfg, 0)
+    world = World.build("GRID", graph, zones, _destinations(pools), (), cfg.simulate, N_MAX)
+    critic_net = TrafficCritic(N_MAX, 16, central=critic == "mappo")
+    before = [p.detach().clone() for p in critic_net.parameters()]
+    rows = traffic_loop(cfg, world, make_pools(world, pools, cfg, 0),
+                        TrafficActor(Best(), N_MAX, 16), critic_net,
+                        Pool.of(pools[0], graph.net.n_segments, 0.0, 0.0, 1))
+    assert len(rows) >= 2
+    assert all("loss/critic" in r and np.isfinite(r["loss/critic"]) for r in rows)
+    assert any(not torch.equal(a, b) for a, b in zip(before, critic_net.parameters(),
+                                                       strict=True))
