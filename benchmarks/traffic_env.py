@@ -33,7 +33,7 @@ from pipeline.rl.env import TaxiEnv
 from pipeline.rl.scenarios import build_tables
 from pipeline.rl.slots import fit_graph
 from pipeline.traffic.traffic_env import AGENTS, Pool, TrafficEnv, World
-from pipeline.traffic.traffic_train import TrafficActor, _destinations, draw_pools, fly
+from pipeline.traffic.traffic_train import TrafficActor, draw_pools, fly, traffic_destinations
 from pipeline.traffic.zones import zones_for
 
 
@@ -61,8 +61,8 @@ def main() -> None:
     sim = cfg.simulate
     zones = zones_for(graph, sim.separation_m)
     traffic = draw_pools(graph, cfg, 0)
-    world = World.build(args.airport, graph, zones, _destinations(traffic), traffic[0].refs,
-                        sim, 5)
+    world = World.build(args.airport, graph, zones, traffic_destinations(traffic),
+                        traffic[0].refs, sim, 5)
     pool = Pool.of(traffic[0], graph.net.n_segments, 0.0, 0.0, 0)
     actor = TrafficActor(Best(), 5, 16)
 

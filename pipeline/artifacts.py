@@ -682,3 +682,21 @@ def git_commit() -> str | None:
     except (OSError, subprocess.TimeoutExpired):
         return None
     return out.stdout.strip() or None if out.returncode == 0 else None
+
+
+def trained_airports(art: Artifact | None) -> list[str]:
+    """The airports a ``train`` artifact was trained on (ICAO labels).
+
+    Its summary's ``airports``, else its graph inputs' labels, else its config's
+    ``env.airports``; none when it says nothing (a hand-made policy) or for no artifact.
+    """
+    if art is None:
+        return []
+    found = list(art.summary.get("airports") or [])
+    if not found:
+        found = [i["artifact_id"].rsplit("-", 1)[0] for i in art.manifest.get("inputs", [])
+                 if i.get("stage") == "annotate-segments"]
+    if not found:
+        env = art.config.get("env", {})
+        found = list(env.get("airports") or []) if isinstance(env, dict) else []
+    return [str(a).upper() for a in found]

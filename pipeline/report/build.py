@@ -38,7 +38,7 @@ import numpy as np
 import pandas as pd
 
 from pipeline import __version__
-from pipeline.artifacts import Artifact, ArtifactStore, StageResult
+from pipeline.artifacts import Artifact, ArtifactStore, StageResult, trained_airports
 from pipeline.config import Config, ReportConfig, section_dict
 from pipeline.errors import ArtifactError
 from pipeline.progress import ProgressCallback, no_progress
@@ -221,7 +221,7 @@ def scenario_section(inputs: ReportInputs, scenarios: pd.DataFrame, summary: pd.
                      out: Path, cfg: ReportConfig) -> Section:
     """Delta per scenario and its histogram (paper Fig. 8), training and worst airport."""
     sec = Section("scenarios", "Success coefficient per scenario")
-    trained = _trained_airports(inputs.policy)
+    trained = _trained_here(inputs.policy)
     worst = str(summary.sort_values("delta_mean").iloc[0]["airport"])
     shown = [a for a in [*trained, worst] if a in set(summary["airport"])]
     shown = list(dict.fromkeys(shown or [worst]))
@@ -289,7 +289,7 @@ def cross_airport_section(inputs: ReportInputs, summary: pd.DataFrame, out: Path
     table = table.sort_values("delta_mean")
     sec.tables["cross_airport"] = table
     sec.figures["cross_airport"] = figures.cross_airport(
-        summary, _trained_airports(inputs.policy), out / "figures" / "cross_airport.png", cfg.dpi)
+        summary, _trained_here(inputs.policy), out / "figures" / "cross_airport.png", cfg.dpi)
     worst = table.iloc[0]
     sec.parts.append(f"<p>{len(table)} airports, {int(table['scenarios'].sum()):,} scenarios. "
                      f"Worst mean delta: <b>{html.escape(str(worst['airport']))}</b> "
@@ -662,9 +662,7 @@ def _model_kind(art: Artifact) -> str:
         return "?"
 
 
-def _trained_airports(policy: Artifact | None) -> list[str]:
-    if policy is None:
-        return []
-    env = policy.config.get("env", {})
-    airports = env.get("airports") if isinstance(env, dict) else None
-    return [str(a).upper() for a in airports] if airports else [policy.label]
+def _trained_here(policy: Artifact | None) -> list[str]:
+    """The policy's training airports (:func:`pipeline.artifacts.trained_airports`), else its
+    own label."""
+    return trained_airports(policy) or ([policy.label] if policy is not None else [])

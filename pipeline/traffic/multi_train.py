@@ -30,7 +30,7 @@ from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.data.replay_buffers.samplers import SamplerWithoutReplacement
 from torchrl.modules import MaskedCategorical, ProbabilisticActor
 
-from pipeline.artifacts import ArtifactStore, StageResult
+from pipeline.artifacts import ArtifactStore, StageResult, trained_airports
 from pipeline.config import Config, ModelConfig, RouteConfig, section_dict
 from pipeline.errors import TrainingError, UsageError
 from pipeline.network import load_network
@@ -145,15 +145,6 @@ def multi_train_loop(cfg: Config, tables: Any, actor_net: torch.nn.Module,
     return rows
 
 
-def _trained_airports(art: Any) -> list[str]:
-    """The airports a policy was trained on: its summary's, else its graph inputs' labels."""
-    found = list(art.summary.get("airports") or [])
-    if not found:
-        found = [i["artifact_id"].rsplit("-", 1)[0] for i in art.manifest.get("inputs", [])
-                 if i.get("stage") == "annotate-segments"]
-    return found
-
-
 def run_train_multi(store: ArtifactStore, cfg: Config, *, policy_ref: str | None = None,
                     graph_ref: str = "latest", force: bool = False,
                     progress: ProgressCallback = no_progress) -> StageResult:
@@ -183,7 +174,7 @@ def run_train_multi(store: ArtifactStore, cfg: Config, *, policy_ref: str | None
     policy = load_policy(store, policy_ref or cfg.multi.policy)
     net, graph_art = load_network(store, graph_ref)
     parent = policy.artifact
-    trained = _trained_airports(parent) if parent is not None else []
+    trained = trained_airports(parent) if parent is not None else []
     if parent is not None and trained and graph_art.label not in trained \
             and not cfg.multi.other_airport:
         raise UsageError(

@@ -29,7 +29,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from pipeline.artifacts import ArtifactStore, StageResult
+from pipeline.artifacts import ArtifactStore, StageResult, trained_airports
 from pipeline.config import (
     Config,
     ModelConfig,
@@ -175,7 +175,8 @@ def draw_pools(graph: StateGraph, cfg: Config, seed: int) -> list[Any]:
     return out
 
 
-def _destinations(traffics: list[Any]) -> np.ndarray:
+def traffic_destinations(traffics: list[Any]) -> np.ndarray:
+    """Every destination node of some traffic samples, sorted (the rows the tables need)."""
     return np.unique(np.concatenate([tr.destination.ravel() for tr in traffics]))
 
 
@@ -433,8 +434,12 @@ def run_train_traffic(store: ArtifactStore, cfg: Config, *, policy_ref: str | No
     import pandas as pd
 
     from pipeline.rl import train as single
-    from pipeline.rl.policy import CURVES_FILE, POLICY_FILE, SIGNATURE_FILE, load_policy
-    from pipeline.traffic.multi_train import _trained_airports
+    from pipeline.rl.policy import (
+        CURVES_FILE,
+        POLICY_FILE,
+        SIGNATURE_FILE,
+        load_policy,
+    )
     from pipeline.traffic.zones import zones_for
 
     t = cfg.traffic
@@ -451,7 +456,7 @@ def run_train_traffic(store: ArtifactStore, cfg: Config, *, policy_ref: str | No
         raise UsageError(f"{policy.name} is already a traffic policy; start from a "
                          "single-aircraft one (--set traffic.policy=<train id>).")
     net, graph_art = load_network(store, graph_ref)
-    trained = _trained_airports(policy.artifact) if policy.artifact is not None else []
+    trained = trained_airports(policy.artifact) if policy.artifact is not None else []
     if trained and graph_art.label not in trained and not t.other_airport:
         raise UsageError(
             f"policy {policy.name} was trained on {', '.join(trained)}, but graph "
@@ -479,7 +484,7 @@ def run_train_traffic(store: ArtifactStore, cfg: Config, *, policy_ref: str | No
     held = draw_pools(graph, cfg.model_copy(update={"traffic": t.model_copy(update={
         "pool_samples": t.eval_samples})}), cfg.train.seed + 7919)[-1]
     world = World.build(graph_art.label, graph, zones,
-                        _destinations([*traffics, held]), traffics[0].refs, sim,
+                        traffic_destinations([*traffics, held]), traffics[0].refs, sim,
                         cfg.env.n_max, cfg.env.obs_power)
     pools = make_pools(world, traffics, cfg, cfg.simulate.noise.seed)
     last = t.stages[-1]

@@ -22,11 +22,11 @@ from pipeline.traffic.traffic_env import AGENTS, Pool, TrafficEnv, World
 from pipeline.traffic.traffic_train import (
     TrafficActor,
     TrafficCritic,
-    _destinations,
     draw_pools,
     fly,
     make_pools,
     split_obs,
+    traffic_destinations,
     traffic_loop,
 )
 from pipeline.traffic.zone_search import TimeModel, free_flow_s
@@ -199,8 +199,8 @@ def test_a_small_traffic_policy_beats_the_blind_one_on_a_grid() -> None:
     zones = ConflictZones.build(graph, SIM.separation_m)
     pools = draw_pools(graph, cfg, 0)
     held = draw_pools(graph, cfg, 99)[-1]
-    world = World.build("GRID", graph, zones, _destinations([*pools, held]), (), cfg.simulate,
-                        N_MAX)
+    world = World.build("GRID", graph, zones, traffic_destinations([*pools, held]), (),
+                        cfg.simulate, N_MAX)
     evaluation = Pool.of(held, graph.net.n_segments, 0.0, 0.0, 1)
 
     def encounters(actor: torch.nn.Module) -> float:
@@ -231,7 +231,7 @@ def test_ppo_runs_with_either_critic(critic: str) -> None:
     graph = grid(3, 200.0)
     zones = ConflictZones.build(graph, SIM.separation_m)
     pools = draw_pools(graph, cfg, 0)
-    world = World.build("GRID", graph, zones, _destinations(pools), (), cfg.simulate, N_MAX)
+    world = World.build("GRID", graph, zones, traffic_destinations(pools), (), cfg.simulate, N_MAX)
     critic_net = TrafficCritic(N_MAX, 16, central=critic == "mappo")
     before = [p.detach().clone() for p in critic_net.parameters()]
     rows = traffic_loop(cfg, world, make_pools(world, pools, cfg, 0),
