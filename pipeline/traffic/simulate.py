@@ -78,7 +78,6 @@ from pipeline.traffic.figures import routes_geojson
 from pipeline.traffic.operations import ROLE_NAMES, runway_incursions
 from pipeline.traffic.separation import detect_encounters, summarize_encounters
 from pipeline.traffic.tracks import flight_names, named_features, sample_tracks, with_flights
-from pipeline.traffic.traffic_train import as_agent
 from pipeline.traffic.trajectory import Trajectories, build_trajectories
 from pipeline.traffic.zone_experiment import AGENT_METHODS, plan_sample, zone_table
 from pipeline.traffic.zone_search import TimeModel, delays_s, free_flow_s
@@ -281,6 +280,16 @@ def simulate_traffic(zones: ConflictZones, traffic: Traffic, routes: RouteTable,
              summary["encounters"], summary["planner_encounters"], sim.planner)
     return Flight(traffic, aircraft, shared, planned, sim.planner, encounters, incursions,
                   summary)
+
+
+def as_agent(policy: Any) -> Any:
+    """:func:`pipeline.traffic.traffic_train.as_agent`, imported only for a traffic policy
+    (the router's and the single-aircraft policy's runs do not load torchrl for it)."""
+    if policy is None or "traffic" not in getattr(policy, "signature", {}):
+        return None
+    from pipeline.traffic.traffic_train import as_agent as agent_of
+
+    return agent_of(policy)
 
 
 def _named(frame: pd.DataFrame) -> pd.DataFrame:
