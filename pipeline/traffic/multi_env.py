@@ -44,6 +44,27 @@ from pipeline.rl.scenarios import TaxiTables
 AGENTS = "agents"
 
 
+def set_agent_specs(env: EnvBase, agents: Composite, n_actions: int) -> None:
+    """The multi-agent specs of an env of batch ``[E]`` with ``N`` aircraft (``agents`` is
+    the ``[E, N]`` observation group): one categorical action of ``n_actions`` per aircraft,
+    a reward and done / terminated / truncated per aircraft, and the root flags."""
+    e, n = agents.shape
+    env.observation_spec = Composite({AGENTS: agents}, shape=(e,))
+    env.action_spec = Composite(
+        {AGENTS: Composite(action=Categorical(n_actions, shape=(e, n), dtype=torch.int64),
+                           shape=(e, n))}, shape=(e,))
+    env.reward_spec = Composite(
+        {AGENTS: Composite(reward=Unbounded(shape=(e, n, 1), dtype=torch.float32),
+                           shape=(e, n))}, shape=(e,))
+    flag = Categorical(2, shape=(e, 1), dtype=torch.bool)
+    agent_flag = Categorical(2, shape=(e, n, 1), dtype=torch.bool)
+    env.done_spec = Composite(
+        done=flag, terminated=flag.clone(), truncated=flag.clone(),
+        **{AGENTS: Composite(done=agent_flag, terminated=agent_flag.clone(),
+                             truncated=agent_flag.clone(), shape=(e, n))},
+        shape=(e,))
+
+
 class MultiTaxiEnv(EnvBase):
     """N aircraft per episode sharing one policy (see the module doc).
 
@@ -87,20 +108,7 @@ class MultiTaxiEnv(EnvBase):
             episode_reward=Unbounded(shape=(e, n, 1), dtype=torch.float32),
             clock_s=Unbounded(shape=(e, n, 1), dtype=torch.float64),
             shape=(e, n))
-        self.observation_spec = Composite({AGENTS: agents}, shape=(e,))
-        self.action_spec = Composite(
-            {AGENTS: Composite(action=Categorical(k, shape=(e, n), dtype=torch.int64),
-                               shape=(e, n))}, shape=(e,))
-        self.reward_spec = Composite(
-            {AGENTS: Composite(reward=Unbounded(shape=(e, n, 1), dtype=torch.float32),
-                               shape=(e, n))}, shape=(e,))
-        flag = Categorical(2, shape=(e, 1), dtype=torch.bool)
-        agent_flag = Categorical(2, shape=(e, n, 1), dtype=torch.bool)
-        self.done_spec = Composite(
-            done=flag, terminated=flag.clone(), truncated=flag.clone(),
-            **{AGENTS: Composite(done=agent_flag, terminated=agent_flag.clone(),
-                                 truncated=agent_flag.clone(), shape=(e, n))},
-            shape=(e,))
+        set_agent_specs(self, agents, k)
 
     def set_alpha(self, alpha: float) -> None:
         """Set the difficulty coefficient (applies to running episodes)."""

@@ -88,12 +88,12 @@ from pipeline.cost_model import StateGraph
 from pipeline.rl.env import observe_slots
 from pipeline.rl.scenarios import TaxiTables, build_tables
 from pipeline.traffic.experiment import Traffic
+from pipeline.traffic.multi_env import AGENTS, set_agent_specs
 from pipeline.traffic.noise import draw_noise
 from pipeline.traffic.operations import ARRIVAL, DEPARTURE, runway_pieces
 from pipeline.traffic.trajectory import Trajectories, build_trajectories
 from pipeline.traffic.zones import ConflictZones, waiting_allowed
 
-AGENTS = "agents"
 WAIT, DECIDE, MOVE, HOLD, DONE = range(5)
 N_SLOT = 6      # per slot: ratio, approach go near / far, slow near / far, runway blocked
 N_OWN = 6       # own: approach if holding near / far, may hold, held, since ready, crowd
@@ -120,10 +120,6 @@ class Path:
     along0: torch.Tensor
     still0: torch.Tensor
 
-    def take(self, index: tuple[torch.Tensor, ...] | torch.Tensor) -> Path:
-        return Path(self.state[index], self.t0[index], self.t1[index], self.along0[index],
-                    self.still0[index])
-
 
 @dataclass(frozen=True)
 class World:
@@ -147,7 +143,7 @@ class World:
     wait_ok: torch.Tensor    # bool [Nn]
     refs: tuple[str, ...]    # runway refs, in the traffic's designator order
     blocked: torch.Tensor    # bool [R + 1, S]: segments in each runway's blocked area (row R: none)
-    dest_row: dict[int, int]  # dense destination node -> destination row of the tables
+    dest_row: torch.Tensor   # int64 [Nn]: destination row of the tables per dense node, -1 none
     best_next: torch.Tensor  # int64 [D, T + 1]: next state on the optimal route; T: none
     best_drive: torch.Tensor  # float64 [D, T + 1]: its seconds of driving (inf: none)
 
@@ -199,12 +195,13 @@ class World:
             if len(near):
                 hit = fan_out(zones, near, np.zeros(len(near)), np.zeros(len(near)))[0]
                 blocked[r, zones.piece_segment[hit]] = True
-        dest_row = {int(n): i for i, n in enumerate(dest)}
+        dest_row = np.full(graph.net.n_nodes, -1, np.int64)
+        dest_row[dest] = np.arange(len(dest))
         t = torch.from_numpy
         return cls(label, graph, zones, tables, sim, t(seg_of), t(fwd), t(seg_len), t(node_xy),
                    t(np.concatenate(pts)), t(ptr), t(cnt),
                    t(np.asarray(waiting_allowed(zones), bool)), tuple(refs), t(blocked),
-                   dest_row, *_best_moves(tables))
+                   t(dest_row), *_best_moves(tables))
 
     def path(self, state: torch.Tensor, along: torch.Tensor, speed: torch.Tensor,
              dest: torch.Tensor, start: torch.Tensor, wait: torch.Tensor | float = INF
@@ -306,14 +303,20 @@ class Pool:
 
     @classmethod
     def of(cls, traffic: Traffic, n_segments: int, start_delay_mean_s: float,
-           speed_deviation: float, seed: int) -> Pool:
-        """The samples with the noise of ``simulate.noise`` (seed ``seed``) at this level."""
+           speed_deviation: float, seed: int, samples: np.ndarray | None = None) -> Pool:
+        """The samples with the noise of ``simulate.noise`` (seed ``seed``) at this level.
+
+        ``samples``: the sample number each row's noise is drawn for (default ``0 .. P-1``;
+        a part of a larger traffic passes its own numbers, so that its noise is the one
+        every other method flies there).
+        """
         from pipeline.config import NoiseConfig
 
         p, n = traffic.origin.shape
+        numbers = np.arange(p) if samples is None else np.asarray(samples, np.int64)
         noise = draw_noise(NoiseConfig(start_delay_mean_s=start_delay_mean_s,
                                        speed_deviation=speed_deviation, seed=seed),
-                           n_segments, np.repeat(np.arange(p), n), np.tile(np.arange(n), p))
+                           n_segments, np.repeat(numbers, n), np.tile(np.arange(n), p))
         return cls(traffic, torch.from_numpy(noise.start_delay_s.reshape(p, n)),
                    torch.from_numpy(noise.segment_factor.reshape(p, n, -1).astype(np.float32)))
 
@@ -393,21 +396,7 @@ class TrafficEnv(EnvBase):
             deciding=Categorical(2, shape=(e, n, 1), dtype=torch.bool),
             episode_reward=Unbounded(shape=(e, n, 1), dtype=torch.float32),
             shape=(e, n))
-        self.observation_spec = Composite({AGENTS: agents}, shape=(e,))
-        self.action_spec = Composite(
-            {AGENTS: Composite(action=Categorical(self.n_actions, shape=(e, n),
-                                                  dtype=torch.int64), shape=(e, n))},
-            shape=(e,))
-        self.reward_spec = Composite(
-            {AGENTS: Composite(reward=Unbounded(shape=(e, n, 1), dtype=torch.float32),
-                               shape=(e, n))}, shape=(e,))
-        flag = Categorical(2, shape=(e, 1), dtype=torch.bool)
-        agent_flag = Categorical(2, shape=(e, n, 1), dtype=torch.bool)
-        self.done_spec = Composite(
-            done=flag, terminated=flag.clone(), truncated=flag.clone(),
-            **{AGENTS: Composite(done=agent_flag, terminated=agent_flag.clone(),
-                                 truncated=agent_flag.clone(), shape=(e, n))},
-            shape=(e,))
+        set_agent_specs(self, agents, self.n_actions)
 
     def set_stage(self, stage: int) -> None:
         """Draw the next episodes from pool ``stage`` (the curriculum)."""
@@ -429,8 +418,7 @@ class TrafficEnv(EnvBase):
         ap = w.tables.airports[0]
         self.state[rows] = torch.from_numpy(ap.departure_state(origin.numpy()))
         self.dest_node[rows] = dest
-        self.dest[rows] = torch.tensor([[w.dest_row[int(d)] for d in row] for row in dest.tolist()],
-                                       dtype=torch.int64).reshape(dest.shape)
+        self.dest[rows] = w.dest_row[dest]
         sched = torch.from_numpy(tr.scheduled_s)[s].double()
         self.sched[rows] = sched
         self.ready[rows] = sched + pool.start_delay_s[s]
