@@ -145,6 +145,35 @@ def multi_train_loop(cfg: Config, tables: Any, actor_net: torch.nn.Module,
     return rows
 
 
+def refuse_other_airport(policy: Any, graph_art: Any, allowed: bool, option: str) -> None:
+    """Continuing ``policy`` on a graph of an airport it was not trained on needs ``option``.
+
+    Raises
+    ------
+    UsageError
+        Naming both airports and the option.
+    """
+    parent = policy.artifact
+    trained = trained_airports(parent) if parent is not None else []
+    if trained and graph_art.label not in trained and not allowed:
+        raise UsageError(
+            f"policy {parent.id} was trained on {', '.join(trained)}, but graph "
+            f"{graph_art.id} is {graph_art.label}; pass --graph with a {trained[0]} graph, or "
+            f"--set {option}=true to continue it at another airport.")
+
+
+def as_trained(cfg: Config, sig: dict[str, Any], masked: bool | None = None) -> Config:
+    """``cfg`` with the model, cost model and env layout a policy was trained with (its
+    signature); ``masked`` overrides the signature's masking."""
+    env = {"n_max": int(sig["action"]["n"]),
+           "masked": bool(sig["masked"]) if masked is None else masked,
+           "oversize": sig.get("oversize", "error"),
+           "obs_power": float(sig["observation"].get("power", 1.0))}
+    return cfg.model_copy(update={"model": ModelConfig(**sig["model"]),
+                                  "route": RouteConfig(**sig["cost_model"]),
+                                  "env": cfg.env.model_copy(update=env)})
+
+
 def run_train_multi(store: ArtifactStore, cfg: Config, *, policy_ref: str | None = None,
                     graph_ref: str = "latest", force: bool = False,
                     progress: ProgressCallback = no_progress) -> StageResult:
@@ -173,22 +202,9 @@ def run_train_multi(store: ArtifactStore, cfg: Config, *, policy_ref: str | None
 
     policy = load_policy(store, policy_ref or cfg.multi.policy)
     net, graph_art = load_network(store, graph_ref)
-    parent = policy.artifact
-    trained = trained_airports(parent) if parent is not None else []
-    if parent is not None and trained and graph_art.label not in trained \
-            and not cfg.multi.other_airport:
-        raise UsageError(
-            f"policy {parent.id} was trained on {', '.join(trained)}, but graph "
-            f"{graph_art.id} is {graph_art.label}; pass --graph with a {trained[0]} graph, or "
-            "--set multi.other_airport=true to continue it at another airport.")
+    refuse_other_airport(policy, graph_art, cfg.multi.other_airport, "multi.other_airport")
     sig = policy.signature
-    cfg = cfg.model_copy(update={
-        "model": ModelConfig(**sig["model"]), "route": RouteConfig(**sig["cost_model"]),
-        "env": cfg.env.model_copy(update={"n_max": int(sig["action"]["n"]),
-                                          "masked": bool(sig["masked"]),
-                                          "oversize": sig.get("oversize", "error"),
-                                          "obs_power": float(sig["observation"].get("power",
-                                                                                    1.0))})})
+    cfg = as_trained(cfg, sig)
     read = {name: section_dict(getattr(cfg, name)) for name in SECTIONS}
     read["model"] = section_dict(cfg.model)
     inputs = [graph_art] + ([policy.artifact] if policy.artifact is not None else [])

@@ -29,12 +29,11 @@ import numpy as np
 import torch
 from torch import nn
 
-from pipeline.artifacts import ArtifactStore, StageResult, trained_airports
+from pipeline.artifacts import ArtifactStore, StageResult
 from pipeline.config import (
     Config,
     ModelConfig,
     NoiseConfig,
-    RouteConfig,
     SimulateConfig,
     TrafficConfig,
     section_dict,
@@ -150,10 +149,9 @@ def traffic_signature(base: dict[str, Any], cfg: TrafficConfig, sim: SimulateCon
         "separation_m": sim.separation_m}}
 
 
-def env_config(block: dict[str, Any], base: TrafficConfig | None = None) -> TrafficConfig:
+def env_config(block: dict[str, Any]) -> TrafficConfig:
     """The ``traffic`` section a trained policy was trained with (its signature's block)."""
-    base = base or TrafficConfig()
-    return base.model_copy(update={k: block[k] for k in (
+    return TrafficConfig().model_copy(update={k: block[k] for k in (
         "hold_s", "slow_fraction", "horizon_s", "runway_lookahead_s", "max_taxi_s")
         if k in block})
 
@@ -383,8 +381,6 @@ class TrafficAgent:
         """
         from dataclasses import replace
 
-        from pipeline.traffic.noise import draw_noise
-
         samples = np.asarray(samples, np.int64)
         cfg = env_config(self.signature["traffic"])
         part = Traffic(traffic.origin[samples], traffic.destination[samples],
@@ -395,13 +391,9 @@ class TrafficAgent:
         world = World.build("simulate", zones.graph, zones, part.destination.ravel(), part.refs,
                             sim, self.slots_for(zones.graph),
                             float(self.signature["observation"].get("power", 1.0)))
-        n, n_seg = part.n_aircraft, zones.graph.net.n_segments
         noise = noise or NoiseConfig(start_delay_mean_s=0.0, speed_deviation=0.0)
-        drawn = draw_noise(noise, n_seg, np.repeat(samples, n), np.tile(np.arange(n),
-                                                                        len(samples)))
-        pool = Pool(part, torch.from_numpy(drawn.start_delay_s.reshape(len(samples), n)),
-                    torch.from_numpy(drawn.segment_factor.reshape(len(samples), n, n_seg)
-                                     .astype(np.float32)))
+        pool = Pool.of(part, zones.graph.net.n_segments, noise.start_delay_mean_s,
+                       noise.speed_deviation, noise.seed, samples)
         trajs, _, seconds = fly(self.actor, world, pool, cfg, np.arange(len(samples)))
         return [replace(t, sample=np.full(t.n_aircraft, int(s)))
                 for t, s in zip(trajs, samples, strict=True)], seconds
@@ -440,6 +432,7 @@ def run_train_traffic(store: ArtifactStore, cfg: Config, *, policy_ref: str | No
         SIGNATURE_FILE,
         load_policy,
     )
+    from pipeline.traffic.multi_train import as_trained, refuse_other_airport
     from pipeline.traffic.zones import zones_for
 
     t = cfg.traffic
@@ -456,19 +449,9 @@ def run_train_traffic(store: ArtifactStore, cfg: Config, *, policy_ref: str | No
         raise UsageError(f"{policy.name} is already a traffic policy; start from a "
                          "single-aircraft one (--set traffic.policy=<train id>).")
     net, graph_art = load_network(store, graph_ref)
-    trained = trained_airports(policy.artifact) if policy.artifact is not None else []
-    if trained and graph_art.label not in trained and not t.other_airport:
-        raise UsageError(
-            f"policy {policy.name} was trained on {', '.join(trained)}, but graph "
-            f"{graph_art.id} is {graph_art.label}; pass --graph with a {trained[0]} graph, or "
-            "--set traffic.other_airport=true.")
+    refuse_other_airport(policy, graph_art, t.other_airport, "traffic.other_airport")
     sig = policy.signature
-    cfg = cfg.model_copy(update={
-        "model": ModelConfig(**sig["model"]), "route": RouteConfig(**sig["cost_model"]),
-        "env": cfg.env.model_copy(update={"n_max": int(sig["action"]["n"]), "masked": True,
-                                          "oversize": sig.get("oversize", "error"),
-                                          "obs_power": float(sig["observation"].get("power",
-                                                                                    1.0))})})
+    cfg = as_trained(cfg, sig, masked=True)  # the traffic actor always masks
     read = {name: section_dict(getattr(cfg, name)) for name in
             ("traffic", "simulate", "collector", "loss", "optim", "train", "model", "route")}
     inputs = [graph_art] + ([policy.artifact] if policy.artifact is not None else [])
