@@ -408,14 +408,25 @@ class _Ends:
         if span is not None:
             floor, ceiling = _within((floor, ceiling), span)
         first = min(int(np.searchsorted(t, ceiling, side="left")), len(t) - 1)
-        if self.moving[first]:  # from the first moving reports' own speeds
-            lo, hi = self._moving_run(first, forward=True)
-            reckoned = self._reckon(lo, hi, level)
-            if reckoned is not None:
-                sd = self.sigma_m / max(float(self.gs[first]), 0.1) / np.sqrt(hi - lo + 1)
-                return _settle(reckoned, sd, floor, ceiling)
+        found = self._from_run(first, True, level, floor, ceiling)  # the first moving reports
+        if found is not None:
+            return found
         return _settle(float(np.mean(t[rows] - np.asarray(back))),
                        self._spread(rows, pace), floor, ceiling)
+
+    def _from_run(self, k: int, forward: bool, level: float, floor: float, ceiling: float
+                  ) -> float | None:
+        """When ``level`` is passed, from the moving reports' own speeds: the run of moving
+        reports from report ``k`` (onwards, or backwards), None when ``k`` is still or the
+        run does not reckon it."""
+        if not self.moving[k]:
+            return None
+        lo, hi = self._moving_run(k, forward=forward)
+        reckoned = self._reckon(lo, hi, level)
+        if reckoned is None:
+            return None
+        sd = self.sigma_m / max(float(self.gs[k]), 0.1) / np.sqrt(hi - lo + 1)
+        return _settle(reckoned, sd, floor, ceiling)
 
     def arrive(self, level: float, parked: np.ndarray) -> float:
         """When the aircraft reaches ``level``: from the last reports short of
@@ -435,12 +446,9 @@ class _Ends:
         if span is not None:
             floor, ceiling = _within((floor, ceiling), span)
         last = max(int(np.searchsorted(t, floor, side="right")) - 1, 0)
-        if self.moving[last]:  # from the last moving reports' own speeds
-            lo, hi = self._moving_run(last, forward=False)
-            reckoned = self._reckon(lo, hi, level)
-            if reckoned is not None:
-                sd = self.sigma_m / max(float(self.gs[last]), 0.1) / np.sqrt(hi - lo + 1)
-                return _settle(reckoned, sd, floor, ceiling)
+        found = self._from_run(last, False, level, floor, ceiling)  # the last moving reports
+        if found is not None:
+            return found
         return _settle(float(np.mean(t[rows] + np.asarray(on))), self._spread(rows, pace),
                        floor, ceiling)
 
