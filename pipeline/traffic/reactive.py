@@ -153,6 +153,152 @@ def _touches(keys: np.ndarray, pieces: np.ndarray) -> bool:
     return bool((keys[at] == pieces).any())
 
 
+def make_stretch(state_pieces: list[np.ndarray], state_frac: list[tuple[np.ndarray, np.ndarray]],
+                 states: Sequence[int], dur: Sequence[float], turn: Sequence[float], k0: int,
+                 final: bool, after: tuple[np.ndarray, float] | None = None) -> _Stretch:
+    """The occupancy of driving ``states`` (legs ``k0`` on) from the moment it goes.
+
+    ``dur``, ``turn``: each leg's driving seconds and turn delay before it;
+    ``state_pieces`` / ``state_frac``: the zone layout (:class:`ZoneTable`). Not
+    ``final``: the last piece stays occupied open-ended (it may wait there); ``final``
+    with ``after`` ``(pieces, seconds)``: those pieces are occupied for ``seconds``
+    once it arrives (a take-off roll).
+    """
+    pieces: list[np.ndarray] = []
+    lo: list[np.ndarray] = []
+    hi: list[np.ndarray] = []
+    t, first_enter = 0.0, 0.0
+    for k, (s, d, w) in enumerate(zip(states, dur, turn, strict=True)):
+        t += w
+        if k == 0:
+            first_enter = t
+        f0, f1 = state_frac[int(s)]
+        if hi and k > 0:
+            hi[-1][-1] = max(hi[-1][-1], t)  # standing at the node through the turn delay
+        pieces.append(state_pieces[int(s)])
+        lo.append(t + f0 * d)
+        hi.append(t + f1 * d)
+        t += d
+    if not final:
+        hi[-1][-1] = INF  # it may wait at the stretch's end
+    elif after is not None:
+        extra, seconds = np.asarray(after[0], np.int64), after[1]
+        if not np.isfinite(seconds):
+            raise RoutingError("an after-arrival occupancy is not finite; pass seconds.")
+        pieces.append(extra)
+        lo.append(np.full(len(extra), t))
+        hi.append(np.full(len(extra), t + float(seconds)))
+    p, a, b = np.concatenate(pieces), np.concatenate(lo), np.concatenate(hi)
+    order = np.argsort(p, kind="stable")
+    return _Stretch(k0, k0 + len(states), final, p[order], a[order], b[order], t, first_enter)
+
+
+class Claims:
+    """What the aircraft of one sample have committed (the reactive rule's table).
+
+    Every commit is a batch of blocks (close pieces over intervals, :func:`occupied_blocks`);
+    each aircraft's open-ended blocks (the piece it may wait on) are kept apart so that
+    its next commit cuts them short. ``exempt[i]``: fixed owners (< 0) aircraft ``i``
+    ignores. Shared by :func:`fly_reactive` and the traffic env's shield
+    (:mod:`pipeline.traffic.traffic_env`).
+    """
+
+    def __init__(self, zones: ConflictZones, n: int):
+        self.zones = zones
+        self.batches: list[_Batch] = []  # every commit's blocks still in the future
+        self.open: list[_Batch | None] = [None] * n  # each aircraft's open-ended blocks
+        self.exempt: list[set[int]] = [set() for _ in range(n)]
+
+    def add_fixed(self, fixed: tuple[np.ndarray, np.ndarray, np.ndarray],
+                  owner: int = -1) -> None:
+        """Occupancy by something else; ``owner`` (< 0) names it for :attr:`exempt`."""
+        piece, lo, hi = (np.asarray(a) for a in fixed)
+        if len(piece) and not (np.isfinite(lo).all() and np.isfinite(hi).all()):
+            raise RoutingError("fixed_blocks must have finite times; pass each occupancy's "
+                               "start and end.")
+        if len(piece):
+            self.store(owner, *occupied_blocks(self.zones, piece, lo, hi))
+
+    def store(self, owner: int, key: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> _Batch:
+        batch = _Batch(owner, key, lo, hi, float(hi.max()) if len(hi) else -INF)
+        self.batches.append(batch)
+        return batch
+
+    def earliest(self, i: int, st: _Stretch, now: float) -> float:
+        """Earliest time >= now aircraft i may go: its stretch overlaps no other's block
+        (inf: blocked by an open-ended one)."""
+        self.batches = [b for b in self.batches if b.top >= now]  # the past blocks nobody
+        starts, ends = [], []
+        for batch in self.batches:
+            if batch.owner == i or batch.owner in self.exempt[i]:
+                continue
+            left = np.searchsorted(batch.key, st.pieces, "left")
+            count = np.searchsorted(batch.key, st.pieces, "right") - left
+            total = int(count.sum())
+            if not total:
+                continue
+            mine = np.repeat(np.arange(len(count)), count)
+            at = np.repeat(left, count) + (np.arange(total) - np.repeat(np.cumsum(count) - count,
+                                                                        count))
+            starts.append(batch.lo[at] - st.hi[mine])
+            ends.append(batch.hi[at] - st.lo[mine])
+        if not starts:
+            return now
+        s, e = np.concatenate(starts), np.concatenate(ends)
+        order = np.argsort(s, kind="stable")
+        s, e = s[order], e[order]
+        # sweep: t starts at now and jumps to the end of every forbidden interval it is inside
+        reach = np.maximum.accumulate(np.concatenate([[now], e]))
+        free = np.flatnonzero(s >= reach[:-1])
+        return float(reach[free[0]] if len(free) else reach[-1])
+
+    def commit(self, i: int, st: _Stretch, now: float) -> np.ndarray | None:
+        """Aircraft i goes now on ``st``: its blocks are stored, its previous open-ended
+        ones end as it enters the first leg. Returns the pieces those were on."""
+        cut = self.cut_open(i, now + st.first_enter + EPS)
+        lo, hi = st.lo + now, st.hi + now
+        finite = np.isfinite(hi)
+        self.store(i, *occupied_blocks(self.zones, st.pieces[finite], lo[finite], hi[finite]))
+        if not finite.all():
+            key, b_lo, _ = occupied_blocks(self.zones, st.pieces[~finite], lo[~finite],
+                                           lo[~finite])
+            self.open[i] = self.store(i, key, b_lo, np.full(len(key), INF))
+        return cut
+
+    def cut_open(self, i: int, until: float) -> np.ndarray | None:
+        """End aircraft i's open-ended blocks at ``until``; the pieces they were on."""
+        batch = self.open[i]
+        if batch is None:
+            return None
+        batch.hi[:] = until
+        batch.top = until
+        self.open[i] = None
+        return batch.key
+
+    def release(self, i: int, until: float) -> None:
+        """Aircraft i leaves (removed): all its blocks end by ``until``."""
+        self.cut_open(i, until)
+        for batch in self.batches:
+            if batch.owner == i and batch.top > until:
+                np.minimum(batch.hi, until, out=batch.hi)
+                batch.top = until
+
+    def blockers(self, h: int, pieces: np.ndarray) -> set[int]:
+        """Aircraft other than h whose open-ended blocks lie on ``pieces`` (sorted)."""
+        return {o for o, batch in enumerate(self.open)
+                if batch is not None and o != h and batch.touches(pieces)}
+
+
+def add_landings(claims: Claims, ops: RunwayOps) -> None:
+    """The arrivals' landing windows as fixed claims, one owner per arrival runway; an
+    arrival ignores those of its own runway (as the planners do)."""
+    for g, ref in enumerate(ops.table_keys()[1:]):
+        claims.add_fixed(ops.landing_windows(only_ref=ref), owner=-2 - g)
+        for i in range(len(claims.open)):
+            if ops.table_key(i) == ref:
+                claims.exempt[i].add(-2 - g)
+
+
 class _Flight:
     """The event-driven state of one sample (see module doc)."""
 
@@ -181,9 +327,7 @@ class _Flight:
         self.stuck = [False] * n
         self.holding: set[int] = set()
         self.waits = [[0.0] * len(r) for r in routes]
-        self.batches: list[_Batch] = []  # every commit's blocks still in the future
-        self.open: list[_Batch | None] = [None] * n  # each aircraft's open-ended blocks
-        self.exempt: list[set[int]] = [set() for _ in range(n)]  # fixed owners it ignores
+        self.claims = Claims(zones, n)
         self.deadlocked = np.zeros(n, bool)
         self.cycles = 0
         self.leftover = 0
@@ -194,80 +338,13 @@ class _Flight:
         wait = self.wait_ok[route[:-1]]
         return [0, *(np.flatnonzero(wait) + 1).tolist(), len(route)]
 
-    def add_fixed(self, fixed: tuple[np.ndarray, np.ndarray, np.ndarray],
-                  owner: int = -1) -> None:
-        """Occupancy by something else; ``owner`` (< 0) names it for :attr:`exempt`."""
-        piece, lo, hi = (np.asarray(a) for a in fixed)
-        if len(piece) and not (np.isfinite(lo).all() and np.isfinite(hi).all()):
-            raise RoutingError("fixed_blocks must have finite times; pass each occupancy's "
-                               "start and end.")
-        if len(piece):
-            self._store(owner, *occupied_blocks(self.zones, piece, lo, hi))
-
-    def _store(self, owner: int, key: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> _Batch:
-        batch = _Batch(owner, key, lo, hi, float(hi.max()) if len(hi) else -INF)
-        self.batches.append(batch)
-        return batch
-
     def _make_stretch(self, i: int) -> _Stretch:
         j = self.stretch_ix[i]
         k0, k1 = self.bounds[i][j], self.bounds[i][j + 1]
         final = k1 == len(self.routes[i])
-        pieces: list[np.ndarray] = []
-        lo: list[np.ndarray] = []
-        hi: list[np.ndarray] = []
-        t, first_enter = 0.0, 0.0
-        for k in range(k0, k1):
-            t += self.turn[i][k]
-            if k == k0:
-                first_enter = t
-            s, d = int(self.routes[i][k]), self.dur[i][k]
-            f0, f1 = self.state_frac[s]
-            if hi and k > k0:
-                hi[-1][-1] = max(hi[-1][-1], t)  # standing at the node through the turn delay
-            pieces.append(self.state_pieces[s])
-            lo.append(t + f0 * d)
-            hi.append(t + f1 * d)
-            t += d
-        if not final:
-            hi[-1][-1] = INF  # it may wait at the stretch's end
-        elif (after := self.after[i]) is not None:
-            extra, seconds = np.asarray(after[0], np.int64), after[1]
-            if not np.isfinite(seconds):
-                raise RoutingError(f"after_arrival of aircraft {i} is not finite; pass seconds.")
-            pieces.append(extra)
-            lo.append(np.full(len(extra), t))
-            hi.append(np.full(len(extra), t + float(seconds)))
-        p, a, b = np.concatenate(pieces), np.concatenate(lo), np.concatenate(hi)
-        order = np.argsort(p, kind="stable")
-        return _Stretch(k0, k1, final, p[order], a[order], b[order], t, first_enter)
-
-    def earliest(self, i: int, st: _Stretch, now: float) -> float:
-        """Earliest time >= now the aircraft may go: its stretch overlaps no other's block."""
-        self.batches = [b for b in self.batches if b.top >= now]  # the past blocks nobody
-        starts, ends = [], []
-        for batch in self.batches:
-            if batch.owner == i or batch.owner in self.exempt[i]:
-                continue
-            left = np.searchsorted(batch.key, st.pieces, "left")
-            count = np.searchsorted(batch.key, st.pieces, "right") - left
-            total = int(count.sum())
-            if not total:
-                continue
-            mine = np.repeat(np.arange(len(count)), count)
-            at = np.repeat(left, count) + (np.arange(total) - np.repeat(np.cumsum(count) - count,
-                                                                        count))
-            starts.append(batch.lo[at] - st.hi[mine])
-            ends.append(batch.hi[at] - st.lo[mine])
-        if not starts:
-            return now
-        s, e = np.concatenate(starts), np.concatenate(ends)
-        order = np.argsort(s, kind="stable")
-        s, e = s[order], e[order]
-        # sweep: t starts at now and jumps to the end of every forbidden interval it is inside
-        reach = np.maximum.accumulate(np.concatenate([[now], e]))
-        free = np.flatnonzero(s >= reach[:-1])
-        return float(reach[free[0]] if len(free) else reach[-1])
+        return make_stretch(self.state_pieces, self.state_frac, self.routes[i][k0:k1].tolist(),
+                            self.dur[i][k0:k1], self.turn[i][k0:k1], k0, final,
+                            self.after[i] if final else None)
 
     def push(self, t: float, i: int) -> None:
         self.version[i] += 1
@@ -312,7 +389,7 @@ class _Flight:
         st = self.stretch[i] or self._make_stretch(i)
         self.stretch[i] = st
         self.holding.add(i)
-        t = self.earliest(i, st, now)
+        t = self.claims.earliest(i, st, now)
         if t <= now:
             self.commit(i, st, now)
         elif t < INF:
@@ -326,28 +403,11 @@ class _Flight:
         self.holding.discard(i)
         self.stuck[i] = False
         self.waits[i][st.k0] = now - (self.scheduled[i] if st.k0 == 0 else self.ready[i])
-        cut = self.cut_open(i, now + st.first_enter + EPS)
-        lo, hi = st.lo + now, st.hi + now
-        finite = np.isfinite(hi)
-        self._store(i, *occupied_blocks(self.zones, st.pieces[finite], lo[finite], hi[finite]))
-        if not finite.all():
-            key, b_lo, _ = occupied_blocks(self.zones, st.pieces[~finite], lo[~finite],
-                                           lo[~finite])
-            self.open[i] = self._store(i, key, b_lo, np.full(len(key), INF))
+        cut = self.claims.commit(i, st, now)
         self.status[i] = MOVING
         self.push(now + st.end, i)
         if cut is not None:
             self.wake(cut, now)
-
-    def cut_open(self, i: int, until: float) -> np.ndarray | None:
-        """End aircraft i's open-ended blocks at ``until``; the pieces they were on."""
-        batch = self.open[i]
-        if batch is None:
-            return None
-        batch.hi[:] = until
-        batch.top = until
-        self.open[i] = None
-        return batch.key
 
     def wake(self, pieces: np.ndarray, now: float) -> None:
         """Holding aircraft whose stretch touches ``pieces`` (sorted) check again now."""
@@ -359,8 +419,7 @@ class _Flight:
     def blockers(self, h: int) -> set[int]:
         """Aircraft whose open-ended blocks lie on h's stretch."""
         st = self.stretch[h]
-        return {o for o, batch in enumerate(self.open)
-                if batch is not None and o != h and st is not None and batch.touches(st.pieces)}
+        return set() if st is None else self.claims.blockers(h, st.pieces)
 
     def find_cycles(self, i: int, now: float) -> None:
         """Remove the stuck aircraft on a cycle of waits reachable from i (see module doc)."""
@@ -385,7 +444,7 @@ class _Flight:
         self.status[i], self.stuck[i] = REMOVED, False
         self.deadlocked[i] = True
         self.version[i] += 1
-        cut = self.cut_open(i, now + EPS)
+        cut = self.claims.cut_open(i, now + EPS)
         if cut is not None:
             self.wake(cut, now)
 
@@ -456,13 +515,9 @@ def fly_reactive(zones: ConflictZones, model: TimeModel,
     flight = _Flight(zones, model, flown, scheduled, drawn.start_delay_s, factors,
                      after_arrival)
     if fixed_blocks is not None:
-        flight.add_fixed(fixed_blocks)
+        flight.claims.add_fixed(fixed_blocks)
     if ops is not None:
-        for g, ref in enumerate(ops.table_keys()[1:]):  # one owner per arrival runway
-            flight.add_fixed(ops.landing_windows(only_ref=ref), owner=-2 - g)
-            for i in range(n):
-                if ops.table_key(i) == ref:
-                    flight.exempt[i].add(-2 - g)
+        add_landings(flight.claims, ops)
     flight.run()
     legs = [flight.flown(i) for i in range(n)]
     traj = build_trajectories(model.graph, [r[:k] for r, k in zip(flown, legs, strict=True)],
