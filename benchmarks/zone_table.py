@@ -44,8 +44,12 @@ def main() -> None:
                         help="simulate.noise.speed_deviation of the noise methods")
     parser.add_argument("--policy", default=None,
                         help="a traffic policy (train artifact folder): adds its rows "
-                             "traffic_policy and traffic_policy_noise; every method then flies "
-                             "the graph as the policy prepares it")
+                             "traffic_policy[_shield][_noise] (those listed in --methods, or "
+                             "all four); every method then flies the graph as the policy "
+                             "prepares it")
+    parser.add_argument("--max-taxi", type=float, default=None,
+                        help="fly the traffic policy with this traffic.max_taxi_s (seconds "
+                             "after ready before an aircraft is cut; default: as trained)")
     parser.add_argument("--out", default=None, help="also write the table as CSV here")
     parser.add_argument("--block", default="traffic",
                         help="docs/results.md block to write or check (traffic, traffic_lfpg, ...)")
@@ -59,7 +63,7 @@ def main() -> None:
         from pipeline.artifacts import ArtifactStore
         from pipeline.rl.policy import load_policy
         from pipeline.traffic.traffic_train import as_agent
-        from pipeline.traffic.zone_experiment import AGENT_METHODS
+        from pipeline.traffic.zone_experiment import with_agent_methods
 
         folder = Path(args.policy).resolve()
         policy = load_policy(ArtifactStore(folder.parents[1]), str(folder))
@@ -67,8 +71,9 @@ def main() -> None:
         if agent is None:
             parser.error(f"{folder} is not a traffic policy (airground train "
                          "configs/traffic.yaml writes one)")
+        agent.max_taxi_s = args.max_taxi
         graph = policy.prepare_graph(graph.net, label=args.airport)
-        methods += [m for m in AGENT_METHODS if m not in methods]
+        methods = with_agent_methods(methods)
     sim = SimulateConfig(pairs=args.pairs, seed=args.seed, horizon_s=3600.0, noise=NoiseConfig(
         start_delay_mean_s=args.start_delay, speed_deviation=args.speed_dev))
     cfg = ZonesConfig(pbs_time_limit_s=args.pbs_limit)

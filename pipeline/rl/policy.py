@@ -366,7 +366,7 @@ def rollout(policy: Policy, graph_or_tables: StateGraph | TaxiTables, pairs: np.
     ap = tables.airports[0]
     if cost_optimal is None:
         states, dests = _starts(ap, pairs)
-        with _one_thread():
+        with one_thread():
             cost_optimal = run_batch(oracle_act, tables, states, dests, 1.0).cost
     return _frame(ap.graph, ap.state_offset, pairs, run, cost_optimal)
 
@@ -391,7 +391,7 @@ def run_pairs(policy: Policy, tables: TaxiTables, pairs: np.ndarray, *, greedy: 
     states, dests = _starts(ap, pairs)
     _check_pairs(tables, ap, pairs, dests.numpy() - ap.dest_offset)
     gen = torch.Generator().manual_seed(seed)
-    with _one_thread():
+    with one_thread():
         return run_batch(lambda obs: policy.act(obs, greedy, gen), tables, states, dests, alpha,
                          sp_nodes=None if n_optimal is None else torch.as_tensor(n_optimal))
 
@@ -407,7 +407,7 @@ def _starts(ap: Any, pairs: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
 
 
 @contextlib.contextmanager
-def _one_thread() -> Iterator[None]:
+def one_thread() -> Iterator[None]:
     """Small tensors: one thread is faster and deterministic."""
     threads = torch.get_num_threads()
     torch.set_num_threads(1)

@@ -79,7 +79,7 @@ from pipeline.traffic.operations import ROLE_NAMES, runway_incursions
 from pipeline.traffic.separation import detect_encounters, summarize_encounters
 from pipeline.traffic.tracks import flight_names, named_features, sample_tracks, with_flights
 from pipeline.traffic.trajectory import Trajectories, build_trajectories
-from pipeline.traffic.zone_experiment import AGENT_METHODS, plan_sample, zone_table
+from pipeline.traffic.zone_experiment import plan_sample, with_agent_methods, zone_table
 from pipeline.traffic.zone_search import TimeModel, delays_s, free_flow_s
 from pipeline.traffic.zones import ConflictZones, zones_for
 
@@ -203,12 +203,12 @@ def experiment_table(zones: ConflictZones, routes: RouteTable, sim: SimulateConf
     ``route_fn``: the shared rows' routes (:func:`route_function`); ``cache_dir``: where
     finished chunks are kept, one folder per size (a re-run of an interrupted
     ``simulate --samples`` re-plans only the rest). ``agent``: a traffic-aware policy
-    (:func:`pipeline.traffic.traffic_train.as_agent`), whose rows ``traffic_policy``
-    and ``traffic_policy_noise`` are added to ``simulate.methods``.
+    (:func:`pipeline.traffic.traffic_train.as_agent`), whose rows
+    (:func:`~pipeline.traffic.zone_experiment.with_agent_methods`) are added to
+    ``simulate.methods``.
     """
-    methods: list[str] = list(sim.methods)
-    if agent is not None:
-        methods += [m for m in AGENT_METHODS if m not in methods]
+    methods: list[str] = with_agent_methods(sim.methods) if agent is not None else list(
+        sim.methods)
     parts = []
     for n in sim.sizes:
         traffic = draw_traffic(routes, n, sim.samples, sim, seed=sim.seed + n)

@@ -75,7 +75,8 @@ table judge like any planner's plan.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 import torch
@@ -91,7 +92,9 @@ from pipeline.traffic.experiment import Traffic
 from pipeline.traffic.multi_env import AGENTS, set_agent_specs
 from pipeline.traffic.noise import draw_noise
 from pipeline.traffic.operations import ARRIVAL, DEPARTURE, runway_pieces
+from pipeline.traffic.reactive import Claims, add_landings, make_stretch
 from pipeline.traffic.trajectory import Trajectories, build_trajectories
+from pipeline.traffic.zone_search import EPS, ZoneTable
 from pipeline.traffic.zones import ConflictZones, waiting_allowed
 
 WAIT, DECIDE, MOVE, HOLD, DONE = range(5)
@@ -377,6 +380,10 @@ class TrafficEnv(EnvBase):
         self.p_along0 = z(shape, dtype=torch.float64)
         self.p_still0 = torch.ones(shape, dtype=torch.bool)
         self.legs_max = legs_max
+        self.shield = cfg.shield
+        self.deadlocked = z(shape, dtype=torch.bool)   # removed from a wait cycle (shield)
+        if self.shield:
+            self._shield_init()
         if record:
             self.leg_state = torch.full((e, n, legs_max), -1, dtype=torch.int64)
             self.leg_wait = z((e, n, legs_max), dtype=torch.float64)
@@ -470,6 +477,9 @@ class TrafficEnv(EnvBase):
             self.n_legs[rows] = 0
             self.arrived_at[rows] = math.nan
             self.last_t[rows] = sched
+        self.deadlocked[rows] = False
+        if self.shield:
+            self._shield_start(rows)
         self._advance(rows)
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
@@ -501,6 +511,8 @@ class TrafficEnv(EnvBase):
         deciding = self.phase == DECIDE
         allowed = self._mask.gather(-1, action[..., None])[..., 0]
         action = torch.where(allowed, action, torch.full_like(action, 2 * k))
+        if self.shield:
+            action = self._shield_act(action, deciding)
         self.decisions += deciding.long()
         hold = deciding & (action == 2 * k)
         move = deciding & ~hold
@@ -510,15 +522,19 @@ class TrafficEnv(EnvBase):
             self.stops += new_stop.long()
             reward -= cfg.reward_stop * new_stop.float()
             self.phase[hold] = HOLD
-            self.t_next[hold] = self.clock[:, None].expand_as(hold)[hold] + cfg.hold_s
+            until = self.clock[:, None].expand_as(hold)[hold] + cfg.hold_s
+            if self.shield:  # every move blocked until a known time: hold until then
+                until = torch.maximum(until, self._blocked_until[hold])
+            self.t_next[hold] = until
             h_e, h_i = torch.nonzero(hold, as_tuple=True)
             st = self.state[h_e, h_i]
             seg = w.seg_of[st]
             at_end = torch.where(seg >= 0, w.seg_len[seg.clamp(min=0)],
                                  torch.zeros_like(self.clock[h_e]))
             self._remember(h_e, h_i, w.path(st, at_end, torch.zeros_like(at_end),
-                                            self.dest[h_e, h_i], self.clock[h_e], cfg.hold_s))
-            self.held[hold] += cfg.hold_s
+                                            self.dest[h_e, h_i], self.clock[h_e],
+                                            until - self.clock[h_e]))
+            self.held[hold] += until - self.clock[h_e]
             self.holding_run |= hold
         if move.any():
             idx = torch.nonzero(move)
@@ -628,6 +644,9 @@ class TrafficEnv(EnvBase):
             if trunc.any():
                 r -= (weight * self._ctg[pending] * trunc).float()
                 sub_e, sub_i = torch.nonzero(trunc, as_tuple=True)
+                if self.shield:
+                    for e_, i_ in zip(pending[sub_e].tolist(), sub_i.tolist(), strict=True):
+                        self._release(e_, i_, float(self.clock[e_]))
                 self.truncated[pending[sub_e], sub_i] = True
                 self.phase[pending[sub_e], sub_i] = DONE
                 self.t_next[pending[sub_e], sub_i] = INF
@@ -762,6 +781,8 @@ class TrafficEnv(EnvBase):
         mask = torch.cat([moves, may_hold[:, None]], -1) & deciding[:, None]
         mask[:, 2 * k] |= ~mask.any(-1)                               # nothing else: hold
         self._mask[e_abs, i] = mask
+        if self.shield:
+            self._shield_mask(e_abs[deciding], i[deciding])
 
     def _runway_blocked(self, rows: torch.Tensor, r: torch.Tensor, i: torch.Tensor,
                         nxt: torch.Tensor, drive: torch.Tensor) -> torch.Tensor:
@@ -796,6 +817,201 @@ class TrafficEnv(EnvBase):
         others_inside = (w.blocked[mine[:, None], seg_all.clamp(min=0)] & (seg_all >= 0)
                          & self._on_area(e) & not_me).any(-1)
         return hit | (final & others_inside[:, None])
+
+    # --------------------------------------------------------------------------- the shield
+
+    def _shield_init(self) -> None:
+        w = self.world
+        tb = w.tables
+        table = ZoneTable(w.zones)
+        self._pieces, self._frac = table.state_pieces, table.state_frac
+        self._np_slots = tb.slots.numpy()
+        self._np_drive = _drive(tb).numpy()
+        self._np_head = tb.head_node.numpy()
+        self._np_seg = w.seg_of.numpy()
+        self._np_wait = w.wait_ok.numpy()
+        self._np_next = w.best_next.numpy()
+        self._np_best = w.best_drive.numpy()
+        self._np_factor = self.factor.numpy()   # a view: the episodes' noise as they start
+        e, n = self.phase.shape
+        self.claims: list[Claims | None] = [None] * e
+        self._ops: list[Any] = [None] * e
+        self._left: list[list[list[int]]] = [[[] for _ in range(n)] for _ in range(e)]
+        self._slow_run = torch.zeros((e, n), dtype=torch.bool)
+        # no move of the aircraft's is free before this (its forced hold lasts until then)
+        self._blocked_until = torch.full((e, n), -INF, dtype=torch.float64)
+        self._options: dict[tuple[int, int], dict[int, tuple[list[int], Any]]] = {}
+        self._stuck: list[dict[int, list[Any]]] = [{} for _ in range(e)]
+        # the stretches of each aircraft's moves from the node it stands at
+        self._made: dict[tuple[int, int], tuple[int, dict[int, tuple[list[int], Any]]]] = {}
+
+    def _shield_start(self, rows: torch.Tensor) -> None:
+        """New episodes' claims: the arrivals' landing windows (as the reactive layer's)."""
+        w, tr = self.world, self.pools[self.stage].traffic
+        for e in rows.tolist():
+            s = int(self.sample[e])
+            ops = tr.ops(w.zones, s, w.sim)
+            if ops is not None:  # a late arrival lands late: its window moves with it
+                ops = replace(ops, scheduled_s=self.ready[e].numpy().copy())
+            claims = Claims(w.zones, self.n_agents)
+            if ops is not None:
+                add_landings(claims, ops)
+            self.claims[e], self._ops[e] = claims, ops
+            self._left[e] = [[] for _ in range(self.n_agents)]
+            self._stuck[e] = {}
+            self._slow_run[e] = False
+            self._blocked_until[e] = -INF
+            for table in (self._options, self._made):
+                for key in [key for key in table if key[0] == e]:
+                    del table[key]
+
+    def _stretch(self, e: int, i: int, slot: int, slow: bool) -> tuple[list[int], Any]:
+        """The stretch a move starts: the slot's state, then the optimal route to the next
+        node where waiting is allowed (or the destination), at this speed and noise."""
+        st = int(self.state[e, i])
+        d, goal = int(self.dest[e, i]), int(self.dest_node[e, i])
+        fac = self._np_factor[e, i]
+        f_slow = self.cfg.slow_fraction if slow else 1.0
+        cur = int(self._np_slots[st, slot])
+        states = [cur]
+        durs = [float(self._np_drive[st, slot] / (np.float64(fac[self._np_seg[cur]]) * f_slow))]
+        dead = self._np_next.shape[1] - 1
+        while (self._np_head[cur] != goal and not self._np_wait[self._np_head[cur]]
+               and len(states) < self.legs_max):
+            nxt = int(self._np_next[d, cur])
+            if nxt == dead:
+                break
+            durs.append(float(self._np_best[d, cur]
+                              / (np.float64(fac[self._np_seg[nxt]]) * f_slow)))
+            states.append(nxt)
+            cur = nxt
+        final = bool(self._np_head[cur] == goal)
+        ops = self._ops[e]
+        after = ops.final_hold(i) if final and ops is not None else None
+        return states, make_stretch(self._pieces, self._frac, states, durs, [0.0] * len(states),
+                                    0, final, after)
+
+    def _slot_of(self, state: int, nxt: int) -> int:
+        return int(np.flatnonzero(self._np_slots[state] == nxt)[0])
+
+    def _shield_mask(self, es: torch.Tensor, is_: torch.Tensor) -> None:
+        """The deciding aircraft's masks through the claims: inside a committed stretch its
+        next leg; at a stretch's start only the moves whose stretch is free now."""
+        k = self.n_max
+        for e, i in zip(es.tolist(), is_.tolist(), strict=True):
+            row = self._mask[e, i]
+            left = self._left[e][i]
+            if left:
+                row[:] = False
+                row[2 * self._slot_of(int(self.state[e, i]), left[0])
+                    + int(self._slow_run[e, i])] = True
+                continue
+            claims, now = self.claims[e], float(self.clock[e])
+            assert claims is not None
+            options: dict[int, tuple[list[int], Any]] = {}
+            blocked: list[Any] = []
+            free_at: list[float] = []
+            stuck = True
+            here = int(self.state[e, i])
+            cache = self._made.get((e, i))
+            if cache is None or cache[0] != here:  # standing here: the same stretches
+                cache = self._made[(e, i)] = (here, {})
+            for a in torch.nonzero(row[:2 * k])[:, 0].tolist():
+                if a not in cache[1]:
+                    cache[1][a] = self._stretch(e, i, a // 2, a % 2 == 1)
+                states, stretch = cache[1][a]
+                t = claims.earliest(i, stretch, now)
+                if t <= now:
+                    options[a] = (states, stretch)
+                    continue
+                row[a] = False
+                free_at.append(t)
+                if t < INF:
+                    stuck = False
+                blocked.append(stretch)
+            self._options[(e, i)] = options
+            self._blocked_until[e, i] = -INF if options else min(
+                (t for t in free_at if t < INF), default=-INF)
+            if options:
+                self._stuck[e].pop(i, None)
+                continue
+            row[2 * k] = True   # nothing free: hold (at an arrival's exit: held in the air)
+            if stuck and blocked:
+                self._stuck[e][i] = blocked
+                self._find_cycles(e, i, now)
+            else:
+                self._stuck[e].pop(i, None)
+
+    def _find_cycles(self, e: int, i: int, now: float) -> None:
+        """Remove the aircraft of a cycle of waits on each other's open-ended claims (as the
+        reactive layer does): each one's every move is blocked by the next one's."""
+        import networkx as nx
+
+        claims = self.claims[e]
+        assert claims is not None
+
+        def blockers(h: int) -> set[int]:
+            stretches = self._stuck[e].get(h)
+            if not stretches or any(claims.earliest(h, st, now) < INF for st in stretches):
+                return set()
+            return set().union(*(claims.blockers(h, st.pieces) for st in stretches))
+
+        waits_for = nx.DiGraph()
+        todo, seen = [i], {i}
+        while todo:
+            h = todo.pop()
+            for o in blockers(h):
+                if o in self._stuck[e]:
+                    waits_for.add_edge(h, o)
+                    if o not in seen:
+                        seen.add(o)
+                        todo.append(o)
+        for group in nx.strongly_connected_components(waits_for):
+            if len(group) > 1:
+                for c in sorted(group):
+                    self._release(e, c, now)
+                    self.deadlocked[e, c] = True
+                    self.truncated[e, c] = True
+                    self.phase[e, c] = DONE
+                    self.t_next[e, c] = INF
+                    self._mask[e, c] = False
+                    self._mask[e, c, 2 * self.n_max] = True
+
+    def _release(self, e: int, i: int, now: float) -> None:
+        claims = self.claims[e]
+        if claims is not None:
+            claims.release(i, now + EPS)
+        self._stuck[e].pop(i, None)
+        self._left[e][i] = []
+
+    def _shield_act(self, action: torch.Tensor, deciding: torch.Tensor) -> torch.Tensor:
+        """Commit the stretches the deciding aircraft start, in aircraft order (one that
+        another's commit at the same instant blocked holds instead); inside a stretch, its
+        next leg."""
+        k = self.n_max
+        action = action.clone()
+        for e, i in torch.nonzero(deciding).tolist():
+            left = self._left[e][i]
+            if left:
+                action[e, i] = 2 * self._slot_of(int(self.state[e, i]), left.pop(0)) + int(
+                    self._slow_run[e, i])
+                continue
+            a = int(action[e, i])
+            option = self._options.pop((e, i), {}).get(a)
+            if a == 2 * k or option is None:
+                action[e, i] = 2 * k
+                continue
+            claims, now = self.claims[e], float(self.clock[e])
+            assert claims is not None
+            states, stretch = option
+            if claims.earliest(i, stretch, now) > now:
+                action[e, i] = 2 * k
+                continue
+            claims.commit(i, stretch, now)
+            self._left[e][i] = states[1:]
+            self._slow_run[e, i] = a % 2 == 1
+            self._stuck[e].pop(i, None)
+        return action
 
     def _out(self, reward: torch.Tensor | None) -> TensorDictBase:
         done = self.terminated | self.truncated

@@ -43,6 +43,7 @@ from pipeline.errors import UsageError
 from pipeline.network import load_network
 from pipeline.progress import ProgressCallback, no_progress
 from pipeline.rl.models import make_networks, mlp
+from pipeline.rl.policy import one_thread
 from pipeline.stages import TRAIN
 from pipeline.traffic.experiment import Traffic
 from pipeline.traffic.traffic_env import AGENTS, N_OWN, N_SLOT, Pool, TrafficEnv, World, obs_size
@@ -146,13 +147,13 @@ def traffic_signature(base: dict[str, Any], cfg: TrafficConfig, sim: SimulateCon
         "hidden": hidden, "critic": cfg.critic, "hold_s": cfg.hold_s,
         "slow_fraction": cfg.slow_fraction, "horizon_s": list(cfg.horizon_s),
         "runway_lookahead_s": cfg.runway_lookahead_s, "max_taxi_s": cfg.max_taxi_s,
-        "separation_m": sim.separation_m}}
+        "shield": cfg.shield, "separation_m": sim.separation_m}}
 
 
 def env_config(block: dict[str, Any]) -> TrafficConfig:
     """The ``traffic`` section a trained policy was trained with (its signature's block)."""
     return TrafficConfig().model_copy(update={k: block[k] for k in (
-        "hold_s", "slow_fraction", "horizon_s", "runway_lookahead_s", "max_taxi_s")
+        "hold_s", "slow_fraction", "horizon_s", "runway_lookahead_s", "max_taxi_s", "shield")
         if k in block})
 
 
@@ -308,20 +309,23 @@ def fly(actor: nn.Module, world: World, pool: Pool, cfg: TrafficConfig, samples:
     """Fly ``samples`` of ``pool`` (one episode each, batched); their trajectories.
 
     Returns the trajectories per sample, the env (its counters) and the wall seconds.
+    Flown on one thread (:func:`pipeline.rl.policy.one_thread`): the env's tensors are
+    small, and two threads on a busy 2-core machine were 8x slower.
     """
     samples = np.asarray(samples, np.int64)
     env = TrafficEnv(world, [pool], cfg, len(samples), record=True, observe_all=False)
     tic = time.perf_counter()
-    env.start_samples(torch.ones(len(samples), dtype=torch.bool), torch.from_numpy(samples))
-    td = env._out(None)
-    while not bool(td["done"].all()):
-        obs, mask = td[AGENTS, "observation"], td[AGENTS, "action_mask"]
-        logits = actor(obs).masked_fill(~mask, float("-inf"))
-        if greedy:
-            action = logits.argmax(-1)
-        else:
-            action = torch.distributions.Categorical(logits=logits).sample()
-        td = env.step(td.set((AGENTS, "action"), action))["next"]
+    with one_thread():
+        env.start_samples(torch.ones(len(samples), dtype=torch.bool), torch.from_numpy(samples))
+        td = env._out(None)
+        while not bool(td["done"].all()):
+            obs, mask = td[AGENTS, "observation"], td[AGENTS, "action_mask"]
+            logits = actor(obs).masked_fill(~mask, float("-inf"))
+            if greedy:
+                action = logits.argmax(-1)
+            else:
+                action = torch.distributions.Categorical(logits=logits).sample()
+            td = env.step(td.set((AGENTS, "action"), action))["next"]
     seconds = time.perf_counter() - tic
     return [env.trajectories(e, int(s)) for e, s in enumerate(samples)], env, seconds
 
@@ -354,6 +358,7 @@ class TrafficAgent:
 
     actor: nn.Module
     signature: dict[str, Any]
+    max_taxi_s: float | None = None  # fly with this traffic.max_taxi_s (default: as trained)
 
     def slots_for(self, graph: StateGraph) -> int:
         """Slots on ``graph``: the signature's, or all a node needs (the networks score
@@ -366,23 +371,33 @@ class TrafficAgent:
         return max(n, int(candidates_needed(graph).max(initial=1)))
 
     def fly_sample(self, zones: Any, traffic: Any, s: int, sim: SimulateConfig,
-                   noise: NoiseConfig | None = None) -> tuple[Any, float]:
-        """Sample ``s`` of ``traffic`` flown greedily (under ``noise``): trajectories, seconds."""
-        trajs, seconds = self.fly_samples(zones, traffic, np.array([s]), sim, noise)
-        return trajs[0], seconds
+                   noise: NoiseConfig | None = None, *, shield: bool | None = None
+                   ) -> tuple[Any, float, np.ndarray]:
+        """Sample ``s`` of ``traffic`` flown greedily (under ``noise``): trajectories,
+        seconds, the aircraft removed from a wait cycle (:meth:`fly_samples`)."""
+        trajs, seconds, removed = self.fly_samples(zones, traffic, np.array([s]), sim, noise,
+                                                   shield=shield)
+        return trajs[0], seconds, removed[0]
 
     def fly_samples(self, zones: Any, traffic: Any, samples: np.ndarray, sim: SimulateConfig,
-                    noise: NoiseConfig | None = None) -> tuple[list[Any], float]:
+                    noise: NoiseConfig | None = None, *, shield: bool | None = None
+                    ) -> tuple[list[Any], float, list[np.ndarray]]:
         """Samples ``samples`` of ``traffic`` flown together (one episode each), greedily.
 
         The noise is ``simulate.noise``'s draw for (seed, sample, aircraft), the one every
-        other method flies (paired). Returns the trajectories (``sample`` set) and the
-        seconds of flying (world building excluded).
+        other method flies (paired). ``shield``: fly through the reactive layer's claims
+        (``traffic.shield``; default: as trained). Returns the trajectories (``sample``
+        set), the seconds of flying (world building excluded) and per sample the aircraft
+        the shield removed from a wait cycle (bool [N]).
         """
         from dataclasses import replace
 
         samples = np.asarray(samples, np.int64)
         cfg = env_config(self.signature["traffic"])
+        if shield is not None:
+            cfg = cfg.model_copy(update={"shield": shield})
+        if self.max_taxi_s is not None:
+            cfg = cfg.model_copy(update={"max_taxi_s": self.max_taxi_s})
         part = Traffic(traffic.origin[samples], traffic.destination[samples],
                        traffic.scheduled_s[samples],
                        None if traffic.role is None else traffic.role[samples],
@@ -394,9 +409,10 @@ class TrafficAgent:
         noise = noise or NoiseConfig(start_delay_mean_s=0.0, speed_deviation=0.0)
         pool = Pool.of(part, zones.graph.net.n_segments, noise.start_delay_mean_s,
                        noise.speed_deviation, noise.seed, samples)
-        trajs, _, seconds = fly(self.actor, world, pool, cfg, np.arange(len(samples)))
-        return [replace(t, sample=np.full(t.n_aircraft, int(s)))
-                for t, s in zip(trajs, samples, strict=True)], seconds
+        trajs, env, seconds = fly(self.actor, world, pool, cfg, np.arange(len(samples)))
+        return ([replace(t, sample=np.full(t.n_aircraft, int(s)))
+                 for t, s in zip(trajs, samples, strict=True)], seconds,
+                [env.deadlocked[e].numpy().copy() for e in range(len(samples))])
 
 
 def as_agent(policy: Any) -> TrafficAgent | None:

@@ -14,8 +14,12 @@ comparison) and is judged by the same exact detector:
   the delays);
 - a traffic-aware policy (:mod:`pipeline.traffic.traffic_train`, ``simulate
   --policy`` one): ``traffic_policy`` without noise, ``traffic_policy_noise``
-  under it; its decisions are taken as it flies (``plan_ms_per_aircraft`` is its
-  flying time), and an aircraft it did not bring home counts in ``reached_share``.
+  under it, and the same shielded (``traffic_policy_shield``,
+  ``traffic_policy_shield_noise``: its moves filtered by the reactive layer's
+  claims, ``traffic.shield``; an aircraft removed from a wait cycle counts in
+  ``deadlocked_share``); its decisions are taken as it flies
+  (``plan_ms_per_aircraft`` is its flying time), and an aircraft it did not bring
+  home counts in ``reached_share``.
 
 Per sample: encounters per 100 movements, aircraft with a loss of separation
 (share), minimum distance, mean and 95th-percentile delay (free flow is the
@@ -61,7 +65,23 @@ from pipeline.traffic.zone_search import TimeModel, delays_s, free_flow_s
 from pipeline.traffic.zones import ConflictZones, waiting_allowed
 
 METHODS = ("shared", "fcfs", "sipp", "best_of_k", "pbs", "fcfs_open_loop", "reactive")
-AGENT_METHODS = ("traffic_policy", "traffic_policy_noise")  # need a traffic policy (agent=)
+# need a traffic policy (agent=); *_noise under simulate.noise, *_shield shielded
+AGENT_METHODS = ("traffic_policy", "traffic_policy_noise", "traffic_policy_shield",
+                 "traffic_policy_shield_noise")
+
+
+def with_agent_methods(methods: Sequence[str]) -> list[str]:
+    """``methods`` with a traffic policy's rows: every one of :data:`AGENT_METHODS`
+    unless some are listed (then only those)."""
+    out = list(methods)
+    if not any(m in AGENT_METHODS for m in out):
+        out += AGENT_METHODS
+    return out
+
+
+def agent_run(method: str) -> tuple[bool, bool]:
+    """Whether an agent method flies under noise, and whether shielded."""
+    return method.endswith("_noise"), "_shield" in method
 
 
 def sample_figures(zones: ConflictZones, traj: Trajectories, free_flow: np.ndarray,
@@ -186,9 +206,10 @@ def plan_sample(method: str, zones: ConflictZones, model: TimeModel, routes: Rou
         if agent is None:
             raise UsageError(f"method {method} flies a traffic-aware policy; pass simulate "
                              "--policy with one (airground train configs/traffic.yaml).")
-        traj, seconds = agent.fly_sample(zones, traffic, s, sim,
-                                         sim.noise if method == "traffic_policy_noise" else None)
-        return Flown(traj, seconds)
+        noisy, shield = agent_run(method)
+        traj, seconds, removed = agent.fly_sample(zones, traffic, s, sim,
+                                                  sim.noise if noisy else None, shield=shield)
+        return Flown(traj, seconds, removed if shield else None)
     if method == "shared":
         flown = (route_fn or routes.routes)(o, d)
         traj = build_trajectories(zones.graph, flown, t, sim, sample=np.full(len(o), s),
@@ -272,10 +293,12 @@ def _agent_flights(planning: _Planning, samples: tuple[int, int]) -> dict[str, l
         return out
     which = np.arange(*samples)
     for method in (m for m in planning.methods if m in AGENT_METHODS):
-        noise = planning.sim.noise if method == "traffic_policy_noise" else None
-        trajs, seconds = planning.agent.fly_samples(planning.zones, planning.traffic, which,
-                                                    planning.sim, noise)
-        out[method] = [Flown(t, seconds / len(which)) for t in trajs]
+        noisy, shield = agent_run(method)
+        trajs, seconds, removed = planning.agent.fly_samples(
+            planning.zones, planning.traffic, which, planning.sim,
+            planning.sim.noise if noisy else None, shield=shield)
+        out[method] = [Flown(t, seconds / len(which), r if shield else None)
+                       for t, r in zip(trajs, removed, strict=True)]
     return out
 
 
