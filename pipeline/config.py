@@ -310,11 +310,11 @@ class SimulateConfig(Section):
                              description="Aircraft per sample in the experiment table (per "
                              "hour with the default horizon_s).")
     methods: list[Literal["shared", "fcfs", "sipp", "best_of_k", "pbs", "fcfs_open_loop",
-                          "reactive", "traffic_policy", "traffic_policy_noise",
+                          "reactive", "reactive_chain", "traffic_policy", "traffic_policy_noise",
                           "traffic_policy_shield", "traffic_policy_shield_noise"]] = Field(
         ["shared", "fcfs", "sipp"], min_length=1,
         description="Ways of flying each sample in the experiment table (best_of_k and pbs "
-        "cost 8x and more; fcfs_open_loop, reactive and traffic_policy*_noise fly under "
+        "cost 8x and more; fcfs_open_loop, reactive[_chain] and traffic_policy*_noise fly under "
         "simulate.noise; traffic_policy* need --policy a traffic policy, all four added when "
         "none is listed; *_shield: its moves through the reactive layer's claims; see "
         "docs/results.md).")
@@ -496,10 +496,11 @@ class TrafficConfig(Section):
     max_taxi_s: float = Field(1800.0, gt=0, description="An aircraft not arrived this many "
                               "seconds after it was ready is truncated.")
     pool_samples: int = Field(128, ge=1, description="Traffic samples drawn per stage.")
-    shield: bool = Field(
-        False, description="Filter the agent's moves with the reactive layer's claims: at a "
-        "waiting point a move is allowed only when the stretch to the next one is free, and "
-        "the agent then drives that stretch (see docs/traffic_agents.md).")
+    shield: Literal["off", "stretch", "chain"] = Field(
+        "off", description="Filter the agent's moves with the reactive layer's claims: at a "
+        "waiting point a move is allowed only when the stretch to the next one is free "
+        "(chain: or that driven on through the next waiting points; the longest free one "
+        "is committed), and the agent then drives it (see docs/traffic_agents.md).")
     critic: Literal["ippo", "mappo"] = Field(
         "ippo", description="ippo: the value sees the aircraft's own observation; mappo: "
         "also the episode's (mean of every aircraft's own features).")

@@ -22,6 +22,16 @@ Rule
     part of the stretch's timing; an aircraft never stops elsewhere than at the
     start of a stretch.
 
+Chained (``chain=True``, the ``reactive_chain`` method)
+    At the start of a stretch the aircraft goes on the longest of its *chains* that
+    is free: the stretch, the stretch driven on through the next waiting point to the
+    one after, and so on to the destination. It drives a committed chain without
+    stopping, so the waiting points inside it are passed (finite claims), and only
+    the chain's end is held open-ended: the others see where it will really be, not
+    everywhere it might wait. It holds when no chain is free, and checks again at
+    the earliest time one is. Same safety argument (every claim checked against
+    every other when made).
+
 Exact, event-driven
     No clock step: an aircraft that finds its stretch blocked computes the
     earliest departure at which it would be free of every interval committed so
@@ -304,8 +314,9 @@ class _Flight:
 
     def __init__(self, zones: ConflictZones, model: TimeModel, routes: list[np.ndarray],
                  scheduled: np.ndarray, start_delay: np.ndarray, factors: list[np.ndarray],
-                 after_arrival: Sequence[tuple[np.ndarray, float] | None] | None):
-        self.zones, self.routes = zones, routes
+                 after_arrival: Sequence[tuple[np.ndarray, float] | None] | None,
+                 chain: bool = False):
+        self.zones, self.routes, self.chain = zones, routes, chain
         table = ZoneTable(zones)
         self.state_pieces, self.state_frac, self.wait_ok = (table.state_pieces, table.state_frac,
                                                             table.wait_ok)
@@ -320,6 +331,7 @@ class _Flight:
         self.bounds = [self._bounds(r) for r in routes]
         self.stretch_ix = [0] * n
         self.stretch: list[_Stretch | None] = [None] * n
+        self.chains: list[list[_Stretch] | None] = [None] * n  # what it may go on, shortest first
         self.status = [HOLD] * n
         self.ready = (scheduled + start_delay).tolist()
         self.scheduled = scheduled.tolist()
@@ -338,13 +350,20 @@ class _Flight:
         wait = self.wait_ok[route[:-1]]
         return [0, *(np.flatnonzero(wait) + 1).tolist(), len(route)]
 
-    def _make_stretch(self, i: int) -> _Stretch:
+    def _make_chains(self, i: int) -> list[_Stretch]:
+        """The stretch from where aircraft i stands, and (``chain``) it driven on through
+        each following waiting point: every one to the next one and the destination."""
         j = self.stretch_ix[i]
-        k0, k1 = self.bounds[i][j], self.bounds[i][j + 1]
-        final = k1 == len(self.routes[i])
-        return make_stretch(self.state_pieces, self.state_frac, self.routes[i][k0:k1].tolist(),
-                            self.dur[i][k0:k1], self.turn[i][k0:k1], k0, final,
-                            self.after[i] if final else None)
+        ends = self.bounds[i][j + 1:] if self.chain else self.bounds[i][j + 1:j + 2]
+        k0 = self.bounds[i][j]
+        out = []
+        for k1 in ends:
+            final = k1 == len(self.routes[i])
+            out.append(make_stretch(self.state_pieces, self.state_frac,
+                                    self.routes[i][k0:k1].tolist(), self.dur[i][k0:k1],
+                                    self.turn[i][k0:k1], k0, final,
+                                    self.after[i] if final else None))
+        return out
 
     def push(self, t: float, i: int) -> None:
         self.version[i] += 1
@@ -381,17 +400,21 @@ class _Flight:
             self.status[i] = DONE
             return
         self.status[i], self.ready[i] = HOLD, now
-        self.stretch_ix[i] += 1
+        assert st is not None
+        self.stretch_ix[i] = self.bounds[i].index(st.k1)
         self.stretch[i] = None
         self.attempt(i, now)
 
     def attempt(self, i: int, now: float) -> None:
-        st = self.stretch[i] or self._make_stretch(i)
-        self.stretch[i] = st
+        chains = self.chains[i] or self._make_chains(i)
+        self.chains[i] = chains
+        self.stretch[i] = chains[0]
         self.holding.add(i)
-        t = self.claims.earliest(i, st, now)
-        if t <= now:
-            self.commit(i, st, now)
+        times = [self.claims.earliest(i, st, now) for st in chains]
+        free = [k for k, t in enumerate(times) if t <= now]
+        t = min(times)
+        if free:
+            self.commit(i, chains[free[-1]], now)  # as far as it is free
         elif t < INF:
             self.stuck[i] = False
             self.push(t, i)
@@ -400,6 +423,7 @@ class _Flight:
             self.find_cycles(i, now)
 
     def commit(self, i: int, st: _Stretch, now: float) -> None:
+        self.stretch[i], self.chains[i] = st, None
         self.holding.discard(i)
         self.stuck[i] = False
         self.waits[i][st.k0] = now - (self.scheduled[i] if st.k0 == 0 else self.ready[i])
@@ -412,12 +436,12 @@ class _Flight:
     def wake(self, pieces: np.ndarray, now: float) -> None:
         """Holding aircraft whose stretch touches ``pieces`` (sorted) check again now."""
         for h in sorted(self.holding):
-            st = self.stretch[h]
-            if st is not None and _touches(pieces, st.pieces):
+            chains = self.chains[h]
+            if chains is not None and _touches(pieces, chains[-1].pieces):  # the longest
                 self.push(now, h)
 
     def blockers(self, h: int) -> set[int]:
-        """Aircraft whose open-ended blocks lie on h's stretch."""
+        """Aircraft whose open-ended blocks lie on h's stretch (the shortest it may go on)."""
         st = self.stretch[h]
         return set() if st is None else self.claims.blockers(h, st.pieces)
 
@@ -461,7 +485,7 @@ def fly_reactive(zones: ConflictZones, model: TimeModel,
                  *, sample: int = 0,
                  fixed_blocks: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
                  after_arrival: Sequence[tuple[np.ndarray, float] | None] | None = None,
-                 ops: RunwayOps | None = None) -> ReactiveResult:
+                 ops: RunwayOps | None = None, chain: bool = False) -> ReactiveResult:
     """Fly one sample's routes under noise with the reactive rule (see module doc).
 
     Parameters
@@ -489,6 +513,8 @@ def fly_reactive(zones: ConflictZones, model: TimeModel,
         holds at its exit beyond that is held in the air too, but that further move
         of its window is not re-checked (``runway_incursions`` on the result counts
         any overlap it causes).
+    chain
+        Go on the longest free chain of stretches (see module doc), not one stretch.
 
     Raises
     ------
@@ -513,7 +539,7 @@ def fly_reactive(zones: ConflictZones, model: TimeModel,
         # an arrival's start delay is a later landing, known beforehand (its new ETA)
         ops = replace(ops, scheduled_s=scheduled + drawn.start_delay_s)
     flight = _Flight(zones, model, flown, scheduled, drawn.start_delay_s, factors,
-                     after_arrival)
+                     after_arrival, chain)
     if fixed_blocks is not None:
         flight.claims.add_fixed(fixed_blocks)
     if ops is not None:

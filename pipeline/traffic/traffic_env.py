@@ -380,7 +380,10 @@ class TrafficEnv(EnvBase):
         self.p_along0 = z(shape, dtype=torch.float64)
         self.p_still0 = torch.ones(shape, dtype=torch.bool)
         self.legs_max = legs_max
-        self.shield = cfg.shield
+        if cfg.shield not in ("off", "stretch", "chain"):
+            raise ValueError(f"traffic.shield is {cfg.shield!r}; use off, stretch or chain.")
+        self.shield = cfg.shield != "off"
+        self._chain = cfg.shield == "chain"
         self.deadlocked = z(shape, dtype=torch.bool)   # removed from a wait cycle (shield)
         if self.shield:
             self._shield_init()
@@ -841,9 +844,9 @@ class TrafficEnv(EnvBase):
         # no move of the aircraft's is free before this (its forced hold lasts until then)
         self._blocked_until = torch.full((e, n), -INF, dtype=torch.float64)
         self._options: dict[tuple[int, int], dict[int, tuple[list[int], Any]]] = {}
-        self._stuck: list[dict[int, list[Any]]] = [{} for _ in range(e)]
-        # the stretches of each aircraft's moves from the node it stands at
-        self._made: dict[tuple[int, int], tuple[int, dict[int, tuple[list[int], Any]]]] = {}
+        self._stuck: list[dict[int, list[list[Any]]]] = [{} for _ in range(e)]
+        # the chains of each aircraft's moves from the node it stands at
+        self._made: dict[tuple[int, int], tuple[int, dict[int, list[tuple[list[int], Any]]]]] = {}
 
     def _shield_start(self, rows: torch.Tensor) -> None:
         """New episodes' claims: the arrivals' landing windows (as the reactive layer's)."""
@@ -865,9 +868,11 @@ class TrafficEnv(EnvBase):
                 for key in [key for key in table if key[0] == e]:
                     del table[key]
 
-    def _stretch(self, e: int, i: int, slot: int, slow: bool) -> tuple[list[int], Any]:
-        """The stretch a move starts: the slot's state, then the optimal route to the next
-        node where waiting is allowed (or the destination), at this speed and noise."""
+    def _chains(self, e: int, i: int, slot: int, slow: bool) -> list[tuple[list[int], Any]]:
+        """What a move may commit: the slot's state, then the optimal route to the next
+        node where waiting is allowed (or the destination), at this speed and noise; with
+        ``traffic.shield: chain`` also that driven on through each next waiting point to
+        the destination. Each as (states, occupancy), shortest first."""
         st = int(self.state[e, i])
         d, goal = int(self.dest[e, i]), int(self.dest_node[e, i])
         fac = self._np_factor[e, i]
@@ -876,8 +881,12 @@ class TrafficEnv(EnvBase):
         states = [cur]
         durs = [float(self._np_drive[st, slot] / (np.float64(fac[self._np_seg[cur]]) * f_slow))]
         dead = self._np_next.shape[1] - 1
-        while (self._np_head[cur] != goal and not self._np_wait[self._np_head[cur]]
-               and len(states) < self.legs_max):
+        ends = []
+        while self._np_head[cur] != goal and len(states) < self.legs_max:
+            if self._np_wait[self._np_head[cur]]:
+                ends.append(len(states))
+                if not self._chain:
+                    break
             nxt = int(self._np_next[d, cur])
             if nxt == dead:
                 break
@@ -885,18 +894,23 @@ class TrafficEnv(EnvBase):
                               / (np.float64(fac[self._np_seg[nxt]]) * f_slow)))
             states.append(nxt)
             cur = nxt
-        final = bool(self._np_head[cur] == goal)
+        if not ends or ends[-1] != len(states):
+            ends.append(len(states))
         ops = self._ops[e]
-        after = ops.final_hold(i) if final and ops is not None else None
-        return states, make_stretch(self._pieces, self._frac, states, durs, [0.0] * len(states),
-                                    0, final, after)
+        out = []
+        for m in ends:
+            final = bool(self._np_head[states[m - 1]] == goal)
+            after = ops.final_hold(i) if final and ops is not None else None
+            out.append((states[:m], make_stretch(self._pieces, self._frac, states[:m], durs[:m],
+                                                 [0.0] * m, 0, final, after)))
+        return out
 
     def _slot_of(self, state: int, nxt: int) -> int:
         return int(np.flatnonzero(self._np_slots[state] == nxt)[0])
 
     def _shield_mask(self, es: torch.Tensor, is_: torch.Tensor) -> None:
-        """The deciding aircraft's masks through the claims: inside a committed stretch its
-        next leg; at a stretch's start only the moves whose stretch is free now."""
+        """The deciding aircraft's masks through the claims: inside a committed stretch (or
+        chain) its next leg; at a stretch's start only the moves with a free one now."""
         k = self.n_max
         for e, i in zip(es.tolist(), is_.tolist(), strict=True):
             row = self._mask[e, i]
@@ -918,17 +932,18 @@ class TrafficEnv(EnvBase):
                 cache = self._made[(e, i)] = (here, {})
             for a in torch.nonzero(row[:2 * k])[:, 0].tolist():
                 if a not in cache[1]:
-                    cache[1][a] = self._stretch(e, i, a // 2, a % 2 == 1)
-                states, stretch = cache[1][a]
-                t = claims.earliest(i, stretch, now)
-                if t <= now:
-                    options[a] = (states, stretch)
+                    cache[1][a] = self._chains(e, i, a // 2, a % 2 == 1)
+                chains = cache[1][a]
+                times = [claims.earliest(i, st, now) for _, st in chains]
+                free = [m for m, t in enumerate(times) if t <= now]
+                if free:
+                    options[a] = chains[free[-1]]   # as far as it is free
                     continue
                 row[a] = False
-                free_at.append(t)
-                if t < INF:
+                free_at.extend(times)
+                if min(times) < INF:
                     stuck = False
-                blocked.append(stretch)
+                blocked.append([st for _, st in chains])
             self._options[(e, i)] = options
             self._blocked_until[e, i] = -INF if options else min(
                 (t for t in free_at if t < INF), default=-INF)
@@ -951,10 +966,13 @@ class TrafficEnv(EnvBase):
         assert claims is not None
 
         def blockers(h: int) -> set[int]:
-            stretches = self._stuck[e].get(h)
-            if not stretches or any(claims.earliest(h, st, now) < INF for st in stretches):
+            # still stuck (no chain of any move ever free), waiting on the open-ended claims
+            # on the shortest chain of each move
+            options = self._stuck[e].get(h)
+            if not options or any(claims.earliest(h, st, now) < INF for chains in options
+                                  for st in chains):
                 return set()
-            return set().union(*(claims.blockers(h, st.pieces) for st in stretches))
+            return set().union(*(claims.blockers(h, chains[0].pieces) for chains in options))
 
         waits_for = nx.DiGraph()
         todo, seen = [i], {i}

@@ -385,17 +385,18 @@ class TrafficAgent:
         """Samples ``samples`` of ``traffic`` flown together (one episode each), greedily.
 
         The noise is ``simulate.noise``'s draw for (seed, sample, aircraft), the one every
-        other method flies (paired). ``shield``: fly through the reactive layer's claims
-        (``traffic.shield``; default: as trained). Returns the trajectories (``sample``
-        set), the seconds of flying (world building excluded) and per sample the aircraft
-        the shield removed from a wait cycle (bool [N]).
+        other method flies (paired). ``shield``: True flies through the reactive layer's
+        chained claims (``traffic.shield: chain``), False without; default: as trained.
+        Returns the trajectories (``sample`` set), the seconds of flying (world building
+        excluded) and per sample the aircraft the shield removed from a wait cycle
+        (bool [N]).
         """
         from dataclasses import replace
 
         samples = np.asarray(samples, np.int64)
         cfg = env_config(self.signature["traffic"])
         if shield is not None:
-            cfg = cfg.model_copy(update={"shield": shield})
+            cfg = cfg.model_copy(update={"shield": "chain" if shield else "off"})
         if self.max_taxi_s is not None:
             cfg = cfg.model_copy(update={"max_taxi_s": self.max_taxi_s})
         part = Traffic(traffic.origin[samples], traffic.destination[samples],

@@ -11,7 +11,8 @@ comparison) and is judged by the same exact detector:
   ``fcfs_open_loop`` (the FCFS plan executed as planned) and ``reactive`` (the
   rule-based reactive layer, :mod:`pipeline.traffic.reactive`; its deadlocked
   aircraft, removed where they stand, count in ``deadlocked_share`` and not in
-  the delays);
+  the delays) and ``reactive_chain`` (the same going on the longest free chain
+  of stretches);
 - a traffic-aware policy (:mod:`pipeline.traffic.traffic_train`, ``simulate
   --policy`` one): ``traffic_policy`` without noise, ``traffic_policy_noise``
   under it, and the same shielded (``traffic_policy_shield``,
@@ -64,7 +65,8 @@ from pipeline.traffic.trajectory import Trajectories, build_trajectories
 from pipeline.traffic.zone_search import TimeModel, delays_s, free_flow_s
 from pipeline.traffic.zones import ConflictZones, waiting_allowed
 
-METHODS = ("shared", "fcfs", "sipp", "best_of_k", "pbs", "fcfs_open_loop", "reactive")
+METHODS = ("shared", "fcfs", "sipp", "best_of_k", "pbs", "fcfs_open_loop", "reactive",
+           "reactive_chain")
 # need a traffic policy (agent=); *_noise under simulate.noise, *_shield shielded
 AGENT_METHODS = ("traffic_policy", "traffic_policy_noise", "traffic_policy_shield",
                  "traffic_policy_shield_noise")
@@ -215,9 +217,10 @@ def plan_sample(method: str, zones: ConflictZones, model: TimeModel, routes: Rou
         traj = build_trajectories(zones.graph, flown, t, sim, sample=np.full(len(o), s),
                                   origins=o)
         return Flown(traj, time.perf_counter() - tic)
-    if method == "reactive":
+    if method in ("reactive", "reactive_chain"):
         fastest = [model.fastest_route(int(a), int(b)) for a, b in zip(o, d, strict=True)]
-        react = fly_reactive(zones, model, fastest, t, sim.noise, sample=s, ops=ops)
+        react = fly_reactive(zones, model, fastest, t, sim.noise, sample=s, ops=ops,
+                             chain=method == "reactive_chain")
         return Flown(react.traj, time.perf_counter() - tic, react.deadlocked)
     if method == "fcfs_open_loop":
         plan = plan_fcfs(zones, model, o, d, t, sample=s, cfg=cfg, ops=ops)

@@ -208,8 +208,9 @@ def test_noise_is_the_aircrafts_own():
 # --- LFPO at 70 movements per hour, under noise ------------------------------------------
 
 @pytest.mark.airports
+@pytest.mark.parametrize("chain", [False, True])
 def test_lfpo_reactive_flight_under_noise_is_separated_and_waits_only_where_allowed(
-        lfpo_graph, caplog):
+        lfpo_graph, caplog, chain):
     sim = SimulateConfig(pairs="operational",
                          noise=NoiseConfig(start_delay_mean_s=60.0, speed_deviation=0.1, seed=1))
     graph = lfpo_graph
@@ -220,7 +221,7 @@ def test_lfpo_reactive_flight_under_noise_is_separated_and_waits_only_where_allo
     plan = plan_fcfs(zones, model, o, d, t)
     open_loop = execute_open_loop(graph, plan.traj, sim=sim)
     assert len(detect_encounters(zones, open_loop)) > 0  # the noise does break the plan
-    res = fly(zones, model, o, d, t)
+    res = fly(zones, model, o, d, t, chain=chain)
     assert "still holding" not in caplog.text  # every deadlock was a cycle, found as it closed
     traj = res.traj
     assert detect_encounters(zones, traj).empty

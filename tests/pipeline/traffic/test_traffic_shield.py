@@ -37,7 +37,7 @@ from tests.pipeline.traffic.test_traffic_env import (
     _traffic,
 )
 
-SHIELD = TrafficConfig(shield=True)
+SHIELD = TrafficConfig(shield="chain")
 PROJECTION_M = 0.02
 
 
@@ -90,8 +90,8 @@ def test_any_policy_shielded_keeps_separation_at_lfpo_under_noise(lfpo_graph) ->
     for shield in (False, True):
         torch.manual_seed(0)
         actor = TrafficActor(Best(), n_max, 16)
-        flown[shield] = _fly(graph, traffic, actor, TrafficConfig(shield=shield), n_max, noise,
-                             greedy=False)
+        cfg = TrafficConfig(shield="chain" if shield else "off")
+        flown[shield] = _fly(graph, traffic, actor, cfg, n_max, noise, greedy=False)
     zones, blind, _ = flown[False]
     assert sum(len(detect_encounters(zones, t)) for t in blind) > 0
     zones, shielded, env = flown[True]
