@@ -216,15 +216,18 @@ def test_a_small_traffic_policy_beats_the_blind_one_on_a_grid() -> None:
     assert encounters(actor) < 0.8 * blind
 
 
-@pytest.mark.parametrize("critic", ["ippo", "mappo"])
-def test_ppo_runs_with_either_critic(critic: str) -> None:
+@pytest.mark.parametrize("critic, shield", [("ippo", "off"), ("mappo", "off"),
+                                            ("ippo", "chain")])
+def test_ppo_runs_with_either_critic(critic: str, shield: str) -> None:
     # a few PPO batches on the grid: rows with the PPO losses, and the centralised critic
-    # reads the episode's features (global_obs) through the same per-aircraft layout
+    # reads the episode's features (global_obs) through the same per-aircraft layout;
+    # shielded, the episodes run through the claims and keep separation
     cfg = Config()
     cfg = cfg.model_copy(update={
         "simulate": cfg.simulate.model_copy(update={"pairs": "random"}),
         "traffic": cfg.traffic.model_copy(update={
             "n_agents": 4, "num_envs": 4, "pool_samples": 8, "critic": critic,
+            "shield": shield,
             "stages": [TrafficStage(frames=2_000, per_hour=120.0)]}),
         "collector": cfg.collector.model_copy(update={"frames_per_batch": 512}),
         "loss": cfg.loss.model_copy(update={"mini_batch_size": 256, "ppo_epochs": 1})})
@@ -241,3 +244,5 @@ def test_ppo_runs_with_either_critic(critic: str) -> None:
     assert all("loss/critic" in r and np.isfinite(r["loss/critic"]) for r in rows)
     assert any(not torch.equal(a, b) for a, b in zip(before, critic_net.parameters(),
                                                        strict=True))
+    if shield != "off":
+        assert rows[-1]["eval/encounters_per_100"] == 0.0
