@@ -33,6 +33,19 @@ Actions (``2 * n_max + 1``)
     move: plus its own ``takeoff_s``), and a departure's line-up while another
     aircraft is inside that area. With nothing allowed, holding is allowed.
 
+Shield (``traffic.shield``: ``stretch`` or ``chain``; off by default)
+    Every policy's moves through the claims of the reactive layer
+    (:class:`~pipeline.traffic.reactive.Claims`): at its origin or a node where
+    waiting is allowed, a move is allowed only if the stretch it starts (the slot,
+    then the optimal route to the next waiting point or the destination) is free
+    now; ``chain``: or that driven on through the following waiting points, the
+    longest free one committed. The aircraft then drives what it committed without
+    stopping (the mask leaves its next leg only). With nothing free it holds, until
+    the earliest time something is free when that is known. Aircraft deciding at the
+    same instant commit in index order; cycles of aircraft blocked for ever by each
+    other's open-ended claims are removed (``deadlocked``), as the reactive layer
+    does. See docs/traffic_agents.md.
+
 Observation (``("agents", "observation")``, ``6 n_max + 6`` floats)
     Per slot (feature-major: each feature for every slot, then the next): the
     single-aircraft cost-to-go ratio (``ctg_ratio_v1``, -1 for an invalid
