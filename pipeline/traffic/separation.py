@@ -36,6 +36,7 @@ purpose (an independent check); do not merge the two.
 from __future__ import annotations
 
 from collections.abc import Callable
+from functools import cached_property
 
 import numpy as np
 import pandas as pd
@@ -173,57 +174,141 @@ def _chunk_intervals(zones: ConflictZones, m: MotionPieces, rows: np.ndarray,
                      advance: Callable[[int], None] = lambda probes: None) -> pd.DataFrame:
     """Sub-intervals below separation for the motion rows of some whole samples.
 
-    The probes are joined in slices of consecutive rows (at most ``_CHUNK_ROWS`` probes
-    each, against all rows); the pairs come out in the order one join of all the probes
-    gives (its second part re-sorted by real row, probe key, start, probe), so the
-    encounters do not depend on the slicing.
+    A probe (a row and one edge close to its edge, key ``(sample, that edge)``) pairs
+    with the rows of its key whose open time spans overlap its own; then one span starts
+    inside the other (two disjoint cases, see :class:`_Join`). The probes are cut in
+    slices of consecutive start times of at most ``_CHUNK_ROWS`` probes, and a slice is
+    joined only with the rows of its times, so its work and memory are its own. The pairs
+    come out in the order one join of all the probes gives (the first case by probe, the
+    second by row, probe start, probe), whatever the slicing: the order the join before
+    gave (its frozen copy: ``tests/pipeline/traffic/separation_before.py``).
     """
-    edge, t0, t1 = m.edge[rows], m.t0[rows], m.t1[rows]
-    fan = zones.edge_close_ptr[edge + 1] - zones.edge_close_ptr[edge]
-    n_pts = len(zones.lines.xy)
-    sample = m.sample[rows]
-    real_key = sample * n_pts + edge
-    first, second = [], []
-    before = np.cumsum(fan) - fan  # probes of the rows before each row
-    for lo, hi in _slices(fan, _CHUNK_ROWS):
-        advance(int(fan[lo:hi].sum()))
-        f = fan[lo:hi]
-        probe = lo + np.repeat(np.arange(hi - lo), f)
+    join = _Join(zones, m, rows)
+    slices = [(lo, hi) for lo, hi in _slices(join.fan[join.by_start], _CHUNK_ROWS) if hi > lo]
+    reaching = _rows_reaching(slices, join.rank0, join.rank1, join.by_start)
+    parts = []
+    for (lo, hi), q in zip(slices, reaching, strict=True):
+        advance(int(join.fan[join.by_start[lo:hi]].sum()))
+        parts.append(join.pairs(join.by_start[lo:hi], q))
+    (a_i, a_j, a_n), (b_i, b_j, b_n) = (
+        [np.concatenate([p[case][c] for p in parts] or [np.zeros(0, np.int64)])
+         for c in range(3)] for case in range(2))
+    a_order = np.argsort(a_n, kind="stable")  # a probe's rows are already in (start, row)
+    b_order = np.lexsort((b_n, join.rank0[b_i], b_j))
+    i = np.concatenate([a_i[a_order], b_i[b_order]])
+    j = np.concatenate([a_j[a_order], b_j[b_order]])
+    return _solve(zones.separation_m, m, rows[i], rows[j])
+
+
+_Pairs = tuple[np.ndarray, np.ndarray, np.ndarray]  # probing row, probed row, probe number
+
+
+class _Join:
+    """The motion rows of some whole samples, ranked once for the probe join.
+
+    Keys and times are replaced by their ranks (exact), and a row's composite is
+    ``(key rank, start rank)`` as one integer. A probe pairs with a row of its key
+    when the row starts in the probe's ``[t0, t1)`` (the rows sorted by composite,
+    searched by the probes) or the probe starts in the row's ``(t0, t1)`` (the probes
+    of a slice sorted, searched by the rows reaching into its times).
+    """
+
+    def __init__(self, zones: ConflictZones, m: MotionPieces, rows: np.ndarray):
+        self.zones, self.n_pts = zones, len(zones.lines.xy)
+        self.edge, self.t0, self.t1 = m.edge[rows], m.t0[rows], m.t1[rows]
+        self.sample, self.aircraft = m.sample[rows], m.aircraft[rows]
+        self.fan = zones.edge_close_ptr[self.edge + 1] - zones.edge_close_ptr[self.edge]
+        self.before = np.cumsum(self.fan) - self.fan  # a row's first probe number
+        self.keys, key_rank = np.unique(self.sample * self.n_pts + self.edge,
+                                        return_inverse=True)
+        times = np.unique(np.concatenate([self.t0, self.t1]))
+        self.width = np.int64(len(times))
+        self.rank0, self.rank1 = np.searchsorted(times, self.t0), np.searchsorted(times,
+                                                                                  self.t1)
+        self.comp0 = key_rank * self.width + self.rank0
+        self.comp1 = key_rank * self.width + self.rank1
+        self.by_start = np.argsort(self.rank0, kind="stable")
+        self.start_sorted = self.rank0[self.by_start]
+
+    @cached_property
+    def all_starts(self) -> _Starts:
+        """All rows sorted by composite (built when a slice first needs it)."""
+        return _Starts(self.comp0)
+
+    def probes(self, r: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The probes of rows ``r`` whose key some row has: row, number, key rank."""
+        f = self.fan[r]
+        probe = np.repeat(r, f)
         at = np.arange(len(probe)) - np.repeat(np.cumsum(f) - f, f)
-        probe_edge = zones.edge_close_idx[zones.edge_close_ptr[edge][probe] + at]
-        probe_key = sample[probe] * n_pts + probe_edge
-        (a_i, a_j), (b_i, b_j) = _overlap_join(probe_key, t0[probe], t1[probe], real_key, t0,
-                                               t1)
-        first.append((probe[a_i], a_j))
-        second.append((probe[b_i], b_j, probe_key[b_i], int(before[lo]) + b_i))
-    i = np.concatenate([p[0] for p in first] + [p[0] for p in second])
-    j = np.concatenate([p[1] for p in first] + [p[1] for p in second])
-    if len(second) > 1:  # the second part in one join's order
-        n_a = sum(len(p[0]) for p in first)
-        b_i, b_j = i[n_a:], j[n_a:]
-        key, gidx = (np.concatenate([p[k] for p in second]) for k in (2, 3))
-        order = np.lexsort((gidx, t0[b_i], key, b_j))
-        i[n_a:], j[n_a:] = b_i[order], b_j[order]
-    pi, rj = rows[i], rows[j]  # motion rows of the probing and the probed aircraft
-    keep = m.aircraft[pi] < m.aircraft[rj]
-    return _solve(zones.separation_m, m, pi[keep], rj[keep])
+        zones = self.zones
+        key = self.sample[probe] * self.n_pts + zones.edge_close_idx[
+            zones.edge_close_ptr[self.edge[probe]] + at]
+        rank = np.minimum(np.searchsorted(self.keys, key), len(self.keys) - 1)
+        found = self.keys[rank] == key
+        return probe[found], self.before[probe[found]] + at[found], rank[found]
+
+    def pairs(self, r: np.ndarray, reaching: np.ndarray) -> tuple[_Pairs, _Pairs]:
+        """Pairs ``a < b`` of the probes of rows ``r`` (sorted by start), by case."""
+        probe, number, rank = self.probes(r)
+        comp0 = rank * self.width + self.rank0[probe]
+        lo, hi = np.searchsorted(self.start_sorted, [self.rank0[r[0]], self.rank1[r].max()])
+        if hi - lo <= 4 * len(r):  # the rows starting in the slice's times (cache-friendly)
+            window = np.sort(self.by_start[lo:hi])
+            a_p, a_s = _Starts(self.comp0[window]).within(
+                comp0, rank * self.width + self.rank1[probe], right_open=True)
+            a_j = window[a_s]
+        else:  # a long span in the slice: all rows
+            a_p, a_j = self.all_starts.within(comp0, rank * self.width + self.rank1[probe],
+                                              right_open=True)
+        b_q, b_p = _Starts(comp0).within(self.comp0[reaching], self.comp1[reaching],
+                                         right_open=False)
+        out = []
+        for p, j in ((a_p, a_j), (b_p, reaching[b_q])):
+            i = probe[p]
+            ok = (np.maximum(self.t0[i], self.t0[j]) < np.minimum(self.t1[i], self.t1[j])) & (
+                self.aircraft[i] < self.aircraft[j])
+            out.append((i[ok], j[ok], number[p][ok]))
+        return out[0], out[1]
 
 
-def _overlap_join(key_p: np.ndarray, p0: np.ndarray, p1: np.ndarray, key_r: np.ndarray,
-                  r0: np.ndarray, r1: np.ndarray
-                  ) -> tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]:
-    """Pairs (probe i, real j) with equal keys and open time spans overlapping.
+def _rows_reaching(slices: list[tuple[int, int]], rank0: np.ndarray, rank1: np.ndarray,
+                   by_start: np.ndarray) -> list[np.ndarray]:
+    """For each slice of the rows sorted by start, the rows (ascending) that a probe
+    of the slice can start inside: those starting before its last start and ending
+    after its first (times as ranks)."""
+    if not slices:
+        return []
+    first = rank0[by_start[[lo for lo, _ in slices]]]
+    last = rank0[by_start[[hi - 1 for _, hi in slices]]]
+    k_lo = np.searchsorted(last, rank0, side="right")
+    k_hi = np.searchsorted(first, rank1, side="left") - 1
+    count = np.maximum(k_hi - k_lo + 1, 0)
+    row = np.repeat(np.arange(len(rank0)), count)
+    k = np.repeat(k_lo, count) + (np.arange(len(row)) - np.repeat(np.cumsum(count) - count,
+                                                                    count))
+    order = np.argsort(k, kind="stable")
+    row, bounds = row[order], np.searchsorted(k[order], np.arange(len(slices) + 1))
+    return [row[bounds[s]:bounds[s + 1]] for s in range(len(slices))]
 
-    In an overlapping pair one span starts inside the other: real starts in
-    ``[p0, p1)`` (search the reals sorted by key, start), or probe starts in
-    ``(r0, r1)`` (search the probes); the two cases are disjoint and come back
-    apart: ``(i, j)`` of the first (by probe), then of the second (by real).
-    """
-    a_i, a_j = _starts_within(key_p, p0, p1, key_r, r0, right_open=True)
-    b_j, b_i = _starts_within(key_r, r0, r1, key_p, p0, right_open=False)
-    a_ok = np.maximum(p0[a_i], r0[a_j]) < np.minimum(p1[a_i], r1[a_j])
-    b_ok = np.maximum(p0[b_i], r0[b_j]) < np.minimum(p1[b_i], r1[b_j])
-    return (a_i[a_ok], a_j[a_ok]), (b_i[b_ok], b_j[b_ok])
+
+class _Starts:
+    """Rows sorted once by an integer composite (key rank, start rank), for window search."""
+
+    def __init__(self, comp: np.ndarray):
+        self.order = np.argsort(comp, kind="stable")
+        self.comp = comp[self.order]
+
+    def within(self, q0: np.ndarray, q1: np.ndarray, *, right_open: bool
+               ) -> tuple[np.ndarray, np.ndarray]:
+        """Pairs (query q, row s) with ``comp[s]`` in ``[q0, q1)`` (``(q0, q1)`` unless
+        ``right_open``), by query, then as sorted (composite, row)."""
+        lo = np.searchsorted(self.comp, q0, side="left" if right_open else "right")
+        hi = np.searchsorted(self.comp, q1, side="left")
+        count = np.maximum(hi - lo, 0)
+        q = np.repeat(np.arange(len(q0)), count)
+        pos = np.repeat(lo, count) + (np.arange(len(q)) - np.repeat(np.cumsum(count) - count,
+                                                                      count))
+        return q, self.order[pos]
 
 
 def _slices(fan: np.ndarray, limit: int) -> list[tuple[int, int]]:
@@ -239,31 +324,6 @@ def _slices(fan: np.ndarray, limit: int) -> list[tuple[int, int]]:
     bounds = [*cuts.tolist(), len(fan)]
     return [(lo, hi) for lo, hi in zip(bounds[:-1], bounds[1:], strict=True) if hi > lo] or [
         (0, len(fan))]
-
-
-def _starts_within(key_q: np.ndarray, q0: np.ndarray, q1: np.ndarray, key_s: np.ndarray,
-                   s0: np.ndarray, *, right_open: bool) -> tuple[np.ndarray, np.ndarray]:
-    """Pairs (query q, row s) with equal keys and ``s0`` in ``[q0, q1)`` (or ``(q0, q1)``).
-
-    Exact: keys and times are replaced by their ranks among all values, and one
-    integer composite (key rank, time rank) is searched.
-    """
-    if len(key_q) == 0 or len(key_s) == 0:
-        return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    times = np.unique(np.concatenate([q0, q1, s0]))
-    keys = np.unique(np.concatenate([key_q, key_s]))
-    width = np.int64(len(times))
-    comp_s = np.searchsorted(keys, key_s) * width + np.searchsorted(times, s0)
-    order = np.argsort(comp_s, kind="stable")
-    comp_s = comp_s[order]
-    kq = np.searchsorted(keys, key_q) * width
-    lo = np.searchsorted(comp_s, kq + np.searchsorted(times, q0),
-                         side="left" if right_open else "right")
-    hi = np.searchsorted(comp_s, kq + np.searchsorted(times, q1), side="left")
-    count = np.maximum(hi - lo, 0)
-    q = np.repeat(np.arange(len(key_q)), count)
-    pos = np.repeat(lo, count) + (np.arange(len(q)) - np.repeat(np.cumsum(count) - count, count))
-    return q, order[pos]
 
 
 def _solve(sep: float, m: MotionPieces, i: np.ndarray, j: np.ndarray) -> pd.DataFrame:
