@@ -116,7 +116,7 @@ def main() -> None:
             stable=("airport", "movements / h", "method", "samples", "unsolved"),
             note=f"Means per sample over {args.samples} seeded samples (95 % half-widths "
                  "after ±); every method on the same traffic; encounters by the exact "
-                 "detector; fcfs_open_loop, reactive and traffic_policy_noise under noise "
+                 "detector; fcfs_open_loop, reactive[_chain] and traffic_policy*_noise under noise "
                  "(start delay mean "
                  f"{args.start_delay:g} s, speed ±{100 * args.speed_dev:g} %).")
     planned = table[table["method"].isin(["fcfs", "sipp", "best_of_k", "pbs"])]

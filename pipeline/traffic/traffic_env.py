@@ -40,8 +40,9 @@ Shield (``traffic.shield``: ``stretch`` or ``chain``; off by default)
     then the optimal route to the next waiting point or the destination) is free
     now; ``chain``: or that driven on through the following waiting points, the
     longest free one committed. The aircraft then drives what it committed without
-    stopping (the mask leaves its next leg only). With nothing free it holds, until
-    the earliest time something is free when that is known. Aircraft deciding at the
+    stopping (the mask leaves its next leg only, at go speed: slow is the first leg's).
+    With nothing free it holds, until the earliest time something is free when that is
+    known. Aircraft deciding at the
     same instant commit in index order; cycles of aircraft blocked for ever by each
     other's open-ended claims are removed (``deadlocked``), as the reactive layer
     does. See docs/traffic_agents.md.
@@ -853,7 +854,6 @@ class TrafficEnv(EnvBase):
         self.claims: list[Claims | None] = [None] * e
         self._ops: list[Any] = [None] * e
         self._left: list[list[list[int]]] = [[[] for _ in range(n)] for _ in range(e)]
-        self._slow_run = torch.zeros((e, n), dtype=torch.bool)
         # no move of the aircraft's is free before this (its forced hold lasts until then)
         self._blocked_until = torch.full((e, n), -INF, dtype=torch.float64)
         self._options: dict[tuple[int, int], dict[int, tuple[list[int], Any]]] = {}
@@ -875,15 +875,15 @@ class TrafficEnv(EnvBase):
             self.claims[e], self._ops[e] = claims, ops
             self._left[e] = [[] for _ in range(self.n_agents)]
             self._stuck[e] = {}
-            self._slow_run[e] = False
             self._blocked_until[e] = -INF
             for table in (self._options, self._made):
                 for key in [key for key in table if key[0] == e]:
                     del table[key]
 
     def _chains(self, e: int, i: int, slot: int, slow: bool) -> list[tuple[list[int], Any]]:
-        """What a move may commit: the slot's state, then the optimal route to the next
-        node where waiting is allowed (or the destination), at this speed and noise; with
+        """What a move may commit: the slot's state (at go or slow speed), then the optimal
+        route at go speed to the next node where waiting is allowed (or the destination),
+        under the aircraft's noise; with
         ``traffic.shield: chain`` also that driven on through each next waiting point to
         the destination. Each as (states, occupancy), shortest first."""
         st = int(self.state[e, i])
@@ -903,8 +903,7 @@ class TrafficEnv(EnvBase):
             nxt = int(self._np_next[d, cur])
             if nxt == dead:
                 break
-            durs.append(float(self._np_best[d, cur]
-                              / (np.float64(fac[self._np_seg[nxt]]) * f_slow)))
+            durs.append(float(self._np_best[d, cur] / np.float64(fac[self._np_seg[nxt]])))
             states.append(nxt)
             cur = nxt
         if not ends or ends[-1] != len(states):
@@ -930,8 +929,7 @@ class TrafficEnv(EnvBase):
             left = self._left[e][i]
             if left:
                 row[:] = False
-                row[2 * self._slot_of(int(self.state[e, i]), left[0])
-                    + int(self._slow_run[e, i])] = True
+                row[2 * self._slot_of(int(self.state[e, i]), left[0])] = True  # at go speed
                 continue
             claims, now = self.claims[e], float(self.clock[e])
             assert claims is not None
@@ -1024,8 +1022,7 @@ class TrafficEnv(EnvBase):
         for e, i in torch.nonzero(deciding).tolist():
             left = self._left[e][i]
             if left:
-                action[e, i] = 2 * self._slot_of(int(self.state[e, i]), left.pop(0)) + int(
-                    self._slow_run[e, i])
+                action[e, i] = 2 * self._slot_of(int(self.state[e, i]), left.pop(0))
                 continue
             a = int(action[e, i])
             option = self._options.pop((e, i), {}).get(a)
@@ -1040,7 +1037,6 @@ class TrafficEnv(EnvBase):
                 continue
             claims.commit(i, stretch, now)
             self._left[e][i] = states[1:]
-            self._slow_run[e, i] = a % 2 == 1
             self._stuck[e].pop(i, None)
         return action
 
