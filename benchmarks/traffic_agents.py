@@ -1,6 +1,6 @@
 """The traffic policy on training-sized episodes, blind and shielded (issue 11).
 
-    python benchmarks/traffic_agents.py --policy ARTIFACT_FOLDER [--per-hour 60,70]
+    python benchmarks/traffic_agents.py --policy ARTIFACT_FOLDER [...] [--per-hour 60,70]
         [--samples 16] [--aircraft 8] [--write-results | --check-results]
 
 Held-out operational samples of ``--aircraft`` aircraft at each density (the
@@ -17,8 +17,9 @@ one on the same samples and noise (paired):
 Figures per way (the planners' table's, per sample, averaged): encounters per 100
 movements (exact detector, 95 % half-width), mean delay of the aircraft home,
 aircraft home within ``traffic.max_taxi_s``, runway incursions and forbidden waits
-per sample, aircraft removed from a wait cycle, and milliseconds of flying per
-decision.
+per sample, aircraft removed from a wait cycle, the share of decisions where more
+than one action was allowed (the others are forced: nothing but a hold, or the next
+leg of a committed chain), and milliseconds of flying per decision.
 """
 
 from __future__ import annotations
@@ -75,22 +76,13 @@ def flown(actor: torch.nn.Module, world: World, pool: Pool, cfg, sim: SimulateCo
     return {**rows.mean().to_dict(),
             "ci": float(1.96 * rate.std(ddof=1) / np.sqrt(len(rate))),
             "removed": float(env.deadlocked.float().mean()),
-            "ms_per_decision": 1000.0 * seconds / max(int(env.decisions.sum()), 1)}
+            "ms_per_decision": 1000.0 * seconds / max(int(env.decisions.sum()), 1),
+            "choice_share": float(env.choices.sum()) / max(int(env.decisions.sum()), 1)}
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--policy", required=True, help="a traffic policy (train artifact)")
-    parser.add_argument("--airport", default="LFPO")
-    parser.add_argument("--per-hour", default="60,70")
-    parser.add_argument("--samples", type=int, default=16)
-    parser.add_argument("--aircraft", type=int, default=8)
-    parser.add_argument("--seed", type=int, default=7919, help="traffic seed (held out)")
-    parser.add_argument("--start-delay", type=float, default=30.0)
-    parser.add_argument("--speed-dev", type=float, default=0.1)
-    add_arguments(parser)
-    args = parser.parse_args()
-    folder = Path(args.policy).resolve()
+def policy_rows(parser: argparse.ArgumentParser, args: argparse.Namespace, folder: Path
+                ) -> list[dict[str, str]]:
+    """The four ways of one traffic policy at every density (module doc)."""
     policy = load_policy(ArtifactStore(folder.parents[1]), str(folder))
     agent = as_agent(policy)
     if agent is None:
@@ -118,7 +110,7 @@ def main() -> None:
                       f"home {100 * got['reached_share']:.1f} %, "
                       f"{got['ms_per_decision']:.2f} ms / decision", flush=True)
                 rows.append({"airport": args.airport, "movements / h": f"{per_hour:g}",
-                             "way": way,
+                             "policy": folder.name, "way": way,
                              "encounters / 100": f"{got['encounters_per_100']:.2f} ± "
                                                  f"{got['ci']:.2f}",
                              "delay mean s": f"{got['delay_mean_s']:.1f}",
@@ -126,13 +118,33 @@ def main() -> None:
                              "runway incursions": f"{got.get('runway_incursions', 0.0):.2f}",
                              "forbidden waits": f"{got['forbidden_waits']:.2f}",
                              "removed (wait cycles)": f"{100 * got['removed']:.1f} %",
+                             "decisions with a choice": f"{100 * got['choice_share']:.1f} %",
                              "ms / decision": f"{got['ms_per_decision']:.2f}"})
+    return rows
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--policy", required=True, nargs="+",
+                        help="traffic policies (train artifact folders)")
+    parser.add_argument("--airport", default="LFPO")
+    parser.add_argument("--per-hour", default="60,70")
+    parser.add_argument("--samples", type=int, default=16)
+    parser.add_argument("--aircraft", type=int, default=8)
+    parser.add_argument("--seed", type=int, default=7919, help="traffic seed (held out)")
+    parser.add_argument("--start-delay", type=float, default=30.0)
+    parser.add_argument("--speed-dev", type=float, default=0.1)
+    add_arguments(parser)
+    args = parser.parse_args()
+    rows = []
+    for one in args.policy:
+        rows += policy_rows(parser, args, Path(one).resolve())
     publish(args, "traffic_short", rows, list(rows[0]),
-            stable=("airport", "movements / h", "way"),
+            stable=("airport", "movements / h", "policy", "way"),
             note=f"{args.samples} held-out operational samples of {args.aircraft} aircraft "
                  f"per density (seed {args.seed}), noise: start delay mean "
-                 f"{args.start_delay:g} s, speed ±{100 * args.speed_dev:g} %; policy "
-                 f"{folder.name}; encounters by the exact detector (95 % half-width); delay "
+                 f"{args.start_delay:g} s, speed ±{100 * args.speed_dev:g} %; encounters by "
+                 "the exact detector (95 % half-width); delay "
                  "over the aircraft that got home.")
 
 

@@ -383,6 +383,7 @@ class TrafficEnv(EnvBase):
         self.encounters = z(shape, dtype=torch.int64)
         self.stops = z(shape, dtype=torch.int64)
         self.decisions = z(shape, dtype=torch.int64)
+        self.choices = z(shape, dtype=torch.int64)   # decisions with more than one allowed
         self.factor = torch.ones((e, n, world.graph.net.n_segments), dtype=torch.float32)
         self._obs = z((e, n, obs_size(k)), dtype=torch.float32)
         self._mask = z((e, n, self.n_actions), dtype=torch.bool)
@@ -461,6 +462,7 @@ class TrafficEnv(EnvBase):
         self.encounters[rows] = 0
         self.stops[rows] = 0
         self.decisions[rows] = 0
+        self.choices[rows] = 0
         self.factor[rows] = pool.factor[s]
         self.sample[rows] = s
         self.p_state[rows] = -1
@@ -531,6 +533,7 @@ class TrafficEnv(EnvBase):
         if self.shield:
             action = self._shield_act(action, deciding)
         self.decisions += deciding.long()
+        self.choices += (deciding & (self._mask.sum(-1) > 1)).long()
         hold = deciding & (action == 2 * k)
         move = deciding & ~hold
         weight = cfg.reward_time_per_min / 60.0
