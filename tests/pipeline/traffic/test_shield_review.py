@@ -20,6 +20,7 @@ import torch
 from pipeline.config import NoiseConfig, SimulateConfig, TrafficConfig
 from pipeline.cost_model import StateGraph
 from pipeline.rl.policy import one_thread
+from pipeline.rl.slots import candidates_needed
 from pipeline.router import RouteTable
 from pipeline.traffic.experiment import Traffic, draw_traffic
 from pipeline.traffic.operations import ARRIVAL, DEPARTURE, NONE
@@ -66,16 +67,20 @@ def _require(condition: bool, what: str) -> None:
 class Uniform(torch.nn.Module):
     """A random policy: every allowed action alike (sampled)."""
 
+    def __init__(self, n_max: int = N_MAX):
+        super().__init__()
+        self.n_max = n_max
+
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        return torch.zeros((*obs.shape[:-1], 2 * N_MAX + 1))
+        return torch.zeros((*obs.shape[:-1], 2 * self.n_max + 1))
 
 
 def _fly(graph: StateGraph, traffic: Traffic, actor: torch.nn.Module, cfg: TrafficConfig,
-         sim: SimulateConfig = SIM, noise: NoiseConfig | None = None, greedy: bool = True
-         ) -> tuple[ConflictZones, list[Trajectories], TrafficEnv]:
+         sim: SimulateConfig = SIM, noise: NoiseConfig | None = None, greedy: bool = True,
+         n_max: int = N_MAX) -> tuple[ConflictZones, list[Trajectories], TrafficEnv]:
     zones = ConflictZones.build(graph, sim.separation_m)
     world = World.build("REVIEW", graph, zones, traffic.destination.ravel(), traffic.refs, sim,
-                        N_MAX)
+                        n_max)
     noise = noise or NoiseConfig(start_delay_mean_s=0.0, speed_deviation=0.0)
     pool = Pool.of(traffic, graph.net.n_segments, noise.start_delay_mean_s,
                    noise.speed_deviation, noise.seed)
@@ -112,6 +117,37 @@ def test_a_truncation_mid_leg_frees_the_claims_of_a_leg_the_trajectory_still_dri
              "A is truncated inside its first leg, which ends after B is ready")
     _require(float(traj.start_s[1]) < a_exit, "B starts while A's recorded leg goes on")
     assert _losses(graph, zones, traj) == (0, 0)
+
+
+@pytest.mark.xfail(**HOLE, reason="the same truncation at LFPO, default traffic.max_taxi_s: "
+                   "a departure truncated on its last leg releases its take-off claim, its "
+                   "trajectory still reaches the line-up, and another departure lines up "
+                   "inside that take-off")
+def test_at_lfpo_a_departure_truncated_on_its_last_leg_keeps_its_runway(lfpo_graph) -> None:
+    graph = lfpo_graph
+    sim = SimulateConfig(pairs="operational", horizon_s=900.0)
+    traffic = draw_traffic(RouteTable(graph), 20, 1, sim, seed=12)
+    noise = NoiseConfig(start_delay_mean_s=60.0, speed_deviation=0.1, seed=2)
+    n_max = int(candidates_needed(graph).max(initial=1))
+    torch.manual_seed(2)
+    zones, trajs, env = _fly(graph, traffic, Uniform(n_max), TrafficConfig(shield="chain"), sim,
+                             noise, greedy=False, n_max=n_max)
+    traj, dest = trajs[0], traffic.destination[0]
+    departures = np.flatnonzero(traffic.role[0] == DEPARTURE)
+    cut = [int(i) for i in departures if env.truncated[0, i] and traj.destination[i] == dest[i]]
+    _require(len(cut) > 0, "a departure truncated on its last leg (its trajectory lines up)")
+    _require(_losses(graph, zones, traj, sim) == (0, 0), "60 m separation itself holds")
+    ops = traffic.ops(zones, 0, sim)
+    _require(ops is not None, "runway traffic")
+    bad = runway_violations(traj.legs_frame(graph), graph.net.segments, ops.role,
+                            [ops.ref_of(i) for i in range(traffic.n_aircraft)],
+                            traj.start_s.copy(), takeoff_s=sim.takeoff_s,
+                            landing_s=sim.landing_s, final_approach_s=sim.final_approach_s)
+    # a departure truncated elsewhere never lined up: the checker would take the end of its
+    # last leg for a take-off (the checker's blind spot, not the shield's)
+    never = [int(i) for i in departures if env.truncated[0, i] and traj.destination[i] != dest[i]]
+    bad = bad[~bad["user"].isin(never)]
+    assert bad.empty, bad.groupby(["user", "intruder"])["t_s"].agg(["min", "max"])
 
 
 def _turning_pair(turn_delay_s: float) -> list[tuple[int, int, int]]:
