@@ -150,6 +150,28 @@ def test_at_lfpo_a_departure_truncated_on_its_last_leg_keeps_its_runway(lfpo_gra
     assert bad.empty, bad.groupby(["user", "intruder"])["t_s"].agg(["min", "max"])
 
 
+@pytest.mark.xfail(**HOLE, reason="the same truncation at LFPO, default traffic.max_taxi_s, "
+                   "stretch rule: two slow aircraft truncated mid-leg drive on in their "
+                   "trajectories after their claims are gone, one 27 m behind the other")
+def test_at_lfpo_random_policies_truncated_mid_leg_keep_separation(lfpo_graph) -> None:
+    graph = lfpo_graph
+    sim = SimulateConfig(pairs="operational", horizon_s=600.0)
+    traffic = draw_traffic(RouteTable(graph), 20, 1, sim, seed=45)
+    noise = NoiseConfig(start_delay_mean_s=30.0, speed_deviation=0.15, seed=5)
+    n_max = int(candidates_needed(graph).max(initial=1))
+    torch.manual_seed(5)
+    zones, trajs, env = _fly(graph, traffic, Uniform(n_max), TrafficConfig(shield="stretch"),
+                             sim, noise, greedy=False, n_max=n_max)
+    traj = trajs[0]
+    last = traj.first_leg + traj.n_legs - 1
+    deadline = env.ready[0].numpy() + TrafficConfig().max_taxi_s
+    cut = env.truncated[0].numpy() & (traj.n_legs > 0) & (traj.t_exit[last] > deadline)
+    found = detect_encounters(zones, traj)
+    pair = cut[found["a"].to_numpy()] | cut[found["b"].to_numpy()]
+    _require(bool(pair.all()), "each loss has an aircraft truncated inside its last recorded leg")
+    assert _losses(graph, zones, traj, sim) == (0, 0)
+
+
 def _turning_pair(turn_delay_s: float) -> list[tuple[int, int, int]]:
     """A turns at the centre of the cross (W -> C -> N), B crosses it straight (E -> C -> W)
     ready 0 .. 30 s after A; the losses (exact, sampled) of each flight."""
