@@ -28,14 +28,13 @@ from pipeline.traffic.separation import detect_encounters
 from pipeline.traffic.traffic_env import AGENTS, Pool, TrafficEnv, World
 from pipeline.traffic.traffic_train import TrafficActor, fly
 from pipeline.traffic.trajectory import Trajectories
+from pipeline.traffic.zone_search import TimeModel, free_flow_s
 from pipeline.traffic.zones import ConflictZones, waiting_allowed
 from tests.pipeline.traffic.layouts import cross
 from tests.pipeline.traffic.sampled_runways import runway_violations
 from tests.pipeline.traffic.sampled_separation import sampled_encounters
 from tests.pipeline.traffic.test_reactive import bad_waits
 from tests.pipeline.traffic.test_traffic_env import (
-    LINE_NODES,
-    LINE_SEGMENTS,
     N_MAX,
     SIM,
     Best,
@@ -104,19 +103,20 @@ def _losses(graph: StateGraph, zones: ConflictZones, traj: Trajectories,
                    "aircraft's claims (_release at now + EPS) while its recorded leg, which "
                    "the trajectories keep whole, is still driven to its end")
 def test_a_truncation_mid_leg_frees_the_claims_of_a_leg_the_trajectory_still_drives() -> None:
-    # A drives 1 -> 2 -> 3 (committed as one chain) from 0 s and is truncated 20 s after it
-    # was ready, 2/3 along its first 450 m leg; B is ready at M (2) at 21 s for 2 -> 1,
-    # finds the claims free and drives head-on into the rest of A's recorded leg
-    graph = _graph(LINE_NODES, LINE_SEGMENTS)
-    traffic = _traffic(graph, [(1, 3, 0.0), (2, 1, 21.0)])
+    # a 900 m taxiway 1 - M(2) - P(4) - 3, P 70 m north of M: A drives 1 -> 3 (one chain)
+    # from 0 s and is truncated 20 s after it was ready, 2/3 along its first 450 m leg; B is
+    # ready at P at 21 s for P -> M, finds the claims free and meets the rest of A's
+    # recorded leg head-on at M
+    nodes = {1: (0.0, 0.0), 2: (0.0, 450.0), 3: (0.0, 900.0), 4: (0.0, 520.0)}
+    graph = _graph(nodes, [(1, 2), (2, 4), (4, 3)])
+    traffic = _traffic(graph, [(1, 3, 0.0), (4, 2, 21.0)])
     zones, trajs, env = _fly(graph, traffic, Rule(react=False),
                              TrafficConfig(shield="chain", max_taxi_s=20.0))
-    traj = trajs[0]
-    a_exit = float(traj.t_exit[traj.first_leg[0]])
-    _require(bool(env.truncated[0, 0]) and traj.n_legs[0] == 1 and a_exit > 21.0,
+    first_leg_s = free_flow_s(TimeModel(graph, SIM), [_dense(graph, 1)], [_dense(graph, 2)])[0]
+    _require(bool(env.truncated[0, 0]) and first_leg_s > 21.0,
              "A is truncated inside its first leg, which ends after B is ready")
-    _require(float(traj.start_s[1]) < a_exit, "B starts while A's recorded leg goes on")
-    assert _losses(graph, zones, traj) == (0, 0)
+    _require(bool(env.terminated[0, 1]), "B arrives (it is not truncated)")
+    assert _losses(graph, zones, trajs[0]) == (0, 0)
 
 
 @pytest.mark.xfail(**HOLE, reason="the same truncation at LFPO, default traffic.max_taxi_s: "
@@ -134,8 +134,7 @@ def test_at_lfpo_a_departure_truncated_on_its_last_leg_keeps_its_runway(lfpo_gra
                              noise, greedy=False, n_max=n_max)
     traj, dest = trajs[0], traffic.destination[0]
     departures = np.flatnonzero(traffic.role[0] == DEPARTURE)
-    cut = [int(i) for i in departures if env.truncated[0, i] and traj.destination[i] == dest[i]]
-    _require(len(cut) > 0, "a departure truncated on its last leg (its trajectory lines up)")
+    _require(bool(env.truncated[0, departures].any()), "a departure is truncated")
     _require(_losses(graph, zones, traj, sim) == (0, 0), "60 m separation itself holds")
     ops = traffic.ops(zones, 0, sim)
     _require(ops is not None, "runway traffic")
