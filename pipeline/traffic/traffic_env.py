@@ -100,6 +100,7 @@ from torchrl.envs import EnvBase
 
 from pipeline.config import SimulateConfig, TrafficConfig
 from pipeline.cost_model import StateGraph
+from pipeline.errors import UsageError
 from pipeline.rl.env import observe_slots
 from pipeline.rl.scenarios import TaxiTables, build_tables
 from pipeline.traffic.experiment import Traffic
@@ -108,7 +109,7 @@ from pipeline.traffic.noise import draw_noise
 from pipeline.traffic.operations import ARRIVAL, DEPARTURE, runway_pieces
 from pipeline.traffic.reactive import Claims, add_landings, make_stretch
 from pipeline.traffic.trajectory import Trajectories, build_trajectories
-from pipeline.traffic.zone_search import EPS, ZoneTable
+from pipeline.traffic.zone_search import EPS, ZoneTable, occupied_blocks
 from pipeline.traffic.zones import ConflictZones, waiting_allowed
 
 WAIT, DECIDE, MOVE, HOLD, DONE = range(5)
@@ -395,6 +396,10 @@ class TrafficEnv(EnvBase):
         self.p_along0 = z(shape, dtype=torch.float64)
         self.p_still0 = torch.ones(shape, dtype=torch.bool)
         self.legs_max = legs_max
+        if world.sim.turn_delay_s > 0:
+            raise UsageError(f"the traffic env does not model simulate.turn_delay_s "
+                             f"({world.sim.turn_delay_s:g} s): its clock and the shield's claims "
+                             "would run ahead of the trajectories; set simulate.turn_delay_s=0.")
         if cfg.shield not in ("off", "stretch", "chain"):
             raise ValueError(f"traffic.shield is {cfg.shield!r}; use off, stretch or chain.")
         self.shield = cfg.shield != "off"
@@ -666,7 +671,7 @@ class TrafficEnv(EnvBase):
                 sub_e, sub_i = torch.nonzero(trunc, as_tuple=True)
                 if self.shield:
                     for e_, i_ in zip(pending[sub_e].tolist(), sub_i.tolist(), strict=True):
-                        self._release(e_, i_, float(self.clock[e_]))
+                        self._release(e_, i_, self._recorded_end(e_, i_))
                 self.truncated[pending[sub_e], sub_i] = True
                 self.phase[pending[sub_e], sub_i] = DONE
                 self.t_next[pending[sub_e], sub_i] = INF
@@ -965,11 +970,27 @@ class TrafficEnv(EnvBase):
                 self._stuck[e].pop(i, None)
                 continue
             row[2 * k] = True   # nothing free: hold (at an arrival's exit: held in the air)
+            self._hold_landing(e, i, now)
             if stuck and blocked:
                 self._stuck[e][i] = blocked
                 self._find_cycles(e, i, now)
             else:
                 self._stuck[e].pop(i, None)
+
+    def _hold_landing(self, e: int, i: int, now: float) -> None:
+        """An arrival held at its exit lands later: from its window's start its runway is
+        claimed open-ended, until it leaves the exit (its first commit cuts the claim)."""
+        claims, ops = self.claims[e], self._ops[e]
+        if (ops is None or claims is None or int(self.role[e, i]) != ARRIVAL
+                or bool(self.moved[e, i]) or claims.open[i] is not None):
+            return
+        held = ops.start_hold(i)
+        if held is None:
+            return
+        pieces, window = held
+        start = np.full(len(pieces), now - window)
+        key, lo, _ = occupied_blocks(self.world.zones, pieces, start, start)
+        claims.open[i] = claims.store(i, key, lo, np.full(len(key), INF))
 
     def _find_cycles(self, e: int, i: int, now: float) -> None:
         """Remove the aircraft of a cycle of waits on each other's open-ended claims (as the
@@ -1008,6 +1029,17 @@ class TrafficEnv(EnvBase):
                     self.t_next[e, c] = INF
                     self._mask[e, c] = False
                     self._mask[e, c, 2 * self.n_max] = True
+
+    def _recorded_end(self, e: int, i: int) -> float:
+        """Until when a truncated aircraft's trajectory still occupies the area: the end of
+        the leg it drives (recorded whole), plus its take-off roll if that leg lines it up;
+        now if it stands."""
+        if int(self.phase[e, i]) != MOVE:
+            return float(self.clock[e])
+        end = float(self.t_next[e, i])
+        lines_up = (int(self.role[e, i]) == DEPARTURE
+                    and int(self._np_head[int(self.state[e, i])]) == int(self.dest_node[e, i]))
+        return end + self.world.sim.takeoff_s if lines_up else end
 
     def _release(self, e: int, i: int, now: float) -> None:
         claims = self.claims[e]

@@ -3,12 +3,13 @@ keeps 60 m" can break.
 
 Every flight is judged from outside, by the exact detector and by the brute-force
 sampled checker (sampled_separation.py), runway use by the sampled runway checker.
-The holes found are ``xfail(strict=True, raises=AssertionError)``: the final
-assertion is the safety claim, and a scenario that is not what it says raises
-:class:`ScenarioError` instead (a real failure, not an expected one). The other
-tests are adversarial flights that found no hole and stay as coverage: random
-policies on a grid with waiting points (cycles removed), decisions at the same
-instant, episodes restarted on the same sample under other noise.
+The holes the review found are fixed and their demonstrations are regression tests
+(truncation inside a leg, an arrival held at its runway exit; turn delays are
+refused): the final assertion is the safety claim, and a scenario that is not what
+it says raises :class:`ScenarioError` instead. The other tests are adversarial
+flights that found no hole and stay as coverage: random policies on a grid with
+waiting points (cycles removed), decisions at the same instant, episodes restarted
+on the same sample under other noise.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ import torch
 
 from pipeline.config import NoiseConfig, SimulateConfig, TrafficConfig
 from pipeline.cost_model import StateGraph
+from pipeline.errors import UsageError
 from pipeline.rl.policy import one_thread
 from pipeline.rl.slots import candidates_needed
 from pipeline.router import RouteTable
@@ -45,7 +47,6 @@ from tests.pipeline.traffic.test_traffic_env import (
 )
 
 PROJECTION_M = 0.02  # the sampled checker's projection error over a few km
-HOLE = {"strict": True, "raises": AssertionError}
 
 
 @pytest.fixture(autouse=True)
@@ -99,9 +100,6 @@ def _losses(graph: StateGraph, zones: ConflictZones, traj: Trajectories,
 
 # ----------------------------------------------------------------------------- holes
 
-@pytest.mark.xfail(**HOLE, reason="truncation at traffic.max_taxi_s mid-leg releases the "
-                   "aircraft's claims (_release at now + EPS) while its recorded leg, which "
-                   "the trajectories keep whole, is still driven to its end")
 def test_a_truncation_mid_leg_frees_the_claims_of_a_leg_the_trajectory_still_drives() -> None:
     # a 900 m taxiway 1 - M(2) - P(4) - 3, P 70 m north of M: A drives 1 -> 3 (one chain)
     # from 0 s and is truncated 20 s after it was ready, 2/3 along its first 450 m leg; B is
@@ -119,39 +117,38 @@ def test_a_truncation_mid_leg_frees_the_claims_of_a_leg_the_trajectory_still_dri
     assert _losses(graph, zones, trajs[0]) == (0, 0)
 
 
-@pytest.mark.xfail(**HOLE, reason="the same truncation at LFPO, default traffic.max_taxi_s: "
-                   "a departure truncated on its last leg releases its take-off claim, its "
-                   "trajectory still reaches the line-up, and another departure lines up "
-                   "inside that take-off")
 def test_at_lfpo_a_departure_truncated_on_its_last_leg_keeps_its_runway(lfpo_graph) -> None:
     graph = lfpo_graph
     sim = SimulateConfig(pairs="operational", horizon_s=900.0)
-    traffic = draw_traffic(RouteTable(graph), 20, 1, sim, seed=12)
+    traffic = draw_traffic(RouteTable(graph), 20, 3, sim, seed=12)
     noise = NoiseConfig(start_delay_mean_s=60.0, speed_deviation=0.1, seed=2)
     n_max = int(candidates_needed(graph).max(initial=1))
     torch.manual_seed(2)
-    zones, trajs, env = _fly(graph, traffic, Uniform(n_max), TrafficConfig(shield="chain"), sim,
-                             noise, greedy=False, n_max=n_max)
-    traj, dest = trajs[0], traffic.destination[0]
-    departures = np.flatnonzero(traffic.role[0] == DEPARTURE)
-    _require(bool(env.truncated[0, departures].any()), "a departure is truncated")
-    _require(_losses(graph, zones, traj, sim) == (0, 0), "60 m separation itself holds")
-    ops = traffic.ops(zones, 0, sim)
-    _require(ops is not None, "runway traffic")
-    bad = runway_violations(traj.legs_frame(graph), graph.net.segments, ops.role,
-                            [ops.ref_of(i) for i in range(traffic.n_aircraft)],
-                            traj.start_s.copy(), takeoff_s=sim.takeoff_s,
-                            landing_s=sim.landing_s, final_approach_s=sim.final_approach_s)
-    # a departure truncated elsewhere never lined up: the checker would take the end of its
-    # last leg for a take-off (the checker's blind spot, not the shield's)
-    never = [int(i) for i in departures if env.truncated[0, i] and traj.destination[i] != dest[i]]
-    bad = bad[~bad["user"].isin(never)]
-    assert bad.empty, bad.groupby(["user", "intruder"])["t_s"].agg(["min", "max"])
+    # a short traffic.max_taxi_s: the random policy's departures are cut, some as they line up
+    zones, trajs, env = _fly(graph, traffic, Uniform(n_max),
+                             TrafficConfig(shield="chain", max_taxi_s=420.0), sim, noise,
+                             greedy=False, n_max=n_max)
+    lined_up = 0
+    for s, traj in enumerate(trajs):
+        dest = traffic.destination[s]
+        departures = np.flatnonzero(traffic.role[s] == DEPARTURE)
+        cut = [int(i) for i in departures if env.truncated[s, i]]
+        lined_up += sum(int(traj.destination[i] == dest[i]) for i in cut)
+        _require(_losses(graph, zones, traj, sim) == (0, 0), "60 m separation itself holds")
+        ops = traffic.ops(zones, s, sim)
+        _require(ops is not None, "runway traffic")
+        bad = runway_violations(traj.legs_frame(graph), graph.net.segments, ops.role,
+                                [ops.ref_of(i) for i in range(traffic.n_aircraft)],
+                                traj.start_s.copy(), takeoff_s=sim.takeoff_s,
+                                landing_s=sim.landing_s, final_approach_s=sim.final_approach_s)
+        # a departure truncated elsewhere never lined up: the checker would take the end of
+        # its last leg for a take-off (the checker's blind spot, not the shield's)
+        never = [i for i in cut if traj.destination[i] != dest[i]]
+        bad = bad[~bad["user"].isin(never)]
+        assert bad.empty, bad.groupby(["user", "intruder"])["t_s"].agg(["min", "max"])
+    _require(lined_up > 0, "a departure is truncated on the leg that lines it up")
 
 
-@pytest.mark.xfail(**HOLE, reason="the same truncation at LFPO, default traffic.max_taxi_s, "
-                   "stretch rule: two slow aircraft truncated mid-leg drive on in their "
-                   "trajectories after their claims are gone, one 27 m behind the other")
 def test_at_lfpo_random_policies_truncated_mid_leg_keep_separation(lfpo_graph) -> None:
     graph = lfpo_graph
     sim = SimulateConfig(pairs="operational", horizon_s=600.0)
@@ -188,14 +185,16 @@ def _turning_pair(turn_delay_s: float) -> list[tuple[int, int, int]]:
     return out
 
 
-@pytest.mark.parametrize("turn_delay_s", [
-    0.0, pytest.param(5.0, marks=pytest.mark.xfail(
-        **HOLE, reason="the env's clock and the shield's stretches (make_stretch turn=[0]) "
-        "leave out simulate.turn_delay_s, which the recorded trajectories add before each "
-        "turn: the flown aircraft is later than its claims"))])
-def test_turn_delays_are_in_the_claims(turn_delay_s: float) -> None:
-    flights = _turning_pair(turn_delay_s)
+def test_a_turning_and_a_crossing_aircraft_keep_separation() -> None:
+    flights = _turning_pair(0.0)
     assert [f for f in flights if f[1:] != (0, 0)] == []
+
+
+def test_turn_delays_are_refused() -> None:
+    # the env's clock and the shield's claims leave out simulate.turn_delay_s, which the
+    # trajectories add before each turn (the reviewed hole): refused with one line
+    with pytest.raises(UsageError, match=r"simulate\.turn_delay_s=0"):
+        _turning_pair(5.0)
 
 
 def _held_arrival() -> tuple[StateGraph, ConflictZones, Traffic, Trajectories]:
@@ -214,9 +213,6 @@ def _held_arrival() -> tuple[StateGraph, ConflictZones, Traffic, Trajectories]:
     return graph, zones, traffic, trajs[0]
 
 
-@pytest.mark.xfail(**HOLE, reason="an arrival the shield holds at its runway exit (held in "
-                   "the air) lands later than the landing window claimed at its ready time; "
-                   "nothing claims the moved window, and a departure takes off inside it")
 def test_an_arrival_held_at_its_exit_keeps_the_runway_clear_of_others() -> None:
     graph, zones, traffic, traj = _held_arrival()
     _require(float(traj.start_s[1]) > 205.0, "A is held at its exit (longer than a hold)")
