@@ -306,17 +306,20 @@ class RunwayOps:
         order = np.asarray(order, np.int64)
         return order[np.argsort(self.role[order] != ARRIVAL, kind="stable")]
 
-    def uses(self, start_s: np.ndarray, arrival_s: np.ndarray) -> pd.DataFrame:
+    def uses(self, start_s: np.ndarray, arrival_s: np.ndarray,
+             reached: np.ndarray | None = None) -> pd.DataFrame:
         """The take-off rolls and landing windows of the sample:
         ``aircraft, runway, kind, lo_s, hi_s``.
 
         A landing window ends when the arrival leaves its exit: at its scheduled
-        start, later when it was held in the air (:meth:`held_s`).
+        start, later when it was held in the air (:meth:`held_s`). A departure takes
+        off on arriving, if it ``reached`` its line-up entry (default: every one; one
+        removed or cut short on the way never lines up).
         """
         rows = []
         for i in np.flatnonzero(self.role != NONE).tolist():
             if self.role[i] == DEPARTURE:
-                if np.isfinite(arrival_s[i]):
+                if np.isfinite(arrival_s[i]) and (reached is None or reached[i]):
                     rows.append((i, int(self.runway[i]), "take_off", float(arrival_s[i]),
                                  float(arrival_s[i] + self.sim.takeoff_s)))
             else:
@@ -351,21 +354,24 @@ def _cached_pieces(zones: ConflictZones, ref: str) -> np.ndarray:
     return pieces
 
 
-def runway_incursions(zones: ConflictZones, traj: Trajectories, ops: RunwayOps | None
-                      ) -> pd.DataFrame:
+def runway_incursions(zones: ConflictZones, traj: Trajectories, ops: RunwayOps | None,
+                      destination: np.ndarray | None = None) -> pd.DataFrame:
     """Aircraft inside a piece blocked by another's runway occupancy, meanwhile.
 
     One row per (runway user, intruder, occupancy): ``a`` (the user), ``b``,
     ``runway`` (its ref), ``kind`` (``take_off`` / ``landing``), ``start_s, end_s``
     (the overlap). Arrivals on one runway do not intrude on each other's landing
-    window (the approach spaces them). ``traj`` is one sample's trajectories.
+    window (the approach spaces them). ``traj`` is one sample's trajectories;
+    ``destination``: the planned ones, so that a departure whose trajectory ends
+    elsewhere (removed from a deadlock, cut short) does not take off.
     """
     from pipeline.traffic.zone_search import ZoneTable, fan_out
 
     cols = ["a", "b", "runway", "kind", "start_s", "end_s"]
     if ops is None:
         return pd.DataFrame(columns=cols)
-    uses = ops.uses(traj.start_s, traj.arrival_s)
+    reached = None if destination is None else traj.destination == np.asarray(destination)
+    uses = ops.uses(traj.start_s, traj.arrival_s, reached)
     if uses.empty:
         return pd.DataFrame(columns=cols)
     leg, piece, t0, t1 = ZoneTable(zones).occupancy_rows(traj)

@@ -268,7 +268,7 @@ def simulate_traffic(zones: ConflictZones, traffic: Traffic, routes: RouteTable,
                                       for m, t in flights.items()}
     encounters = pd.concat([_named(f).assign(method=m) for m, f in found.items()],
                            ignore_index=True)
-    incursions = pd.concat([_named(runway_incursions(zones, t, ops)).assign(method=m)
+    incursions = pd.concat([_named(runway_incursions(zones, t, ops, dest)).assign(method=m)
                             for m, t in flights.items()], ignore_index=True)
     free = free_flow_s(model, origin, dest)
     aircraft = _aircraft_table(graph, traffic, optimal, flown, reached, shared, planned, free)

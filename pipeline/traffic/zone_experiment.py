@@ -131,9 +131,10 @@ def sample_figures(zones: ConflictZones, traj: Trajectories, free_flow: np.ndarr
     }
     if ops is not None:
         held = ops.arrival_holds_s(traj.start_s)
-        uses = ops.uses(traj.start_s, traj.arrival_s)
+        uses = ops.uses(traj.start_s, traj.arrival_s, reached if destination is not None
+                        else None)
         out.update({
-            "runway_incursions": len(runway_incursions(zones, traj, ops)),
+            "runway_incursions": len(runway_incursions(zones, traj, ops, destination)),
             "arrival_holds": int((held > 0).sum()),
             "arrival_hold_s": float(held.sum()),
             "runway_occupancy": _busiest_share(uses, sim.horizon_s),

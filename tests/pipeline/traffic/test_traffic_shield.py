@@ -112,3 +112,26 @@ def test_any_policy_shielded_keeps_separation_at_lfpo_under_noise(lfpo_graph) ->
     assert float(env.terminated.float().mean()) > 0.5
     departures = torch.from_numpy(traffic.role == DEPARTURE)
     assert bool(env.terminated[departures].any())
+
+
+def test_a_departure_that_never_lines_up_does_not_take_off() -> None:
+    # runway W(1) - X(2) - E(3); D leaves its gate G(4) south of X for the line-up at W,
+    # but its trajectory ends at X (removed there, or cut short); T drives P(5) -> Q(6), a
+    # taxiway 40 m south of the runway, meanwhile. D never took off: no incursion by T into
+    # D's take-off roll, once the planned destinations say D did not reach its entry
+    from pipeline.traffic.operations import RunwayOps, runway_incursions
+    from pipeline.traffic.trajectory import build_trajectories
+    from pipeline.traffic.zone_search import TimeModel
+
+    nodes = {1: (-1500.0, 0.0), 2: (0.0, 0.0), 3: (1500.0, 0.0), 4: (0.0, -300.0),
+             5: (300.0, -40.0), 6: (1200.0, -40.0)}
+    graph = _graph(nodes, [(1, 2), (2, 3), (4, 2), (5, 6)], runway=(0, 1))
+    zones = ConflictZones.build(graph, SIM.separation_m)
+    model = TimeModel(graph, SIM)
+    g, w, x, p, q = (int(np.flatnonzero(graph.net.node_ids == k)[0]) for k in (4, 1, 2, 5, 6))
+    traj = build_trajectories(graph, [model.fastest_route(g, x), model.fastest_route(p, q)],
+                              np.array([0.0, 10.0]), SIM, origins=np.array([g, p]))
+    ops = RunwayOps.of(zones, np.array([DEPARTURE, 0], np.int8), np.array([0, -1]),
+                       ("09/27",), np.array([0.0, 10.0]), SIM)
+    assert not runway_incursions(zones, traj, ops).empty   # taken for a take-off at X
+    assert runway_incursions(zones, traj, ops, np.array([w, q])).empty
