@@ -101,9 +101,11 @@ def policy_rows(parser: argparse.ArgumentParser, args: argparse.Namespace, folde
         pool = Pool.of(traffic, graph.net.n_segments, args.start_delay, args.speed_dev, 1)
         for name, actor in (("blind", GoOnly(agent.actor)), ("policy", agent.actor)):
             for shield in (False, True):
-                mode = "chain" if shield else "off"
+                mode = args.shield if shield else "off"
                 got = flown(actor, world, pool, cfg.model_copy(update={"shield": mode}), sim)
                 way = f"{name} + shield" if shield else name
+                if shield and args.shield != "chain":
+                    way += f" ({args.shield})"
                 print(f"{args.airport} {per_hour:g}/h {way:16s} "
                       f"{got['encounters_per_100']:6.2f} ± {got['ci']:.2f} per 100, "
                       f"delay {got['delay_mean_s']:6.1f} s, "
@@ -134,6 +136,8 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=7919, help="traffic seed (held out)")
     parser.add_argument("--start-delay", type=float, default=30.0)
     parser.add_argument("--speed-dev", type=float, default=0.1)
+    parser.add_argument("--shield", default="chain", choices=["chain", "stretch"],
+                        help="traffic.shield of the shielded ways")
     add_arguments(parser)
     args = parser.parse_args()
     rows = []
