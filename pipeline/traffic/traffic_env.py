@@ -891,9 +891,9 @@ class TrafficEnv(EnvBase):
     def _chains(self, e: int, i: int, slot: int, slow: bool) -> list[tuple[list[int], Any]]:
         """What a move may commit: the slot's state (at go or slow speed), then the optimal
         route at go speed to the next node where waiting is allowed (or the destination),
-        under the aircraft's noise; with
-        ``traffic.shield: chain`` also that driven on through each next waiting point to
-        the destination. Each as (states, occupancy), shortest first."""
+        under the aircraft's noise; with ``traffic.shield: chain`` also that driven on
+        through each next waiting point to the destination. Each as (states, occupancy),
+        shortest first."""
         st = int(self.state[e, i])
         d, goal = int(self.dest[e, i]), int(self.dest_node[e, i])
         fac = self._np_factor[e, i]
