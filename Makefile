@@ -26,9 +26,16 @@ demo: install
 	$(AG) build-graph $(AIRPORT)
 	$(AG) annotate-segments
 	$(AG) train configs/ppo.yaml --set 'env.airports=[$(AIRPORT)]'
-	$(AG) validate $(AIRPORT) $(MIRROR_OPT)
-	$(AG) simulate --policy latest --aircraft 5
-	$(AG) report
+	@# the policy just trained (up to date: its artifact), not whichever train artifact is
+	@# newest (make paper's, when it ran in the same artifacts folder)
+	@policy=$$($(AG) -q train configs/ppo.yaml --set 'env.airports=[$(AIRPORT)]' --json \
+	  | $(JSON_ARTIFACT)) && \
+	  echo "$(AG) validate $(AIRPORT) --policy $$policy" && \
+	  $(AG) validate $(AIRPORT) --policy "$$policy" $(MIRROR_OPT) && \
+	  echo "$(AG) simulate --policy $$policy --aircraft 5" && \
+	  $(AG) simulate --policy "$$policy" --aircraft 5 && \
+	  echo "$(AG) report --policy $$policy" && \
+	  $(AG) report --policy "$$policy"
 	@echo "report: $$(ls -td $${AIRGROUND_ARTIFACTS:-artifacts}/report/*/ | head -1)index.html"
 
 test: install
