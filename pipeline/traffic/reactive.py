@@ -71,7 +71,7 @@ from __future__ import annotations
 import heapq
 import logging
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
@@ -299,6 +299,25 @@ class Claims:
                 if batch is not None and o != h and batch.touches(pieces)}
 
 
+def wait_cycles(start: int, waits_on: Callable[[int], Iterable[int]]) -> list[set[int]]:
+    """The cycles of aircraft waiting on each other reachable from ``start``:
+    ``waits_on(h)`` are the (stuck) aircraft whose claims keep h waiting for ever.
+
+    >>> wait_cycles(0, {0: [1], 1: [2], 2: [1]}.get)
+    [{1, 2}]
+    """
+    waits_for = nx.DiGraph()
+    todo, seen = [start], {start}
+    while todo:
+        h = todo.pop()
+        for o in waits_on(h):
+            waits_for.add_edge(h, o)
+            if o not in seen:
+                seen.add(o)
+                todo.append(o)
+    return [g for g in nx.strongly_connected_components(waits_for) if len(g) > 1]
+
+
 def add_landings(claims: Claims, ops: RunwayOps) -> None:
     """The arrivals' landing windows as fixed claims, one owner per arrival runway; an
     arrival ignores those of its own runway (as the planners do)."""
@@ -447,21 +466,11 @@ class _Flight:
 
     def find_cycles(self, i: int, now: float) -> None:
         """Remove the stuck aircraft on a cycle of waits reachable from i (see module doc)."""
-        waits_for = nx.DiGraph()
-        todo, seen = [i], {i}
-        while todo:
-            h = todo.pop()
-            for o in self.blockers(h):
-                if self.status[o] == HOLD and self.stuck[o]:
-                    waits_for.add_edge(h, o)
-                    if o not in seen:
-                        seen.add(o)
-                        todo.append(o)
-        for group in nx.strongly_connected_components(waits_for):
-            if len(group) > 1:
-                self.cycles += 1
-                for c in sorted(group):
-                    self.remove(c, now)
+        for group in wait_cycles(i, lambda h: [o for o in self.blockers(h)
+                                               if self.status[o] == HOLD and self.stuck[o]]):
+            self.cycles += 1
+            for c in sorted(group):
+                self.remove(c, now)
 
     def remove(self, i: int, now: float) -> None:
         self.holding.discard(i)

@@ -107,7 +107,7 @@ from pipeline.traffic.experiment import Traffic
 from pipeline.traffic.multi_env import AGENTS, set_agent_specs
 from pipeline.traffic.noise import draw_noise
 from pipeline.traffic.operations import ARRIVAL, DEPARTURE, runway_pieces
-from pipeline.traffic.reactive import Claims, add_landings, make_stretch
+from pipeline.traffic.reactive import Claims, add_landings, make_stretch, wait_cycles
 from pipeline.traffic.trajectory import Trajectories, build_trajectories
 from pipeline.traffic.zone_search import EPS, ZoneTable, occupied_blocks
 from pipeline.traffic.zones import ConflictZones, waiting_allowed
@@ -995,8 +995,6 @@ class TrafficEnv(EnvBase):
     def _find_cycles(self, e: int, i: int, now: float) -> None:
         """Remove the aircraft of a cycle of waits on each other's open-ended claims (as the
         reactive layer does): each one's every move is blocked by the next one's."""
-        import networkx as nx
-
         claims = self.claims[e]
         assert claims is not None
 
@@ -1009,26 +1007,15 @@ class TrafficEnv(EnvBase):
                 return set()
             return set().union(*(claims.blockers(h, chains[0].pieces) for chains in options))
 
-        waits_for = nx.DiGraph()
-        todo, seen = [i], {i}
-        while todo:
-            h = todo.pop()
-            for o in blockers(h):
-                if o in self._stuck[e]:
-                    waits_for.add_edge(h, o)
-                    if o not in seen:
-                        seen.add(o)
-                        todo.append(o)
-        for group in nx.strongly_connected_components(waits_for):
-            if len(group) > 1:
-                for c in sorted(group):
-                    self._release(e, c, now)
-                    self.deadlocked[e, c] = True
-                    self.truncated[e, c] = True
-                    self.phase[e, c] = DONE
-                    self.t_next[e, c] = INF
-                    self._mask[e, c] = False
-                    self._mask[e, c, 2 * self.n_max] = True
+        for group in wait_cycles(i, lambda h: [o for o in blockers(h) if o in self._stuck[e]]):
+            for c in sorted(group):
+                self._release(e, c, now)
+                self.deadlocked[e, c] = True
+                self.truncated[e, c] = True
+                self.phase[e, c] = DONE
+                self.t_next[e, c] = INF
+                self._mask[e, c] = False
+                self._mask[e, c, 2 * self.n_max] = True
 
     def _recorded_end(self, e: int, i: int) -> float:
         """Until when a truncated aircraft's trajectory still occupies the area: the end of
