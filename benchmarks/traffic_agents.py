@@ -28,7 +28,6 @@ import argparse
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 import torch
 from results import add_arguments, mirror_graph, publish
 
@@ -38,9 +37,7 @@ from pipeline.rl.policy import load_policy
 from pipeline.router import RouteTable
 from pipeline.traffic.experiment import draw_traffic
 from pipeline.traffic.traffic_env import Pool, World
-from pipeline.traffic.traffic_train import as_agent, env_config, fly
-from pipeline.traffic.zone_experiment import sample_figures
-from pipeline.traffic.zone_search import TimeModel, free_flow_s
+from pipeline.traffic.traffic_train import as_agent, env_config, sample_rows
 from pipeline.traffic.zones import ConflictZones
 
 
@@ -61,17 +58,9 @@ class GoOnly(torch.nn.Module):
 def flown(actor: torch.nn.Module, world: World, pool: Pool, cfg, sim: SimulateConfig
           ) -> dict[str, float]:
     """Every sample of ``pool`` flown greedily: the planners' table figures per sample
-    (:func:`~pipeline.traffic.zone_experiment.sample_figures`), averaged, and the rest
-    of the module doc."""
-    samples = np.arange(pool.traffic.n_samples)
-    trajs, env, seconds = fly(actor, world, pool, cfg, samples)
-    model = TimeModel(world.graph, sim)
-    tr = pool.traffic
-    rows = pd.DataFrame([
-        sample_figures(world.zones, traj, free_flow_s(model, tr.origin[s], tr.destination[s]),
-                       seconds / len(samples), sim, tr.ops(world.zones, int(s), sim),
-                       tr.destination[s])
-        for s, traj in zip(samples, trajs, strict=True)])
+    (:func:`~pipeline.traffic.traffic_train.sample_rows`), averaged, and the rest of the
+    module doc."""
+    rows, env, seconds = sample_rows(actor, world, pool, cfg, sim)
     rate = rows["encounters_per_100"]
     return {**rows.mean().to_dict(),
             "ci": float(1.96 * rate.std(ddof=1) / np.sqrt(len(rate))),

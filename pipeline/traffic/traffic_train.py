@@ -330,26 +330,33 @@ def fly(actor: nn.Module, world: World, pool: Pool, cfg: TrafficConfig, samples:
     return [env.trajectories(e, int(s)) for e, s in enumerate(samples)], env, seconds
 
 
-def evaluate(actor: nn.Module, world: World, pool: Pool, cfg: TrafficConfig,
-             sim: SimulateConfig) -> dict[str, float]:
-    """Greedy flights of every sample of ``pool``: the planners' table figures, averaged."""
+def sample_rows(actor: nn.Module, world: World, pool: Pool, cfg: TrafficConfig,
+                sim: SimulateConfig) -> tuple[Any, TrafficEnv, float]:
+    """Greedy flights of every sample of ``pool``: the planners' table figures per sample
+    (a DataFrame), the env (its counters) and the seconds of flying."""
+    import pandas as pd
+
     from pipeline.traffic.zone_experiment import sample_figures
     from pipeline.traffic.zone_search import TimeModel, free_flow_s
 
-    actor.eval()
     samples = np.arange(pool.traffic.n_samples)
-    trajs, _, seconds = fly(actor, world, pool, cfg, samples)
-    actor.train()
+    trajs, env, seconds = fly(actor, world, pool, cfg, samples)
     model = TimeModel(world.graph, sim)
-    rows = []
-    for s, traj in zip(samples, trajs, strict=True):
-        tr = pool.traffic
-        free = free_flow_s(model, tr.origin[s], tr.destination[s])
-        rows.append(sample_figures(world.zones, traj, free, seconds / len(samples), sim,
-                                   tr.ops(world.zones, int(s), sim), tr.destination[s]))
-    import pandas as pd
+    tr = pool.traffic
+    rows = [sample_figures(world.zones, traj, free_flow_s(model, tr.origin[s], tr.destination[s]),
+                           seconds / len(samples), sim, tr.ops(world.zones, int(s), sim),
+                           tr.destination[s])
+            for s, traj in zip(samples, trajs, strict=True)]
+    return pd.DataFrame(rows), env, seconds
 
-    return {k: float(v) for k, v in pd.DataFrame(rows).mean().items()}
+
+def evaluate(actor: nn.Module, world: World, pool: Pool, cfg: TrafficConfig,
+             sim: SimulateConfig) -> dict[str, float]:
+    """Greedy flights of every sample of ``pool``: the planners' table figures, averaged."""
+    actor.eval()
+    rows, _, _ = sample_rows(actor, world, pool, cfg, sim)
+    actor.train()
+    return {k: float(v) for k, v in rows.mean().items()}
 
 
 @dataclass
