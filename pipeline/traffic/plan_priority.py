@@ -6,7 +6,10 @@ first, then seeded random permutations (``seed`` + sample). Each order plans
 every aircraft in turn with :func:`~pipeline.traffic.zone_search.plan_in_order`
 (the safe-interval search, or fixed fastest routes), and the plan with the
 least total delay is kept (ties: the earlier order). FCFS is the first order,
-so the kept plan is never worse than the FCFS one. With runway use
+so the kept plan is never worse than the FCFS one. An order stops as soon as
+the delays of the aircraft it has planned reach the best total so far (delays
+are never negative, so it could not be kept): the kept plan is the one every
+order planned to the end would give. With runway use
 (``ops``), arrivals go before departures in every order.
 """
 
@@ -21,6 +24,7 @@ from pipeline.config import ZonesConfig
 from pipeline.traffic.operations import RunwayOps
 from pipeline.traffic.plan_fcfs import fcfs_order
 from pipeline.traffic.zone_search import (
+    BoundReached,
     PlanResult,
     TimeModel,
     delays_s,
@@ -30,6 +34,7 @@ from pipeline.traffic.zone_search import (
 from pipeline.traffic.zones import ConflictZones
 
 NAMED_ORDERS = ("fcfs", "shortest_first", "longest_first", "latest_first")
+_TIE_S = 1e-9  # total delays closer than this are a tie (the earlier order is kept)
 
 
 def priority_orders(scheduled_s: Sequence[float], free_flow: np.ndarray, k: int,
@@ -65,19 +70,26 @@ def plan_best_of_k(zones: ConflictZones, model: TimeModel, origins: Sequence[int
     -------
     (PlanResult, tried)
         The kept plan (``seconds``: all orders together) and, per order tried,
-        ``{"order": name, "total_delay_s": ...}``.
+        ``{"order": name, "total_delay_s": ...}`` (``None`` for an order
+        stopped once it could not beat the best).
     """
     cfg = cfg or ZonesConfig()
     tic = time.perf_counter()
     free = free_flow_s(model, origins, destinations)
-    best, tried = None, []
+    best = None
+    tried: list[dict] = []
     for name, order in priority_orders(scheduled_s, free, cfg.best_of_k, seed + sample):
-        traj, expansions, fallbacks = plan_in_order(
-            zones, model, origins, destinations, scheduled_s, order, fixed_routes=fixed_routes,
-            sample=sample, max_expansions=cfg.max_expansions, ops=ops)
+        try:
+            traj, expansions, fallbacks = plan_in_order(
+                zones, model, origins, destinations, scheduled_s, order,
+                fixed_routes=fixed_routes, sample=sample, max_expansions=cfg.max_expansions,
+                ops=ops, give_up=None if best is None else (free, float(best[1].sum())))
+        except BoundReached:
+            tried.append({"order": name, "total_delay_s": None})
+            continue
         delay = delays_s(traj, free)
         tried.append({"order": name, "total_delay_s": float(delay.sum())})
-        if best is None or delay.sum() < best[1].sum() - 1e-9:
+        if best is None or delay.sum() < best[1].sum() - _TIE_S:
             best = (traj, delay, order, expansions, fallbacks)
     assert best is not None  # priority_orders yields at least the FCFS order
     traj, delay, order, expansions, fallbacks = best

@@ -684,12 +684,17 @@ def _transition(graph: StateGraph, a: int, b: int) -> int:
     return int(lo + np.flatnonzero(graph.trans_dst[lo:hi] == b)[0])
 
 
+class BoundReached(Exception):
+    """:func:`plan_in_order` stopped: the delays so far reached its ``give_up`` bound."""
+
+
 def plan_in_order(zones: ConflictZones, model: TimeModel, origins: Sequence[int] | np.ndarray,
                   destinations: Sequence[int] | np.ndarray,
                   scheduled_s: Sequence[float] | np.ndarray,
                   order: Sequence[int] | np.ndarray, *, fixed_routes: bool = False, sample: int = 0,
                   max_expansions: int = 20_000, ops: RunwayOps | None = None,
-                  progress: ProgressCallback = no_progress
+                  progress: ProgressCallback = no_progress,
+                  give_up: tuple[np.ndarray, float] | None = None
                   ) -> tuple[Trajectories, np.ndarray, np.ndarray]:
     """Plan aircraft one after another in ``order`` through one reservation table.
 
@@ -704,6 +709,12 @@ def plan_in_order(zones: ConflictZones, model: TimeModel, origins: Sequence[int]
         aircraft's take-off roll (or wait on the runway) is reserved with it.
     progress
         Called ``progress("planning", k, n)`` as the ``k``-th of ``n`` aircraft is planned.
+    give_up
+        ``(free_flow_s, bound_s)``: stop, raising :class:`BoundReached`, as soon as the
+        delays (:func:`delays_s`) of the aircraft planned so far reach
+        ``bound_s``. Delays are never negative, so the whole plan's total
+        would be at least the bound: best-of-K stops an order that cannot
+        beat its best.
 
     Returns
     -------
@@ -718,6 +729,7 @@ def plan_in_order(zones: ConflictZones, model: TimeModel, origins: Sequence[int]
     plans: list[ZonePlan | None] = [None] * n
     if ops is not None:
         order = ops.arrivals_first(np.asarray(order))
+    delay_so_far = 0.0
     for k, i in enumerate(order):
         progress("planning", k, n)
         table = tables[ops.table_key(int(i)) if ops is not None else None]
@@ -740,6 +752,10 @@ def plan_in_order(zones: ConflictZones, model: TimeModel, origins: Sequence[int]
         plans[i] = plan
         legs = build_trajectories(model.graph, [plan.states], [t], sim,
                                   waits=[np.asarray(plan.waits)])
+        if give_up is not None:
+            delay_so_far += float(delays_s(legs, give_up[0][[i]])[0])
+            if delay_so_far >= give_up[1]:
+                raise BoundReached(delay_so_far)
         blocks = table.blocks(legs)
         if ops is not None:
             extra = table.occupied_blocks(*ops.after_plan(int(i), float(legs.start_s[0]),

@@ -23,7 +23,7 @@ from pipeline.traffic.plan_priority import plan_best_of_k, priority_orders
 from pipeline.traffic.plan_sipp import plan_sipp
 from pipeline.traffic.separation import detect_encounters
 from pipeline.traffic.trajectory import Trajectories, build_trajectories
-from pipeline.traffic.zone_search import EPS, TimeModel
+from pipeline.traffic.zone_search import EPS, TimeModel, delays_s, free_flow_s, plan_in_order
 from pipeline.traffic.zones import ConflictZones, waiting_allowed
 from tests.graphs import M_PER_DEG_LAT, make_network
 
@@ -174,7 +174,39 @@ def test_lfpo_plans_have_no_encounter_and_no_forbidden_wait(lfpo, pairs):
             for o, d in zip(traffic.origin[s], traffic.destination[s], strict=True)]
         assert tried[0]["order"] == "fcfs"
         assert tried[0]["total_delay_s"] == pytest.approx(sipp.total_delay_s)
-        assert best.total_delay_s == pytest.approx(min(t["total_delay_s"] for t in tried))
+        assert best.total_delay_s == pytest.approx(
+            min(t["total_delay_s"] for t in tried if t["total_delay_s"] is not None))
+
+
+@pytest.mark.airports
+def test_lfpo_best_of_k_stopping_orders_early_keeps_the_plan_every_order_to_the_end_gives(lfpo):
+    # the oracle plans every order to the end (no bound) and keeps the least total delay
+    graph, zones, routes = lfpo
+    sim = SimulateConfig(pairs="operational")
+    model = TimeModel(graph, sim)
+    traffic = draw_traffic(routes, 40, 2, sim, seed=3)
+    cfg = ZonesConfig(best_of_k=6)
+    stopped = 0
+    for s in range(traffic.n_samples):
+        o, d, t = traffic.origin[s], traffic.destination[s], traffic.scheduled_s[s]
+        ops = traffic.ops(zones, s, sim)
+        best, tried = plan_best_of_k(zones, model, o, d, t, sample=s, seed=11, cfg=cfg, ops=ops)
+        free = free_flow_s(model, o, d)
+        totals = []
+        for _, order in priority_orders(t, free, cfg.best_of_k, 11 + s):
+            traj, _, _ = plan_in_order(zones, model, o, d, t, order, sample=s, ops=ops)
+            totals.append((float(delays_s(traj, free).sum()), traj))
+        want = min(range(len(totals)), key=lambda k: (totals[k][0], k))
+        assert np.array_equal(best.traj.arrival_s, totals[want][1].arrival_s)
+        assert [r.tolist() for r in best.traj.routes()] == [
+            r.tolist() for r in totals[want][1].routes()]
+        for k, row in enumerate(tried):
+            if row["total_delay_s"] is None:  # stopped: it could not have been kept
+                stopped += 1
+                assert totals[k][0] >= best.total_delay_s
+            else:
+                assert row["total_delay_s"] == pytest.approx(totals[k][0])
+    assert stopped > 0  # the seeds do exercise the early stop
 
 
 @pytest.mark.airports
