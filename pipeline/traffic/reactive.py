@@ -32,6 +32,14 @@ Chained (``chain=True``, the ``reactive_chain`` method)
     the earliest time one is. Same safety argument (every claim checked against
     every other when made).
 
+Arrivals (runway use, ``ops``)
+    An arrival decides at the start of its landing window (``final_approach_s +
+    landing_s`` before it leaves its exit at its noisy time): what it checks and
+    commits is the window on its runway's pieces followed by its first stretch (or
+    chain) from the exit. While that is not free it is held in the air, occupying
+    nothing, and lands later, its window moved with it; so a moved window is
+    checked against every commit, like any claim.
+
 Exact, event-driven
     No clock step: an aircraft that finds its stretch blocked computes the
     earliest departure at which it would be free of every interval committed so
@@ -124,7 +132,10 @@ class _Stretch:
     """Legs ``k0:k1`` of a route; occupancy relative to the moment the aircraft goes.
 
     ``pieces`` (sorted, with their ``lo``, ``hi``): what it occupies, in driving order
-    ``order``; ``end``: reaching the last node; ``first_enter``: entering the first leg.
+    ``order``; ``end``: reaching the last node; ``first_enter``: entering the first leg;
+    ``lead``: seconds before the first leg's start that the stretch already occupies
+    (an arrival's landing window: it decides at the window's start), on the pieces
+    flagged ``ahead`` (in ``pieces``' order).
     """
 
     k0: int
@@ -135,6 +146,8 @@ class _Stretch:
     hi: np.ndarray
     end: float
     first_enter: float
+    lead: float = 0.0
+    ahead: np.ndarray | None = None
 
 
 @dataclass
@@ -165,25 +178,36 @@ def _touches(keys: np.ndarray, pieces: np.ndarray) -> bool:
 
 def make_stretch(state_pieces: list[np.ndarray], state_frac: list[tuple[np.ndarray, np.ndarray]],
                  states: Sequence[int], dur: Sequence[float], turn: Sequence[float], k0: int,
-                 final: bool, after: tuple[np.ndarray, float] | None = None) -> _Stretch:
+                 final: bool, after: tuple[np.ndarray, float] | None = None,
+                 before: tuple[np.ndarray, float] | None = None) -> _Stretch:
     """The occupancy of driving ``states`` (legs ``k0`` on) from the moment it goes.
 
     ``dur``, ``turn``: each leg's driving seconds and turn delay before it;
     ``state_pieces`` / ``state_frac``: the zone layout (:class:`ZoneTable`). Not
     ``final``: the last piece stays occupied open-ended (it may wait there); ``final``
     with ``after`` ``(pieces, seconds)``: those pieces are occupied for ``seconds``
-    once it arrives (a take-off roll).
+    once it arrives (a take-off roll). ``before`` ``(pieces, seconds)``: those pieces
+    are occupied for ``seconds`` from the moment it goes, and the legs start then
+    (an arrival's landing window, :meth:`~pipeline.traffic.operations.RunwayOps.start_hold`;
+    ``lead`` on the result).
     """
     pieces: list[np.ndarray] = []
     lo: list[np.ndarray] = []
     hi: list[np.ndarray] = []
-    t, first_enter = 0.0, 0.0
+    lead = 0.0
+    if before is not None:
+        lead = _finite_seconds(before[1])
+        window = np.asarray(before[0], np.int64)
+        pieces.append(window)
+        lo.append(np.zeros(len(window)))
+        hi.append(np.full(len(window), lead))
+    t, first_enter = lead, lead
     for k, (s, d, w) in enumerate(zip(states, dur, turn, strict=True)):
         t += w
         if k == 0:
             first_enter = t
         f0, f1 = state_frac[int(s)]
-        if hi and k > 0:
+        if k > 0:
             hi[-1][-1] = max(hi[-1][-1], t)  # standing at the node through the turn delay
         pieces.append(state_pieces[int(s)])
         lo.append(t + f0 * d)
@@ -192,15 +216,24 @@ def make_stretch(state_pieces: list[np.ndarray], state_frac: list[tuple[np.ndarr
     if not final:
         hi[-1][-1] = INF  # it may wait at the stretch's end
     elif after is not None:
-        extra, seconds = np.asarray(after[0], np.int64), after[1]
-        if not np.isfinite(seconds):
-            raise RoutingError("an after-arrival occupancy is not finite; pass seconds.")
+        extra, seconds = np.asarray(after[0], np.int64), _finite_seconds(after[1])
         pieces.append(extra)
         lo.append(np.full(len(extra), t))
-        hi.append(np.full(len(extra), t + float(seconds)))
+        hi.append(np.full(len(extra), t + seconds))
     p, a, b = np.concatenate(pieces), np.concatenate(lo), np.concatenate(hi)
     order = np.argsort(p, kind="stable")
-    return _Stretch(k0, k0 + len(states), final, p[order], a[order], b[order], t, first_enter)
+    ahead = None
+    if before is not None:
+        ahead = (np.arange(len(p)) < len(pieces[0]))[order]
+    return _Stretch(k0, k0 + len(states), final, p[order], a[order], b[order], t, first_enter,
+                    lead, ahead)
+
+
+def _finite_seconds(seconds: float) -> float:
+    if not np.isfinite(seconds):
+        raise RoutingError("a runway occupancy before or after the legs is not finite; pass "
+                           "seconds.")
+    return float(seconds)
 
 
 class Claims:
@@ -218,6 +251,8 @@ class Claims:
         self.batches: list[_Batch] = []  # every commit's blocks still in the future
         self.open: list[_Batch | None] = [None] * n  # each aircraft's open-ended blocks
         self.exempt: list[set[int]] = [set() for _ in range(n)]
+        # owners the ``ahead`` part of aircraft i's stretches ignores (same-runway arrivals)
+        self.exempt_ahead: list[set[int]] = [set() for _ in range(n)]
 
     def add_fixed(self, fixed: tuple[np.ndarray, np.ndarray, np.ndarray],
                   owner: int = -1) -> None:
@@ -244,6 +279,8 @@ class Claims:
                 continue
             left = np.searchsorted(batch.key, st.pieces, "left")
             count = np.searchsorted(batch.key, st.pieces, "right") - left
+            if st.ahead is not None and batch.owner in self.exempt_ahead[i]:
+                count = np.where(st.ahead, 0, count)
             total = int(count.sum())
             if not total:
                 continue
@@ -262,13 +299,23 @@ class Claims:
         free = np.flatnonzero(s >= reach[:-1])
         return float(reach[free[0]] if len(free) else reach[-1])
 
-    def commit(self, i: int, st: _Stretch, now: float) -> np.ndarray | None:
+    def commit(self, i: int, st: _Stretch, now: float, lead_owner: int | None = None
+               ) -> np.ndarray | None:
         """Aircraft i goes now on ``st``: its blocks are stored, its previous open-ended
-        ones end as it enters the first leg. Returns the pieces those were on."""
+        ones end as it enters the first leg. Returns the pieces those were on.
+
+        ``lead_owner``: the owner the blocks of ``st.ahead`` (a landing window) are
+        stored under (:func:`landing_owner`: the arrivals of that runway ignore them).
+        """
         cut = self.cut_open(i, now + st.first_enter + EPS)
         lo, hi = st.lo + now, st.hi + now
         finite = np.isfinite(hi)
-        self.store(i, *occupied_blocks(self.zones, st.pieces[finite], lo[finite], hi[finite]))
+        mine = finite.copy()
+        if st.ahead is not None and lead_owner is not None:
+            self.store(lead_owner, *occupied_blocks(self.zones, st.pieces[st.ahead],
+                                                    lo[st.ahead], hi[st.ahead]))
+            mine &= ~st.ahead
+        self.store(i, *occupied_blocks(self.zones, st.pieces[mine], lo[mine], hi[mine]))
         if not finite.all():
             key, b_lo, _ = occupied_blocks(self.zones, st.pieces[~finite], lo[~finite],
                                            lo[~finite])
@@ -319,13 +366,29 @@ def wait_cycles(start: int, waits_on: Callable[[int], Iterable[int]]) -> list[se
 
 
 def add_landings(claims: Claims, ops: RunwayOps) -> None:
-    """The arrivals' landing windows as fixed claims, one owner per arrival runway; an
-    arrival ignores those of its own runway (as the planners do)."""
-    for g, ref in enumerate(ops.table_keys()[1:]):
-        claims.add_fixed(ops.landing_windows(only_ref=ref), owner=-2 - g)
-        for i in range(len(claims.open)):
-            if ops.table_key(i) == ref:
-                claims.exempt[i].add(-2 - g)
+    """The arrivals' landing windows as fixed claims, one owner per arrival runway
+    (:func:`landing_owner`); an arrival ignores those of its own runway (as the
+    planners do), and its own landing window ignores the arrivals of its runway
+    (the approach spaces them, as :func:`~pipeline.traffic.operations.runway_incursions`
+    counts)."""
+    for ref in ops.table_keys()[1:]:
+        owner = _runway_owner(ops, ref)
+        claims.add_fixed(ops.landing_windows(only_ref=ref), owner=owner)
+        same = [i for i in range(len(claims.open)) if ops.table_key(i) == ref]
+        for i in same:
+            claims.exempt[i].add(owner)
+            claims.exempt_ahead[i].update(j for j in same if j != i)
+
+
+def landing_owner(ops: RunwayOps | None, i: int) -> int | None:
+    """The claims' owner (< 0) of the landing windows on aircraft i's arrival runway
+    (None: not an arrival)."""
+    ref = None if ops is None else ops.table_key(i)
+    return None if ops is None or ref is None else _runway_owner(ops, ref)
+
+
+def _runway_owner(ops: RunwayOps, ref: str | None) -> int:
+    return -2 - ops.table_keys()[1:].index(ref)
 
 
 class _Flight:
@@ -334,7 +397,8 @@ class _Flight:
     def __init__(self, zones: ConflictZones, model: TimeModel, routes: list[np.ndarray],
                  scheduled: np.ndarray, start_delay: np.ndarray, factors: list[np.ndarray],
                  after_arrival: Sequence[tuple[np.ndarray, float] | None] | None,
-                 chain: bool = False):
+                 chain: bool = False,
+                 before_start: Sequence[tuple[np.ndarray, float] | None] | None = None):
         self.zones, self.routes, self.chain = zones, routes, chain
         table = ZoneTable(zones)
         self.state_pieces, self.state_frac, self.wait_ok = (table.state_pieces, table.state_frac,
@@ -345,8 +409,10 @@ class _Flight:
                     for f, n in zip(timed.first_leg, timed.n_legs, strict=True)]
         self.turn = [timed.wait_s[f:f + n].tolist()
                      for f, n in zip(timed.first_leg, timed.n_legs, strict=True)]
-        self.after = list(after_arrival) if after_arrival is not None else [None] * len(routes)
         n = len(routes)
+        self.after = list(after_arrival) if after_arrival is not None else [None] * n
+        self.before = list(before_start) if before_start is not None else [None] * n
+        self.lead_owner: list[int | None] = [None] * n
         self.bounds = [self._bounds(r) for r in routes]
         self.stretch_ix = [0] * n
         self.stretch: list[_Stretch | None] = [None] * n
@@ -381,8 +447,14 @@ class _Flight:
             out.append(make_stretch(self.state_pieces, self.state_frac,
                                     self.routes[i][k0:k1].tolist(), self.dur[i][k0:k1],
                                     self.turn[i][k0:k1], k0, final,
-                                    self.after[i] if final else None))
+                                    self.after[i] if final else None,
+                                    self.before[i] if k0 == 0 else None))
         return out
+
+    def lead(self, i: int) -> float:
+        """Seconds before its start at which aircraft i decides (its landing window)."""
+        before = self.before[i]
+        return 0.0 if before is None else float(before[1])
 
     def push(self, t: float, i: int) -> None:
         self.version[i] += 1
@@ -390,8 +462,8 @@ class _Flight:
 
     def run(self) -> None:
         for i, r in enumerate(self.routes):
-            if len(r):
-                self.push(self.ready[i], i)
+            if len(r):  # an arrival decides at its landing window's start
+                self.push(self.ready[i] - self.lead(i), i)
         now = 0.0
         while True:
             while self.heap:
@@ -445,8 +517,9 @@ class _Flight:
         self.stretch[i], self.chains[i] = st, None
         self.holding.discard(i)
         self.stuck[i] = False
-        self.waits[i][st.k0] = now - (self.scheduled[i] if st.k0 == 0 else self.ready[i])
-        cut = self.claims.commit(i, st, now)
+        self.waits[i][st.k0] = now + st.lead - (self.scheduled[i] if st.k0 == 0
+                                                else self.ready[i])
+        cut = self.claims.commit(i, st, now, self.lead_owner[i])
         self.status[i] = MOVING
         self.push(now + st.end, i)
         if cut is not None:
@@ -518,10 +591,11 @@ def fly_reactive(zones: ConflictZones, model: TimeModel,
         Runway use (:mod:`pipeline.traffic.operations`), which fills both hooks: the
         arrivals' landing windows (an arrival ignores those of its own runway, as the
         planners do) and the departures' take-off rolls. An arrival's start delay is a
-        later landing known beforehand (its landing window moves with it); one that
-        holds at its exit beyond that is held in the air too, but that further move
-        of its window is not re-checked (``runway_incursions`` on the result counts
-        any overlap it causes).
+        later landing known beforehand (its landing window moves with it). An arrival
+        decides at the start of its landing window: its first stretch (or chain) is
+        the window on its runway's pieces, then the legs from its exit, checked and
+        committed together; while that is not free it is held in the air (it lands
+        later, its window moved) and occupies nothing.
     chain
         Go on the longest free chain of stretches (see module doc), not one stretch.
 
@@ -543,16 +617,19 @@ def fly_reactive(zones: ConflictZones, model: TimeModel,
     scheduled = np.asarray(scheduled_s, float).reshape(n)
     drawn = sample_noise(noise, model.graph.net.n_segments, sample, n)
     factors = drawn.leg_factors(flown)
+    before_start = None
     if ops is not None:
         after_arrival = [ops.final_hold(i) for i in range(n)]
+        before_start = [ops.start_hold(i) for i in range(n)]
         # an arrival's start delay is a later landing, known beforehand (its new ETA)
         ops = replace(ops, scheduled_s=scheduled + drawn.start_delay_s)
     flight = _Flight(zones, model, flown, scheduled, drawn.start_delay_s, factors,
-                     after_arrival, chain)
+                     after_arrival, chain, before_start)
     if fixed_blocks is not None:
         flight.claims.add_fixed(fixed_blocks)
     if ops is not None:
         add_landings(flight.claims, ops)
+        flight.lead_owner = [landing_owner(ops, i) for i in range(n)]
     flight.run()
     legs = [flight.flown(i) for i in range(n)]
     traj = build_trajectories(model.graph, [r[:k] for r, k in zip(flown, legs, strict=True)],

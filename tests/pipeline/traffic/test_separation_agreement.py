@@ -270,18 +270,20 @@ def test_every_planner_keeps_60_m_by_the_checker(graphs, route_tables, zones, ai
     model = TimeModel(graph, noisy)
     fastest = [model.fastest_route(int(o), int(d))
                for o, d in zip(traffic.origin[0], traffic.destination[0], strict=True)]
-    react = fly_reactive(zones[airport], model, fastest, traffic.scheduled_s[0], sample=0,
-                         ops=ops)
-    assert sampled_encounters(react.traj.legs_frame(graph), segments).empty
-    if pairs == "operational":
-        # an arrival's landing window ends when it leaves its exit; the reactive layer
-        # knows its delayed landing beforehand (the start delay) but not a further hold
-        # at its exit (documented): only such arrivals' windows may be intruded upon
+    for chain in (False, True):
+        react = fly_reactive(zones[airport], model, fastest, traffic.scheduled_s[0], sample=0,
+                             ops=ops, chain=chain)
+        assert sampled_encounters(react.traj.legs_frame(graph), segments).empty
+        if pairs != "operational":
+            continue
+        # an arrival's landing window ends when it leaves its exit: later than its noisy
+        # ETA when it was held in the air, and the moved window is free too
         exit_s = np.where(traffic.role[0] == 2, react.traj.start_s, traffic.scheduled_s[0])
         late = Traffic(traffic.origin, traffic.destination, exit_s[None, :], traffic.role,
                        traffic.runway, traffic.runways, traffic.refs)
         bad = runway_check(graph, late, react.traj, sim)
+        assert bad.empty, f"reactive (chain {chain}): runway occupied\n{bad.head(20)}"
         eta = traffic.scheduled_s[0] + react.start_delay_s
-        held = set(np.flatnonzero((traffic.role[0] == 2)
-                                  & (react.traj.start_s > eta + 1e-6)).tolist())
-        assert set(bad["user"]) <= held, f"reactive: runway occupied\n{bad.head(20)}"
+        held = (traffic.role[0] == 2) & (react.traj.start_s > eta + 1e-6)
+        if airport == "LFPG" and not chain:
+            assert held.sum() >= 2  # the seed does hold arrivals in the air (the case checked)
