@@ -253,6 +253,7 @@ class Claims:
         self.exempt: list[set[int]] = [set() for _ in range(n)]
         # owners the ``ahead`` part of aircraft i's stretches ignores (same-runway arrivals)
         self.exempt_ahead: list[set[int]] = [set() for _ in range(n)]
+        self.landing_exit: dict[int, float] = {}  # arrivals held in the air: earliest exit
 
     def add_fixed(self, fixed: tuple[np.ndarray, np.ndarray, np.ndarray],
                   owner: int = -1) -> None:
@@ -321,6 +322,38 @@ class Claims:
                                            lo[~finite])
             self.open[i] = self.store(i, key, b_lo, np.full(len(key), INF))
         return cut
+
+    def hold_landing(self, i: int, pieces: np.ndarray, window: float, now: float) -> float:
+        """Arrival i, at its exit at ``now``, cannot leave it: it is held in the air.
+
+        Its runway ``pieces`` (sorted) are claimed open-ended from the end of the last
+        block on them (those of :attr:`exempt` and :attr:`exempt_ahead` owners aside:
+        its runway's windows and arrivals), at the earliest from its window's start
+        (``now - window``), until its first commit cuts the claim. Returns the earliest
+        time it may leave its exit, a window after the claim starts (inf: an
+        open-ended block lies on its runway; nothing is claimed). Asked again while
+        held, it returns that time and claims nothing more. (The traffic env's shield,
+        whose arrivals decide at their exit; :class:`_Flight`'s decide at their
+        window's start instead.)
+        """
+        if i in self.landing_exit:
+            return self.landing_exit[i]
+        start = now - window
+        for batch in self.batches:
+            if (batch.owner == i or batch.owner in self.exempt[i]
+                    or batch.owner in self.exempt_ahead[i]):
+                continue
+            at = np.minimum(np.searchsorted(pieces, batch.key), len(pieces) - 1)
+            hit = pieces[at] == batch.key
+            if hit.any():
+                start = max(start, float(batch.hi[hit].max()))
+        if not np.isfinite(start):
+            return INF
+        key, lo, _ = occupied_blocks(self.zones, pieces, np.full(len(pieces), start),
+                                     np.full(len(pieces), start))
+        self.open[i] = self.store(i, key, lo, np.full(len(key), INF))
+        self.landing_exit[i] = start + window
+        return start + window
 
     def cut_open(self, i: int, until: float) -> np.ndarray | None:
         """End aircraft i's open-ended blocks at ``until``; the pieces they were on."""

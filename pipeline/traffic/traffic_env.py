@@ -42,7 +42,9 @@ Shield (``traffic.shield``: ``stretch`` or ``chain``; off by default)
     longest free one committed. The aircraft then drives what it committed without
     stopping (the mask leaves its next leg only, at go speed: slow is the first leg's).
     With nothing free it holds, until the earliest time something is free when that is
-    known. Aircraft deciding at the
+    known. An arrival held at its exit is held in the air: its runway is claimed from
+    the end of what others committed on it, and it lands a window after that at the
+    earliest (:meth:`~pipeline.traffic.reactive.Claims.hold_landing`). Aircraft deciding at the
     same instant commit in index order; cycles of aircraft blocked for ever by each
     other's open-ended claims are removed (``deadlocked``), as the reactive layer
     does. See docs/traffic_agents.md.
@@ -109,7 +111,7 @@ from pipeline.traffic.noise import draw_noise
 from pipeline.traffic.operations import ARRIVAL, DEPARTURE, runway_pieces
 from pipeline.traffic.reactive import Claims, add_landings, make_stretch, wait_cycles
 from pipeline.traffic.trajectory import Trajectories, build_trajectories
-from pipeline.traffic.zone_search import EPS, ZoneTable, occupied_blocks
+from pipeline.traffic.zone_search import EPS, ZoneTable
 from pipeline.traffic.zones import ConflictZones, waiting_allowed
 
 WAIT, DECIDE, MOVE, HOLD, DONE = range(5)
@@ -866,6 +868,7 @@ class TrafficEnv(EnvBase):
         self._blocked_until = torch.full((e, n), -INF, dtype=torch.float64)
         self._options: dict[tuple[int, int], dict[int, tuple[list[int], Any]]] = {}
         self._stuck: list[dict[int, list[list[Any]]]] = [{} for _ in range(e)]
+        self._in_air: list[set[int]] = [set() for _ in range(e)]  # arrivals held in the air
         # the chains of each aircraft's moves from the node it stands at
         self._made: dict[tuple[int, int], tuple[int, dict[int, list[tuple[list[int], Any]]]]] = {}
 
@@ -883,6 +886,7 @@ class TrafficEnv(EnvBase):
             self.claims[e], self._ops[e] = claims, ops
             self._left[e] = [[] for _ in range(self.n_agents)]
             self._stuck[e] = {}
+            self._in_air[e] = set()
             self._blocked_until[e] = -INF
             for table in (self._options, self._made):
                 for key in [key for key in table if key[0] == e]:
@@ -941,6 +945,10 @@ class TrafficEnv(EnvBase):
                 continue
             claims, now = self.claims[e], float(self.clock[e])
             assert claims is not None
+            if self._landing_wait(e, i, now):
+                row[:] = False
+                row[2 * k] = True
+                continue
             options: dict[int, tuple[list[int], Any]] = {}
             blocked: list[Any] = []
             free_at: list[float] = []
@@ -978,19 +986,32 @@ class TrafficEnv(EnvBase):
                 self._stuck[e].pop(i, None)
 
     def _hold_landing(self, e: int, i: int, now: float) -> None:
-        """An arrival held at its exit lands later: from its window's start its runway is
-        claimed open-ended, until it leaves the exit (its first commit cuts the claim)."""
+        """An arrival held at its exit lands later: its runway is claimed open-ended from
+        the end of what others committed on it (at the earliest its window's start), until
+        it leaves the exit (its first commit cuts the claim), and it holds at least until
+        a window after that (:meth:`~pipeline.traffic.reactive.Claims.hold_landing`)."""
+        ops = self._ops[e]
+        if (ops is None or int(self.role[e, i]) != ARRIVAL or bool(self.moved[e, i])
+                or ops.start_hold(i) is None):
+            return
+        self._in_air[e].add(i)
+        self._landing_wait(e, i, now)
+
+    def _landing_wait(self, e: int, i: int, now: float) -> bool:
+        """Whether arrival i, held in the air, may not land yet; if so it holds until it
+        may (or, while another aircraft waits on its runway, asks again later)."""
         claims, ops = self.claims[e], self._ops[e]
-        if (ops is None or claims is None or int(self.role[e, i]) != ARRIVAL
-                or bool(self.moved[e, i]) or claims.open[i] is not None):
-            return
+        if i not in self._in_air[e] or claims is None or ops is None:
+            return False
         held = ops.start_hold(i)
-        if held is None:
-            return
-        pieces, window = held
-        start = np.full(len(pieces), now - window)
-        key, lo, _ = occupied_blocks(self.world.zones, pieces, start, start)
-        claims.open[i] = claims.store(i, key, lo, np.full(len(key), INF))
+        assert held is not None  # an arrival
+        leave = claims.hold_landing(i, held[0], held[1], now)
+        if leave <= now:
+            return False
+        if leave == INF:  # someone waits on its runway: nothing is claimed, ask again
+            leave = now + self.cfg.hold_s
+        self._blocked_until[e, i] = max(float(self._blocked_until[e, i]), leave)
+        return True
 
     def _find_cycles(self, e: int, i: int, now: float) -> None:
         """Remove the aircraft of a cycle of waits on each other's open-ended claims (as the

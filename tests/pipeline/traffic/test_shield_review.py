@@ -228,6 +228,45 @@ def test_an_arrival_held_at_its_exit_keeps_the_runway_clear_of_others() -> None:
     assert bad.empty, bad.head().to_dict("records")
 
 
+def _crossed_then_held() -> tuple[StateGraph, ConflictZones, Traffic, Trajectories]:
+    # runway W(1) - Y(11) - X(2) - E(3); the arrival A leaves it at X at 200 s for S(5) by
+    # J(4). K, ready at 60 s at N(9), drives N - Q(12) - R(13) - Y - M(10) across the
+    # runway at Y (R is a junction with a spur to T(14): no waiting there). It waits at
+    # Q, 700 m north of the runway, until its chain across is clear of A's landing window
+    # [90, 200], so it commits it before 200 s and crosses a little after. C drives
+    # S -> J -> P(6) from 190 s, 1 km head-on on A's stretch: A is held at its exit until
+    # C has passed, and its moved landing window would cover K's crossing: A may leave
+    # its exit only a window after K has crossed.
+    nodes = {1: (-1500.0, 0.0), 11: (-700.0, 0.0), 2: (0.0, 0.0), 3: (1500.0, 0.0),
+             4: (0.0, -200.0), 5: (0.0, -1200.0), 6: (-400.0, -200.0), 9: (-700.0, 1500.0),
+             12: (-700.0, 700.0), 13: (-700.0, 300.0), 14: (-1000.0, 300.0),
+             10: (-700.0, -400.0)}
+    graph = _graph(nodes, [(1, 11), (11, 2), (2, 3), (2, 4), (4, 5), (6, 4), (9, 12),
+                           (12, 13), (13, 11), (13, 14), (11, 10)], runway=(0, 1, 2))
+    traffic = _traffic(graph, [(9, 10, 60.0), (2, 5, 200.0), (5, 6, 190.0)],
+                       role=[NONE, ARRIVAL, NONE], runway=[0, 0, 0], refs=("09/27",))
+    zones, trajs, env = _fly(graph, traffic, Rule(react=False), TrafficConfig(shield="chain"))
+    _require(bool(env.terminated.all()), "all arrive")
+    return graph, zones, traffic, trajs[0]
+
+
+def test_an_arrival_held_after_a_crossing_was_committed_lands_after_it() -> None:
+    graph, zones, traffic, traj = _crossed_then_held()
+    legs = traj.legs_frame(graph)
+    k = legs[legs["aircraft"] == 0].reset_index(drop=True)
+    _require(float(k["t_exit_s"][0]) < float(k["t_enter_s"][1]) < 200.0 < float(k["t_exit_s"][2]),
+             "K waited at Q, committed its crossing before 200 s and crosses after it")
+    _require(float(traj.start_s[1]) > 240.0, "A is held at its exit until C has passed")
+    _require(_losses(graph, zones, traj) == (0, 0), "60 m separation itself holds")
+    ops = traffic.ops(zones, 0, SIM)
+    _require(ops is not None, "runway traffic")
+    bad = runway_violations(traj.legs_frame(graph), graph.net.segments, ops.role,
+                            [ops.ref_of(i) for i in range(traffic.n_aircraft)],
+                            traj.start_s.copy(), takeoff_s=SIM.takeoff_s,
+                            landing_s=SIM.landing_s, final_approach_s=SIM.final_approach_s)
+    assert bad.empty, bad.groupby(["user", "intruder"])["t_s"].agg(["min", "max"])
+
+
 # ------------------------------------------------------------------ adversarial coverage
 
 def mid_grid(n: int = 4, step: float = 300.0) -> StateGraph:
