@@ -116,8 +116,8 @@ def main() -> None:
             stable=("airport", "movements / h", "method", "samples", "unsolved"),
             note=f"Means per sample over {args.samples} seeded samples (95 % half-widths "
                  "after ±); every method on the same traffic; encounters by the exact "
-                 "detector; fcfs_open_loop, reactive[_chain] and traffic_policy*_noise under noise "
-                 "(start delay mean "
+                 "detector; fcfs_open_loop, reactive[_chain|_book] and traffic_policy*_noise "
+                 "under noise (start delay mean "
                  f"{args.start_delay:g} s, speed ±{100 * args.speed_dev:g} %).")
     planned = table[table["method"].isin(["fcfs", "sipp", "best_of_k", "pbs"])]
     print(f"zone planners: {float(np.nansum(planned['encounters_per_100'])):g} encounters "

@@ -310,11 +310,13 @@ class SimulateConfig(Section):
                              description="Aircraft per sample in the experiment table (per "
                              "hour with the default horizon_s).")
     methods: list[Literal["shared", "fcfs", "sipp", "best_of_k", "pbs", "fcfs_open_loop",
-                          "reactive", "reactive_chain", "traffic_policy", "traffic_policy_noise",
+                          "reactive", "reactive_chain", "reactive_book", "traffic_policy",
+                          "traffic_policy_noise",
                           "traffic_policy_shield", "traffic_policy_shield_noise"]] = Field(
         ["shared", "fcfs", "sipp"], min_length=1,
         description="Ways of flying each sample in the experiment table (best_of_k and pbs "
-        "cost 8x and more; fcfs_open_loop, reactive[_chain] and traffic_policy*_noise fly under "
+        "cost 8x and more; fcfs_open_loop, reactive[_chain|_book] and traffic_policy*_noise fly "
+        "under "
         "simulate.noise; traffic_policy* need --policy a traffic policy, all four added when "
         "none is listed; *_shield: its moves through the reactive layer's claims; see "
         "docs/results.md).")

@@ -32,6 +32,20 @@ Chained (``chain=True``, the ``reactive_chain`` method)
     the earliest time one is. Same safety argument (every claim checked against
     every other when made).
 
+Booked (``book=True``, the ``reactive_book`` method; chained too)
+    The aircraft *books* its longest chain (to its destination) from the earliest
+    time it is free, now or later: it commits it from then, and waits where it
+    stands until then. The wait is a finite claim, so nobody's wait is open-ended:
+    an aircraft behind sees when the place ahead is vacated and books its own chain
+    to arrive after (a departure leaves its stand to reach the holding point as the
+    one ahead lines up, not after it took off). In effect each aircraft, when ready
+    at its gate or exit, is given the earliest conflict-free slot for its whole taxi
+    at its known speeds, first come first served: a gate hold, as departure metering
+    does. Only when that chain is blocked by an open-ended claim (none, unless some
+    aircraft flies chained or unbooked) does it book the soonest free shorter chain,
+    or hold. Same safety argument: a booking is a commit, checked against every
+    claim made before it and checked by every claim made after it.
+
 Arrivals (runway use, ``ops``)
     An arrival decides at the start of its landing window (``final_approach_s +
     landing_s`` before it leaves its exit at its noisy time): what it checks and
@@ -431,8 +445,9 @@ class _Flight:
                  scheduled: np.ndarray, start_delay: np.ndarray, factors: list[np.ndarray],
                  after_arrival: Sequence[tuple[np.ndarray, float] | None] | None,
                  chain: bool = False,
-                 before_start: Sequence[tuple[np.ndarray, float] | None] | None = None):
-        self.zones, self.routes, self.chain = zones, routes, chain
+                 before_start: Sequence[tuple[np.ndarray, float] | None] | None = None,
+                 book: bool = False):
+        self.zones, self.routes, self.chain, self.book = zones, routes, chain or book, book
         table = ZoneTable(zones)
         self.state_pieces, self.state_frac, self.wait_ok = (table.state_pieces, table.state_frac,
                                                             table.wait_ok)
@@ -537,8 +552,12 @@ class _Flight:
         times = [self.claims.earliest(i, st, now) for st in chains]
         free = [k for k, t in enumerate(times) if t <= now]
         t = min(times)
-        if free:
+        if self.book and times[-1] < INF:  # the whole chain, from when it is free
+            self.commit(i, chains[-1], max(times[-1], now), now)
+        elif free:
             self.commit(i, chains[free[-1]], now)  # as far as it is free
+        elif t < INF and self.book:  # the longest of those free the soonest, from then
+            self.commit(i, chains[max(k for k, tk in enumerate(times) if tk == t)], t, now)
         elif t < INF:
             self.stuck[i] = False
             self.push(t, i)
@@ -546,17 +565,18 @@ class _Flight:
             self.stuck[i] = True
             self.find_cycles(i, now)
 
-    def commit(self, i: int, st: _Stretch, now: float) -> None:
+    def commit(self, i: int, st: _Stretch, go: float, now: float | None = None) -> None:
+        """Aircraft i goes on ``st`` at ``go`` (booked at ``now`` when later)."""
         self.stretch[i], self.chains[i] = st, None
         self.holding.discard(i)
         self.stuck[i] = False
-        self.waits[i][st.k0] = now + st.lead - (self.scheduled[i] if st.k0 == 0
-                                                else self.ready[i])
-        cut = self.claims.commit(i, st, now, self.lead_owner[i])
+        self.waits[i][st.k0] = go + st.lead - (self.scheduled[i] if st.k0 == 0
+                                               else self.ready[i])
+        cut = self.claims.commit(i, st, go, self.lead_owner[i])
         self.status[i] = MOVING
-        self.push(now + st.end, i)
+        self.push(go + st.end, i)
         if cut is not None:
-            self.wake(cut, now)
+            self.wake(cut, go if now is None else now)
 
     def wake(self, pieces: np.ndarray, now: float) -> None:
         """Holding aircraft whose stretch touches ``pieces`` (sorted) check again now."""
@@ -600,7 +620,8 @@ def fly_reactive(zones: ConflictZones, model: TimeModel,
                  *, sample: int = 0,
                  fixed_blocks: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
                  after_arrival: Sequence[tuple[np.ndarray, float] | None] | None = None,
-                 ops: RunwayOps | None = None, chain: bool = False) -> ReactiveResult:
+                 ops: RunwayOps | None = None, chain: bool = False,
+                 book: bool = False) -> ReactiveResult:
     """Fly one sample's routes under noise with the reactive rule (see module doc).
 
     Parameters
@@ -631,6 +652,8 @@ def fly_reactive(zones: ConflictZones, model: TimeModel,
         later, its window moved) and occupies nothing.
     chain
         Go on the longest free chain of stretches (see module doc), not one stretch.
+    book
+        Chained, and book a chain free at a known later time (see module doc).
 
     Raises
     ------
@@ -657,7 +680,7 @@ def fly_reactive(zones: ConflictZones, model: TimeModel,
         # an arrival's start delay is a later landing, known beforehand (its new ETA)
         ops = replace(ops, scheduled_s=scheduled + drawn.start_delay_s)
     flight = _Flight(zones, model, flown, scheduled, drawn.start_delay_s, factors,
-                     after_arrival, chain, before_start)
+                     after_arrival, chain, before_start, book)
     if fixed_blocks is not None:
         flight.claims.add_fixed(fixed_blocks)
     if ops is not None:

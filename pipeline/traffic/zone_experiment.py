@@ -11,8 +11,9 @@ comparison) and is judged by the same exact detector:
   ``fcfs_open_loop`` (the FCFS plan executed as planned) and ``reactive`` (the
   rule-based reactive layer, :mod:`pipeline.traffic.reactive`; its deadlocked
   aircraft, removed where they stand, count in ``deadlocked_share`` and not in
-  the delays) and ``reactive_chain`` (the same going on the longest free chain
-  of stretches);
+  the delays), ``reactive_chain`` (the same going on the longest free chain
+  of stretches) and ``reactive_book`` (chained, booking a chain free at a known
+  later time);
 - a traffic-aware policy (:mod:`pipeline.traffic.traffic_train`, ``simulate
   --policy`` one): ``traffic_policy`` without noise, ``traffic_policy_noise``
   under it, and the same shielded (``traffic_policy_shield``,
@@ -65,8 +66,8 @@ from pipeline.traffic.trajectory import Trajectories, build_trajectories
 from pipeline.traffic.zone_search import TimeModel, delays_s, free_flow_s
 from pipeline.traffic.zones import ConflictZones, waiting_allowed
 
-METHODS = ("shared", "fcfs", "sipp", "best_of_k", "pbs", "fcfs_open_loop", "reactive",
-           "reactive_chain")
+REACTIVE_METHODS = ("reactive", "reactive_chain", "reactive_book")
+METHODS = ("shared", "fcfs", "sipp", "best_of_k", "pbs", "fcfs_open_loop", *REACTIVE_METHODS)
 # need a traffic policy (agent=); *_noise under simulate.noise, *_shield shielded
 AGENT_METHODS = ("traffic_policy", "traffic_policy_noise", "traffic_policy_shield",
                  "traffic_policy_shield_noise")
@@ -218,10 +219,10 @@ def plan_sample(method: str, zones: ConflictZones, model: TimeModel, routes: Rou
         traj = build_trajectories(zones.graph, flown, t, sim, sample=np.full(len(o), s),
                                   origins=o)
         return Flown(traj, time.perf_counter() - tic)
-    if method in ("reactive", "reactive_chain"):
+    if method in REACTIVE_METHODS:
         fastest = [model.fastest_route(int(a), int(b)) for a, b in zip(o, d, strict=True)]
         react = fly_reactive(zones, model, fastest, t, sim.noise, sample=s, ops=ops,
-                             chain=method == "reactive_chain")
+                             chain=method == "reactive_chain", book=method == "reactive_book")
         return Flown(react.traj, time.perf_counter() - tic, react.deadlocked)
     if method == "fcfs_open_loop":
         plan = plan_fcfs(zones, model, o, d, t, sample=s, cfg=cfg, ops=ops)

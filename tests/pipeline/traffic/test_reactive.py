@@ -20,11 +20,12 @@ from pipeline.geo import EARTH_RADIUS_M
 from pipeline.router import RouteTable
 from pipeline.traffic.experiment import draw_traffic
 from pipeline.traffic.noise import execute_open_loop, sample_noise
+from pipeline.traffic.operations import runway_incursions
 from pipeline.traffic.plan_fcfs import plan_fcfs
 from pipeline.traffic.reactive import fly_reactive
 from pipeline.traffic.separation import detect_encounters
 from pipeline.traffic.trajectory import Trajectories, positions_at
-from pipeline.traffic.zone_search import EPS, TimeModel
+from pipeline.traffic.zone_search import EPS, TimeModel, free_flow_s
 from pipeline.traffic.zones import ConflictZones, piece_distance, waiting_allowed
 from tests.graphs import M_PER_DEG_LAT, make_network
 from tests.pipeline.traffic.sampled_separation import sampled_encounters
@@ -208,9 +209,9 @@ def test_noise_is_the_aircrafts_own():
 # --- LFPO at 70 movements per hour, under noise ------------------------------------------
 
 @pytest.mark.airports
-@pytest.mark.parametrize("chain", [False, True])
+@pytest.mark.parametrize("mode", ["stretch", "chain", "book"])
 def test_lfpo_reactive_flight_under_noise_is_separated_and_waits_only_where_allowed(
-        lfpo_graph, caplog, chain):
+        lfpo_graph, caplog, mode):
     sim = SimulateConfig(pairs="operational",
                          noise=NoiseConfig(start_delay_mean_s=60.0, speed_deviation=0.1, seed=1))
     graph = lfpo_graph
@@ -221,7 +222,7 @@ def test_lfpo_reactive_flight_under_noise_is_separated_and_waits_only_where_allo
     plan = plan_fcfs(zones, model, o, d, t)
     open_loop = execute_open_loop(graph, plan.traj, sim=sim)
     assert len(detect_encounters(zones, open_loop)) > 0  # the noise does break the plan
-    res = fly(zones, model, o, d, t, chain=chain)
+    res = fly(zones, model, o, d, t, chain=mode == "chain", book=mode == "book")
     assert "still holding" not in caplog.text  # every deadlock was a cycle, found as it closed
     traj = res.traj
     assert detect_encounters(zones, traj).empty
@@ -229,7 +230,10 @@ def test_lfpo_reactive_flight_under_noise_is_separated_and_waits_only_where_allo
                                dt=0.1)
     assert (found["min_distance_m"] >= sim.separation_m - PROJECTION_M).all()
     assert bad_waits(zones, traj) == 0
-    assert en_route_waits(zones, traj).sum() > 0  # it does hold en route (where allowed)
+    if mode == "book":  # every chain booked whole from the gate: no stop en route
+        assert en_route_waits(zones, traj).sum() == 0 and (traj.start_s > t + 1e-6).any()
+    else:
+        assert en_route_waits(zones, traj).sum() > 0  # it does hold en route (where allowed)
     # the same noise as the open-loop flight: same start delays, same speed on every leg
     done = ~res.deadlocked
     assert (traj.destination[done] == d[done]).all()
@@ -241,3 +245,29 @@ def test_lfpo_reactive_flight_under_noise_is_separated_and_waits_only_where_allo
     # a deadlocked aircraft stands where waiting is allowed
     assert waiting_allowed(zones, traj.destination[res.deadlocked]).all()
     assert res.deadlocks <= res.deadlocked.sum() / 2
+
+
+@pytest.mark.airports
+def test_lfpo_booking_whole_chains_beats_holding_en_route_under_noise(lfpo_graph):
+    # runway use and noise, 3 seeded samples at 70/h: booking the whole taxi at the gate
+    # keeps 60 m and the runways, and delays less than the chained rule's holds en route
+    sim = SimulateConfig(pairs="operational",
+                         noise=NoiseConfig(start_delay_mean_s=60.0, speed_deviation=0.1))
+    graph = lfpo_graph
+    zones = ConflictZones.build(graph, sim.separation_m)
+    model = TimeModel(graph, sim)
+    traffic = draw_traffic(RouteTable(graph), 70, 3, sim, seed=2)
+    delay = {}
+    for mode in ("chain", "book"):
+        got = []
+        for s in range(traffic.n_samples):
+            o, d, t = traffic.origin[s], traffic.destination[s], traffic.scheduled_s[s]
+            ops = traffic.ops(zones, s, sim)
+            res = fly(zones, model, o, d, t, sample=s, ops=ops, chain=mode == "chain",
+                      book=mode == "book")
+            assert not res.deadlocked.any()
+            assert detect_encounters(zones, res.traj).empty
+            assert runway_incursions(zones, res.traj, ops, d).empty
+            got.append(res.traj.arrival_s - t - free_flow_s(model, o, d))
+        delay[mode] = float(np.concatenate(got).mean())
+    assert delay["book"] < 0.7 * delay["chain"]

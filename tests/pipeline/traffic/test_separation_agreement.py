@@ -270,9 +270,9 @@ def test_every_planner_keeps_60_m_by_the_checker(graphs, route_tables, zones, ai
     model = TimeModel(graph, noisy)
     fastest = [model.fastest_route(int(o), int(d))
                for o, d in zip(traffic.origin[0], traffic.destination[0], strict=True)]
-    for chain in (False, True):
+    for chain, book in ((False, False), (True, False), (True, True)):
         react = fly_reactive(zones[airport], model, fastest, traffic.scheduled_s[0], sample=0,
-                             ops=ops, chain=chain)
+                             ops=ops, chain=chain, book=book)
         assert sampled_encounters(react.traj.legs_frame(graph), segments).empty
         if pairs != "operational":
             continue
@@ -282,7 +282,7 @@ def test_every_planner_keeps_60_m_by_the_checker(graphs, route_tables, zones, ai
         late = Traffic(traffic.origin, traffic.destination, exit_s[None, :], traffic.role,
                        traffic.runway, traffic.runways, traffic.refs)
         bad = runway_check(graph, late, react.traj, sim)
-        assert bad.empty, f"reactive (chain {chain}): runway occupied\n{bad.head(20)}"
+        assert bad.empty, f"reactive (chain {chain}, book {book}): runway occupied\n{bad}"
         eta = traffic.scheduled_s[0] + react.start_delay_s
         held = (traffic.role[0] == 2) & (react.traj.start_s > eta + 1e-6)
         if airport == "LFPG" and not chain:

@@ -256,7 +256,7 @@ def test_zone_table_pairs_every_method_on_the_same_traffic():
     traffic = Traffic(np.array([o]), np.array([d]), np.zeros((1, 2)))
     table = zone_table(zones, RouteTable(graph), traffic, SIM, ZonesConfig()).set_index("method")
     assert list(table.index) == ["shared", "fcfs", "sipp", "best_of_k", "pbs", "fcfs_open_loop",
-                                 "reactive", "reactive_chain"]
+                                 "reactive", "reactive_chain", "reactive_book"]
     # unplanned: the head-on encounter (1 per 2 movements), both aircraft in it, 0 m apart
     assert table.loc["shared", "encounters_per_100"] == 50.0
     assert table.loc["shared", "loss_share"] == 1.0
@@ -272,8 +272,8 @@ def test_zone_table_pairs_every_method_on_the_same_traffic():
         assert row["stops_per_aircraft"] == 0.0  # a gate delay is not a stop
         assert row["forbidden_waits"] == 0.0
     # the reactive layer holds the second at its gate until the first has vacated too,
-    # chained or not (one stretch here)
-    for method in ("reactive", "reactive_chain"):
+    # chained or booked too (one stretch here)
+    for method in ("reactive", "reactive_chain", "reactive_book"):
         row = table.loc[method]
         assert row["encounters_per_100"] == 0.0 and row["deadlocked_share"] == 0.0
         assert row["delay_mean_s"] >= wait / 2 - 1e-6 and row["forbidden_waits"] == 0.0
