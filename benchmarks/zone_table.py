@@ -50,6 +50,8 @@ def main() -> None:
     parser.add_argument("--max-taxi", type=float, default=None,
                         help="fly the traffic policy with this traffic.max_taxi_s (seconds "
                              "after ready before an aircraft is cut; default: as trained)")
+    parser.add_argument("--shield-mode", default="chain", choices=["stretch", "chain", "book"],
+                        help="the traffic.shield of the traffic_policy_shield* rows")
     parser.add_argument("--out", default=None, help="also write the table as CSV here")
     parser.add_argument("--block", default="traffic",
                         help="docs/results.md block to write or check (traffic, traffic_lfpg, ...)")
@@ -72,6 +74,7 @@ def main() -> None:
             parser.error(f"{folder} is not a traffic policy (airground train "
                          "configs/traffic.yaml writes one)")
         agent.max_taxi_s = args.max_taxi
+        agent.shield_mode = args.shield_mode
         graph = policy.prepare_graph(graph.net, label=args.airport)
         methods = with_agent_methods(methods)
     sim = SimulateConfig(pairs=args.pairs, seed=args.seed, horizon_s=3600.0, noise=NoiseConfig(

@@ -498,11 +498,13 @@ class TrafficConfig(Section):
     max_taxi_s: float = Field(1800.0, gt=0, description="An aircraft not arrived this many "
                               "seconds after it was ready is truncated.")
     pool_samples: int = Field(128, ge=1, description="Traffic samples drawn per stage.")
-    shield: Literal["off", "stretch", "chain"] = Field(
+    shield: Literal["off", "stretch", "chain", "book"] = Field(
         "off", description="Filter the agent's moves with the reactive layer's claims: at a "
         "waiting point a move is allowed only when the stretch to the next one is free "
         "(chain: or that driven on through the next waiting points; the longest free one "
-        "is committed), and the agent then drives it (see docs/traffic_agents.md).")
+        "is committed; book: a move at go speed books its whole chain to the destination "
+        "from the earliest time it is free, the aircraft holding until then), and the "
+        "agent then drives it (see docs/traffic_agents.md).")
     critic: Literal["ippo", "mappo"] = Field(
         "ippo", description="ippo: the value sees the aircraft's own observation; mappo: "
         "also the episode's (mean of every aircraft's own features).")

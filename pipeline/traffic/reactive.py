@@ -284,10 +284,13 @@ class Claims:
         self.batches.append(batch)
         return batch
 
-    def earliest(self, i: int, st: _Stretch, now: float) -> float:
+    def earliest(self, i: int, st: _Stretch, now: float, present: float | None = None
+                 ) -> float:
         """Earliest time >= now aircraft i may go: its stretch overlaps no other's block
-        (inf: blocked by an open-ended one)."""
-        self.batches = [b for b in self.batches if b.top >= now]  # the past blocks nobody
+        (inf: blocked by an open-ended one). ``present``: the clock, when ``now`` is a
+        later time asked about (a booking)."""
+        clock = now if present is None else present
+        self.batches = [b for b in self.batches if b.top >= clock]  # the past blocks nobody
         starts, ends = [], []
         for batch in self.batches:
             if batch.owner == i or batch.owner in self.exempt[i]:

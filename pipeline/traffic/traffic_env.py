@@ -402,10 +402,12 @@ class TrafficEnv(EnvBase):
             raise UsageError(f"the traffic env does not model simulate.turn_delay_s "
                              f"({world.sim.turn_delay_s:g} s): its clock and the shield's claims "
                              "would run ahead of the trajectories; set simulate.turn_delay_s=0.")
-        if cfg.shield not in ("off", "stretch", "chain"):
-            raise ValueError(f"traffic.shield is {cfg.shield!r}; use off, stretch or chain.")
+        if cfg.shield not in ("off", "stretch", "chain", "book"):
+            raise ValueError(f"traffic.shield is {cfg.shield!r}; use off, stretch, chain or "
+                             "book.")
         self.shield = cfg.shield != "off"
-        self._chain = cfg.shield == "chain"
+        self._chain = cfg.shield in ("chain", "book")
+        self._book = cfg.shield == "book"
         self.deadlocked = z(shape, dtype=torch.bool)   # removed from a wait cycle (shield)
         if self.shield:
             self._shield_init()
@@ -552,6 +554,9 @@ class TrafficEnv(EnvBase):
             until = self.clock[:, None].expand_as(hold)[hold] + cfg.hold_s
             if self.shield:  # every move blocked until a known time: hold until then
                 until = torch.maximum(until, self._blocked_until[hold])
+                booked = self._booked[hold]  # a booked chain starts then, not later
+                until = torch.where(booked > -INF, booked, until)
+                self._booked[hold] = -INF
             self.t_next[hold] = until
             h_e, h_i = torch.nonzero(hold, as_tuple=True)
             st = self.state[h_e, h_i]
@@ -866,7 +871,10 @@ class TrafficEnv(EnvBase):
         self._left: list[list[list[int]]] = [[[] for _ in range(n)] for _ in range(e)]
         # no move of the aircraft's is free before this (its forced hold lasts until then)
         self._blocked_until = torch.full((e, n), -INF, dtype=torch.float64)
-        self._options: dict[tuple[int, int], dict[int, tuple[list[int], Any]]] = {}
+        # book: the time its booked chain starts (it holds exactly until then)
+        self._booked = torch.full((e, n), -INF, dtype=torch.float64)
+        # per deciding aircraft, per allowed move: (states, occupancy, when it goes)
+        self._options: dict[tuple[int, int], dict[int, tuple[list[int], Any, float]]] = {}
         self._stuck: list[dict[int, list[list[Any]]]] = [{} for _ in range(e)]
         self._in_air: list[set[int]] = [set() for _ in range(e)]  # arrivals held in the air
         # the chains of each aircraft's moves from the node it stands at
@@ -888,6 +896,7 @@ class TrafficEnv(EnvBase):
             self._stuck[e] = {}
             self._in_air[e] = set()
             self._blocked_until[e] = -INF
+            self._booked[e] = -INF
             for table in (self._options, self._made):
                 for key in [key for key in table if key[0] == e]:
                     del table[key]
@@ -949,7 +958,10 @@ class TrafficEnv(EnvBase):
                 row[:] = False
                 row[2 * k] = True
                 continue
-            options: dict[int, tuple[list[int], Any]] = {}
+            options: dict[int, tuple[list[int], Any, float]] = {}
+            # an arrival still at its exit books a later start only once held in the air
+            may_book = self._book and (i in self._in_air[e] or bool(self.moved[e, i])
+                                       or int(self.role[e, i]) != ARRIVAL)
             blocked: list[Any] = []
             free_at: list[float] = []
             stuck = True
@@ -963,8 +975,12 @@ class TrafficEnv(EnvBase):
                 chains = cache[1][a]
                 times = [claims.earliest(i, st, now) for _, st in chains]
                 free = [m for m, t in enumerate(times) if t <= now]
+                if self._book and a % 2 == 0 and times[-1] < INF and (
+                        may_book or times[-1] <= now):
+                    options[a] = (*chains[-1], max(times[-1], now))  # the whole chain
+                    continue
                 if free:
-                    options[a] = chains[free[-1]]   # as far as it is free
+                    options[a] = (*chains[free[-1]], now)   # as far as it is free
                     continue
                 row[a] = False
                 free_at.extend(times)
@@ -1074,13 +1090,18 @@ class TrafficEnv(EnvBase):
                 continue
             claims, now = self.claims[e], float(self.clock[e])
             assert claims is not None
-            states, stretch = option
-            if claims.earliest(i, stretch, now) > now:
+            states, stretch, go = option
+            if claims.earliest(i, stretch, go, present=now) > go:
                 action[e, i] = 2 * k
                 continue
-            claims.commit(i, stretch, now)
-            self._left[e][i] = states[1:]
+            claims.commit(i, stretch, go)
             self._stuck[e].pop(i, None)
+            if go > now:  # booked: hold until it starts, then drive all of it
+                self._left[e][i] = list(states)
+                self._booked[e, i] = go
+                action[e, i] = 2 * k
+                continue
+            self._left[e][i] = states[1:]
         return action
 
     def _out(self, reward: torch.Tensor | None) -> TensorDictBase:

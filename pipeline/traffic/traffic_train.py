@@ -366,6 +366,7 @@ class TrafficAgent:
     actor: nn.Module
     signature: dict[str, Any]
     max_taxi_s: float | None = None  # fly with this traffic.max_taxi_s (default: as trained)
+    shield_mode: str = "chain"  # the traffic.shield of flights asked to be shielded
 
     def slots_for(self, graph: StateGraph) -> int:
         """Slots on ``graph``: the signature's, or all a node needs (the networks score
@@ -393,7 +394,8 @@ class TrafficAgent:
 
         The noise is ``simulate.noise``'s draw for (seed, sample, aircraft), the one every
         other method flies (paired). ``shield``: True flies through the reactive layer's
-        chained claims (``traffic.shield: chain``), False without; default: as trained.
+        claims (``traffic.shield``: :attr:`shield_mode`, chain by default), False
+        without; default: as trained.
         Returns the trajectories (``sample`` set), the seconds of flying (world building
         excluded) and per sample the aircraft the shield removed from a wait cycle
         (bool [N]).
@@ -403,7 +405,7 @@ class TrafficAgent:
         samples = np.asarray(samples, np.int64)
         cfg = env_config(self.signature["traffic"])
         if shield is not None:
-            cfg = cfg.model_copy(update={"shield": "chain" if shield else "off"})
+            cfg = cfg.model_copy(update={"shield": self.shield_mode if shield else "off"})
         if self.max_taxi_s is not None:
             cfg = cfg.model_copy(update={"max_taxi_s": self.max_taxi_s})
         part = Traffic(traffic.origin[samples], traffic.destination[samples],

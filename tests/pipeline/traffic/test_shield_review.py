@@ -228,7 +228,8 @@ def test_an_arrival_held_at_its_exit_keeps_the_runway_clear_of_others() -> None:
     assert bad.empty, bad.head().to_dict("records")
 
 
-def _crossed_then_held() -> tuple[StateGraph, ConflictZones, Traffic, Trajectories]:
+def _crossed_then_held(shield: str = "chain"
+                       ) -> tuple[StateGraph, ConflictZones, Traffic, Trajectories]:
     # runway W(1) - Y(11) - X(2) - E(3); the arrival A leaves it at X at 200 s for S(5) by
     # J(4). K, ready at 60 s at N(9), drives N - Q(12) - R(13) - Y - M(10) across the
     # runway at Y (R is a junction with a spur to T(14): no waiting there). It waits at
@@ -245,13 +246,14 @@ def _crossed_then_held() -> tuple[StateGraph, ConflictZones, Traffic, Trajectori
                            (12, 13), (13, 11), (13, 14), (11, 10)], runway=(0, 1, 2))
     traffic = _traffic(graph, [(9, 10, 60.0), (2, 5, 200.0), (5, 6, 190.0)],
                        role=[NONE, ARRIVAL, NONE], runway=[0, 0, 0], refs=("09/27",))
-    zones, trajs, env = _fly(graph, traffic, Rule(react=False), TrafficConfig(shield="chain"))
+    zones, trajs, env = _fly(graph, traffic, Rule(react=False), TrafficConfig(shield=shield))
     _require(bool(env.terminated.all()), "all arrive")
     return graph, zones, traffic, trajs[0]
 
 
-def test_an_arrival_held_after_a_crossing_was_committed_lands_after_it() -> None:
-    graph, zones, traffic, traj = _crossed_then_held()
+@pytest.mark.parametrize("shield", ["chain", "book"])
+def test_an_arrival_held_after_a_crossing_was_committed_lands_after_it(shield) -> None:
+    graph, zones, traffic, traj = _crossed_then_held(shield)
     legs = traj.legs_frame(graph)
     k = legs[legs["aircraft"] == 0].reset_index(drop=True)
     _require(float(k["t_exit_s"][0]) < float(k["t_enter_s"][1]) < 200.0 < float(k["t_exit_s"][2]),
@@ -285,7 +287,7 @@ def mid_grid(n: int = 4, step: float = 300.0) -> StateGraph:
 
 def test_random_policies_shielded_keep_separation_on_a_grid_with_waiting_points() -> None:
     """Uniformly random and untrained policies (sampled: go, slow, hold), 12 aircraft in
-    300 s on a 4 x 4 grid under start delays and speed noise, stretch and chain: no loss
+    300 s on a 4 x 4 grid under start delays and speed noise, stretch, chain and book: no loss
     by either checker, no wait where waiting is not allowed; the stretch rule's wait
     cycles are removed on the way (the removal is exercised)."""
     graph = mid_grid()
@@ -296,7 +298,7 @@ def test_random_policies_shielded_keep_separation_on_a_grid_with_waiting_points(
     for seed, actor in [(0, Uniform()), (1, Uniform()), (2, TrafficActor(Best(), N_MAX, 16))]:
         traffic = draw_traffic(RouteTable(graph), 12, 2, sim, seed=seed)
         noise = NoiseConfig(start_delay_mean_s=20.0, speed_deviation=0.15, seed=seed)
-        for shield in ("stretch", "chain"):
+        for shield in ("stretch", "chain", "book"):
             torch.manual_seed(seed)
             zones, trajs, env = _fly(graph, traffic, actor, TrafficConfig(shield=shield), sim,
                                      noise, greedy=False)
@@ -306,7 +308,7 @@ def test_random_policies_shielded_keep_separation_on_a_grid_with_waiting_points(
             removed += int(env.deadlocked.sum())
             flown += int(env.terminated.sum())
     assert removed > 0
-    assert flown > 0.8 * 3 * 2 * 2 * 12
+    assert flown > 0.8 * 3 * 2 * 3 * 12
 
 
 def _random_step(td, gen: torch.Generator) -> torch.Tensor:
@@ -327,7 +329,7 @@ def test_decisions_at_the_same_instant_commit_one_after_the_other() -> None:
     sim = SimulateConfig(pairs="random", horizon_s=120.0)
     zones = ConflictZones.build(graph, SIM.separation_m)
     together = 0
-    for seed, shield in [(0, "stretch"), (1, "chain"), (2, "chain")]:
+    for seed, shield in [(0, "stretch"), (1, "chain"), (2, "chain"), (3, "book")]:
         traffic = draw_traffic(RouteTable(graph), 10, 2, sim, seed=seed)
         traffic.scheduled_s[:] = np.round(traffic.scheduled_s / 20.0) * 20.0
         world = World.build("REVIEW", graph, zones, traffic.destination.ravel(), (), sim, N_MAX)

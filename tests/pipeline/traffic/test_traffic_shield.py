@@ -11,6 +11,7 @@ separation on the same traffic, so the checks can fail.
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import torch
 
 from pipeline.config import NoiseConfig, SimulateConfig, TrafficConfig
@@ -76,7 +77,8 @@ def test_a_blind_policy_shielded_holds_the_head_on_at_the_gate() -> None:
     assert traj.t_enter[first] - traj.arrival_s[0] < 1.0
 
 
-def test_any_policy_shielded_keeps_separation_at_lfpo_under_noise(lfpo_graph) -> None:
+@pytest.mark.parametrize("mode", ["chain", "book"])
+def test_any_policy_shielded_keeps_separation_at_lfpo_under_noise(lfpo_graph, mode) -> None:
     """An untrained traffic actor (random go / slow / hold, sampled) on operational LFPO
     traffic at 80 movements per hour under noise: 0 encounters shielded, by both
     checkers; waits only where allowed; no runway overlap. Unshielded it loses
@@ -90,7 +92,7 @@ def test_any_policy_shielded_keeps_separation_at_lfpo_under_noise(lfpo_graph) ->
     for shield in (False, True):
         torch.manual_seed(0)
         actor = TrafficActor(Best(), n_max, 16)
-        cfg = TrafficConfig(shield="chain" if shield else "off")
+        cfg = TrafficConfig(shield=mode if shield else "off")
         flown[shield] = _fly(graph, traffic, actor, cfg, n_max, noise, greedy=False)
     zones, blind, _ = flown[False]
     assert sum(len(detect_encounters(zones, t)) for t in blind) > 0
