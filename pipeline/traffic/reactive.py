@@ -656,7 +656,8 @@ def fly_reactive(zones: ConflictZones, model: TimeModel,
     chain
         Go on the longest free chain of stretches (see module doc), not one stretch.
     book
-        Chained, and book a chain free at a known later time (see module doc).
+        Chained, and book the whole chain (to the destination) from the earliest time
+        it is free, waiting where it stands until then (see module doc).
 
     Raises
     ------
