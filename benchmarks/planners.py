@@ -14,11 +14,12 @@ encounters the exact detector finds in its plans (must be 0). Under
 execution noise (``--start-delay``, ``--speed-dev``, ``--noise-seed``): the
 FCFS plans flown open loop (:func:`pipeline.traffic.noise.execute_open_loop`)
 and the rule-based reactive layer (:func:`pipeline.traffic.reactive.fly_reactive`
-on the fastest routes), with their flying time per aircraft, encounters and
-deadlocked aircraft. Every planner and the reactive layer respect runway
-occupancy (operational pairs). Floor, measured in the same process: the exact
-detector (:func:`pipeline.traffic.separation.detect_encounters`) on the
-sample's unplanned trajectories, the cost of looking at a schedule once.
+on the fastest routes: one stretch, chained, booked), with their flying time
+per aircraft, encounters and deadlocked aircraft. Every planner and the
+reactive layer respect runway occupancy (operational pairs). Floor, measured
+in the same process: the exact detector
+(:func:`pipeline.traffic.separation.detect_encounters`) on the sample's unplanned
+trajectories, the cost of looking at a schedule once.
 Ratios are planner time / floor time.
 """
 
@@ -43,6 +44,9 @@ from pipeline.traffic.separation import detect_encounters
 from pipeline.traffic.trajectory import build_trajectories
 from pipeline.traffic.zone_search import TimeModel
 from pipeline.traffic.zones import ConflictZones
+
+# the reactive layer's rules (pipeline.traffic.zone_experiment's reactive methods)
+REACTIVE = {"reactive": {}, "reactive_chain": {"chain": True}, "reactive_book": {"book": True}}
 
 
 def main() -> None:
@@ -87,7 +91,7 @@ def main() -> None:
 
     rows = {}
     noisy = {name: {"s": 0.0, "enc": 0, "dead": 0, "cycles": 0}
-             for name in ("fcfs_open_loop", "reactive")}
+             for name in ("fcfs_open_loop", *REACTIVE)}
     floor_s, floor_enc = 0.0, 0
     for s in range(args.samples):
         o, d, t = traffic.origin[s], traffic.destination[s], traffic.scheduled_s[s]
@@ -125,12 +129,13 @@ def main() -> None:
                 noisy["fcfs_open_loop"]["s"] += time.perf_counter() - tic
                 noisy["fcfs_open_loop"]["enc"] += len(detect_encounters(zones, flown))
         fastest = [model.fastest_route(int(a), int(b)) for a, b in zip(o, d, strict=True)]
-        react = fly_reactive(zones, model, fastest, t, noise, sample=s, ops=ops)
-        acc = noisy["reactive"]
-        acc["s"] += react.seconds
-        acc["enc"] += len(detect_encounters(zones, react.traj))
-        acc["dead"] += int(react.deadlocked.sum())
-        acc["cycles"] += react.deadlocks
+        for name, mode in REACTIVE.items():
+            react = fly_reactive(zones, model, fastest, t, noise, sample=s, ops=ops, **mode)
+            acc = noisy[name]
+            acc["s"] += react.seconds
+            acc["enc"] += len(detect_encounters(zones, react.traj))
+            acc["dead"] += int(react.deadlocked.sum())
+            acc["cycles"] += react.deadlocks
     n = args.aircraft * args.samples
     floor_ms = 1000 * floor_s / n
     print(f"{'planner':<22}{'ms/aircraft':>12}{'ratio':>8}{'delay/sample s':>16}"
@@ -153,7 +158,7 @@ def main() -> None:
         ms = 1000 * acc["s"] / n
         print(f"{name:<22}{ms:>12.1f}{ms / floor_ms:>8.2f}{acc['enc']:>12}{acc['dead']:>12}"
               f"{acc['cycles']:>8}")
-    print(f"reactive encounters: {noisy['reactive']['enc']} (must be 0)")
+    print(f"reactive encounters: {sum(noisy[name]['enc'] for name in REACTIVE)} (must be 0)")
     assert np.isfinite(floor_ms)
 
 
