@@ -125,14 +125,16 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=7919, help="traffic seed (held out)")
     parser.add_argument("--start-delay", type=float, default=30.0)
     parser.add_argument("--speed-dev", type=float, default=0.1)
-    parser.add_argument("--shield", default="chain", choices=["chain", "stretch"],
+    parser.add_argument("--shield", default="chain", choices=["chain", "stretch", "book"],
                         help="traffic.shield of the shielded ways")
+    parser.add_argument("--block", default="traffic_short",
+                        help="docs/results.md block to write or check")
     add_arguments(parser)
     args = parser.parse_args()
     rows = []
     for one in args.policy:
         rows += policy_rows(parser, args, Path(one).resolve())
-    publish(args, "traffic_short", rows, list(rows[0]),
+    publish(args, args.block, rows, list(rows[0]),
             stable=("airport", "movements / h", "policy", "way"),
             note=f"{args.samples} held-out operational samples of {args.aircraft} aircraft "
                  f"per density (seed {args.seed}), noise: start delay mean "
