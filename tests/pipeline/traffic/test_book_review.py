@@ -1,0 +1,107 @@
+"""Adversarial review of the booked reactive rule and the shield's held arrivals: ways
+"60 m and the runways are kept" can break (``reactive_book``, ``traffic.shield: book``,
+:meth:`~pipeline.traffic.reactive.Claims.hold_landing`).
+
+Every flight is judged from outside, by the exact detector and the brute-force sampled
+checker (sampled_separation.py), runway use by the sampled runway checker
+(sampled_runways.py, an arrival landing when it leaves its exit: its trajectory's
+start), waits by :func:`bad_waits`. A scenario that is not what it says raises
+:class:`ScenarioError` (through :func:`_require`) rather than passing. The holes found
+are ``xfail(strict=True)`` with the hole in their reason; the other tests found no
+hole and stay as coverage.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from pipeline.config import NoiseConfig, SimulateConfig, TrafficConfig
+from pipeline.cost_model import StateGraph
+from pipeline.router import RouteTable
+from pipeline.traffic.experiment import Traffic, draw_traffic
+from pipeline.traffic.operations import ARRIVAL, DEPARTURE, NONE
+from pipeline.traffic.trajectory import Trajectories
+from pipeline.traffic.zones import ConflictZones
+from tests.pipeline.traffic.sampled_runways import runway_violations
+from tests.pipeline.traffic.test_reactive import bad_waits
+from tests.pipeline.traffic.test_shield_review import (
+    ScenarioError,
+    Uniform,
+    _fly,
+    _losses,
+    _require,
+    mid_grid,
+)
+from tests.pipeline.traffic.test_traffic_env import SIM, Rule, _graph, _traffic
+
+__all__ = ["ScenarioError"]
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    from pipeline.rl.policy import one_thread
+
+    with one_thread():
+        yield
+
+
+def _runway_bad(graph: StateGraph, zones: ConflictZones, traffic: Traffic, s: int,
+                traj: Trajectories, sim: SimulateConfig = SIM):
+    """The sampled runway checker's ticks (an arrival lands when its trajectory starts)."""
+    ops = traffic.ops(zones, s, sim)
+    _require(ops is not None, "runway traffic")
+    return runway_violations(traj.legs_frame(graph), graph.net.segments, ops.role,
+                             [ops.ref_of(i) for i in range(traffic.n_aircraft)],
+                             traj.start_s.copy(), takeoff_s=sim.takeoff_s,
+                             landing_s=sim.landing_s, final_approach_s=sim.final_approach_s)
+
+
+# ----------------------------------------------------------------------------- holes
+
+def _beaten_at_its_exit(shield: str, with_b: bool = True):
+    # runway W(1) - Y(11) - X(2) - E(3); the arrival A (index 1) leaves it at X at 200 s
+    # for S(5) by the junction J(4). B (index 0) is ready at its gate P(6) at 200 s too and
+    # crosses J west to east to M(7), reaching J as A would: both see their moves free at
+    # 200 s, B commits first and A's re-check in _shield_act fails. K is ready at 181 s at
+    # N(9) for N - Q(12) - Y - Z(10) across the runway 700 m west of X: its chain is free
+    # of A's landing window [90, 200] and it comes within 60 m of the runway at ~202 s.
+    nodes = {1: (-1500.0, 0.0), 11: (-700.0, 0.0), 2: (0.0, 0.0), 3: (1500.0, 0.0),
+             4: (0.0, -200.0), 5: (0.0, -600.0), 6: (-200.0, -200.0), 7: (400.0, -200.0),
+             9: (-700.0, 400.0), 12: (-700.0, 100.0), 10: (-700.0, -400.0)}
+    graph = _graph(nodes, [(1, 11), (11, 2), (2, 3), (2, 4), (4, 5), (6, 4), (4, 7), (9, 12),
+                           (12, 11), (11, 10)], runway=(0, 1, 2))
+    b = (6, 7, 200.0) if with_b else (6, 7, 400.0)
+    traffic = _traffic(graph, [b, (2, 5, 200.0), (9, 10, 181.0)],
+                       role=[NONE, ARRIVAL, NONE], runway=[0, 0, 0], refs=("09/27",))
+    zones, trajs, env = _fly(graph, traffic, Rule(react=False), TrafficConfig(shield=shield))
+    _require(bool(env.terminated.all()), "all arrive")
+    return graph, zones, traffic, trajs[0], env
+
+
+@pytest.mark.parametrize("shield", ["stretch", "chain", "book"])
+@pytest.mark.xfail(strict=True, reason=(
+    "an arrival whose free move at its exit is taken by a lower-index aircraft deciding "
+    "at the same instant (_shield_act's re-check fails) holds traffic.hold_s at its exit "
+    "without _hold_landing: it is not put in _in_air and its runway is not claimed, so "
+    "its landing window moves hold_s later unclaimed and a crossing committed against the "
+    "old window (K, 700 m away) is inside the moved one"))
+def test_an_arrival_beaten_at_its_exit_by_a_same_instant_commit_keeps_its_runway(shield):
+    graph, zones, traffic, traj, env = _beaten_at_its_exit(shield)
+    hold_s = TrafficConfig().hold_s
+    _require(float(traj.start_s[1]) == pytest.approx(200.0 + hold_s),
+             "A leaves its exit exactly one hold after its ready time (the re-check failed)")
+    _require(1 not in env._in_air[0], "A was not held in the air (no _hold_landing)")
+    _require(_losses(graph, zones, traj) == (0, 0), "60 m separation itself holds")
+    legs = traj.legs_frame(graph)
+    k = legs[legs["aircraft"] == 2]
+    _require(float(k["t_enter_s"].min()) < 200.0 < float(k["t_exit_s"].max()),
+             "K crosses the runway just after A's scheduled landing")
+    # the control: without B, A leaves at 200 s and K's crossing is clear of its window
+    c_graph, c_zones, c_traffic, c_traj, _ = _beaten_at_its_exit(shield, with_b=False)
+    _require(float(c_traj.start_s[1]) == pytest.approx(200.0), "unbeaten, A leaves at 200 s")
+    _require(_runway_bad(c_graph, c_zones, c_traffic, 0, c_traj).empty,
+             "unbeaten, nobody is on the runway in A's window")
+    bad = _runway_bad(graph, zones, traffic, 0, traj)
+    assert bad.empty, bad.groupby(["user", "intruder"])["t_s"].agg(["min", "max"])
