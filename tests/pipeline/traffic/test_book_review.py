@@ -19,11 +19,13 @@ import torch
 
 from pipeline.config import NoiseConfig, SimulateConfig, TrafficConfig
 from pipeline.cost_model import StateGraph
+from pipeline.network import Network
 from pipeline.router import RouteTable
 from pipeline.traffic.experiment import Traffic, draw_traffic
 from pipeline.traffic.operations import ARRIVAL, DEPARTURE, NONE
 from pipeline.traffic.trajectory import Trajectories
 from pipeline.traffic.zones import ConflictZones
+from tests.graphs import make_frames
 from tests.pipeline.traffic.sampled_runways import runway_violations
 from tests.pipeline.traffic.test_reactive import bad_waits
 from tests.pipeline.traffic.test_shield_review import (
@@ -81,7 +83,7 @@ def _beaten_at_its_exit(shield: str, with_b: bool = True):
 
 
 @pytest.mark.parametrize("shield", ["stretch", "chain", "book"])
-@pytest.mark.xfail(strict=True, reason=(
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
     "an arrival whose free move at its exit is taken by a lower-index aircraft deciding "
     "at the same instant (_shield_act's re-check fails) holds traffic.hold_s at its exit "
     "without _hold_landing: it is not put in _in_air and its runway is not claimed, so "
@@ -103,5 +105,68 @@ def test_an_arrival_beaten_at_its_exit_by_a_same_instant_commit_keeps_its_runway
     _require(float(c_traj.start_s[1]) == pytest.approx(200.0), "unbeaten, A leaves at 200 s")
     _require(_runway_bad(c_graph, c_zones, c_traffic, 0, c_traj).empty,
              "unbeaten, nobody is on the runway in A's window")
+    bad = _runway_bad(graph, zones, traffic, 0, traj)
+    assert bad.empty, bad.groupby(["user", "intruder"])["t_s"].agg(["min", "max"])
+
+
+def _pruned_behind_a_truncation(filler_ready_s: float):
+    # runway W(1) - Y(11) - X(2) - X3(22) - E(3). The arrival A (index 1) leaves it at X at
+    # 200 s for S(5) by J(4); B (index 0) drives S -> J -> P(6) from 190 s, head-on on A's
+    # stretch, so A is held in the air at 200 s. C (index 3, ready 75 s) drives from G(13)
+    # 2 km north to the holding position H(14), 55 m north of the runway at X3, and waits
+    # there open-ended (its crossing H - X3 - T(15) - T2(16) is blocked by D, index 4,
+    # head-on on T2 - T): while C's open-ended claim lies on the runway, hold_landing
+    # claims nothing (inf) and A asks again later. K (index 2) crosses the runway at Y
+    # from 181 s, committed against A's old landing window [90, 200] (nothing of A is
+    # claimed meanwhile). C is truncated (traffic.max_taxi_s = 160 s) at 235 s and its
+    # claims end then; L (index 5), far away, decides at ``filler_ready_s``: its
+    # Claims.earliest prunes every batch that ended before (K's crossing, C's cut
+    # claim). A asks again at ~246 s, when B has passed.
+    nodes = {1: (-1500.0, 0.0), 11: (-700.0, 0.0), 2: (0.0, 0.0), 22: (700.0, 0.0),
+             3: (1500.0, 0.0), 4: (0.0, -200.0), 5: (0.0, -1200.0), 6: (-400.0, -200.0),
+             9: (-700.0, 400.0), 12: (-700.0, 100.0), 10: (-700.0, -100.0),
+             13: (700.0, 2000.0), 21: (700.0, 72.0), 14: (700.0, 55.0), 15: (700.0, -200.0),
+             16: (700.0, -2000.0), 17: (700.0, -3700.0), 18: (1100.0, -200.0),
+             19: (-2500.0, -1500.0), 20: (-2500.0, -2500.0)}
+    segments = [(1, 11), (11, 2), (2, 22), (22, 3), (2, 4), (4, 5), (4, 6), (9, 12), (12, 11),
+                (11, 10), (13, 21), (21, 14), (14, 22), (22, 15), (15, 16), (16, 17), (15, 18),
+                (19, 20)]
+    node_frame, seg_frame = make_frames(nodes, segments)
+    seg_frame.loc[[0, 1, 2, 3], "aeroway"] = "runway"
+    seg_frame.loc[[0, 1, 2, 3], "ref"] = "09/27"
+    node_frame.loc[node_frame["node_id"] == 14, "kind"] = "holding_position"
+    graph = StateGraph.build(Network.from_frames(node_frame, seg_frame))
+    traffic = _traffic(graph, [(5, 6, 190.0), (2, 5, 200.0), (9, 10, 181.0), (13, 16, 75.0),
+                               (17, 18, 70.0), (19, 20, filler_ready_s)],
+                       role=[NONE, ARRIVAL, NONE, NONE, NONE, NONE], runway=[0] * 6,
+                       refs=("09/27",))
+    zones, trajs, env = _fly(graph, traffic, Rule(react=False),
+                             TrafficConfig(shield="chain", max_taxi_s=160.0))
+    return graph, zones, traffic, trajs[0], env
+
+
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
+    "Claims.hold_landing starts the held arrival's claim at the end of the blocks still in "
+    "Claims.batches, but Claims.earliest drops every batch that ended before the clock: "
+    "after an inf answer (an open-ended claim on the runway: C at a holding position) the "
+    "arrival asks again later and what used the runway meanwhile (K's crossing) and has "
+    "ended is forgotten once anyone else asked earliest (L), so the moved landing window "
+    "covers it"))
+def test_a_held_arrival_remembers_who_used_its_runway_while_it_waited() -> None:
+    graph, zones, traffic, traj, env = _pruned_behind_a_truncation(240.0)
+    _require(1 in env._in_air[0] and bool(env.terminated[0, 1]), "A is held in the air, lands")
+    _require(bool(env.truncated[0, 3]) and int(traj.n_legs[3]) == 2
+             and int(graph.net.node_ids[traj.destination[3]]) == 14,
+             "C waited at H until truncated")
+    legs = traj.legs_frame(graph)
+    k = legs[legs["aircraft"] == 2]
+    _require(200.0 < float(k["t_exit_s"].max()) < 235.0, "K crossed after 200 s, before 235 s")
+    _require(240.0 < float(traj.start_s[1]) < 250.0, "A leaves its exit just after L decided")
+    _require(_losses(graph, zones, traj) == (0, 0), "60 m separation itself holds")
+    # the control: L deciding after A asks again prunes nothing A needs: A lands after C's
+    # truncation, clear of K's crossing
+    c = _pruned_behind_a_truncation(400.0)
+    _require(float(c[3].start_s[1]) > 235.0 + TrafficConfig().hold_s, "no prune: A lands later")
+    _require(_runway_bad(c[0], c[1], c[2], 0, c[3]).empty, "no prune: the runway is kept")
     bad = _runway_bad(graph, zones, traffic, 0, traj)
     assert bad.empty, bad.groupby(["user", "intruder"])["t_s"].agg(["min", "max"])
