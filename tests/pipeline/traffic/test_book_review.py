@@ -23,6 +23,8 @@ from pipeline.network import Network
 from pipeline.router import RouteTable
 from pipeline.traffic.experiment import Traffic, draw_traffic
 from pipeline.traffic.operations import ARRIVAL, DEPARTURE, NONE
+from pipeline.traffic.traffic_env import AGENTS, Pool, TrafficEnv, World
+from pipeline.traffic.traffic_env import HOLD as ENV_HOLD
 from pipeline.traffic.trajectory import Trajectories
 from pipeline.traffic.zones import ConflictZones
 from tests.graphs import make_frames
@@ -36,7 +38,7 @@ from tests.pipeline.traffic.test_shield_review import (
     _require,
     mid_grid,
 )
-from tests.pipeline.traffic.test_traffic_env import SIM, Rule, _graph, _traffic
+from tests.pipeline.traffic.test_traffic_env import N_MAX, SIM, Rule, _graph, _traffic
 
 __all__ = ["ScenarioError"]
 
@@ -170,3 +172,91 @@ def test_a_held_arrival_remembers_who_used_its_runway_while_it_waited() -> None:
     _require(_runway_bad(c[0], c[1], c[2], 0, c[3]).empty, "no prune: the runway is kept")
     bad = _runway_bad(graph, zones, traffic, 0, traj)
     assert bad.empty, bad.groupby(["user", "intruder"])["t_s"].agg(["min", "max"])
+
+
+# ------------------------------------------------------------------ adversarial coverage
+
+def _random_step(td, gen: torch.Generator, slow: float, hold: float) -> torch.Tensor:
+    """Random allowed actions: each go move weight 1, each slow move ``slow``, the hold
+    ``hold`` (the last action)."""
+    mask = td[AGENTS, "action_mask"]
+    weights = mask.float()
+    weights[..., 1:-1:2] *= slow
+    weights[..., -1] *= hold
+    weights = weights + 1e-12 * (~mask).float()
+    flat = torch.multinomial(weights.reshape(-1, mask.shape[-1]), 1, generator=gen)
+    return flat.reshape(mask.shape[:-1])
+
+
+def _fly_counting(graph: StateGraph, traffic: Traffic, cfg: TrafficConfig, noise: NoiseConfig,
+                  seed: int, slow: float, hold: float, sim: SimulateConfig = SIM,
+                  n_max: int = N_MAX) -> tuple[ConflictZones, TrafficEnv, Pool, dict[str, int]]:
+    """Every sample of ``traffic`` flown at once by a random policy; counts of what the
+    booking did: ``holds`` (steps an aircraft held for a booked chain), ``cut`` (aircraft
+    truncated with a booked chain still ahead: during its booked hold or inside it),
+    ``together`` (steps with several aircraft of an episode deciding)."""
+    zones = ConflictZones.build(graph, sim.separation_m)
+    world = World.build("REVIEW", graph, zones, traffic.destination.ravel(), traffic.refs, sim,
+                        n_max)
+    pool = Pool.of(traffic, graph.net.n_segments, noise.start_delay_mean_s,
+                   noise.speed_deviation, noise.seed)
+    n_env = traffic.n_samples
+    env = TrafficEnv(world, [pool], cfg, n_env, record=True, observe_all=False)
+    env.start_samples(torch.ones(n_env, dtype=torch.bool), torch.arange(n_env))
+    td, gen = env._out(None), torch.Generator().manual_seed(seed)
+    counts = {"holds": 0, "cut": 0, "together": 0}
+    while not bool(td["done"].all()):
+        ahead = {(e, i) for e in range(n_env) for i in range(traffic.n_aircraft)
+                 if env._left[e][i]}
+        counts["together"] += int((td[AGENTS, "deciding"][..., 0].sum(1) > 1).sum())
+        td = env.step(td.set((AGENTS, "action"), _random_step(td, gen, slow, hold)))["next"]
+        for e, i in ahead:
+            if bool(env.truncated[e, i]) and not bool(env.deadlocked[e, i]):
+                counts["cut"] += 1
+        counts["holds"] += sum(1 for e in range(n_env) for i in range(traffic.n_aircraft)
+                               if env._left[e][i] and int(env.phase[e, i]) == ENV_HOLD)
+    return zones, env, pool, counts
+
+
+def _judge(graph: StateGraph, zones: ConflictZones, env: TrafficEnv, pool: Pool,
+           sim: SimulateConfig = SIM, runways: bool = False) -> None:
+    """Every episode: no loss by either checker, no wait where waiting is not allowed, no
+    start before the scheduled time plus the start delay, the arrived at their destination
+    (and, ``runways``, the runway checker's ticks empty)."""
+    traffic = pool.traffic
+    for e in range(traffic.n_samples):
+        traj = env.trajectories(e, e)
+        assert _losses(graph, zones, traj, sim) == (0, 0)
+        assert bad_waits(zones, traj) == 0
+        ready = traffic.scheduled_s[e] + pool.start_delay_s[e].numpy()
+        moved = traj.moved
+        assert (traj.start_s[moved] >= ready[moved] - 1e-6).all()
+        done = env.terminated[e].numpy()
+        assert (traj.destination[done] == traffic.destination[e][done]).all()
+        if runways:
+            bad = _runway_bad(graph, zones, traffic, e, traj, sim)
+            cut = env.truncated[e].numpy() | env.deadlocked[e].numpy()
+            # a departure cut before it lined up never took off (the checker's blind spot)
+            never = [i for i in np.flatnonzero(cut) if traj.destination[i]
+                     != traffic.destination[e][i]]
+            bad = bad[~bad["user"].isin(never)]
+            assert bad.empty, bad.groupby(["user", "intruder"])["t_s"].agg(["min", "max"])
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_random_policies_booking_on_a_grid_truncated_mid_booking_keep_separation(seed) -> None:
+    """Book mode, random policies that often go slow or hold (``slow`` weight 2, hold 1)
+    on the 4 x 4 grid with waiting points, 14 aircraft in 240 s under start delays and
+    speed noise, ``traffic.max_taxi_s`` short enough to cut booked aircraft during their
+    booked hold or inside their chain (claims released): no loss, no wait where waiting
+    is not allowed, nobody starts before it is ready."""
+    graph = mid_grid()
+    sim = SimulateConfig(pairs="random", horizon_s=240.0)
+    traffic = draw_traffic(RouteTable(graph), 14, 3, sim, seed=10 + seed)
+    noise = NoiseConfig(start_delay_mean_s=20.0, speed_deviation=0.15, seed=seed)
+    zones, env, pool, counts = _fly_counting(
+        graph, traffic, TrafficConfig(shield="book", max_taxi_s=110.0), noise, seed,
+        slow=2.0, hold=1.0)
+    _require(counts["holds"] > 0, "some aircraft hold for a booked chain")
+    _require(counts["cut"] > 0, "some are truncated with a booked chain ahead")
+    _judge(graph, zones, env, pool)
