@@ -23,16 +23,17 @@ from pipeline.network import Network
 from pipeline.router import RouteTable
 from pipeline.traffic.experiment import Traffic, draw_traffic
 from pipeline.traffic.operations import ARRIVAL, DEPARTURE, NONE
+from pipeline.traffic.reactive import fly_reactive
 from pipeline.traffic.traffic_env import AGENTS, Pool, TrafficEnv, World
 from pipeline.traffic.traffic_env import HOLD as ENV_HOLD
 from pipeline.traffic.trajectory import Trajectories
+from pipeline.traffic.zone_search import TimeModel
 from pipeline.traffic.zones import ConflictZones
-from tests.graphs import make_frames
+from tests.graphs import make_frames, make_network
 from tests.pipeline.traffic.sampled_runways import runway_violations
-from tests.pipeline.traffic.test_reactive import bad_waits
+from tests.pipeline.traffic.test_reactive import bad_waits, en_route_waits
 from tests.pipeline.traffic.test_shield_review import (
     ScenarioError,
-    Uniform,
     _fly,
     _losses,
     _require,
@@ -260,3 +261,101 @@ def test_random_policies_booking_on_a_grid_truncated_mid_booking_keep_separation
     _require(counts["holds"] > 0, "some aircraft hold for a booked chain")
     _require(counts["cut"] > 0, "some are truncated with a booked chain ahead")
     _judge(graph, zones, env, pool)
+
+
+def _runway_layout() -> StateGraph:
+    # runway W(1) - Y(11) - X(2) - E(3), its exit X to J(4) (S(5) south, P(6) west, M(7)
+    # east), a crossing N(9) - Q(12) - Y - Z(10) and a departure gate G(8) south of W
+    nodes = {1: (-1500.0, 0.0), 11: (-700.0, 0.0), 2: (0.0, 0.0), 3: (1500.0, 0.0),
+             4: (0.0, -200.0), 5: (0.0, -600.0), 6: (-200.0, -200.0), 7: (400.0, -200.0),
+             9: (-700.0, 400.0), 12: (-700.0, 100.0), 10: (-700.0, -400.0),
+             8: (-1500.0, -150.0)}
+    return _graph(nodes, [(1, 11), (11, 2), (2, 3), (2, 4), (4, 5), (6, 4), (4, 7), (9, 12),
+                          (12, 11), (11, 10), (8, 1)], runway=(0, 1, 2))
+
+
+@pytest.mark.parametrize("mode", ["stretch", "chain", "book"])
+def test_reactive_arrivals_deciding_at_their_window_keep_the_runway_on_a_small_layout(mode):
+    """The reactive layer with runway use (arrivals decide at their landing window's
+    start, departures take off, aircraft cross the runway and the exit's junction), 7
+    aircraft within 160 s, random times and noise, 12 draws: no loss, no runway use
+    inside another's occupancy (the sampled runway checker, an arrival's window ending
+    at its trajectory's start), nobody starts before it is ready, no wait where waiting
+    is not allowed; some arrivals are held in the air."""
+    graph = _runway_layout()
+    zones = ConflictZones.build(graph, SIM.separation_m)
+    model = TimeModel(graph, SIM)
+    pairs = [(6, 7), (2, 5), (9, 10), (8, 1), (5, 6), (2, 6), (10, 9)]
+    role = [NONE, ARRIVAL, NONE, DEPARTURE, NONE, ARRIVAL, NONE]
+    rng = np.random.default_rng(0)
+    held = 0
+    for trial in range(12):
+        t = rng.uniform(100.0, 260.0, len(pairs))
+        traffic = _traffic(graph, [(a, b, float(s)) for (a, b), s in zip(pairs, t, strict=True)],
+                           role=role, runway=[0] * len(pairs), refs=("09/27",))
+        ops = traffic.ops(zones, 0, SIM)
+        routes = [model.fastest_route(o, d) for o, d in zip(traffic.origin[0],
+                                                             traffic.destination[0], strict=True)]
+        noise = NoiseConfig(start_delay_mean_s=float(rng.choice([0.0, 20.0])),
+                            speed_deviation=float(rng.choice([0.0, 0.15])), seed=trial)
+        res = fly_reactive(zones, model, routes, traffic.scheduled_s[0], noise, ops=ops,
+                           chain=mode == "chain", book=mode == "book")
+        traj = res.traj
+        ready = traffic.scheduled_s[0] + res.start_delay_s
+        held += int((traj.start_s[[1, 5]] > ready[[1, 5]] + 1e-6).sum())
+        assert not res.deadlocked.any()
+        assert _losses(graph, zones, traj) == (0, 0)
+        assert _runway_bad(graph, zones, traffic, 0, traj).empty
+        assert (traj.start_s >= ready - 1e-9).all()
+        assert bad_waits(zones, traj) == 0
+    _require(held > 0, "some arrivals are held in the air")
+
+
+def test_booking_at_two_waiting_points_head_on_books_past_the_deadlock() -> None:
+    # test_reactive's chain (0 - 1 - 2 - 3 - 4, waiting points 1, 2, 3): A 1 -> 4 and
+    # B 4 -> 1 leave at 0 and deadlock at 2 and 3 under the stretch rule; booked, B's
+    # whole chain is booked after A's: nobody is removed, B waits at its gate only
+    graph = StateGraph.build(make_network({0: (0, -300), 1: (0, 0), 2: (0, 300),
+                                           3: (0, 600), 4: (0, 900)},
+                                          [(0, 1), (1, 2), (2, 3), (3, 4)]))
+    zones, model = ConflictZones.build(graph, 60.0), TimeModel(graph, SIM)
+    o = [graph.net.node_index(i) for i in (1, 4, 1)]
+    d = [graph.net.node_index(i) for i in (4, 1, 4)]
+    routes = [model.fastest_route(a, b) for a, b in zip(o, d, strict=True)]
+    stretch = fly_reactive(zones, model, routes, [0.0, 0.0, 100.0])
+    _require(stretch.deadlocked.tolist() == [True, True, False], "the stretch rule deadlocks")
+    res = fly_reactive(zones, model, routes, [0.0, 0.0, 100.0], book=True)
+    traj = res.traj
+    assert not res.deadlocked.any() and res.deadlocks == 0
+    assert traj.n_legs.tolist() == [3, 3, 3]
+    assert traj.start_s[1] >= traj.arrival_s[0] - 1e-6  # B books after A has arrived
+    assert _losses(graph, zones, traj) == (0, 0)
+    assert en_route_waits(zones, traj).sum() == 0  # booked whole: no stop en route
+    assert bad_waits(zones, traj) == 0
+
+
+@pytest.mark.airports
+@pytest.mark.parametrize("mode", ["chain", "book"])
+def test_lfpo_reactive_with_runway_use_at_300_per_hour_keeps_separation_and_runways(
+        lfpo_graph, caplog, mode):
+    """LFPO, 100 movements in 20 minutes (300/h), runway use, start delays (mean 60 s)
+    and speed noise 0.15: both checkers, the sampled runway checker, no early start,
+    waits only where allowed, nobody left holding."""
+    graph = lfpo_graph
+    sim = SimulateConfig(pairs="operational", horizon_s=1200.0,
+                         noise=NoiseConfig(start_delay_mean_s=60.0, speed_deviation=0.15, seed=7))
+    zones, model = ConflictZones.build(graph, sim.separation_m), TimeModel(graph, sim)
+    traffic = draw_traffic(RouteTable(graph), 100, 1, sim, seed=11)
+    o, d, t = traffic.origin[0], traffic.destination[0], traffic.scheduled_s[0]
+    ops = traffic.ops(zones, 0, sim)
+    routes = [model.fastest_route(a, b) for a, b in zip(o, d, strict=True)]
+    res = fly_reactive(zones, model, routes, t, ops=ops, chain=mode == "chain",
+                       book=mode == "book")
+    traj = res.traj
+    assert "still holding" not in caplog.text
+    _require(bool((traj.start_s > t + res.start_delay_s + 1.0).any()), "some are held")
+    assert _losses(graph, zones, traj, sim) == (0, 0)
+    assert _runway_bad(graph, zones, traffic, 0, traj, sim).empty
+    assert (traj.start_s >= t + res.start_delay_s - 1e-9).all()
+    assert bad_waits(zones, traj) == 0
+    assert not res.deadlocked.any()
