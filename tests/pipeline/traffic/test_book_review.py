@@ -20,6 +20,7 @@ import torch
 from pipeline.config import NoiseConfig, SimulateConfig, TrafficConfig
 from pipeline.cost_model import StateGraph
 from pipeline.network import Network
+from pipeline.rl.slots import candidates_needed
 from pipeline.router import RouteTable
 from pipeline.traffic.experiment import Traffic, draw_traffic
 from pipeline.traffic.operations import ARRIVAL, DEPARTURE, NONE
@@ -359,3 +360,22 @@ def test_lfpo_reactive_with_runway_use_at_300_per_hour_keeps_separation_and_runw
     assert (traj.start_s >= t + res.start_delay_s - 1e-9).all()
     assert bad_waits(zones, traj) == 0
     assert not res.deadlocked.any()
+
+
+@pytest.mark.airports
+def test_lfpo_random_policies_booking_with_runway_use_keep_separation_and_runways(lfpo_graph):
+    """The env's book shield at LFPO, 30 movements in 15 minutes (120/h) with runway use,
+    start delays and speed noise, a random policy that goes slow and holds often, and
+    ``traffic.max_taxi_s`` cutting some: both checkers, the runway checker, no early start,
+    waits only where allowed."""
+    graph = lfpo_graph
+    sim = SimulateConfig(pairs="operational", horizon_s=900.0)
+    traffic = draw_traffic(RouteTable(graph), 30, 2, sim, seed=202)
+    noise = NoiseConfig(start_delay_mean_s=30.0, speed_deviation=0.1, seed=2)
+    n_max = int(candidates_needed(graph).max(initial=1))
+    zones, env, pool, counts = _fly_counting(graph, traffic,
+                                             TrafficConfig(shield="book", max_taxi_s=600.0),
+                                             noise, 2, slow=1.0, hold=1.0, sim=sim, n_max=n_max)
+    _require(counts["holds"] > 0, "some aircraft hold for a booked chain")
+    _require(sum(len(s) for s in env._in_air) > 0, "some arrivals are held in the air")
+    _judge(graph, zones, env, pool, sim, runways=True)
