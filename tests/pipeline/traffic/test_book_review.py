@@ -379,3 +379,55 @@ def test_lfpo_random_policies_booking_with_runway_use_keep_separation_and_runway
     _require(counts["holds"] > 0, "some aircraft hold for a booked chain")
     _require(sum(len(s) for s in env._in_air) > 0, "some arrivals are held in the air")
     _judge(graph, zones, env, pool, sim, runways=True)
+
+
+def _crossing_its_own_runway(mode: str):
+    # runway W(1) - Y(11) - X(2) - E(3); two arrivals on it leave at X: J (index 0) at
+    # 200 s for N(9), south to J(4), west to P(6), then north across its own runway at Y,
+    # 700 m west of X (~377 - 392 s); I (index 1) at 420 s for S(5): its landing window
+    # [310, 420] covers J's crossing. Same-runway arrivals ignore each other's claims on
+    # the window (Claims.exempt_ahead: meant for the one ahead vacating) and their own
+    # runway's landing windows (Claims.exempt) for their whole route, not only their exit.
+    nodes = {1: (-1500.0, 0.0), 11: (-700.0, 0.0), 2: (0.0, 0.0), 3: (1500.0, 0.0),
+             4: (0.0, -200.0), 5: (0.0, -600.0), 6: (-700.0, -200.0), 12: (-700.0, 100.0),
+             9: (-700.0, 400.0)}
+    graph = _graph(nodes, [(1, 11), (11, 2), (2, 3), (2, 4), (4, 5), (4, 6), (6, 11), (11, 12),
+                           (12, 9)], runway=(0, 1, 2))
+    zones = ConflictZones.build(graph, SIM.separation_m)
+    traffic = _traffic(graph, [(2, 9, 200.0), (2, 5, 420.0)], role=[ARRIVAL, ARRIVAL],
+                       runway=[0, 0], refs=("09/27",))
+    if mode.startswith("env-"):
+        _, trajs, _ = _fly(graph, traffic, Rule(react=False), TrafficConfig(shield=mode[4:]))
+        return graph, zones, traffic, trajs[0]
+    model = TimeModel(graph, SIM)
+    routes = [model.fastest_route(o, d) for o, d in zip(traffic.origin[0],
+                                                         traffic.destination[0], strict=True)]
+    ops = traffic.ops(zones, 0, SIM)
+    res = fly_reactive(zones, model, routes, traffic.scheduled_s[0], ops=ops,
+                       chain=mode == "chain", book=mode == "book")
+    return graph, zones, traffic, res.traj
+
+
+@pytest.mark.parametrize("mode", ["stretch", "chain", "book", "env-chain", "env-book"])
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
+    "an arrival ignores the claims of the other arrivals of its runway on its landing window "
+    "(Claims.exempt_ahead) and they ignore its landing window (Claims.exempt) for their whole "
+    "taxi, not only while they vacate: an earlier arrival crossing the same runway 700 m from "
+    "the exit, 3 minutes after it landed, is inside the next one's landing window; "
+    "sampled_runways.runway_violations has the same exception (any same-runway arrival), "
+    "so only the intruder test with the crossing arrival as a plain aircraft sees it"))
+def test_an_arrival_crossing_its_own_runway_later_stays_out_of_the_next_landing(mode) -> None:
+    graph, zones, traffic, traj = _crossing_its_own_runway(mode)
+    _require(traj.start_s.tolist() == pytest.approx([200.0, 420.0]), "both land on time")
+    _require(_losses(graph, zones, traj) == (0, 0), "60 m separation itself holds")
+    _require(_runway_bad(graph, zones, traffic, 0, traj).empty,
+             "the runway checker, arrivals of the runway excepted, sees nothing")
+    legs = traj.legs_frame(graph)
+    j = legs[legs["aircraft"] == 0]
+    _require(len(j) == 5 and 310.0 < float(j["t_exit_s"].iloc[2]) < 420.0,
+             "J reaches the runway at Y inside I's window")
+    # the checker's intruder test with J as a plain aircraft (its own window unchecked)
+    bad = runway_violations(legs, graph.net.segments, np.array([NONE, ARRIVAL]),
+                            ["09/27", "09/27"], traj.start_s.copy(), takeoff_s=SIM.takeoff_s,
+                            landing_s=SIM.landing_s, final_approach_s=SIM.final_approach_s)
+    assert bad.empty, bad.groupby(["user", "intruder"])["t_s"].agg(["min", "max"])
