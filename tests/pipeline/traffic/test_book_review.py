@@ -6,7 +6,7 @@ Every flight is judged from outside, by the exact detector and the brute-force s
 checker (sampled_separation.py), runway use by the sampled runway checker
 (sampled_runways.py, an arrival landing when it leaves its exit: its trajectory's
 start), waits by :func:`bad_waits`. A scenario that is not what it says raises
-:class:`ScenarioError` (through :func:`_require`) rather than passing. The holes found
+``ScenarioError`` (test_shield_review's :func:`_require`) rather than passing. The holes found
 are ``xfail(strict=True)`` with the hole in their reason; the other tests found no
 hole and stay as coverage.
 """
@@ -34,16 +34,12 @@ from tests.graphs import make_frames, make_network
 from tests.pipeline.traffic.sampled_runways import runway_violations
 from tests.pipeline.traffic.test_reactive import bad_waits, en_route_waits
 from tests.pipeline.traffic.test_shield_review import (
-    ScenarioError,
     _fly,
     _losses,
     _require,
     mid_grid,
 )
 from tests.pipeline.traffic.test_traffic_env import N_MAX, SIM, Rule, _graph, _traffic
-
-__all__ = ["ScenarioError"]
-
 
 @pytest.fixture(autouse=True)
 def _one_thread():
@@ -379,6 +375,8 @@ def test_lfpo_random_policies_booking_with_runway_use_keep_separation_and_runway
     _require(sum(len(s) for s in env._in_air) > 0, "some arrivals are held in the air")
     _judge(graph, zones, env, pool, sim, runways=True)
 
+
+# ------------------------------------------------------- a hole of rule and checker alike
 
 def _crossing_its_own_runway(mode: str):
     # runway W(1) - Y(11) - X(2) - E(3); two arrivals on it leave at X: J (index 0) at
