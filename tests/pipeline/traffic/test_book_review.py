@@ -41,6 +41,7 @@ from tests.pipeline.traffic.test_shield_review import (
 )
 from tests.pipeline.traffic.test_traffic_env import N_MAX, SIM, Rule, _graph, _traffic
 
+
 @pytest.fixture(autouse=True)
 def _one_thread():
     from pipeline.rl.policy import one_thread
