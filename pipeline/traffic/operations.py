@@ -312,9 +312,10 @@ class RunwayOps:
         ``aircraft, runway, kind, lo_s, hi_s``.
 
         A landing window ends when the arrival leaves its exit: at its scheduled
-        start, later when it was held in the air (:meth:`held_s`). A departure takes
-        off on arriving, if it ``reached`` its line-up entry (default: every one; one
-        removed or cut short on the way never lines up).
+        start, later when it was held in the air (:meth:`held_s`); an arrival that never
+        left it (removed from a wait cycle while held in the air) does not land. A
+        departure takes off on arriving, if it ``reached`` its line-up entry (default:
+        every one; one removed or cut short on the way never lines up).
         """
         rows = []
         for i in np.flatnonzero(self.role != NONE).tolist():
@@ -322,7 +323,7 @@ class RunwayOps:
                 if np.isfinite(arrival_s[i]) and (reached is None or reached[i]):
                     rows.append((i, int(self.runway[i]), "take_off", float(arrival_s[i]),
                                  float(arrival_s[i] + self.sim.takeoff_s)))
-            else:
+            elif np.isfinite(start_s[i]):  # one removed before it left its exit never landed
                 end = float(self.scheduled_s[i]) + self.held_s(i, float(start_s[i]))
                 rows.append((i, int(self.runway[i]), "landing", end - self.window_s, end - EPS))
         return pd.DataFrame(rows, columns=["aircraft", "runway", "kind", "lo_s", "hi_s"])

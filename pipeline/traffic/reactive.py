@@ -268,6 +268,9 @@ class Claims:
         # owners the ``ahead`` part of aircraft i's stretches ignores (same-runway arrivals)
         self.exempt_ahead: list[set[int]] = [set() for _ in range(n)]
         self.landing_exit: dict[int, float] = {}  # arrivals held in the air: earliest exit
+        # blocks are kept this long after they end: a held arrival's moved window reaches
+        # that far back (add_landings sets it to the landing window)
+        self.keep_s = 0.0
 
     def add_fixed(self, fixed: tuple[np.ndarray, np.ndarray, np.ndarray],
                   owner: int = -1) -> None:
@@ -289,7 +292,7 @@ class Claims:
         """Earliest time >= now aircraft i may go: its stretch overlaps no other's block
         (inf: blocked by an open-ended one). ``present``: the clock, when ``now`` is a
         later time asked about (a booking)."""
-        clock = now if present is None else present
+        clock = (now if present is None else present) - self.keep_s
         self.batches = [b for b in self.batches if b.top >= clock]  # the past blocks nobody
         starts, ends = [], []
         for batch in self.batches:
@@ -420,7 +423,9 @@ def add_landings(claims: Claims, ops: RunwayOps) -> None:
     (:func:`landing_owner`); an arrival ignores those of its own runway (as the
     planners do), and its own landing window ignores the arrivals of its runway
     (the approach spaces them, as :func:`~pipeline.traffic.operations.runway_incursions`
-    counts)."""
+    counts). Blocks are kept a window after they end (:attr:`Claims.keep_s`), so
+    that :meth:`Claims.hold_landing` sees the runway's use a moved window reaches."""
+    claims.keep_s = max(claims.keep_s, ops.window_s)
     for ref in ops.table_keys()[1:]:
         owner = _runway_owner(ops, ref)
         claims.add_fixed(ops.landing_windows(only_ref=ref), owner=owner)

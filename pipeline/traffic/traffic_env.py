@@ -1092,7 +1092,8 @@ class TrafficEnv(EnvBase):
             assert claims is not None
             states, stretch, go = option
             if claims.earliest(i, stretch, go, present=now) > go:
-                action[e, i] = 2 * k
+                action[e, i] = 2 * k  # another's commit at this instant took it
+                self._hold_landing(e, i, now)
                 continue
             claims.commit(i, stretch, go)
             self._stuck[e].pop(i, None)

@@ -6,8 +6,10 @@ Every flight is judged from outside, by the exact detector and the brute-force s
 checker (sampled_separation.py), runway use by the sampled runway checker
 (sampled_runways.py, an arrival landing when it leaves its exit: its trajectory's
 start), waits by :func:`bad_waits`. A scenario that is not what it says raises
-``ScenarioError`` (test_shield_review's :func:`_require`) rather than passing. The holes found
-are ``xfail(strict=True)`` with the hole in their reason; the other tests found no
+``ScenarioError`` (test_shield_review's :func:`_require`) rather than passing. Of the
+three holes found, two are fixed (an arrival beaten at its exit by a same-instant commit,
+a held arrival forgetting pruned runway use) and their tests are regression tests; the
+third is ``xfail(strict=True)`` with the hole in its reason. The other tests found no
 hole and stay as coverage.
 """
 
@@ -84,12 +86,6 @@ def _beaten_at_its_exit(shield: str, with_b: bool = True):
 
 
 @pytest.mark.parametrize("shield", ["stretch", "chain", "book"])
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
-    "an arrival whose free move at its exit is taken by a lower-index aircraft deciding "
-    "at the same instant (_shield_act's re-check fails) holds traffic.hold_s at its exit "
-    "without _hold_landing: it is not put in _in_air and its runway is not claimed, so "
-    "its landing window moves hold_s later unclaimed and a crossing committed against the "
-    "old window (K, 700 m away) is inside the moved one"))
 def test_an_arrival_beaten_at_its_exit_by_a_same_instant_commit_keeps_its_runway(shield):
     graph, zones, traffic, traj, _ = _beaten_at_its_exit(shield)
     # (as reviewed: A leaves at 200 s + traffic.hold_s, never put in env._in_air)
@@ -144,13 +140,6 @@ def _pruned_behind_a_truncation(filler_ready_s: float):
     return graph, zones, traffic, trajs[0], env
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
-    "Claims.hold_landing starts the held arrival's claim at the end of the blocks still in "
-    "Claims.batches, but Claims.earliest drops every batch that ended before the clock: "
-    "after an inf answer (an open-ended claim on the runway: C at a holding position) the "
-    "arrival asks again later and what used the runway meanwhile (K's crossing) and has "
-    "ended is forgotten once anyone else asked earliest (L), so the moved landing window "
-    "covers it"))
 def test_a_held_arrival_remembers_who_used_its_runway_while_it_waited() -> None:
     graph, zones, traffic, traj, env = _pruned_behind_a_truncation(240.0)
     _require(1 in env._in_air[0], "A is held in the air")

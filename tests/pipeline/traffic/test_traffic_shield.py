@@ -19,7 +19,7 @@ from pipeline.cost_model import StateGraph
 from pipeline.rl.slots import candidates_needed
 from pipeline.router import RouteTable
 from pipeline.traffic.experiment import Traffic, draw_traffic
-from pipeline.traffic.operations import DEPARTURE
+from pipeline.traffic.operations import ARRIVAL, DEPARTURE
 from pipeline.traffic.separation import detect_encounters
 from pipeline.traffic.traffic_env import Pool, World
 from pipeline.traffic.traffic_train import TrafficActor, fly
@@ -114,6 +114,32 @@ def test_any_policy_shielded_keeps_separation_at_lfpo_under_noise(lfpo_graph, mo
     assert float(env.terminated.float().mean()) > 0.5
     departures = torch.from_numpy(traffic.role == DEPARTURE)
     assert bool(env.terminated[departures].any())
+
+
+def test_an_arrival_removed_before_it_left_its_exit_does_not_land() -> None:
+    # runway W(1) - X(2) - E(3); the arrival A, scheduled to leave X at 200 s, was removed
+    # from a wait cycle while held in the air (no trajectory: start NaN); T taxis 40 m south
+    # of the runway during its scheduled window: no landing, so no incursion by T
+    from pipeline.traffic.operations import RunwayOps, runway_incursions
+    from pipeline.traffic.trajectory import build_trajectories
+    from pipeline.traffic.zone_search import TimeModel
+
+    nodes = {1: (-1500.0, 0.0), 2: (0.0, 0.0), 3: (1500.0, 0.0), 4: (0.0, -300.0),
+             5: (300.0, -40.0), 6: (1200.0, -40.0)}
+    graph = _graph(nodes, [(1, 2), (2, 3), (2, 4), (5, 6)], runway=(0, 1))
+    zones = ConflictZones.build(graph, SIM.separation_m)
+    model = TimeModel(graph, SIM)
+    x, g, p, q = (int(np.flatnonzero(graph.net.node_ids == k)[0]) for k in (2, 4, 5, 6))
+    ops = RunwayOps.of(zones, np.array([ARRIVAL, 0], np.int8), np.array([0, -1]),
+                       ("09/27",), np.array([200.0, 150.0]), SIM)
+    both = build_trajectories(graph, [model.fastest_route(x, g), model.fastest_route(p, q)],
+                              np.array([200.0, 150.0]), SIM, origins=np.array([x, p]))
+    assert not runway_incursions(zones, both, ops).empty  # T is inside A's landing window
+    removed = build_trajectories(graph, [[], model.fastest_route(p, q)],
+                                 np.array([200.0, 150.0]), SIM, origins=np.array([x, p]))
+    assert np.isnan(removed.start_s[0])
+    assert ops.uses(removed.start_s, removed.arrival_s)["kind"].tolist() == []
+    assert runway_incursions(zones, removed, ops).empty
 
 
 def test_a_departure_that_never_lines_up_does_not_take_off() -> None:
