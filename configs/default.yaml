@@ -131,7 +131,8 @@ simulate:
   planner: fcfs  # The planner simulate flies beside the shared routes: fcfs (zone reservations on the fastest routes, first come first served), sipp (safe-interval search, routes free), best_of_k (priority orders), pbs (priority-based search; past zones.pbs_time_limit_s it falls back to best_of_k).
   samples: 200  # Traffic samples per size (experiment).
   sizes: [35, 70]  # Aircraft per sample in the experiment table (per hour with the default horizon_s).
-  methods: [shared, fcfs, sipp]  # Ways of flying each sample in the experiment table (best_of_k and pbs cost 8x and more; fcfs_open_loop, reactive[_chain] and traffic_policy*_noise fly under simulate.noise; traffic_policy* need --policy a traffic policy, all four added when none is listed; *_shield: its moves through the reactive layer's claims; see docs/results.md).
+  methods: [shared, fcfs, sipp]  # Ways of flying each sample in the experiment table (best_of_k and pbs cost 8x and more; fcfs_open_loop, reactive[_chain|_book] and traffic_policy*_noise fly under simulate.noise; traffic_policy* need --policy a traffic policy, all four added when none is listed; *_shield: its moves through the reactive layer's claims; see docs/results.md).
+  shield: chain  # The traffic.shield of the traffic_policy_shield* rows (book: each move books its whole chain; see docs/traffic_agents.md).
   noise:  # Execution noise (open loop and reactive layer).
     start_delay_mean_s: 0.0  # Mean of the exponential pushback/start delay added to every aircraft's start; 0: none.
     speed_deviation: 0.0  # Each segment's speed is multiplied by U(1 - d, 1 + d), one factor per (aircraft, segment) whatever the route; 0: none.
@@ -218,7 +219,7 @@ traffic:
   runway_lookahead_s: 30.0  # A move into a runway's blocked area is masked while the runway is occupied (take-off roll, landing window) within its drive time plus this.
   max_taxi_s: 1800.0  # An aircraft not arrived this many seconds after it was ready is truncated.
   pool_samples: 128  # Traffic samples drawn per stage.
-  shield: 'off'  # Filter the agent's moves with the reactive layer's claims: at a waiting point a move is allowed only when the stretch to the next one is free (chain: or that driven on through the next waiting points; the longest free one is committed), and the agent then drives it (see docs/traffic_agents.md).
+  shield: 'off'  # Filter the agent's moves with the reactive layer's claims: at a waiting point a move is allowed only when the stretch to the next one is free (chain: or that driven on through the next waiting points; the longest free one is committed; book: a move at go speed books its whole chain to the destination from the earliest time it is free, the aircraft holding until then), and the agent then drives it (see docs/traffic_agents.md).
   critic: ippo  # ippo: the value sees the aircraft's own observation; mappo: also the episode's (mean of every aircraft's own features).
   reward_time_per_min: 1.0  # Penalty per minute an aircraft is ready and not arrived, less its cost-to-go gain.
   reward_loss: 10.0  # Penalty per loss of separation (each aircraft of the pair, when it starts).

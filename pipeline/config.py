@@ -320,6 +320,9 @@ class SimulateConfig(Section):
         "simulate.noise; traffic_policy* need --policy a traffic policy, all four added when "
         "none is listed; *_shield: its moves through the reactive layer's claims; see "
         "docs/results.md).")
+    shield: Literal["stretch", "chain", "book"] = Field(
+        "chain", description="The traffic.shield of the traffic_policy_shield* rows "
+        "(book: each move books its whole chain; see docs/traffic_agents.md).")
     noise: NoiseConfig = Field(NoiseConfig(), description="Execution noise (open loop and "
                                "reactive layer).")
 

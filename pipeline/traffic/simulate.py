@@ -179,6 +179,8 @@ def run_simulate(store: ArtifactStore, config: Config, policy_ref: str = "latest
         chunks = store.root / CACHE / f"simulate-{writer.fingerprint}"
         if samples is not None:
             agent = as_agent(policy)
+            if agent is not None:
+                agent.shield_mode = sim.shield
             table = experiment_table(zones, routes, sim, zcfg, config, progress,
                                      route_fn=None if agent is not None else route_function(
                                          graph, policy, routes, sim.step_limit_alpha),
