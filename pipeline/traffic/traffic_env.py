@@ -33,7 +33,7 @@ Actions (``2 * n_max + 1``)
     move: plus its own ``takeoff_s``), and a departure's line-up while another
     aircraft is inside that area. With nothing allowed, holding is allowed.
 
-Shield (``traffic.shield``: ``stretch`` or ``chain``; off by default)
+Shield (``traffic.shield``: ``stretch``, ``chain`` or ``book``; off by default)
     Every policy's moves through the claims of the reactive layer
     (:class:`~pipeline.traffic.reactive.Claims`): at its origin or a node where
     waiting is allowed, a move is allowed only if the stretch it starts (the slot,
@@ -42,9 +42,11 @@ Shield (``traffic.shield``: ``stretch`` or ``chain``; off by default)
     longest free one committed. The aircraft then drives what it committed without
     stopping (the mask leaves its next leg only, at go speed: slow is the first leg's).
     With nothing free it holds, until the earliest time something is free when that is
-    known. An arrival held at its exit is held in the air: its runway is claimed from
-    the end of what others committed on it, and it lands a window after that at the
-    earliest (:meth:`~pipeline.traffic.reactive.Claims.hold_landing`). Aircraft deciding at the
+    known. ``book``: a move at go speed books its whole chain from the earliest time it
+    is free, the aircraft holding exactly until then. An arrival held at its exit is held
+    in the air: its runway is claimed from the end of what others committed on it, and
+    it lands a window after that at the earliest
+    (:meth:`~pipeline.traffic.reactive.Claims.hold_landing`). Aircraft deciding at the
     same instant commit in index order; cycles of aircraft blocked for ever by each
     other's open-ended claims are removed (``deadlocked``), as the reactive layer
     does. See docs/traffic_agents.md.
