@@ -29,7 +29,6 @@ from pipeline.traffic.operations import ARRIVAL, DEPARTURE, NONE
 from pipeline.traffic.reactive import fly_reactive
 from pipeline.traffic.traffic_env import AGENTS, Pool, TrafficEnv, World
 from pipeline.traffic.traffic_env import HOLD as ENV_HOLD
-from pipeline.traffic.trajectory import Trajectories
 from pipeline.traffic.zone_search import TimeModel
 from pipeline.traffic.zones import ConflictZones
 from tests.graphs import make_frames, make_network
@@ -39,6 +38,7 @@ from tests.pipeline.traffic.test_shield_review import (
     _fly,
     _losses,
     _require,
+    _runway_bad,
     mid_grid,
 )
 from tests.pipeline.traffic.test_traffic_env import N_MAX, SIM, Rule, _graph, _traffic
@@ -50,17 +50,6 @@ def _one_thread():
 
     with one_thread():
         yield
-
-
-def _runway_bad(graph: StateGraph, zones: ConflictZones, traffic: Traffic, s: int,
-                traj: Trajectories, sim: SimulateConfig = SIM):
-    """The sampled runway checker's ticks (an arrival lands when its trajectory starts)."""
-    ops = traffic.ops(zones, s, sim)
-    _require(ops is not None, "runway traffic")
-    return runway_violations(traj.legs_frame(graph), graph.net.segments, ops.role,
-                             [ops.ref_of(i) for i in range(traffic.n_aircraft)],
-                             traj.start_s.copy(), takeoff_s=sim.takeoff_s,
-                             landing_s=sim.landing_s, final_approach_s=sim.final_approach_s)
 
 
 # ----------------------------------------------------------------------------- holes

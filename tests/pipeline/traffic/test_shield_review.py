@@ -98,6 +98,17 @@ def _losses(graph: StateGraph, zones: ConflictZones, traj: Trajectories,
     return len(exact), len(sampled)
 
 
+def _runway_bad(graph: StateGraph, zones: ConflictZones, traffic: Traffic, s: int,
+                traj: Trajectories, sim: SimulateConfig = SIM):
+    """The sampled runway checker's ticks (an arrival lands when its trajectory starts)."""
+    ops = traffic.ops(zones, s, sim)
+    _require(ops is not None, "runway traffic")
+    return runway_violations(traj.legs_frame(graph), graph.net.segments, ops.role,
+                             [ops.ref_of(i) for i in range(traffic.n_aircraft)],
+                             traj.start_s.copy(), takeoff_s=sim.takeoff_s,
+                             landing_s=sim.landing_s, final_approach_s=sim.final_approach_s)
+
+
 # ----------------------------------------------------------------------------- holes
 
 def test_a_truncation_mid_leg_frees_the_claims_of_a_leg_the_trajectory_still_drives() -> None:
@@ -135,12 +146,7 @@ def test_at_lfpo_a_departure_truncated_on_its_last_leg_keeps_its_runway(lfpo_gra
         cut = [int(i) for i in departures if env.truncated[s, i]]
         lined_up += sum(int(traj.destination[i] == dest[i]) for i in cut)
         _require(_losses(graph, zones, traj, sim) == (0, 0), "60 m separation itself holds")
-        ops = traffic.ops(zones, s, sim)
-        _require(ops is not None, "runway traffic")
-        bad = runway_violations(traj.legs_frame(graph), graph.net.segments, ops.role,
-                                [ops.ref_of(i) for i in range(traffic.n_aircraft)],
-                                traj.start_s.copy(), takeoff_s=sim.takeoff_s,
-                                landing_s=sim.landing_s, final_approach_s=sim.final_approach_s)
+        bad = _runway_bad(graph, zones, traffic, s, traj, sim)
         # a departure truncated elsewhere never lined up: the checker would take the end of
         # its last leg for a take-off (the checker's blind spot, not the shield's)
         never = [i for i in cut if traj.destination[i] != dest[i]]
@@ -217,14 +223,7 @@ def test_an_arrival_held_at_its_exit_keeps_the_runway_clear_of_others() -> None:
     graph, zones, traffic, traj = _held_arrival()
     _require(float(traj.start_s[1]) > 205.0, "A is held at its exit (longer than a hold)")
     _require(_losses(graph, zones, traj) == (0, 0), "60 m separation itself holds")
-    ops = traffic.ops(zones, 0, SIM)
-    _require(ops is not None, "runway traffic")
-    # the arrival lands when it leaves its exit (its trajectory's start), as in
-    # test_traffic_shield.py
-    bad = runway_violations(traj.legs_frame(graph), graph.net.segments, ops.role,
-                            [ops.ref_of(i) for i in range(traffic.n_aircraft)],
-                            traj.start_s.copy(), takeoff_s=SIM.takeoff_s,
-                            landing_s=SIM.landing_s, final_approach_s=SIM.final_approach_s)
+    bad = _runway_bad(graph, zones, traffic, 0, traj)
     assert bad.empty, bad.head().to_dict("records")
 
 
@@ -260,12 +259,7 @@ def test_an_arrival_held_after_a_crossing_was_committed_lands_after_it(shield) -
              "K waited at Q, committed its crossing before 200 s and crosses after it")
     _require(float(traj.start_s[1]) > 240.0, "A is held at its exit until C has passed")
     _require(_losses(graph, zones, traj) == (0, 0), "60 m separation itself holds")
-    ops = traffic.ops(zones, 0, SIM)
-    _require(ops is not None, "runway traffic")
-    bad = runway_violations(traj.legs_frame(graph), graph.net.segments, ops.role,
-                            [ops.ref_of(i) for i in range(traffic.n_aircraft)],
-                            traj.start_s.copy(), takeoff_s=SIM.takeoff_s,
-                            landing_s=SIM.landing_s, final_approach_s=SIM.final_approach_s)
+    bad = _runway_bad(graph, zones, traffic, 0, traj)
     assert bad.empty, bad.groupby(["user", "intruder"])["t_s"].agg(["min", "max"])
 
 

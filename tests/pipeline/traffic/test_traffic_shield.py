@@ -116,20 +116,32 @@ def test_any_policy_shielded_keeps_separation_at_lfpo_under_noise(lfpo_graph, mo
     assert bool(env.terminated[departures].any())
 
 
+def _runway_beside_taxiway(link: tuple[int, int]):
+    """Runway W(1) - X(2) - E(3), the link ``link`` between X and G(4) 300 m south, and
+    a taxiway P(5) - Q(6) 40 m south of the runway: graph, zones, time model and the
+    dense index of node ids."""
+    from pipeline.traffic.zone_search import TimeModel
+
+    nodes = {1: (-1500.0, 0.0), 2: (0.0, 0.0), 3: (1500.0, 0.0), 4: (0.0, -300.0),
+             5: (300.0, -40.0), 6: (1200.0, -40.0)}
+    graph = _graph(nodes, [(1, 2), (2, 3), link, (5, 6)], runway=(0, 1))
+    zones = ConflictZones.build(graph, SIM.separation_m)
+
+    def dense(*ids: int) -> list[int]:
+        return [int(np.flatnonzero(graph.net.node_ids == k)[0]) for k in ids]
+
+    return graph, zones, TimeModel(graph, SIM), dense
+
+
 def test_an_arrival_removed_before_it_left_its_exit_does_not_land() -> None:
     # runway W(1) - X(2) - E(3); the arrival A, scheduled to leave X at 200 s, was removed
     # from a wait cycle while held in the air (no trajectory: start NaN); T taxis 40 m south
     # of the runway during its scheduled window: no landing, so no incursion by T
     from pipeline.traffic.operations import RunwayOps, runway_incursions
     from pipeline.traffic.trajectory import build_trajectories
-    from pipeline.traffic.zone_search import TimeModel
 
-    nodes = {1: (-1500.0, 0.0), 2: (0.0, 0.0), 3: (1500.0, 0.0), 4: (0.0, -300.0),
-             5: (300.0, -40.0), 6: (1200.0, -40.0)}
-    graph = _graph(nodes, [(1, 2), (2, 3), (2, 4), (5, 6)], runway=(0, 1))
-    zones = ConflictZones.build(graph, SIM.separation_m)
-    model = TimeModel(graph, SIM)
-    x, g, p, q = (int(np.flatnonzero(graph.net.node_ids == k)[0]) for k in (2, 4, 5, 6))
+    graph, zones, model, dense = _runway_beside_taxiway((2, 4))
+    x, g, p, q = dense(2, 4, 5, 6)
     ops = RunwayOps.of(zones, np.array([ARRIVAL, 0], np.int8), np.array([0, -1]),
                        ("09/27",), np.array([200.0, 150.0]), SIM)
     both = build_trajectories(graph, [model.fastest_route(x, g), model.fastest_route(p, q)],
@@ -149,14 +161,9 @@ def test_a_departure_that_never_lines_up_does_not_take_off() -> None:
     # D's take-off roll, once the planned destinations say D did not reach its entry
     from pipeline.traffic.operations import RunwayOps, runway_incursions
     from pipeline.traffic.trajectory import build_trajectories
-    from pipeline.traffic.zone_search import TimeModel
 
-    nodes = {1: (-1500.0, 0.0), 2: (0.0, 0.0), 3: (1500.0, 0.0), 4: (0.0, -300.0),
-             5: (300.0, -40.0), 6: (1200.0, -40.0)}
-    graph = _graph(nodes, [(1, 2), (2, 3), (4, 2), (5, 6)], runway=(0, 1))
-    zones = ConflictZones.build(graph, SIM.separation_m)
-    model = TimeModel(graph, SIM)
-    g, w, x, p, q = (int(np.flatnonzero(graph.net.node_ids == k)[0]) for k in (4, 1, 2, 5, 6))
+    graph, zones, model, dense = _runway_beside_taxiway((4, 2))
+    g, w, x, p, q = dense(4, 1, 2, 5, 6)
     traj = build_trajectories(graph, [model.fastest_route(g, x), model.fastest_route(p, q)],
                               np.array([0.0, 10.0]), SIM, origins=np.array([g, p]))
     ops = RunwayOps.of(zones, np.array([DEPARTURE, 0], np.int8), np.array([0, -1]),
