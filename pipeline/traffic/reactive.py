@@ -557,12 +557,15 @@ class _Flight:
         self.chains[i] = chains
         self.stretch[i] = chains[0]
         self.holding.add(i)
+        if self.book:  # the whole chain, from when it is free
+            whole = self.claims.earliest(i, chains[-1], now)
+            if whole < INF:
+                self.commit(i, chains[-1], max(whole, now), now)
+                return
         times = [self.claims.earliest(i, st, now) for st in chains]
         free = [k for k, t in enumerate(times) if t <= now]
         t = min(times)
-        if self.book and times[-1] < INF:  # the whole chain, from when it is free
-            self.commit(i, chains[-1], max(times[-1], now), now)
-        elif free:
+        if free:
             self.commit(i, chains[free[-1]], now)  # as far as it is free
         elif t < INF and self.book:  # the longest of those free the soonest, from then
             self.commit(i, chains[max(k for k, tk in enumerate(times) if tk == t)], t, now)

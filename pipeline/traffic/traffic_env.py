@@ -975,12 +975,13 @@ class TrafficEnv(EnvBase):
                 if a not in cache[1]:
                     cache[1][a] = self._chains(e, i, a // 2, a % 2 == 1)
                 chains = cache[1][a]
+                if self._book and a % 2 == 0:  # the whole chain, from when it is free
+                    whole = claims.earliest(i, chains[-1][1], now)
+                    if whole < INF and (may_book or whole <= now):
+                        options[a] = (*chains[-1], max(whole, now))
+                        continue
                 times = [claims.earliest(i, st, now) for _, st in chains]
                 free = [m for m, t in enumerate(times) if t <= now]
-                if self._book and a % 2 == 0 and times[-1] < INF and (
-                        may_book or times[-1] <= now):
-                    options[a] = (*chains[-1], max(times[-1], now))  # the whole chain
-                    continue
                 if free:
                     options[a] = (*chains[free[-1]], now)   # as far as it is free
                     continue
