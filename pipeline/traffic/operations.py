@@ -21,8 +21,11 @@ segregated by length, the longest for departures, the next for arrivals, and
 so on in pairs, each in the direction of the first designator of its ref; a
 single runway takes both). Arrivals
 on one runway are spaced at least ``landing_s`` apart in the draw (the
-approach's sequencing: one aircraft on the runway at a time); their landing
-windows do not block each other.
+approach's sequencing: one aircraft on the runway at a time): an arrival's
+landing window does not block the others of its runway while they *vacate*
+it, up to and including their first leg with a zone piece clear of the runway
+(:func:`vacating_legs`). Once clear, an arrival is like any other aircraft: a
+later crossing of its own runway waits for the landings there.
 
 *Occupied* means what the zone model means for an aircraft
 (:mod:`pipeline.traffic.zone_search`): the zone pieces of the runway's
@@ -35,8 +38,9 @@ plans have none; the tests check it with an independent sampler).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, TypeVar
 
 import numpy as np
 import pandas as pd
@@ -58,6 +62,7 @@ if TYPE_CHECKING:
     from pipeline.traffic.zones import ConflictZones
 
 NONE, DEPARTURE, ARRIVAL = 0, 1, 2
+T = TypeVar("T")
 ROLE_NAMES = {NONE: "other", DEPARTURE: "departure", ARRIVAL: "arrival"}
 EPS = 2e-3  # a landing window ends this far before its exit time (the arrival leaves then)
 
@@ -212,6 +217,9 @@ class RunwayOps:
     pieces : dict int -> int64 array
         Zone pieces of each used designator's runway.
     sim : SimulateConfig
+    clear : dict int -> bool array
+        Per used designator, per state: whether it has a zone piece clear of the
+        runway (not within ``separation_m`` of its pieces; :func:`vacating_legs`).
     """
 
     role: np.ndarray
@@ -220,6 +228,7 @@ class RunwayOps:
     refs: tuple[str, ...]
     pieces: dict[int, np.ndarray]
     sim: SimulateConfig
+    clear: dict[int, np.ndarray]
 
     @classmethod
     def of(cls, zones: ConflictZones, role: np.ndarray | None, runway: np.ndarray | None,
@@ -230,8 +239,9 @@ class RunwayOps:
             return None
         used = np.unique(np.asarray(runway)[np.asarray(role) != NONE])
         pieces = {int(r): _cached_pieces(zones, refs[int(r)]) for r in used}
+        clear = {int(r): _cached_pieces(zones, refs[int(r)], clear=True) for r in used}
         return cls(np.asarray(role, np.int8), np.asarray(runway, np.int64),
-                   np.asarray(scheduled_s, float), tuple(refs), pieces, sim)
+                   np.asarray(scheduled_s, float), tuple(refs), pieces, sim, clear)
 
     @property
     def window_s(self) -> float:
@@ -241,6 +251,28 @@ class RunwayOps:
     def ref_of(self, i: int) -> str | None:
         """The runway aircraft ``i`` uses, None for none."""
         return self.refs[int(self.runway[i])] if self.role[i] != NONE else None
+
+    def vacating(self, i: int, states: Sequence[int] | np.ndarray) -> int:
+        """How many of ``states`` (arrival ``i``'s legs from its exit on) vacate its
+        runway (:func:`vacating_legs`); 0 for a departure or an aircraft without one."""
+        if self.role[i] != ARRIVAL:
+            return 0
+        return vacating_legs(self.clear[int(self.runway[i])], states)
+
+    def clears(self, i: int, states: Sequence[int] | np.ndarray) -> bool:
+        """Whether arrival ``i`` has vacated its runway once it drove ``states``
+        (one has a zone piece clear of it); True for the other aircraft."""
+        if self.role[i] != ARRIVAL:
+            return True
+        return bool(self.clear[int(self.runway[i])][np.asarray(states, np.int64)].any())
+
+    def vacated(self, i: int, table: T) -> tuple[T, np.ndarray] | None:
+        """An arrival's ``(table, clear)``: where a planner plans its legs once it
+        vacated its runway (``table``: every landing window reserved) and its
+        runway's :attr:`clear`; None for the other aircraft."""
+        if self.role[i] != ARRIVAL:
+            return None
+        return table, self.clear[int(self.runway[i])]
 
     def table_key(self, i: int) -> str | None:
         """The reservation table aircraft ``i`` is planned in: an arrival's runway, else None."""
@@ -338,21 +370,51 @@ class RunwayOps:
                 np.repeat([hi for _, _, hi in spans], fan).astype(float))
 
 
-_PIECES: dict[tuple[int, str], tuple[np.ndarray, np.ndarray]] = {}
+def vacating_legs(clear: np.ndarray, states: Sequence[int] | np.ndarray) -> int:
+    """How many of an arrival's legs ``states``, from its exit on, vacate its runway:
+    up to and including the first with a zone piece clear of it (``clear``, per
+    state: :attr:`RunwayOps.clear`); all of them while none is. Meanwhile the landing
+    windows of its runway's arrivals do not block it, nor its theirs (the one rule of
+    the planners, the reactive layer, the shield and :func:`runway_incursions`).
+
+    >>> vacating_legs(np.array([False, False, True, False]), [1, 0, 2, 3])
+    2
+    >>> vacating_legs(np.array([False, True]), [0, 0])
+    2
+    """
+    hit = np.flatnonzero(clear[np.asarray(states, np.int64)])
+    return int(hit[0]) + 1 if len(hit) else len(states)
 
 
-def _cached_pieces(zones: ConflictZones, ref: str) -> np.ndarray:
+def _clear_states(zones: ConflictZones, pieces: np.ndarray) -> np.ndarray:
+    """Per state, whether one of its zone pieces is clear of ``pieces`` (a runway's):
+    not within ``separation_m`` of any of them (the zones' closeness)."""
+    pieces = np.asarray(pieces, np.int64)
+    near = np.zeros(zones.n_pieces, bool)
+    for p in pieces.tolist():
+        near[zones.close_idx[zones.close_ptr[p]:zones.close_ptr[p + 1]]] = True
+    ptr = np.asarray(zones.seg_piece_ptr, np.int64)
+    counts = np.diff(ptr)
+    clear_seg = np.zeros(len(counts), bool)
+    has = counts > 0
+    clear_seg[has] = np.logical_or.reduceat(~near, ptr[:-1][has])
+    return np.repeat(clear_seg, 2)
+
+
+_PIECES: dict[tuple[int, str], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+
+
+def _cached_pieces(zones: ConflictZones, ref: str, clear: bool = False) -> np.ndarray:
     """:func:`runway_pieces`, kept per zones object (the same array each time, so that
-    reservation tables can cache windows by it)."""
+    reservation tables can cache windows by it); ``clear``: its :func:`_clear_states`."""
     key = (id(zones.seg_piece_ptr), ref)
     hit = _PIECES.get(key)
-    if hit is not None and hit[0] is zones.seg_piece_ptr:  # an id reused after GC misses
-        return hit[1]
-    if len(_PIECES) > 64:
-        _PIECES.clear()
-    pieces = runway_pieces(zones, ref)
-    _PIECES[key] = (zones.seg_piece_ptr, pieces)
-    return pieces
+    if hit is None or hit[0] is not zones.seg_piece_ptr:  # an id reused after GC misses
+        if len(_PIECES) > 64:
+            _PIECES.clear()
+        pieces = runway_pieces(zones, ref)
+        hit = _PIECES[key] = (zones.seg_piece_ptr, pieces, _clear_states(zones, pieces))
+    return hit[2] if clear else hit[1]
 
 
 def runway_incursions(zones: ConflictZones, traj: Trajectories, ops: RunwayOps | None,
@@ -361,10 +423,11 @@ def runway_incursions(zones: ConflictZones, traj: Trajectories, ops: RunwayOps |
 
     One row per (runway user, intruder, occupancy): ``a`` (the user), ``b``,
     ``runway`` (its ref), ``kind`` (``take_off`` / ``landing``), ``start_s, end_s``
-    (the overlap). Arrivals on one runway do not intrude on each other's landing
-    window (the approach spaces them). ``traj`` is one sample's trajectories;
-    ``destination``: the planned ones, so that a departure whose trajectory ends
-    elsewhere (removed from a deadlock, cut short) does not take off.
+    (the overlap). An arrival vacating its runway does not intrude on the landing
+    windows of the others there (the approach spaces them; :func:`vacating_legs`).
+    ``traj`` is one sample's trajectories; ``destination``: the planned ones, so
+    that a departure whose trajectory ends elsewhere (removed from a deadlock, cut
+    short) does not take off.
     """
     from pipeline.traffic.zone_search import ZoneTable, fan_out
 
@@ -385,13 +448,18 @@ def runway_incursions(zones: ConflictZones, traj: Trajectories, ops: RunwayOps |
         blocked[fan_out(zones, near, np.zeros(len(near)), np.zeros(len(near)))[0]] = True
         hit = blocked[piece]
         occ = pd.DataFrame({"b": aircraft[hit], "t0": t0[hit], "t1": t1[hit]})
+        # the legs of this runway's arrivals while they vacate it (vacating_legs)
+        vacate = np.zeros(len(traj.state), bool)
+        for k in [k for k in np.flatnonzero(ops.role == ARRIVAL).tolist()
+                  if ops.ref_of(k) == ref]:
+            first = int(traj.first_leg[k])
+            legs = slice(first, first + int(traj.n_legs[k]))
+            vacate[first:first + ops.vacating(k, traj.state[legs])] = True
+        occ["vacating"] = vacate[leg[hit]]
         for u in group.itertuples(index=False):
             o = occ[(occ["t1"] > u.lo_s) & (occ["t0"] < u.hi_s) & (occ["b"] != u.aircraft)]
             if u.kind == "landing":
-                b = o["b"].to_numpy()
-                same = np.array([ops.role[k] == ARRIVAL and ops.ref_of(int(k)) == ref
-                                 for k in b], bool)
-                o = o[~same] if len(b) else o
+                o = o[~o["vacating"].to_numpy(bool)]
             for b, part in o.groupby("b"):
                 found.append((int(u.aircraft), int(b), ref, u.kind,
                               max(float(part["t0"].min()), u.lo_s),

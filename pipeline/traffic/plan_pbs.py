@@ -92,23 +92,33 @@ class _PBS:
         return hit[1]
 
     def plan(self, i: int, higher: set[int], node: _Node) -> ZonePlan:
-        table = ZoneTable(self.zones)
-        if self.ops is not None:
-            table.add_blocks(table.occupied_blocks(*self.ops.landing_windows(
-                exclude_ref=self.ops.table_key(i))))
-        for h in sorted(higher):
-            table.add_blocks(self.blocks(table, h, node))
+        table = self.table(i, higher, node, self.ops.table_key(i) if self.ops else None)
         hold = self.ops.final_hold(i) if self.ops is not None else None
         landing = self.ops.start_hold(i) if self.ops is not None else None
+        vacated = None
+        if self.ops is not None and self.ops.table_key(i) is not None:  # once it vacated
+            vacated = self.ops.vacated(i, self.table(i, higher, node, None))
         try:
             return plan_one(table, self.model, self.o[i], self.d[i], self.t[i],
                             max_expansions=self.cfg.max_expansions, final_hold=hold,
-                            start_hold=landing)
+                            start_hold=landing, vacated=vacated)
         except RoutingError:
             route = self.model.fastest_route(self.o[i], self.d[i])
             return plan_one(table, self.model, self.o[i], self.d[i], self.t[i], route=route,
                             max_expansions=100 * self.cfg.max_expansions, final_hold=hold,
-                            start_hold=landing)
+                            start_hold=landing, vacated=vacated)
+
+    def table(self, i: int, higher: set[int], node: _Node, exclude_ref: str | None
+              ) -> ZoneTable:
+        """The reservations aircraft ``i`` is planned through: the landing windows (but
+        those of ``exclude_ref``) and the plans of the ``higher`` aircraft."""
+        table = ZoneTable(self.zones)
+        if self.ops is not None:
+            table.add_blocks(table.occupied_blocks(*self.ops.landing_windows(
+                exclude_ref=exclude_ref)))
+        for h in sorted(higher):
+            table.add_blocks(self.blocks(table, h, node))
+        return table
 
     def ancestors(self, above: dict[int, set[int]], i: int) -> set[int]:
         seen: set[int] = set()

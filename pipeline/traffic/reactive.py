@@ -103,6 +103,7 @@ import numpy as np
 from pipeline.config import NoiseConfig
 from pipeline.errors import RoutingError
 from pipeline.traffic.noise import sample_noise
+from pipeline.traffic.operations import EPS as LANDING_EPS
 from pipeline.traffic.trajectory import Trajectories, build_trajectories
 from pipeline.traffic.zone_search import EPS, TimeModel, ZoneTable, occupied_blocks
 from pipeline.traffic.zones import ConflictZones
@@ -148,8 +149,11 @@ class _Stretch:
     ``pieces`` (sorted, with their ``lo``, ``hi``): what it occupies, in driving order
     ``order``; ``end``: reaching the last node; ``first_enter``: entering the first leg;
     ``lead``: seconds before the first leg's start that the stretch already occupies
-    (an arrival's landing window: it decides at the window's start), on the pieces
-    flagged ``ahead`` (in ``pieces``' order).
+    (an arrival's landing window: it decides at the window's start). ``part`` (in
+    ``pieces``' order, None when all are 0): :data:`WINDOW` for the pieces of that
+    window, :data:`VACATE` for those of the legs on which the arrival vacates its
+    runway (:func:`~pipeline.traffic.operations.vacating_legs`), 0 for the others
+    (how its runway's landing claims bind them: :class:`Claims`).
     """
 
     k0: int
@@ -161,7 +165,10 @@ class _Stretch:
     end: float
     first_enter: float
     lead: float = 0.0
-    ahead: np.ndarray | None = None
+    part: np.ndarray | None = None
+
+
+WINDOW, VACATE = 1, 2  # _Stretch.part: a landing window's pieces, a vacating leg's
 
 
 @dataclass
@@ -193,7 +200,7 @@ def _touches(keys: np.ndarray, pieces: np.ndarray) -> bool:
 def make_stretch(state_pieces: list[np.ndarray], state_frac: list[tuple[np.ndarray, np.ndarray]],
                  states: Sequence[int], dur: Sequence[float], turn: Sequence[float], k0: int,
                  final: bool, after: tuple[np.ndarray, float] | None = None,
-                 before: tuple[np.ndarray, float] | None = None) -> _Stretch:
+                 before: tuple[np.ndarray, float] | None = None, vacate: int = 0) -> _Stretch:
     """The occupancy of driving ``states`` (legs ``k0`` on) from the moment it goes.
 
     ``dur``, ``turn``: each leg's driving seconds and turn delay before it;
@@ -203,18 +210,25 @@ def make_stretch(state_pieces: list[np.ndarray], state_frac: list[tuple[np.ndarr
     once it arrives (a take-off roll). ``before`` ``(pieces, seconds)``: those pieces
     are occupied for ``seconds`` from the moment it goes, and the legs start then
     (an arrival's landing window, :meth:`~pipeline.traffic.operations.RunwayOps.start_hold`;
-    ``lead`` on the result).
+    ``lead`` on the result). ``vacate``: the route's legs before that index vacate the
+    arrival's runway (:meth:`~pipeline.traffic.operations.RunwayOps.vacating`): their
+    pieces are the result's :data:`VACATE` part, the window's its :data:`WINDOW` part.
     """
     pieces: list[np.ndarray] = []
     lo: list[np.ndarray] = []
     hi: list[np.ndarray] = []
+    part: list[int] = []  # per entry of ``pieces``
     lead = 0.0
     if before is not None:
         lead = _finite_seconds(before[1])
         window = np.asarray(before[0], np.int64)
         pieces.append(window)
         lo.append(np.zeros(len(window)))
-        hi.append(np.full(len(window), lead))
+        # it ends half a widening before RunwayOps' windows do: what others timed to
+        # follow its fixed window (widened) then follows this one, and stored widened
+        # it still lasts past the window runway_incursions counts, both by EPS / 2
+        hi.append(np.full(len(window), lead - LANDING_EPS - EPS / 2))
+        part.append(WINDOW)
     t, first_enter = lead, lead
     for k, (s, d, w) in enumerate(zip(states, dur, turn, strict=True)):
         t += w
@@ -226,6 +240,7 @@ def make_stretch(state_pieces: list[np.ndarray], state_frac: list[tuple[np.ndarr
         pieces.append(state_pieces[int(s)])
         lo.append(t + f0 * d)
         hi.append(t + f1 * d)
+        part.append(VACATE if k0 + k < vacate else 0)
         t += d
     if not final:
         hi[-1][-1] = INF  # it may wait at the stretch's end
@@ -234,13 +249,14 @@ def make_stretch(state_pieces: list[np.ndarray], state_frac: list[tuple[np.ndarr
         pieces.append(extra)
         lo.append(np.full(len(extra), t))
         hi.append(np.full(len(extra), t + seconds))
+        part.append(0)
     p, a, b = np.concatenate(pieces), np.concatenate(lo), np.concatenate(hi)
     order = np.argsort(p, kind="stable")
-    ahead = None
-    if before is not None:
-        ahead = (np.arange(len(p)) < len(pieces[0]))[order]
+    flags = None
+    if any(part):
+        flags = np.repeat(np.array(part, np.int8), [len(x) for x in pieces])[order]
     return _Stretch(k0, k0 + len(states), final, p[order], a[order], b[order], t, first_enter,
-                    lead, ahead)
+                    lead, flags)
 
 
 def _finite_seconds(seconds: float) -> float:
@@ -255,8 +271,14 @@ class Claims:
 
     Every commit is a batch of blocks (close pieces over intervals, :func:`occupied_blocks`);
     each aircraft's open-ended blocks (the piece it may wait on) are kept apart so that
-    its next commit cuts them short. ``exempt[i]``: fixed owners (< 0) aircraft ``i``
-    ignores. Shared by :func:`fly_reactive` and the traffic env's shield
+    its next commit cuts them short. Arrival ``i``'s runway has two owners (< 0,
+    :func:`add_landings`): ``landing_of[i]`` for its landing windows and what its
+    arrivals commit on a :data:`WINDOW` part, ``vacating_of[i]`` for what they commit on
+    a :data:`VACATE` part. Arrival ``i`` ignores the first on its own window and
+    vacating legs, the second on its own window only (the approach spaces landings; on
+    the ground 60 m holds); elsewhere both bind it like any claim
+    (:func:`~pipeline.traffic.operations.vacating_legs`).
+    Shared by :func:`fly_reactive` and the traffic env's shield
     (:mod:`pipeline.traffic.traffic_env`).
     """
 
@@ -264,9 +286,8 @@ class Claims:
         self.zones = zones
         self.batches: list[_Batch] = []  # every commit's blocks still in the future
         self.open: list[_Batch | None] = [None] * n  # each aircraft's open-ended blocks
-        self.exempt: list[set[int]] = [set() for _ in range(n)]
-        # owners the ``ahead`` part of aircraft i's stretches ignores (same-runway arrivals)
-        self.exempt_ahead: list[set[int]] = [set() for _ in range(n)]
+        self.landing_of: list[int | None] = [None] * n
+        self.vacating_of: list[int | None] = [None] * n
         self.landing_exit: dict[int, float] = {}  # arrivals held in the air: earliest exit
         # blocks are kept this long after they end: a held arrival's moved window reaches
         # that far back (add_landings sets it to the landing window)
@@ -274,7 +295,7 @@ class Claims:
 
     def add_fixed(self, fixed: tuple[np.ndarray, np.ndarray, np.ndarray],
                   owner: int = -1) -> None:
-        """Occupancy by something else; ``owner`` (< 0) names it for :attr:`exempt`."""
+        """Occupancy by something else; ``owner`` (< 0) names it (:attr:`landing_of`)."""
         piece, lo, hi = (np.asarray(a) for a in fixed)
         if len(piece) and not (np.isfinite(lo).all() and np.isfinite(hi).all()):
             raise RoutingError("fixed_blocks must have finite times; pass each occupancy's "
@@ -295,13 +316,17 @@ class Claims:
         clock = (now if present is None else present) - self.keep_s
         self.batches = [b for b in self.batches if b.top >= clock]  # the past blocks nobody
         starts, ends = [], []
+        landing = self.landing_of[i]
         for batch in self.batches:
-            if batch.owner == i or batch.owner in self.exempt[i]:
+            if batch.owner == i:
                 continue
             left = np.searchsorted(batch.key, st.pieces, "left")
             count = np.searchsorted(batch.key, st.pieces, "right") - left
-            if st.ahead is not None and batch.owner in self.exempt_ahead[i]:
-                count = np.where(st.ahead, 0, count)
+            if st.part is not None and landing is not None:
+                if batch.owner == landing:
+                    count = np.where(st.part > 0, 0, count)
+                elif batch.owner == self.vacating_of[i]:
+                    count = np.where(st.part == WINDOW, 0, count)
             total = int(count.sum())
             if not total:
                 continue
@@ -320,22 +345,24 @@ class Claims:
         free = np.flatnonzero(s >= reach[:-1])
         return float(reach[free[0]] if len(free) else reach[-1])
 
-    def commit(self, i: int, st: _Stretch, now: float, lead_owner: int | None = None
-               ) -> np.ndarray | None:
+    def commit(self, i: int, st: _Stretch, now: float) -> np.ndarray | None:
         """Aircraft i goes now on ``st``: its blocks are stored, its previous open-ended
         ones end as it enters the first leg. Returns the pieces those were on.
 
-        ``lead_owner``: the owner the blocks of ``st.ahead`` (a landing window) are
-        stored under (:func:`landing_owner`: the arrivals of that runway ignore them).
+        The finite blocks of its :data:`WINDOW` and :data:`VACATE` parts are stored
+        under :attr:`landing_of` and :attr:`vacating_of` (see the class doc).
         """
         cut = self.cut_open(i, now + st.first_enter + EPS)
         lo, hi = st.lo + now, st.hi + now
         finite = np.isfinite(hi)
         mine = finite.copy()
-        if st.ahead is not None and lead_owner is not None:
-            self.store(lead_owner, *occupied_blocks(self.zones, st.pieces[st.ahead],
-                                                    lo[st.ahead], hi[st.ahead]))
-            mine &= ~st.ahead
+        owners = ((WINDOW, self.landing_of[i]), (VACATE, self.vacating_of[i]))
+        for code, owner in owners if st.part is not None else ():
+            part = (st.part == code) & finite
+            if owner is not None and part.any():
+                self.store(owner, *occupied_blocks(self.zones, st.pieces[part], lo[part],
+                                                   hi[part]))
+                mine &= ~part
         self.store(i, *occupied_blocks(self.zones, st.pieces[mine], lo[mine], hi[mine]))
         if not finite.all():
             key, b_lo, _ = occupied_blocks(self.zones, st.pieces[~finite], lo[~finite],
@@ -347,8 +374,8 @@ class Claims:
         """Arrival i, at its exit at ``now``, cannot leave it: it is held in the air.
 
         Its runway ``pieces`` (sorted) are claimed open-ended from the end of the last
-        block on them (those of :attr:`exempt` and :attr:`exempt_ahead` owners aside:
-        its runway's windows and arrivals), at the earliest from its window's start
+        block on them (those of :attr:`landing_of` and :attr:`vacating_of` aside: its
+        runway's windows and its arrivals' vacating), at the earliest from its window's start
         (``now - window``), until its first commit cuts the claim. Returns the earliest
         time it may leave its exit, a window after the claim starts (inf: an
         open-ended block lies on its runway; nothing is claimed). Asked again while
@@ -360,8 +387,7 @@ class Claims:
             return self.landing_exit[i]
         start = now - window
         for batch in self.batches:
-            if (batch.owner == i or batch.owner in self.exempt[i]
-                    or batch.owner in self.exempt_ahead[i]):
+            if batch.owner in (i, self.landing_of[i], self.vacating_of[i]):
                 continue
             at = np.minimum(np.searchsorted(pieces, batch.key), len(pieces) - 1)
             hit = pieces[at] == batch.key
@@ -420,30 +446,20 @@ def wait_cycles(start: int, waits_on: Callable[[int], Iterable[int]]) -> list[se
 
 def add_landings(claims: Claims, ops: RunwayOps) -> None:
     """The arrivals' landing windows as fixed claims, one owner per arrival runway
-    (:func:`landing_owner`); an arrival ignores those of its own runway (as the
-    planners do), and its own landing window ignores the arrivals of its runway
-    (the approach spaces them, as :func:`~pipeline.traffic.operations.runway_incursions`
-    counts). Blocks are kept a window after they end (:attr:`Claims.keep_s`), so
-    that :meth:`Claims.hold_landing` sees the runway's use a moved window reaches."""
+    (:attr:`Claims.landing_of`): an arrival ignores them, and its runway's arrivals
+    ignore its landing window, only while it lands and vacates (the approach spaces
+    them, as :func:`~pipeline.traffic.operations.runway_incursions` counts; the
+    planners' rule). Blocks are kept a window after they end (:attr:`Claims.keep_s`),
+    so that :meth:`Claims.hold_landing` sees the runway's use a moved window reaches."""
     claims.keep_s = max(claims.keep_s, ops.window_s)
-    for ref in ops.table_keys()[1:]:
-        owner = _runway_owner(ops, ref)
-        claims.add_fixed(ops.landing_windows(only_ref=ref), owner=owner)
-        same = [i for i in range(len(claims.open)) if ops.table_key(i) == ref]
-        for i in same:
-            claims.exempt[i].add(owner)
-            claims.exempt_ahead[i].update(j for j in same if j != i)
-
-
-def landing_owner(ops: RunwayOps | None, i: int) -> int | None:
-    """The claims' owner (< 0) of the landing windows on aircraft i's arrival runway
-    (None: not an arrival)."""
-    ref = None if ops is None else ops.table_key(i)
-    return None if ops is None or ref is None else _runway_owner(ops, ref)
-
-
-def _runway_owner(ops: RunwayOps, ref: str | None) -> int:
-    return -2 - ops.table_keys()[1:].index(ref)
+    keys = ops.table_keys()[1:]
+    for ref in keys:
+        claims.add_fixed(ops.landing_windows(only_ref=ref), owner=-2 - 2 * keys.index(ref))
+    for i in range(len(claims.open)):
+        ref = ops.table_key(i)
+        if ref is not None:
+            claims.landing_of[i] = -2 - 2 * keys.index(ref)
+            claims.vacating_of[i] = -3 - 2 * keys.index(ref)
 
 
 class _Flight:
@@ -468,7 +484,7 @@ class _Flight:
         n = len(routes)
         self.after = list(after_arrival) if after_arrival is not None else [None] * n
         self.before = list(before_start) if before_start is not None else [None] * n
-        self.lead_owner: list[int | None] = [None] * n
+        self.vacate = [0] * n  # legs on which each arrival vacates its runway
         self.bounds = [self._bounds(r) for r in routes]
         self.stretch_ix = [0] * n
         self.stretch: list[_Stretch | None] = [None] * n
@@ -504,7 +520,7 @@ class _Flight:
                                     self.routes[i][k0:k1].tolist(), self.dur[i][k0:k1],
                                     self.turn[i][k0:k1], k0, final,
                                     self.after[i] if final else None,
-                                    self.before[i] if k0 == 0 else None))
+                                    self.before[i] if k0 == 0 else None, self.vacate[i]))
         return out
 
     def lead(self, i: int) -> float:
@@ -583,7 +599,7 @@ class _Flight:
         self.stuck[i] = False
         self.waits[i][st.k0] = go + st.lead - (self.scheduled[i] if st.k0 == 0
                                                else self.ready[i])
-        cut = self.claims.commit(i, st, go, self.lead_owner[i])
+        cut = self.claims.commit(i, st, go)
         self.status[i] = MOVING
         self.push(go + st.end, i)
         if cut is not None:
@@ -654,8 +670,9 @@ def fly_reactive(zones: ConflictZones, model: TimeModel,
         ``seconds`` after it arrives (a take-off roll).
     ops
         Runway use (:mod:`pipeline.traffic.operations`), which fills both hooks: the
-        arrivals' landing windows (an arrival ignores those of its own runway, as the
-        planners do) and the departures' take-off rolls. An arrival's start delay is a
+        arrivals' landing windows (an arrival ignores those of its own runway only while
+        it vacates it, :func:`~pipeline.traffic.operations.vacating_legs`) and the
+        departures' take-off rolls. An arrival's start delay is a
         later landing known beforehand (its landing window moves with it). An arrival
         decides at the start of its landing window: its first stretch (or chain) is
         the window on its runway's pieces, then the legs from its exit, checked and
@@ -697,7 +714,7 @@ def fly_reactive(zones: ConflictZones, model: TimeModel,
         flight.claims.add_fixed(fixed_blocks)
     if ops is not None:
         add_landings(flight.claims, ops)
-        flight.lead_owner = [landing_owner(ops, i) for i in range(n)]
+        flight.vacate = [ops.vacating(i, r) for i, r in enumerate(flown)]
     flight.run()
     legs = [flight.flown(i) for i in range(n)]
     traj = build_trajectories(model.graph, [r[:k] for r, k in zip(flown, legs, strict=True)],

@@ -879,6 +879,8 @@ class TrafficEnv(EnvBase):
         self._options: dict[tuple[int, int], dict[int, tuple[list[int], Any, float]]] = {}
         self._stuck: list[dict[int, list[list[Any]]]] = [{} for _ in range(e)]
         self._in_air: list[set[int]] = [set() for _ in range(e)]  # arrivals held in the air
+        # arrivals that have vacated their runway (RunwayOps.clears on a committed move)
+        self._cleared: list[set[int]] = [set() for _ in range(e)]
         # the chains of each aircraft's moves from the node it stands at
         self._made: dict[tuple[int, int], tuple[int, dict[int, list[tuple[list[int], Any]]]]] = {}
 
@@ -897,6 +899,7 @@ class TrafficEnv(EnvBase):
             self._left[e] = [[] for _ in range(self.n_agents)]
             self._stuck[e] = {}
             self._in_air[e] = set()
+            self._cleared[e] = set()
             self._blocked_until[e] = -INF
             self._booked[e] = -INF
             for table in (self._options, self._made):
@@ -932,12 +935,13 @@ class TrafficEnv(EnvBase):
         if not ends or ends[-1] != len(states):
             ends.append(len(states))
         ops = self._ops[e]
+        vacate = 0 if ops is None or i in self._cleared[e] else ops.vacating(i, states)
         out = []
         for m in ends:
             final = bool(self._np_head[states[m - 1]] == goal)
             after = ops.final_hold(i) if final and ops is not None else None
             out.append((states[:m], make_stretch(self._pieces, self._frac, states[:m], durs[:m],
-                                                 [0.0] * m, 0, final, after)))
+                                                 [0.0] * m, 0, final, after, vacate=vacate)))
         return out
 
     def _slot_of(self, state: int, nxt: int) -> int:
@@ -1099,6 +1103,9 @@ class TrafficEnv(EnvBase):
                 self._hold_landing(e, i, now)
                 continue
             claims.commit(i, stretch, go)
+            ops = self._ops[e]
+            if ops is not None and ops.clears(i, states):
+                self._cleared[e].add(i)
             self._stuck[e].pop(i, None)
             if go > now:  # booked: hold until it starts, then drive all of it
                 self._left[e][i] = list(states)

@@ -484,7 +484,8 @@ def plan_one(table: ZoneTable, model: TimeModel, origin: int, destination: int,
              scheduled_s: float, *, route: Sequence[int] | None = None,
              max_expansions: int = 20_000,
              final_hold: tuple[np.ndarray, float] | None = None,
-             start_hold: tuple[np.ndarray, float] | None = None) -> ZonePlan:
+             start_hold: tuple[np.ndarray, float] | None = None,
+             vacated: tuple[ZoneTable, np.ndarray] | None = None) -> ZonePlan:
     """Earliest-arrival plan of one aircraft through the reservations (see module doc).
 
     Parameters
@@ -501,6 +502,12 @@ def plan_one(table: ZoneTable, model: TimeModel, origin: int, destination: int,
         (:meth:`~pipeline.traffic.operations.RunwayOps.start_hold`). It starts at
         ``scheduled_s`` (its window was reserved beforehand) or, held in the air, at a
         later time when those pieces are free for the ``seconds`` before it.
+    vacated
+        ``(table, clear)`` for an arrival planned in a ``table`` without its runway's
+        landing windows: the table with them, and per state whether it has a piece
+        clear of that runway (:attr:`~pipeline.traffic.operations.RunwayOps.clear`).
+        The legs after it vacated its runway
+        (:func:`~pipeline.traffic.operations.vacating_legs`) are planned in that table.
 
     Raises
     ------
@@ -511,31 +518,43 @@ def plan_one(table: ZoneTable, model: TimeModel, origin: int, destination: int,
     ttg = model.time_to_go(destination)
     wait_ok = table.wait_ok
     table.focus(scheduled_s)  # every time this search asks about is at or after it
+    after, clear = (table, None) if vacated is None else vacated
+    after.focus(scheduled_s)
     on_route = None if route is None else {int(s): i for i, s in enumerate(route)}
     labels: list[tuple[int, float, float, int, float]] = []  # state, t, slack, parent, t_dep
-    seen: dict[tuple[int, int], list[tuple[float, float]]] = {}
+    vacating: list[bool] = []  # per label: its state is a leg that vacates the runway
+    seen: dict[tuple[int, int, bool], list[tuple[float, float]]] = {}
     # heap entries (f, *rank, label): a start label ranks (0, first state, window), any
     # other (1,) then by label index: the order of labels all pushed before the search
     heap: list[tuple] = []
+
+    def vacates(parent: int) -> bool:
+        """Whether a label after ``parent`` (-1: a start) is still a vacating leg."""
+        return clear is not None and (parent < 0 or (vacating[parent]
+                                                      and not clear[labels[parent][0]]))
 
     def push(state: int, t_dep: float, slack: float, parent: int, speed: float,
              rank: tuple = (1,)) -> None:
         t_arr = t_dep + float(graph.length_m[state]) / speed
         if not np.isfinite(ttg[state]):
             return
+        vac = vacates(parent)
         head_piece = int(table.state_pieces[state][-1])
-        _, w = table.safe_until(head_piece, t_arr)
+        _, w = (table if vac else after).safe_until(head_piece, t_arr)
         cover_hi = INF if wait_ok[state] else t_arr + slack
-        covers = seen.setdefault((state, w), [])
+        covers = seen.setdefault((state, w, vac), [])
         if any(t <= t_arr and hi >= cover_hi for t, hi in covers):
             return
         covers.append((t_arr, cover_hi))
         labels.append((state, t_arr, slack, parent, t_dep))
+        vacating.append(vac)
         heapq.heappush(heap, (t_arr + float(ttg[state]), *rank, len(labels) - 1))
 
-    def windows(state: int, duration: float, until: float = INF) -> list[tuple[float, float]]:
-        """Entry windows of ``state``, exact over ``[scheduled_s, until]``."""
-        free = table.entry_windows(state, duration, until)
+    def windows(state: int, duration: float, until: float = INF, vac: bool = True
+                ) -> list[tuple[float, float]]:
+        """Entry windows of ``state``, exact over ``[scheduled_s, until]`` (``vac``: in
+        the table of a vacating leg)."""
+        free = (table if vac else after).entry_windows(state, duration, until)
         if final_hold is not None and int(graph.head[state]) == destination:
             free = _intersect(free, table.hold_windows(final_hold[0], duration, final_hold[1],
                                                        until))
@@ -585,7 +604,9 @@ def plan_one(table: ZoneTable, model: TimeModel, origin: int, destination: int,
         expansions += 1
         if expansions > max_expansions:
             break
-        safe_end, _ = table.safe_until(int(table.state_pieces[state][-1]), t_arr)
+        safe_end, _ = (table if vacating[lid] else after).safe_until(
+            int(table.state_pieces[state][-1]), t_arr)
+        nxt_vac = vacates(lid)
         lo, hi = graph.trans_ptr[state], graph.trans_ptr[state + 1]
         for t_idx in range(lo, hi):
             nxt = int(graph.trans_dst[t_idx])
@@ -597,7 +618,7 @@ def plan_one(table: ZoneTable, model: TimeModel, origin: int, destination: int,
                                                       safe_end if turn > 0 else INF)
             if t_lo > t_hi:
                 continue
-            for w0, w1 in windows(nxt, float(graph.length_m[nxt]) / speed, t_hi):
+            for w0, w1 in windows(nxt, float(graph.length_m[nxt]) / speed, t_hi, nxt_vac):
                 if w1 <= t_lo:
                     continue
                 if w0 > t_hi:
@@ -737,17 +758,18 @@ def plan_in_order(zones: ConflictZones, model: TimeModel, origins: Sequence[int]
         fastest = model.fastest_route(o, d)
         hold = ops.final_hold(int(i)) if ops is not None else None
         landing = ops.start_hold(int(i)) if ops is not None else None
+        vacated = None if ops is None else ops.vacated(int(i), tables[None])
         try:  # on a fixed route the budget of the fallback (the queue may be long)
             plan = plan_one(table, model, o, d, t, route=fastest if fixed_routes else None,
                             max_expansions=(100 if fixed_routes else 1) * max_expansions,
-                            final_hold=hold, start_hold=landing)
+                            final_hold=hold, start_hold=landing, vacated=vacated)
         except RoutingError:
             if fixed_routes:
                 raise
             # the free search ran out of budget: the fastest route's waits (complete, small)
             plan = plan_one(table, model, o, d, t, route=fastest,
                             max_expansions=100 * max_expansions, final_hold=hold,
-                            start_hold=landing)
+                            start_hold=landing, vacated=vacated)
             plan = replace(plan, fallback=True)
         plans[i] = plan
         legs = build_trajectories(model.graph, [plan.states], [t], sim,

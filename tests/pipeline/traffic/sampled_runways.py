@@ -11,7 +11,10 @@ re-derives the occupancy rule from the config's words:
   its scheduled start until that start;
 - during an occupancy, no other aircraft may be within ``separation_m`` of the
   runway's centreline (any of its ``aeroway=runway`` segments with that ref),
-  arrivals on the same runway during a landing window excepted.
+  but an arrival of the same runway while it vacates (the approach spaces
+  arrivals): from its first position until the first at which it is not within
+  ``separation_m`` of that centreline. Once clear, it is an aircraft like any
+  other (crossing its runway later, say).
 
 Positions are the sampled checker's (:func:`sampled_positions`, every ``dt``);
 distances are point-to-polyline in its projection.
@@ -63,6 +66,14 @@ def runway_violations(legs: pd.DataFrame, segments: pd.DataFrame, role: np.ndarr
         polylines = [lines.projection.xy(*np.asarray([list(p) for p in g], float).T)
                      for g in mine["geometry"]]
         near = polyline_distance(xy, polylines) < separation_m - tolerance_m
+        # the same runway's arrivals, from their first position until their first one clear
+        vacating = np.zeros(len(t), bool)
+        for k in range(len(role)):
+            if role[k] == ARRIVAL and runway_ref[k] == ref:
+                at = np.flatnonzero(who == k)
+                at = at[np.argsort(t[at], kind="stable")]
+                clear = np.flatnonzero(~near[at])
+                vacating[at[:clear[0]] if len(clear) else at] = True
         for user in range(len(role)):
             if runway_ref[user] != ref or role[user] == 0:
                 continue
@@ -76,8 +87,7 @@ def runway_violations(legs: pd.DataFrame, segments: pd.DataFrame, role: np.ndarr
                 lo = hi - final_approach_s - landing_s
             inside = near & (t > lo + 1e-6) & (t < hi - 1e-6) & (who != user)
             if role[user] == ARRIVAL:
-                same = np.array([role[k] == ARRIVAL and runway_ref[k] == ref for k in who])
-                inside &= ~same
+                inside &= ~vacating
             for k in np.flatnonzero(inside):
                 rows.append((user, int(who[k]), ref, float(t[k]),
                              float(polyline_distance(xy[k:k + 1], polylines)[0])))

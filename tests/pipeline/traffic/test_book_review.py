@@ -7,10 +7,10 @@ checker (sampled_separation.py), runway use by the sampled runway checker
 (sampled_runways.py, an arrival landing when it leaves its exit: its trajectory's
 start), waits by :func:`bad_waits`. A scenario that is not what it says raises
 ``ScenarioError`` (test_shield_review's :func:`_require`) rather than passing. Of the
-three holes found, two are fixed (an arrival beaten at its exit by a same-instant commit,
-a held arrival forgetting pruned runway use) and their tests are regression tests; the
-third is ``xfail(strict=True)`` with the hole in its reason. The other tests found no
-hole and stay as coverage.
+three holes found, all are fixed (an arrival beaten at its exit by a same-instant commit,
+a held arrival forgetting pruned runway use, an arrival crossing its own runway later
+inside the next landing window) and their tests are regression tests. The other tests
+found no hole and stay as coverage.
 """
 
 from __future__ import annotations
@@ -25,7 +25,11 @@ from pipeline.network import Network
 from pipeline.rl.slots import candidates_needed
 from pipeline.router import RouteTable
 from pipeline.traffic.experiment import Traffic, draw_traffic
-from pipeline.traffic.operations import ARRIVAL, DEPARTURE, NONE
+from pipeline.traffic.operations import ARRIVAL, DEPARTURE, NONE, runway_incursions
+from pipeline.traffic.plan_fcfs import plan_fcfs
+from pipeline.traffic.plan_pbs import plan_pbs
+from pipeline.traffic.plan_priority import plan_best_of_k
+from pipeline.traffic.plan_sipp import plan_sipp
 from pipeline.traffic.reactive import fly_reactive
 from pipeline.traffic.traffic_env import AGENTS, Pool, TrafficEnv, World
 from pipeline.traffic.traffic_env import HOLD as ENV_HOLD
@@ -355,15 +359,15 @@ def test_lfpo_random_policies_booking_with_runway_use_keep_separation_and_runway
     _judge(graph, zones, env, pool, sim, runways=True)
 
 
-# ------------------------------------------------------- a hole of rule and checker alike
+# ------------------------------------------- a hole of rule and checker alike, now closed
 
 def _crossing_its_own_runway(mode: str):
     # runway W(1) - Y(11) - X(2) - E(3); two arrivals on it leave at X: J (index 0) at
     # 200 s for N(9), south to J(4), west to P(6), then north across its own runway at Y,
     # 700 m west of X (~377 - 392 s); I (index 1) at 420 s for S(5): its landing window
-    # [310, 420] covers J's crossing. Same-runway arrivals ignore each other's claims on
-    # the window (Claims.exempt_ahead: meant for the one ahead vacating) and their own
-    # runway's landing windows (Claims.exempt) for their whole route, not only their exit.
+    # [310, 420] covers J's crossing. Same-runway arrivals used to ignore each other's
+    # claims and their runway's landing windows for their whole route; now only while
+    # they vacate it (operations.vacating_legs: J's first leg, X-J, is clear of it).
     nodes = {1: (-1500.0, 0.0), 11: (-700.0, 0.0), 2: (0.0, 0.0), 3: (1500.0, 0.0),
              4: (0.0, -200.0), 5: (0.0, -600.0), 6: (-700.0, -200.0), 12: (-700.0, 100.0),
              9: (-700.0, 400.0)}
@@ -385,25 +389,55 @@ def _crossing_its_own_runway(mode: str):
 
 
 @pytest.mark.parametrize("mode", ["stretch", "chain", "book", "env-chain", "env-book"])
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
-    "an arrival ignores the claims of the other arrivals of its runway on its landing window "
-    "(Claims.exempt_ahead) and they ignore its landing window (Claims.exempt) for their whole "
-    "taxi, not only while they vacate: an earlier arrival crossing the same runway 700 m from "
-    "the exit, 3 minutes after it landed, is inside the next one's landing window; "
-    "sampled_runways.runway_violations has the same exception (any same-runway arrival), "
-    "so only the intruder test with the crossing arrival as a plain aircraft sees it"))
 def test_an_arrival_crossing_its_own_runway_later_stays_out_of_the_next_landing(mode) -> None:
+    """J, once clear of its runway, crosses it again only outside I's landing window
+    (it waits at P, or lands later when it books its whole chain), by the sampled runway
+    checker (arrivals of the runway excepted only while they vacate), by its intruder
+    test with J as a plain aircraft, and by the product's counter."""
     graph, zones, traffic, traj = _crossing_its_own_runway(mode)
-    _require(traj.start_s.tolist() == pytest.approx([200.0, 420.0]), "both land on time")
-    _require(_losses(graph, zones, traj) == (0, 0), "60 m separation itself holds")
-    _require(_runway_bad(graph, zones, traffic, 0, traj).empty,
-             "the runway checker, arrivals of the runway excepted, sees nothing")
+    assert traj.start_s[1] == pytest.approx(420.0)  # I lands on time
+    _require(bool(traj.start_s[0] >= 200.0 - 1e-9), "J lands no earlier than scheduled")
+    assert _losses(graph, zones, traj) == (0, 0)
+    bad = _runway_bad(graph, zones, traffic, 0, traj)
+    assert bad.empty, bad.groupby(["user", "intruder"])["t_s"].agg(["min", "max"])
     legs = traj.legs_frame(graph)
     j = legs[legs["aircraft"] == 0]
-    _require(len(j) == 5 and 310.0 < float(j["t_exit_s"].iloc[2]) < 420.0,
-             "J reaches the runway at Y inside I's window")
+    _require(len(j) == 5, "J drives its whole route, across its runway at Y")
+    at_y = float(j["t_exit_s"].iloc[2])
+    assert not 310.0 - 1e-6 < at_y < 420.0, "J reaches the runway at Y outside I's window"
     # the checker's intruder test with J as a plain aircraft (its own window unchecked)
     bad = runway_violations(legs, graph.net.segments, np.array([NONE, ARRIVAL]),
                             ["09/27", "09/27"], traj.start_s.copy(), takeoff_s=SIM.takeoff_s,
                             landing_s=SIM.landing_s, final_approach_s=SIM.final_approach_s)
     assert bad.empty, bad.groupby(["user", "intruder"])["t_s"].agg(["min", "max"])
+    assert runway_incursions(zones, traj, traffic.ops(zones, 0, SIM)).empty
+
+
+@pytest.mark.parametrize("planner", ["fcfs", "sipp", "best_of_k", "pbs"])
+def test_planned_arrival_crossing_its_own_runway_later_stays_out_of_the_next_landing(
+        planner) -> None:
+    """The planners' rule is the same: J's legs once clear of its runway are planned
+    with its runway's landing windows reserved (they used to be planned without them
+    all the way: J crossed at Y inside I's window)."""
+    graph, zones, traffic, _ = _crossing_its_own_runway("stretch")
+    model = TimeModel(graph, SIM)
+    ops = traffic.ops(zones, 0, SIM)
+    args = (zones, model, traffic.origin[0], traffic.destination[0], traffic.scheduled_s[0])
+    if planner == "fcfs":
+        plan = plan_fcfs(*args, ops=ops)
+    elif planner == "sipp":
+        plan = plan_sipp(*args, ops=ops)
+    elif planner == "best_of_k":
+        plan, _ = plan_best_of_k(*args, ops=ops)
+    else:
+        found = plan_pbs(*args, ops=ops)
+        assert found is not None
+        plan = found
+    traj = plan.traj
+    assert _losses(graph, zones, traj) == (0, 0)
+    bad = _runway_bad(graph, zones, traffic, 0, traj)
+    assert bad.empty, bad.groupby(["user", "intruder"])["t_s"].agg(["min", "max"])
+    assert runway_incursions(zones, traj, ops).empty
+    j = traj.legs_frame(graph).query("aircraft == 0")
+    _require(len(j) == 5, "J drives its whole route, across its runway at Y")
+    assert not 310.0 - 1e-6 < float(j["t_exit_s"].iloc[2]) < 420.0
