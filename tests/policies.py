@@ -105,3 +105,25 @@ def write_detour_graph(root: Path, label: str = "TEST") -> Path:
         writer.write_table("nodes.parquet", nodes)
         writer.write_table("segments.parquet", segments)
         return writer.commit().path
+
+
+def traffic_hand_policy(store: ArtifactStore, label: str = "GRID",
+                        inputs: tuple[Artifact, ...] = ()) -> Artifact:
+    """A traffic policy's ``train`` artifact written through the RL API: the ``oracle``
+    scorer as its base, the rest of the traffic networks untrained (seed 0)."""
+    from pipeline.config import SimulateConfig, TrafficConfig
+    from pipeline.rl.policy import read_signature
+    from pipeline.traffic.traffic_train import traffic_networks, traffic_signature
+
+    base = hand_policy(store, "oracle", label=f"{label}-BASE")
+    signature = traffic_signature(read_signature(base), TrafficConfig(), SimulateConfig(), 16)
+    torch.manual_seed(0)
+    actor, critic = traffic_networks(signature)
+    writer = store.writer("train", label, stage_version=1, schema_version=1,
+                          config={"hand_set": "traffic"}, inputs=(*inputs, base))
+    with writer:
+        torch.save({"actor": actor.state_dict(), "critic": critic.state_dict()},
+                   writer.path / POLICY_FILE)
+        writer.write_json(SIGNATURE_FILE, signature)
+        writer.write_table(CURVES_FILE, pd.DataFrame({"frames": [0], "eval/reached_share": [0.0]}))
+        return writer.commit()

@@ -54,3 +54,32 @@ def test_help_lists_the_options(airground):
     assert result.exit_code == 0
     for option in ("--policy", "--graph", "--aircraft", "--schedule", "--seed", "--samples"):
         assert option in result.stdout
+
+
+def test_a_traffic_policy_flies_through_the_shield_that_simulate_shield_names(
+        tmp_path: Path, airground):
+    """``simulate --policy <traffic policy> --samples``: its ``traffic_policy_shield`` rows
+    fly through the shield ``simulate.shield`` names (a hand-made traffic policy on the
+    street grid, congested): 0 encounters either way, and booking (the whole chain from
+    when it is free) gives other delays than the chained shield on the same traffic."""
+    from pipeline.artifacts import ArtifactStore
+    from tests.policies import traffic_hand_policy
+
+    root = grid_root(tmp_path)
+    policy = traffic_hand_policy(ArtifactStore(root))
+
+    def row(shield: str) -> pd.Series:
+        result = airground("--artifacts", root, "simulate", "--policy", policy.id,
+                           "--samples", "2", "--set", "simulate.pairs=random",
+                           "--set", "simulate.sizes=[12]", "--set", "simulate.horizon_s=240",
+                           "--set", "simulate.methods=[traffic_policy_shield]",
+                           "--set", f"simulate.shield={shield}", "--json")
+        assert result.exit_code == 0, result.output
+        table = pd.read_parquet(Path(json.loads(result.stdout)["artifact"])
+                                / "experiment.parquet")
+        return table.set_index("method").loc["traffic_policy_shield"]
+
+    chain, book = row("chain"), row("book")
+    assert chain["encounters_per_100"] == 0 and book["encounters_per_100"] == 0
+    assert chain["reached_share"] == 1.0 and book["reached_share"] == 1.0
+    assert chain["delay_mean_s"] != pytest.approx(book["delay_mean_s"])
