@@ -40,6 +40,7 @@ from scipy.spatial import cKDTree
 from pipeline.config import MatchConfig
 from pipeline.cost_model import KNOT_M_S, StateGraph
 from pipeline.geo import local_xy
+from pipeline.match.roll import roll_signature
 from pipeline.match.tracks import Flight
 from pipeline.traffic.trajectory import Polylines
 
@@ -460,7 +461,12 @@ class Matcher:
 
     def _fast(self, xy: np.ndarray, t_first: np.ndarray, t_last: np.ndarray,
               group: np.ndarray, flight: Flight, reps: np.ndarray) -> np.ndarray:
-        """Reports faster than ``roll_speed_kt``: reported ground speed, else from positions."""
+        """Reports of the runway roll: faster than ``roll_speed_kt`` (the reported ground
+        speed, else from positions), or in the roll's speed signature
+        (:func:`~pipeline.match.roll.roll_signature`: a landing roll-out still slowing
+        down, a take-off roll already speeding up)."""
+        signature = roll_signature(flight.t, flight.groundspeed_kt, self.cfg.roll_speed_kt)
+        rolling = np.bincount(group, signature.roll, int(group[-1]) + 1)[reps] > 0
         gs = np.full(int(group[-1]) + 1, np.nan)
         known = np.isfinite(flight.groundspeed_kt)
         if known.any():
@@ -471,7 +477,7 @@ class Matcher:
         step = np.hypot(*np.diff(xy, axis=0).T) / np.maximum(t_first[1:] - t_last[:-1], 1e-9)
         derived = np.minimum(np.r_[step, np.inf], np.r_[np.inf, step]) / KNOT_M_S
         derived[~np.isfinite(derived)] = 0.0
-        return np.where(np.isfinite(gs), gs, derived) > self.cfg.roll_speed_kt
+        return (np.where(np.isfinite(gs), gs, derived) > self.cfg.roll_speed_kt) | rolling
 
     def _runway_prior(self, cand: tuple, fast: bool) -> tuple:
         """A fast report lies on a runway: its other candidates lose ``runway_prior``."""

@@ -47,6 +47,7 @@ import pandas as pd
 from pipeline.config import MatchConfig
 from pipeline.cost_model import KNOT_M_S, STAND_KINDS, StateGraph, heading_change
 from pipeline.match.hmm import STILL_KT, Matched
+from pipeline.match.roll import roll_signature
 from pipeline.match.tracks import Flight
 
 
@@ -119,6 +120,8 @@ def timeline(graph: StateGraph, flight: Flight, m: Matched, cfg: MatchConfig) ->
     speed = np.r_[np.diff(s_fit) / np.maximum(np.diff(t), 1e-9), 0.0]
     theta = np.r_[0.0, heading_change(graph.bearing_end[path[:-1]], graph.bearing_start[path[1:]])]
     lead_end, trail_start = _rolls(graph, path, theta, m, speed, cfg)
+    if trail_start is not None:
+        trail_start = _takeoff_entry(graph, path, offset, trail_start, t, s_raw, gs, cfg)
     first = lead_end + 1
     last = trail_start - 1 if trail_start is not None else len(path) - 1
     if first > last:  # the whole path is runway roll: nothing taxied
@@ -297,22 +300,31 @@ class _Ends:
 
     def _switch(self, rows: np.ndarray, *, to_moving: bool) -> tuple[float, float] | None:
         """When the reported ground speed switches between still and moving over
-        ``rows`` (consecutive reports): between the two reports of the split that
-        leaves the fewest reports on the wrong side; a tie widens the span, no
-        reported speed gives None.
+        ``rows`` (consecutive reports): between the two reports of the likeliest split.
+
+        Each report weighs by its speed's log-likelihood ratio of moving against still:
+        with Gaussian speed noise, still at 0 and moving at ``2 STILL_KT``, that ratio is
+        proportional to ``speed - STILL_KT`` (capped at either mean: beyond it a report
+        says no more). A 5 kt pushback reported at 2.6 kt once is then outweighed by a
+        report at 5 kt before it, where counting reports either side of the threshold
+        would put the start after both. A tie widens the span; no reported speed gives
+        None.
 
         >>> e = _Ends(np.arange(6.0), np.zeros(6), np.zeros(6),
-        ...           np.array([0, 0, 3, 0, 3, 3.0]), 1.0, None)
-        >>> e._switch(np.arange(6), to_moving=True)  # 2 or 4: one report off either way
-        (1.0, 4.0)
+        ...           np.array([0, 0, 5.0, 2.5, 6, 6]) * KNOT_M_S, 1.0, None)
+        >>> e._switch(np.arange(6), to_moving=True)  # the 2.5 kt report is noise
+        (1.0, 2.0)
         """
-        t, before, after = self.t, self.still[rows], self.moving[rows]
-        if not (before | after).any():
+        t, gs = self.t, self.gs[rows] / KNOT_M_S
+        known = np.isfinite(gs)
+        if not known.any():
             return None
+        weight = np.where(known, np.clip(gs, 0.0, 2.0 * STILL_KT) - STILL_KT, 0.0)
         if not to_moving:
-            before, after = after, before
-        score = np.r_[0, np.cumsum(before)] + np.r_[np.cumsum(after[::-1])[::-1], 0]
-        best = np.flatnonzero(score == score.max())
+            weight = -weight
+        # split before position m: the reports before it still, from it on moving
+        score = -np.r_[0.0, np.cumsum(weight)] + np.r_[np.cumsum(weight[::-1])[::-1], 0.0]
+        best = np.flatnonzero(score >= score.max() - 1e-9)
         lo, hi = int(best[0]), int(best[-1])
         return (float(t[rows[lo - 1]] if lo > 0 else t[max(int(rows[0]) - 1, 0)]),
                 float(t[rows[hi]] if hi < len(rows) else t[-1]))
@@ -505,6 +517,56 @@ def _rolls(graph: StateGraph, path: np.ndarray, theta: np.ndarray, m: Matched,
     if trail == len(path) or not (speed[m.path_index >= trail] > fast).any():
         return lead, None
     return lead, trail
+
+
+def _takeoff_entry(graph: StateGraph, path: np.ndarray, offset: np.ndarray, trail_start: int,
+                   t: np.ndarray, raw: np.ndarray, gs: np.ndarray, cfg: MatchConfig) -> int:
+    """The first state of the take-off roll: the runway entry of the path's trailing
+    runway run nearest where the reported speeds show the roll begin
+    (:func:`~pipeline.match.roll.roll_signature`), within ``radius_m`` of it; else the
+    run's first state.
+
+    A taxiway drawn a few metres beside the runway up to a later entry cannot be told
+    from the runway by the positions: the matched path may run along the runway from an
+    earlier node, while the aircraft taxied beside it to the later entry and began its
+    roll there. The entries of the run are its first node and every node of it where a
+    segment other than a runway meets it.
+    """
+    start_t = roll_signature(t, gs / KNOT_M_S, cfg.roll_speed_kt).takeoff_start_t
+    if start_t is None:
+        return trail_start
+    at = _position_at(t, raw, gs, start_t)
+    if at is None:
+        return trail_start
+    runway = (graph.net.segments["aeroway"] == "runway").to_numpy()
+    entries = [j for j in range(trail_start, len(path)) if j == trail_start
+               or not runway[graph.leaving(int(graph.tail[path[j]])) // 2].all()]
+    best = min(entries, key=lambda j: abs(offset[j] - at))
+    return best if abs(offset[best] - at) <= cfg.radius_m else trail_start
+
+
+def _position_at(t: np.ndarray, raw: np.ndarray, gs: np.ndarray, time: float
+                 ) -> float | None:
+    """Path position at ``time``, dead-reckoned (as :meth:`_Ends.passing`) from the
+    reports within :data:`PASS_WINDOW_S` before it (at least three, no gap), carried on
+    at the last one's speed; None where a speed is missing.
+
+    >>> _position_at(np.arange(5.0), np.array([0.0, 6, 9, 16, 20]), np.full(5, 5.0), 4.5)
+    22.7
+    """
+    hi = int(np.searchsorted(t, time, side="right")) - 1
+    if hi < 0:
+        return None
+    step = np.diff(t)
+    gap = step > GAP_FACTOR * float(np.median(step)) if len(step) else step > 0
+    lo = hi
+    while lo > 0 and not gap[lo - 1] and (t[hi] - t[lo - 1] <= PASS_WINDOW_S or hi - lo < 2):
+        lo -= 1
+    tw, vw = t[lo:hi + 1], gs[lo:hi + 1]
+    if not np.isfinite(vw).all():
+        return None
+    driven = np.r_[0.0, np.cumsum(np.diff(tw) * (vw[1:] + vw[:-1]) / 2.0)]
+    return float(np.mean(raw[lo:hi + 1] - driven) + driven[-1] + vw[-1] * (time - tw[-1]))
 
 
 def _kind(graph: StateGraph, taxi: np.ndarray, landed: bool, takes_off: bool) -> str:
