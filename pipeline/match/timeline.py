@@ -408,6 +408,8 @@ class _Ends:
         """
         t, s = self.t, self.s
         k = int(np.searchsorted(s, level + self.h, side="right"))
+        while k < len(s) and self.still[k] and s[k] <= level + self.h + 2.0 * self.sigma_m:
+            k += 1  # reported still, its position within noise of the level: not away yet
         if k >= len(s) or k == 0:
             return float(t[min(k, len(t) - 1)])
         rows = self._rows(np.arange(k, min(k + EXTRAPOLATE, len(s))))
@@ -446,6 +448,8 @@ class _Ends:
         ``parked`` report, within the switch of the reported speeds (as :meth:`leave`)."""
         t, s = self.t, self.s
         k = int(np.searchsorted(s, level - self.h, side="left")) - 1
+        while k >= 0 and self.still[k] and s[k] >= level - self.h - 2.0 * self.sigma_m:
+            k -= 1  # reported still, its position within noise of the level: arrived
         if k < 0 or k >= len(s) - 1:
             return float(t[max(min(k, len(t) - 1), 0)])
         rows = self._rows(np.arange(max(k - EXTRAPOLATE + 1, 0), k + 1))

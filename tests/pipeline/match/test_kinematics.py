@@ -169,3 +169,48 @@ def test_synthetic_tracks_report_the_direction_of_motion(lfpo_match_graph):
     assert len(diffs) > 500 and np.isfinite(diffs).all()
     assert np.median(diffs) <= 3.0 and np.percentile(diffs, 90) <= 12.0
     assert np.mean(still) > 0.5  # parked reports carry no track
+
+
+# A stand S west of runway node A; the runway runs north A -> B -> C -> D (50, 50, 1500 m);
+# a taxiway jog from B to C drawn 5 m beside the runway (as at EDDF 18, where a departure
+# crosses at one node and lines up at the next). Segments: 0 S-A, 1 A-B, 2 B-C, 3 C-D,
+# 4 the jog B-C.
+JOG_NODES = {1: (-300, 300), 2: (0, 300), 3: (0, 350), 4: (0, 400), 5: (0, 1900)}
+JOG_SEGMENTS = [(1, 2), (2, 3), (3, 4), (4, 5), (3, 4, [(5, 362), (5, 388)])]
+JOG_PATH = [0, 2, 8, 6]  # S -> A, A -> B on the runway, the jog B -> C, then the roll
+
+
+def _jog_departure(graph: StateGraph, seed: int) -> tuple[Flight, float]:
+    """Parked 40 s, 10 kt to C (over the runway at A, along the jog), then 2 m/s^2."""
+    rng = np.random.default_rng(seed)
+    v0, accel, park = 10.0 * KNOT_M_S, 2.0, 40.0 + rng.uniform(0.0, 4.0)
+    taxi_m = float(graph.length_m[JOG_PATH[:3]].sum())
+    entry_t = park + taxi_m / v0
+    t = np.arange(0.0, entry_t + 30.0, 4.0)
+    rolled = np.clip(t - entry_t, 0.0, None)
+    along = np.where(t < park, 0.0, np.minimum((t - park) * v0, taxi_m))
+    along = along + v0 * rolled + 0.5 * accel * rolled ** 2
+    speed = np.where(t < park, 0.0, v0 + accel * rolled)
+    return _reports(graph, JOG_PATH, along, speed, t, 10.0, seed), entry_t
+
+
+def test_the_take_off_roll_begins_at_the_entry_the_speeds_show():
+    """5 m of jog beside the runway cannot be told from the runway with 10 m of noise: the
+    matcher often runs the path along the runway from A. The roll's speed signature (10 kt,
+    then 2 m/s^2 from C) still puts the runway entry at C and times it there; taking the
+    path's first runway node instead ends the taxi at A, 100 m (20 s) early."""
+    net = make_network(JOG_NODES, JOG_SEGMENTS)
+    net.nodes.loc[0, "kind"] = "stand"
+    net.segments.loc[[1, 2, 3], "aeroway"] = "runway"
+    graph, cfg = movement_graph(StateGraph.build(net)), MatchConfig()
+    errors, along_runway = [], 0
+    for seed in range(20):
+        flight, entry_t = _jog_departure(graph, seed)
+        matched = Matcher(graph, cfg).match(flight)
+        along_runway += 4 in matched.path.tolist()  # A -> B -> C on the runway
+        tl = timeline(graph, flight, matched, cfg)
+        assert tl.kind == "departure"
+        assert graph.net.node_ids[graph.tail[tl.roll_states[0]]] == 4  # entry C
+        errors.append(abs(tl.figures["taxi_end_t"] - entry_t))
+    assert along_runway >= 5, along_runway  # the ambiguous case is exercised
+    assert np.median(errors) <= 1.0 and max(errors) <= 2.5, errors

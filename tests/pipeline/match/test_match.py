@@ -101,6 +101,70 @@ def test_leaving_a_slow_stand_link_is_timed_within_a_report_interval():
     assert max(errors) <= 4.0 and np.median(errors) <= 1.0
 
 
+def test_two_slow_speed_reports_after_pushback_do_not_delay_it():
+    """At LFPO a departure on a 5 kt stand link reported 5.0, 2.6 and 2.9 kt for its first
+    three moving reports (2-sigma draws of 1 kt noise, once in 200 flights); counting
+    reports either side of 3 kt put the start after all three, 10 s late. Weighed by
+    their likelihood ratio, the 5 kt report outweighs the two just under 3 kt: the start
+    stays within one report interval."""
+    net = make_network(NODES, SEGMENTS)
+    net.nodes.loc[0, "kind"] = "stand"
+    net.speed_limit_kt[0] = 5.0
+    graph = StateGraph.build(net)
+    lines, speed, cfg = Polylines.of(graph), 5.0 * KNOT_M_S, MatchConfig()
+    errors = []
+    for seed in range(20):
+        rng = np.random.default_rng(seed)
+        park = 60.0 + rng.uniform(0.0, 4.0)
+        t = np.arange(0.0, park + 200.0 / speed + 20.0, 4.0)
+        along = np.clip((t - park) * speed, 0.0, 200.0)
+        xy = lines.point(np.zeros(len(t), np.int64), along / 200.0)
+        lonlat = lines.lonlat(xy + rng.normal(0.0, 10.0, xy.shape))
+        moving = (t > park) & (along < 200.0)
+        gs = np.abs(np.where(moving, 5.0, 0.0) + rng.normal(0.0, 1.0, len(t)))
+        first = int(np.flatnonzero(moving)[0])
+        gs[first:first + 3] = [5.0, 2.6, 2.9]
+        flight = Flight("f", "abc", "X", t, lonlat[:, 1], lonlat[:, 0], gs)
+        tl = timeline(graph, flight, Matcher(graph, cfg).match(flight), cfg)
+        errors.append(tl.figures["taxi_start_t"] - park)
+    assert max(np.abs(errors)) <= 4.0, np.round(errors, 1)
+
+
+def test_a_parked_report_short_of_the_stand_after_a_gap_does_not_hold_the_arrival():
+    """The stand is reached in a gap of the reports; the first report after it is parked
+    (0.4 kt) but reads 15 m short of the stand and 28 m aside (noise, out of the parked
+    group). Its position said "not there yet",
+    which put the arrival at that report, 20 s late; reported still within noise of the
+    stand it counts as arrived, and the last moving reports time the arrival."""
+    net = make_network(NODES, SEGMENTS)
+    net.nodes.loc[0, "kind"] = "stand"
+    net.speed_limit_kt[0] = 5.0
+    graph = StateGraph.build(net)
+    lines, speed, cfg = Polylines.of(graph), 5.0 * KNOT_M_S, MatchConfig()
+    arrive = 200.0 / speed
+    errors = []
+    for seed in range(10):
+        rng = np.random.default_rng(seed)
+        t = np.arange(rng.uniform(0.0, 4.0), arrive + 60.0, 4.0)
+        t = t[(t < arrive - 10.0) | (t > arrive + 20.0)]
+        along = np.clip(t * speed, 0.0, 200.0)  # state 1: 2 -> 1, into the stand
+        xy = lines.point(np.zeros(len(t), np.int64), 1.0 - along / 200.0)
+        xy += rng.normal(0.0, 10.0, xy.shape)
+        after = int(np.flatnonzero(t > arrive)[0])
+        xy[after] = lines.point(np.zeros(1, np.int64), np.array([15.0 / 200.0]))[0] \
+            + np.array([28.0, 0.0])  # 15 m short, 28 m aside: outside the parked group
+        lonlat = lines.lonlat(xy)
+        gs = np.abs(np.where(t < arrive, 5.0, 0.0) + rng.normal(0.0, 1.0, len(t)))
+        gs[after] = 0.4
+        flight = Flight("f", "abc", "X", t, lonlat[:, 1], lonlat[:, 0], gs)
+        tl = timeline(graph, flight, Matcher(graph, cfg).match(flight), cfg)
+        assert tl.kind == "arrival"
+        errors.append(tl.figures["taxi_end_t"] - arrive)
+    # the last 10 s before the stand are unseen: carried from reports 10 m noisy at 5 kt
+    errors = np.abs(errors)
+    assert np.median(errors) <= 3.0 and errors.max() <= 8.0, np.round(errors, 1)
+
+
 def test_hand_junction_never_takes_a_forbidden_turn():
     """1 -> 2 -> 5 is a 90 degree left turn; with max_turn_deg 60 it is forbidden, and the
     reports (west of 2) can only be explained by a break, never by the forbidden move."""
