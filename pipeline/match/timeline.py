@@ -10,7 +10,10 @@ all times are read off that fit by linear interpolation between reports
 - the **runway roll** is a run of straight runway segments (consecutive heading
   changes within ``route.turn_threshold_deg``) at the end of the path
   (departure) or at its start (arrival), on which the fitted speed exceeds
-  ``match.roll_speed_kt``;
+  ``match.roll_speed_kt``; a take-off roll begins at the entry of that run (its first
+  node, or a node where a taxiway meets it) nearest where the reported speeds show the
+  acceleration begin (:func:`_takeoff_entry`): a taxiway drawn a few metres beside the
+  runway up to a later entry is not told from the runway by positions;
 - the **taxi window** starts when the aircraft leaves its first position or,
   after a landing roll, when it passes the runway exit node; it ends when it
   reaches its last position or, before a take-off roll, when it passes the
@@ -22,10 +25,12 @@ all times are read off that fit by linear interpolation between reports
   the reports do not see that stretch (up to one report interval, or a gap).
   That estimate is kept between the last report still at the first position
   and the first one past it (the first report at the last position and the
-  last one before it), and, where ground speeds are reported, between the two
-  reports where they switch from still to moving (moving to still; under
-  :data:`~pipeline.match.hmm.STILL_KT` is still): at a 5 kt stand link 10 m of
-  position noise is 4 s, and the speeds tell moving from still at any pace.
+  last one before it; a report reported still within ``stop_radius_m + 2 sigma_m``
+  of the position counts as at it), and, where ground speeds are reported, between
+  the two reports where they switch from still to moving (moving to still: the
+  likeliest split, each speed weighed by its likelihood ratio of moving against
+  still, :meth:`_Ends._switch`): at a 5 kt stand link 10 m of position noise is
+  4 s, and the speeds tell moving from still at any pace.
   Inside that span it is settled as the mean of a normal of its standard
   error (``sigma_m`` at the measured speed) truncated to the span;
   the taxi time includes holding, as the "actual taxi time" of performance
