@@ -32,9 +32,20 @@ import numpy as np
 
 CHANGE_KT = 3.0  # a speed change larger than this (3 sigma of 1 kt ADS-B noise) is real
 LOOK_S = 4.0  # seconds over which the change is looked for (at least one report)
-GAP_FACTOR = 2.5  # an interval longer than this many typical ones is a gap
+GAP_FACTOR = 2.5  # an interval longer than this many typical ones is a gap in the reports
 FIT_S = 12.0  # the take-off kink is fitted over at least this long before the roll is fast
 FIT_STEP_S = 0.1  # grid of the kink
+
+
+def gaps(t: np.ndarray) -> np.ndarray:
+    """Whether each interval between consecutive reports is a gap (over
+    :data:`GAP_FACTOR` times the median interval).
+
+    >>> gaps(np.array([0.0, 4, 8, 30, 34])).tolist()
+    [False, False, True, False]
+    """
+    step = np.diff(t)
+    return step > GAP_FACTOR * float(np.median(step)) if len(step) else step > 0
 
 
 @dataclass(frozen=True)
@@ -74,7 +85,7 @@ def roll_signature(t: np.ndarray, gs_kt: np.ndarray, roll_kt: float) -> RollSign
     if len(t) < 3 or not np.isfinite(gs_kt).any():
         return RollSignature(roll, None)
     step = np.diff(t)
-    gap = np.r_[step > GAP_FACTOR * float(np.median(step)), True]  # gap[i]: after report i
+    gap = np.r_[gaps(t), True]  # gap[i]: after report i
     rev_gap = np.r_[gap[:-1][::-1], True]
     landing = _run(t, gs_kt, gap, roll_kt)
     takeoff = _run(-t[::-1], gs_kt[::-1], rev_gap, roll_kt)

@@ -52,7 +52,7 @@ import pandas as pd
 from pipeline.config import MatchConfig
 from pipeline.cost_model import KNOT_M_S, STAND_KINDS, StateGraph, heading_change
 from pipeline.match.hmm import STILL_KT, Matched
-from pipeline.match.roll import roll_signature
+from pipeline.match.roll import gaps, roll_signature
 from pipeline.match.tracks import Flight
 
 
@@ -231,7 +231,6 @@ class _Clock:
 
 EXTRAPOLATE = 3  # reports each end time is averaged over
 PASS_WINDOW_S = 15.0  # reports within this of a runway entry (exit) time its passing
-GAP_FACTOR = 2.5  # an interval longer than this many typical ones is a gap in the reports
 
 
 def _speed(t: np.ndarray, raw: np.ndarray, gs_m_s: np.ndarray, rows: np.ndarray) -> float:
@@ -347,7 +346,7 @@ class _Ends:
         averaged over the window, and the speeds carry the timing between reports (a
         take-off roll accelerates past the entry, a landing roll slows down to the
         exit), where a straight line between two reports does not. When ``level`` falls
-        in a gap (more than :data:`GAP_FACTOR` typical intervals), only the reports on
+        in a gap (:func:`~pipeline.match.roll.gaps`), only the reports on
         the taxi side (after ``level`` when ``steady_after``) are used, carried over the
         gap at their speed: the roll side's speed changes too fast to carry.
         """
@@ -356,8 +355,7 @@ class _Ends:
         k = int(np.searchsorted(s, level, side="left"))
         if k == 0 or k >= len(s):
             return linear
-        step = np.diff(t)
-        gap = step > GAP_FACTOR * float(np.median(step))
+        gap = gaps(t)
         near = np.abs(t - linear) <= PASS_WINDOW_S
         lo, hi = k - 1, k
         if gap[k - 1]:  # the passing is unseen: from the taxi side alone
@@ -390,8 +388,7 @@ class _Ends:
         """Reports reported moving from ``i`` on (back), no gap, within
         :data:`PASS_WINDOW_S` of it: the window a stand end is dead-reckoned from."""
         t, moving = self.t, self.moving
-        step = np.diff(t)
-        gap = step > GAP_FACTOR * float(np.median(step)) if len(step) else step > 0
+        gap = gaps(t)
         j = i
         while True:
             nxt = j + 1 if forward else j - 1
@@ -566,8 +563,7 @@ def _position_at(t: np.ndarray, raw: np.ndarray, gs: np.ndarray, time: float
     hi = int(np.searchsorted(t, time, side="right")) - 1
     if hi < 0:
         return None
-    step = np.diff(t)
-    gap = step > GAP_FACTOR * float(np.median(step)) if len(step) else step > 0
+    gap = gaps(t)
     lo = hi
     while lo > 0 and not gap[lo - 1] and (t[hi] - t[lo - 1] <= PASS_WINDOW_S or hi - lo < 2):
         lo -= 1
