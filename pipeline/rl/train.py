@@ -36,12 +36,20 @@ import numpy as np
 import pandas as pd
 import torch
 from tensordict import TensorDictBase, is_tensor_collection
+from tensordict.nn import (
+    ProbabilisticTensorDictModule,
+    ProbabilisticTensorDictSequential,
+    TensorDictModule,
+)
 from torch import nn
+from torchrl._utils import _standardize
 from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, TensorDictReplayBuffer
 from torchrl.data.replay_buffers.samplers import SamplerWithoutReplacement
+from torchrl.modules import ValueOperator
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.ppo import _broadcast_advantage_to_log_weight, _check_advantage_broadcast
+from torchrl.objectives.utils import distance_loss
 from torchrl.objectives.value import GAE
 
 from pipeline.artifacts import Artifact, ArtifactStore, ArtifactWriter, StageResult, sha256_file
@@ -167,6 +175,120 @@ class LeanClipPPOLoss(ClipPPOLoss):
             out["loss_critic"] = reduce(self.loss_critic(tensordict)[0])
         return out
 
+    def tensor_plan(self, keys: Sequence[Any]) -> TensorPlan | None:
+        """How :meth:`forward_tensors` runs on a batch with these keys; None where it cannot.
+
+        It can when :meth:`forward` would take its lean branch on such a batch (the
+        advantage present, no delayed actor, no advantage scaling, no value clip, no
+        importance-ratio cap, the modules' own parameters, mean reduction, no loss mask)
+        and the actor is a plain logits module followed by the distribution module, the
+        critic a plain module writing the state value.
+        """
+        keys = list(keys)
+        tk = self.tensor_keys
+        actor, critic = self.actor_network, self.critic_network
+        if (self.delay_actor or self.advantage_norm is not None or self.clip_value
+                or self.max_importance_ratio is not None or self.functional
+                or self.reduction != "mean" or self._entropy_coeff_map is not None
+                or any(k in keys for k in self._loss_mask_keys())
+                or tk.advantage not in keys or tk.sample_log_prob not in keys
+                or tk.action not in keys
+                or type(actor).get_dist is not ProbabilisticTensorDictSequential.get_dist
+                or len(actor.module) != 2):
+            return None
+        logits_module, dist_module = actor.module
+        if (type(logits_module) is not TensorDictModule or len(logits_module.out_keys) != 1
+                or not isinstance(dist_module, ProbabilisticTensorDictModule)
+                or type(dist_module).get_dist is not ProbabilisticTensorDictModule.get_dist):
+            return None
+        logits_key = logits_module.out_keys[0]
+        dist_in = tuple((name[-1] if isinstance(name, tuple) else name,
+                         None if key == logits_key else key)
+                        for name, key in zip(dist_module.dist_keys, dist_module.in_keys,
+                                             strict=True))
+        critic_in: tuple[Any, ...] = ()
+        if self._has_critic:
+            if (type(critic) not in (TensorDictModule, ValueOperator)
+                    or list(critic.out_keys) != [tk.value] or tk.value_target not in keys):
+                return None
+            critic_in = tuple(critic.in_keys)
+        needed = [*logits_module.in_keys, *(k for _, k in dist_in if k is not None), *critic_in]
+        if any(k not in keys for k in needed):
+            return None
+        return TensorPlan(logits_module.module, tuple(logits_module.in_keys),
+                          dist_module.distribution_class, dict(dist_module.distribution_kwargs),
+                          dist_in, critic.module if self._has_critic else None, critic_in)
+
+    def forward_tensors(self, plan: TensorPlan, batch: dict[Any, torch.Tensor]
+                        ) -> dict[str, torch.Tensor]:
+        """:meth:`forward`'s lean branch on plain tensors (``batch``: key -> minibatch tensor).
+
+        The same operations in the same order, on the same tensors the TensorDict path
+        reads (the logits network, the distribution class and its ``log_prob``,
+        ClipPPOLoss's helpers), so the same values and gradients; only the TensorDict
+        dispatch is left out. ``plan`` from :meth:`tensor_plan`.
+        """
+        tk = self.tensor_keys
+        advantage = batch[tk.advantage]
+        if self.normalize_advantage and advantage.numel() > 1:
+            advantage = _standardize(advantage, self.normalize_advantage_exclude_dims)
+        prev_log_prob = batch[tk.sample_log_prob]
+        logits = plan.actor(*(batch[k] for k in plan.actor_in))
+        dist = plan.distribution_class(
+            **{name: logits if key is None else batch[key] for name, key in plan.dist_in},
+            **plan.distribution_kwargs)
+        log_prob = dist.log_prob(batch[tk.action])
+        log_weight = (log_prob - prev_log_prob).unsqueeze(-1)
+        kl_approx = (prev_log_prob - log_prob).unsqueeze(-1)
+        advantage = _broadcast_advantage_to_log_weight(advantage, log_weight)
+        if advantage.shape != log_weight.shape:  # equal shapes cannot broadcast wider
+            _check_advantage_broadcast(advantage, log_weight)
+        gain1 = log_weight.exp() * advantage
+        log_weight_clip = log_weight.clamp(*self._clip_bounds)
+        clip_fraction = (log_weight_clip != log_weight).to(log_weight.dtype).mean()
+        gain2 = log_weight_clip.exp() * advantage
+        gain = torch.stack([gain1, gain2], -1).min(dim=-1).values
+
+        def reduce(loss: torch.Tensor) -> torch.Tensor:
+            return self._reduce_loss(loss).squeeze(-1)
+
+        out = {"loss_objective": reduce(-gain), "clip_fraction": clip_fraction,
+               "kl_approx": kl_approx.detach().mean()}
+        if self.entropy_bonus:
+            entropy = self._get_entropy(dist, adv_shape=advantage.shape[:-1])
+            out["entropy"] = entropy.detach().mean()
+            out["loss_entropy"] = reduce(self._weighted_loss_entropy(entropy))
+        if self._has_critic:
+            target_return = batch[tk.value_target]
+            state_value = plan.critic(*(batch[k] for k in plan.critic_in))
+            target_return, state_value, _ = self._critic_loss_inputs(
+                target_return, state_value, None)
+            loss_value = distance_loss(target_return, state_value,
+                                       loss_function=self.loss_critic_type)
+            out["loss_critic"] = reduce(self.critic_coeff * loss_value)
+        return out
+
+
+@dataclass(frozen=True)
+class TensorPlan:
+    """The plain modules and keys :meth:`LeanClipPPOLoss.forward_tensors` runs.
+
+    ``dist_in``: ``(distribution argument, batch key)``, the key None for the logits.
+    """
+
+    actor: nn.Module
+    actor_in: tuple[Any, ...]
+    distribution_class: type
+    distribution_kwargs: dict[str, Any]
+    dist_in: tuple[tuple[str, Any], ...]
+    critic: nn.Module | None
+    critic_in: tuple[Any, ...]
+
+    @property
+    def keys(self) -> list[Any]:
+        """The batch keys the plan reads (besides the loss' advantage, log-prob, action)."""
+        return [*self.actor_in, *(k for _, k in self.dist_in if k is not None), *self.critic_in]
+
 
 def make_loss(actor: Any, critic: Any, cfg: Config) -> tuple[ClipPPOLoss, GAE]:
     """ClipPPOLoss and its GAE estimator from the ``loss`` section."""
@@ -253,6 +375,11 @@ def ppo_update(data: TensorDictBase, loss_module: ClipPPOLoss, gae: GAE,
                cfg: Config) -> dict[str, float]:
     """GAE on the batch, then ``ppo_epochs`` passes of minibatches without replacement.
 
+    The minibatches are the buffer sampler's (``SamplerWithoutReplacement``: one
+    permutation per pass). Where the loss can (:meth:`LeanClipPPOLoss.tensor_plan`) each
+    minibatch is gathered from the batch's flat tensors with the sampler's index and
+    the loss runs on them (:meth:`LeanClipPPOLoss.forward_tensors`, the same values and
+    gradients); otherwise the buffer yields TensorDict minibatches for the loss' forward.
     The loss' distributions skip their argument checks meanwhile (``validate_args``: the
     logits and actions are the networks' and the env's own; the figures are the same),
     and the diagnostics are summed once at the end (each minibatch's value, in order).
@@ -260,15 +387,18 @@ def ppo_update(data: TensorDictBase, loss_module: ClipPPOLoss, gae: GAE,
     with torch.no_grad():
         gae(data)
     flat = data.reshape(-1)
+    selected = flat.select(*loss_keys(loss_module, flat))
     buffer.empty()
-    buffer.extend(flat.select(*loss_keys(loss_module, flat)))
+    buffer.extend(selected)
+    minibatches = _tensor_minibatches(selected, loss_module, buffer)
     params = [p for group in optimizer.param_groups for p in group["params"]]
     logged: dict[str, list[torch.Tensor]] = {}
     count = 0
     with _no_distribution_checks():
         for _ in range(cfg.loss.ppo_epochs):
-            for batch in buffer:
-                out = loss_module(batch)
+            for batch in (buffer if minibatches is None else minibatches()):
+                out = loss_module(batch) if minibatches is None else \
+                    loss_module.forward_tensors(minibatches.plan, batch)
                 loss = out["loss_objective"] + out["loss_critic"] + out.get("loss_entropy", 0.0)
                 optimizer.zero_grad()
                 loss.backward()
@@ -293,6 +423,47 @@ def ppo_update(data: TensorDictBase, loss_module: ClipPPOLoss, gae: GAE,
     result["loss/explained_variance"] = (1.0 - float((target - value).var()) / var
                                          if var > 0 else float("nan"))
     return result
+
+
+class _TensorMinibatches:
+    """One pass of minibatches as dicts of tensors, indexed by the buffer's sampler.
+
+    Each call draws the sampler's indices exactly as iterating the buffer does (the
+    same permutations, the same RNG draws, the next pass' permutation drawn when one
+    runs out) and gathers the rows from the batch's flat tensors.
+    """
+
+    def __init__(self, columns: dict[Any, torch.Tensor], plan: TensorPlan,
+                 buffer: TensorDictReplayBuffer):
+        self.columns, self.plan, self.buffer = columns, plan, buffer
+
+    def __call__(self) -> Iterator[dict[Any, torch.Tensor]]:
+        sampler, storage, size = self.buffer.sampler, self.buffer.storage, self.buffer.batch_size
+        sampler.ran_out = False
+        while not sampler.ran_out:
+            index, _ = sampler.sample(storage, size)
+            yield {k: t.index_select(0, index) for k, t in self.columns.items()}
+
+
+def _tensor_minibatches(selected: TensorDictBase, loss_module: ClipPPOLoss,
+                        buffer: TensorDictReplayBuffer) -> _TensorMinibatches | None:
+    """Tensor minibatches for the loss where it and the buffer allow, else None."""
+    if not isinstance(loss_module, LeanClipPPOLoss):
+        return None
+    keys = list(selected.keys(include_nested=True, leaves_only=True))
+    plan = loss_module.tensor_plan(keys)
+    if (plan is None or type(buffer) is not TensorDictReplayBuffer
+            or type(buffer.sampler) is not SamplerWithoutReplacement
+            or len(buffer.transform) or buffer.batch_size is None or selected.ndim != 1):
+        return None
+    tk = loss_module.tensor_keys
+    wanted = [tk.advantage, tk.sample_log_prob, tk.action, *plan.keys]
+    if plan.critic is not None:
+        wanted.append(tk.value_target)
+    columns = {k: selected.get(k) for k in dict.fromkeys(wanted)}
+    if not all(isinstance(t, torch.Tensor) for t in columns.values()):
+        return None
+    return _TensorMinibatches(columns, plan, buffer)
 
 
 @contextlib.contextmanager
