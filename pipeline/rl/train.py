@@ -390,7 +390,7 @@ def ppo_update(data: TensorDictBase, loss_module: ClipPPOLoss, gae: GAE,
     selected = flat.select(*loss_keys(loss_module, flat))
     buffer.empty()
     buffer.extend(selected)
-    minibatches = _tensor_minibatches(selected, loss_module, buffer)
+    minibatches = tensor_minibatches(selected, loss_module, buffer)
     params = [p for group in optimizer.param_groups for p in group["params"]]
     logged: dict[str, list[torch.Tensor]] = {}
     count = 0
@@ -445,7 +445,7 @@ class _TensorMinibatches:
             yield {k: t.index_select(0, index) for k, t in self.columns.items()}
 
 
-def _tensor_minibatches(selected: TensorDictBase, loss_module: ClipPPOLoss,
+def tensor_minibatches(selected: TensorDictBase, loss_module: ClipPPOLoss,
                         buffer: TensorDictReplayBuffer) -> _TensorMinibatches | None:
     """Tensor minibatches for the loss where it and the buffer allow, else None."""
     if not isinstance(loss_module, LeanClipPPOLoss):

@@ -6,7 +6,10 @@ diagnostics once at the end. The reference below is the update before those
 changes (a functional ClipPPOLoss, checks on, a float per minibatch); both start
 from the same networks, batch and RNG state and must end with equal diagnostics
 and bit-equal parameters and Adam state, in paper mode (MLP, shuffled slots, no
-entropy) and masked mode (candidate scorer, entropy bonus).
+entropy) and masked mode (candidate scorer, entropy bonus). The update's minibatches
+are now plain tensors gathered with the buffer sampler's indices, the loss run on
+them (``LeanClipPPOLoss.forward_tensors``): the test checks that path is the one
+taken, and that both leave the torch RNG in the same state (the next collection's).
 """
 
 from __future__ import annotations
@@ -93,13 +96,18 @@ def test_ppo_update_equals_the_reference_update(kind: str) -> None:
                 storage=LazyTensorStorage(tr.frames_per_batch(cfg)),
                 sampler=SamplerWithoutReplacement(drop_last=False),
                 batch_size=cfg.loss.mini_batch_size)
-            result = tr.ppo_update(data.clone(), loss_module, gae, optimizer, buffer, cfg)
+            batch = data.clone()
+            result = tr.ppo_update(batch, loss_module, gae, optimizer, buffer, cfg)
+            flat = batch.reshape(-1)  # the tensor minibatches ran, not the TensorDict ones
+            assert tr.tensor_minibatches(flat.select(*tr.loss_keys(loss_module, flat)),
+                                         loss_module, buffer) is not None
         else:
             result = _reference_update(data.clone(), actor, critic, optimizer, cfg)
         params = [p.detach().clone() for p in [*actor_net.parameters(),
                                                *critic_net.parameters()]]
-        runs.append((result, params, optimizer.state_dict()["state"]))
-    (fast_out, fast_params, fast_adam), (ref_sums, ref_params, ref_adam) = runs
+        runs.append((result, params, optimizer.state_dict()["state"], torch.get_rng_state()))
+    (fast_out, fast_params, fast_adam, fast_rng), (ref_sums, ref_params, ref_adam, ref_rng) = runs
+    assert torch.equal(fast_rng, ref_rng)  # the same permutations drawn (the next batch's RNG)
     steps = 3 * -(-640 // 100)
     names = {"kl_approx": "approx_kl", "loss_objective": "objective", "loss_critic": "critic",
              "loss_entropy": "entropy_bonus"}
