@@ -62,6 +62,7 @@ from pipeline.progress import ProgressCallback, no_progress
 from pipeline.rl import models
 from pipeline.rl.curriculum import Curriculum
 from pipeline.rl.env import Rewards, TaxiEnv
+from pipeline.rl.lean_optim import AdamSteps, clip_grad_norm
 from pipeline.rl.loggers import MetricsLogger
 from pipeline.rl.policy import (
     CURVES_FILE,
@@ -383,6 +384,8 @@ def ppo_update(data: TensorDictBase, loss_module: ClipPPOLoss, gae: GAE,
     The loss' distributions skip their argument checks meanwhile (``validate_args``: the
     logits and actions are the networks' and the env's own; the figures are the same),
     and the diagnostics are summed once at the end (each minibatch's value, in order).
+    Gradient clipping and Adam run as :mod:`pipeline.rl.lean_optim` (the stock calls'
+    own kernels, fewer Python calls; the stock calls where those do not apply).
     """
     with torch.no_grad():
         gae(data)
@@ -392,6 +395,7 @@ def ppo_update(data: TensorDictBase, loss_module: ClipPPOLoss, gae: GAE,
     buffer.extend(selected)
     minibatches = tensor_minibatches(selected, loss_module, buffer)
     params = [p for group in optimizer.param_groups for p in group["params"]]
+    adam = AdamSteps(optimizer)
     logged: dict[str, list[torch.Tensor]] = {}
     count = 0
     with _no_distribution_checks():
@@ -400,10 +404,11 @@ def ppo_update(data: TensorDictBase, loss_module: ClipPPOLoss, gae: GAE,
                 out = loss_module(batch) if minibatches is None else \
                     loss_module.forward_tensors(minibatches.plan, batch)
                 loss = out["loss_objective"] + out["loss_critic"] + out.get("loss_entropy", 0.0)
-                optimizer.zero_grad()
+                for p in params:  # optimizer.zero_grad() (set_to_none)
+                    p.grad = None
                 loss.backward()
-                nn.utils.clip_grad_norm_(params, cfg.optim.max_grad_norm)
-                optimizer.step()
+                clip_grad_norm(params, cfg.optim.max_grad_norm)
+                adam.step()
                 for key in ("loss_objective", "loss_critic", "loss_entropy", "entropy",
                             "kl_approx", "clip_fraction"):
                     if key in out:

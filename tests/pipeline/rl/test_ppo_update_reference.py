@@ -8,8 +8,9 @@ from the same networks, batch and RNG state and must end with equal diagnostics
 and bit-equal parameters and Adam state, in paper mode (MLP, shuffled slots, no
 entropy) and masked mode (candidate scorer, entropy bonus). The update's minibatches
 are now plain tensors gathered with the buffer sampler's indices, the loss run on
-them (``LeanClipPPOLoss.forward_tensors``): the test checks that path is the one
-taken, and that both leave the torch RNG in the same state (the next collection's).
+them (``LeanClipPPOLoss.forward_tensors``), and clipping and Adam run as
+``pipeline.rl.lean_optim``: the test checks those paths are the ones taken, and that
+both updates leave the torch RNG in the same state (the next collection's).
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from torchrl.objectives.value import GAE
 
 from pipeline.config import load_config
 from pipeline.rl import train as tr
+from pipeline.rl.lean_optim import AdamSteps
 from pipeline.rl.scenarios import build_tables
 from tests.pipeline.rl.nets import grid_graph
 
@@ -101,6 +103,7 @@ def test_ppo_update_equals_the_reference_update(kind: str) -> None:
             flat = batch.reshape(-1)  # the tensor minibatches ran, not the TensorDict ones
             assert tr.tensor_minibatches(flat.select(*tr.loss_keys(loss_module, flat)),
                                          loss_module, buffer) is not None
+            assert AdamSteps(optimizer).plain  # and the lean Adam step
         else:
             result = _reference_update(data.clone(), actor, critic, optimizer, cfg)
         params = [p.detach().clone() for p in [*actor_net.parameters(),
