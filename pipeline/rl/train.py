@@ -218,7 +218,9 @@ class LeanClipPPOLoss(ClipPPOLoss):
             return None
         return TensorPlan(logits_module.module, tuple(logits_module.in_keys),
                           dist_module.distribution_class, dict(dist_module.distribution_kwargs),
-                          dist_in, critic.module if self._has_critic else None, critic_in)
+                          dist_in, critic.module if self._has_critic else None, critic_in,
+                          tuple(b.detach() for b in self._clip_bounds),
+                          self.critic_coeff.detach() if self._has_critic else None)
 
     def forward_tensors(self, plan: TensorPlan, batch: dict[Any, torch.Tensor]
                         ) -> dict[str, torch.Tensor]:
@@ -245,13 +247,13 @@ class LeanClipPPOLoss(ClipPPOLoss):
         if advantage.shape != log_weight.shape:  # equal shapes cannot broadcast wider
             _check_advantage_broadcast(advantage, log_weight)
         gain1 = log_weight.exp() * advantage
-        log_weight_clip = log_weight.clamp(*self._clip_bounds)
+        log_weight_clip = log_weight.clamp(*plan.clip_bounds)
         clip_fraction = (log_weight_clip != log_weight).to(log_weight.dtype).mean()
         gain2 = log_weight_clip.exp() * advantage
         gain = torch.stack([gain1, gain2], -1).min(dim=-1).values
 
         def reduce(loss: torch.Tensor) -> torch.Tensor:
-            return self._reduce_loss(loss).squeeze(-1)
+            return loss.mean().squeeze(-1)  # _reduce_loss: mean, no mask, no weights
 
         out = {"loss_objective": reduce(-gain), "clip_fraction": clip_fraction,
                "kl_approx": kl_approx.detach().mean()}
@@ -266,7 +268,7 @@ class LeanClipPPOLoss(ClipPPOLoss):
                 target_return, state_value, None)
             loss_value = distance_loss(target_return, state_value,
                                        loss_function=self.loss_critic_type)
-            out["loss_critic"] = reduce(self.critic_coeff * loss_value)
+            out["loss_critic"] = reduce(plan.critic_coeff * loss_value)
         return out
 
 
@@ -274,7 +276,8 @@ class LeanClipPPOLoss(ClipPPOLoss):
 class TensorPlan:
     """The plain modules and keys :meth:`LeanClipPPOLoss.forward_tensors` runs.
 
-    ``dist_in``: ``(distribution argument, batch key)``, the key None for the logits.
+    ``dist_in``: ``(distribution argument, batch key)``, the key None for the logits. Made
+    for one update (the clip bounds and critic coefficient are the loss' at that time).
     """
 
     actor: nn.Module
@@ -284,6 +287,8 @@ class TensorPlan:
     dist_in: tuple[tuple[str, Any], ...]
     critic: nn.Module | None
     critic_in: tuple[Any, ...]
+    clip_bounds: tuple[torch.Tensor, torch.Tensor]  # the loss' _clip_bounds, computed once
+    critic_coeff: torch.Tensor | None
 
     @property
     def keys(self) -> list[Any]:
@@ -433,9 +438,11 @@ def ppo_update(data: TensorDictBase, loss_module: ClipPPOLoss, gae: GAE,
 class _TensorMinibatches:
     """One pass of minibatches as dicts of tensors, indexed by the buffer's sampler.
 
-    Each call draws the sampler's indices exactly as iterating the buffer does (the
-    same permutations, the same RNG draws, the next pass' permutation drawn when one
-    runs out) and gathers the rows from the batch's flat tensors.
+    Each call draws the pass' indices from the sampler exactly as iterating the buffer
+    does (the same permutations, the same RNG draws, the next pass' permutation drawn
+    when one runs out; nothing else in the update draws from the RNG), gathers the
+    rows of the whole pass from the batch's flat tensors at once, and yields each
+    minibatch as row slices of them (the values the buffer's own gather gives).
     """
 
     def __init__(self, columns: dict[Any, torch.Tensor], plan: TensorPlan,
@@ -445,9 +452,16 @@ class _TensorMinibatches:
     def __call__(self) -> Iterator[dict[Any, torch.Tensor]]:
         sampler, storage, size = self.buffer.sampler, self.buffer.storage, self.buffer.batch_size
         sampler.ran_out = False
+        indices = []
         while not sampler.ran_out:
-            index, _ = sampler.sample(storage, size)
-            yield {k: t.index_select(0, index) for k, t in self.columns.items()}
+            indices.append(sampler.sample(storage, size)[0])
+        order = torch.cat(indices) if len(indices) > 1 else indices[0]
+        rows = {k: t.index_select(0, order) for k, t in self.columns.items()}
+        start = 0
+        for index in indices:
+            stop = start + len(index)
+            yield {k: t[start:stop] for k, t in rows.items()}
+            start = stop
 
 
 def tensor_minibatches(selected: TensorDictBase, loss_module: ClipPPOLoss,
