@@ -13,7 +13,11 @@ each run from the same initial networks:
 - ``bare``: the floor, plain torch on the same networks, data, epochs,
   minibatch size, clip, critic loss and Adam settings: a batched GAE over the
   batch's time axis, then per minibatch a log-softmax, the clipped surrogate,
-  the critic loss, backward, gradient clipping and an Adam step.
+  the critic loss, backward, gradient clipping and an Adam step
+  (``optimizer.zero_grad``, ``nn.utils.clip_grad_norm_``, ``optimizer.step``);
+- ``bare, lean optimiser``: the same loop with the gradients set to None and
+  clipping and Adam as :mod:`pipeline.rl.lean_optim` (what ``ppo_update`` calls),
+  to show what the rest of the update costs against plain torch.
 
 Target: update / bare <= 1.3.
 """
@@ -33,6 +37,7 @@ from torch import nn
 from pipeline.annotate_segments import graph_from_osm
 from pipeline.config import Config, load_config
 from pipeline.rl import train as tr
+from pipeline.rl.lean_optim import AdamSteps, clip_grad_norm
 from pipeline.rl.models import Permuted
 
 REPO = Path(__file__).resolve().parents[1]
@@ -68,7 +73,8 @@ def library_update(cfg: Config, data, actor_state, critic_state) -> float:
     return time.process_time() - tic
 
 
-def bare_update(cfg: Config, data, actor_state, critic_state) -> float:
+def bare_update(cfg: Config, data, actor_state, critic_state, lean_optim: bool = False
+                ) -> float:
     actor_net, critic_net = tr.models.make_networks(cfg.model, cfg.env.n_max)
     actor_net.load_state_dict(actor_state)
     critic_net.load_state_dict(critic_state)
@@ -82,6 +88,7 @@ def bare_update(cfg: Config, data, actor_state, critic_state) -> float:
     done = data["next", "done"][..., 0].float()
     optim = tr.make_optimizer(actor_net, critic_net, cfg)
     params = list(actor_net.parameters()) + list(critic_net.parameters())
+    adam = AdamSteps(optim)
     tic = time.process_time()
     with torch.no_grad():  # batched GAE over the time axis
         value, next_value = critic_net(obs)[..., 0], critic_net(nxt)[..., 0]
@@ -116,10 +123,17 @@ def bare_update(cfg: Config, data, actor_state, critic_state) -> float:
             loss = loss + lc.critic_coef * crit(critic_net(obs[i]), target[i])
             if lc.entropy_coef > 0:
                 loss = loss + lc.entropy_coef * (logp_all.exp() * logp_all).sum(-1).mean()
-            optim.zero_grad()
-            loss.backward()
-            nn.utils.clip_grad_norm_(params, cfg.optim.max_grad_norm)
-            optim.step()
+            if lean_optim:
+                for p in params:
+                    p.grad = None
+                loss.backward()
+                clip_grad_norm(params, cfg.optim.max_grad_norm)
+                adam.step()
+            else:
+                optim.zero_grad()
+                loss.backward()
+                nn.utils.clip_grad_norm_(params, cfg.optim.max_grad_norm)
+                optim.step()
     return time.process_time() - tic
 
 
@@ -134,27 +148,35 @@ def main() -> None:
     torch.set_num_threads(cfg.train.torch_threads)
     data, actor_net, critic_net = collect(cfg, args.airport)
     states = copy.deepcopy(actor_net.state_dict()), copy.deepcopy(critic_net.state_dict())
-    times: dict[str, list[float]] = {"update": [], "bare": []}
+    times: dict[str, list[float]] = {"update": [], "bare": [], "bare_lean": []}
     for _ in range(args.repeat):
         times["update"].append(library_update(cfg, data, *states))
         times["bare"].append(bare_update(cfg, data, *states))
+        times["bare_lean"].append(bare_update(cfg, data, *states, lean_optim=True))
     best = {k: min(v) for k, v in times.items()}
     lc = cfg.loss
     steps = lc.ppo_epochs * -(-data.numel() // lc.mini_batch_size)
     ratio = best["update"] / best["bare"]
+    lean_ratio = best["update"] / best["bare_lean"]
     print(f"{args.config.name} at {args.airport}: {data.numel():,} frames, {lc.ppo_epochs} epochs "
           f"of minibatches of {lc.mini_batch_size} ({steps} Adam steps); min of {args.repeat} "
           f"CPU times, torch threads {cfg.train.torch_threads}")
     print(f"  update {best['update']:.3f} CPU-s ({1e3 * best['update'] / steps:.2f} ms/step)  "
           f"bare torch {best['bare']:.3f} CPU-s  ratio {ratio:.2f} (target <= 1.3)")
+    print(f"  bare torch with the lean optimiser {best['bare_lean']:.3f} CPU-s  "
+          f"ratio {lean_ratio:.2f}")
     rows = [{"config": args.config.name, "airport": args.airport, "frames": data.numel(),
              "epochs": lc.ppo_epochs, "minibatch": lc.mini_batch_size, "adam steps": steps,
              "update CPU s": f"{best['update']:.3f}", "bare torch CPU s": f"{best['bare']:.3f}",
-             "update / bare": f"{ratio:.2f}"}]
+             "update / bare": f"{ratio:.2f}",
+             "bare, lean optimiser CPU s": f"{best['bare_lean']:.3f}",
+             "update / bare, lean optimiser": f"{lean_ratio:.2f}"}]
     publish(args, "ppo", rows, list(rows[0]),
             stable=("config", "airport", "frames", "epochs", "minibatch", "adam steps"),
             note=f"Min of {args.repeat} CPU times, interleaved in one process. "
-                 "Target: update / bare <= 1.3.")
+                 "Target: update / bare <= 1.3. The update clips and steps Adam with "
+                 "pipeline/rl/lean_optim (bit-identical to the stock calls); the last two "
+                 "columns give the floor the same optimiser calls.")
 
 
 if __name__ == "__main__":
