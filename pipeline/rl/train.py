@@ -37,6 +37,7 @@ import pandas as pd
 import torch
 from tensordict import TensorDictBase, is_tensor_collection
 from tensordict.nn import (
+    CompositeDistribution,
     ProbabilisticTensorDictModule,
     ProbabilisticTensorDictSequential,
     TensorDictModule,
@@ -195,12 +196,13 @@ class LeanClipPPOLoss(ClipPPOLoss):
                 or tk.advantage not in keys or tk.sample_log_prob not in keys
                 or tk.action not in keys
                 or type(actor).get_dist is not ProbabilisticTensorDictSequential.get_dist
-                or len(actor.module) != 2):
+                or getattr(actor, "return_composite", False) or len(actor.module) != 2):
             return None
         logits_module, dist_module = actor.module
         if (type(logits_module) is not TensorDictModule or len(logits_module.out_keys) != 1
                 or not isinstance(dist_module, ProbabilisticTensorDictModule)
-                or type(dist_module).get_dist is not ProbabilisticTensorDictModule.get_dist):
+                or type(dist_module).get_dist is not ProbabilisticTensorDictModule.get_dist
+                or issubclass(dist_module.distribution_class, CompositeDistribution)):
             return None
         logits_key = logits_module.out_keys[0]
         dist_in = tuple((name[-1] if isinstance(name, tuple) else name,
@@ -382,10 +384,11 @@ def ppo_update(data: TensorDictBase, loss_module: ClipPPOLoss, gae: GAE,
     """GAE on the batch, then ``ppo_epochs`` passes of minibatches without replacement.
 
     The minibatches are the buffer sampler's (``SamplerWithoutReplacement``: one
-    permutation per pass). Where the loss can (:meth:`LeanClipPPOLoss.tensor_plan`) each
-    minibatch is gathered from the batch's flat tensors with the sampler's index and
-    the loss runs on them (:meth:`LeanClipPPOLoss.forward_tensors`, the same values and
-    gradients); otherwise the buffer yields TensorDict minibatches for the loss' forward.
+    permutation per pass). Where the loss can (:meth:`LeanClipPPOLoss.tensor_plan`) they
+    are gathered from the batch's flat tensors with the sampler's indices, one gather
+    per pass, and the loss runs on them (:meth:`LeanClipPPOLoss.forward_tensors`, the
+    same values and gradients); otherwise the buffer yields TensorDict minibatches for
+    the loss' forward.
     The loss' distributions skip their argument checks meanwhile (``validate_args``: the
     logits and actions are the networks' and the env's own; the figures are the same),
     and the diagnostics are summed once at the end (each minibatch's value, in order).

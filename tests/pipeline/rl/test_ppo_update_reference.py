@@ -71,8 +71,11 @@ def _reference_update(data, actor, critic, optimizer, cfg) -> dict[str, float]:
     return sums
 
 
+@pytest.mark.parametrize("path", ["tensors", "tensordicts"])
 @pytest.mark.parametrize("kind", sorted(SETS))
-def test_ppo_update_equals_the_reference_update(kind: str) -> None:
+def test_ppo_update_equals_the_reference_update(kind: str, path: str) -> None:
+    # path "tensordicts": a loss the tensor path does not take (the stock ClipPPOLoss,
+    # not functional), so the buffer's TensorDict minibatches run, with the lean optimiser
     cfg = load_config(overrides=["env.num_aircraft=64", "collector.frames_per_batch=640",
                                  "loss.mini_batch_size=100", "loss.ppo_epochs=3",
                                  "env.n_max=5", *SETS[kind]])
@@ -94,15 +97,24 @@ def test_ppo_update_equals_the_reference_update(kind: str) -> None:
         torch.set_rng_state(rng)  # the sampler's permutations
         if fast:
             loss_module, gae = tr.make_loss(actor, critic, cfg)
+            if path == "tensordicts":
+                lc = cfg.loss
+                loss_module = ClipPPOLoss(
+                    actor, critic, clip_epsilon=lc.clip_epsilon,
+                    entropy_bonus=lc.entropy_coef > 0, entropy_coeff=lc.entropy_coef,
+                    critic_coeff=lc.critic_coef, loss_critic_type=lc.critic_loss,
+                    normalize_advantage=lc.normalize_advantage, log_explained_variance=False,
+                    functional=False)
             buffer = TensorDictReplayBuffer(
                 storage=LazyTensorStorage(tr.frames_per_batch(cfg)),
                 sampler=SamplerWithoutReplacement(drop_last=False),
                 batch_size=cfg.loss.mini_batch_size)
             batch = data.clone()
             result = tr.ppo_update(batch, loss_module, gae, optimizer, buffer, cfg)
-            flat = batch.reshape(-1)  # the tensor minibatches ran, not the TensorDict ones
-            assert tr.tensor_minibatches(flat.select(*tr.loss_keys(loss_module, flat)),
-                                         loss_module, buffer) is not None
+            flat = batch.reshape(-1)  # which minibatches ran
+            minibatches = tr.tensor_minibatches(
+                flat.select(*tr.loss_keys(loss_module, flat)), loss_module, buffer)
+            assert (minibatches is not None) == (path == "tensors")
             assert AdamSteps(optimizer).plain  # and the lean Adam step
         else:
             result = _reference_update(data.clone(), actor, critic, optimizer, cfg)
