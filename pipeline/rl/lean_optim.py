@@ -69,7 +69,7 @@ class AdamSteps:
         # torch.optim.adam._multi_tensor_adam (torch 2.13), non-capturable, no weight decay,
         # no amsgrad, not maximize: the same foreach calls over every group's tensors at once
         # (each foreach op is elementwise per tensor, so grouping does not change a bit).
-        grads = [p.grad for p in self.params]
+        grads = [p.grad for p in self.params if p.grad is not None]  # all of them (step())
         beta1, beta2 = self.beta1, self.beta2
         torch._foreach_add_(self.steps, self.one, alpha=1.0)
         self.counts = [c + 1.0 for c in self.counts]

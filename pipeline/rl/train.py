@@ -27,7 +27,7 @@ import logging
 import math
 import os
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -263,7 +263,7 @@ class LeanClipPPOLoss(ClipPPOLoss):
             entropy = self._get_entropy(dist, adv_shape=advantage.shape[:-1])
             out["entropy"] = entropy.detach().mean()
             out["loss_entropy"] = reduce(self._weighted_loss_entropy(entropy))
-        if self._has_critic:
+        if plan.critic is not None:  # the loss has a critic
             target_return = batch[tk.value_target]
             state_value = plan.critic(*(batch[k] for k in plan.critic_in))
             target_return, state_value, _ = self._critic_loss_inputs(
@@ -282,12 +282,12 @@ class TensorPlan:
     for one update (the clip bounds and critic coefficient are the loss' at that time).
     """
 
-    actor: nn.Module
+    actor: Callable[..., torch.Tensor]
     actor_in: tuple[Any, ...]
     distribution_class: type
     distribution_kwargs: dict[str, Any]
     dist_in: tuple[tuple[str, Any], ...]
-    critic: nn.Module | None
+    critic: Callable[..., torch.Tensor] | None
     critic_in: tuple[Any, ...]
     clip_bounds: tuple[torch.Tensor, torch.Tensor]  # the loss' _clip_bounds, computed once
     critic_coeff: torch.Tensor | None
