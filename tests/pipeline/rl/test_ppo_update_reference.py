@@ -6,7 +6,11 @@ diagnostics once at the end. The reference below is the update before those
 changes (a functional ClipPPOLoss, checks on, a float per minibatch); both start
 from the same networks, batch and RNG state and must end with equal diagnostics
 and bit-equal parameters and Adam state, in paper mode (MLP, shuffled slots, no
-entropy) and masked mode (candidate scorer, entropy bonus).
+entropy) and masked mode (candidate scorer, entropy bonus). The update's minibatches
+are now plain tensors gathered with the buffer sampler's indices, the loss run on
+them (``LeanClipPPOLoss.forward_tensors``), and clipping and Adam run as
+``pipeline.rl.lean_optim``: the test checks those paths are the ones taken, and that
+both updates leave the torch RNG in the same state (the next collection's).
 """
 
 from __future__ import annotations
@@ -23,6 +27,7 @@ from torchrl.objectives.value import GAE
 
 from pipeline.config import load_config
 from pipeline.rl import train as tr
+from pipeline.rl.lean_optim import AdamSteps
 from pipeline.rl.scenarios import build_tables
 from tests.pipeline.rl.nets import grid_graph
 
@@ -66,8 +71,11 @@ def _reference_update(data, actor, critic, optimizer, cfg) -> dict[str, float]:
     return sums
 
 
+@pytest.mark.parametrize("path", ["tensors", "tensordicts"])
 @pytest.mark.parametrize("kind", sorted(SETS))
-def test_ppo_update_equals_the_reference_update(kind: str) -> None:
+def test_ppo_update_equals_the_reference_update(kind: str, path: str) -> None:
+    # path "tensordicts": a loss the tensor path does not take (the stock ClipPPOLoss,
+    # not functional), so the buffer's TensorDict minibatches run, with the lean optimiser
     cfg = load_config(overrides=["env.num_aircraft=64", "collector.frames_per_batch=640",
                                  "loss.mini_batch_size=100", "loss.ppo_epochs=3",
                                  "env.n_max=5", *SETS[kind]])
@@ -89,17 +97,32 @@ def test_ppo_update_equals_the_reference_update(kind: str) -> None:
         torch.set_rng_state(rng)  # the sampler's permutations
         if fast:
             loss_module, gae = tr.make_loss(actor, critic, cfg)
+            if path == "tensordicts":
+                lc = cfg.loss
+                loss_module = ClipPPOLoss(
+                    actor, critic, clip_epsilon=lc.clip_epsilon,
+                    entropy_bonus=lc.entropy_coef > 0, entropy_coeff=lc.entropy_coef,
+                    critic_coeff=lc.critic_coef, loss_critic_type=lc.critic_loss,
+                    normalize_advantage=lc.normalize_advantage, log_explained_variance=False,
+                    functional=False)
             buffer = TensorDictReplayBuffer(
                 storage=LazyTensorStorage(tr.frames_per_batch(cfg)),
                 sampler=SamplerWithoutReplacement(drop_last=False),
                 batch_size=cfg.loss.mini_batch_size)
-            result = tr.ppo_update(data.clone(), loss_module, gae, optimizer, buffer, cfg)
+            batch = data.clone()
+            result = tr.ppo_update(batch, loss_module, gae, optimizer, buffer, cfg)
+            flat = batch.reshape(-1)  # which minibatches ran
+            minibatches = tr.tensor_minibatches(
+                flat.select(*tr.loss_keys(loss_module, flat)), loss_module, buffer)
+            assert (minibatches is not None) == (path == "tensors")
+            assert AdamSteps(optimizer).plain  # and the lean Adam step
         else:
             result = _reference_update(data.clone(), actor, critic, optimizer, cfg)
         params = [p.detach().clone() for p in [*actor_net.parameters(),
                                                *critic_net.parameters()]]
-        runs.append((result, params, optimizer.state_dict()["state"]))
-    (fast_out, fast_params, fast_adam), (ref_sums, ref_params, ref_adam) = runs
+        runs.append((result, params, optimizer.state_dict()["state"], torch.get_rng_state()))
+    (fast_out, fast_params, fast_adam, fast_rng), (ref_sums, ref_params, ref_adam, ref_rng) = runs
+    assert torch.equal(fast_rng, ref_rng)  # the same permutations drawn (the next batch's RNG)
     steps = 3 * -(-640 // 100)
     names = {"kl_approx": "approx_kl", "loss_objective": "objective", "loss_critic": "critic",
              "loss_entropy": "entropy_bonus"}
