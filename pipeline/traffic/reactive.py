@@ -318,7 +318,7 @@ class Claims:
         starts, ends = [], []
         landing = self.landing_of[i]
         for batch in self.batches:
-            if batch.owner == i:
+            if batch.owner == i or batch is self.open[i]:
                 continue
             left = np.searchsorted(batch.key, st.pieces, "left")
             count = np.searchsorted(batch.key, st.pieces, "right") - left
@@ -397,7 +397,11 @@ class Claims:
             return INF
         key, lo, _ = occupied_blocks(self.zones, pieces, np.full(len(pieces), start),
                                      np.full(len(pieces), start))
-        self.open[i] = self.store(i, key, lo, np.full(len(key), INF))
+        # its moved landing window: the arrivals of its runway ignore it as they do the
+        # windows (landing_of), but it is i's to cut (open)
+        owner = self.landing_of[i]
+        self.open[i] = self.store(i if owner is None else owner, key, lo,
+                                  np.full(len(key), INF))
         self.landing_exit[i] = start + window
         return start + window
 
