@@ -378,7 +378,7 @@ def vacating_legs(clear: np.ndarray, states: Sequence[int] | np.ndarray) -> int:
     the planners, the reactive layer, the shield and :func:`runway_incursions`).
 
     >>> vacating_legs(np.array([False, False, True, False]), [1, 0, 2, 3])
-    2
+    3
     >>> vacating_legs(np.array([False, True]), [0, 0])
     2
     """
