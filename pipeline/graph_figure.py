@@ -1,7 +1,15 @@
-"""A PNG picture of the graph (matplotlib, Agg backend, no display needed)."""
+"""A PNG picture of the graph, drawn with Pillow (no matplotlib: the stage starts faster).
+
+The picture is a map in longitude/latitude with the latitude stretched by
+``1 / cos(lat0)`` (equal metres along both axes), a frame with ticks, the
+title, a legend right of the map and the OpenStreetMap attribution. Pillow
+draws each polyline with one call (no anti-aliasing: each style keeps its
+exact colour, which the figure tests count).
+"""
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any
 
@@ -9,7 +17,7 @@ import numpy as np
 import pandas as pd
 from numpy.typing import NDArray
 
-# Drawing order and style of each segment type: (colour, line width, label).
+# Drawing order and style of each segment type: (colour, line width in points, label).
 SEGMENT_STYLE = {
     "runway": ("#555555", 3.0, "runway"),
     "taxiway": ("#1f6fd1", 1.0, "taxiway"),
@@ -17,13 +25,17 @@ SEGMENT_STYLE = {
     "parking_position": ("#2ca02c", 0.6, "stand line"),
     "stand_link": ("#2ca02c", 0.5, "stand link"),
 }
-NODE_STYLE = {  # kind: (marker, colour, size, label)
+NODE_STYLE = {  # kind: (marker, colour, size (points squared), label)
     "junction": (".", "#000000", 2, "junction"),
     "holding_position": ("^", "#ff7f0e", 12, "holding position"),
     "stand": ("s", "#2ca02c", 6, "stand"),
     "gate": ("D", "#9467bd", 6, "gate"),
 }
 DROPPED_COLOUR = "#d62728"
+DPI = 100
+_PT = DPI / 72  # pixels per point
+_INK = "#000000"
+_MARGIN = 0.05  # share of the data range left free on each side
 
 
 def render_graph(path: str | Path, nodes: pd.DataFrame, lines: list[NDArray],
@@ -45,65 +57,176 @@ def render_graph(path: str | Path, nodes: pd.DataFrame, lines: list[NDArray],
     title
         Figure title.
     """
-    import matplotlib
+    from PIL import Image, ImageDraw
 
-    matplotlib.use("Agg")
-    from matplotlib.collections import LineCollection, PathCollection
-    from matplotlib.figure import Figure
-    from matplotlib.lines import Line2D
-
-    lat0 = float(nodes["lat"].mean())
-    wide = max(float(np.ptp(nodes["lon"])) * np.cos(np.radians(lat0)), 1e-6)
-    height = float(np.clip(8.5 * float(np.ptp(nodes["lat"])) / wide / 0.89, 5.0, 14.0))
-    fig = Figure(figsize=(12, height), dpi=100)
-    ax = fig.add_subplot()
+    lon, lat = nodes["lon"].to_numpy(float), nodes["lat"].to_numpy(float)
+    lat0 = float(lat.mean())
+    cos0 = math.cos(math.radians(lat0))
+    wide = max(float(np.ptp(lon)) * cos0, 1e-6)
+    height = float(np.clip(8.5 * float(np.ptp(lat)) / wide / 0.89, 5.0, 14.0))
+    size = (12 * DPI, round(height * DPI))
+    img = Image.new("RGB", size, "#ffffff")
+    draw = ImageDraw.Draw(img)
+    pieces = (dropped[["a_lon", "a_lat", "b_lon", "b_lat"]].to_numpy(float).reshape(-1, 2)
+              if len(dropped) else np.zeros((0, 2)))
+    points = np.concatenate([*lines, np.c_[lon, lat], pieces]) if len(lon) else pieces
+    frame = _Frame(points, size, 1.0 / cos0)
     aeroway = np.asarray(aeroway)
-    handles: list[Any] = []
+    legend: list[tuple[str, Any, str]] = []
     for kind, (colour, width, label) in SEGMENT_STYLE.items():
         chosen = np.flatnonzero(aeroway == kind)
-        if len(chosen):  # one compound path per style: one artist, drawn in one pass
-            ax.add_collection(PathCollection([polyline_path([lines[i] for i in chosen])],
-                                             facecolors="none", edgecolors=colour,
-                                             linewidths=width))
-            handles.append(Line2D([], [], color=colour, linewidth=width,
-                                  label=f"{label} ({len(chosen)})"))
-    if len(dropped):
-        pieces = dropped[["a_lon", "a_lat", "b_lon", "b_lat"]].to_numpy().reshape(-1, 2, 2)
-        handles.append(ax.add_collection(LineCollection(
-            pieces, colors=DROPPED_COLOUR, linewidths=1.2, linestyles="dashed",
-            label=f"dropped components ({len(dropped)} edges)")))
-    for kind, (marker, colour, size, label) in NODE_STYLE.items():
-        chosen = nodes[nodes["kind"] == kind]
+        px = math.ceil(width * _PT)  # what anti-aliasing covers: 1 pt takes 2 pixels
+        for i in chosen:
+            xy = frame.pixels(lines[i])
+            draw.line(xy.ravel().tolist(), fill=colour, width=px, joint="curve")
         if len(chosen):
-            handles.append(ax.scatter(chosen["lon"], chosen["lat"], s=size, marker=marker,
-                                      c=colour, linewidths=0, zorder=3,
-                                      label=f"{label} ({len(chosen)})"))
-    ax.autoscale_view()
-    ax.set_aspect(1.0 / np.cos(np.radians(lat0)))
-    ax.set_title(title)
-    ax.set_xlabel("longitude")
-    ax.set_ylabel("latitude")
-    ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8,
-              markerscale=2)
-    ax.text(0.99, 0.01, "© OpenStreetMap contributors", transform=ax.transAxes, ha="right",
-            va="bottom", fontsize=7, color="#444444")
-    fig.subplots_adjust(left=0.08, right=0.78, bottom=0.07, top=0.94)
-    fig.savefig(path, pil_kwargs={"compress_level": 1})
+            legend.append(("line", (colour, px), f"{label} ({len(chosen)})"))
+    if len(dropped):
+        ends = frame.pixels(pieces).reshape(-1, 4)
+        for x0, y0, x1, y1 in ends.tolist():
+            _dashed(draw, (x0, y0), (x1, y1), DROPPED_COLOUR, max(1, round(1.2 * _PT)))
+        legend.append(("dash", (DROPPED_COLOUR, 2),
+                       f"dropped components ({len(dropped)} edges)"))
+    kinds = nodes["kind"].to_numpy()
+    for kind, (marker, colour, area, label) in NODE_STYLE.items():
+        chosen = kinds == kind
+        if chosen.any():
+            radius = math.sqrt(area) * _PT / 2
+            for x, y in frame.pixels(np.c_[lon[chosen], lat[chosen]]).tolist():
+                _marker(draw, marker, x, y, radius, colour)
+            legend.append(("marker", (marker, colour, 2 * radius),
+                           f"{label} ({int(chosen.sum())})"))
+    frame.draw_axes(img, draw, title)
+    _legend(draw, frame, legend)
+    font = _font(7)
+    text = "© OpenStreetMap contributors"
+    box = draw.textbbox((0, 0), text, font=font)
+    draw.text((frame.right - 6 - (box[2] - box[0]), frame.bottom - 6 - (box[3] - box[1])),
+              text, fill="#444444", font=font)
+    img.save(path, format="PNG", compress_level=1)
     return Path(path)
 
 
-def polyline_path(lines: list[NDArray]):
-    """One matplotlib ``Path`` of many polylines (a MOVETO at the start of each).
+class _Frame:
+    """The map's box in pixels and the lon/lat -> pixel mapping (equal metres both ways)."""
 
-    >>> path = polyline_path([np.zeros((2, 2)), np.ones((3, 2))])
-    >>> path.codes.tolist()
-    [1, 2, 1, 2, 2]
-    """
-    from matplotlib.path import Path as MplPath
+    def __init__(self, points: NDArray, size: tuple[int, int], aspect: float):
+        width, height = size
+        left, right = 0.08 * width, 0.78 * width
+        top, bottom = 0.06 * height, 0.93 * height
+        lo = points.min(axis=0) if len(points) else np.zeros(2)
+        hi = points.max(axis=0) if len(points) else np.ones(2)
+        span = np.maximum(hi - lo, 1e-9)
+        self.lo = lo - _MARGIN * span
+        self.span = span * (1 + 2 * _MARGIN)
+        scale = min((right - left) / self.span[0], (bottom - top) / (aspect * self.span[1]))
+        self.scale = np.array([scale, -aspect * scale])
+        box_w, box_h = scale * self.span[0], aspect * scale * self.span[1]
+        self.left = (left + right - box_w) / 2
+        self.top = (top + bottom - box_h) / 2
+        self.right, self.bottom = self.left + box_w, self.top + box_h
 
-    vertices = np.concatenate(lines) if lines else np.zeros((0, 2))
-    codes = np.full(len(vertices), MplPath.LINETO, np.uint8)
-    starts = (np.cumsum([0] + [len(line) for line in lines[:-1]]) if lines
-              else np.zeros(0, np.int64))
-    codes[np.asarray(starts, np.int64)] = MplPath.MOVETO
-    return MplPath(vertices, codes)
+    def pixels(self, lonlat: NDArray) -> NDArray:
+        """``(k, 2)`` pixel positions of ``[lon, lat]`` rows."""
+        return (np.asarray(lonlat, float) - self.lo) * self.scale + (self.left, self.bottom)
+
+    def draw_axes(self, img: Any, draw: Any, title: str) -> None:
+        """Frame, ticks with labels, axis labels and the title."""
+        from PIL import Image, ImageDraw
+
+        font, big = _font(10), _font(12)
+        draw.rectangle((self.left, self.top, self.right, self.bottom), outline=_INK, width=1)
+        for axis in (0, 1):
+            lo, hi = float(self.lo[axis]), float(self.lo[axis] + self.span[axis])
+            for value, text in _ticks(lo, hi):
+                x, y = self.pixels(np.array([[value, value]]))[0]
+                if axis == 0:
+                    draw.line((x, self.bottom, x, self.bottom + 5), fill=_INK)
+                    w = draw.textlength(text, font=font)
+                    draw.text((x - w / 2, self.bottom + 8), text, fill=_INK, font=font)
+                else:
+                    draw.line((self.left - 5, y, self.left, y), fill=_INK)
+                    w = draw.textlength(text, font=font)
+                    draw.text((self.left - 8 - w, y - 7), text, fill=_INK, font=font)
+        w = draw.textlength("longitude", font=font)
+        draw.text(((self.left + self.right - w) / 2, self.bottom + 26), "longitude", fill=_INK,
+                  font=font)
+        label = Image.new("RGB", (round(draw.textlength("latitude", font=font)) + 2, 16),
+                          "#ffffff")
+        ImageDraw.Draw(label).text((1, 0), "latitude", fill=_INK, font=font)
+        label = label.rotate(90, expand=True)
+        img.paste(label, (max(0, round(self.left - 80)),
+                          round((self.top + self.bottom - label.height) / 2)))
+        w = draw.textlength(title, font=big)
+        draw.text(((self.left + self.right - w) / 2, self.top - 24), title, fill=_INK, font=big)
+
+
+def _ticks(lo: float, hi: float) -> list[tuple[float, str]]:
+    """Round tick values in ``[lo, hi]`` (about 5 to 10 of them) and their labels."""
+    raw = (hi - lo) / 8
+    power = 10 ** math.floor(math.log10(raw))
+    step = next(m * power for m in (1, 2, 2.5, 5, 10) if m * power >= raw)
+    decimals = max(0, -math.floor(math.log10(step) + 1e-9)) + (1 if step / power == 2.5 else 0)
+    first = math.ceil(lo / step)
+    values = [k * step for k in range(first, math.floor(hi / step) + 1)]
+    return [(v, f"{v:.{decimals}f}") for v in values]
+
+
+def _dashed(draw: Any, a: tuple[float, float], b: tuple[float, float], colour: str,
+            width: int) -> None:
+    """A dashed line from ``a`` to ``b`` (6 px on, 3 px off)."""
+    length = math.hypot(b[0] - a[0], b[1] - a[1])
+    if length == 0:
+        return
+    ux, uy = (b[0] - a[0]) / length, (b[1] - a[1]) / length
+    start = 0.0
+    while start < length:
+        end = min(start + 6.0, length)
+        draw.line((a[0] + ux * start, a[1] + uy * start, a[0] + ux * end, a[1] + uy * end),
+                  fill=colour, width=width)
+        start = end + 3.0
+
+
+def _marker(draw: Any, marker: str, x: float, y: float, r: float, colour: str) -> None:
+    """One node marker: dot, triangle, square or diamond of half-size ``r`` pixels."""
+    if marker == ".":  # a point: matplotlib's "." is half the size of its "o"
+        if r <= 1.0:
+            draw.point((x, y), fill=colour)
+        else:
+            draw.ellipse((x - r / 2, y - r / 2, x + r / 2, y + r / 2), fill=colour)
+    elif marker == "^":
+        draw.polygon([(x, y - r), (x + r, y + r), (x - r, y + r)], fill=colour)
+    elif marker == "s":
+        draw.rectangle((x - r, y - r, x + r, y + r), fill=colour)
+    else:  # "D"
+        draw.polygon([(x, y - r), (x + r, y), (x, y + r), (x - r, y)], fill=colour)
+
+
+def _legend(draw: Any, frame: _Frame, entries: list[tuple[str, Any, str]]) -> None:
+    """The legend right of the map: one swatch and label per entry, in a grey frame."""
+    if not entries:
+        return
+    font = _font(8)
+    row, swatch = 17, 30
+    x0 = frame.right + 0.01 * (frame.right - frame.left)
+    y0 = frame.top
+    width = swatch + 16 + max(draw.textlength(text, font=font) for _, _, text in entries)
+    draw.rectangle((x0, y0, x0 + width, y0 + 6 + row * len(entries)), outline="#cccccc",
+                   fill="#ffffff")
+    for k, (kind, style, text) in enumerate(entries):
+        y = y0 + 4 + row * k + row / 2
+        if kind == "line":
+            draw.line((x0 + 6, y, x0 + 6 + swatch, y), fill=style[0], width=style[1])
+        elif kind == "dash":
+            _dashed(draw, (x0 + 6, y), (x0 + 6 + swatch, y), style[0], style[1])
+        else:
+            marker, colour, diameter = style
+            _marker(draw, marker, x0 + 6 + swatch / 2, y, max(1.5, diameter), colour)
+        draw.text((x0 + swatch + 12, y - 6), text, fill=_INK, font=font)
+
+
+def _font(points: float) -> Any:
+    """Pillow's built-in scalable font at ``points`` (converted to pixels at :data:`DPI`)."""
+    from PIL import ImageFont
+
+    return ImageFont.load_default(size=round(points * _PT))
