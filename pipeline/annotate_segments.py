@@ -167,14 +167,25 @@ def _write_geojson(path: Path, nodes: pd.DataFrame, table: pa.Table, points: NDA
     features = [{"type": "Feature", "properties": p,
                  "geometry": {"type": "LineString", "coordinates": coords[a:b]}}
                 for p, a, b in zip(props, bounds[:-1], bounds[1:], strict=True)]
-    node_props = nodes.drop(columns=["lat", "lon"]).astype(object).where(nodes.notna(), None)
-    for p, lon, lat in zip(node_props.to_dict("records"), nodes["lon"].tolist(),
-                           nodes["lat"].tolist(), strict=True):
-        features.append({"type": "Feature", "properties": p,
+    names = [c for c in nodes.columns if c not in ("lat", "lon")]
+    values = [_json_values(nodes[c]) for c in names]  # column by column: no per-cell boxing
+    for row, lon, lat in zip(zip(*values, strict=True), nodes["lon"].tolist(),
+                             nodes["lat"].tolist(), strict=True):
+        features.append({"type": "Feature", "properties": dict(zip(names, row, strict=True)),
                          "geometry": {"type": "Point", "coordinates": [lon, lat]}})
     doc = {"type": "FeatureCollection", "attribution": "© OpenStreetMap contributors",
            "features": features}
     path.write_text(json.dumps(doc, separators=(",", ":")), encoding="utf-8")
+
+
+def _json_values(column: pd.Series) -> list[Any]:
+    """A column's values as Python objects for JSON, missing ones (None, NaN) as None."""
+    missing = column.isna().to_numpy()
+    values = column.tolist()
+    if missing.any():
+        for i in np.flatnonzero(missing).tolist():
+            values[i] = None
+    return values
 
 
 def graph_from_osm(path: str | Path, config: Config | None = None) -> Network:
