@@ -65,3 +65,12 @@ def lfpo_trained_root(lfpo_root: Path, tmp_path_factory: pytest.TempPathFactory)
     graph = store.resolve("annotate-segments", "latest")
     run_train(store, cfg, graph_ref=str(graph.path))
     return root
+
+
+@pytest.fixture(scope="session")
+def eham_graph(osm_mirror: Path, tmp_path_factory: pytest.TempPathFactory) -> StateGraph:
+    store, cfg = ArtifactStore(tmp_path_factory.mktemp("eham-artifacts")), Config()
+    run_fetch_osm(store, cfg, "EHAM", mirror=osm_mirror, environ={})
+    run_build_graph(store, cfg, "EHAM")
+    run_annotate_segments(store, cfg, "latest")
+    return StateGraph.build(load_network(store)[0])

@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 import torch
 
-from pipeline.config import NoiseConfig, SimulateConfig, TrafficConfig
+from pipeline.config import NoiseConfig, SimulateConfig, TrafficConfig, ZonesConfig
 from pipeline.cost_model import StateGraph
 from pipeline.network import Network
 from pipeline.rl.slots import candidates_needed
@@ -34,6 +34,7 @@ from pipeline.traffic.reactive import fly_reactive
 from pipeline.traffic.traffic_env import AGENTS, Pool, TrafficEnv, World
 from pipeline.traffic.traffic_env import HOLD as ENV_HOLD
 from pipeline.traffic.zone_search import TimeModel
+from pipeline.traffic.zone_search import _layout as zones_layout
 from pipeline.traffic.zones import ConflictZones
 from tests.graphs import make_frames, make_network
 from tests.pipeline.traffic.sampled_runways import runway_violations
@@ -441,3 +442,46 @@ def test_planned_arrival_crossing_its_own_runway_later_stays_out_of_the_next_lan
     j = traj.legs_frame(graph).query("aircraft == 0")
     _require(len(j) == 5, "J drives its whole route, across its runway at Y")
     assert not 310.0 - 1e-6 < float(j["t_exit_s"].iloc[2]) < 420.0
+
+
+@pytest.mark.airports
+@pytest.mark.parametrize("method", ["fcfs", "reactive_book"])
+def test_eham_arrivals_crossing_their_runway_later_wait_for_its_landings(eham_graph, method):
+    """EHAM 40/h, samples 0 and 2 of seed 0 (the planners' table's): some arrivals' fastest
+    routes come back within 60 m of the runway they landed on after clearing it. Before
+    the vacating rule FCFS put one of them inside the next landing window in each sample
+    (and reactive_book too); the sampled runway checker judges the flights."""
+    graph = eham_graph
+    sim, zcfg = SimulateConfig(pairs="operational", seed=0, horizon_s=3600.0), ZonesConfig()
+    zones = ConflictZones.build(graph, sim.separation_m, piece_m=zcfg.piece_m,
+                                strip_half_width_m=zcfg.strip_half_width_m)
+    model = TimeModel(graph, sim)
+    traffic = draw_traffic(RouteTable(graph), 40, 5, sim, seed=0)
+    pieces = zones_layout(zones)[0]
+    for s in (0, 2):
+        o, d, t = traffic.origin[s], traffic.destination[s], traffic.scheduled_s[s]
+        ops = traffic.ops(zones, s, sim)
+        routes = [model.fastest_route(int(a), int(b)) for a, b in zip(o, d, strict=True)]
+        back = [i for i, r in enumerate(routes) if ops.role[i] == ARRIVAL and any(
+            _near_runway(zones, ops, i, pieces[st]) for st in r[ops.vacating(i, r):])]
+        _require(bool(back), f"sample {s}: an arrival comes back to its runway")
+        if method == "fcfs":
+            traj = plan_fcfs(zones, model, o, d, t, sample=s, cfg=zcfg, ops=ops).traj
+        else:
+            traj = fly_reactive(zones, model, routes, t, sim.noise, sample=s, ops=ops,
+                                book=True).traj
+        refs = [traffic.refs[int(r)] if r >= 0 else None for r in traffic.runway[s]]
+        bad = runway_violations(traj.legs_frame(graph), graph.net.segments, traffic.role[s],
+                                refs, traj.start_s.copy(),
+                                takeoff_s=sim.takeoff_s, landing_s=sim.landing_s,
+                                final_approach_s=sim.final_approach_s)
+        assert bad.empty, bad.groupby(["user", "intruder"])["t_s"].agg(["min", "max"])
+        assert runway_incursions(zones, traj, ops).empty
+
+
+def _near_runway(zones, ops, i: int, state_pieces: np.ndarray) -> bool:
+    """Whether one of these pieces is within separation of arrival i's runway's pieces."""
+    runway = ops.pieces[int(ops.runway[i])]
+    near = {int(q) for p in runway.tolist()
+            for q in zones.close_idx[zones.close_ptr[p]:zones.close_ptr[p + 1]]}
+    return bool(near.intersection(state_pieces.tolist()))
