@@ -132,6 +132,16 @@ def make_collector(env: TaxiEnv, actor: Any, cfg: Config, remaining: int) -> Col
                      auto_register_policy_transforms=False)
 
 
+def _clipped_gain(log_weight: torch.Tensor, advantage: torch.Tensor,
+                  bounds: Any) -> tuple[torch.Tensor, torch.Tensor]:
+    """ClipPPOLoss's clipped surrogate gain and clip fraction (its ops, in its order)."""
+    gain1 = log_weight.exp() * advantage
+    log_weight_clip = log_weight.clamp(*bounds)
+    clip_fraction = (log_weight_clip != log_weight).to(log_weight.dtype).mean()
+    gain2 = log_weight_clip.exp() * advantage
+    return torch.stack([gain1, gain2], -1).min(dim=-1).values, clip_fraction
+
+
 class LeanClipPPOLoss(ClipPPOLoss):
     """ClipPPOLoss computing only what :func:`ppo_update` reads.
 
@@ -156,11 +166,7 @@ class LeanClipPPOLoss(ClipPPOLoss):
             return super().forward(tensordict)
         advantage = _broadcast_advantage_to_log_weight(advantage, log_weight)
         _check_advantage_broadcast(advantage, log_weight)
-        gain1 = log_weight.exp() * advantage
-        log_weight_clip = log_weight.clamp(*self._clip_bounds)
-        clip_fraction = (log_weight_clip != log_weight).to(log_weight.dtype).mean()
-        gain2 = log_weight_clip.exp() * advantage
-        gain = torch.stack([gain1, gain2], -1).min(dim=-1).values
+        gain, clip_fraction = _clipped_gain(log_weight, advantage, self._clip_bounds)
 
         def reduce(loss: torch.Tensor) -> torch.Tensor:
             return self._reduce_loss(loss, tensordict).squeeze(-1)
@@ -248,11 +254,7 @@ class LeanClipPPOLoss(ClipPPOLoss):
         advantage = _broadcast_advantage_to_log_weight(advantage, log_weight)
         if advantage.shape != log_weight.shape:  # equal shapes cannot broadcast wider
             _check_advantage_broadcast(advantage, log_weight)
-        gain1 = log_weight.exp() * advantage
-        log_weight_clip = log_weight.clamp(*plan.clip_bounds)
-        clip_fraction = (log_weight_clip != log_weight).to(log_weight.dtype).mean()
-        gain2 = log_weight_clip.exp() * advantage
-        gain = torch.stack([gain1, gain2], -1).min(dim=-1).values
+        gain, clip_fraction = _clipped_gain(log_weight, advantage, plan.clip_bounds)
 
         def reduce(loss: torch.Tensor) -> torch.Tensor:
             return loss.mean().squeeze(-1)  # _reduce_loss: mean, no mask, no weights
