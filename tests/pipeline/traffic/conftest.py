@@ -41,13 +41,19 @@ def lfpo_graph(lfpo_root: Path) -> StateGraph:
     return StateGraph.build(net)
 
 
-@pytest.fixture(scope="session")
-def lfpg_graph(osm_mirror: Path, tmp_path_factory: pytest.TempPathFactory) -> StateGraph:
-    store, cfg = ArtifactStore(tmp_path_factory.mktemp("lfpg-artifacts")), Config()
-    run_fetch_osm(store, cfg, "LFPG", mirror=osm_mirror, environ={})
-    run_build_graph(store, cfg, "LFPG")
+def _mirror_graph(osm_mirror: Path, tmp_path_factory: pytest.TempPathFactory,
+                  label: str) -> StateGraph:
+    """An airport's graph from the mirror, through the three stages in a fresh store."""
+    store, cfg = ArtifactStore(tmp_path_factory.mktemp(f"{label.lower()}-artifacts")), Config()
+    run_fetch_osm(store, cfg, label, mirror=osm_mirror, environ={})
+    run_build_graph(store, cfg, label)
     run_annotate_segments(store, cfg, "latest")
     return StateGraph.build(load_network(store)[0])
+
+
+@pytest.fixture(scope="session")
+def lfpg_graph(osm_mirror: Path, tmp_path_factory: pytest.TempPathFactory) -> StateGraph:
+    return _mirror_graph(osm_mirror, tmp_path_factory, "LFPG")
 
 
 @pytest.fixture(scope="session")
@@ -69,8 +75,4 @@ def lfpo_trained_root(lfpo_root: Path, tmp_path_factory: pytest.TempPathFactory)
 
 @pytest.fixture(scope="session")
 def eham_graph(osm_mirror: Path, tmp_path_factory: pytest.TempPathFactory) -> StateGraph:
-    store, cfg = ArtifactStore(tmp_path_factory.mktemp("eham-artifacts")), Config()
-    run_fetch_osm(store, cfg, "EHAM", mirror=osm_mirror, environ={})
-    run_build_graph(store, cfg, "EHAM")
-    run_annotate_segments(store, cfg, "latest")
-    return StateGraph.build(load_network(store)[0])
+    return _mirror_graph(osm_mirror, tmp_path_factory, "EHAM")
