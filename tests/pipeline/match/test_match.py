@@ -80,24 +80,7 @@ def test_leaving_a_slow_stand_link_is_timed_within_a_report_interval():
     reported ground speeds (1 kt of noise) bracket the start between two reports, so
     each of 40 departures seen every 4 s is timed within one interval, most within a
     quarter (before the bracket: up to 4.8 s off, median 1.35 s)."""
-    net = make_network(NODES, SEGMENTS)
-    net.nodes.loc[0, "kind"] = "stand"
-    net.speed_limit_kt[0] = 5.0
-    graph = StateGraph.build(net)
-    lines, speed, cfg = Polylines.of(graph), 5.0 * KNOT_M_S, MatchConfig()
-    errors = []
-    for seed in range(40):
-        rng = np.random.default_rng(seed)
-        park = 60.0 + rng.uniform(0.0, 4.0)
-        t = np.arange(0.0, park + 200.0 / speed + 20.0, 4.0)
-        along = np.clip((t - park) * speed, 0.0, 200.0)
-        xy = lines.point(np.zeros(len(t), np.int64), along / 200.0)
-        lonlat = lines.lonlat(xy + rng.normal(0.0, 10.0, xy.shape))
-        moving = (t > park) & (along < 200.0)
-        gs = np.abs(np.where(moving, 5.0, 0.0) + rng.normal(0.0, 1.0, len(t)))
-        flight = Flight("f", "abc", "X", t, lonlat[:, 1], lonlat[:, 0], gs)
-        tl = timeline(graph, flight, Matcher(graph, cfg).match(flight), cfg)
-        errors.append(abs(tl.figures["taxi_start_t"] - park))
+    errors = [abs(start - park) for start, park in map(_stand_link_departure, range(40))]
     assert max(errors) <= 4.0 and np.median(errors) <= 1.0
 
 
@@ -107,27 +90,34 @@ def test_two_slow_speed_reports_after_pushback_do_not_delay_it():
     reports either side of 3 kt put the start after all three, 10 s late. Weighed by
     their likelihood ratio, the 5 kt report outweighs the two just under 3 kt: the start
     stays within one report interval."""
+    errors = [start - park for start, park in
+              (_stand_link_departure(seed, [5.0, 2.6, 2.9]) for seed in range(20))]
+    assert max(np.abs(errors)) <= 4.0, np.round(errors, 1)
+
+
+def _stand_link_departure(seed: int, first_speeds: list[float] | None = None
+                          ) -> tuple[float, float]:
+    """A departure leaving a 5 kt stand link, seen every 4 s (10 m and 1 kt of noise,
+    ``first_speeds`` replacing its first moving reports): matched taxi start, truth."""
     net = make_network(NODES, SEGMENTS)
     net.nodes.loc[0, "kind"] = "stand"
     net.speed_limit_kt[0] = 5.0
     graph = StateGraph.build(net)
     lines, speed, cfg = Polylines.of(graph), 5.0 * KNOT_M_S, MatchConfig()
-    errors = []
-    for seed in range(20):
-        rng = np.random.default_rng(seed)
-        park = 60.0 + rng.uniform(0.0, 4.0)
-        t = np.arange(0.0, park + 200.0 / speed + 20.0, 4.0)
-        along = np.clip((t - park) * speed, 0.0, 200.0)
-        xy = lines.point(np.zeros(len(t), np.int64), along / 200.0)
-        lonlat = lines.lonlat(xy + rng.normal(0.0, 10.0, xy.shape))
-        moving = (t > park) & (along < 200.0)
-        gs = np.abs(np.where(moving, 5.0, 0.0) + rng.normal(0.0, 1.0, len(t)))
+    rng = np.random.default_rng(seed)
+    park = 60.0 + rng.uniform(0.0, 4.0)
+    t = np.arange(0.0, park + 200.0 / speed + 20.0, 4.0)
+    along = np.clip((t - park) * speed, 0.0, 200.0)
+    xy = lines.point(np.zeros(len(t), np.int64), along / 200.0)
+    lonlat = lines.lonlat(xy + rng.normal(0.0, 10.0, xy.shape))
+    moving = (t > park) & (along < 200.0)
+    gs = np.abs(np.where(moving, 5.0, 0.0) + rng.normal(0.0, 1.0, len(t)))
+    if first_speeds is not None:
         first = int(np.flatnonzero(moving)[0])
-        gs[first:first + 3] = [5.0, 2.6, 2.9]
-        flight = Flight("f", "abc", "X", t, lonlat[:, 1], lonlat[:, 0], gs)
-        tl = timeline(graph, flight, Matcher(graph, cfg).match(flight), cfg)
-        errors.append(tl.figures["taxi_start_t"] - park)
-    assert max(np.abs(errors)) <= 4.0, np.round(errors, 1)
+        gs[first:first + len(first_speeds)] = first_speeds
+    flight = Flight("f", "abc", "X", t, lonlat[:, 1], lonlat[:, 0], gs)
+    tl = timeline(graph, flight, Matcher(graph, cfg).match(flight), cfg)
+    return float(tl.figures["taxi_start_t"]), park
 
 
 def test_a_parked_report_short_of_the_stand_after_a_gap_does_not_hold_the_arrival():
