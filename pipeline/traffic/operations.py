@@ -389,10 +389,11 @@ def vacating_legs(clear: np.ndarray, states: Sequence[int] | np.ndarray) -> int:
 def _clear_states(zones: ConflictZones, pieces: np.ndarray) -> np.ndarray:
     """Per state, whether one of its zone pieces is clear of ``pieces`` (a runway's):
     not within ``separation_m`` of any of them (the zones' closeness)."""
+    from pipeline.traffic.zone_search import fan_out
+
     pieces = np.asarray(pieces, np.int64)
     near = np.zeros(zones.n_pieces, bool)
-    for p in pieces.tolist():
-        near[zones.close_idx[zones.close_ptr[p]:zones.close_ptr[p + 1]]] = True
+    near[fan_out(zones, pieces, np.zeros(len(pieces)), np.zeros(len(pieces)))[0]] = True
     ptr = np.asarray(zones.seg_piece_ptr, np.int64)
     counts = np.diff(ptr)
     clear_seg = np.zeros(len(counts), bool)

@@ -33,7 +33,7 @@ from pipeline.traffic.plan_sipp import plan_sipp
 from pipeline.traffic.reactive import fly_reactive
 from pipeline.traffic.traffic_env import AGENTS, Pool, TrafficEnv, World
 from pipeline.traffic.traffic_env import HOLD as ENV_HOLD
-from pipeline.traffic.zone_search import TimeModel
+from pipeline.traffic.zone_search import TimeModel, fan_out
 from pipeline.traffic.zone_search import _layout as zones_layout
 from pipeline.traffic.zones import ConflictZones
 from tests.graphs import make_frames, make_network
@@ -482,6 +482,5 @@ def test_eham_arrivals_crossing_their_runway_later_wait_for_its_landings(eham_gr
 def _near_runway(zones, ops, i: int, state_pieces: np.ndarray) -> bool:
     """Whether one of these pieces is within separation of arrival i's runway's pieces."""
     runway = ops.pieces[int(ops.runway[i])]
-    near = {int(q) for p in runway.tolist()
-            for q in zones.close_idx[zones.close_ptr[p]:zones.close_ptr[p + 1]]}
-    return bool(near.intersection(state_pieces.tolist()))
+    near = fan_out(zones, runway, np.zeros(len(runway)), np.zeros(len(runway)))[0]
+    return bool(np.isin(state_pieces, near).any())
