@@ -221,14 +221,12 @@ class LeanClipPPOLoss(ClipPPOLoss):
                     or list(critic.out_keys) != [tk.value] or tk.value_target not in keys):
                 return None
             critic_in = tuple(critic.in_keys)
-        needed = [*logits_module.in_keys, *(k for _, k in dist_in if k is not None), *critic_in]
-        if any(k not in keys for k in needed):
-            return None
-        return TensorPlan(logits_module.module, tuple(logits_module.in_keys),
+        plan = TensorPlan(logits_module.module, tuple(logits_module.in_keys),
                           dist_module.distribution_class, dict(dist_module.distribution_kwargs),
                           dist_in, critic.module if self._has_critic else None, critic_in,
                           tuple(b.detach() for b in self._clip_bounds),
                           self.critic_coeff.detach() if self._has_critic else None)
+        return None if any(k not in keys for k in plan.keys) else plan
 
     def forward_tensors(self, plan: TensorPlan, batch: dict[Any, torch.Tensor]
                         ) -> dict[str, torch.Tensor]:
