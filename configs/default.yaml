@@ -228,6 +228,13 @@ traffic:
   stages: [{frames: 60000, per_hour: 30.0, start_delay_mean_s: 0.0, speed_deviation: 0.0}, {frames: 60000, per_hour: 60.0, start_delay_mean_s: 0.0, speed_deviation: 0.0}, {frames: 80000, per_hour: 70.0, start_delay_mean_s: 30.0, speed_deviation: 0.1}]  # Curriculum over traffic density and noise, in order.
   eval_samples: 16  # Held-out samples of the last stage flown greedily at the end of training.
   other_airport: false  # Continue a policy trained at another airport (refused by default).
+  target:  # Target times at the destination.
+    enabled: false  # Give aircraft a target time (changes the observation: two more own features).
+    roles: departures  # departures: target take-off times only; all: also the arrivals' in-block times (and every aircraft of traffic without roles).
+    slack_s: [0.0, 300.0]  # Spare seconds beyond the free-flow taxi, uniform in [low, high].
+    tolerance_s: 60.0  # No penalty within this many seconds of the target.
+    reward_per_min: 2.0  # Penalty per minute early or late beyond the tolerance, at arrival (or, truncated, the lateness it would at least have).
+    seed: 0  # Seed of the slack draws.
 
 # execution: where fan-out work runs (validate airports, experiment samples, seeds).
 execution:

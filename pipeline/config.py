@@ -124,9 +124,9 @@ class RouteConfig(Section):
         "is drawn, as oneway=yes) or backward (as oneway=-1); replaces the OSM oneway tag."
     )
 
-    # section_dict leaves these out while empty, so that records made before they existed
-    # (fingerprints, cached route tables, policy signatures) still match
-    omit_when_empty: ClassVar[tuple[str, ...]] = ("closed", "oneway")
+    # section_dict leaves these out while empty (their default), so that records made before
+    # they existed (fingerprints, cached route tables, policy signatures) still match
+    omit_when_default: ClassVar[tuple[str, ...]] = ("closed", "oneway")
 
 
 # --- train (issue 4): one section per component, in build order (env, model, collector,
@@ -474,6 +474,42 @@ class TrafficStage(Section):
                                    "factor U(1 - d, 1 + d) per segment.")
 
 
+class TargetTimeConfig(Section):
+    """``traffic.target``: a target time at the destination (the study's "time of arrival
+    at a destination node"; for a departure, its target take-off time at the line-up).
+
+    Aircraft of ``roles`` get ``target = scheduled + free-flow taxi + U(slack_s)``, drawn
+    per (seed, sample, aircraft) so that every method meets the same targets. The agent
+    sees whether it has one and its spare time; arriving more than ``tolerance_s`` early
+    or late costs ``reward_per_min`` per minute outside; time at the gate before pushback
+    is not charged to an aircraft with a target (holding there is what the target asks).
+    See docs/traffic_agents.md.
+    """
+
+    enabled: bool = Field(False, description="Give aircraft a target time (changes the "
+                          "observation: two more own features).")
+    roles: Literal["departures", "all"] = Field(
+        "departures", description="departures: target take-off times only; all: also the "
+        "arrivals' in-block times (and every aircraft of traffic without roles).")
+    slack_s: tuple[float, float] = Field(
+        (0.0, 300.0), description="Spare seconds beyond the free-flow taxi, uniform in "
+        "[low, high].")
+    tolerance_s: float = Field(60.0, ge=0, description="No penalty within this many "
+                               "seconds of the target.")
+    reward_per_min: float = Field(2.0, ge=0, description="Penalty per minute early or late "
+                                  "beyond the tolerance, at arrival (or, truncated, the "
+                                  "lateness it would at least have).")
+    seed: int = Field(0, ge=0, description="Seed of the slack draws.")
+
+    @model_validator(mode="after")
+    def _slack_order(self) -> TargetTimeConfig:
+        lo, hi = self.slack_s
+        if not 0 <= lo <= hi:
+            raise ValueError(f"traffic.target.slack_s is {list(self.slack_s)}; give "
+                             "[low, high] with 0 <= low <= high.")
+        return self
+
+
 class TrafficConfig(Section):
     """``traffic``: traffic-aware agents (issue 11): go / slow / hold, traffic in the view.
 
@@ -528,6 +564,11 @@ class TrafficConfig(Section):
                               "flown greedily at the end of training.")
     other_airport: bool = Field(False, description="Continue a policy trained at another "
                                 "airport (refused by default).")
+    target: TargetTimeConfig = Field(default_factory=TargetTimeConfig,
+                                     description="Target times at the destination.")
+
+    # section_dict leaves it out while default: the records of trainings before it match
+    omit_when_default: ClassVar[tuple[str, ...]] = ("target",)
 
 
 # --- interop (issue 13): TorchRL loggers for train, traffic-style tracks for simulate ---
@@ -715,12 +756,16 @@ def validate_config(model: type[ModelT], data: Mapping[str, Any], source: str) -
 def section_dict(section: BaseModel) -> dict[str, Any]:
     """The JSON-ready values of one section, as recorded in artifact manifests.
 
-    Fields a section names in ``omit_when_empty`` are left out while empty.
+    Fields a section names in ``omit_when_default`` are left out while they have their
+    default value (fields added later: records made before still match).
     """
     data = section.model_dump(mode="json")
-    for name in getattr(section, "omit_when_empty", ()):
-        if not data.get(name):
-            data.pop(name, None)
+    omit = getattr(section, "omit_when_default", ())
+    if omit:
+        default = type(section)().model_dump(mode="json")
+        for name in omit:
+            if name in data and data[name] == default[name]:
+                data.pop(name)
     return data
 
 

@@ -61,11 +61,14 @@ Observation (``("agents", "observation")``, ``6 n_max + 6`` floats)
     separation). Own: the nearest approach if it stands here (near, far),
     whether it may hold here, seconds held in a row / 60 and seconds since
     ready / 600 (both clipped to 1), the aircraft within twice the separation
-    / 4. Predicted positions (:class:`Path`) follow a segment at the speed
-    driven (or planned), then the optimal route to the destination at the cost
-    model's speeds; each aircraft's path is kept from its last decision (a hold:
-    standing, then on). Nothing grows with the airport, and the networks score
-    every slot alike, so a policy trained at one airport runs at another.
+    / 4. With ``traffic.target`` (``6 n_max + 8`` floats): whether it has a
+    target time, and its spare time to it, ``(target - now - unimpeded seconds
+    to go) / 600`` clipped to [-1, 1] (0 without a target). Predicted positions
+    (:class:`Path`) follow a segment at the speed driven (or planned), then the
+    optimal route to the destination at the cost model's speeds; each aircraft's
+    path is kept from its last decision (a hold: standing, then on). Nothing grows
+    with the airport, and the networks score every slot alike, so a policy trained
+    at one airport runs at another.
 
 Reward (``traffic.reward_*``)
     Per aircraft and step: minus ``reward_time_per_min`` per minute it was
@@ -76,7 +79,12 @@ Reward (``traffic.reward_*``)
     :data:`SEP_STEP_S` apart, straight-line distance under
     ``simulate.separation_m``); minus ``reward_stop`` per stop en
     route; ``reward_arrival`` on arrival; minus the remaining cost-to-go (same
-    weight) when truncated.
+    weight) when truncated. With ``traffic.target``
+    (:mod:`pipeline.traffic.targets`): an aircraft of its roles has the target
+    ``scheduled + unimpeded taxi (World.to_go_s) + slack``; on arrival it loses
+    ``target.reward_per_min`` per minute it is early or late beyond
+    ``target.tolerance_s`` (truncated: late by at least its unimpeded time to go),
+    and its time at the gate before pushback is not charged.
 
 Done
     An aircraft terminates on reaching its destination (a departure then
@@ -94,6 +102,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -102,7 +111,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from pipeline.config import SimulateConfig, TrafficConfig
+from pipeline.config import SimulateConfig, TargetTimeConfig, TrafficConfig
 from pipeline.cost_model import StateGraph
 from pipeline.errors import UsageError
 from pipeline.rl.env import observe_slots
@@ -119,6 +128,7 @@ from pipeline.traffic.zones import ConflictZones, waiting_allowed
 WAIT, DECIDE, MOVE, HOLD, DONE = range(5)
 N_SLOT = 6      # per slot: ratio, approach go near / far, slow near / far, runway blocked
 N_OWN = 6       # own: approach if holding near / far, may hold, held, since ready, crowd
+N_TARGET = 2    # own, with traffic.target: has a target, spare time to it
 NEAR_S = 15.0   # look-ahead times up to this are "near", the rest "far"
 AHEAD = 24      # segments of a predicted path (the move, then the optimal continuation)
 RESAMPLE_M = 2.0
@@ -126,9 +136,14 @@ SEP_STEP_S = 2.0  # the env's separation check samples positions at most this fa
 INF = float("inf")
 
 
-def obs_size(n_max: int) -> int:
+def own_size(target: bool = False) -> int:
+    """Own features of an observation: :data:`N_OWN`, plus :data:`N_TARGET` with targets."""
+    return N_OWN + (N_TARGET if target else 0)
+
+
+def obs_size(n_max: int, target: bool = False) -> int:
     """Length of one aircraft's observation."""
-    return N_SLOT * n_max + N_OWN
+    return N_SLOT * n_max + own_size(target)
 
 
 @dataclass(frozen=True)
@@ -252,6 +267,25 @@ class World:
         t1 = start[..., None] + torch.cumsum(sec, -1)
         return Path(path, t1 - sec, t1, along, speed <= 0)
 
+    @cached_property
+    def to_go_s(self) -> torch.Tensor:
+        """float64 ``[D, T + 1]``: seconds of driving the optimal route from the head of
+        each state to each destination row at the cost model's speeds (an unimpeded
+        aircraft's taxi time from there; 0 at the destination, inf: no way)."""
+        nxt, drive = self.best_next, self.best_drive
+        n_states = nxt.shape[1]
+        dead = nxt == n_states - 1
+        head = torch.cat([self.tables.head_node, torch.tensor([-1])])
+        there = head[None, :] == self.tables.dest_node[:, None]
+        end = torch.where(there, torch.zeros_like(drive), torch.full_like(drive, INF))
+        total = end
+        for _ in range(n_states):  # each round adds one move of every route
+            new = torch.where(dead, end, drive + total.gather(1, nxt))
+            if torch.equal(new, total):
+                break
+            total = new
+        return total
+
     def at(self, p: Path, times: torch.Tensor) -> torch.Tensor:
         """Positions ``[B, T, 2]`` on paths ``p`` at absolute ``times`` ``[B, T]``."""
         m = torch.searchsorted(p.t1, times.contiguous()).clamp(max=AHEAD - 1)
@@ -322,25 +356,33 @@ class Pool:
     traffic: Traffic
     start_delay_s: torch.Tensor   # float64 [P, N] at the stage's mean
     factor: torch.Tensor          # float32 [P, N, S] speed factor per segment
+    slack_s: torch.Tensor | None = None  # float64 [P, N]: target slack (NaN: none)
 
     @classmethod
     def of(cls, traffic: Traffic, n_segments: int, start_delay_mean_s: float,
-           speed_deviation: float, seed: int, samples: np.ndarray | None = None) -> Pool:
+           speed_deviation: float, seed: int, samples: np.ndarray | None = None,
+           target: TargetTimeConfig | None = None) -> Pool:
         """The samples with the noise of ``simulate.noise`` (seed ``seed``) at this level.
 
         ``samples``: the sample number each row's noise is drawn for (default ``0 .. P-1``;
         a part of a larger traffic passes its own numbers, so that its noise is the one
-        every other method flies there).
+        every other method flies there). ``target``: the target slack of those samples
+        (:func:`~pipeline.traffic.targets.draw_slack`) when enabled.
         """
         from pipeline.config import NoiseConfig
+        from pipeline.traffic.targets import draw_slack
 
         p, n = traffic.origin.shape
         numbers = np.arange(p) if samples is None else np.asarray(samples, np.int64)
         noise = draw_noise(NoiseConfig(start_delay_mean_s=start_delay_mean_s,
                                        speed_deviation=speed_deviation, seed=seed),
                            n_segments, np.repeat(numbers, n), np.tile(np.arange(n), p))
+        slack = None
+        if target is not None and target.enabled:
+            slack = torch.from_numpy(draw_slack(target, numbers, traffic.role, n))
         return cls(traffic, torch.from_numpy(noise.start_delay_s.reshape(p, n)),
-                   torch.from_numpy(noise.segment_factor.reshape(p, n, -1).astype(np.float32)))
+                   torch.from_numpy(noise.segment_factor.reshape(p, n, -1).astype(np.float32)),
+                   slack)
 
 
 class TrafficEnv(EnvBase):
@@ -358,6 +400,11 @@ class TrafficEnv(EnvBase):
         if any(p.traffic.n_aircraft != n for p in pools):
             raise ValueError("every pool needs the same number of aircraft per sample.")
         self.n_agents, self.n_max = n, world.tables.n_max
+        self.target_cfg = cfg.target if cfg.target.enabled else None
+        if self.target_cfg is not None and any(p.slack_s is None for p in pools):
+            raise ValueError("traffic.target is enabled: build the pools with "
+                             "Pool.of(..., target=traffic.target).")
+        self.n_own = own_size(self.target_cfg is not None)
         e, k = num_envs, self.n_max
         self.n_actions = 2 * k + 1
         self.taus = torch.tensor(cfg.horizon_s, dtype=torch.float64)
@@ -373,6 +420,7 @@ class TrafficEnv(EnvBase):
         self.dest_node = z(shape, dtype=torch.int64)
         self.sched = z(shape, dtype=torch.float64)
         self.ready = z(shape, dtype=torch.float64)
+        self.target = torch.full(shape, math.nan, dtype=torch.float64)  # NaN: none
         self.role = z(shape, dtype=torch.int64)
         self.runway = torch.full(shape, len(world.refs), dtype=torch.int64)
         self.occ_lo = torch.full(shape, INF, dtype=torch.float64)   # runway use by aircraft
@@ -390,7 +438,7 @@ class TrafficEnv(EnvBase):
         self.decisions = z(shape, dtype=torch.int64)
         self.choices = z(shape, dtype=torch.int64)   # decisions with more than one allowed
         self.factor = torch.ones((e, n, world.graph.net.n_segments), dtype=torch.float32)
-        self._obs = z((e, n, obs_size(k)), dtype=torch.float32)
+        self._obs = z((e, n, obs_size(k, self.target_cfg is not None)), dtype=torch.float32)
         self._mask = z((e, n, self.n_actions), dtype=torch.bool)
         self._ctg = z(shape, dtype=torch.float64)
         # each aircraft's predicted path since its last decision (what the others see)
@@ -426,9 +474,10 @@ class TrafficEnv(EnvBase):
 
     def _make_specs(self, e: int, n: int, k: int) -> None:
         agents = Composite(
-            observation=Bounded(-1.0, 1.0, shape=(e, n, obs_size(k)), dtype=torch.float32),
+            observation=Bounded(-1.0, 1.0, shape=(e, n, self._obs.shape[-1]),
+                                dtype=torch.float32),
             action_mask=Categorical(2, shape=(e, n, self.n_actions), dtype=torch.bool),
-            global_obs=Unbounded(shape=(e, n, N_OWN + 1), dtype=torch.float32),
+            global_obs=Unbounded(shape=(e, n, self.n_own + 1), dtype=torch.float32),
             deciding=Categorical(2, shape=(e, n, 1), dtype=torch.bool),
             episode_reward=Unbounded(shape=(e, n, 1), dtype=torch.float32),
             shape=(e, n))
@@ -458,6 +507,10 @@ class TrafficEnv(EnvBase):
         sched = torch.from_numpy(tr.scheduled_s)[s].double()
         self.sched[rows] = sched
         self.ready[rows] = sched + pool.start_delay_s[s]
+        if self.target_cfg is not None:
+            assert pool.slack_s is not None
+            self.target[rows] = sched + w.to_go_s[self.dest[rows], self.state[rows]] \
+                + pool.slack_s[s]
         self.phase[rows] = WAIT
         self.t_next[rows] = self.ready[rows]
         self.clock[rows] = 0.0
@@ -626,6 +679,32 @@ class TrafficEnv(EnvBase):
         ph = self.phase[rows]
         return (ph == DECIDE) | (ph == MOVE) | (ph == HOLD)
 
+    def _charged(self, rows: torch.Tensor) -> torch.Tensor:
+        """Present, and its time counts: not an aircraft with a target at its gate before
+        pushback (holding there is what the target asks)."""
+        present = self._present(rows)
+        if self.target_cfg is None:
+            return present
+        at_gate = ~self.moved[rows] & (self.role[rows] != ARRIVAL)
+        return present & ~(at_gate & torch.isfinite(self.target[rows]))
+
+    def _to_go(self, rows: torch.Tensor) -> torch.Tensor:
+        """Unimpeded seconds ``[R, N]`` from where each aircraft stands (or, moving, the
+        end of its segment) to its destination (:attr:`World.to_go_s`)."""
+        return self.world.to_go_s[self.dest[rows], self.state[rows]]
+
+    def _off_target(self, rows: torch.Tensor, t: torch.Tensor, late_only: bool = False
+                    ) -> torch.Tensor:
+        """The target term's penalty ``[R, N]`` for reaching the destination at ``t``:
+        ``reward_per_min`` per minute beyond the tolerance, early or late (``late_only``:
+        late), 0 without a target."""
+        cfg = self.target_cfg
+        assert cfg is not None
+        dev = t - self.target[rows]
+        off = ((dev if late_only else dev.abs()) - cfg.tolerance_s).clamp(min=0.0)
+        return torch.where(torch.isfinite(off), off * (cfg.reward_per_min / 60.0),
+                           torch.zeros_like(off))
+
     def _on_area(self, rows: torch.Tensor) -> torch.Tensor:
         """On the movement area: present and past the gate (an aircraft at its gate, not
         pushed back yet, is off it, as a planner's gate delay)."""
@@ -651,7 +730,7 @@ class TrafficEnv(EnvBase):
                                    torch.full_like(clock[:, None], INF)).min(dim=1).values
             t_new = torch.minimum(t_new, deadline)
             t_new = torch.where(torch.isfinite(t_new), t_new, clock)
-            ready = self._present(pending)
+            ready = self._charged(pending)
             area = self._on_area(pending)
             pair = area[:, :, None] & area[:, None, :] & other
             # positions sampled from the clock to t_new, at most SEP_STEP_S apart: [R, S, N, 2]
@@ -677,6 +756,10 @@ class TrafficEnv(EnvBase):
                      != WAIT) & (t_new[:, None] >= self.ready[pending] + cfg.max_taxi_s - 1e-9))
             if trunc.any():
                 r -= (weight * self._ctg[pending] * trunc).float()
+                if self.target_cfg is not None:  # at least this late
+                    late = self._off_target(pending, self.clock[pending][:, None]
+                                            + self._to_go(pending), late_only=True)
+                    r -= (late * trunc).float()
                 sub_e, sub_i = torch.nonzero(trunc, as_tuple=True)
                 if self.shield:
                     for e_, i_ in zip(pending[sub_e].tolist(), sub_i.tolist(), strict=True):
@@ -714,6 +797,9 @@ class TrafficEnv(EnvBase):
         a_e, a_i = e[arrived], sub_i[arrived]
         self.terminated[a_e, a_i] = True
         r[sub_e[arrived], sub_i[arrived]] += cfg.reward_arrival
+        if self.target_cfg is not None and arrived.any():
+            pen = self._off_target(e, now[:, None].expand(len(e), self.n_agents))
+            r[sub_e[arrived], sub_i[arrived]] -= pen[arrived, sub_i[arrived]].float()
         dep = self.role[a_e, a_i] == DEPARTURE
         self.occ_lo[a_e[dep], a_i[dep]] = now[arrived][dep]
         self.occ_hi[a_e[dep], a_i[dep]] = now[arrived][dep] + w.sim.takeoff_s
@@ -804,10 +890,17 @@ class TrafficEnv(EnvBase):
         node = tb.head_node[st]
         at_gate = w.seg_of[st] < 0
         may_hold = torch.where(at_gate, self.role[e_abs, i] != ARRIVAL, w.wait_ok[node])
-        own = torch.stack([hold_near, hold_far, may_hold.double(),
-                           (self.held[e_abs, i] / 60.0).clamp(max=1.0),
-                           ((self.clock[e_abs] - self.ready[e_abs, i]) / 600.0).clamp(0.0, 1.0),
-                           (crowd.double() / 4.0).clamp(max=1.0)], dim=-1)
+        own_feats = [hold_near, hold_far, may_hold.double(),
+                     (self.held[e_abs, i] / 60.0).clamp(max=1.0),
+                     ((self.clock[e_abs] - self.ready[e_abs, i]) / 600.0).clamp(0.0, 1.0),
+                     (crowd.double() / 4.0).clamp(max=1.0)]
+        if self.target_cfg is not None:  # whether it has a target, and its spare time
+            target = self.target[e_abs, i]
+            has = torch.isfinite(target)
+            spare = (target - self.clock[e_abs] - w.to_go_s[de, st]) / 600.0
+            own_feats += [has.double(), torch.where(has, spare.clamp(-1.0, 1.0),
+                                                    torch.zeros_like(spare))]
+        own = torch.stack(own_feats, dim=-1)
         obs = torch.cat([base.double(), *feats, (runway_block & valid).double(), own], -1)
         self._obs[e_abs, i] = obs.float()
         deciding = ph[r, i] == DECIDE
@@ -1117,11 +1210,11 @@ class TrafficEnv(EnvBase):
 
     def _out(self, reward: torch.Tensor | None) -> TensorDictBase:
         done = self.terminated | self.truncated
-        own = self._obs[..., -N_OWN:]
+        own = self._obs[..., -self.n_own:]
         present = self._present(torch.arange(self.batch_size[0])).float()[..., None]
         mean = (own * present).sum(1, keepdim=True) / present.sum(1, keepdim=True).clamp(min=1)
         share = present.mean(1, keepdim=True)
-        glob = torch.cat([mean, share], -1).expand(*self.phase.shape, N_OWN + 1)
+        glob = torch.cat([mean, share], -1).expand(*self.phase.shape, self.n_own + 1)
         mask = self._mask.clone()
         forced = ~(self.phase == DECIDE)
         mask[forced] = False

@@ -46,12 +46,20 @@ from pipeline.rl.models import make_networks, mlp
 from pipeline.rl.policy import one_thread
 from pipeline.stages import TRAIN
 from pipeline.traffic.experiment import Traffic
-from pipeline.traffic.traffic_env import AGENTS, N_OWN, N_SLOT, Pool, TrafficEnv, World, obs_size
+from pipeline.traffic.traffic_env import (
+    AGENTS,
+    N_OWN,
+    N_SLOT,
+    Pool,
+    TrafficEnv,
+    World,
+    obs_size,
+    own_size,
+)
 
 log = logging.getLogger(__name__)
 
 OBS_LAYOUT = "traffic_v1"
-PER_SLOT = N_SLOT + N_OWN
 
 
 class TrafficActor(nn.Module):
@@ -63,13 +71,14 @@ class TrafficActor(nn.Module):
     own features and the slots' best approaches gives the hold logit. The base scores
     enter as log-probabilities over the valid slots; the heads start at 0 (go), -2
     (slow) and -2 (hold), so the policy starts as the single-aircraft one, mostly going.
+    ``n_own``: own features per observation (:func:`~pipeline.traffic.traffic_env.own_size`).
     """
 
-    def __init__(self, base: nn.Module, n_max: int, hidden: int):
+    def __init__(self, base: nn.Module, n_max: int, hidden: int, n_own: int = N_OWN):
         super().__init__()
-        self.base, self.n_max = base, n_max
-        self.slot = mlp(PER_SLOT, hidden, 2)
-        self.hold = mlp(N_OWN + N_SLOT - 2, hidden, 1)
+        self.base, self.n_max, self.n_own = base, n_max, n_own
+        self.slot = mlp(N_SLOT + n_own, hidden, 2)
+        self.hold = mlp(n_own + N_SLOT - 2, hidden, 1)
         for head, bias in ((self.slot, [0.0, -2.0]), (self.hold, [-2.0])):
             last = head[-1]
             assert isinstance(last, nn.Linear)
@@ -78,27 +87,28 @@ class TrafficActor(nn.Module):
                 last.bias.copy_(torch.tensor(bias))
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        k = n_slots(obs)                  # any number of slots: the same MLPs on each
-        slots, own = split_obs(obs, k)                                # [..., K, 6], [..., 6]
+        k = n_slots(obs, self.n_own)      # any number of slots: the same MLPs on each
+        slots, own = split_obs(obs, k, self.n_own)                    # [..., K, 6], [..., 6+]
         ratio = slots[..., 0]
         # the single-aircraft scores as log-probabilities over the valid slots (about 0 for
         # the best one), so that holding and slowing are on the same scale and explored
         scores = self.base(ratio).masked_fill(ratio < 0, -30.0)
         route = torch.log_softmax(scores, dim=-1)                      # [..., K]
-        per = torch.cat([slots, own[..., None, :].expand(*own.shape[:-1], k, N_OWN)], -1)
+        per = torch.cat([slots, own[..., None, :].expand(*own.shape[:-1], k, self.n_own)], -1)
         moves = (route[..., None] + self.slot(per)).reshape(*route.shape[:-1], 2 * k)
         best = slots[..., 1:N_SLOT - 1].max(dim=-2).values            # best approaches
         hold = self.hold(torch.cat([own, best], -1))
         return torch.cat([moves, hold], -1)
 
 
-def n_slots(obs: torch.Tensor) -> int:
-    """Slots of a traffic observation (its length is ``N_SLOT * slots + N_OWN``)."""
-    return (obs.shape[-1] - N_OWN) // N_SLOT
+def n_slots(obs: torch.Tensor, n_own: int = N_OWN) -> int:
+    """Slots of a traffic observation (its length is ``N_SLOT * slots + n_own``)."""
+    return (obs.shape[-1] - n_own) // N_SLOT
 
 
-def split_obs(obs: torch.Tensor, n_max: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """``[..., K, N_SLOT]`` per-slot features and ``[..., N_OWN]`` own features."""
+def split_obs(obs: torch.Tensor, n_max: int, n_own: int = N_OWN
+              ) -> tuple[torch.Tensor, torch.Tensor]:
+    """``[..., K, N_SLOT]`` per-slot features and ``[..., n_own]`` own features."""
     k = n_max
     slots = obs[..., :N_SLOT * k].reshape(*obs.shape[:-1], N_SLOT, k).transpose(-1, -2)
     return slots, obs[..., N_SLOT * k:]
@@ -111,15 +121,15 @@ class TrafficCritic(nn.Module):
     (``global_obs``, MAPPO's centralised critic).
     """
 
-    def __init__(self, n_max: int, hidden: int, central: bool = False):
+    def __init__(self, n_max: int, hidden: int, central: bool = False, n_own: int = N_OWN):
         super().__init__()
-        self.n_max, self.central = n_max, central
+        self.n_max, self.central, self.n_own = n_max, central, n_own
         self.embed = mlp(N_SLOT, hidden, hidden)
-        self.head = mlp(hidden + N_OWN + (N_OWN + 1 if central else 0), hidden, 1)
+        self.head = mlp(hidden + n_own + (n_own + 1 if central else 0), hidden, 1)
 
     def forward(self, obs: torch.Tensor, global_obs: torch.Tensor | None = None
                 ) -> torch.Tensor:
-        slots, own = split_obs(obs, n_slots(obs))
+        slots, own = split_obs(obs, n_slots(obs, self.n_own), self.n_own)
         pooled = self.embed(slots).max(dim=-2).values
         parts = [pooled, own]
         if self.central:
@@ -134,27 +144,37 @@ def traffic_networks(signature: dict[str, Any]) -> tuple[TrafficActor, TrafficCr
     n = int(signature["action"]["n"])
     base, _ = make_networks(ModelConfig(**signature["model"]), n)
     block = signature["traffic"]
-    return (TrafficActor(base, n, int(block["hidden"])),
-            TrafficCritic(n, int(block["hidden"]), block["critic"] == "mappo"))
+    n_own = own_size("target" in block)
+    return (TrafficActor(base, n, int(block["hidden"]), n_own),
+            TrafficCritic(n, int(block["hidden"]), block["critic"] == "mappo", n_own))
 
 
 def traffic_signature(base: dict[str, Any], cfg: TrafficConfig, sim: SimulateConfig,
                       hidden: int) -> dict[str, Any]:
     """The base policy's signature plus what the traffic networks and env need."""
     n = int(base["action"]["n"])
-    return {**base, "traffic": {
-        "observation": OBS_LAYOUT, "n_obs": obs_size(n), "n_actions": 2 * n + 1,
+    target = cfg.target.enabled
+    block = {
+        "observation": OBS_LAYOUT, "n_obs": obs_size(n, target), "n_actions": 2 * n + 1,
         "hidden": hidden, "critic": cfg.critic, "hold_s": cfg.hold_s,
         "slow_fraction": cfg.slow_fraction, "horizon_s": list(cfg.horizon_s),
         "runway_lookahead_s": cfg.runway_lookahead_s, "max_taxi_s": cfg.max_taxi_s,
-        "shield": cfg.shield, "separation_m": sim.separation_m}}
+        "shield": cfg.shield, "separation_m": sim.separation_m}
+    if target:  # only then: the signatures of policies without targets stay as they were
+        block["target"] = section_dict(cfg.target)
+    return {**base, "traffic": block}
 
 
 def env_config(block: dict[str, Any]) -> TrafficConfig:
     """The ``traffic`` section a trained policy was trained with (its signature's block)."""
-    return TrafficConfig().model_copy(update={k: block[k] for k in (
+    from pipeline.config import TargetTimeConfig
+
+    cfg = TrafficConfig().model_copy(update={k: block[k] for k in (
         "hold_s", "slow_fraction", "horizon_s", "runway_lookahead_s", "max_taxi_s", "shield")
         if k in block})
+    if "target" in block:
+        cfg = cfg.model_copy(update={"target": TargetTimeConfig(**block["target"])})
+    return cfg
 
 
 # --------------------------------------------------------------------------- training
@@ -182,7 +202,8 @@ def traffic_destinations(traffics: list[Any]) -> np.ndarray:
 def make_pools(world: World, traffics: list[Any], cfg: Config, seed: int) -> list[Pool]:
     stages = cfg.traffic.stages
     n_seg = world.graph.net.n_segments
-    return [Pool.of(tr, n_seg, st.start_delay_mean_s, st.speed_deviation, seed + k)
+    return [Pool.of(tr, n_seg, st.start_delay_mean_s, st.speed_deviation, seed + k,
+                    target=cfg.traffic.target)
             for k, (tr, st) in enumerate(zip(traffics, stages, strict=True))]
 
 
@@ -418,7 +439,7 @@ class TrafficAgent:
                             float(self.signature["observation"].get("power", 1.0)))
         noise = noise or NoiseConfig(start_delay_mean_s=0.0, speed_deviation=0.0)
         pool = Pool.of(part, zones.graph.net.n_segments, noise.start_delay_mean_s,
-                       noise.speed_deviation, noise.seed, samples)
+                       noise.speed_deviation, noise.seed, samples, target=cfg.target)
         trajs, env, seconds = fly(self.actor, world, pool, cfg, np.arange(len(samples)))
         return ([replace(t, sample=np.full(t.n_aircraft, int(s)))
                  for t, s in zip(trajs, samples, strict=True)], seconds,
@@ -498,7 +519,7 @@ def run_train_traffic(store: ArtifactStore, cfg: Config, *, policy_ref: str | No
     pools = make_pools(world, traffics, cfg, cfg.simulate.noise.seed)
     last = t.stages[-1]
     eval_pool = Pool.of(held, graph.net.n_segments, last.start_delay_mean_s,
-                        last.speed_deviation, cfg.simulate.noise.seed + 99)
+                        last.speed_deviation, cfg.simulate.noise.seed + 99, target=t.target)
     hidden = max(16, cfg.model.hidden)
     signature = traffic_signature(sig, t, sim, hidden)
     actor, critic = traffic_networks(signature)
