@@ -84,7 +84,8 @@ Reward (``traffic.reward_*``)
     ``scheduled + unimpeded taxi (World.to_go_s) + slack``; on arrival it loses
     ``target.reward_per_min`` per minute it is early or late beyond
     ``target.tolerance_s`` (truncated: late by at least its unimpeded time to go),
-    and its time at the gate before pushback is not charged.
+    and its time at the gate before pushback is not charged while leaving then
+    would still be early.
 
 Done
     An aircraft terminates on reaching its destination (a departure then
@@ -679,14 +680,21 @@ class TrafficEnv(EnvBase):
         ph = self.phase[rows]
         return (ph == DECIDE) | (ph == MOVE) | (ph == HOLD)
 
-    def _charged(self, rows: torch.Tensor) -> torch.Tensor:
-        """Present, and its time counts: not an aircraft with a target at its gate before
-        pushback (holding there is what the target asks)."""
-        present = self._present(rows)
+    def _charged_s(self, rows: torch.Tensor, t0: torch.Tensor, t1: torch.Tensor
+                   ) -> torch.Tensor:
+        """Seconds ``[R, N]`` of ``[t0, t1]`` (``[R]``) charged to each aircraft: all of
+        it while present, but for an aircraft with a target at its gate before pushback
+        only the part after its last on-time off-block, ``target - unimpeded taxi``
+        (holding there until then is what the target asks; after that, it is delay)."""
+        dt = (t1 - t0)[:, None].expand(len(rows), self.n_agents)
+        charged = torch.where(self._present(rows), dt, torch.zeros_like(dt))
         if self.target_cfg is None:
-            return present
+            return charged
         at_gate = ~self.moved[rows] & (self.role[rows] != ARRIVAL)
-        return present & ~(at_gate & torch.isfinite(self.target[rows]))
+        off_block = self.target[rows] - self._to_go(rows)
+        late_part = (t1[:, None] - torch.maximum(off_block, t0[:, None])).clamp(min=0.0)
+        gate = at_gate & torch.isfinite(off_block)
+        return torch.where(gate, torch.minimum(charged, late_part), charged)
 
     def _to_go(self, rows: torch.Tensor) -> torch.Tensor:
         """Unimpeded seconds ``[R, N]`` from where each aircraft stands (or, moving, the
@@ -730,7 +738,6 @@ class TrafficEnv(EnvBase):
                                    torch.full_like(clock[:, None], INF)).min(dim=1).values
             t_new = torch.minimum(t_new, deadline)
             t_new = torch.where(torch.isfinite(t_new), t_new, clock)
-            ready = self._charged(pending)
             area = self._on_area(pending)
             pair = area[:, :, None] & area[:, None, :] & other
             # positions sampled from the clock to t_new, at most SEP_STEP_S apart: [R, S, N, 2]
@@ -745,7 +752,8 @@ class TrafficEnv(EnvBase):
             new_enc = started.sum(dim=2)
             self.encounters[pending] += new_enc
             dt = (t_new - clock)[:, None]
-            r = -(weight * dt * ready.float()).float() - cfg.reward_loss * new_enc.float()
+            charged = self._charged_s(pending, clock, t_new)
+            r = -(weight * charged).float() - cfg.reward_loss * new_enc.float()
             moving = ph == MOVE
             self.along[pending] = torch.where(moving, self.along[pending] + self.speed[pending]
                                               * dt, self.along[pending])

@@ -54,18 +54,20 @@ def _cfg(enabled: bool = True, **target) -> TrafficConfig:
 
 
 class GateHold(torch.nn.Module):
-    """Go on the best slot; with ``wait``, hold where allowed while there is spare time."""
+    """Go on the best slot; with ``wait``, hold where allowed while the spare time is
+    over ``-late_s`` (0: until it is on time)."""
 
-    def __init__(self, wait: bool):
+    def __init__(self, wait: bool, late_s: float = 0.0):
         super().__init__()
-        self.wait = wait
+        self.wait, self.late_s = wait, late_s
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         slots, own = split_obs(obs, N_MAX, N_OWN_T)
         best = slots[..., 0].argmax(-1)
         out = torch.full((*obs.shape[:-1], 2 * N_MAX + 1), -10.0)
         out.scatter_(-1, (2 * best)[..., None], 0.0)
-        hold = self.wait & (own[..., 2] > 0.5) & (own[..., N_OWN] > 0.5) & (own[..., -1] > 0)
+        spare = own[..., -1] * 600.0
+        hold = self.wait & (own[..., 2] > 0.5) & (own[..., N_OWN] > 0.5) & (spare > -self.late_s)
         out[..., 2 * N_MAX] = torch.where(hold, 5.0, -20.0)
         return out
 
@@ -148,6 +150,18 @@ def test_holding_at_the_gate_meets_the_target_at_no_cost() -> None:
     assert bool(torch.isnan(env_none.target).all())
     assert float(env_none.episode_reward[0, 0]) == pytest.approx(
         float(env_plain.episode_reward[0, 0]), abs=1e-4)
+
+
+def test_holding_at_the_gate_past_the_on_time_off_block_is_delay() -> None:
+    # held 100 s longer than on time: charged those 100 s, and late by them
+    cfg = _cfg()
+    late, env_late, free = _line_flight(cfg, GateHold(wait=True, late_s=100.0))
+    arrival = float(late.arrival_s[0])
+    over = arrival - (10.0 + free + SLACK)
+    assert 100.0 - 1e-6 <= over <= 100.0 + cfg.hold_s + 1e-6
+    _, env_plain, _ = _line_flight(_cfg(enabled=False), _blind())
+    expected = float(env_plain.episode_reward[0, 0]) - over / 60.0 - 2.0 * (over - 60.0) / 60.0
+    assert float(env_late.episode_reward[0, 0]) == pytest.approx(expected, abs=1e-4)
 
 
 def _blind() -> torch.nn.Module:
