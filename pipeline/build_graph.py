@@ -33,7 +33,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 from numpy.typing import NDArray
 
-from pipeline import geo
+from pipeline import geo, spatial
 from pipeline.artifacts import (
     MANIFEST,
     Artifact,
@@ -309,13 +309,9 @@ def _make_nodes(osm: OsmData, ways: _Ways) -> tuple[_Net, NDArray, NDArray]:
 def _merge_duplicates(net: _Net, osm: OsmData, ways: _Ways, vertex_node: NDArray,
                       tagged_node: NDArray, cfg: BuildGraphConfig, counts: dict[str, Any]) -> None:
     """Fold nodes at the same place (and level) into one; tagged nodes win."""
-    from scipy.sparse import coo_matrix  # scipy here only: annotate-segments starts faster
-    from scipy.sparse.csgraph import connected_components
-    from scipy.spatial import cKDTree
-
     counts["repeated_node_entries"] = osm.repeated_nodes
     counts["duplicate_nodes_merged"] = 0
-    pairs = cKDTree(net.xy).query_pairs(cfg.duplicate_tolerance_m, output_type="ndarray")
+    pairs = spatial.close_pairs(net.xy, cfg.duplicate_tolerance_m)
     if len(pairs) == 0:
         return
     level = np.full(len(net.osm_id), -(10**6), dtype=np.int64)
@@ -327,8 +323,7 @@ def _merge_duplicates(net: _Net, osm: OsmData, ways: _Ways, vertex_node: NDArray
         level[pairs[:, 1]] == free)
     pairs = pairs[same]
     n = len(net.osm_id)
-    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
-    n_groups, label = connected_components(graph, directed=False)
+    n_groups, label = spatial.components(n, pairs[:, 0], pairs[:, 1])
     tagged = np.zeros(n, dtype=bool)
     tagged[tagged_node] = True
     order = np.lexsort((net.osm_id, ~tagged))  # tagged first, then smallest id
@@ -393,17 +388,14 @@ def _crossings(net: _Net, osm: OsmData, ways: _Ways, cfg: BuildGraphConfig,
 
 def _crossing_pairs(net: _Net) -> tuple[NDArray, NDArray, NDArray, NDArray]:
     """Edge pairs that cross properly and share no endpoint, with the crossing fractions."""
-    from scipy.spatial import cKDTree
-
     empty = np.zeros(0, np.int64)
     if len(net.ea) < 2:
         return empty, empty, np.zeros(0), np.zeros(0)
     pa_, pb = net.xy[net.ea], net.xy[net.eb]
-    points, edge = geo.densify(pa_, pb, _STEP_M)
-    pairs = cKDTree(points).query_pairs(_STEP_M, output_type="ndarray")
-    e = np.sort(edge[pairs], axis=1)
-    key = np.unique(e[e[:, 0] != e[:, 1]] @ np.array([len(net.ea), 1], dtype=np.int64))
-    e1, e2 = key // len(net.ea), key % len(net.ea)
+    # Every pair that meets has overlapping boxes (the pairs with samples within _STEP_M
+    # of each other, as this was found before, hold the same crossings).
+    pairs = spatial.box_pairs(pa_, pb, 4 * _STEP_M)
+    e1, e2 = pairs[:, 0], pairs[:, 1]
     shared = ((net.ea[e1] == net.ea[e2]) | (net.ea[e1] == net.eb[e2])
               | (net.eb[e1] == net.ea[e2]) | (net.eb[e1] == net.eb[e2]))
     e1, e2 = e1[~shared], e2[~shared]
@@ -436,12 +428,7 @@ def _split_edges(net: _Net, cuts: list[tuple[int, float, int]]) -> None:
 def _components(net: _Net, osm: OsmData, ways: _Ways, cfg: BuildGraphConfig,
                 counts: dict[str, Any], problems: list[str]) -> pd.DataFrame:
     """Label connected components; keep the largest (by nodes) unless ``keep_components=all``."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-
-    n = len(net.osm_id)
-    graph = coo_matrix((np.ones(len(net.ea)), (net.ea, net.eb)), shape=(n, n))
-    _, label = connected_components(graph, directed=False)
+    _, label = spatial.components(len(net.osm_id), net.ea, net.eb)
     edge_comp = label[net.ea]
     comps, edges_per = np.unique(edge_comp, return_counts=True)
     on_net = np.unique(np.concatenate([net.ea, net.eb]))
@@ -496,42 +483,23 @@ class _Snapper:
     """Nearest points on the kept network; cuts are applied to the edges at the end."""
 
     def __init__(self, net: _Net, max_m: float):
-        from scipy.spatial import cKDTree
-
         self.net, self.max_m = net, max_m
         self.on_net = np.zeros(len(net.osm_id), dtype=bool)
         self.on_net[net.ea] = True
         self.on_net[net.eb] = True
         self.a, self.b = net.xy[net.ea], net.xy[net.eb]
-        points, self.sample_edge = geo.densify(self.a, self.b, _STEP_M)
-        self.tree = cKDTree(points)
+        # net.ea < net.eb: the tie rule of spatial.PieceIndex
+        self.index = spatial.PieceIndex(self.a, self.b, net.ea < net.eb, _STEP_M, max_m)
         self.cuts: dict[tuple[int, int], int] = {}
         self.cut_t: dict[int, tuple[int, float]] = {}
 
     def nearest(self, xy: NDArray) -> tuple[NDArray, NDArray, NDArray]:
         """(edge, t, distance in m) of the nearest network point to each row of ``xy``.
 
-        The 16 nearest samples (every ``_STEP_M`` along the edges) give the
-        candidate edges; where they cannot prove the answer exact, every edge
-        with a sample within the nearest distance + ``_STEP_M`` is checked.
+        Exact within ``max_m`` (inf distance beyond it); see
+        :class:`pipeline.spatial.PieceIndex` for the search and its tie rule.
         """
-        xy = np.asarray(xy, dtype=float).reshape(-1, 2)
-        k = min(16, len(self.sample_edge))
-        dist, idx = self.tree.query(xy, k=k)
-        dist, idx = dist.reshape(len(xy), k), idx.reshape(len(xy), k)
-        cand = self.sample_edge[idx]
-        t, d = geo.project_on_segments(xy[:, None, :], self.a[cand], self.b[cand])
-        best = np.argmin(d, axis=1)
-        rows = np.arange(len(xy))
-        edge, t_best, d_best = cand[rows, best], t[rows, best], d[rows, best]
-        unsure = (dist[:, -1] <= d_best + _STEP_M / 2) & (k < len(self.sample_edge))
-        for q in np.flatnonzero(unsure):
-            found = np.unique(self.sample_edge[self.tree.query_ball_point(xy[q],
-                                                                          dist[q, 0] + _STEP_M)])
-            tq, dq = geo.project_on_segments(xy[q], self.a[found], self.b[found])
-            j = int(np.argmin(dq))
-            edge[q], t_best[q], d_best[q] = found[j], tq[j], dq[j]
-        return edge, t_best, d_best
+        return self.index.nearest(xy)
 
     def attach(self, edge: int, t: float, dist: float,
                osm_id: int | None = None) -> tuple[int, float] | None:

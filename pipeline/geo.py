@@ -104,8 +104,10 @@ def project_on_segments(point: NDArray, a_xy: NDArray, b_xy: NDArray) -> tuple[N
     >>> float(t[0]), float(d[0])
     (0.5, 1.0)
     """
-    ab = b_xy - a_xy
-    denom = np.maximum((ab * ab).sum(axis=-1), 1e-18)
-    t = np.clip(((point - a_xy) * ab).sum(axis=-1) / denom, 0.0, 1.0)
-    gap = point - (a_xy + t[..., None] * ab)
-    return t, np.hypot(gap[..., 0], gap[..., 1])
+    # x and y apart: the same sums as over the last axis, without reductions over 2 values
+    px, py = point[..., 0], point[..., 1]
+    ax, ay = a_xy[..., 0], a_xy[..., 1]
+    abx, aby = b_xy[..., 0] - ax, b_xy[..., 1] - ay
+    denom = np.maximum(abx * abx + aby * aby, 1e-18)
+    t = np.clip(((px - ax) * abx + (py - ay) * aby) / denom, 0.0, 1.0)
+    return t, np.hypot(px - (ax + t * abx), py - (ay + t * aby))

@@ -9,6 +9,7 @@ exact colour, which the figure tests count).
 
 from __future__ import annotations
 
+import functools
 import math
 from pathlib import Path
 from typing import Any
@@ -72,14 +73,18 @@ def render_graph(path: str | Path, nodes: pd.DataFrame, lines: list[NDArray],
     points = np.concatenate([*lines, np.c_[lon, lat], pieces]) if len(lon) else pieces
     frame = _Frame(points, size, 1.0 / cos0)
     aeroway = np.asarray(aeroway)
+    # every polyline's pixels in one pass; colours resolved once per style (same pixels as
+    # one ImageDraw call per polyline with the colour's name)
+    bounds = np.cumsum([0, *(len(line) for line in lines)]).tolist()
+    flat = frame.pixels(np.concatenate(lines)).ravel().tolist() if lines else []
     legend: list[tuple[str, Any, str]] = []
     for kind, (colour, width, label) in SEGMENT_STYLE.items():
-        chosen = np.flatnonzero(aeroway == kind)
+        chosen = np.flatnonzero(aeroway == kind).tolist()
         px = math.ceil(width * _PT)  # what anti-aliasing covers: 1 pt takes 2 pixels
+        ink = _rgb(colour)
         for i in chosen:
-            xy = frame.pixels(lines[i])
-            draw.line(xy.ravel().tolist(), fill=colour, width=px, joint="curve")
-        if len(chosen):
+            draw.line(flat[2 * bounds[i]:2 * bounds[i + 1]], fill=ink, width=px, joint="curve")
+        if chosen:
             legend.append(("line", (colour, px), f"{label} ({len(chosen)})"))
     if len(dropped):
         ends = frame.pixels(pieces).reshape(-1, 4)
@@ -92,8 +97,8 @@ def render_graph(path: str | Path, nodes: pd.DataFrame, lines: list[NDArray],
         chosen = kinds == kind
         if chosen.any():
             radius = math.sqrt(area) * _PT / 2
-            for x, y in frame.pixels(np.c_[lon[chosen], lat[chosen]]).tolist():
-                _marker(draw, marker, x, y, radius, colour)
+            _markers(draw, marker, frame.pixels(np.c_[lon[chosen], lat[chosen]]).tolist(),
+                     radius, _rgb(colour))
             legend.append(("marker", (marker, colour, 2 * radius),
                            f"{label} ({int(chosen.sum())})"))
     frame.draw_axes(img, draw, title)
@@ -187,19 +192,25 @@ def _dashed(draw: Any, a: tuple[float, float], b: tuple[float, float], colour: s
         start = end + 3.0
 
 
-def _marker(draw: Any, marker: str, x: float, y: float, r: float, colour: str) -> None:
+def _marker(draw: Any, marker: str, x: float, y: float, r: float, colour: Any) -> None:
     """One node marker: dot, triangle, square or diamond of half-size ``r`` pixels."""
-    if marker == ".":  # a point: matplotlib's "." is half the size of its "o"
-        if r <= 1.0:
-            draw.point((x, y), fill=colour)
-        else:
+    _markers(draw, marker, [[x, y]], r, colour)
+
+
+def _markers(draw: Any, marker: str, xy: list[list[float]], r: float, colour: Any) -> None:
+    """Markers of one style at pixel positions ``xy`` (dots of r <= 1 px in one call)."""
+    if marker == "." and r <= 1.0:  # a point: matplotlib's "." is half the size of its "o"
+        draw.point([(x, y) for x, y in xy], fill=colour)
+        return
+    for x, y in xy:
+        if marker == ".":
             draw.ellipse((x - r / 2, y - r / 2, x + r / 2, y + r / 2), fill=colour)
-    elif marker == "^":
-        draw.polygon([(x, y - r), (x + r, y + r), (x - r, y + r)], fill=colour)
-    elif marker == "s":
-        draw.rectangle((x - r, y - r, x + r, y + r), fill=colour)
-    else:  # "D"
-        draw.polygon([(x, y - r), (x + r, y), (x, y + r), (x - r, y)], fill=colour)
+        elif marker == "^":
+            draw.polygon([(x, y - r), (x + r, y + r), (x - r, y + r)], fill=colour)
+        elif marker == "s":
+            draw.rectangle((x - r, y - r, x + r, y + r), fill=colour)
+        else:  # "D"
+            draw.polygon([(x, y - r), (x + r, y), (x, y + r), (x - r, y)], fill=colour)
 
 
 def _legend(draw: Any, frame: _Frame, entries: list[tuple[str, Any, str]]) -> None:
@@ -225,6 +236,13 @@ def _legend(draw: Any, frame: _Frame, entries: list[tuple[str, Any, str]]) -> No
         draw.text((x0 + swatch + 12, y - 6), text, fill=_INK, font=font)
 
 
+@functools.cache
+def _rgb(colour: str) -> tuple[int, int, int]:
+    """``#rrggbb`` as the RGB tuple Pillow would parse it into."""
+    return int(colour[1:3], 16), int(colour[3:5], 16), int(colour[5:7], 16)
+
+
+@functools.cache
 def _font(points: float) -> Any:
     """Pillow's built-in scalable font at ``points`` (converted to pixels at :data:`DPI`)."""
     from PIL import ImageFont
