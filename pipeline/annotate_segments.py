@@ -7,13 +7,12 @@ Pieces of zero length are skipped for bearings and curvature.
 
 from __future__ import annotations
 
-import json
 import logging
+from json.encoder import encode_basestring_ascii
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 from numpy.typing import NDArray
@@ -23,9 +22,14 @@ from pipeline import geo
 from pipeline.artifacts import Artifact, ArtifactStore, StageResult
 from pipeline.config import AnnotateSegmentsConfig, Config, section_dict
 from pipeline.graph_figure import render_graph
-from pipeline.network import Network
 from pipeline.progress import ProgressCallback, no_progress
 from pipeline.stages import ANNOTATE_SEGMENTS, BUILD_GRAPH
+from pipeline.tables import column_values, value_counts, with_pandas_metadata
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+    from pipeline.network import Network
 
 log = logging.getLogger(__name__)
 
@@ -85,6 +89,11 @@ def annotate(nodes: pd.DataFrame, segments: pa.Table,
     Returns the node table (contract columns) and the segment table (contract
     columns, in contract order).
     """
+    return nodes[NODE_COLUMNS].reset_index(drop=True), annotate_table(segments, cfg)
+
+
+def annotate_table(segments: pa.Table, cfg: AnnotateSegmentsConfig | None = None) -> pa.Table:
+    """The segment table of :func:`annotate` (contract columns, in contract order)."""
     cfg = cfg or AnnotateSegmentsConfig()
     points, offsets = polyline_arrays(segments.column("geometry"))
     measures = segment_measures(points, offsets)
@@ -103,7 +112,7 @@ def annotate(nodes: pd.DataFrame, segments: pa.Table,
                       if name in columns})
     log.info("Annotated %s segments (%.1f km, %s turning)", f"{table.num_rows:,}",
              measures["length_m"].sum() / 1000, f"{int(turning.sum()):,}")
-    return nodes[NODE_COLUMNS].reset_index(drop=True), table
+    return table
 
 
 def run_annotate_segments(store: ArtifactStore, cfg: Config, graph_ref: str = "latest",
@@ -125,67 +134,105 @@ def run_annotate_segments(store: ArtifactStore, cfg: Config, graph_ref: str = "l
     if done is not None:
         return done
     progress("annotate-segments", 0, 3, step="measure")
-    nodes = built.read_table("nodes.parquet")
+    nodes = pq.read_table(built.file("nodes.parquet"))
+    if nodes.column_names != NODE_COLUMNS:
+        nodes = with_pandas_metadata(nodes.select(NODE_COLUMNS))
     segments = pq.read_table(built.file("segments.parquet"))
-    dropped = built.read_table("dropped.parquet")
-    nodes, table = annotate(nodes, segments, cfg.annotate_segments)
+    dropped = pq.read_table(built.file("dropped.parquet"))
+    table = annotate_table(segments, cfg.annotate_segments)
     with writer:
-        writer.write_table("nodes.parquet", nodes)
+        bg.write_arrow(writer, "nodes.parquet", nodes)
         bg.write_arrow(writer, "segments.parquet", table)
         progress("annotate-segments", 1, 3, step="geojson")
         points, offsets = polyline_arrays(table.column("geometry"))
-        lines = np.split(points, offsets[1:-1])
         _write_geojson(writer.path / "graph.geojson", nodes, table, points, offsets)
         progress("annotate-segments", 2, 3, step="figure")
-        render_graph(writer.path / "graph.png", nodes, lines,
+        render_graph(writer.path / "graph.png", nodes, np.split(points, offsets[1:-1]),
                      np.asarray(table.column("aeroway").to_pylist()), dropped,
-                     f"{built.label}: {len(nodes):,} nodes, {table.num_rows:,} segments")
+                     f"{built.label}: {nodes.num_rows:,} nodes, {table.num_rows:,} segments")
         result = store.finish(writer, _summary(built, nodes, table))
     progress("annotate-segments", 3, 3, step="done")
     return result
 
 
-def _summary(built: Artifact, nodes: pd.DataFrame, table: pa.Table) -> dict[str, Any]:
+def _summary(built: Artifact, nodes: pa.Table, table: pa.Table) -> dict[str, Any]:
     length = np.asarray(table.column("length_m"))
-    aeroway = pd.Series(table.column("aeroway").to_pylist())
     return {
-        "nodes": len(nodes), "segments": table.num_rows,
+        "nodes": nodes.num_rows, "segments": table.num_rows,
         "length_km": round(float(length.sum()) / 1000, 3),
         "turning_segments": int(np.sum(np.asarray(table.column("turning")))),
         "loops": int(np.sum(np.asarray(table.column("u")) == np.asarray(table.column("v")))),
-        "kinds": {str(k): int(v) for k, v in nodes["kind"].value_counts().items()},
-        "segment_types": {str(k): int(v) for k, v in aeroway.value_counts().items()},
+        "kinds": value_counts(nodes.column("kind").to_pylist()),
+        "segment_types": value_counts(table.column("aeroway").to_pylist()),
         "components_dropped": built.summary.get("components_dropped", 0),
     }
 
 
-def _write_geojson(path: Path, nodes: pd.DataFrame, table: pa.Table, points: NDArray,
+def _write_geojson(path: Path, nodes: pa.Table, table: pa.Table, points: NDArray,
                    offsets: NDArray) -> None:
-    coords = points.tolist()
+    """One FeatureCollection: a LineString per segment, then a Point per node.
+
+    Written in one pass from the columns, as ``json.dumps(doc, separators=(",", ":"))``
+    writes the same document (``tests/pipeline/test_annotate_segments.py`` holds the two
+    equal): keys in column order, ASCII with escapes, floats by ``repr``, a node's NaN as null.
+    """
+    names = [c for c in table.column_names if c != "geometry"]
+    pieces = _json_points(points)
     bounds = offsets.tolist()
-    props = table.drop_columns(["geometry"]).to_pylist()
-    features = [{"type": "Feature", "properties": p,
-                 "geometry": {"type": "LineString", "coordinates": coords[a:b]}}
-                for p, a, b in zip(props, bounds[:-1], bounds[1:], strict=True)]
-    names = [c for c in nodes.columns if c not in ("lat", "lon")]
-    values = [_json_values(nodes[c]) for c in names]  # column by column: no per-cell boxing
-    for row, lon, lat in zip(zip(*values, strict=True), nodes["lon"].tolist(),
-                             nodes["lat"].tolist(), strict=True):
-        features.append({"type": "Feature", "properties": dict(zip(names, row, strict=True)),
-                         "geometry": {"type": "Point", "coordinates": [lon, lat]}})
-    doc = {"type": "FeatureCollection", "attribution": "© OpenStreetMap contributors",
-           "features": features}
-    path.write_text(json.dumps(doc, separators=(",", ":")), encoding="utf-8")
+    coords = ["[" + ",".join(pieces[a:b]) + "]" for a, b in zip(bounds[:-1], bounds[1:],
+                                                               strict=True)]
+    parts = [_features("LineString", names, [_json_column(table, c, nan=True) for c in names],
+                       coords)]
+    names = [c for c in nodes.column_names if c not in ("lat", "lon")]
+    lonlat = _json_points(np.column_stack([np.asarray(nodes.column("lon"), float),
+                                           np.asarray(nodes.column("lat"), float)]))
+    parts.append(_features("Point", names, [_json_column(nodes, c, nan=False) for c in names],
+                           lonlat))
+    body = ",".join(p for p in parts if p)
+    path.write_text('{"type":"FeatureCollection","attribution":'
+                    + encode_basestring_ascii("© OpenStreetMap contributors")
+                    + ',"features":[' + body + "]}", encoding="utf-8")
 
 
-def _json_values(column: pd.Series) -> list[Any]:
-    """A column's values as Python objects for JSON, missing ones (None, NaN) as None."""
-    missing = column.isna().to_numpy()
-    values = column.tolist()
-    if missing.any():
-        for i in np.flatnonzero(missing).tolist():
-            values[i] = None
-    return values
+def _features(kind: str, names: list[str], values: list[list[str]], coords: list[str]) -> str:
+    """Comma-joined JSON features of one geometry type from JSON-encoded columns."""
+    head = '{"type":"Feature","properties":{'
+    template = head + ",".join(encode_basestring_ascii(n).replace("%", "%%") + ":%s"
+                               for n in names)
+    template += '},"geometry":{"type":"' + kind + '","coordinates":%s}}'
+    return ",".join(template % row for row in zip(*values, coords, strict=True))
+
+
+def _json_points(points: NDArray) -> list[str]:
+    """``[x,y]`` JSON text of each row of a ``(P, 2)`` float array."""
+    flat = list(map(_json_float, points.ravel().tolist()))
+    return ["[" + x + "," + y + "]" for x, y in zip(flat[0::2], flat[1::2], strict=True)]
+
+
+def _json_float(value: float) -> str:
+    if value != value:
+        return "NaN"
+    if value in (float("inf"), float("-inf")):
+        return "Infinity" if value > 0 else "-Infinity"
+    return float.__repr__(value)
+
+
+def _json_column(table: pa.Table, name: str, *, nan: bool) -> list[str]:
+    """One column's values as JSON text, as json.dumps writes them; nulls as null, float
+    NaN as NaN (``nan``) or as null."""
+    kind = table.schema.field(name).type
+    values = table.column(name).to_pylist() if nan else column_values(table, name)
+    if pa.types.is_boolean(kind):
+        encode: Any = {True: "true", False: "false"}.__getitem__
+    elif pa.types.is_integer(kind):
+        encode = int.__repr__
+    elif pa.types.is_floating(kind):
+        encode = _json_float
+    elif pa.types.is_null(kind):
+        return ["null"] * len(values)
+    else:
+        encode = encode_basestring_ascii
+    return ["null" if v is None else encode(v) for v in values]
 
 
 def graph_from_osm(path: str | Path, config: Config | None = None) -> Network:
@@ -195,6 +242,7 @@ def graph_from_osm(path: str | Path, config: Config | None = None) -> Network:
     without an artifact store; the stages write the same tables as artifacts.
     """
     from pipeline.build_graph import build_graph
+    from pipeline.network import Network
     from pipeline.osm_reader import read_osm
 
     config = config or Config()

@@ -25,10 +25,9 @@ import logging
 from collections import defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 from numpy.typing import NDArray
@@ -48,6 +47,10 @@ from pipeline.osm_reader import OsmData, read_osm
 from pipeline.paths import check_input_file
 from pipeline.progress import ProgressCallback, no_progress
 from pipeline.stages import BUILD_GRAPH, FETCH_OSM
+from pipeline.tables import frame_table, value_counts
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 log = logging.getLogger(__name__)
 
@@ -59,13 +62,25 @@ _ON_VERTEX_M = 1.0  # a snap this close to a vertex attaches to the vertex
 
 @dataclass
 class BuiltGraph:
-    """The junction graph before annotation, and what the build counted."""
+    """The junction graph before annotation, and what the build counted.
 
-    nodes: pd.DataFrame
+    The tables are Arrow (as written); ``nodes`` and ``dropped`` give them as pandas
+    frames for callers that want those.
+    """
+
+    node_table: pa.Table
     segments: pa.Table
-    dropped: pd.DataFrame
+    dropped_table: pa.Table
     summary: dict[str, Any]
     problems: list[str] = field(default_factory=list)
+
+    @property
+    def nodes(self) -> pd.DataFrame:
+        return self.node_table.to_pandas()
+
+    @property
+    def dropped(self) -> pd.DataFrame:
+        return self.dropped_table.to_pandas()
 
 
 @dataclass
@@ -151,7 +166,7 @@ def build_graph(osm: OsmData, cfg: BuildGraphConfig | None = None,
     nodes, segments = _contract(net, osm, ways, links, counts)
     progress("build-graph", 5, len(steps), step="done")
     log.info("Built graph with %s junctions and %s segments (%s components, %s dropped)",
-             f"{len(nodes):,}", f"{segments.num_rows:,}", counts["components"],
+             f"{nodes.num_rows:,}", f"{segments.num_rows:,}", counts["components"],
              counts["components_dropped"])
     return BuiltGraph(nodes, segments, dropped, counts, problems)
 
@@ -177,9 +192,9 @@ def run_build_graph(store: ArtifactStore, cfg: Config, source: str | Path,
         return done
     built = build_graph(read_osm(path), cfg.build_graph, progress)
     with writer:
-        writer.write_table("nodes.parquet", built.nodes)
+        write_arrow(writer, "nodes.parquet", built.node_table)
         write_arrow(writer, "segments.parquet", built.segments)
-        writer.write_table("dropped.parquet", built.dropped)
+        write_arrow(writer, "dropped.parquet", built.dropped_table)
         writer.write_json("report.json", {"problems": built.problems, "source": str(path),
                                           "counts": built.summary})
         return store.finish(writer, built.summary)
@@ -426,7 +441,7 @@ def _split_edges(net: _Net, cuts: list[tuple[int, float, int]]) -> None:
 
 
 def _components(net: _Net, osm: OsmData, ways: _Ways, cfg: BuildGraphConfig,
-                counts: dict[str, Any], problems: list[str]) -> pd.DataFrame:
+                counts: dict[str, Any], problems: list[str]) -> pa.Table:
     """Label connected components; keep the largest (by nodes) unless ``keep_components=all``."""
     _, label = spatial.components(len(net.osm_id), net.ea, net.eb)
     edge_comp = label[net.ea]
@@ -439,7 +454,7 @@ def _components(net: _Net, osm: OsmData, ways: _Ways, cfg: BuildGraphConfig,
     rank = np.empty(label.max() + 1, dtype=np.int64)
     rank[comps[order]] = np.arange(len(comps))
     a, b = net.ea[drop], net.eb[drop]
-    dropped = pd.DataFrame({
+    dropped = frame_table({
         "component": rank[edge_comp[drop]], "aeroway": ways.aeroway[net.ew[drop]],
         "way_id": osm.way_id[net.ew[drop]],
         "a_lon": net.lon[a], "a_lat": net.lat[a], "b_lon": net.lon[b], "b_lat": net.lat[b]})
@@ -643,7 +658,7 @@ def _attach_stand_nodes(net: _Net, osm: OsmData, tagged_node: NDArray, snapper: 
 
 
 def _contract(net: _Net, osm: OsmData, ways: _Ways, links: list[_Link],
-              counts: dict[str, Any]) -> tuple[pd.DataFrame, pa.Table]:
+              counts: dict[str, Any]) -> tuple[pa.Table, pa.Table]:
     """Walk degree-2 chains between the nodes that stay; add the stand segments."""
     n_nodes, n_edges = len(net.osm_id), len(net.ea)
     half_node = np.concatenate([net.ea, net.eb])
@@ -679,9 +694,9 @@ def _contract(net: _Net, osm: OsmData, ways: _Ways, links: list[_Link],
     segments = _segment_table(net, chains, seg_aeroway, seg_tags, seg_wayid, seg_oneway)
     segments = segments.append_column("way_forward", pa.array(way_forward, pa.bool_()))
     nodes = _node_table(net, ways, chains, seg_aeroway)
-    counts.update(junctions=len(nodes), segments=segments.num_rows,
+    counts.update(junctions=nodes.num_rows, segments=segments.num_rows,
                   loops=int(sum(c[0] == c[-1] for c in chains)),
-                  kinds={str(k): int(v) for k, v in nodes["kind"].value_counts().items()})
+                  kinds=value_counts(nodes.column("kind").to_pylist()))
     return nodes, segments
 
 
@@ -767,24 +782,23 @@ def geometry_array(lon: NDArray, lat: NDArray, offsets: NDArray) -> pa.ListArray
 
 
 def _node_table(net: _Net, ways: _Ways, chains: list[list[int]],
-                seg_aeroway: list[str]) -> pd.DataFrame:
+                seg_aeroway: list[str]) -> pa.Table:
     ends = np.array([[c[0], c[-1]] for c in chains], dtype=np.int64).reshape(-1, 2)
     rows = np.unique(ends)
     degree = np.bincount(ends.ravel(), minlength=len(net.osm_id))[rows]
     runway_only = np.ones(len(net.osm_id), dtype=bool)
-    for (a, b), aeroway in zip(ends, seg_aeroway, strict=True):
-        if aeroway != "runway":
-            runway_only[a] = runway_only[b] = False
+    runway_only[ends[np.asarray(seg_aeroway) != "runway"].ravel()] = False
     kind = np.where(degree >= 3, "junction", np.where(degree == 1, "dead_end", "type_change"))
     kind = np.where((degree == 1) & runway_only[rows], "runway_end", kind).astype(object)
     columns: dict[str, list[Any]] = {k: [None] * len(rows) for k in
                                      ("ref", "name", "holding_type")}
     snap = np.full(len(rows), np.nan)
     way = np.full(len(rows), -1, dtype=np.int64)
-    position = {int(r): i for i, r in enumerate(rows)}
+    position = np.full(len(net.osm_id), -1)
+    position[rows] = np.arange(len(rows))
     for node, attrs in net.attrs.items():
-        i = position.get(node)
-        if i is None:
+        i = int(position[node])
+        if i < 0:
             continue
         given = attrs.get("kind")
         if given in ("holding_position", "stand", "gate") or (
@@ -794,7 +808,7 @@ def _node_table(net: _Net, ways: _Ways, chains: list[list[int]],
             columns[key][i] = attrs.get(key)
         snap[i] = attrs.get("snap_m", np.nan)
         way[i] = attrs.get("osm_way_id", -1)
-    return pd.DataFrame({
+    return frame_table({
         "node_id": net.osm_id[rows].astype(np.int64), "lat": net.lat[rows],
         "lon": net.lon[rows], "kind": kind.astype(str),
         "ref": columns["ref"], "holding_type": columns["holding_type"],

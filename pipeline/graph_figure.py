@@ -12,11 +12,14 @@ from __future__ import annotations
 import functools
 import math
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
 from numpy.typing import NDArray
+
+if TYPE_CHECKING:
+    import pandas as pd
+    import pyarrow as pa
 
 # Drawing order and style of each segment type: (colour, line width in points, label).
 SEGMENT_STYLE = {
@@ -39,8 +42,8 @@ _INK = "#000000"
 _MARGIN = 0.05  # share of the data range left free on each side
 
 
-def render_graph(path: str | Path, nodes: pd.DataFrame, lines: list[NDArray],
-                 aeroway: NDArray, dropped: pd.DataFrame, title: str) -> Path:
+def render_graph(path: str | Path, nodes: pd.DataFrame | pa.Table, lines: list[NDArray],
+                 aeroway: NDArray, dropped: pd.DataFrame | pa.Table, title: str) -> Path:
     """Draw segments by type, junctions, stands, gates, holding positions, dropped pieces.
 
     Parameters
@@ -48,7 +51,7 @@ def render_graph(path: str | Path, nodes: pd.DataFrame, lines: list[NDArray],
     path
         PNG file to write.
     nodes
-        Graph nodes (``lon``, ``lat``, ``kind``).
+        Graph nodes (``lon``, ``lat``, ``kind``): a pandas frame or an Arrow table.
     lines
         One ``(k, 2)`` array of ``[lon, lat]`` per segment.
     aeroway
@@ -60,7 +63,7 @@ def render_graph(path: str | Path, nodes: pd.DataFrame, lines: list[NDArray],
     """
     from PIL import Image, ImageDraw
 
-    lon, lat = nodes["lon"].to_numpy(float), nodes["lat"].to_numpy(float)
+    lon, lat = np.asarray(nodes["lon"], float), np.asarray(nodes["lat"], float)
     lat0 = float(lat.mean())
     cos0 = math.cos(math.radians(lat0))
     wide = max(float(np.ptp(lon)) * cos0, 1e-6)
@@ -68,7 +71,8 @@ def render_graph(path: str | Path, nodes: pd.DataFrame, lines: list[NDArray],
     size = (12 * DPI, round(height * DPI))
     img = Image.new("RGB", size, "#ffffff")
     draw = ImageDraw.Draw(img)
-    pieces = (dropped[["a_lon", "a_lat", "b_lon", "b_lat"]].to_numpy(float).reshape(-1, 2)
+    pieces = (np.column_stack([np.asarray(dropped[c], float)
+                               for c in ("a_lon", "a_lat", "b_lon", "b_lat")]).reshape(-1, 2)
               if len(dropped) else np.zeros((0, 2)))
     points = np.concatenate([*lines, np.c_[lon, lat], pieces]) if len(lon) else pieces
     frame = _Frame(points, size, 1.0 / cos0)
@@ -92,7 +96,7 @@ def render_graph(path: str | Path, nodes: pd.DataFrame, lines: list[NDArray],
             _dashed(draw, (x0, y0), (x1, y1), DROPPED_COLOUR, max(1, round(1.2 * _PT)))
         legend.append(("dash", (DROPPED_COLOUR, 2),
                        f"dropped components ({len(dropped)} edges)"))
-    kinds = nodes["kind"].to_numpy()
+    kinds = np.asarray(nodes["kind"])
     for kind, (marker, colour, area, label) in NODE_STYLE.items():
         chosen = kinds == kind
         if chosen.any():
