@@ -8,6 +8,7 @@ Pieces of zero length are skipped for bearings and curvature.
 from __future__ import annotations
 
 import logging
+import shutil
 from json.encoder import encode_basestring_ascii
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -24,7 +25,7 @@ from pipeline.config import AnnotateSegmentsConfig, Config, section_dict
 from pipeline.graph_figure import render_graph
 from pipeline.progress import ProgressCallback, no_progress
 from pipeline.stages import ANNOTATE_SEGMENTS, BUILD_GRAPH
-from pipeline.tables import column_values, value_counts, with_pandas_metadata
+from pipeline.tables import value_counts, with_pandas_metadata
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -135,13 +136,16 @@ def run_annotate_segments(store: ArtifactStore, cfg: Config, graph_ref: str = "l
         return done
     progress("annotate-segments", 0, 3, step="measure")
     nodes = pq.read_table(built.file("nodes.parquet"))
-    if nodes.column_names != NODE_COLUMNS:
-        nodes = with_pandas_metadata(nodes.select(NODE_COLUMNS))
     segments = pq.read_table(built.file("segments.parquet"))
     dropped = pq.read_table(built.file("dropped.parquet"))
     table = annotate_table(segments, cfg.annotate_segments)
     with writer:
-        bg.write_arrow(writer, "nodes.parquet", nodes)
+        if nodes.column_names == NODE_COLUMNS:  # the node table passes through as it is
+            shutil.copyfile(built.file("nodes.parquet"), writer.path / "nodes.parquet")
+            writer.record_rows("nodes.parquet", nodes.num_rows)
+        else:
+            nodes = with_pandas_metadata(nodes.select(NODE_COLUMNS))
+            bg.write_arrow(writer, "nodes.parquet", nodes)
         bg.write_arrow(writer, "segments.parquet", table)
         progress("annotate-segments", 1, 3, step="geojson")
         points, offsets = polyline_arrays(table.column("geometry"))
@@ -189,9 +193,9 @@ def _write_geojson(path: Path, nodes: pa.Table, table: pa.Table, points: NDArray
     parts.append(_features("Point", names, [_json_column(nodes, c, nan=False) for c in names],
                            lonlat))
     body = ",".join(p for p in parts if p)
-    path.write_text('{"type":"FeatureCollection","attribution":'
-                    + encode_basestring_ascii("© OpenStreetMap contributors")
-                    + ',"features":[' + body + "]}", encoding="utf-8")
+    path.write_bytes(('{"type":"FeatureCollection","attribution":'
+                      + encode_basestring_ascii("© OpenStreetMap contributors")
+                      + ',"features":[' + body + "]}").encode("ascii"))
 
 
 def _features(kind: str, names: list[str], values: list[list[str]], coords: list[str]) -> str:
@@ -205,8 +209,19 @@ def _features(kind: str, names: list[str], values: list[list[str]], coords: list
 
 def _json_points(points: NDArray) -> list[str]:
     """``[x,y]`` JSON text of each row of a ``(P, 2)`` float array."""
-    flat = list(map(_json_float, points.ravel().tolist()))
+    flat = _json_floats(points.ravel())
     return ["[" + x + "," + y + "]" for x, y in zip(flat[0::2], flat[1::2], strict=True)]
+
+
+def _json_floats(values: NDArray, null: NDArray | None = None) -> list[str]:
+    """JSON text of floats: ``repr``, NaN and Infinity as json.dumps writes them, and
+    ``null`` where the mask ``null`` is set."""
+    if np.isfinite(values).all() and (null is None or not null.any()):
+        return list(map(float.__repr__, values.tolist()))
+    text = [_json_float(v) for v in values.tolist()]
+    for i in np.flatnonzero(null if null is not None else []).tolist():
+        text[i] = "null"
+    return text
 
 
 def _json_float(value: float) -> str:
@@ -220,16 +235,18 @@ def _json_float(value: float) -> str:
 def _json_column(table: pa.Table, name: str, *, nan: bool) -> list[str]:
     """One column's values as JSON text, as json.dumps writes them; nulls as null, float
     NaN as NaN (``nan``) or as null."""
-    kind = table.schema.field(name).type
-    values = table.column(name).to_pylist() if nan else column_values(table, name)
-    if pa.types.is_boolean(kind):
+    column = table.column(name)
+    if pa.types.is_floating(column.type):
+        values = column.to_numpy()  # nulls come out as NaN
+        null = np.asarray(column.is_null()) if nan else np.isnan(values)
+        return _json_floats(values, null)
+    if pa.types.is_null(column.type):
+        return ["null"] * len(column)
+    values = column.to_pylist()
+    if pa.types.is_boolean(column.type):
         encode: Any = {True: "true", False: "false"}.__getitem__
-    elif pa.types.is_integer(kind):
+    elif pa.types.is_integer(column.type):
         encode = int.__repr__
-    elif pa.types.is_floating(kind):
-        encode = _json_float
-    elif pa.types.is_null(kind):
-        return ["null"] * len(values)
     else:
         encode = encode_basestring_ascii
     return ["null" if v is None else encode(v) for v in values]
@@ -241,11 +258,11 @@ def graph_from_osm(path: str | Path, config: Config | None = None) -> Network:
     For benchmarks and tests that need a real airport's :class:`~pipeline.network.Network`
     without an artifact store; the stages write the same tables as artifacts.
     """
+    from pipeline import network  # pandas: imported here, not at the stage's start
     from pipeline.build_graph import build_graph
-    from pipeline.network import Network
     from pipeline.osm_reader import read_osm
 
     config = config or Config()
     built = build_graph(read_osm(Path(path)), config.build_graph)
     nodes, segments = annotate(built.nodes, built.segments, config.annotate_segments)
-    return Network.from_frames(nodes, segments.to_pandas())
+    return network.Network.from_frames(nodes, segments.to_pandas())

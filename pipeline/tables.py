@@ -77,12 +77,3 @@ def value_counts(values: Iterable[Any]) -> dict[Any, int]:
     counts = Counter(values)
     return dict(sorted(counts.items(), key=lambda item: -item[1]))
 
-
-def column_values(table: pa.Table, name: str) -> list[Any]:
-    """A column as Python values for JSON: nulls and float NaN as None."""
-    column = table.column(name)
-    values = column.to_pylist()
-    if pa.types.is_floating(column.type):
-        values = [None if v is None or v != v else v for v in values]
-    return values
-
