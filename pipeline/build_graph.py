@@ -100,17 +100,30 @@ class _Net:
     attrs: dict[int, dict[str, Any]] = field(default_factory=lambda: defaultdict(dict))
     must_stay: set[int] = field(default_factory=set)
 
+    new: list[tuple[int, NDArray]] = field(default_factory=list)  # made, not yet in arrays
+
     def add_node(self, xy: NDArray, osm_id: int | None = None) -> int:
-        """Append a node at local ``xy``; a synthetic negative id unless one is given."""
+        """A node at local ``xy`` (a synthetic negative id unless one is given): its row.
+
+        The arrays hold it after :meth:`flush`.
+        """
         if osm_id is None:
             osm_id, self.next_id = self.next_id, self.next_id - 1
+        self.new.append((osm_id, xy))
+        return len(self.osm_id) + len(self.new) - 1
+
+    def flush(self) -> None:
+        """Append the nodes :meth:`add_node` made to the node arrays."""
+        if not self.new:
+            return
         k = np.pi / 180.0 * geo.EARTH_RADIUS_M
-        self.osm_id = np.append(self.osm_id, osm_id)
-        self.lat = np.append(self.lat, self.frame_lat + xy[1] / k)
-        self.lon = np.append(self.lon, self.frame_lon
-                             + xy[0] / (k * np.cos(np.radians(self.frame_lat))))
+        xy = np.array([p for _, p in self.new], dtype=float).reshape(-1, 2)
+        self.osm_id = np.concatenate([self.osm_id, [i for i, _ in self.new]]).astype(np.int64)
+        self.lat = np.concatenate([self.lat, self.frame_lat + xy[:, 1] / k])
+        self.lon = np.concatenate([self.lon, self.frame_lon
+                                   + xy[:, 0] / (k * np.cos(np.radians(self.frame_lat)))])
         self.xy = np.vstack([self.xy, xy])
-        return len(self.osm_id) - 1
+        self.new = []
 
 
 @dataclass
@@ -394,6 +407,7 @@ def _crossings(net: _Net, osm: OsmData, ways: _Ways, cfg: BuildGraphConfig,
         cuts = [(int(e), float(t), n) for e, t, n in zip(e1, t1, created, strict=True)]
         cuts += [(int(e), float(t), n) for e, t, n in zip(e2, t2, created, strict=True)]
         _split_edges(net, cuts)
+        net.flush()
         counts["crossings_connected"] = len(created)
     if counts["crossings_without_node"]:
         log.info("Found %d crossings without a shared node (%s)",
@@ -491,6 +505,7 @@ def _attach(net: _Net, osm: OsmData, ways: _Ways, vertex_node: NDArray, tagged_n
     _attach_stand_ways(net, osm, ways, vertex_node, snapper, links, stand_ends, counts)
     _attach_stand_nodes(net, osm, tagged_node, snapper, links, stand_ends, counts)
     snapper.apply()
+    net.flush()
     return links
 
 

@@ -99,7 +99,7 @@ def _read(path: Path) -> OsmData:
     nodes: dict[int, tuple[float, float, dict[str, str]]] = {}
     repeated = 0
     for obj in processor:
-        tags = dict(obj.tags)
+        tags = _tags(obj)
         aeroway = tags.get("aeroway")
         if isinstance(obj, osmium.osm.Node):
             if aeroway not in NODE_AEROWAYS or not obj.location.valid():
@@ -112,9 +112,38 @@ def _read(path: Path) -> OsmData:
             way_ids.append(obj.id)
             way_tags.append(tags)
             before = len(verts)
-            verts.extend((n.ref, n.x, n.y) for n in obj.nodes)
+            _vertices(obj, verts)
             sizes.append(len(verts) - before)
     return _assemble(path, way_ids, way_tags, sizes, verts, nodes, repeated)
+
+
+# pyosmium 4 wraps each C++ object in Python classes whose iterators cost more than the
+# parse itself; where the wrapped object is there (``_pyosmium_data``), tags and way nodes
+# are read from it directly, else (or with _DIRECT off) through the public wrappers.
+_DIRECT = True
+
+
+def _tags(obj: osmium.osm.OSMObject) -> dict[str, str]:
+    """All tags of an object as a dict."""
+    data = getattr(obj, "_pyosmium_data", None) if _DIRECT else None
+    if data is None or not hasattr(data, "tags_next"):
+        return dict(obj.tags)
+    step, it = data.tags_next, data.tags_begin()
+    return dict([step(it) for _ in range(data.tags_size())])
+
+
+def _vertices(way: osmium.osm.Way, out: list[tuple[int, int, int]]) -> None:
+    """Append ``(ref, x, y)`` (fixed-point location) of each node of a way to ``out``."""
+    data = getattr(way, "_pyosmium_data", None) if _DIRECT else None
+    refs = data.nodes() if data is not None and hasattr(data, "nodes") else None
+    if refs is None or not hasattr(refs, "get"):
+        out.extend((n.ref, n.x, n.y) for n in way.nodes)
+        return
+    get = refs.get
+    for i in range(refs.size(data)):
+        node = get(data, i)
+        location = node.location
+        out.append((node.ref, location.x, location.y))
 
 
 def _assemble(path: Path, way_ids: list[int], way_tags: list[dict[str, str]], sizes: list[int],
