@@ -15,7 +15,6 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pyarrow as pa
-import pyarrow.parquet as pq
 from numpy.typing import NDArray
 
 from pipeline import build_graph as bg
@@ -25,7 +24,13 @@ from pipeline.config import AnnotateSegmentsConfig, Config, section_dict
 from pipeline.graph_figure import render_graph
 from pipeline.progress import ProgressCallback, no_progress
 from pipeline.stages import ANNOTATE_SEGMENTS, BUILD_GRAPH
-from pipeline.tables import value_counts, with_pandas_metadata
+from pipeline.tables import (
+    numeric,
+    read_parquet,
+    to_numpy,
+    value_counts,
+    with_pandas_metadata,
+)
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -44,8 +49,8 @@ NODE_COLUMNS = ["node_id", "lat", "lon", "kind", "ref", "holding_type", "name", 
 def polyline_arrays(geometry: pa.ChunkedArray | pa.ListArray) -> tuple[NDArray, NDArray]:
     """Flat ``(P, 2)`` ``[lon, lat]`` points and ``S + 1`` row offsets of a geometry column."""
     column = geometry.combine_chunks() if isinstance(geometry, pa.ChunkedArray) else geometry
-    offsets = column.offsets.to_numpy() - column.offsets[0].as_py()
-    points = column.flatten().flatten().to_numpy(zero_copy_only=False).reshape(-1, 2)
+    offsets = to_numpy(column.offsets) - column.offsets[0].as_py()
+    points = to_numpy(column.flatten().flatten()).reshape(-1, 2)
     return points, offsets
 
 
@@ -104,10 +109,10 @@ def annotate_table(segments: pa.Table, cfg: AnnotateSegmentsConfig | None = None
     aeroway = segments.column("aeroway").to_pylist()
     speed = np.array([speeds.get(a, cfg.taxiway_speed_kt) for a in aeroway], dtype=np.float64)
     columns: dict[str, Any] = {name: segments.column(name) for name in segments.column_names}
-    columns.update({k: pa.array(v) for k, v in measures.items()})
-    columns["speed_limit_kt"] = pa.array(speed)
+    columns.update({k: numeric(v) for k, v in measures.items()})
+    columns["speed_limit_kt"] = numeric(speed)
     turning = measures["curvature_deg"] > cfg.turning_curvature_deg
-    columns["turning"] = pa.array(turning)
+    columns["turning"] = numeric(turning)
     # way_forward (route.oneway overrides) is absent from graphs built before it existed
     table = pa.table({name: columns[name] for name in [*SEGMENT_COLUMNS, "way_forward"]
                       if name in columns})
@@ -135,9 +140,9 @@ def run_annotate_segments(store: ArtifactStore, cfg: Config, graph_ref: str = "l
     if done is not None:
         return done
     progress("annotate-segments", 0, 3, step="measure")
-    nodes = pq.read_table(built.file("nodes.parquet"))
-    segments = pq.read_table(built.file("segments.parquet"))
-    dropped = pq.read_table(built.file("dropped.parquet"))
+    nodes = read_parquet(built.file("nodes.parquet"))
+    segments = read_parquet(built.file("segments.parquet"))
+    dropped = read_parquet(built.file("dropped.parquet"))
     table = annotate_table(segments, cfg.annotate_segments)
     with writer:
         if nodes.column_names == NODE_COLUMNS:  # the node table passes through as it is
@@ -160,12 +165,12 @@ def run_annotate_segments(store: ArtifactStore, cfg: Config, graph_ref: str = "l
 
 
 def _summary(built: Artifact, nodes: pa.Table, table: pa.Table) -> dict[str, Any]:
-    length = np.asarray(table.column("length_m"))
+    length = to_numpy(table.column("length_m"))
     return {
         "nodes": nodes.num_rows, "segments": table.num_rows,
         "length_km": round(float(length.sum()) / 1000, 3),
-        "turning_segments": int(np.sum(np.asarray(table.column("turning")))),
-        "loops": int(np.sum(np.asarray(table.column("u")) == np.asarray(table.column("v")))),
+        "turning_segments": int(np.sum(to_numpy(table.column("turning")))),
+        "loops": int(np.sum(to_numpy(table.column("u")) == to_numpy(table.column("v")))),
         "kinds": value_counts(nodes.column("kind").to_pylist()),
         "segment_types": value_counts(table.column("aeroway").to_pylist()),
         "components_dropped": built.summary.get("components_dropped", 0),
@@ -188,8 +193,8 @@ def _write_geojson(path: Path, nodes: pa.Table, table: pa.Table, points: NDArray
     parts = [_features("LineString", names, [_json_column(table, c, nan=True) for c in names],
                        coords)]
     names = [c for c in nodes.column_names if c not in ("lat", "lon")]
-    lonlat = _json_points(np.column_stack([np.asarray(nodes.column("lon"), float),
-                                           np.asarray(nodes.column("lat"), float)]))
+    lonlat = _json_points(np.column_stack([to_numpy(nodes.column("lon")),
+                                           to_numpy(nodes.column("lat"))]))
     parts.append(_features("Point", names, [_json_column(nodes, c, nan=False) for c in names],
                            lonlat))
     body = ",".join(p for p in parts if p)
@@ -237,8 +242,8 @@ def _json_column(table: pa.Table, name: str, *, nan: bool) -> list[str]:
     NaN as NaN (``nan``) or as null."""
     column = table.column(name)
     if pa.types.is_floating(column.type):
-        values = column.to_numpy()  # nulls come out as NaN
-        null = np.asarray(column.is_null()) if nan else np.isnan(values)
+        values = to_numpy(column)  # nulls come out as NaN
+        null = to_numpy(column.is_null()) if nan else np.isnan(values)
         return _json_floats(values, null)
     if pa.types.is_null(column.type):
         return ["null"] * len(column)

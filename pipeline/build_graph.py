@@ -47,7 +47,7 @@ from pipeline.osm_reader import OsmData, read_osm
 from pipeline.paths import check_input_file
 from pipeline.progress import ProgressCallback, no_progress
 from pipeline.stages import BUILD_GRAPH, FETCH_OSM
-from pipeline.tables import frame_table, value_counts
+from pipeline.tables import frame_table, numeric, strings, value_counts
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -707,7 +707,7 @@ def _contract(net: _Net, osm: OsmData, ways: _Ways, links: list[_Link],
         seg_oneway.append(False)
         way_forward.append(True)
     segments = _segment_table(net, chains, seg_aeroway, seg_tags, seg_wayid, seg_oneway)
-    segments = segments.append_column("way_forward", pa.array(way_forward, pa.bool_()))
+    segments = segments.append_column("way_forward", numeric(np.array(way_forward, bool)))
     nodes = _node_table(net, ways, chains, seg_aeroway)
     counts.update(junctions=nodes.num_rows, segments=segments.num_rows,
                   loops=int(sum(c[0] == c[-1] for c in chains)),
@@ -777,13 +777,13 @@ def _segment_table(net: _Net, chains: list[list[int]], aeroway: list[str],
     starts = offsets[:-1]
     u, v = net.osm_id[flat[starts]], net.osm_id[flat[offsets[1:] - 1]]
     return pa.table({
-        "segment_id": pa.array(np.arange(len(chains), dtype=np.int64)),
-        "u": pa.array(u), "v": pa.array(v),
-        "aeroway": pa.array(aeroway, pa.string()),
-        "ref": pa.array([t.get("ref") for t in tags], pa.string()),
-        "name": pa.array([t.get("name") for t in tags], pa.string()),
-        "oneway": pa.array(oneway, pa.bool_()),
-        "way_id": pa.array(np.asarray(way_id, dtype=np.int64)),
+        "segment_id": numeric(np.arange(len(chains), dtype=np.int64)),
+        "u": numeric(u), "v": numeric(v),
+        "aeroway": strings(aeroway),
+        "ref": strings([t.get("ref") for t in tags]),
+        "name": strings([t.get("name") for t in tags]),
+        "oneway": numeric(np.array(oneway, bool)),
+        "way_id": numeric(np.asarray(way_id, dtype=np.int64)),
         "geometry": geometry_array(net.lon[flat], net.lat[flat], offsets),
     })
 
@@ -791,9 +791,9 @@ def _segment_table(net: _Net, chains: list[list[int]], aeroway: list[str],
 def geometry_array(lon: NDArray, lat: NDArray, offsets: NDArray) -> pa.ListArray:
     """``list<list<double>>`` of ``[lon, lat]`` pairs from flat coordinates and row offsets."""
     pairs = np.column_stack([lon, lat]).ravel()
-    inner = pa.ListArray.from_arrays(pa.array(np.arange(0, len(pairs) + 1, 2, dtype=np.int32)),
-                                     pa.array(pairs, pa.float64()))
-    return pa.ListArray.from_arrays(pa.array(np.asarray(offsets, dtype=np.int32)), inner)
+    inner = pa.ListArray.from_arrays(numeric(np.arange(0, len(pairs) + 1, 2, dtype=np.int32)),
+                                     numeric(pairs.astype(np.float64)))
+    return pa.ListArray.from_arrays(numeric(np.asarray(offsets, dtype=np.int32)), inner)
 
 
 def _node_table(net: _Net, ways: _Ways, chains: list[list[int]],

@@ -63,7 +63,7 @@ def render_graph(path: str | Path, nodes: pd.DataFrame | pa.Table, lines: list[N
     """
     from PIL import Image, ImageDraw
 
-    lon, lat = np.asarray(nodes["lon"], float), np.asarray(nodes["lat"], float)
+    lon, lat = _numbers(nodes, "lon"), _numbers(nodes, "lat")
     lat0 = float(lat.mean())
     cos0 = math.cos(math.radians(lat0))
     wide = max(float(np.ptp(lon)) * cos0, 1e-6)
@@ -71,7 +71,7 @@ def render_graph(path: str | Path, nodes: pd.DataFrame | pa.Table, lines: list[N
     size = (12 * DPI, round(height * DPI))
     img = Image.new("RGB", size, "#ffffff")
     draw = ImageDraw.Draw(img)
-    pieces = (np.column_stack([np.asarray(dropped[c], float)
+    pieces = (np.column_stack([_numbers(dropped, c)
                                for c in ("a_lon", "a_lat", "b_lon", "b_lat")]).reshape(-1, 2)
               if len(dropped) else np.zeros((0, 2)))
     points = np.concatenate([*lines, np.c_[lon, lat], pieces]) if len(lon) else pieces
@@ -96,7 +96,8 @@ def render_graph(path: str | Path, nodes: pd.DataFrame | pa.Table, lines: list[N
             _dashed(draw, (x0, y0), (x1, y1), DROPPED_COLOUR, max(1, round(1.2 * _PT)))
         legend.append(("dash", (DROPPED_COLOUR, 2),
                        f"dropped components ({len(dropped)} edges)"))
-    kinds = np.asarray(nodes["kind"])
+    kinds = np.array(list(nodes["kind"].to_pylist() if hasattr(nodes, "schema")
+                          else nodes["kind"]), dtype=object)
     for kind, (marker, colour, area, label) in NODE_STYLE.items():
         chosen = kinds == kind
         if chosen.any():
@@ -114,6 +115,15 @@ def render_graph(path: str | Path, nodes: pd.DataFrame | pa.Table, lines: list[N
               text, fill="#444444", font=font)
     img.save(path, format="PNG", compress_level=1)
     return Path(path)
+
+
+def _numbers(frame: pd.DataFrame | pa.Table, name: str) -> NDArray:
+    """A float column of a pandas frame or an Arrow table (Arrow's to_numpy imports pandas)."""
+    if hasattr(frame, "schema"):
+        from pipeline.tables import to_numpy
+
+        return to_numpy(frame.column(name)).astype(float)
+    return np.asarray(frame[name], float)
 
 
 class _Frame:

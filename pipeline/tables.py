@@ -21,10 +21,12 @@ import json
 from collections import Counter
 from collections.abc import Iterable, Mapping
 from functools import cache
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pyarrow as pa
+from numpy.typing import NDArray
 
 # Arrow type -> (pandas_type, numpy_type) in the pandas metadata, for the types used here
 _PANDAS_TYPES = {"int64": ("int64", "int64"), "double": ("float64", "float64"),
@@ -43,12 +45,46 @@ def frame_table(columns: Mapping[str, Any]) -> pa.Table:
 
 
 def _column(values: Any) -> pa.Array:
-    if isinstance(values, np.ndarray) and values.dtype.kind in "iufb":
-        return pa.array(values, from_pandas=True)
+    if isinstance(values, np.ndarray) and values.dtype.kind == "f":
+        return numeric(values, null=np.isnan(values))
+    if isinstance(values, np.ndarray) and values.dtype.kind in "iub":
+        return numeric(values)
     values = values.tolist() if isinstance(values, np.ndarray) else list(values)
     if values and all(v is None for v in values):
         return pa.nulls(len(values))
-    return pa.array(values, pa.large_string())
+    return strings(values, large=True)
+
+
+# ``pa.array`` asks pandas whether its argument is a pandas object (importing pandas to
+# know); these two build the same arrays from their buffers.
+_NUMERIC = {np.dtype(np.int64): pa.int64(), np.dtype(np.int32): pa.int32(),
+            np.dtype(np.float64): pa.float64(), np.dtype(np.bool_): pa.bool_()}
+
+
+def numeric(values: Any, null: Any = None) -> pa.Array:
+    """``pa.array`` of a 1-d int64, int32, float64 or bool array; nulls where ``null``."""
+    values = np.ascontiguousarray(values)
+    kind = _NUMERIC[values.dtype]
+    data = np.packbits(values, bitorder="little") if values.dtype == np.bool_ else values
+    validity, count = None, 0
+    if null is not None and (count := int(np.count_nonzero(null))):
+        validity = pa.py_buffer(np.packbits(~np.asarray(null, bool), bitorder="little"))
+    return pa.Array.from_buffers(kind, len(values), [validity, pa.py_buffer(data)],
+                                 null_count=count)
+
+
+def strings(values: list[str | None], *, large: bool = False) -> pa.Array:
+    """``pa.array(values, pa.string())`` (``large_string`` when ``large``)."""
+    encoded = [b"" if v is None else v.encode("utf-8") for v in values]
+    offsets = np.zeros(len(values) + 1, np.int64 if large else np.int32)
+    np.cumsum([len(b) for b in encoded], out=offsets[1:])
+    null = np.array([v is None for v in values], dtype=bool)
+    validity, count = None, int(null.sum())
+    if count:
+        validity = pa.py_buffer(np.packbits(~null, bitorder="little"))
+    return pa.Array.from_buffers(pa.large_string() if large else pa.string(), len(values),
+                                 [validity, pa.py_buffer(offsets),
+                                  pa.py_buffer(b"".join(encoded))], null_count=count)
 
 
 def with_pandas_metadata(table: pa.Table) -> pa.Table:
@@ -77,3 +113,35 @@ def value_counts(values: Iterable[Any]) -> dict[Any, int]:
     counts = Counter(values)
     return dict(sorted(counts.items(), key=lambda item: -item[1]))
 
+
+def read_parquet(path: str | Path) -> pa.Table:
+    """A whole Parquet file as a table (``pq.read_table`` goes through pyarrow.dataset,
+    which imports pandas)."""
+    import pyarrow.parquet as pq
+
+    with pq.ParquetFile(path) as handle:
+        return handle.read()
+
+
+_NUMPY = {pa.int64(): np.int64, pa.int32(): np.int32, pa.float64(): np.float64}
+
+
+def to_numpy(values: pa.Array | pa.ChunkedArray) -> NDArray:
+    """A numeric or bool Arrow column as numpy (float nulls as NaN; ``to_numpy`` imports
+    pandas). Nulls of int and bool columns are refused."""
+    if isinstance(values, pa.ChunkedArray):
+        values = values.combine_chunks() if values.num_chunks != 1 else values.chunk(0)
+    validity, data = values.buffers()[:2]
+    start, n = values.offset, len(values)
+    if values.type == pa.bool_():
+        bits = np.unpackbits(np.frombuffer(data, np.uint8), bitorder="little")
+        out: NDArray = bits[start:start + n].astype(bool)
+    else:
+        dtype = np.dtype(_NUMPY[values.type])
+        out = np.frombuffer(data, dtype, count=n, offset=start * dtype.itemsize)
+    if values.null_count:
+        if out.dtype != np.float64:
+            raise ValueError(f"{values.type} column with nulls has no numpy form here")
+        valid = np.unpackbits(np.frombuffer(validity, np.uint8), bitorder="little")
+        out = np.where(valid[start:start + n].astype(bool), out, np.nan)
+    return out
