@@ -25,6 +25,7 @@ from pipeline.graph_figure import render_graph
 from pipeline.progress import ProgressCallback, no_progress
 from pipeline.stages import ANNOTATE_SEGMENTS, BUILD_GRAPH
 from pipeline.tables import (
+    is_null,
     numeric,
     read_parquet,
     to_numpy,
@@ -49,9 +50,10 @@ NODE_COLUMNS = ["node_id", "lat", "lon", "kind", "ref", "holding_type", "name", 
 def polyline_arrays(geometry: pa.ChunkedArray | pa.ListArray) -> tuple[NDArray, NDArray]:
     """Flat ``(P, 2)`` ``[lon, lat]`` points and ``S + 1`` row offsets of a geometry column."""
     column = geometry.combine_chunks() if isinstance(geometry, pa.ChunkedArray) else geometry
-    offsets = to_numpy(column.offsets) - column.offsets[0].as_py()
-    points = to_numpy(column.flatten().flatten()).reshape(-1, 2)
-    return points, offsets
+    offsets = to_numpy(column.offsets)  # into the points (``flatten`` imports pyarrow.compute)
+    pairs = to_numpy(column.values.offsets)  # into the coordinates, 2 per point
+    flat = to_numpy(column.values.values)[pairs[offsets[0]]:pairs[offsets[-1]]]
+    return flat.reshape(-1, 2), offsets - offsets[0]
 
 
 def segment_measures(points: NDArray, offsets: NDArray) -> dict[str, NDArray]:
@@ -243,7 +245,7 @@ def _json_column(table: pa.Table, name: str, *, nan: bool) -> list[str]:
     column = table.column(name)
     if pa.types.is_floating(column.type):
         values = to_numpy(column)  # nulls come out as NaN
-        null = to_numpy(column.is_null()) if nan else np.isnan(values)
+        null = is_null(column) if nan else np.isnan(values)
         return _json_floats(values, null)
     if pa.types.is_null(column.type):
         return ["null"] * len(column)

@@ -131,7 +131,7 @@ def to_numpy(values: pa.Array | pa.ChunkedArray) -> NDArray:
     pandas). Nulls of int and bool columns are refused."""
     if isinstance(values, pa.ChunkedArray):
         values = values.combine_chunks() if values.num_chunks != 1 else values.chunk(0)
-    validity, data = values.buffers()[:2]
+    data = values.buffers()[1]
     start, n = values.offset, len(values)
     if values.type == pa.bool_():
         bits = np.unpackbits(np.frombuffer(data, np.uint8), bitorder="little")
@@ -142,6 +142,17 @@ def to_numpy(values: pa.Array | pa.ChunkedArray) -> NDArray:
     if values.null_count:
         if out.dtype != np.float64:
             raise ValueError(f"{values.type} column with nulls has no numpy form here")
-        valid = np.unpackbits(np.frombuffer(validity, np.uint8), bitorder="little")
-        out = np.where(valid[start:start + n].astype(bool), out, np.nan)
+        out = np.where(is_null(values), np.nan, out)
     return out
+
+
+def is_null(values: pa.Array | pa.ChunkedArray) -> NDArray[np.bool_]:
+    """Where an Arrow column is null (``Array.is_null`` imports pyarrow.compute)."""
+    if isinstance(values, pa.ChunkedArray):
+        values = values.combine_chunks() if values.num_chunks != 1 else values.chunk(0)
+    if not values.null_count:
+        return np.zeros(len(values), bool)
+    if values.type == pa.null():
+        return np.ones(len(values), bool)
+    bits = np.unpackbits(np.frombuffer(values.buffers()[0], np.uint8), bitorder="little")
+    return ~bits[values.offset:values.offset + len(values)].astype(bool)
