@@ -7,11 +7,14 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
 from pipeline.annotate_segments import (
+    _write_geojson,
     annotate,
+    polyline_arrays,
     run_annotate_segments,
     segment_measures,
 )
@@ -138,3 +141,41 @@ def test_up_to_date_graph_is_skipped_and_stale_graph_refused(tmp_path: Path) -> 
     with pytest.raises(ArtifactError, match="stale"):
         load_network(store, "latest")  # the graph it was made from has been rebuilt
     assert load_network(store, first.id)[1].id == first.id  # named by id: still usable
+
+
+def _geojson_by_json_dumps(nodes: pd.DataFrame, table: pa.Table) -> str:
+    """The GeoJSON as the stage wrote it before it was written from columns (json.dumps)."""
+    points, offsets = polyline_arrays(table.column("geometry"))
+    coords, bounds = points.tolist(), offsets.tolist()
+    features = [{"type": "Feature", "properties": p,
+                 "geometry": {"type": "LineString", "coordinates": coords[a:b]}}
+                for p, a, b in zip(table.drop_columns(["geometry"]).to_pylist(), bounds[:-1],
+                                   bounds[1:], strict=True)]
+    names = [c for c in nodes.columns if c not in ("lat", "lon")]
+    for _, row in nodes.iterrows():
+        props = {c: (None if pd.isna(row[c]) else row[c]) for c in names}
+        props = {c: (v.item() if hasattr(v, "item") else v) for c, v in props.items()}
+        features.append({"type": "Feature", "properties": props,
+                         "geometry": {"type": "Point",
+                                      "coordinates": [float(row["lon"]), float(row["lat"])]}})
+    return json.dumps({"type": "FeatureCollection", "attribution": "© OpenStreetMap contributors",
+                       "features": features}, separators=(",", ":"))
+
+
+def test_geojson_is_what_json_dumps_writes(tmp_path: Path) -> None:
+    opl = CURVE.replace("ref=K", "ref=K%22%,name=Rue%20%de%20%l'été") + """
+        n5 x0.003 y0.000 Taeroway=holding_position,ref=H%25%1
+        w11 Taeroway=taxilane Nn4,n5
+    """
+    built = build(tmp_path, opl)
+    nodes, table = annotate(built.nodes, built.segments)
+    lengths = table.column("length_m").to_numpy().copy()
+    lengths[0] = np.nan  # a NaN in a segment column is written NaN, as json.dumps does
+    table = table.set_column(table.column_names.index("length_m"), "length_m",
+                             pa.array(lengths))
+    node_table = pa.Table.from_pandas(nodes, preserve_index=False)
+    points, offsets = polyline_arrays(table.column("geometry"))
+    _write_geojson(tmp_path / "g.geojson", node_table, table, points, offsets)
+    written = (tmp_path / "g.geojson").read_text(encoding="utf-8")
+    assert written == _geojson_by_json_dumps(nodes, table)
+    assert '"length_m":NaN' in written and '"snap_m":null' in written and "\\u00e9" in written
