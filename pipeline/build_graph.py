@@ -518,6 +518,7 @@ class _Snapper:
         self.on_net[net.ea] = True
         self.on_net[net.eb] = True
         self.a, self.b = net.xy[net.ea], net.xy[net.eb]
+        self.length = np.hypot(*(self.b - self.a).T).tolist()
         # net.ea < net.eb: the tie rule of spatial.PieceIndex
         self.index = spatial.PieceIndex(self.a, self.b, net.ea < net.eb, _STEP_M, max_m)
         self.cuts: dict[tuple[int, int], int] = {}
@@ -537,7 +538,7 @@ class _Snapper:
         if dist > self.max_m:
             return None
         net = self.net
-        length = float(np.hypot(*(self.b[edge] - self.a[edge])))
+        length = self.length[edge]
         if t * length <= _ON_VERTEX_M:
             return int(net.ea[edge]), dist
         if (1 - t) * length <= _ON_VERTEX_M:
@@ -595,11 +596,18 @@ def _attach_stand_ways(net: _Net, osm: OsmData, ways: _Ways, vertex_node: NDArra
                        counts: dict[str, Any]) -> None:
     chains: dict[int, tuple[list[int], float | None]] = {}
     off: list[int] = []
-    for w in np.flatnonzero(ways.stand).tolist():
-        chain = vertex_node[osm.offsets[w]:osm.offsets[w + 1]].tolist()
-        on = np.flatnonzero(snapper.on_net[chain])
-        if len(on):
-            k = int(on[0])
+    stand = np.flatnonzero(ways.stand)
+    # the first vertex of each stand way that is on the network (-1: none is)
+    on_rows = np.flatnonzero(snapper.on_net[np.maximum(vertex_node, 0)] & (vertex_node >= 0))
+    at = np.searchsorted(on_rows, osm.offsets[stand])
+    hit = on_rows[np.minimum(at, len(on_rows) - 1)] if len(on_rows) else at
+    first_on = np.where((at < len(on_rows)) & (hit < osm.offsets[stand + 1]),
+                        hit - osm.offsets[stand], -1)
+    vertices = vertex_node.tolist()
+    for w, k, lo, hi in zip(stand.tolist(), first_on.tolist(), osm.offsets[stand].tolist(),
+                            osm.offsets[stand + 1].tolist(), strict=True):
+        chain = vertices[lo:hi]
+        if k >= 0:
             chains[w] = (chain[k:] if k <= len(chain) - 1 - k else chain[k::-1], 0.0)
         else:
             chains[w] = (chain, None)
