@@ -21,7 +21,7 @@ from pipeline import build_graph as bg
 from pipeline import geo
 from pipeline.artifacts import Artifact, ArtifactStore, StageResult
 from pipeline.config import AnnotateSegmentsConfig, Config, section_dict
-from pipeline.graph_figure import render_graph
+from pipeline.graph_figure import render_polylines
 from pipeline.progress import ProgressCallback, no_progress
 from pipeline.stages import ANNOTATE_SEGMENTS, BUILD_GRAPH
 from pipeline.tables import (
@@ -158,9 +158,9 @@ def run_annotate_segments(store: ArtifactStore, cfg: Config, graph_ref: str = "l
         points, offsets = polyline_arrays(table.column("geometry"))
         _write_geojson(writer.path / "graph.geojson", nodes, table, points, offsets)
         progress("annotate-segments", 2, 3, step="figure")
-        render_graph(writer.path / "graph.png", nodes, np.split(points, offsets[1:-1]),
-                     np.asarray(table.column("aeroway").to_pylist()), dropped,
-                     f"{built.label}: {nodes.num_rows:,} nodes, {table.num_rows:,} segments")
+        render_polylines(writer.path / "graph.png", nodes, points, offsets,
+                         np.asarray(table.column("aeroway").to_pylist()), dropped,
+                         f"{built.label}: {nodes.num_rows:,} nodes, {table.num_rows:,} segments")
         result = store.finish(writer, _summary(built, nodes, table))
     progress("annotate-segments", 3, 3, step="done")
     return result

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import functools
 import math
+import struct
+import zlib
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -61,6 +63,16 @@ def render_graph(path: str | Path, nodes: pd.DataFrame | pa.Table, lines: list[N
     title
         Figure title.
     """
+    offsets = np.cumsum([0, *(len(line) for line in lines)])
+    points = np.concatenate(lines) if lines else np.zeros((0, 2))
+    return render_polylines(path, nodes, points, offsets, aeroway, dropped, title)
+
+
+def render_polylines(path: str | Path, nodes: pd.DataFrame | pa.Table, points: NDArray,
+                     offsets: NDArray, aeroway: NDArray, dropped: pd.DataFrame | pa.Table,
+                     title: str) -> Path:
+    """:func:`render_graph` with the segments as flat ``(P, 2)`` points and ``S + 1`` offsets
+    (segment ``i`` is ``points[offsets[i]:offsets[i + 1]]``)."""
     from PIL import Image, ImageDraw
 
     lon, lat = _numbers(nodes, "lon"), _numbers(nodes, "lat")
@@ -74,13 +86,13 @@ def render_graph(path: str | Path, nodes: pd.DataFrame | pa.Table, lines: list[N
     pieces = (np.column_stack([_numbers(dropped, c)
                                for c in ("a_lon", "a_lat", "b_lon", "b_lat")]).reshape(-1, 2)
               if len(dropped) else np.zeros((0, 2)))
-    points = np.concatenate([*lines, np.c_[lon, lat], pieces]) if len(lon) else pieces
-    frame = _Frame(points, size, 1.0 / cos0)
+    frame = _Frame(np.concatenate([points, np.c_[lon, lat], pieces]) if len(lon) else pieces,
+                   size, 1.0 / cos0)
     aeroway = np.asarray(aeroway)
     # every polyline's pixels in one pass; colours resolved once per style (same pixels as
     # one ImageDraw call per polyline with the colour's name)
-    bounds = np.cumsum([0, *(len(line) for line in lines)]).tolist()
-    flat = frame.pixels(np.concatenate(lines)).ravel().tolist() if lines else []
+    bounds = np.asarray(offsets).tolist()
+    flat = frame.pixels(points).ravel().tolist()
     legend: list[tuple[str, Any, str]] = []
     for kind, (colour, width, label) in SEGMENT_STYLE.items():
         chosen = np.flatnonzero(aeroway == kind).tolist()
@@ -113,8 +125,27 @@ def render_graph(path: str | Path, nodes: pd.DataFrame | pa.Table, lines: list[N
     box = draw.textbbox((0, 0), text, font=font)
     draw.text((frame.right - 6 - (box[2] - box[0]), frame.bottom - 6 - (box[3] - box[1])),
               text, fill="#444444", font=font)
-    img.save(path, format="PNG", compress_level=1)
+    _write_png(Path(path), img)
     return Path(path)
+
+
+def _write_png(path: Path, img: Any) -> None:
+    """An RGB image as PNG: one IDAT, rows unfiltered, zlib level 1.
+
+    The pixels Pillow's own encoder would store, written in a third of its time (it
+    tries every row filter; on a map that is mostly white they gain little).
+    """
+    width, height = img.size
+    rows = np.frombuffer(img.tobytes(), np.uint8).reshape(height, 3 * width)
+    raw = np.hstack([np.zeros((height, 1), np.uint8), rows]).tobytes()  # filter 0 per row
+
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        return (struct.pack(">I", len(data)) + kind + data
+                + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF))
+
+    header = struct.pack(">IIBBBBB", width, height, 8, 2, 0, 0, 0)  # 8-bit RGB
+    path.write_bytes(b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", header)
+                     + chunk(b"IDAT", zlib.compress(raw, 1)) + chunk(b"IEND", b""))
 
 
 def _numbers(frame: pd.DataFrame | pa.Table, name: str) -> NDArray:
