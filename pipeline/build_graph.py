@@ -214,8 +214,12 @@ def run_build_graph(store: ArtifactStore, cfg: Config, source: str | Path,
 
 
 def write_arrow(writer: ArtifactWriter, name: str, table: pa.Table) -> None:
-    """Write an Arrow table as Parquet into an artifact writer (keeps nested list types)."""
-    pq.write_table(table, writer.path / name)
+    """Write an Arrow table as Parquet into an artifact writer (keeps nested list types).
+
+    The encoder's buffers come from the system allocator: with pyarrow's default
+    (mimalloc) each new file's buffers cost fresh pages, about twice the encoding itself.
+    """
+    pq.write_table(table, writer.path / name, memory_pool=pa.system_memory_pool())
     writer.record_rows(name, table.num_rows)
 
 
