@@ -19,6 +19,13 @@ Whole commands (``--whole``, default EGCC): the two CLI commands, each a new
 Python process (``build-graph FILE`` then ``annotate-segments``), against a
 whole-process pyosmium read of the file (start-up, ``import osmium``, one pass),
 best of ``--repeat``, CPU seconds of the child processes. Target: within 8x.
+The children run as a user's commands do after their first run, with the project's
+bytecode cached: ``PYTHONDONTWRITEBYTECODE`` (set in some shells) is dropped for them
+and the cache goes to a temporary ``PYTHONPYCACHEPREFIX``, filled by one warm-up run
+(installed packages come with their bytecode; compiling the project's ~30 modules on
+every start would add about 0.04 s a command). What remains is printed beside the
+ratio: the start-up alone (``import cli.main``; ``import numpy, pyarrow.parquet,
+osmium``), best of ``--repeat`` as well.
 """
 
 from __future__ import annotations
@@ -74,19 +81,27 @@ def child_cpu(args: list[str], env: dict[str, str]) -> float:
 
 
 def whole_commands(path: Path, repeat: int) -> dict[str, float]:
-    """Best CPU seconds of the two CLI commands (new processes) and of a bare read process."""
+    """Best CPU seconds of the two CLI commands (new processes), of a bare read process and
+    of the start-up imports alone."""
     run = [sys.executable, "-c", "from cli.main import main; main()", "-q"]
-    best = {"bare": float("inf"), "build-graph": float("inf"), "annotate-segments": float("inf")}
+    commands = {
+        "bare": [sys.executable, "-c", BARE_SCRIPT, str(path)],
+        "build-graph": [*run, "build-graph", str(path), "--force"],
+        "annotate-segments": [*run, "annotate-segments", "--force"],
+        "import cli": [sys.executable, "-c", "import cli.main"],
+        "import libraries": [sys.executable, "-c", "import numpy, pyarrow.parquet, osmium"],
+    }
+    best = dict.fromkeys(commands, float("inf"))
     with tempfile.TemporaryDirectory() as tmp:
         env = {**os.environ, "AIRGROUND_ARTIFACTS": tmp,
+               "PYTHONPYCACHEPREFIX": str(Path(tmp) / "pycache"),
                "PYTHONPATH": os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")])}
+        env.pop("PYTHONDONTWRITEBYTECODE", None)
+        for args in commands.values():  # warm-up: bytecode cache, file cache
+            child_cpu(args, env)
         for _ in range(repeat):
-            best["bare"] = min(best["bare"], child_cpu([sys.executable, "-c", BARE_SCRIPT,
-                                                        str(path)], env))
-            best["build-graph"] = min(best["build-graph"], child_cpu(
-                [*run, "build-graph", str(path), "--force"], env))
-            best["annotate-segments"] = min(best["annotate-segments"], child_cpu(
-                [*run, "annotate-segments", "--force"], env))
+            for key, args in commands.items():
+                best[key] = min(best[key], child_cpu(args, env))
     return best
 
 
@@ -156,10 +171,15 @@ def main() -> None:
               f"annotate-segments {best['annotate-segments']:.3f} = {both:.3f} CPU-s; "
               f"whole-process pyosmium read {best['bare']:.3f} CPU-s; ratio "
               f"{both / best['bare']:.1f} (target <= 8)")
-        note = (f" Whole commands at {args.whole} (new processes, CPU s, best of "
-                f"{args.repeat}): build-graph {best['build-graph']:.2f} + annotate-segments "
-                f"{best['annotate-segments']:.2f} = {both:.2f}, a whole-process pyosmium read "
-                f"{best['bare']:.2f}: {both / best['bare']:.1f}x (target 8x).")
+        print(f"start-up alone: import cli.main {best['import cli']:.3f}, import numpy, "
+              f"pyarrow.parquet, osmium {best['import libraries']:.3f} CPU-s")
+        note = (f" Whole commands at {args.whole} (new processes, bytecode cached, CPU s, "
+                f"best of {args.repeat}): build-graph {best['build-graph']:.2f} + "
+                f"annotate-segments {best['annotate-segments']:.2f} = {both:.2f}, a "
+                f"whole-process pyosmium read {best['bare']:.2f}: {both / best['bare']:.1f}x "
+                f"(target 8x); of each command, start-up alone: `import cli.main` "
+                f"{best['import cli']:.2f}, `import numpy, pyarrow.parquet, osmium` "
+                f"{best['import libraries']:.2f}.")
     publish(args, "build_graph", rows, list(rows[0]) if rows else [],
             stable=("airport", "MB", "nodes", "segments"),
             note=f"Best of {args.repeat} runs after a warm-up; load average "

@@ -43,7 +43,6 @@ from pipeline.artifacts import (
 )
 from pipeline.config import BuildGraphConfig, Config, section_dict
 from pipeline.errors import ArtifactError, InputDataError
-from pipeline.osm_reader import OsmData, read_osm
 from pipeline.paths import check_input_file
 from pipeline.progress import ProgressCallback, no_progress
 from pipeline.stages import BUILD_GRAPH, FETCH_OSM
@@ -51,6 +50,8 @@ from pipeline.tables import frame_table, numeric, strings, value_counts
 
 if TYPE_CHECKING:
     import pandas as pd
+
+    from pipeline.osm_reader import OsmData
 
 log = logging.getLogger(__name__)
 
@@ -198,6 +199,8 @@ def run_build_graph(store: ArtifactStore, cfg: Config, source: str | Path,
     InputDataError
         The extract cannot make a graph (see :func:`build_graph`).
     """
+    from pipeline.osm_reader import read_osm  # osmium: only here (annotate-segments needs none)
+
     path, label, inputs, extra = _resolve_source(store, source)
     writer, done = store.begin(BUILD_GRAPH, label, config=section_dict(cfg.build_graph),
                                inputs=inputs, extra_inputs=extra, force=force)
