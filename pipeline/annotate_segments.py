@@ -222,12 +222,25 @@ def _json_points(points: NDArray) -> list[str]:
 
 def _json_floats(values: NDArray, null: NDArray | None = None) -> list[str]:
     """JSON text of floats: ``repr``, NaN and Infinity as json.dumps writes them, and
-    ``null`` where the mask ``null`` is set."""
-    if np.isfinite(values).all() and (null is None or not null.any()):
-        return list(map(float.__repr__, values.tolist()))
-    text = [_json_float(v) for v in values.tolist()]
-    for i in np.flatnonzero(null if null is not None else []).tolist():
-        text[i] = "null"
+    ``null`` where the mask ``null`` is set.
+
+    Each distinct value is formatted once (segment ends repeat their nodes' coordinates:
+    half the coordinates of a graph are repeats); -0.0, which equals 0.0 but prints
+    apart, is formatted value by value.
+    """
+    values = np.asarray(values, dtype=float)
+    if np.any((values == 0) & np.signbit(values)):
+        text = [_json_float(v) for v in values.tolist()]
+    else:
+        distinct, inverse = np.unique(values, return_inverse=True)
+        if np.isfinite(distinct).all():
+            formatted = list(map(float.__repr__, distinct.tolist()))
+        else:
+            formatted = [_json_float(v) for v in distinct.tolist()]
+        text = np.array(formatted, dtype=object)[inverse.ravel()].tolist()
+    if null is not None:
+        for i in np.flatnonzero(null).tolist():
+            text[i] = "null"
     return text
 
 
