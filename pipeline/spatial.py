@@ -145,12 +145,19 @@ class PieceIndex:
         self._grids: dict[float, tuple[NDArray, NDArray]] = {}
 
     def _grid(self, size: float) -> tuple[NDArray, NDArray]:
-        """Sorted ``(cell key, piece)`` of the samples on a grid of ``size`` metres."""
+        """``(cell key, piece)`` of the samples on a grid of ``size`` metres, by key.
+
+        A piece's next sample mostly falls in the same cell: only the samples that enter
+        a new cell are kept (a piece that comes back to a cell is listed twice: harmless).
+        """
         if size not in self._grids:
             cell = np.floor((self.samples - self.origin) / size).astype(np.int64) + 1
-            key = np.unique((cell[:, 0] * _WIDE + cell[:, 1]) * (len(self.a) + 1)
-                            + self.sample_piece)
-            self._grids[size] = (key // (len(self.a) + 1), key % (len(self.a) + 1))
+            key = cell[:, 0] * _WIDE + cell[:, 1]
+            enter = np.r_[True, (key[1:] != key[:-1])
+                          | (self.sample_piece[1:] != self.sample_piece[:-1])]
+            key, piece = key[enter], self.sample_piece[enter]
+            order = np.argsort(key, kind="stable")
+            self._grids[size] = (key[order], piece[order])
         return self._grids[size]
 
     def nearest(self, xy: NDArray) -> tuple[NDArray, NDArray, NDArray]:
