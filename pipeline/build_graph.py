@@ -699,21 +699,22 @@ def _contract(net: _Net, osm: OsmData, ways: _Ways, links: list[_Link],
     degree = np.diff(start)
     keeper = _keepers(net, ways, degree, start, inc_edge)
     chains, chain_edges = _walk(net, keeper, start, inc_edge)
-    seg_way = [int(net.ew[e[0]]) for e in chain_edges]
+    first_edge = np.array([e[0] for e in chain_edges], dtype=np.int64)
+    way = net.ew[first_edge]
     # Oneway segments run in the way's direction (reversed for oneway=-1); way_forward
     # records whether u -> v is the direction the (first) OSM way is drawn in.
-    way_forward = []
-    for i, (chain, edges) in enumerate(zip(chains, chain_edges, strict=True)):
-        sign = ways.oneway[seg_way[i]]
-        forward = int(net.ea[edges[0]]) == chain[0] and int(net.eb[edges[0]]) == chain[1]
-        if sign and forward != (sign > 0):
-            chains[i] = chain[::-1]
-            forward = not forward
-        way_forward.append(forward)
-    seg_aeroway = [str(ways.aeroway[w]) for w in seg_way]
+    ends = np.array([c[:2] for c in chains], dtype=np.int64).reshape(-1, 2)
+    forward = (net.ea[first_edge] == ends[:, 0]) & (net.eb[first_edge] == ends[:, 1])
+    sign = ways.oneway[way]
+    turn = (sign != 0) & (forward != (sign > 0))
+    for i in np.flatnonzero(turn).tolist():
+        chains[i] = chains[i][::-1]
+    way_forward = (forward ^ turn).tolist()
+    seg_way = way.tolist()
+    seg_aeroway = ways.aeroway[way].tolist()
     seg_tags = [osm.way_tags[w] for w in seg_way]
-    seg_wayid = [int(osm.way_id[w]) for w in seg_way]
-    seg_oneway = [bool(ways.oneway[w]) for w in seg_way]
+    seg_wayid = osm.way_id[way].tolist()
+    seg_oneway = (sign != 0).tolist()
     for link in links:
         chains.append(link.chain)
         seg_aeroway.append(link.aeroway)
