@@ -95,7 +95,7 @@ def _read(path: Path) -> OsmData:
     way_ids: list[int] = []
     way_tags: list[dict[str, str]] = []
     sizes: list[int] = []
-    verts: list[tuple[int, int, int]] = []
+    verts: list[int] = []  # ref, x, y of each way vertex
     nodes: dict[int, tuple[float, float, dict[str, str]]] = {}
     repeated = 0
     for obj in processor:
@@ -113,7 +113,7 @@ def _read(path: Path) -> OsmData:
             way_tags.append(tags)
             before = len(verts)
             _vertices(obj, verts)
-            sizes.append(len(verts) - before)
+            sizes.append((len(verts) - before) // 3)
     return _assemble(path, way_ids, way_tags, sizes, verts, nodes, repeated)
 
 
@@ -132,24 +132,27 @@ def _tags(obj: osmium.osm.OSMObject) -> dict[str, str]:
     return dict([step(it) for _ in range(data.tags_size())])
 
 
-def _vertices(way: osmium.osm.Way, out: list[tuple[int, int, int]]) -> None:
-    """Append ``(ref, x, y)`` (fixed-point location) of each node of a way to ``out``."""
+def _vertices(way: osmium.osm.Way, out: list[int]) -> None:
+    """Append ref, x, y (fixed-point location) of each node of a way to ``out``."""
     data = getattr(way, "_pyosmium_data", None) if _DIRECT else None
     refs = data.nodes() if data is not None and hasattr(data, "nodes") else None
     if refs is None or not hasattr(refs, "get"):
-        out.extend((n.ref, n.x, n.y) for n in way.nodes)
+        for n in way.nodes:
+            out.extend((n.ref, n.x, n.y))
         return
-    get = refs.get
+    get, append = refs.get, out.append
     for i in range(refs.size(data)):
         node = get(data, i)
         location = node.location
-        out.append((node.ref, location.x, location.y))
+        append(node.ref)
+        append(location.x)
+        append(location.y)
 
 
 def _assemble(path: Path, way_ids: list[int], way_tags: list[dict[str, str]], sizes: list[int],
-              verts: list[tuple[int, int, int]],
+              verts: list[int],
               nodes: dict[int, tuple[float, float, dict[str, str]]], repeated: int) -> OsmData:
-    flat = np.asarray(verts, dtype=np.int64).reshape(-1, 3)
+    flat = np.array(verts, dtype=np.int64).reshape(-1, 3)
     missing = flat[:, 1] == _UNDEFINED
     lon = np.where(missing, np.nan, flat[:, 1] / 1e7)
     lat = np.where(missing, np.nan, flat[:, 2] / 1e7)
