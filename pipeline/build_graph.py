@@ -46,7 +46,7 @@ from pipeline.errors import ArtifactError, InputDataError
 from pipeline.paths import check_input_file
 from pipeline.progress import ProgressCallback, no_progress
 from pipeline.stages import BUILD_GRAPH, FETCH_OSM
-from pipeline.tables import frame_table, numeric, strings, value_counts
+from pipeline.tables import frame_table, numeric, strings, system_pool, value_counts
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -217,12 +217,9 @@ def run_build_graph(store: ArtifactStore, cfg: Config, source: str | Path,
 
 
 def write_arrow(writer: ArtifactWriter, name: str, table: pa.Table) -> None:
-    """Write an Arrow table as Parquet into an artifact writer (keeps nested list types).
-
-    The encoder's buffers come from the system allocator: with pyarrow's default
-    (mimalloc) each new file's buffers cost fresh pages, about twice the encoding itself.
-    """
-    pq.write_table(table, writer.path / name, memory_pool=pa.system_memory_pool())
+    """Write an Arrow table as Parquet into an artifact writer (keeps nested list types)."""
+    with system_pool() as pool:
+        pq.write_table(table, writer.path / name, memory_pool=pool)
     writer.record_rows(name, table.num_rows)
 
 

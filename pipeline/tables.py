@@ -17,9 +17,10 @@ so the Parquet files keep their bytes and pandas reads back the same frames
 
 from __future__ import annotations
 
+import contextlib
 import json
 from collections import Counter
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Iterator, Mapping
 from functools import cache
 from pathlib import Path
 from typing import Any
@@ -119,8 +120,25 @@ def read_parquet(path: str | Path) -> pa.Table:
     which imports pandas)."""
     import pyarrow.parquet as pq
 
-    with pq.ParquetFile(path) as handle:
+    with system_pool(), pq.ParquetFile(path) as handle:
         return handle.read()
+
+
+@contextlib.contextmanager
+def system_pool() -> Iterator[pa.MemoryPool]:
+    """pyarrow allocates from the system allocator inside the block (yielded).
+
+    For the graph stages' Parquet reads and writes: with pyarrow's default pool
+    (mimalloc) the buffers of each new file come as fresh pages, which cost about twice
+    the encoding itself. The default pool is process-wide; it is put back on leaving
+    (a buffer remembers the pool it came from, so any thread's buffers stay valid).
+    """
+    pool, default = pa.system_memory_pool(), pa.default_memory_pool()
+    pa.set_memory_pool(pool)
+    try:
+        yield pool
+    finally:
+        pa.set_memory_pool(default)
 
 
 _NUMPY = {pa.int64(): np.int64, pa.int32(): np.int32, pa.float64(): np.float64}
