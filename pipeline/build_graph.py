@@ -617,15 +617,14 @@ def _attach_stand_ways(net: _Net, osm: OsmData, ways: _Ways, vertex_node: NDArra
             chains[w] = (chain, None)
             off.append(w)
     if off:  # snap the end of each stand line that is nearer the network
-        firsts = [chains[w][0][0] for w in off]
-        lasts = [chains[w][0][-1] for w in off]
-        _, _, d_first = snapper.nearest(net.xy[firsts])
-        _, _, d_last = snapper.nearest(net.xy[lasts])
-        for w, flip in zip(off, d_last < d_first, strict=True):
-            chains[w] = (chains[w][0][::-1] if flip else chains[w][0], None)
-        found = snapper.attach_many(net.xy[[chains[w][0][0] for w in off]])
-        for w, hit in zip(off, found, strict=True):
-            chains[w] = ([hit[0], *chains[w][0]], hit[1]) if hit else ([], None)
+        ends = [chains[w][0][0] for w in off] + [chains[w][0][-1] for w in off]
+        edge, t, dist = (x.reshape(2, -1) for x in snapper.nearest(net.xy[ends]))
+        flips = (dist[1] < dist[0]).tolist()
+        for k, (w, flip) in enumerate(zip(off, flips, strict=True)):
+            end = int(flip)
+            hit = snapper.attach(int(edge[end, k]), float(t[end, k]), float(dist[end, k]))
+            chain = chains[w][0][::-1] if flip else chains[w][0]
+            chains[w] = ([hit[0], *chain], hit[1]) if hit else ([], None)
     attached = dropped = 0
     for w, (chain, dist) in chains.items():
         chain = [n for j, n in enumerate(chain) if j == 0 or n != chain[j - 1]]
