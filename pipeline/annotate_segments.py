@@ -188,15 +188,15 @@ def _write_geojson(path: Path, nodes: pa.Table, table: pa.Table, points: NDArray
     equal): keys in column order, ASCII with escapes, floats by ``repr``, a node's NaN as null.
     """
     names = [c for c in table.column_names if c != "geometry"]
-    pieces = _json_points(points)
+    node_points = np.column_stack([to_numpy(nodes.column("lon")), to_numpy(nodes.column("lat"))])
+    pieces = _json_points(np.concatenate([points, node_points]))  # nodes end segments
+    pieces, lonlat = pieces[:len(points)], pieces[len(points):]
     bounds = offsets.tolist()
     coords = ["[" + ",".join(pieces[a:b]) + "]" for a, b in zip(bounds[:-1], bounds[1:],
                                                                strict=True)]
     parts = [_features("LineString", names, [_json_column(table, c, nan=True) for c in names],
                        coords)]
     names = [c for c in nodes.column_names if c not in ("lat", "lon")]
-    lonlat = _json_points(np.column_stack([to_numpy(nodes.column("lon")),
-                                           to_numpy(nodes.column("lat"))]))
     parts.append(_features("Point", names, [_json_column(nodes, c, nan=False) for c in names],
                            lonlat))
     body = ",".join(p for p in parts if p)
@@ -211,13 +211,13 @@ def _features(kind: str, names: list[str], values: list[list[str]], coords: list
     template = head + ",".join(encode_basestring_ascii(n).replace("%", "%%") + ":%s"
                                for n in names)
     template += '},"geometry":{"type":"' + kind + '","coordinates":%s}}'
-    return ",".join(template % row for row in zip(*values, coords, strict=True))
+    return ",".join(map(template.__mod__, zip(*values, coords, strict=True)))
 
 
 def _json_points(points: NDArray) -> list[str]:
     """``[x,y]`` JSON text of each row of a ``(P, 2)`` float array."""
     flat = _json_floats(points.ravel())
-    return ["[" + x + "," + y + "]" for x, y in zip(flat[0::2], flat[1::2], strict=True)]
+    return list(map("[{},{}]".format, flat[0::2], flat[1::2]))
 
 
 def _json_floats(values: NDArray, null: NDArray | None = None) -> list[str]:
@@ -269,6 +269,8 @@ def _json_column(table: pa.Table, name: str, *, nan: bool) -> list[str]:
         encode = int.__repr__
     else:
         encode = encode_basestring_ascii
+    if not column.null_count:
+        return list(map(encode, values))
     return ["null" if v is None else encode(v) for v in values]
 
 
