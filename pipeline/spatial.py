@@ -1,10 +1,11 @@
 """Grid searches over points and line pieces in a local metric frame, in numpy.
 
 What build-graph needs from a spatial index, without scipy (whose import alone costs
-the command more than reading the file): point pairs closer than a radius, the
-connected components of an edge list, and the nearest line piece to a point.
-Each answer is exact; ties between pieces at the same distance are broken by a
-stated rule (:func:`nearest_pieces`).
+the command more than reading the file): point pairs closer than a radius, pairs of
+pieces whose bounding boxes overlap, the connected components of an edge list, and
+the nearest line piece to a point. Each answer is exact; ties between pieces at the
+same distance are broken by a stated rule (:class:`PieceIndex`). The brute-force
+checks are in ``tests/pipeline/test_spatial.py``.
 
 >>> pts = np.array([[0.0, 0.0], [0.5, 0.0], [3.0, 0.0], [3.0, 0.9]])
 >>> close_pairs(pts, 1.0).tolist()
