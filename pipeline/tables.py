@@ -76,16 +76,20 @@ def numeric(values: Any, null: Any = None) -> pa.Array:
 
 def strings(values: list[str | None], *, large: bool = False) -> pa.Array:
     """``pa.array(values, pa.string())`` (``large_string`` when ``large``)."""
-    encoded = [b"" if v is None else v.encode("utf-8") for v in values]
-    offsets = np.zeros(len(values) + 1, np.int64 if large else np.int32)
-    np.cumsum([len(b) for b in encoded], out=offsets[1:])
     null = np.array([v is None for v in values], dtype=bool)
-    validity, count = None, int(null.sum())
-    if count:
-        validity = pa.py_buffer(np.packbits(~null, bitorder="little"))
+    count = int(null.sum())
+    text = [v if v is not None else "" for v in values] if count else values
+    joined = "".join(text).encode("utf-8")
+    lengths = list(map(len, text))  # characters: bytes where a value is ASCII
+    if len(joined) != sum(lengths):
+        for i in [i for i, v in enumerate(text) if not v.isascii()]:
+            lengths[i] = len(text[i].encode("utf-8"))
+    offsets = np.zeros(len(values) + 1, np.int64 if large else np.int32)
+    np.cumsum(lengths, out=offsets[1:])
+    validity = pa.py_buffer(np.packbits(~null, bitorder="little")) if count else None
     return pa.Array.from_buffers(pa.large_string() if large else pa.string(), len(values),
-                                 [validity, pa.py_buffer(offsets),
-                                  pa.py_buffer(b"".join(encoded))], null_count=count)
+                                 [validity, pa.py_buffer(offsets), pa.py_buffer(joined)],
+                                 null_count=count)
 
 
 def with_pandas_metadata(table: pa.Table) -> pa.Table:
