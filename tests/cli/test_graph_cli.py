@@ -171,3 +171,34 @@ def test_annotate_picks_the_graph_by_id_or_path(tmp_path: Path, invoke) -> None:
     assert "/BBBB-" in json.loads(latest.stdout)["artifact"]
     by_path = invoke(root, "annotate-segments", "--graph", first, "--json")
     assert json.loads(by_path.stdout)["reused"] is True
+
+
+# What the two commands must not import (each costs the command more than its work):
+# pandas (pyarrow pulls it in behind pa.array, to_numpy and pq.read_table), scipy,
+# pyarrow's dataset and compute layers, and the libraries of later stages.
+NOT_AT_START = ("pandas", "scipy", "pyarrow.dataset", "pyarrow.compute", "matplotlib",
+                "networkx", "torch")
+
+
+@pytest.mark.parametrize(("args", "absent"), [
+    (["build-graph", "{osm}"], NOT_AT_START),
+    (["annotate-segments"], (*NOT_AT_START, "osmium")),
+])
+def test_graph_commands_import_only_what_the_stage_needs(tmp_path: Path, args: list[str],
+                                                         absent: tuple[str, ...]) -> None:
+    osm = write(tmp_path, "tiny.osm", TINY_XML)
+    env = {**os.environ, "PYTHONPATH": str(REPO), "AIRGROUND_ARTIFACTS": str(tmp_path / "a")}
+    if args[0] == "annotate-segments":  # its input first
+        subprocess.run([sys.executable, "-c", "from cli.main import main; main()", "-q",
+                        "build-graph", str(osm)], env=env, cwd=REPO, check=True,
+                       capture_output=True, timeout=120)
+    code = ("import json, sys\n"
+            "from cli.main import main\n"
+            f"sys.argv = ['airground', '-q', *{[a.format(osm=osm) for a in args]!r}]\n"
+            "try:\n    main()\n"
+            "except SystemExit as exc:\n    assert not exc.code, exc.code\n"
+            f"print(json.dumps([m for m in {absent!r} if m in sys.modules]))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
+                         cwd=REPO, timeout=120, check=True)
+    assert json.loads(out.stdout.strip().splitlines()[-1]) == []
+    assert (tmp_path / "a" / args[0]).is_dir()  # the command did its work
