@@ -141,8 +141,12 @@ class PieceIndex:
         self.half = step_m / 2  # every point of a piece is this close to one of its samples
         self.samples, self.sample_piece = geo.densify(a, b, step_m)
         self.origin = self.samples.min(axis=0) - 1.0 if len(a) else np.zeros(2)
-        self.sizes = [size for size in (4 * step_m, 16 * step_m)
-                      if size < max_m + self.half] + [max_m + self.half]
+        self.sizes = []  # cells of 4, 16, 64... steps, the last one max_m + half
+        size = 4 * step_m
+        while size < max_m + self.half:
+            self.sizes.append(size)
+            size *= 4
+        self.sizes.append(max_m + self.half)
         self._grids: dict[float, tuple[NDArray, NDArray]] = {}
 
     def _grid(self, size: float) -> tuple[NDArray, NDArray]:
