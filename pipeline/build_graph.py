@@ -21,6 +21,7 @@ crossings) get negative ids ``-1, -2, ...`` in a deterministic order.
 
 from __future__ import annotations
 
+import itertools
 import logging
 from collections import defaultdict
 from dataclasses import dataclass, field
@@ -782,8 +783,8 @@ def _walk(net: _Net, keeper: NDArray, start: NDArray,
 
 def _segment_table(net: _Net, chains: list[list[int]], aeroway: list[str],
                    tags: list[dict[str, str]], way_id: list[int], oneway: list[bool]) -> pa.Table:
-    flat = np.fromiter((n for c in chains for n in c), dtype=np.int64)
-    sizes = np.fromiter((len(c) for c in chains), dtype=np.int64, count=len(chains))
+    flat = np.fromiter(itertools.chain.from_iterable(chains), dtype=np.int64)
+    sizes = np.fromiter(map(len, chains), dtype=np.int64, count=len(chains))
     offsets = np.zeros(len(chains) + 1, dtype=np.int32)
     np.cumsum(sizes, out=offsets[1:])
     starts = offsets[:-1]
