@@ -7,25 +7,36 @@ Pieces of zero length are skipped for bearings and curvature.
 
 from __future__ import annotations
 
-import json
 import logging
+import shutil
+from json.encoder import encode_basestring_ascii
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
 import pyarrow as pa
-import pyarrow.parquet as pq
 from numpy.typing import NDArray
 
 from pipeline import build_graph as bg
 from pipeline import geo
 from pipeline.artifacts import Artifact, ArtifactStore, StageResult
 from pipeline.config import AnnotateSegmentsConfig, Config, section_dict
-from pipeline.graph_figure import render_graph
-from pipeline.network import Network
+from pipeline.graph_figure import render_polylines
 from pipeline.progress import ProgressCallback, no_progress
 from pipeline.stages import ANNOTATE_SEGMENTS, BUILD_GRAPH
+from pipeline.tables import (
+    is_null,
+    numeric,
+    read_parquet,
+    to_numpy,
+    value_counts,
+    with_pandas_metadata,
+)
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+    from pipeline.network import Network
 
 log = logging.getLogger(__name__)
 
@@ -39,9 +50,10 @@ NODE_COLUMNS = ["node_id", "lat", "lon", "kind", "ref", "holding_type", "name", 
 def polyline_arrays(geometry: pa.ChunkedArray | pa.ListArray) -> tuple[NDArray, NDArray]:
     """Flat ``(P, 2)`` ``[lon, lat]`` points and ``S + 1`` row offsets of a geometry column."""
     column = geometry.combine_chunks() if isinstance(geometry, pa.ChunkedArray) else geometry
-    offsets = column.offsets.to_numpy() - column.offsets[0].as_py()
-    points = column.flatten().flatten().to_numpy(zero_copy_only=False).reshape(-1, 2)
-    return points, offsets
+    offsets = to_numpy(column.offsets)  # into the points (``flatten`` imports pyarrow.compute)
+    pairs = to_numpy(column.values.offsets)  # into the coordinates, 2 per point
+    flat = to_numpy(column.values.values)[pairs[offsets[0]]:pairs[offsets[-1]]]
+    return flat.reshape(-1, 2), offsets - offsets[0]
 
 
 def segment_measures(points: NDArray, offsets: NDArray) -> dict[str, NDArray]:
@@ -85,6 +97,11 @@ def annotate(nodes: pd.DataFrame, segments: pa.Table,
     Returns the node table (contract columns) and the segment table (contract
     columns, in contract order).
     """
+    return nodes[NODE_COLUMNS].reset_index(drop=True), annotate_table(segments, cfg)
+
+
+def annotate_table(segments: pa.Table, cfg: AnnotateSegmentsConfig | None = None) -> pa.Table:
+    """The segment table of :func:`annotate` (contract columns, in contract order)."""
     cfg = cfg or AnnotateSegmentsConfig()
     points, offsets = polyline_arrays(segments.column("geometry"))
     measures = segment_measures(points, offsets)
@@ -94,16 +111,16 @@ def annotate(nodes: pd.DataFrame, segments: pa.Table,
     aeroway = segments.column("aeroway").to_pylist()
     speed = np.array([speeds.get(a, cfg.taxiway_speed_kt) for a in aeroway], dtype=np.float64)
     columns: dict[str, Any] = {name: segments.column(name) for name in segments.column_names}
-    columns.update({k: pa.array(v) for k, v in measures.items()})
-    columns["speed_limit_kt"] = pa.array(speed)
+    columns.update({k: numeric(v) for k, v in measures.items()})
+    columns["speed_limit_kt"] = numeric(speed)
     turning = measures["curvature_deg"] > cfg.turning_curvature_deg
-    columns["turning"] = pa.array(turning)
+    columns["turning"] = numeric(turning)
     # way_forward (route.oneway overrides) is absent from graphs built before it existed
     table = pa.table({name: columns[name] for name in [*SEGMENT_COLUMNS, "way_forward"]
                       if name in columns})
     log.info("Annotated %s segments (%.1f km, %s turning)", f"{table.num_rows:,}",
              measures["length_m"].sum() / 1000, f"{int(turning.sum()):,}")
-    return nodes[NODE_COLUMNS].reset_index(drop=True), table
+    return table
 
 
 def run_annotate_segments(store: ArtifactStore, cfg: Config, graph_ref: str = "latest",
@@ -125,67 +142,136 @@ def run_annotate_segments(store: ArtifactStore, cfg: Config, graph_ref: str = "l
     if done is not None:
         return done
     progress("annotate-segments", 0, 3, step="measure")
-    nodes = built.read_table("nodes.parquet")
-    segments = pq.read_table(built.file("segments.parquet"))
-    dropped = built.read_table("dropped.parquet")
-    nodes, table = annotate(nodes, segments, cfg.annotate_segments)
+    nodes = read_parquet(built.file("nodes.parquet"))
+    segments = read_parquet(built.file("segments.parquet"))
+    dropped = read_parquet(built.file("dropped.parquet"))
+    table = annotate_table(segments, cfg.annotate_segments)
     with writer:
-        writer.write_table("nodes.parquet", nodes)
+        if nodes.column_names == NODE_COLUMNS:  # the node table passes through as it is
+            shutil.copyfile(built.file("nodes.parquet"), writer.path / "nodes.parquet")
+            writer.record_rows("nodes.parquet", nodes.num_rows)
+        else:
+            nodes = with_pandas_metadata(nodes.select(NODE_COLUMNS))
+            bg.write_arrow(writer, "nodes.parquet", nodes)
         bg.write_arrow(writer, "segments.parquet", table)
         progress("annotate-segments", 1, 3, step="geojson")
         points, offsets = polyline_arrays(table.column("geometry"))
-        lines = np.split(points, offsets[1:-1])
         _write_geojson(writer.path / "graph.geojson", nodes, table, points, offsets)
         progress("annotate-segments", 2, 3, step="figure")
-        render_graph(writer.path / "graph.png", nodes, lines,
-                     np.asarray(table.column("aeroway").to_pylist()), dropped,
-                     f"{built.label}: {len(nodes):,} nodes, {table.num_rows:,} segments")
+        render_polylines(writer.path / "graph.png", nodes, points, offsets,
+                         np.asarray(table.column("aeroway").to_pylist()), dropped,
+                         f"{built.label}: {nodes.num_rows:,} nodes, {table.num_rows:,} segments")
         result = store.finish(writer, _summary(built, nodes, table))
     progress("annotate-segments", 3, 3, step="done")
     return result
 
 
-def _summary(built: Artifact, nodes: pd.DataFrame, table: pa.Table) -> dict[str, Any]:
-    length = np.asarray(table.column("length_m"))
-    aeroway = pd.Series(table.column("aeroway").to_pylist())
+def _summary(built: Artifact, nodes: pa.Table, table: pa.Table) -> dict[str, Any]:
+    length = to_numpy(table.column("length_m"))
     return {
-        "nodes": len(nodes), "segments": table.num_rows,
+        "nodes": nodes.num_rows, "segments": table.num_rows,
         "length_km": round(float(length.sum()) / 1000, 3),
-        "turning_segments": int(np.sum(np.asarray(table.column("turning")))),
-        "loops": int(np.sum(np.asarray(table.column("u")) == np.asarray(table.column("v")))),
-        "kinds": {str(k): int(v) for k, v in nodes["kind"].value_counts().items()},
-        "segment_types": {str(k): int(v) for k, v in aeroway.value_counts().items()},
+        "turning_segments": int(np.sum(to_numpy(table.column("turning")))),
+        "loops": int(np.sum(to_numpy(table.column("u")) == to_numpy(table.column("v")))),
+        "kinds": value_counts(nodes.column("kind").to_pylist()),
+        "segment_types": value_counts(table.column("aeroway").to_pylist()),
         "components_dropped": built.summary.get("components_dropped", 0),
     }
 
 
-def _write_geojson(path: Path, nodes: pd.DataFrame, table: pa.Table, points: NDArray,
+def _write_geojson(path: Path, nodes: pa.Table, table: pa.Table, points: NDArray,
                    offsets: NDArray) -> None:
-    coords = points.tolist()
+    """One FeatureCollection: a LineString per segment, then a Point per node.
+
+    Written in one pass from the columns, as ``json.dumps(doc, separators=(",", ":"))``
+    writes the same document (``tests/pipeline/test_annotate_segments.py`` holds the two
+    equal): keys in column order, ASCII with escapes, floats by ``repr``, a node's NaN as null.
+    """
+    names = [c for c in table.column_names if c != "geometry"]
+    node_points = np.column_stack([to_numpy(nodes.column("lon")), to_numpy(nodes.column("lat"))])
+    pieces = _json_points(np.concatenate([points, node_points]))  # nodes end segments
+    pieces, lonlat = pieces[:len(points)], pieces[len(points):]
     bounds = offsets.tolist()
-    props = table.drop_columns(["geometry"]).to_pylist()
-    features = [{"type": "Feature", "properties": p,
-                 "geometry": {"type": "LineString", "coordinates": coords[a:b]}}
-                for p, a, b in zip(props, bounds[:-1], bounds[1:], strict=True)]
-    names = [c for c in nodes.columns if c not in ("lat", "lon")]
-    values = [_json_values(nodes[c]) for c in names]  # column by column: no per-cell boxing
-    for row, lon, lat in zip(zip(*values, strict=True), nodes["lon"].tolist(),
-                             nodes["lat"].tolist(), strict=True):
-        features.append({"type": "Feature", "properties": dict(zip(names, row, strict=True)),
-                         "geometry": {"type": "Point", "coordinates": [lon, lat]}})
-    doc = {"type": "FeatureCollection", "attribution": "© OpenStreetMap contributors",
-           "features": features}
-    path.write_text(json.dumps(doc, separators=(",", ":")), encoding="utf-8")
+    coords = ["[" + ",".join(pieces[a:b]) + "]" for a, b in zip(bounds[:-1], bounds[1:],
+                                                               strict=True)]
+    parts = [_features("LineString", names, [_json_column(table, c, nan=True) for c in names],
+                       coords)]
+    names = [c for c in nodes.column_names if c not in ("lat", "lon")]
+    parts.append(_features("Point", names, [_json_column(nodes, c, nan=False) for c in names],
+                           lonlat))
+    body = ",".join(p for p in parts if p)
+    path.write_bytes(('{"type":"FeatureCollection","attribution":'
+                      + encode_basestring_ascii("© OpenStreetMap contributors")
+                      + ',"features":[' + body + "]}").encode("ascii"))
 
 
-def _json_values(column: pd.Series) -> list[Any]:
-    """A column's values as Python objects for JSON, missing ones (None, NaN) as None."""
-    missing = column.isna().to_numpy()
-    values = column.tolist()
-    if missing.any():
-        for i in np.flatnonzero(missing).tolist():
-            values[i] = None
-    return values
+def _features(kind: str, names: list[str], values: list[list[str]], coords: list[str]) -> str:
+    """Comma-joined JSON features of one geometry type from JSON-encoded columns."""
+    head = '{"type":"Feature","properties":{'
+    template = head + ",".join(encode_basestring_ascii(n).replace("%", "%%") + ":%s"
+                               for n in names)
+    template += '},"geometry":{"type":"' + kind + '","coordinates":%s}}'
+    return ",".join(map(template.__mod__, zip(*values, coords, strict=True)))
+
+
+def _json_points(points: NDArray) -> list[str]:
+    """``[x,y]`` JSON text of each row of a ``(P, 2)`` float array."""
+    flat = _json_floats(points.ravel())
+    return list(map("[{},{}]".format, flat[0::2], flat[1::2]))
+
+
+def _json_floats(values: NDArray, null: NDArray | None = None) -> list[str]:
+    """JSON text of floats: ``repr``, NaN and Infinity as json.dumps writes them, and
+    ``null`` where the mask ``null`` is set.
+
+    Each distinct value is formatted once (segment ends repeat their nodes' coordinates:
+    half the coordinates of a graph are repeats); -0.0, which equals 0.0 but prints
+    apart, is formatted value by value.
+    """
+    values = np.asarray(values, dtype=float)
+    if np.any((values == 0) & np.signbit(values)):
+        text = [_json_float(v) for v in values.tolist()]
+    else:
+        distinct, inverse = np.unique(values, return_inverse=True)
+        if np.isfinite(distinct).all():
+            formatted = list(map(float.__repr__, distinct.tolist()))
+        else:
+            formatted = [_json_float(v) for v in distinct.tolist()]
+        text = np.array(formatted, dtype=object)[inverse.ravel()].tolist()
+    if null is not None:
+        for i in np.flatnonzero(null).tolist():
+            text[i] = "null"
+    return text
+
+
+def _json_float(value: float) -> str:
+    if value != value:
+        return "NaN"
+    if value in (float("inf"), float("-inf")):
+        return "Infinity" if value > 0 else "-Infinity"
+    return float.__repr__(value)
+
+
+def _json_column(table: pa.Table, name: str, *, nan: bool) -> list[str]:
+    """One column's values as JSON text, as json.dumps writes them; nulls as null, float
+    NaN as NaN (``nan``) or as null."""
+    column = table.column(name)
+    if pa.types.is_floating(column.type):
+        values = to_numpy(column)  # nulls come out as NaN
+        null = is_null(column) if nan else np.isnan(values)
+        return _json_floats(values, null)
+    if pa.types.is_null(column.type):
+        return ["null"] * len(column)
+    values = column.to_pylist()
+    if pa.types.is_boolean(column.type):
+        encode: Any = {True: "true", False: "false"}.__getitem__
+    elif pa.types.is_integer(column.type):
+        encode = int.__repr__
+    else:
+        encode = encode_basestring_ascii
+    if not column.null_count:
+        return list(map(encode, values))
+    return ["null" if v is None else encode(v) for v in values]
 
 
 def graph_from_osm(path: str | Path, config: Config | None = None) -> Network:
@@ -194,10 +280,11 @@ def graph_from_osm(path: str | Path, config: Config | None = None) -> Network:
     For benchmarks and tests that need a real airport's :class:`~pipeline.network.Network`
     without an artifact store; the stages write the same tables as artifacts.
     """
+    from pipeline import network  # pandas: imported here, not at the stage's start
     from pipeline.build_graph import build_graph
     from pipeline.osm_reader import read_osm
 
     config = config or Config()
     built = build_graph(read_osm(Path(path)), config.build_graph)
     nodes, segments = annotate(built.nodes, built.segments, config.annotate_segments)
-    return Network.from_frames(nodes, segments.to_pandas())
+    return network.Network.from_frames(nodes, segments.to_pandas())

@@ -21,19 +21,19 @@ crossings) get negative ids ``-1, -2, ...`` in a deterministic order.
 
 from __future__ import annotations
 
+import itertools
 import logging
 from collections import defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 from numpy.typing import NDArray
 
-from pipeline import geo
+from pipeline import geo, spatial
 from pipeline.artifacts import (
     MANIFEST,
     Artifact,
@@ -44,10 +44,15 @@ from pipeline.artifacts import (
 )
 from pipeline.config import BuildGraphConfig, Config, section_dict
 from pipeline.errors import ArtifactError, InputDataError
-from pipeline.osm_reader import OsmData, read_osm
 from pipeline.paths import check_input_file
 from pipeline.progress import ProgressCallback, no_progress
 from pipeline.stages import BUILD_GRAPH, FETCH_OSM
+from pipeline.tables import frame_table, numeric, strings, system_pool, value_counts
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+    from pipeline.osm_reader import OsmData
 
 log = logging.getLogger(__name__)
 
@@ -59,13 +64,25 @@ _ON_VERTEX_M = 1.0  # a snap this close to a vertex attaches to the vertex
 
 @dataclass
 class BuiltGraph:
-    """The junction graph before annotation, and what the build counted."""
+    """The junction graph before annotation, and what the build counted.
 
-    nodes: pd.DataFrame
+    The tables are Arrow (as written); ``nodes`` and ``dropped`` give them as pandas
+    frames for callers that want those.
+    """
+
+    node_table: pa.Table
     segments: pa.Table
-    dropped: pd.DataFrame
+    dropped_table: pa.Table
     summary: dict[str, Any]
     problems: list[str] = field(default_factory=list)
+
+    @property
+    def nodes(self) -> pd.DataFrame:
+        return self.node_table.to_pandas()
+
+    @property
+    def dropped(self) -> pd.DataFrame:
+        return self.dropped_table.to_pandas()
 
 
 @dataclass
@@ -85,17 +102,30 @@ class _Net:
     attrs: dict[int, dict[str, Any]] = field(default_factory=lambda: defaultdict(dict))
     must_stay: set[int] = field(default_factory=set)
 
+    new: list[tuple[int, NDArray]] = field(default_factory=list)  # made, not yet in arrays
+
     def add_node(self, xy: NDArray, osm_id: int | None = None) -> int:
-        """Append a node at local ``xy``; a synthetic negative id unless one is given."""
+        """A node at local ``xy`` (a synthetic negative id unless one is given): its row.
+
+        The arrays hold it after :meth:`flush`.
+        """
         if osm_id is None:
             osm_id, self.next_id = self.next_id, self.next_id - 1
+        self.new.append((osm_id, xy))
+        return len(self.osm_id) + len(self.new) - 1
+
+    def flush(self) -> None:
+        """Append the nodes :meth:`add_node` made to the node arrays."""
+        if not self.new:
+            return
         k = np.pi / 180.0 * geo.EARTH_RADIUS_M
-        self.osm_id = np.append(self.osm_id, osm_id)
-        self.lat = np.append(self.lat, self.frame_lat + xy[1] / k)
-        self.lon = np.append(self.lon, self.frame_lon
-                             + xy[0] / (k * np.cos(np.radians(self.frame_lat))))
+        xy = np.array([p for _, p in self.new], dtype=float).reshape(-1, 2)
+        self.osm_id = np.concatenate([self.osm_id, [i for i, _ in self.new]]).astype(np.int64)
+        self.lat = np.concatenate([self.lat, self.frame_lat + xy[:, 1] / k])
+        self.lon = np.concatenate([self.lon, self.frame_lon
+                                   + xy[:, 0] / (k * np.cos(np.radians(self.frame_lat)))])
         self.xy = np.vstack([self.xy, xy])
-        return len(self.osm_id) - 1
+        self.new = []
 
 
 @dataclass
@@ -151,7 +181,7 @@ def build_graph(osm: OsmData, cfg: BuildGraphConfig | None = None,
     nodes, segments = _contract(net, osm, ways, links, counts)
     progress("build-graph", 5, len(steps), step="done")
     log.info("Built graph with %s junctions and %s segments (%s components, %s dropped)",
-             f"{len(nodes):,}", f"{segments.num_rows:,}", counts["components"],
+             f"{nodes.num_rows:,}", f"{segments.num_rows:,}", counts["components"],
              counts["components_dropped"])
     return BuiltGraph(nodes, segments, dropped, counts, problems)
 
@@ -170,6 +200,8 @@ def run_build_graph(store: ArtifactStore, cfg: Config, source: str | Path,
     InputDataError
         The extract cannot make a graph (see :func:`build_graph`).
     """
+    from pipeline.osm_reader import read_osm  # osmium: only here (annotate-segments needs none)
+
     path, label, inputs, extra = _resolve_source(store, source)
     writer, done = store.begin(BUILD_GRAPH, label, config=section_dict(cfg.build_graph),
                                inputs=inputs, extra_inputs=extra, force=force)
@@ -177,9 +209,9 @@ def run_build_graph(store: ArtifactStore, cfg: Config, source: str | Path,
         return done
     built = build_graph(read_osm(path), cfg.build_graph, progress)
     with writer:
-        writer.write_table("nodes.parquet", built.nodes)
+        write_arrow(writer, "nodes.parquet", built.node_table)
         write_arrow(writer, "segments.parquet", built.segments)
-        writer.write_table("dropped.parquet", built.dropped)
+        write_arrow(writer, "dropped.parquet", built.dropped_table)
         writer.write_json("report.json", {"problems": built.problems, "source": str(path),
                                           "counts": built.summary})
         return store.finish(writer, built.summary)
@@ -187,7 +219,8 @@ def run_build_graph(store: ArtifactStore, cfg: Config, source: str | Path,
 
 def write_arrow(writer: ArtifactWriter, name: str, table: pa.Table) -> None:
     """Write an Arrow table as Parquet into an artifact writer (keeps nested list types)."""
-    pq.write_table(table, writer.path / name)
+    with system_pool() as pool:
+        pq.write_table(table, writer.path / name, memory_pool=pool)
     writer.record_rows(name, table.num_rows)
 
 
@@ -309,13 +342,9 @@ def _make_nodes(osm: OsmData, ways: _Ways) -> tuple[_Net, NDArray, NDArray]:
 def _merge_duplicates(net: _Net, osm: OsmData, ways: _Ways, vertex_node: NDArray,
                       tagged_node: NDArray, cfg: BuildGraphConfig, counts: dict[str, Any]) -> None:
     """Fold nodes at the same place (and level) into one; tagged nodes win."""
-    from scipy.sparse import coo_matrix  # scipy here only: annotate-segments starts faster
-    from scipy.sparse.csgraph import connected_components
-    from scipy.spatial import cKDTree
-
     counts["repeated_node_entries"] = osm.repeated_nodes
     counts["duplicate_nodes_merged"] = 0
-    pairs = cKDTree(net.xy).query_pairs(cfg.duplicate_tolerance_m, output_type="ndarray")
+    pairs = spatial.close_pairs(net.xy, cfg.duplicate_tolerance_m)
     if len(pairs) == 0:
         return
     level = np.full(len(net.osm_id), -(10**6), dtype=np.int64)
@@ -327,8 +356,7 @@ def _merge_duplicates(net: _Net, osm: OsmData, ways: _Ways, vertex_node: NDArray
         level[pairs[:, 1]] == free)
     pairs = pairs[same]
     n = len(net.osm_id)
-    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
-    n_groups, label = connected_components(graph, directed=False)
+    n_groups, label = spatial.components(n, pairs[:, 0], pairs[:, 1])
     tagged = np.zeros(n, dtype=bool)
     tagged[tagged_node] = True
     order = np.lexsort((net.osm_id, ~tagged))  # tagged first, then smallest id
@@ -384,6 +412,7 @@ def _crossings(net: _Net, osm: OsmData, ways: _Ways, cfg: BuildGraphConfig,
         cuts = [(int(e), float(t), n) for e, t, n in zip(e1, t1, created, strict=True)]
         cuts += [(int(e), float(t), n) for e, t, n in zip(e2, t2, created, strict=True)]
         _split_edges(net, cuts)
+        net.flush()
         counts["crossings_connected"] = len(created)
     if counts["crossings_without_node"]:
         log.info("Found %d crossings without a shared node (%s)",
@@ -393,17 +422,14 @@ def _crossings(net: _Net, osm: OsmData, ways: _Ways, cfg: BuildGraphConfig,
 
 def _crossing_pairs(net: _Net) -> tuple[NDArray, NDArray, NDArray, NDArray]:
     """Edge pairs that cross properly and share no endpoint, with the crossing fractions."""
-    from scipy.spatial import cKDTree
-
     empty = np.zeros(0, np.int64)
     if len(net.ea) < 2:
         return empty, empty, np.zeros(0), np.zeros(0)
     pa_, pb = net.xy[net.ea], net.xy[net.eb]
-    points, edge = geo.densify(pa_, pb, _STEP_M)
-    pairs = cKDTree(points).query_pairs(_STEP_M, output_type="ndarray")
-    e = np.sort(edge[pairs], axis=1)
-    key = np.unique(e[e[:, 0] != e[:, 1]] @ np.array([len(net.ea), 1], dtype=np.int64))
-    e1, e2 = key // len(net.ea), key % len(net.ea)
+    # Every pair that meets has overlapping boxes (the pairs with samples within _STEP_M
+    # of each other, as this was found before, hold the same crossings).
+    pairs = spatial.box_pairs(pa_, pb, 4 * _STEP_M)
+    e1, e2 = pairs[:, 0], pairs[:, 1]
     shared = ((net.ea[e1] == net.ea[e2]) | (net.ea[e1] == net.eb[e2])
               | (net.eb[e1] == net.ea[e2]) | (net.eb[e1] == net.eb[e2]))
     e1, e2 = e1[~shared], e2[~shared]
@@ -434,14 +460,9 @@ def _split_edges(net: _Net, cuts: list[tuple[int, float, int]]) -> None:
 
 
 def _components(net: _Net, osm: OsmData, ways: _Ways, cfg: BuildGraphConfig,
-                counts: dict[str, Any], problems: list[str]) -> pd.DataFrame:
+                counts: dict[str, Any], problems: list[str]) -> pa.Table:
     """Label connected components; keep the largest (by nodes) unless ``keep_components=all``."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-
-    n = len(net.osm_id)
-    graph = coo_matrix((np.ones(len(net.ea)), (net.ea, net.eb)), shape=(n, n))
-    _, label = connected_components(graph, directed=False)
+    _, label = spatial.components(len(net.osm_id), net.ea, net.eb)
     edge_comp = label[net.ea]
     comps, edges_per = np.unique(edge_comp, return_counts=True)
     on_net = np.unique(np.concatenate([net.ea, net.eb]))
@@ -452,7 +473,7 @@ def _components(net: _Net, osm: OsmData, ways: _Ways, cfg: BuildGraphConfig,
     rank = np.empty(label.max() + 1, dtype=np.int64)
     rank[comps[order]] = np.arange(len(comps))
     a, b = net.ea[drop], net.eb[drop]
-    dropped = pd.DataFrame({
+    dropped = frame_table({
         "component": rank[edge_comp[drop]], "aeroway": ways.aeroway[net.ew[drop]],
         "way_id": osm.way_id[net.ew[drop]],
         "a_lon": net.lon[a], "a_lat": net.lat[a], "b_lon": net.lon[b], "b_lat": net.lat[b]})
@@ -489,6 +510,7 @@ def _attach(net: _Net, osm: OsmData, ways: _Ways, vertex_node: NDArray, tagged_n
     _attach_stand_ways(net, osm, ways, vertex_node, snapper, links, stand_ends, counts)
     _attach_stand_nodes(net, osm, tagged_node, snapper, links, stand_ends, counts)
     snapper.apply()
+    net.flush()
     return links
 
 
@@ -496,42 +518,24 @@ class _Snapper:
     """Nearest points on the kept network; cuts are applied to the edges at the end."""
 
     def __init__(self, net: _Net, max_m: float):
-        from scipy.spatial import cKDTree
-
         self.net, self.max_m = net, max_m
         self.on_net = np.zeros(len(net.osm_id), dtype=bool)
         self.on_net[net.ea] = True
         self.on_net[net.eb] = True
         self.a, self.b = net.xy[net.ea], net.xy[net.eb]
-        points, self.sample_edge = geo.densify(self.a, self.b, _STEP_M)
-        self.tree = cKDTree(points)
+        self.length = np.hypot(*(self.b - self.a).T).tolist()
+        # net.ea < net.eb: the tie rule of spatial.PieceIndex
+        self.index = spatial.PieceIndex(self.a, self.b, net.ea < net.eb, _STEP_M, max_m)
         self.cuts: dict[tuple[int, int], int] = {}
         self.cut_t: dict[int, tuple[int, float]] = {}
 
     def nearest(self, xy: NDArray) -> tuple[NDArray, NDArray, NDArray]:
         """(edge, t, distance in m) of the nearest network point to each row of ``xy``.
 
-        The 16 nearest samples (every ``_STEP_M`` along the edges) give the
-        candidate edges; where they cannot prove the answer exact, every edge
-        with a sample within the nearest distance + ``_STEP_M`` is checked.
+        Exact within ``max_m`` (inf distance beyond it); see
+        :class:`pipeline.spatial.PieceIndex` for the search and its tie rule.
         """
-        xy = np.asarray(xy, dtype=float).reshape(-1, 2)
-        k = min(16, len(self.sample_edge))
-        dist, idx = self.tree.query(xy, k=k)
-        dist, idx = dist.reshape(len(xy), k), idx.reshape(len(xy), k)
-        cand = self.sample_edge[idx]
-        t, d = geo.project_on_segments(xy[:, None, :], self.a[cand], self.b[cand])
-        best = np.argmin(d, axis=1)
-        rows = np.arange(len(xy))
-        edge, t_best, d_best = cand[rows, best], t[rows, best], d[rows, best]
-        unsure = (dist[:, -1] <= d_best + _STEP_M / 2) & (k < len(self.sample_edge))
-        for q in np.flatnonzero(unsure):
-            found = np.unique(self.sample_edge[self.tree.query_ball_point(xy[q],
-                                                                          dist[q, 0] + _STEP_M)])
-            tq, dq = geo.project_on_segments(xy[q], self.a[found], self.b[found])
-            j = int(np.argmin(dq))
-            edge[q], t_best[q], d_best[q] = found[j], tq[j], dq[j]
-        return edge, t_best, d_best
+        return self.index.nearest(xy)
 
     def attach(self, edge: int, t: float, dist: float,
                osm_id: int | None = None) -> tuple[int, float] | None:
@@ -539,7 +543,7 @@ class _Snapper:
         if dist > self.max_m:
             return None
         net = self.net
-        length = float(np.hypot(*(self.b[edge] - self.a[edge])))
+        length = self.length[edge]
         if t * length <= _ON_VERTEX_M:
             return int(net.ea[edge]), dist
         if (1 - t) * length <= _ON_VERTEX_M:
@@ -597,25 +601,31 @@ def _attach_stand_ways(net: _Net, osm: OsmData, ways: _Ways, vertex_node: NDArra
                        counts: dict[str, Any]) -> None:
     chains: dict[int, tuple[list[int], float | None]] = {}
     off: list[int] = []
-    for w in np.flatnonzero(ways.stand).tolist():
-        chain = vertex_node[osm.offsets[w]:osm.offsets[w + 1]].tolist()
-        on = np.flatnonzero(snapper.on_net[chain])
-        if len(on):
-            k = int(on[0])
+    stand = np.flatnonzero(ways.stand)
+    # the first vertex of each stand way that is on the network (-1: none is)
+    on_rows = np.flatnonzero(snapper.on_net[np.maximum(vertex_node, 0)] & (vertex_node >= 0))
+    at = np.searchsorted(on_rows, osm.offsets[stand])
+    hit = on_rows[np.minimum(at, len(on_rows) - 1)] if len(on_rows) else at
+    first_on = np.where((at < len(on_rows)) & (hit < osm.offsets[stand + 1]),
+                        hit - osm.offsets[stand], -1)
+    vertices = vertex_node.tolist()
+    for w, k, lo, hi in zip(stand.tolist(), first_on.tolist(), osm.offsets[stand].tolist(),
+                            osm.offsets[stand + 1].tolist(), strict=True):
+        chain = vertices[lo:hi]
+        if k >= 0:
             chains[w] = (chain[k:] if k <= len(chain) - 1 - k else chain[k::-1], 0.0)
         else:
             chains[w] = (chain, None)
             off.append(w)
     if off:  # snap the end of each stand line that is nearer the network
-        firsts = [chains[w][0][0] for w in off]
-        lasts = [chains[w][0][-1] for w in off]
-        _, _, d_first = snapper.nearest(net.xy[firsts])
-        _, _, d_last = snapper.nearest(net.xy[lasts])
-        for w, flip in zip(off, d_last < d_first, strict=True):
-            chains[w] = (chains[w][0][::-1] if flip else chains[w][0], None)
-        found = snapper.attach_many(net.xy[[chains[w][0][0] for w in off]])
-        for w, hit in zip(off, found, strict=True):
-            chains[w] = ([hit[0], *chains[w][0]], hit[1]) if hit else ([], None)
+        ends = [chains[w][0][0] for w in off] + [chains[w][0][-1] for w in off]
+        edge, t, dist = (x.reshape(2, -1) for x in snapper.nearest(net.xy[ends]))
+        flips = (dist[1] < dist[0]).tolist()
+        for k, (w, flip) in enumerate(zip(off, flips, strict=True)):
+            end = int(flip)
+            hit = snapper.attach(int(edge[end, k]), float(t[end, k]), float(dist[end, k]))
+            chain = chains[w][0][::-1] if flip else chains[w][0]
+            chains[w] = ([hit[0], *chain], hit[1]) if hit else ([], None)
     attached = dropped = 0
     for w, (chain, dist) in chains.items():
         chain = [n for j, n in enumerate(chain) if j == 0 or n != chain[j - 1]]
@@ -675,7 +685,7 @@ def _attach_stand_nodes(net: _Net, osm: OsmData, tagged_node: NDArray, snapper: 
 
 
 def _contract(net: _Net, osm: OsmData, ways: _Ways, links: list[_Link],
-              counts: dict[str, Any]) -> tuple[pd.DataFrame, pa.Table]:
+              counts: dict[str, Any]) -> tuple[pa.Table, pa.Table]:
     """Walk degree-2 chains between the nodes that stay; add the stand segments."""
     n_nodes, n_edges = len(net.osm_id), len(net.ea)
     half_node = np.concatenate([net.ea, net.eb])
@@ -686,21 +696,22 @@ def _contract(net: _Net, osm: OsmData, ways: _Ways, links: list[_Link],
     degree = np.diff(start)
     keeper = _keepers(net, ways, degree, start, inc_edge)
     chains, chain_edges = _walk(net, keeper, start, inc_edge)
-    seg_way = [int(net.ew[e[0]]) for e in chain_edges]
+    first_edge = np.array([e[0] for e in chain_edges], dtype=np.int64)
+    way = net.ew[first_edge]
     # Oneway segments run in the way's direction (reversed for oneway=-1); way_forward
     # records whether u -> v is the direction the (first) OSM way is drawn in.
-    way_forward = []
-    for i, (chain, edges) in enumerate(zip(chains, chain_edges, strict=True)):
-        sign = ways.oneway[seg_way[i]]
-        forward = int(net.ea[edges[0]]) == chain[0] and int(net.eb[edges[0]]) == chain[1]
-        if sign and forward != (sign > 0):
-            chains[i] = chain[::-1]
-            forward = not forward
-        way_forward.append(forward)
-    seg_aeroway = [str(ways.aeroway[w]) for w in seg_way]
+    ends = np.array([c[:2] for c in chains], dtype=np.int64).reshape(-1, 2)
+    forward = (net.ea[first_edge] == ends[:, 0]) & (net.eb[first_edge] == ends[:, 1])
+    sign = ways.oneway[way]
+    turn = (sign != 0) & (forward != (sign > 0))
+    for i in np.flatnonzero(turn).tolist():
+        chains[i] = chains[i][::-1]
+    way_forward = (forward ^ turn).tolist()
+    seg_way = way.tolist()
+    seg_aeroway = ways.aeroway[way].tolist()
     seg_tags = [osm.way_tags[w] for w in seg_way]
-    seg_wayid = [int(osm.way_id[w]) for w in seg_way]
-    seg_oneway = [bool(ways.oneway[w]) for w in seg_way]
+    seg_wayid = osm.way_id[way].tolist()
+    seg_oneway = (sign != 0).tolist()
     for link in links:
         chains.append(link.chain)
         seg_aeroway.append(link.aeroway)
@@ -709,11 +720,11 @@ def _contract(net: _Net, osm: OsmData, ways: _Ways, links: list[_Link],
         seg_oneway.append(False)
         way_forward.append(True)
     segments = _segment_table(net, chains, seg_aeroway, seg_tags, seg_wayid, seg_oneway)
-    segments = segments.append_column("way_forward", pa.array(way_forward, pa.bool_()))
+    segments = segments.append_column("way_forward", numeric(np.array(way_forward, bool)))
     nodes = _node_table(net, ways, chains, seg_aeroway)
-    counts.update(junctions=len(nodes), segments=segments.num_rows,
+    counts.update(junctions=nodes.num_rows, segments=segments.num_rows,
                   loops=int(sum(c[0] == c[-1] for c in chains)),
-                  kinds={str(k): int(v) for k, v in nodes["kind"].value_counts().items()})
+                  kinds=value_counts(nodes.column("kind").to_pylist()))
     return nodes, segments
 
 
@@ -772,20 +783,20 @@ def _walk(net: _Net, keeper: NDArray, start: NDArray,
 
 def _segment_table(net: _Net, chains: list[list[int]], aeroway: list[str],
                    tags: list[dict[str, str]], way_id: list[int], oneway: list[bool]) -> pa.Table:
-    flat = np.fromiter((n for c in chains for n in c), dtype=np.int64)
-    sizes = np.fromiter((len(c) for c in chains), dtype=np.int64, count=len(chains))
+    flat = np.fromiter(itertools.chain.from_iterable(chains), dtype=np.int64)
+    sizes = np.fromiter(map(len, chains), dtype=np.int64, count=len(chains))
     offsets = np.zeros(len(chains) + 1, dtype=np.int32)
     np.cumsum(sizes, out=offsets[1:])
     starts = offsets[:-1]
     u, v = net.osm_id[flat[starts]], net.osm_id[flat[offsets[1:] - 1]]
     return pa.table({
-        "segment_id": pa.array(np.arange(len(chains), dtype=np.int64)),
-        "u": pa.array(u), "v": pa.array(v),
-        "aeroway": pa.array(aeroway, pa.string()),
-        "ref": pa.array([t.get("ref") for t in tags], pa.string()),
-        "name": pa.array([t.get("name") for t in tags], pa.string()),
-        "oneway": pa.array(oneway, pa.bool_()),
-        "way_id": pa.array(np.asarray(way_id, dtype=np.int64)),
+        "segment_id": numeric(np.arange(len(chains), dtype=np.int64)),
+        "u": numeric(u), "v": numeric(v),
+        "aeroway": strings(aeroway),
+        "ref": strings([t.get("ref") for t in tags]),
+        "name": strings([t.get("name") for t in tags]),
+        "oneway": numeric(np.array(oneway, bool)),
+        "way_id": numeric(np.asarray(way_id, dtype=np.int64)),
         "geometry": geometry_array(net.lon[flat], net.lat[flat], offsets),
     })
 
@@ -793,30 +804,29 @@ def _segment_table(net: _Net, chains: list[list[int]], aeroway: list[str],
 def geometry_array(lon: NDArray, lat: NDArray, offsets: NDArray) -> pa.ListArray:
     """``list<list<double>>`` of ``[lon, lat]`` pairs from flat coordinates and row offsets."""
     pairs = np.column_stack([lon, lat]).ravel()
-    inner = pa.ListArray.from_arrays(pa.array(np.arange(0, len(pairs) + 1, 2, dtype=np.int32)),
-                                     pa.array(pairs, pa.float64()))
-    return pa.ListArray.from_arrays(pa.array(np.asarray(offsets, dtype=np.int32)), inner)
+    inner = pa.ListArray.from_arrays(numeric(np.arange(0, len(pairs) + 1, 2, dtype=np.int32)),
+                                     numeric(pairs.astype(np.float64)))
+    return pa.ListArray.from_arrays(numeric(np.asarray(offsets, dtype=np.int32)), inner)
 
 
 def _node_table(net: _Net, ways: _Ways, chains: list[list[int]],
-                seg_aeroway: list[str]) -> pd.DataFrame:
+                seg_aeroway: list[str]) -> pa.Table:
     ends = np.array([[c[0], c[-1]] for c in chains], dtype=np.int64).reshape(-1, 2)
     rows = np.unique(ends)
     degree = np.bincount(ends.ravel(), minlength=len(net.osm_id))[rows]
     runway_only = np.ones(len(net.osm_id), dtype=bool)
-    for (a, b), aeroway in zip(ends, seg_aeroway, strict=True):
-        if aeroway != "runway":
-            runway_only[a] = runway_only[b] = False
+    runway_only[ends[np.asarray(seg_aeroway) != "runway"].ravel()] = False
     kind = np.where(degree >= 3, "junction", np.where(degree == 1, "dead_end", "type_change"))
     kind = np.where((degree == 1) & runway_only[rows], "runway_end", kind).astype(object)
     columns: dict[str, list[Any]] = {k: [None] * len(rows) for k in
                                      ("ref", "name", "holding_type")}
     snap = np.full(len(rows), np.nan)
     way = np.full(len(rows), -1, dtype=np.int64)
-    position = {int(r): i for i, r in enumerate(rows)}
+    position = np.full(len(net.osm_id), -1)
+    position[rows] = np.arange(len(rows))
     for node, attrs in net.attrs.items():
-        i = position.get(node)
-        if i is None:
+        i = int(position[node])
+        if i < 0:
             continue
         given = attrs.get("kind")
         if given in ("holding_position", "stand", "gate") or (
@@ -826,7 +836,7 @@ def _node_table(net: _Net, ways: _Ways, chains: list[list[int]],
             columns[key][i] = attrs.get(key)
         snap[i] = attrs.get("snap_m", np.nan)
         way[i] = attrs.get("osm_way_id", -1)
-    return pd.DataFrame({
+    return frame_table({
         "node_id": net.osm_id[rows].astype(np.int64), "lat": net.lat[rows],
         "lon": net.lon[rows], "kind": kind.astype(str),
         "ref": columns["ref"], "holding_type": columns["holding_type"],

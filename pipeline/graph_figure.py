@@ -9,13 +9,19 @@ exact colour, which the figure tests count).
 
 from __future__ import annotations
 
+import functools
 import math
+import struct
+import zlib
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
 from numpy.typing import NDArray
+
+if TYPE_CHECKING:
+    import pandas as pd
+    import pyarrow as pa
 
 # Drawing order and style of each segment type: (colour, line width in points, label).
 SEGMENT_STYLE = {
@@ -38,8 +44,8 @@ _INK = "#000000"
 _MARGIN = 0.05  # share of the data range left free on each side
 
 
-def render_graph(path: str | Path, nodes: pd.DataFrame, lines: list[NDArray],
-                 aeroway: NDArray, dropped: pd.DataFrame, title: str) -> Path:
+def render_graph(path: str | Path, nodes: pd.DataFrame | pa.Table, lines: list[NDArray],
+                 aeroway: NDArray, dropped: pd.DataFrame | pa.Table, title: str) -> Path:
     """Draw segments by type, junctions, stands, gates, holding positions, dropped pieces.
 
     Parameters
@@ -47,7 +53,7 @@ def render_graph(path: str | Path, nodes: pd.DataFrame, lines: list[NDArray],
     path
         PNG file to write.
     nodes
-        Graph nodes (``lon``, ``lat``, ``kind``).
+        Graph nodes (``lon``, ``lat``, ``kind``): a pandas frame or an Arrow table.
     lines
         One ``(k, 2)`` array of ``[lon, lat]`` per segment.
     aeroway
@@ -57,9 +63,19 @@ def render_graph(path: str | Path, nodes: pd.DataFrame, lines: list[NDArray],
     title
         Figure title.
     """
+    offsets = np.cumsum([0, *(len(line) for line in lines)])
+    points = np.concatenate(lines) if lines else np.zeros((0, 2))
+    return render_polylines(path, nodes, points, offsets, aeroway, dropped, title)
+
+
+def render_polylines(path: str | Path, nodes: pd.DataFrame | pa.Table, points: NDArray,
+                     offsets: NDArray, aeroway: NDArray, dropped: pd.DataFrame | pa.Table,
+                     title: str) -> Path:
+    """:func:`render_graph` with the segments as flat ``(P, 2)`` points and ``S + 1`` offsets
+    (segment ``i`` is ``points[offsets[i]:offsets[i + 1]]``)."""
     from PIL import Image, ImageDraw
 
-    lon, lat = nodes["lon"].to_numpy(float), nodes["lat"].to_numpy(float)
+    lon, lat = _numbers(nodes, "lon"), _numbers(nodes, "lat")
     lat0 = float(lat.mean())
     cos0 = math.cos(math.radians(lat0))
     wide = max(float(np.ptp(lon)) * cos0, 1e-6)
@@ -67,19 +83,24 @@ def render_graph(path: str | Path, nodes: pd.DataFrame, lines: list[NDArray],
     size = (12 * DPI, round(height * DPI))
     img = Image.new("RGB", size, "#ffffff")
     draw = ImageDraw.Draw(img)
-    pieces = (dropped[["a_lon", "a_lat", "b_lon", "b_lat"]].to_numpy(float).reshape(-1, 2)
+    pieces = (np.column_stack([_numbers(dropped, c)
+                               for c in ("a_lon", "a_lat", "b_lon", "b_lat")]).reshape(-1, 2)
               if len(dropped) else np.zeros((0, 2)))
-    points = np.concatenate([*lines, np.c_[lon, lat], pieces]) if len(lon) else pieces
-    frame = _Frame(points, size, 1.0 / cos0)
+    frame = _Frame(np.concatenate([points, np.c_[lon, lat], pieces]) if len(lon) else pieces,
+                   size, 1.0 / cos0)
     aeroway = np.asarray(aeroway)
+    # every polyline's pixels in one pass; colours resolved once per style (same pixels as
+    # one ImageDraw call per polyline with the colour's name)
+    bounds = np.asarray(offsets).tolist()
+    flat = frame.pixels(points).ravel().tolist()
     legend: list[tuple[str, Any, str]] = []
     for kind, (colour, width, label) in SEGMENT_STYLE.items():
-        chosen = np.flatnonzero(aeroway == kind)
+        chosen = np.flatnonzero(aeroway == kind).tolist()
         px = math.ceil(width * _PT)  # what anti-aliasing covers: 1 pt takes 2 pixels
+        ink = _rgb(colour)
         for i in chosen:
-            xy = frame.pixels(lines[i])
-            draw.line(xy.ravel().tolist(), fill=colour, width=px, joint="curve")
-        if len(chosen):
+            draw.line(flat[2 * bounds[i]:2 * bounds[i + 1]], fill=ink, width=px, joint="curve")
+        if chosen:
             legend.append(("line", (colour, px), f"{label} ({len(chosen)})"))
     if len(dropped):
         ends = frame.pixels(pieces).reshape(-1, 4)
@@ -87,13 +108,14 @@ def render_graph(path: str | Path, nodes: pd.DataFrame, lines: list[NDArray],
             _dashed(draw, (x0, y0), (x1, y1), DROPPED_COLOUR, max(1, round(1.2 * _PT)))
         legend.append(("dash", (DROPPED_COLOUR, 2),
                        f"dropped components ({len(dropped)} edges)"))
-    kinds = nodes["kind"].to_numpy()
+    kinds = np.array(list(nodes["kind"].to_pylist() if hasattr(nodes, "schema")
+                          else nodes["kind"]), dtype=object)
     for kind, (marker, colour, area, label) in NODE_STYLE.items():
         chosen = kinds == kind
         if chosen.any():
             radius = math.sqrt(area) * _PT / 2
-            for x, y in frame.pixels(np.c_[lon[chosen], lat[chosen]]).tolist():
-                _marker(draw, marker, x, y, radius, colour)
+            _markers(draw, marker, frame.pixels(np.c_[lon[chosen], lat[chosen]]).tolist(),
+                     radius, _rgb(colour))
             legend.append(("marker", (marker, colour, 2 * radius),
                            f"{label} ({int(chosen.sum())})"))
     frame.draw_axes(img, draw, title)
@@ -103,8 +125,36 @@ def render_graph(path: str | Path, nodes: pd.DataFrame, lines: list[NDArray],
     box = draw.textbbox((0, 0), text, font=font)
     draw.text((frame.right - 6 - (box[2] - box[0]), frame.bottom - 6 - (box[3] - box[1])),
               text, fill="#444444", font=font)
-    img.save(path, format="PNG", compress_level=1)
+    _write_png(Path(path), img)
     return Path(path)
+
+
+def _write_png(path: Path, img: Any) -> None:
+    """An RGB image as PNG: one IDAT, rows unfiltered, zlib level 1.
+
+    The pixels Pillow's own encoder would store, written in a third of its time (it
+    tries every row filter; on a map that is mostly white they gain little).
+    """
+    width, height = img.size
+    rows = np.frombuffer(img.tobytes(), np.uint8).reshape(height, 3 * width)
+    raw = np.hstack([np.zeros((height, 1), np.uint8), rows]).tobytes()  # filter 0 per row
+
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        return (struct.pack(">I", len(data)) + kind + data
+                + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF))
+
+    header = struct.pack(">IIBBBBB", width, height, 8, 2, 0, 0, 0)  # 8-bit RGB
+    path.write_bytes(b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", header)
+                     + chunk(b"IDAT", zlib.compress(raw, 1)) + chunk(b"IEND", b""))
+
+
+def _numbers(frame: pd.DataFrame | pa.Table, name: str) -> NDArray:
+    """A float column of a pandas frame or an Arrow table (Arrow's to_numpy imports pandas)."""
+    if hasattr(frame, "schema"):
+        from pipeline.tables import to_numpy
+
+        return to_numpy(frame.column(name)).astype(float)
+    return np.asarray(frame[name], float)
 
 
 class _Frame:
@@ -187,19 +237,25 @@ def _dashed(draw: Any, a: tuple[float, float], b: tuple[float, float], colour: s
         start = end + 3.0
 
 
-def _marker(draw: Any, marker: str, x: float, y: float, r: float, colour: str) -> None:
+def _marker(draw: Any, marker: str, x: float, y: float, r: float, colour: Any) -> None:
     """One node marker: dot, triangle, square or diamond of half-size ``r`` pixels."""
-    if marker == ".":  # a point: matplotlib's "." is half the size of its "o"
-        if r <= 1.0:
-            draw.point((x, y), fill=colour)
-        else:
+    _markers(draw, marker, [[x, y]], r, colour)
+
+
+def _markers(draw: Any, marker: str, xy: list[list[float]], r: float, colour: Any) -> None:
+    """Markers of one style at pixel positions ``xy`` (dots of r <= 1 px in one call)."""
+    if marker == "." and r <= 1.0:  # a point: matplotlib's "." is half the size of its "o"
+        draw.point([(x, y) for x, y in xy], fill=colour)
+        return
+    for x, y in xy:
+        if marker == ".":
             draw.ellipse((x - r / 2, y - r / 2, x + r / 2, y + r / 2), fill=colour)
-    elif marker == "^":
-        draw.polygon([(x, y - r), (x + r, y + r), (x - r, y + r)], fill=colour)
-    elif marker == "s":
-        draw.rectangle((x - r, y - r, x + r, y + r), fill=colour)
-    else:  # "D"
-        draw.polygon([(x, y - r), (x + r, y), (x, y + r), (x - r, y)], fill=colour)
+        elif marker == "^":
+            draw.polygon([(x, y - r), (x + r, y + r), (x - r, y + r)], fill=colour)
+        elif marker == "s":
+            draw.rectangle((x - r, y - r, x + r, y + r), fill=colour)
+        else:  # "D"
+            draw.polygon([(x, y - r), (x + r, y), (x, y + r), (x - r, y)], fill=colour)
 
 
 def _legend(draw: Any, frame: _Frame, entries: list[tuple[str, Any, str]]) -> None:
@@ -225,6 +281,13 @@ def _legend(draw: Any, frame: _Frame, entries: list[tuple[str, Any, str]]) -> No
         draw.text((x0 + swatch + 12, y - 6), text, fill=_INK, font=font)
 
 
+@functools.cache
+def _rgb(colour: str) -> tuple[int, int, int]:
+    """``#rrggbb`` as the RGB tuple Pillow would parse it into."""
+    return int(colour[1:3], 16), int(colour[3:5], 16), int(colour[5:7], 16)
+
+
+@functools.cache
 def _font(points: float) -> Any:
     """Pillow's built-in scalable font at ``points`` (converted to pixels at :data:`DPI`)."""
     from PIL import ImageFont

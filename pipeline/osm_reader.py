@@ -95,11 +95,11 @@ def _read(path: Path) -> OsmData:
     way_ids: list[int] = []
     way_tags: list[dict[str, str]] = []
     sizes: list[int] = []
-    verts: list[tuple[int, int, int]] = []
+    verts: list[int] = []  # ref, x, y of each way vertex
     nodes: dict[int, tuple[float, float, dict[str, str]]] = {}
     repeated = 0
     for obj in processor:
-        tags = dict(obj.tags)
+        tags = _tags(obj)
         aeroway = tags.get("aeroway")
         if isinstance(obj, osmium.osm.Node):
             if aeroway not in NODE_AEROWAYS or not obj.location.valid():
@@ -112,15 +112,47 @@ def _read(path: Path) -> OsmData:
             way_ids.append(obj.id)
             way_tags.append(tags)
             before = len(verts)
-            verts.extend((n.ref, n.x, n.y) for n in obj.nodes)
-            sizes.append(len(verts) - before)
+            _vertices(obj, verts)
+            sizes.append((len(verts) - before) // 3)
     return _assemble(path, way_ids, way_tags, sizes, verts, nodes, repeated)
 
 
+# pyosmium 4 wraps each C++ object in Python classes whose iterators cost more than the
+# parse itself; where the wrapped object is there (``_pyosmium_data``), tags and way nodes
+# are read from it directly, else (or with _DIRECT off) through the public wrappers.
+_DIRECT = True
+
+
+def _tags(obj: osmium.osm.OSMObject) -> dict[str, str]:
+    """All tags of an object as a dict."""
+    data = getattr(obj, "_pyosmium_data", None) if _DIRECT else None
+    if data is None or not hasattr(data, "tags_next"):
+        return dict(obj.tags)
+    step, it = data.tags_next, data.tags_begin()
+    return dict([step(it) for _ in range(data.tags_size())])
+
+
+def _vertices(way: osmium.osm.Way, out: list[int]) -> None:
+    """Append ref, x, y (fixed-point location) of each node of a way to ``out``."""
+    data = getattr(way, "_pyosmium_data", None) if _DIRECT else None
+    refs = data.nodes() if data is not None and hasattr(data, "nodes") else None
+    if refs is None or not hasattr(refs, "get"):
+        for n in way.nodes:
+            out.extend((n.ref, n.x, n.y))
+        return
+    get, append = refs.get, out.append
+    for i in range(refs.size(data)):
+        node = get(data, i)
+        location = node.location
+        append(node.ref)
+        append(location.x)
+        append(location.y)
+
+
 def _assemble(path: Path, way_ids: list[int], way_tags: list[dict[str, str]], sizes: list[int],
-              verts: list[tuple[int, int, int]],
+              verts: list[int],
               nodes: dict[int, tuple[float, float, dict[str, str]]], repeated: int) -> OsmData:
-    flat = np.asarray(verts, dtype=np.int64).reshape(-1, 3)
+    flat = np.array(verts, dtype=np.int64).reshape(-1, 3)
     missing = flat[:, 1] == _UNDEFINED
     lon = np.where(missing, np.nan, flat[:, 1] / 1e7)
     lat = np.where(missing, np.nan, flat[:, 2] / 1e7)
