@@ -233,7 +233,7 @@ traffic:
     roles: departures  # departures: target take-off times only; all: also the arrivals' in-block times (and every aircraft of traffic without roles).
     slack_s: [0.0, 300.0]  # Spare seconds beyond the free-flow taxi, uniform in [low, high].
     tolerance_s: 60.0  # No penalty within this many seconds of the target.
-    reward_per_min: 2.0  # Penalty per minute early or late beyond the tolerance, at arrival (or, truncated, the lateness it would at least have).
+    reward_per_min: 2.0  # Penalty per minute early or late beyond the tolerance, paid as the arrival it would make unimpeded from each step moves away from the target.
     seed: 0  # Seed of the slack draws.
 
 # execution: where fan-out work runs (validate airports, experiment samples, seeds).

@@ -481,8 +481,9 @@ class TargetTimeConfig(Section):
     Aircraft of ``roles`` get ``target = scheduled + free-flow taxi + U(slack_s)``, drawn
     per (seed, sample, aircraft) so that every method meets the same targets. The agent
     sees whether it has one and its spare time; arriving more than ``tolerance_s`` early
-    or late costs ``reward_per_min`` per minute outside; time at the gate before pushback
-    is not charged to an aircraft with a target (holding there is what the target asks).
+    or late costs ``reward_per_min`` per minute outside (paid as it grows); time at the
+    gate before its last on-time off-block is not charged (holding there is what the
+    target asks).
     See docs/traffic_agents.md.
     """
 
@@ -497,8 +498,8 @@ class TargetTimeConfig(Section):
     tolerance_s: float = Field(60.0, ge=0, description="No penalty within this many "
                                "seconds of the target.")
     reward_per_min: float = Field(2.0, ge=0, description="Penalty per minute early or late "
-                                  "beyond the tolerance, at arrival (or, truncated, the "
-                                  "lateness it would at least have).")
+                                  "beyond the tolerance, paid as the arrival it would make "
+                                  "unimpeded from each step moves away from the target.")
     seed: int = Field(0, ge=0, description="Seed of the slack draws.")
 
     @model_validator(mode="after")

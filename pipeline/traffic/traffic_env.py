@@ -81,9 +81,11 @@ Reward (``traffic.reward_*``)
     route; ``reward_arrival`` on arrival; minus the remaining cost-to-go (same
     weight) when truncated. With ``traffic.target``
     (:mod:`pipeline.traffic.targets`): an aircraft of its roles has the target
-    ``scheduled + unimpeded taxi (World.to_go_s) + slack``; on arrival it loses
-    ``target.reward_per_min`` per minute it is early or late beyond
-    ``target.tolerance_s`` (truncated: late by at least its unimpeded time to go),
+    ``scheduled + unimpeded taxi (World.to_go_s) + slack``. It loses
+    ``target.reward_per_min`` per minute its arrival is early or late beyond
+    ``target.tolerance_s``, paid as it goes: each step, the growth of the penalty
+    of the arrival it would make unimpeded from there (a hold while early earns,
+    while late costs, at once), from when it is ready until it arrives or is cut;
     and its time at the gate before pushback is not charged while leaving then
     would still be early.
 
@@ -422,6 +424,9 @@ class TrafficEnv(EnvBase):
         self.sched = z(shape, dtype=torch.float64)
         self.ready = z(shape, dtype=torch.float64)
         self.target = torch.full(shape, math.nan, dtype=torch.float64)  # NaN: none
+        self._target_last = z(shape, dtype=torch.float32)   # its last target penalty
+        self._target_seen = z(shape, dtype=torch.bool)      # ready, penalty known
+        self._target_open = torch.ones(shape, dtype=torch.bool)  # not arrived nor cut
         self.role = z(shape, dtype=torch.int64)
         self.runway = torch.full(shape, len(world.refs), dtype=torch.int64)
         self.occ_lo = torch.full(shape, INF, dtype=torch.float64)   # runway use by aircraft
@@ -512,6 +517,9 @@ class TrafficEnv(EnvBase):
             assert pool.slack_s is not None
             self.target[rows] = sched + w.to_go_s[self.dest[rows], self.state[rows]] \
                 + pool.slack_s[s]
+            self._target_last[rows] = 0.0
+            self._target_seen[rows] = False
+            self._target_open[rows] = True
         self.phase[rows] = WAIT
         self.t_next[rows] = self.ready[rows]
         self.clock[rows] = 0.0
@@ -701,17 +709,35 @@ class TrafficEnv(EnvBase):
         end of its segment) to its destination (:attr:`World.to_go_s`)."""
         return self.world.to_go_s[self.dest[rows], self.state[rows]]
 
-    def _off_target(self, rows: torch.Tensor, t: torch.Tensor, late_only: bool = False
-                    ) -> torch.Tensor:
-        """The target term's penalty ``[R, N]`` for reaching the destination at ``t``:
-        ``reward_per_min`` per minute beyond the tolerance, early or late (``late_only``:
-        late), 0 without a target."""
+    def _off_target(self, rows: torch.Tensor) -> torch.Tensor:
+        """The target term's penalty ``[R, N]`` for the arrival each aircraft would make
+        unimpeded from now (the end of the segment it drives, then its unimpeded time to
+        go; arrived: its arrival): ``reward_per_min`` per minute beyond the tolerance,
+        early or late, 0 without a target."""
         cfg = self.target_cfg
         assert cfg is not None
-        dev = t - self.target[rows]
-        off = ((dev if late_only else dev.abs()) - cfg.tolerance_s).clamp(min=0.0)
+        ph = self.phase[rows]
+        at = torch.where(ph == MOVE, self.t_next[rows], self.clock[rows][:, None].expand_as(
+            self.t_next[rows]))
+        off = ((at + self._to_go(rows) - self.target[rows]).abs() - cfg.tolerance_s).clamp(
+            min=0.0)
         return torch.where(torch.isfinite(off), off * (cfg.reward_per_min / 60.0),
                            torch.zeros_like(off))
+
+    def _target_shaping(self, rows: torch.Tensor) -> torch.Tensor:
+        """``[R, N]``: how much each aircraft's target penalty (:meth:`_off_target`) grew
+        since the last event, from when it was ready until it arrived or was cut. Summed
+        over an episode, it is the penalty of its arrival less that of leaving at once when
+        ready, which no decision changes; each hold or move pays for its part at once."""
+        now = self._off_target(rows).float()
+        started = self.phase[rows] != WAIT
+        open_ = started & self._target_open[rows]
+        grew = torch.where(open_ & self._target_seen[rows], now - self._target_last[rows],
+                           torch.zeros_like(now))
+        self._target_last[rows] = torch.where(open_, now, self._target_last[rows])
+        self._target_seen[rows] |= started
+        self._target_open[rows] &= ~(self.terminated[rows] | self.truncated[rows])
+        return grew
 
     def _on_area(self, rows: torch.Tensor) -> torch.Tensor:
         """On the movement area: present and past the gate (an aircraft at its gate, not
@@ -764,10 +790,6 @@ class TrafficEnv(EnvBase):
                      != WAIT) & (t_new[:, None] >= self.ready[pending] + cfg.max_taxi_s - 1e-9))
             if trunc.any():
                 r -= (weight * self._ctg[pending] * trunc).float()
-                if self.target_cfg is not None:  # at least this late
-                    late = self._off_target(pending, self.clock[pending][:, None]
-                                            + self._to_go(pending), late_only=True)
-                    r -= (late * trunc).float()
                 sub_e, sub_i = torch.nonzero(trunc, as_tuple=True)
                 if self.shield:
                     for e_, i_ in zip(pending[sub_e].tolist(), sub_i.tolist(), strict=True):
@@ -775,6 +797,8 @@ class TrafficEnv(EnvBase):
                 self.truncated[pending[sub_e], sub_i] = True
                 self.phase[pending[sub_e], sub_i] = DONE
                 self.t_next[pending[sub_e], sub_i] = INF
+            if self.target_cfg is not None:
+                r -= self._target_shaping(pending)
             out[at] += r
             deciding = (self.phase[pending] == DECIDE).any(dim=1)
             over = (self.terminated[pending] | self.truncated[pending]).all(dim=1)
@@ -805,9 +829,6 @@ class TrafficEnv(EnvBase):
         a_e, a_i = e[arrived], sub_i[arrived]
         self.terminated[a_e, a_i] = True
         r[sub_e[arrived], sub_i[arrived]] += cfg.reward_arrival
-        if self.target_cfg is not None and arrived.any():
-            pen = self._off_target(e, now[:, None].expand(len(e), self.n_agents))
-            r[sub_e[arrived], sub_i[arrived]] -= pen[arrived, sub_i[arrived]].float()
         dep = self.role[a_e, a_i] == DEPARTURE
         self.occ_lo[a_e[dep], a_i[dep]] = now[arrived][dep]
         self.occ_hi[a_e[dep], a_i[dep]] = now[arrived][dep] + w.sim.takeoff_s

@@ -117,7 +117,10 @@ def test_figures_count_early_late_and_missing() -> None:
     assert f["abs_dev_mean_s"] == pytest.approx((100 + 30 + 200) / 3)
 
 
-def test_the_target_is_seen_and_an_early_arrival_pays_for_it() -> None:
+EARLY = 2.0 * (SLACK - 60.0) / 60.0   # the target penalty of leaving at once when ready
+
+
+def test_the_target_is_seen_and_leaving_at_once_is_the_reference() -> None:
     cfg = _cfg()
     go, env_go, free = _line_flight(cfg, GateHold(wait=False))
     target = 10.0 + free + SLACK
@@ -125,12 +128,12 @@ def test_the_target_is_seen_and_an_early_arrival_pays_for_it() -> None:
     assert env_go._obs.shape[-1] == obs_size(N_MAX, target=True) == N_SLOT * N_MAX + N_OWN_T
     arrival = float(go.arrival_s[0])
     assert arrival == pytest.approx(10.0 + free, abs=1e-6)          # it went at once
-    # the same flight without a target: the reward differs by the early arrival's penalty
+    # the penalty is paid as it grows from leaving at once when ready: going at once, the
+    # return is that of the same flight without a target
     plain, env_plain, _ = _line_flight(_cfg(enabled=False), _blind())
     assert float(plain.arrival_s[0]) == pytest.approx(arrival, abs=1e-6)
-    penalty = 2.0 * (SLACK - 60.0) / 60.0
-    assert float(env_plain.episode_reward[0, 0] - env_go.episode_reward[0, 0]) == \
-        pytest.approx(penalty, abs=1e-4)
+    assert float(env_go.episode_reward[0, 0]) == pytest.approx(
+        float(env_plain.episode_reward[0, 0]), abs=1e-4)
 
 
 def test_holding_at_the_gate_meets_the_target_at_no_cost() -> None:
@@ -140,10 +143,10 @@ def test_holding_at_the_gate_meets_the_target_at_no_cost() -> None:
     arrival = float(held.arrival_s[0])
     assert abs(arrival - target) <= cfg.hold_s + 1e-6                 # holds of 5 s
     assert held.wait_s[held.first_leg[0]] == pytest.approx(arrival - 10.0 - free, abs=1e-6)
-    # the gate hold is not charged: the reward is that of going at once without a target
+    # the gate hold is not charged, and it removes the early arrival's penalty
     _, env_plain, _ = _line_flight(_cfg(enabled=False), _blind())
     assert float(env_held.episode_reward[0, 0]) == pytest.approx(
-        float(env_plain.episode_reward[0, 0]), abs=1e-4)
+        float(env_plain.episode_reward[0, 0]) + EARLY, abs=1e-4)
     # an aircraft without a target (roles: departures, no roles here) is charged and
     # has no target to see: the flag and the spare time are 0
     _, env_none, _ = _line_flight(_cfg(roles="departures"), GateHold(wait=True))
@@ -160,7 +163,8 @@ def test_holding_at_the_gate_past_the_on_time_off_block_is_delay() -> None:
     over = arrival - (10.0 + free + SLACK)
     assert 100.0 - 1e-6 <= over <= 100.0 + cfg.hold_s + 1e-6
     _, env_plain, _ = _line_flight(_cfg(enabled=False), _blind())
-    expected = float(env_plain.episode_reward[0, 0]) - over / 60.0 - 2.0 * (over - 60.0) / 60.0
+    expected = float(env_plain.episode_reward[0, 0]) + EARLY - over / 60.0 \
+        - 2.0 * (over - 60.0) / 60.0
     assert float(env_late.episode_reward[0, 0]) == pytest.approx(expected, abs=1e-4)
 
 
@@ -213,3 +217,37 @@ def test_a_target_policy_trains_records_its_target_and_flies_with_it() -> None:
     nets = traffic_networks({**base, "traffic": sig["traffic"]} | {"model": {
         "kind": "candidate_scorer", "hidden": 16}})
     assert nets[0].n_own == N_OWN_T and nets[1].n_own == N_OWN_T
+
+
+def test_a_hold_while_early_earns_at_once_and_a_slow_move_while_late_costs_at_once() -> None:
+    from pipeline.traffic.traffic_env import AGENTS
+
+    graph = _graph(LINE_NODES, LINE_SEGMENTS)
+    o, d = (int(np.flatnonzero(graph.net.node_ids == k)[0]) for k in (1, 3))
+    cfg = _cfg()
+    zones = ConflictZones.build(graph, SIM.separation_m)
+
+    def first_step(action: int, slack: float, tolerance: float = 60.0) -> float:
+        traffic = Traffic(np.array([[o]]), np.array([[d]]), np.array([[10.0]]), None, None,
+                          (), ())
+        world = World.build("LINE", graph, zones, traffic.destination.ravel(), (), SIM, N_MAX)
+        c = cfg.model_copy(update={"target": cfg.target.model_copy(update={
+            "slack_s": (slack, slack), "tolerance_s": tolerance})})
+        env = TrafficEnv(world, [Pool.of(traffic, graph.net.n_segments, 0.0, 0.0, 0,
+                                         target=c.target)], c, 1)
+        env.start_samples(torch.ones(1, dtype=torch.bool), torch.zeros(1, dtype=torch.long))
+        td = env._out(None)
+        mask = td[AGENTS, "action_mask"][0, 0]
+        assert bool(mask[action])
+        td = env.step(td.set((AGENTS, "action"), torch.full((1, 1), action)))["next"]
+        return float(td[AGENTS, "reward"][0, 0, 0])
+
+    hold, slow = 2 * N_MAX, 1            # slot 0, slow: the only way on from the gate
+    assert first_step(hold, SLACK) == pytest.approx(2.0 * cfg.hold_s / 60.0, abs=1e-5)
+    # with no slack nor tolerance it is late as soon as it holds: charged its time (1 per
+    # minute) and the lateness it adds (2 per minute)
+    assert first_step(hold, 0.0, 0.0) == pytest.approx(-3.0 * cfg.hold_s / 60.0, abs=1e-5)
+    # a slow first leg costs more with the target than without (by its extra lateness)
+    with_target = first_step(slow, 0.0, 0.0) - first_step(0, 0.0, 0.0)
+    tolerant = first_step(slow, 0.0, 1e4) - first_step(0, 0.0, 1e4)
+    assert with_target < tolerant - 0.1
