@@ -540,12 +540,19 @@ def plan_one(table: ZoneTable, model: TimeModel, origin: int, destination: int,
             return
         vac = vacates(parent)
         head_piece = int(table.state_pieces[state][-1])
-        _, w = (table if vac else after).safe_until(head_piece, t_arr)
+        safe_end, w = (table if vac else after).safe_until(head_piece, t_arr)
         cover_hi = INF if wait_ok[state] else t_arr + slack
         covers = seen.setdefault((state, w, vac), [])
         if any(t <= t_arr and hi >= cover_hi for t, hi in covers):
             return
         covers.append((t_arr, cover_hi))
+        if bound is not None:  # a label that cannot arrive by the best goal found is not kept
+            lb = bound.goal_bound(on_route[state], t_arr, t_arr + slack, safe_end)
+            if lb == INF or lb > best[0] + BOUND_TOL:
+                return
+            if int(graph.head[state]) == destination:
+                best[0] = min(best[0], t_arr)
+            lower.append(lb)
         labels.append((state, t_arr, slack, parent, t_dep))
         vacating.append(vac)
         heapq.heappush(heap, (t_arr + float(ttg[state]), *rank, len(labels) - 1))
@@ -570,6 +577,10 @@ def plan_one(table: ZoneTable, model: TimeModel, origin: int, destination: int,
                                                     start_hold[1], until))
         return sorted(on_time + [w for w in later if w[1] > scheduled_s + 1e-9])
 
+    bound = None if route is None else _RouteBound(model, route, wait_ok, table, after, clear,
+                                                   windows)
+    best = [INF]  # earliest goal arrival pushed so far (fixed route)
+    lower: list[float] = []  # per label: its bound (fixed route)
     first = graph.leaving(origin)
     first = first[graph.enabled[first]]
     if on_route is not None and route is not None:
@@ -601,6 +612,8 @@ def plan_one(table: ZoneTable, model: TimeModel, origin: int, destination: int,
         state, t_arr, slack, _, _ = labels[lid]
         if int(graph.head[state]) == destination:
             return _unwind(labels, lid, model, wait_ok, scheduled_s, expansions)
+        if bound is not None and lower[lid] > best[0] + BOUND_TOL:
+            continue  # a goal earlier than any it can reach was found since it was pushed
         expansions += 1
         if expansions > max_expansions:
             break
@@ -628,6 +641,90 @@ def plan_one(table: ZoneTable, model: TimeModel, origin: int, destination: int,
     raise RoutingError(f"no plan from node {graph.net.node_ids[origin]} to node "
                        f"{graph.net.node_ids[destination]} within {max_expansions} expansions; "
                        "check the pair is reachable or raise zones.max_expansions.")
+
+
+BOUND_TOL = 1e-6  # seconds a route bound is widened by (its sums are in another order)
+
+
+def _w_end(w: tuple[float, float]) -> float:
+    return w[1]
+
+
+def _w_start(w: tuple[float, float]) -> float:
+    return w[0]
+
+
+class _RouteBound:
+    """The earliest goal arrival a fixed-route search could derive from a label (a lower bound;
+    inf: it derives none), so that :func:`plan_one` drops the labels that cannot arrive by
+    the best goal it has pushed (they would be expanded, and lead nowhere, before it).
+
+    A relaxation of the search's own rules along the route: between the places the
+    aircraft may wait (and the last state) it drives without waits, so its times there
+    are its entry times shifted by the drive; only the entry windows of those places are
+    read (the first that ends after the earliest entry, the last that starts before
+    the latest), and waiting at one lasts at most until its head piece is next
+    blocked after the latest arrival. Every time the search could reach is inside the
+    bound's interval, so a label whose interval is empty, or starts after the best
+    goal, has no descendant that arrives by it: dropping it (it stays in the search's
+    covers) leaves the labels that do, their order and the goal popped first as they were.
+    """
+
+    def __init__(self, model: TimeModel, route: Sequence[int], wait_ok: np.ndarray,
+                 table: ZoneTable, after: ZoneTable, clear: np.ndarray | None, windows: Any):
+        graph = model.graph
+        m = len(route)
+        turn, dur = [0.0] * (m + 1), [0.0] * m
+        for k, s in enumerate(route):
+            if k == 0:
+                speed = float(model.start_speed[s])
+            else:
+                t_idx = _transition(graph, int(route[k - 1]), int(s))
+                speed, turn[k] = float(model.trans_speed[t_idx]), float(model.trans_turn[t_idx])
+            dur[k] = float(graph.length_m[s]) / speed
+        enter = [0.0] * m  # entry time of each state, driven from the first without waits
+        for k in range(1, m):
+            enter[k] = enter[k - 1] + dur[k - 1] + turn[k]
+        vac = [clear is not None] * m
+        for k in range(1, m):
+            vac[k] = vac[k - 1] and not bool(clear[int(route[k - 1])])  # type: ignore[index]
+        self.wait = [bool(wait_ok[int(s)]) for s in route]
+        stop = [m - 1] * m  # the next place after each where the bound reads windows
+        for k in range(m - 2, -1, -1):
+            stop[k] = k + 1 if self.wait[k + 1] or k + 1 == m - 1 else stop[k + 1]
+        self.route, self.turn, self.dur, self.enter, self.vac = list(route), turn, dur, enter, vac
+        self.stop, self.m = stop, m
+        self.head = [int(table.state_pieces[int(s)][-1]) for s in route]
+        self.tables = (after, table)
+        self.windows = windows
+
+    def goal_bound(self, j: int, a: float, b: float, safe_end: float) -> float:
+        """The bound of a label at route position ``j`` arriving in ``[a, b]`` at its head,
+        ``safe_end`` the end of its head piece's free stretch at ``a``."""
+        m = self.m
+        if j == m - 1:
+            return a
+        turn, dur, enter = self.turn, self.dur, self.enter
+        lo = a + turn[j + 1]  # departure into j + 1
+        hi = safe_end if self.wait[j] else b + turn[j + 1]
+        while True:
+            q = self.stop[j]
+            shift = enter[q] - enter[j + 1]
+            e_lo, e_hi = lo + shift - BOUND_TOL, hi + shift + BOUND_TOL
+            until = e_hi if e_hi < INF else e_lo
+            ws = self.windows(self.route[q], dur[q], max(until, e_lo), self.vac[q])
+            i0 = bisect.bisect_right(ws, e_lo, key=_w_end)
+            if i0 == len(ws) or ws[i0][0] > e_hi:
+                return INF
+            e_lo = max(ws[i0][0], e_lo)
+            if e_hi < INF:
+                i1 = bisect.bisect_right(ws, e_hi, key=_w_start)
+                e_hi = min(e_hi, ws[i1 - 1][1])
+            if q == m - 1:
+                return e_lo + dur[q]
+            lo = e_lo + dur[q] + turn[q + 1]
+            hi, _ = self.tables[self.vac[q]].safe_until(self.head[q], e_hi + dur[q])
+            j = q
 
 
 class _StartWindows:

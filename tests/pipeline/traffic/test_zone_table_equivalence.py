@@ -3,8 +3,9 @@
 The oracle is the frozen module ``zone_search_before.py`` (the whole-table re-sort
 and full scans the new table replaced): on seeded LFPO schedules, dense enough to
 queue at the runways, both must give the same states, waits, times and label
-expansions, aircraft by aircraft, and the new plans must have no encounter by the
-exact detector. A unit check holds the incremental per-piece merge and the windows
+expansions, aircraft by aircraft (on a fixed route no more expansions: the route
+bound drops hopeless labels, test_route_bound.py), and the new plans must have no
+encounter by the exact detector. A unit check holds the incremental per-piece merge and the windows
 read over ``[since, until]`` against the oracle's table on random intervals.
 """
 
@@ -51,18 +52,20 @@ def test_fcfs_plans_equal_the_plans_before(lfpo, n, horizon_s, seed):
         lfpo, n, horizon_s, seed, fixed_routes=True)
     for field in FIELDS:
         assert np.array_equal(getattr(traj, field), getattr(want, field)), field
-    assert np.array_equal(expansions, want_exp) and np.array_equal(fallbacks, want_fb)
+    assert (expansions <= want_exp).all() and np.array_equal(fallbacks, want_fb)
     assert (traj.start_s - traj.scheduled_s).max() > 60.0  # the schedule does queue
     assert detect_encounters(zones, traj).empty
 
 
 @pytest.mark.airports
 def test_sipp_plans_equal_the_plans_before(lfpo):
-    zones, (traj, expansions, _), (want, want_exp, _) = plan_both(lfpo, 24, 900.0, 4,
-                                                                  fixed_routes=False)
+    zones, (traj, expansions, fb), (want, want_exp, want_fb) = plan_both(lfpo, 24, 900.0, 4,
+                                                                         fixed_routes=False)
     for field in FIELDS:
         assert np.array_equal(getattr(traj, field), getattr(want, field)), field
-    assert np.array_equal(expansions, want_exp)
+    assert np.array_equal(fb, want_fb) and fb.any()  # the fallbacks search a fixed route
+    assert np.array_equal(expansions[~fb], want_exp[~fb])
+    assert (expansions[fb] <= want_exp[fb]).all()
     assert detect_encounters(zones, traj).empty
 
 
