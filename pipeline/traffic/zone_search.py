@@ -243,22 +243,22 @@ class ZoneTable:
         self._unions[id(pieces)] = union
         return union[2], union[3]
 
-    def entry_windows(self, state: int, duration: float, until: float = INF
-                      ) -> list[tuple[float, float]]:
+    def entry_windows(self, state: int, duration: float, until: float = INF,
+                      since: float = -INF) -> list[tuple[float, float]]:
         """Allowed times to enter ``state`` driven in ``duration`` seconds: sorted windows.
 
-        Exact over ``[since, until]``: a window that starts before :attr:`since` may
-        start earlier than it would with the whole table, and the last window is
-        open-ended but may truly end after ``until``.
+        Exact over ``[max(since, self.since), until]`` (``since``: a later start of the
+        times asked about, e.g. a fixed route's floor): windows that end before it may
+        be missing, and the last window is open-ended but may truly end after ``until``.
         """
         f0, f1 = self.state_frac[state]
-        return self._swept((state, duration), until, lambda: [
+        return self._swept((state, duration), until, since, lambda: [
             (*self.blocked(p), b, 0.0, a) for p, a, b in zip(
                 self.state_pieces[state].tolist(), (f0 * duration).tolist(),
                 (f1 * duration).tolist(), strict=True)])
 
-    def hold_windows(self, pieces: np.ndarray, lead: float, hold: float, until: float = INF
-                     ) -> list[tuple[float, float]]:
+    def hold_windows(self, pieces: np.ndarray, lead: float, hold: float, until: float = INF,
+                     since: float = -INF) -> list[tuple[float, float]]:
         """Allowed times ``t`` such that ``pieces`` are free over ``[t + lead, t + lead + hold]``.
 
         What a departure entering its last state at ``t`` (driven in ``lead`` s)
@@ -269,29 +269,39 @@ class ZoneTable:
         the shifted), cached by the ``pieces`` array's identity until the table
         changes; exact over ``[since, until]`` as :meth:`entry_windows`.
         """
-        return self._swept(("hold", id(pieces), lead, hold), until,
+        return self._swept(("hold", id(pieces), lead, hold), until, since,
                            lambda: [(*self.blocked_any(pieces), lead, hold, lead)])
 
-    def _swept(self, key: tuple, until: float, sources: Any) -> list[tuple[float, float]]:
+    def _swept(self, key: tuple, until: float, since: float, sources: Any
+               ) -> list[tuple[float, float]]:
         """The free windows of ``key`` exact up to ``until``, extending the sweep kept in
         the cache rather than redoing it.
 
         ``sources()``: per source of blocked intervals, ``(starts, ends, b, c, a)``: an
         interval ``(s, e)`` forbids times in ``(s - b - c, e - a)`` (``b + c >= a``). Bad
         intervals are taken in order of start up to ``upto`` (which at least doubles
-        on each extension); those that end before :attr:`since` are skipped (they
-        forbid earlier times only). Taking the rest in order of start continues one
-        sweep of :func:`_free_windows` over them all, so the windows are the same.
+        on each extension); those that end before the sweep's start (``since``, at
+        least :attr:`since`) are skipped (they forbid earlier times only; the sweep
+        starts at the latest end they forbid, so a window that holds the start starts
+        where it truly does). Taking the rest in order of start continues one sweep of
+        :func:`_free_windows` over them all, so the windows are the same. A sweep is
+        reused by a query that starts at or after its start, else redone.
         """
+        since = max(since, self.since)
         sweep = self._windows.get(key)
-        if sweep is not None and sweep.windows and (sweep.upto == INF or sweep.upto > until):
+        if sweep is not None and sweep.since > since:
+            sweep = None  # it started later than this query asks
+        elif (sweep is not None and sweep.windows
+              and (sweep.upto == INF or sweep.upto > until)):
             return sweep.windows
-        since = self.since
         if sweep is None:
             srcs = sources()
             pos = [bisect.bisect_left(ends, since + a - 1.0) for _, ends, _, _, a in srcs]
-            sweep = _Sweep(srcs, pos, since, [])
+            t0 = max([ends[j - 1] - a for (_, ends, _, _, a), j in zip(srcs, pos, strict=True)
+                      if j > 0], default=-INF)
+            sweep = _Sweep(srcs, pos, since, [], t0, since)
             self._windows[key] = sweep
+        since = sweep.since
         done = sweep.upto - since if sweep.upto > -INF else 0.0
         upto = INF if until == INF else max(until, since) + max(60.0, until - since, done)
         bad: list[tuple[float, float]] = []
@@ -342,6 +352,7 @@ class _Sweep:
     upto: float
     windows: list[tuple[float, float]]
     t: float = -INF
+    since: float = -INF
 
 
 def _insert(starts: list[float], ends: list[float], lo: float, hi: float) -> None:
@@ -547,7 +558,7 @@ def plan_one(table: ZoneTable, model: TimeModel, origin: int, destination: int,
             return
         covers.append((t_arr, cover_hi))
         if bound is not None:  # a label that cannot arrive by the best goal found is not kept
-            lb = bound.goal_bound(on_route[state], t_arr, t_arr + slack, safe_end)
+            lb = bound.goal_bound(on_route[state], t_arr, t_arr + slack, safe_end, best[0])
             if lb == INF or lb > best[0] + BOUND_TOL:
                 return
             if int(graph.head[state]) == destination:
@@ -557,14 +568,18 @@ def plan_one(table: ZoneTable, model: TimeModel, origin: int, destination: int,
         vacating.append(vac)
         heapq.heappush(heap, (t_arr + float(ttg[state]), *rank, len(labels) - 1))
 
-    def windows(state: int, duration: float, until: float = INF, vac: bool = True
-                ) -> list[tuple[float, float]]:
+    def windows(state: int, duration: float, until: float = INF, vac: bool = True,
+                since: float | None = None) -> list[tuple[float, float]]:
         """Entry windows of ``state``, exact over ``[scheduled_s, until]`` (``vac``: in
-        the table of a vacating leg)."""
-        free = (table if vac else after).entry_windows(state, duration, until)
+        the table of a vacating leg); on a fixed route over ``[floor, until]``, the
+        state's floor (:class:`_RouteBound`): windows that end before it hold no label
+        the search keeps."""
+        if since is None:
+            since = floor_of.get(state, -INF)
+        free = (table if vac else after).entry_windows(state, duration, until, since)
         if final_hold is not None and int(graph.head[state]) == destination:
             free = _intersect(free, table.hold_windows(final_hold[0], duration, final_hold[1],
-                                                       until))
+                                                       until, since))
         return free
 
     def start_windows(state: int, duration: float, until: float = INF
@@ -574,20 +589,24 @@ def plan_one(table: ZoneTable, model: TimeModel, origin: int, destination: int,
             return free
         on_time = _intersect(free, [(scheduled_s, scheduled_s + 1e-9)])
         later = _intersect(free, table.hold_windows(start_hold[0], -start_hold[1],
-                                                    start_hold[1], until))
+                                                    start_hold[1], until,
+                                                    floor_of.get(state, -INF)))
         return sorted(on_time + [w for w in later if w[1] > scheduled_s + 1e-9])
 
-    bound = None if route is None else _RouteBound(model, route, wait_ok, table, after, clear,
-                                                   windows)
-    best = [INF]  # earliest goal arrival pushed so far (fixed route)
+    floor_of: dict[int, float] = {}
+    # on a fixed route (no state twice) only start labels hold the first state, so they
+    # may be pushed as the search reaches their times rather than all at once
+    lazy = route is not None and len(set(route)) == len(route)
+    bound = None if not lazy else _RouteBound(model, route, wait_ok, table, after, clear,
+                                              windows, scheduled_s)
+    if bound is not None:
+        floor_of = dict(zip(bound.route, bound.floor, strict=True))
+    best = [INF]  # the cap: earliest goal arrival pushed so far, or the try's (fixed route)
     lower: list[float] = []  # per label: its bound (fixed route)
     first = graph.leaving(origin)
     first = first[graph.enabled[first]]
     if on_route is not None and route is not None:
         first = first[first == int(route[0])]
-    # on a fixed route (no state twice) only start labels hold the first state, so they
-    # may be pushed as the search reaches their times rather than all at once
-    lazy = route is not None and len(set(route)) == len(route)
     starts = [_StartWindows(start_windows, s, float(graph.length_m[s])
                             / float(model.start_speed[s]), scheduled_s, lazy)
               for s in first.tolist()]
@@ -595,55 +614,93 @@ def plan_one(table: ZoneTable, model: TimeModel, origin: int, destination: int,
         for q, stream in enumerate(starts):
             while (w := stream.next()) is not None:
                 push(stream.state, w[0], w[1] - w[0], -1, stream.speed(model), (0, q, stream.k))
-    pending = starts[0].next() if lazy and starts else None
     expansions = 0
-    while heap or pending is not None:
-        while pending is not None:  # the start labels due before the heap's next one
-            s, speed = starts[0].state, starts[0].speed(model)
-            key = (pending[0] + float(graph.length_m[s]) / speed + float(ttg[s]), 0, 0,
-                   starts[0].k)
-            if heap and heap[0] < key:
+    # a fixed route is searched under a cap on the goal arrival (labels that cannot
+    # arrive by it are dropped), raised fourfold over its bound until a goal is found
+    for cap in [INF] if bound is None else bound.caps():
+        if bound is not None:
+            for kept in (labels, vacating, heap, lower):
+                kept.clear()
+            seen.clear()
+            best[0] = cap
+            starts = [_StartWindows(start_windows, s, float(graph.length_m[s])
+                                    / float(model.start_speed[s]), scheduled_s, lazy)
+                      for s in first.tolist()]
+        pending = starts[0].next() if lazy and starts else None
+        while heap or pending is not None:
+            while pending is not None:  # the start labels due before the heap's next one
+                s, speed = starts[0].state, starts[0].speed(model)
+                if bound is not None and pending[0] > best[0] - bound.rem[0] + CAP_TOL:
+                    pending = None  # this and every later start arrives after the cap
+                    break
+                key = (pending[0] + float(graph.length_m[s]) / speed + float(ttg[s]), 0, 0,
+                       starts[0].k)
+                if heap and heap[0] < key:
+                    break
+                push(s, pending[0], pending[1] - pending[0], -1, speed, key[1:])
+                pending = starts[0].next()
+            if not heap:
+                continue
+            lid = heapq.heappop(heap)[-1]
+            state, t_arr, slack, _, _ = labels[lid]
+            if int(graph.head[state]) == destination:
+                return _unwind(labels, lid, model, wait_ok, scheduled_s, expansions)
+            if bound is not None and lower[lid] > best[0] + BOUND_TOL:
+                continue  # a goal earlier than any it can reach was found since it was pushed
+            expansions += 1
+            if expansions > max_expansions:
                 break
-            push(s, pending[0], pending[1] - pending[0], -1, speed, key[1:])
-            pending = starts[0].next()
-        if not heap:
-            continue
-        lid = heapq.heappop(heap)[-1]
-        state, t_arr, slack, _, _ = labels[lid]
-        if int(graph.head[state]) == destination:
-            return _unwind(labels, lid, model, wait_ok, scheduled_s, expansions)
-        if bound is not None and lower[lid] > best[0] + BOUND_TOL:
-            continue  # a goal earlier than any it can reach was found since it was pushed
-        expansions += 1
+            safe_end, _ = (table if vacating[lid] else after).safe_until(
+                int(table.state_pieces[state][-1]), t_arr)
+            nxt_vac = vacates(lid)
+            lo, hi = graph.trans_ptr[state], graph.trans_ptr[state + 1]
+            for t_idx in range(lo, hi):
+                nxt = int(graph.trans_dst[t_idx])
+                if on_route is not None and on_route.get(nxt) != on_route[state] + 1:
+                    continue
+                turn, speed = float(model.trans_turn[t_idx]), float(model.trans_speed[t_idx])
+                t_lo = t_arr + turn
+                t_hi = safe_end if wait_ok[state] else min(t_arr + slack + turn,
+                                                          safe_end if turn > 0 else INF)
+                if t_lo > t_hi:
+                    continue
+                duration = float(graph.length_m[nxt]) / speed
+                # on a fixed route, entries after lim arrive after the cap: not read
+                lim = t_hi if bound is None else min(
+                    t_hi, best[0] - bound.rem[on_route[nxt]] + CAP_TOL)
+                ws = windows(nxt, duration, lim, nxt_vac)
+                for i, (w0, w1) in enumerate(ws):
+                    if w1 <= t_lo:
+                        continue
+                    if w0 > lim:
+                        break
+                    if lim < t_hi and i == len(ws) - 1:  # its end may be past what was read
+                        w1 = _window_end(windows, nxt, duration, nxt_vac, w0, lim, t_hi)
+                    t_dep = max(w0, t_lo)
+                    push(nxt, t_dep, min(w1, t_hi) - t_dep, lid, speed)
         if expansions > max_expansions:
             break
-        safe_end, _ = (table if vacating[lid] else after).safe_until(
-            int(table.state_pieces[state][-1]), t_arr)
-        nxt_vac = vacates(lid)
-        lo, hi = graph.trans_ptr[state], graph.trans_ptr[state + 1]
-        for t_idx in range(lo, hi):
-            nxt = int(graph.trans_dst[t_idx])
-            if on_route is not None and on_route.get(nxt) != on_route[state] + 1:
-                continue
-            turn, speed = float(model.trans_turn[t_idx]), float(model.trans_speed[t_idx])
-            t_lo = t_arr + turn
-            t_hi = safe_end if wait_ok[state] else min(t_arr + slack + turn,
-                                                      safe_end if turn > 0 else INF)
-            if t_lo > t_hi:
-                continue
-            for w0, w1 in windows(nxt, float(graph.length_m[nxt]) / speed, t_hi, nxt_vac):
-                if w1 <= t_lo:
-                    continue
-                if w0 > t_hi:
-                    break
-                t_dep = max(w0, t_lo)
-                push(nxt, t_dep, min(w1, t_hi) - t_dep, lid, speed)
     raise RoutingError(f"no plan from node {graph.net.node_ids[origin]} to node "
                        f"{graph.net.node_ids[destination]} within {max_expansions} expansions; "
                        "check the pair is reachable or raise zones.max_expansions.")
 
 
 BOUND_TOL = 1e-6  # seconds a route bound is widened by (its sums are in another order)
+CAP_TOL = 1e-3  # seconds past a cap an entry is still read (over the bound's own slack)
+
+
+def _window_end(windows: Any, state: int, duration: float, vac: bool, w0: float, lim: float,
+                t_hi: float) -> float:
+    """The end of the window of ``state`` that starts at ``w0``, exact up to ``t_hi``: the
+    windows were read up to ``lim`` only, and it was the last (open-ended) one."""
+    until = max(lim, w0)
+    while True:
+        span = until - w0
+        until = t_hi if span > 1e7 else min(t_hi, w0 + 4.0 * span + 60.0)
+        ws = windows(state, duration, until, vac)
+        i = bisect.bisect_right(ws, w0, key=_w_start) - 1
+        if i < len(ws) - 1 or until >= t_hi:
+            return ws[i][1]
 
 
 def _w_end(w: tuple[float, float]) -> float:
@@ -671,7 +728,8 @@ class _RouteBound:
     """
 
     def __init__(self, model: TimeModel, route: Sequence[int], wait_ok: np.ndarray,
-                 table: ZoneTable, after: ZoneTable, clear: np.ndarray | None, windows: Any):
+                 table: ZoneTable, after: ZoneTable, clear: np.ndarray | None, windows: Any,
+                 scheduled_s: float):
         graph = model.graph
         m = len(route)
         turn, dur = [0.0] * (m + 1), [0.0] * m
@@ -697,20 +755,108 @@ class _RouteBound:
         self.head = [int(table.state_pieces[int(s)][-1]) for s in route]
         self.tables = (after, table)
         self.windows = windows
+        # seconds from entering each state to arriving, driven without waits
+        self.rem = [enter[m - 1] + dur[m - 1] - e for e in enter]
+        self.floor, self.floor_arr = self._floors(scheduled_s)
 
-    def goal_bound(self, j: int, a: float, b: float, safe_end: float) -> float:
+    def caps(self) -> list[float]:
+        """The caps on the goal arrival a search tries in turn: 2 minutes past the floor
+        of the arrival, then 4 times as far each time, then none."""
+        first = self.floor_arr[-1]
+        return [first + 120.0 * 4.0 ** i for i in range(8)] + [INF]
+
+    def _floors(self, scheduled_s: float) -> tuple[list[float], list[float]]:
+        """Per position, a time before which no entry window holds a label with a goal:
+        its entry (the window's start where the aircraft may wait, its end elsewhere)
+        is later; and the same at the head (``+ dur``).
+
+        Backwards from the last state: the first entry window after the earliest entry
+        (the scheduled start, driven without waits); before a place where the aircraft
+        may wait, the end of the last blocked interval of its head piece that starts
+        before the latest departure the next floor allows (one that arrives earlier, it
+        arrives outside the blocked intervals, is blocked again before it can go on;
+        one that arrives at the very instant that interval starts is taken for blocked:
+        the only case the search before could keep, measure zero, and where it would wait
+        into the interval); elsewhere the next floor less the drive.
+
+        Then the entry windows of the first place to wait are scanned in order, each
+        bounded as a whole (:meth:`goal_bound`): those before the first that can reach
+        a goal hold none, so the floors rise to it (and the last one to its bound), and
+        are passed backwards again.
+        """
+        m, enter, dur, route = self.m, self.enter, self.dur, self.route
+        q = m - 1
+        earliest = scheduled_s + enter[q]
+        ws = self.windows(route[q], dur[q], earliest + 1.0, self.vac[q], earliest - 1.0)
+        i0 = bisect.bisect_right(ws, earliest - BOUND_TOL, key=_w_end)
+        last = (max(ws[i0][0], earliest) if i0 < len(ws) else earliest) - BOUND_TOL
+        floor = self._backward(last, -INF)
+        c = self.stop[0]
+        if c == m - 1 or not self.wait[c]:
+            return floor, [f + d for f, d in zip(floor, dur, strict=True)]
+        self.floor, self.floor_arr = floor, [f + d for f, d in zip(floor, dur, strict=True)]
+        start = max(scheduled_s + enter[c], floor[c])
+        until = start + 60.0
+        while True:
+            ws = self.windows(route[c], dur[c], until, self.vac[c], start - 1.0)
+            found = None
+            for i in range(bisect.bisect_right(ws, start - BOUND_TOL, key=_w_end), len(ws)):
+                w0, w1 = ws[i]
+                a, b = max(w0, start) + dur[c], w1 + dur[c]
+                safe, _ = self.tables[self.vac[c]].safe_until(self.head[c], b)
+                lb = self.goal_bound(c, a, b, safe, INF, whole=True)
+                if lb < INF:
+                    found = (i, max(w0, start), lb)
+                    break
+            if found is not None and (found[0] < len(ws) - 1 or until == INF):
+                break
+            if found is None and until == INF:
+                return self.floor, self.floor_arr  # no window reaches a goal: left as they are
+            span = until - start
+            until = INF if span > 1e7 else start + 4.0 * span
+        floor = self._backward(max(last, found[2] - dur[m - 1] - BOUND_TOL),
+                               found[1] - BOUND_TOL, c)
+        return floor, [f + d for f, d in zip(floor, dur, strict=True)]
+
+    def _backward(self, last: float, at_c: float, c: int = -1) -> list[float]:
+        """The floors backwards from the last state's (``last``), ``at_c`` the least at ``c``."""
+        m, enter, dur = self.m, self.enter, self.dur
+        floor = [-INF] * m
+        floor[m - 1] = last
+        for k in range(m - 2, -1, -1):
+            nxt = self.stop[k]
+            if self.wait[k]:
+                latest = floor[nxt] - (enter[nxt] - enter[k + 1]) - BOUND_TOL
+                starts, ends = self.tables[self.vac[k]].blocked(self.head[k])
+                i = bisect.bisect_left(starts, latest)
+                floor[k] = (ends[i - 1] if i > 0 else -INF) - dur[k] - BOUND_TOL
+            else:
+                floor[k] = floor[nxt] - (enter[nxt] - enter[k]) - BOUND_TOL
+            if k == c:
+                floor[k] = max(floor[k], at_c)
+        return floor
+
+    def goal_bound(self, j: int, a: float, b: float, safe_end: float, cap: float,
+                   whole: bool = False) -> float:
         """The bound of a label at route position ``j`` arriving in ``[a, b]`` at its head,
-        ``safe_end`` the end of its head piece's free stretch at ``a``."""
+        ``safe_end`` the end of its head piece's free stretch at ``a``; inf as well when
+        every arrival it could reach is after ``cap`` (it reads no later times).
+        ``whole``: of every label arriving in ``[a, b]`` (``safe_end`` at ``b``)."""
         m = self.m
+        if (a if self.wait[j] and not whole else b) < self.floor_arr[j]:
+            return INF
         if j == m - 1:
             return a
-        turn, dur, enter = self.turn, self.dur, self.enter
+        turn, dur, enter, floor = self.turn, self.dur, self.enter, self.floor
         lo = a + turn[j + 1]  # departure into j + 1
         hi = safe_end if self.wait[j] else b + turn[j + 1]
         while True:
             q = self.stop[j]
             shift = enter[q] - enter[j + 1]
-            e_lo, e_hi = lo + shift - BOUND_TOL, hi + shift + BOUND_TOL
+            e_lo = max(lo + shift - BOUND_TOL, floor[q])
+            e_hi = min(hi + shift + BOUND_TOL, cap - self.rem[q] + CAP_TOL)
+            if e_hi < e_lo:
+                return INF
             until = e_hi if e_hi < INF else e_lo
             ws = self.windows(self.route[q], dur[q], max(until, e_lo), self.vac[q])
             i0 = bisect.bisect_right(ws, e_lo, key=_w_end)

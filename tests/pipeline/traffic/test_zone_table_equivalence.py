@@ -3,10 +3,11 @@
 The oracle is the frozen module ``zone_search_before.py`` (the whole-table re-sort
 and full scans the new table replaced): on seeded LFPO schedules, dense enough to
 queue at the runways, both must give the same states, waits, times and label
-expansions, aircraft by aircraft (on a fixed route no more expansions: the route
-bound drops hopeless labels, test_route_bound.py), and the new plans must have no
-encounter by the exact detector. A unit check holds the incremental per-piece merge and the windows
-read over ``[since, until]`` against the oracle's table on random intervals.
+expansions, aircraft by aircraft (but on a fixed route, where the route bound now
+drops hopeless labels and retries its cap: test_route_bound.py), and the new plans
+must have no encounter by the exact detector. A unit check holds the incremental
+per-piece merge and the windows read over ``[since, until]`` against the oracle's
+table on random intervals.
 """
 
 from __future__ import annotations
@@ -48,11 +49,11 @@ def plan_both(lfpo, n: int, horizon_s: float, seed: int, fixed_routes: bool):
 @pytest.mark.parametrize(("n", "horizon_s", "seed"), [(60, 1800.0, 0), (60, 1800.0, 1),
                                                       (120, 3600.0, 2), (40, 0.0, 3)])
 def test_fcfs_plans_equal_the_plans_before(lfpo, n, horizon_s, seed):
-    zones, (traj, expansions, fallbacks), (want, want_exp, want_fb) = plan_both(
+    zones, (traj, _, fallbacks), (want, _, want_fb) = plan_both(
         lfpo, n, horizon_s, seed, fixed_routes=True)
     for field in FIELDS:
         assert np.array_equal(getattr(traj, field), getattr(want, field)), field
-    assert (expansions <= want_exp).all() and np.array_equal(fallbacks, want_fb)
+    assert np.array_equal(fallbacks, want_fb)
     assert (traj.start_s - traj.scheduled_s).max() > 60.0  # the schedule does queue
     assert detect_encounters(zones, traj).empty
 
@@ -65,7 +66,6 @@ def test_sipp_plans_equal_the_plans_before(lfpo):
         assert np.array_equal(getattr(traj, field), getattr(want, field)), field
     assert np.array_equal(fb, want_fb) and fb.any()  # the fallbacks search a fixed route
     assert np.array_equal(expansions[~fb], want_exp[~fb])
-    assert (expansions[fb] <= want_exp[fb]).all()
     assert detect_encounters(zones, traj).empty
 
 
