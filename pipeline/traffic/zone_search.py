@@ -578,8 +578,16 @@ def plan_one(table: ZoneTable, model: TimeModel, origin: int, destination: int,
             since = floor_of.get(state, -INF)
         free = (table if vac else after).entry_windows(state, duration, until, since)
         if final_hold is not None and int(graph.head[state]) == destination:
-            free = _intersect(free, table.hold_windows(final_hold[0], duration, final_hold[1],
-                                                       until, since))
+            hold = table.hold_windows(final_hold[0], duration, final_hold[1], until, since)
+            key = (state, duration, vac, since)
+            hit = final_cache.get(key)
+            # the intersection of the same two lists is kept while neither grew
+            if hit is not None and hit[0] == len(free) and hit[1] == len(hold) \
+                    and hit[2] == free[-1] and hit[3] == hold[-1]:
+                return hit[4]
+            both = _intersect(free, hold)
+            final_cache[key] = (len(free), len(hold), free[-1], hold[-1], both)
+            return both
         return free
 
     def start_windows(state: int, duration: float, until: float = INF
@@ -594,6 +602,7 @@ def plan_one(table: ZoneTable, model: TimeModel, origin: int, destination: int,
         return sorted(on_time + [w for w in later if w[1] > scheduled_s + 1e-9])
 
     floor_of: dict[int, float] = {}
+    final_cache: dict[tuple, tuple] = {}
     # on a fixed route (no state twice) only start labels hold the first state, so they
     # may be pushed as the search reaches their times rather than all at once
     lazy = route is not None and len(set(route)) == len(route)
