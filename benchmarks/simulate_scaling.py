@@ -19,11 +19,14 @@ Each step of ``simulate_traffic`` is timed on its own: optimal routes
 (``detect_encounters``; conflict zones built once beforehand, not timed), the
 default planner (FCFS zone reservations with runway occupancy) and the check of
 its plan (the detector and the runway incursions; both must find none). The
-figure per step is its growth against n log n from the smallest size, in this
-process: ``(t(n) / t(n0)) / (n log n / (n0 log n0))``; 1 or less is no worse
-than n log n. A step whose time at the next size, predicted from its last
-growth exponent, would pass ``--budget-s`` is not run there (printed as
-skipped with the prediction).
+detector's output is counted too (``shared_encounters``, the encounters of the
+shared routes) with its time per reported encounter (``us_per_encounter``): flat
+when the detector is output-bound. The figure per step is its growth against
+n log n from the smallest size, in this process:
+``(t(n) / t(n0)) / (n log n / (n0 log n0))``; 1 or less is no worse than n log n.
+A step whose time at the next size, predicted from its last growth exponent,
+would pass ``--budget-s`` is not run there (printed as skipped with the
+prediction).
 """
 
 from __future__ import annotations
@@ -79,12 +82,13 @@ def measure(regime: str, sizes: list[int], rate: float, budget_s: float, zones: 
     exponent: dict[str, float] = {}
     rows = []
     print(f"{regime}: {'aircraft':>8} " + " ".join(f"{s:>20}" for s in STEPS)
-          + "   delay_s  expanded  enc  inc")
+          + "   delay_s  expanded  shared_enc  us/enc  enc  inc")
     for n in sizes:
         horizon = 3600.0 if regime == "hour" else 3600.0 * n / rate
         sim = SimulateConfig(n_aircraft=n, horizon_s=horizon)
         traffic = draw_traffic(routes, n, 1, sim)
         cache: dict = {}
+        took_s: dict[str, float] = {}
         row: dict = {"regime": regime, "aircraft": f"{n:,}", "horizon_h": f"{horizon / 3600:.1f}"}
         for step in STEPS:
             predicted = (last[step][1] * (n / last[step][0]) ** exponent[step]
@@ -92,7 +96,7 @@ def measure(regime: str, sizes: list[int], rate: float, budget_s: float, zones: 
             if predicted > budget_s or (step in NEEDS and NEEDS[step] not in cache):
                 row[step] = f"skipped (~{predicted:,.0f} s)" if predicted else "skipped"
                 continue
-            took = run_step(step, zones, routes, traffic, sim, cache)
+            took = took_s[step] = run_step(step, zones, routes, traffic, sim, cache)
             if step in last:
                 exponent[step] = math.log(took / last[step][1]) / math.log(n / last[step][0])
             last[step] = (n, took)
@@ -102,10 +106,15 @@ def measure(regime: str, sizes: list[int], rate: float, budget_s: float, zones: 
         plan = cache.get("plan")
         row["delay_mean_s"] = f"{plan.delay_s.mean():.0f}" if plan else "-"
         row["expanded_per_aircraft"] = f"{plan.expansions.mean():.0f}" if plan else "-"
+        found = cache.get("encounters")
+        row["shared_encounters"] = f"{found:,}" if found is not None else "-"
+        row["us_per_encounter"] = (f"{1e6 * took_s['encounters'] / found:.1f}" if found
+                                   else "-")
         row["plan_encounters"] = cache.get("plan_encounters", "-")
         row["plan_incursions"] = cache.get("incursions", "-")
         print(f"{regime}: {n:>8,} " + " ".join(f"{row[s]:>20}" for s in STEPS)
               + f"   {row['delay_mean_s']:>7} {row['expanded_per_aircraft']:>9} "
+              f"{row['shared_encounters']:>10} {row['us_per_encounter']:>6} "
               f"{row['plan_encounters']!s:>4} {row['plan_incursions']!s:>4}", flush=True)
         rows.append(row)
     exponents = ", ".join(f"{s} n^{exponent[s]:.2f}" for s in STEPS if s in exponent)
@@ -135,13 +144,17 @@ def main() -> None:
         notes.append(f"{regime}: {exponents}")
         rows += got
     columns = ["regime", "aircraft", "horizon_h", *STEPS, "delay_mean_s",
-               "expanded_per_aircraft", "plan_encounters", "plan_incursions"]
+               "expanded_per_aircraft", "shared_encounters", "us_per_encounter",
+               "plan_encounters", "plan_incursions"]
     note = (f"{args.airport}, seed 0, operational traffic; hour: the default horizon "
             f"(`simulate --aircraft N`), constant: {args.rate_per_h:g} movements/h. Cells: "
-            "seconds (growth against n log n from the first size; 1 or less is no worse). "
+            "seconds (growth against n log n from the first size; 1 or less is no worse); "
+            "shared_encounters: found by the detector on the shared routes, us_per_encounter: "
+            "its time per encounter found. "
             "Exponents of the last two sizes run: " + "; ".join(notes) + ".")
     publish(args, "simulate_scaling", rows, columns,
-            stable=["regime", "aircraft", "horizon_h", "plan_encounters", "plan_incursions"],
+            stable=["regime", "aircraft", "horizon_h", "shared_encounters", "plan_encounters",
+                    "plan_incursions"],
             note=note)
 
 
