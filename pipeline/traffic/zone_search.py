@@ -32,6 +32,14 @@ Search (:func:`plan_one`)
     when an earlier one of the same state and safe interval covers it (at a
     node where waiting is allowed, any earlier one does: SIPP's rule). The
     last entry window of every segment is open-ended, so a plan always exists.
+
+    On a fixed route the search also drops every label that its route bound
+    (:class:`_RouteBound`: a relaxation of these rules, read only at the places to
+    wait and the last state) shows cannot arrive by the best goal pushed so far or
+    by a cap (retried fourfold wider until a goal is found), and reads each state's
+    windows only from a floor before which none holds a label with a goal: a queue
+    hours long is no longer searched gap by gap. The plans are the same
+    (docs/scaling.md, "The route bound").
 """
 
 from __future__ import annotations
