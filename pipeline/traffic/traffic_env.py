@@ -348,11 +348,13 @@ class TrafficEnv(EnvBase):
 
     def __init__(self, world: World, pools: list[Pool], cfg: TrafficConfig, num_envs: int,
                  *, seed: int = 0, record: bool = False, legs_max: int = 400,
-                 observe_all: bool = True):
+                 observe_all: bool = True, skip_forced: bool = False):
         super().__init__(batch_size=torch.Size([num_envs]), device="cpu")
         self.world, self.pools, self.cfg = world, pools, cfg
         self.stage = 0
         self.record, self.observe_all = record, observe_all
+        # flying: forced decisions (one allowed action) are taken inside the env (_run_forced)
+        self.skip_forced = skip_forced and not observe_all
         self.rng = torch.Generator().manual_seed(seed)
         n = pools[0].traffic.n_aircraft
         if any(p.traffic.n_aircraft != n for p in pools):
@@ -420,6 +422,8 @@ class TrafficEnv(EnvBase):
             self.n_legs = z(shape, dtype=torch.int64)
             self.arrived_at = torch.full(shape, math.nan, dtype=torch.float64)
             self.last_t = z(shape, dtype=torch.float64)
+        if self.skip_forced:
+            self._fast_init()
         self._make_specs(e, n, k)
 
     # ------------------------------------------------------------------ specs and resets
@@ -483,6 +487,8 @@ class TrafficEnv(EnvBase):
         self.p_t0[rows, :, 0] = -INF
         self.p_along0[rows] = 0.0
         self.p_still0[rows] = True
+        if self.skip_forced:
+            self._pa_dirty[rows] = False
         nref = len(w.refs)
         if tr.role is not None and tr.runway is not None:
             role = torch.from_numpy(tr.role.astype(np.int64))[s]
@@ -511,6 +517,8 @@ class TrafficEnv(EnvBase):
         if self.shield:
             self._shield_start(rows)
         self._advance(rows)
+        if self.skip_forced:
+            self._run_forced()
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         which = torch.ones(self.batch_size, dtype=torch.bool)
@@ -529,16 +537,128 @@ class TrafficEnv(EnvBase):
         reward = self._act(action)
         live = torch.nonzero(~self._episode_done())[:, 0]
         reward[live] += self._advance(live)
+        if self.skip_forced:
+            reward += self._run_forced()
         return self._out(reward)
+
+    def _fast_init(self) -> None:
+        """``skip_forced``: the lazy paths' arguments and numpy views of the state that
+        :meth:`_chain_moves` writes one aircraft at a time."""
+        e, n = self.phase.shape
+        z = torch.zeros
+        self._pa_state = z((e, n), dtype=torch.int64)
+        self._pa_along = z((e, n), dtype=torch.float64)
+        self._pa_speed = z((e, n), dtype=torch.float64)
+        self._pa_start = z((e, n), dtype=torch.float64)
+        self._pa_wait = torch.full((e, n), INF, dtype=torch.float64)
+        self._pa_dirty = z((e, n), dtype=torch.bool)
+        names = ("phase", "state", "along", "speed", "t_next", "clock", "dest", "held", "moved",
+                 "holding_run", "decisions", "_ctg", "_pa_state", "_pa_along", "_pa_speed",
+                 "_pa_start", "_pa_wait", "_pa_dirty")
+        if self.record:
+            names += ("leg_state", "leg_wait", "leg_factor", "n_legs", "last_t")
+        self._np = {name: getattr(self, name).numpy() for name in names}
+        tb = self.world.tables
+        self._np_ctg_table = tb.ctg.numpy()
+        self._np_dest_base = tb.dest_base.numpy()
+        self._np_dest_offset = tb.dest_state_offset.numpy()
+        self._np_seg_len = self.world.seg_len.numpy()
+        self._ctg_here: dict[int, np.ndarray] = {}
+
+    def _cost_to_go(self, state: int, dest: int) -> float:
+        """What :meth:`_observe` sets ``_ctg`` to for one aircraft (made for every state of
+        a destination row at its first use, by the same operations, row by row)."""
+        out = self._ctg_here.get(dest)
+        if out is None:
+            tb = self.world.tables
+            st = torch.arange(tb.n_states)
+            de = torch.full_like(st, dest)
+            _, valid = observe_slots(tb, st, de)
+            nxt = tb.slots[st]
+            total = torch.where(valid, tb.slot_cost[st].double() + tb.ctg[tb.flat_index(
+                de[:, None], nxt.clamp(min=0))].double(), torch.full(nxt.shape, INF,
+                                                                    dtype=torch.float64))
+            out = self._ctg_here[dest] = torch.where(valid.any(-1), total.min(-1).values,
+                                                     torch.zeros_like(total[:, 0])).numpy()
+        return float(out[state])
+
+    def _chain_moves(self, rows: torch.Tensor) -> torch.Tensor:
+        """``skip_forced`` with the shield: the episodes ``rows`` where one aircraft alone
+        decides, inside a committed chain (its one allowed action: the next leg at go
+        speed), take that decision at once, as :meth:`_observe` then :meth:`_act` would
+        (the same state, numbers and record); their rewards ``[R, N]``."""
+        r = torch.zeros((len(rows), self.n_agents), dtype=torch.float32)
+        deciding = self.phase[rows] == DECIDE
+        one = torch.nonzero(deciding.sum(1) == 1)[:, 0]
+        if len(one) == 0:
+            return r
+        who = deciding[one].to(torch.int8).argmax(1)
+        a = self._np
+        weight = self.cfg.reward_time_per_min / 60.0
+        for sub, i in zip(one.tolist(), who.tolist(), strict=True):
+            e = int(rows[sub])
+            left = self._left[e][i]
+            if not left:
+                continue
+            nxt = left.pop(0)
+            st, de = int(a["state"][e, i]), int(a["dest"][e, i])
+            now = a["clock"][e]
+            ctg = self._cost_to_go(st, de)
+            a["_ctg"][e, i] = ctg
+            seg = int(self._np_seg[nxt])
+            factor = np.float64(self._np_factor[e, i, seg]) * np.float64(1.0)
+            seconds = self._np_drive[st, self._slot_of(st, nxt)] / factor
+            ctg_next = np.float64(self._np_ctg_table[self._np_dest_base[de] + (
+                nxt - self._np_dest_offset[de])])
+            r[sub, i] = float(np.float32(weight * (ctg - ctg_next)))
+            if self.record:
+                leg = min(int(a["n_legs"][e, i]), self.legs_max - 1)
+                a["leg_state"][e, i, leg] = nxt
+                a["leg_wait"][e, i, leg] = now - a["last_t"][e, i]
+                a["leg_factor"][e, i, leg] = factor
+                a["n_legs"][e, i] += 1
+            speed = self._np_seg_len[seg] / max(seconds, 1e-9)
+            a["state"][e, i], a["along"][e, i], a["speed"][e, i] = nxt, 0.0, speed
+            a["_pa_state"][e, i], a["_pa_along"][e, i], a["_pa_speed"][e, i] = nxt, 0.0, speed
+            a["_pa_start"][e, i], a["_pa_wait"][e, i], a["_pa_dirty"][e, i] = now, INF, True
+            a["t_next"][e, i] = now + seconds
+            a["phase"][e, i] = MOVE
+            a["moved"][e, i], a["holding_run"][e, i], a["held"][e, i] = True, False, 0.0
+            a["decisions"][e, i] += 1
+        return r
+
+    def _run_forced(self) -> torch.Tensor:
+        """``skip_forced``: take every forced decision (one allowed action) in the env, until
+        each episode has a decision with a choice or is done; the rewards meanwhile.
+
+        An episode whose deciding aircraft are all forced acts and advances alone (the
+        others wait for the policy), so each aircraft flies what stepping with the only
+        allowed action would fly. The encounter counts may differ in their sampling
+        times (:meth:`_advance` samples the episodes it advances together on one grid).
+        """
+        reward = torch.zeros(self.phase.shape, dtype=torch.float32)
+        while True:
+            deciding = self.phase == DECIDE
+            forced = deciding & (self._mask.sum(-1) == 1)
+            rows = deciding.any(1) & ~(deciding & ~forced).any(1) & ~self._episode_done()
+            if not rows.any():
+                return reward
+            action = self._mask.to(torch.int8).argmax(-1)
+            reward += self._act(action, rows)
+            live = torch.nonzero(rows)[:, 0]
+            reward[live] += self._advance(live)
 
     def _episode_done(self) -> torch.Tensor:
         return (self.terminated | self.truncated).all(dim=1)
 
-    def _act(self, action: torch.Tensor) -> torch.Tensor:
-        """Apply the deciding aircraft's actions; returns their immediate rewards."""
+    def _act(self, action: torch.Tensor, rows: torch.Tensor | None = None) -> torch.Tensor:
+        """Apply the deciding aircraft's actions (of episodes ``rows``, bool [E]: all by
+        default); returns their immediate rewards."""
         w, cfg, k = self.world, self.cfg, self.n_max
         reward = torch.zeros(self.phase.shape, dtype=torch.float32)
         deciding = self.phase == DECIDE
+        if rows is not None:
+            deciding &= rows[:, None]
         allowed = self._mask.gather(-1, action[..., None])[..., 0]
         action = torch.where(allowed, action, torch.full_like(action, 2 * k))
         if self.shield:
@@ -565,9 +685,8 @@ class TrafficEnv(EnvBase):
             seg = w.seg_of[st]
             at_end = torch.where(seg >= 0, w.seg_len[seg.clamp(min=0)],
                                  torch.zeros_like(self.clock[h_e]))
-            self._remember(h_e, h_i, w.path(st, at_end, torch.zeros_like(at_end),
-                                            self.dest[h_e, h_i], self.clock[h_e],
-                                            until - self.clock[h_e]))
+            self._keep_path(h_e, h_i, st, at_end, torch.zeros_like(at_end), self.clock[h_e],
+                            until - self.clock[h_e])
             self.held[hold] += until - self.clock[h_e]
             self.holding_run |= hold
         if move.any():
@@ -594,8 +713,8 @@ class TrafficEnv(EnvBase):
             self.state[e, i] = nxt
             self.along[e, i] = 0.0
             self.speed[e, i] = w.seg_len[seg] / seconds.clamp(min=1e-9)
-            self._remember(e, i, w.path(nxt, torch.zeros_like(seconds), self.speed[e, i],
-                                        self.dest[e, i], self.clock[e]))
+            self._keep_path(e, i, nxt, torch.zeros_like(seconds), self.speed[e, i],
+                            self.clock[e])
             self.t_next[e, i] = self.clock[e] + seconds
             self.phase[e, i] = MOVE
             self.moved[e, i] = True
@@ -607,6 +726,34 @@ class TrafficEnv(EnvBase):
         """Keep the predicted paths of aircraft ``(e, i)`` (made when they decide)."""
         self.p_state[e, i], self.p_t0[e, i], self.p_t1[e, i] = p.state, p.t0, p.t1
         self.p_along0[e, i], self.p_still0[e, i] = p.along0, p.still0
+
+    def _keep_path(self, e: torch.Tensor, i: torch.Tensor, state: torch.Tensor,
+                   along: torch.Tensor, speed: torch.Tensor, start: torch.Tensor,
+                   wait: torch.Tensor | float = INF) -> None:
+        """Remember the predicted paths (:meth:`World.path`) of aircraft ``(e, i)`` deciding
+        now; with ``skip_forced`` only their arguments, the paths being made when an
+        observation reads them (:meth:`_settle_paths`: the same paths, each row's alone)."""
+        if not self.skip_forced:
+            self._remember(e, i, self.world.path(state, along, speed, self.dest[e, i], start,
+                                                 wait))
+            return
+        self._pa_state[e, i], self._pa_along[e, i] = state, along
+        self._pa_speed[e, i], self._pa_start[e, i] = speed, start
+        self._pa_wait[e, i] = wait
+        self._pa_dirty[e, i] = True
+
+    def _settle_paths(self, rows: torch.Tensor) -> None:
+        """Make the paths :meth:`_keep_path` left to make, of episodes ``rows``."""
+        if not self.skip_forced:
+            return
+        e, i = torch.nonzero(self._pa_dirty[rows], as_tuple=True)
+        if len(e) == 0:
+            return
+        e = rows[e]
+        self._remember(e, i, self.world.path(self._pa_state[e, i], self._pa_along[e, i],
+                                             self._pa_speed[e, i], self.dest[e, i],
+                                             self._pa_start[e, i], self._pa_wait[e, i]))
+        self._pa_dirty[e, i] = False
 
     def _positions(self, rows: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
         """Positions ``[R, N, 2]`` at times ``t`` [R] (``[R, S, N, 2]`` for ``t`` [R, S]),
@@ -684,6 +831,8 @@ class TrafficEnv(EnvBase):
                 self.truncated[pending[sub_e], sub_i] = True
                 self.phase[pending[sub_e], sub_i] = DONE
                 self.t_next[pending[sub_e], sub_i] = INF
+            if self.skip_forced and self.shield:
+                r += self._chain_moves(pending)
             out[at] += r
             deciding = (self.phase[pending] == DECIDE).any(dim=1)
             over = (self.terminated[pending] | self.truncated[pending]).all(dim=1)
@@ -725,7 +874,12 @@ class TrafficEnv(EnvBase):
         """Observation and action mask of episodes ``rows`` (see the module doc).
 
         Every aircraft of the episodes is observed when ``observe_all`` (training: the
-        critic reads every step); otherwise only the deciding ones (flying).
+        critic reads every step); otherwise only the deciding ones (flying), and with
+        ``skip_forced`` only those of them with a choice (more than one allowed action;
+        a forced one's observation is left as it was, its action does not depend on it).
+        The masks come first (they do not read the features), then the features of
+        the pairs observed: each pair's are computed on its own row, so that they do not
+        depend on which others are computed with it.
         """
         if len(rows) == 0:
             return
@@ -733,16 +887,6 @@ class TrafficEnv(EnvBase):
         tb = w.tables
         k, n = self.n_max, self.n_agents
         state, dest, ph = self.state[rows], self.dest[rows], self.phase[rows]
-        seg_all = w.seg_of[state]
-        len_all = torch.where(seg_all >= 0, w.seg_len[seg_all.clamp(min=0)],
-                              torch.zeros_like(self.along[rows]))
-        taus = self.taus
-        when = self.clock[rows][:, None, None] + taus                 # [R, 1, T]
-        cached = Path(self.p_state[rows].reshape(-1, AHEAD), self.p_t0[rows].reshape(-1, AHEAD),
-                      self.p_t1[rows].reshape(-1, AHEAD), self.p_along0[rows].reshape(-1),
-                      self.p_still0[rows].reshape(-1))
-        others = w.at(cached, when.expand(len(rows), n, len(taus)).reshape(-1, len(taus))
-                      ).reshape(len(rows), n, len(taus), 2)           # [R, N, T, 2]
         area = self._on_area(rows)
         pick = torch.ones_like(ph, dtype=torch.bool) if self.observe_all else ph == DECIDE
         self._mask[rows] = False
@@ -759,8 +903,41 @@ class TrafficEnv(EnvBase):
         e_abs = rows[r]
         self._ctg[e_abs, i] = torch.where(valid.any(-1), total.min(-1).values,
                                           torch.zeros_like(total[:, 0]))
+        drive = _drive(tb)[st]                                        # [P, K]
+        runway_block = self._runway_blocked(rows, r, i, nxt, drive)
+        node = tb.head_node[st]
+        at_gate = w.seg_of[st] < 0
+        may_hold = torch.where(at_gate, self.role[e_abs, i] != ARRIVAL, w.wait_ok[node])
+        deciding = ph[r, i] == DECIDE
+        moves = (valid & ~runway_block)[..., None].expand(len(r), k, 2).reshape(len(r), 2 * k)
+        mask = torch.cat([moves, may_hold[:, None]], -1) & deciding[:, None]
+        mask[:, 2 * k] |= ~mask.any(-1)                               # nothing else: hold
+        self._mask[e_abs, i] = mask
+        if self.shield:
+            self._shield_mask(e_abs[deciding], i[deciding])
+        if self.skip_forced:  # only the decisions with a choice
+            keep = torch.nonzero(self._mask[e_abs, i].sum(-1) > 1)[:, 0]
+            if len(keep) == 0:
+                return
+            if len(keep) < len(r):
+                r, i, st, de, e_abs = r[keep], i[keep], st[keep], de[keep], e_abs[keep]
+                base, valid, nxt, drive = base[keep], valid[keep], nxt[keep], drive[keep]
+                runway_block, may_hold = runway_block[keep], may_hold[keep]
+        # the features of the pairs (r, i)
         sep = sim.separation_m
-        theirs = others[r]                                            # [P, Nj, T, 2]
+        taus = self.taus
+        used = torch.unique(r)                # the episodes (of rows) whose pairs are observed
+        at_row = torch.zeros(len(rows), dtype=torch.int64)
+        at_row[used] = torch.arange(len(used))
+        sub = rows[used]
+        self._settle_paths(sub)
+        when = self.clock[sub][:, None, None] + taus                  # [U, 1, T]
+        cached = Path(self.p_state[sub].reshape(-1, AHEAD), self.p_t0[sub].reshape(-1, AHEAD),
+                      self.p_t1[sub].reshape(-1, AHEAD), self.p_along0[sub].reshape(-1),
+                      self.p_still0[sub].reshape(-1))
+        others = w.at(cached, when.expand(len(sub), n, len(taus)).reshape(-1, len(taus))
+                      ).reshape(len(sub), n, len(taus), 2)            # [U, N, T, 2]
+        theirs = others[at_row[r]]                                    # [P, Nj, T, 2]
         ok = area[r] & (torch.arange(n)[None, :] != i[:, None])       # [P, Nj]
         near_t = taus <= NEAR_S
 
@@ -775,7 +952,9 @@ class TrafficEnv(EnvBase):
             return ((near_d / sep).clamp(max=2.0) / 2.0,
                     (dist.amin(-1) / sep).clamp(max=2.0) / 2.0)
 
-        drive = _drive(tb)[st]                                        # [P, K]
+        seg_me = w.seg_of[st]
+        len_me = torch.where(seg_me >= 0, w.seg_len[seg_me.clamp(min=0)],
+                             torch.zeros_like(self.along[e_abs, i]))
         length = w.seg_len[w.seg_of[nxt.clamp(min=0)].clamp(min=0)]
         v = length / drive.clamp(min=1e-9)
         # own options in one batch: every slot going, every slot slow, standing here
@@ -787,7 +966,7 @@ class TrafficEnv(EnvBase):
         now_k = now.repeat_interleave(k)
         speed = torch.cat([v.reshape(-1), v.reshape(-1) * cfg.slow_fraction,
                            torch.zeros_like(now)])
-        paths = w.path(torch.cat([c, c, st]), torch.cat([zero_k, zero_k, len_all[r, i]]), speed,
+        paths = w.path(torch.cat([c, c, st]), torch.cat([zero_k, zero_k, len_me]), speed,
                        torch.cat([de_k, de_k, de]), torch.cat([now_k, now_k, now]))
         times = now[:, None] + taus
         pos = w.at(paths, torch.cat([times.repeat_interleave(k, 0)] * 2 + [times]))
@@ -800,23 +979,12 @@ class TrafficEnv(EnvBase):
                 feats.append(torch.where(valid, f, torch.zeros_like(f)))
         hold_near, hold_far = nearest(here)
         crowd = (((here[:, None, 0] - theirs[:, :, 0]).norm(dim=-1) < 2 * sep) & ok).sum(-1)
-        runway_block = self._runway_blocked(rows, r, i, nxt, drive)
-        node = tb.head_node[st]
-        at_gate = w.seg_of[st] < 0
-        may_hold = torch.where(at_gate, self.role[e_abs, i] != ARRIVAL, w.wait_ok[node])
         own = torch.stack([hold_near, hold_far, may_hold.double(),
                            (self.held[e_abs, i] / 60.0).clamp(max=1.0),
                            ((self.clock[e_abs] - self.ready[e_abs, i]) / 600.0).clamp(0.0, 1.0),
                            (crowd.double() / 4.0).clamp(max=1.0)], dim=-1)
         obs = torch.cat([base.double(), *feats, (runway_block & valid).double(), own], -1)
         self._obs[e_abs, i] = obs.float()
-        deciding = ph[r, i] == DECIDE
-        moves = (valid & ~runway_block)[..., None].expand(len(r), k, 2).reshape(len(r), 2 * k)
-        mask = torch.cat([moves, may_hold[:, None]], -1) & deciding[:, None]
-        mask[:, 2 * k] |= ~mask.any(-1)                               # nothing else: hold
-        self._mask[e_abs, i] = mask
-        if self.shield:
-            self._shield_mask(e_abs[deciding], i[deciding])
 
     def _runway_blocked(self, rows: torch.Tensor, r: torch.Tensor, i: torch.Tensor,
                         nxt: torch.Tensor, drive: torch.Tensor) -> torch.Tensor:

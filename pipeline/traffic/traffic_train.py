@@ -313,7 +313,8 @@ def fly(actor: nn.Module, world: World, pool: Pool, cfg: TrafficConfig, samples:
     small, and two threads on a busy 2-core machine were 8x slower.
     """
     samples = np.asarray(samples, np.int64)
-    env = TrafficEnv(world, [pool], cfg, len(samples), record=True, observe_all=False)
+    env = TrafficEnv(world, [pool], cfg, len(samples), record=True, observe_all=False,
+                     skip_forced=True)
     tic = time.perf_counter()
     with one_thread():
         env.start_samples(torch.ones(len(samples), dtype=torch.bool), torch.from_numpy(samples))
