@@ -755,18 +755,46 @@ class TrafficEnv(EnvBase):
                                              self._pa_start[e, i], self._pa_wait[e, i]))
         self._pa_dirty[e, i] = False
 
-    def _positions(self, rows: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
+    def _positions(self, rows: torch.Tensor, t: torch.Tensor, who: torch.Tensor | None = None
+                   ) -> torch.Tensor:
         """Positions ``[R, N, 2]`` at times ``t`` [R] (``[R, S, N, 2]`` for ``t`` [R, S]),
-        from each episode's clock, on the segments driven now."""
+        from each episode's clock, on the segments driven now; ``who`` ``[R, A]``: of
+        those aircraft only (``N`` is then ``A``)."""
         extra = t.dim() - 1
         dt = (t - self.clock[rows].reshape(-1, *([1] * extra)))[..., None]
-        state = self.state[rows].reshape(len(rows), *([1] * extra), -1)
+
+        def of(x: torch.Tensor) -> torch.Tensor:
+            x = x[rows] if who is None else x[rows].gather(1, who)
+            return x.reshape(len(rows), *([1] * extra), -1)
+
+        state = of(self.state)
         end = self.world.seg_len[self.world.seg_of[state].clamp(min=0)]
-        moving = (self.phase[rows] == MOVE).reshape(state.shape)
-        along = torch.where(moving, (self.along[rows].reshape(state.shape)
-                                     + self.speed[rows].reshape(state.shape) * dt).minimum(end),
-                            end)
+        moving = of(self.phase) == MOVE
+        along = torch.where(moving, (of(self.along) + of(self.speed) * dt).minimum(end), end)
         return self.world.position(state.expand_as(along), along)
+
+    def _close_on_area(self, rows: torch.Tensor, when: torch.Tensor, area: torch.Tensor
+                       ) -> tuple[torch.Tensor, torch.Tensor]:
+        """The pairs ``[R, N, N]`` of aircraft on the area within separation at some time
+        ``when`` ``[R, S]`` and at the last one: the positions of those aircraft alone, their
+        distances computed directly (no matrix product)."""
+        n = self.n_agents
+        close = torch.zeros((len(rows), n, n), dtype=torch.bool)
+        last = torch.zeros_like(close)
+        count = area.sum(1)
+        a = int(count.max()) if len(rows) else 0
+        if a < 2:
+            return close, last
+        who = torch.argsort((~area).to(torch.int8), dim=1, stable=True)[:, :a]  # area first
+        ok = torch.arange(a)[None, :] < count[:, None]                           # [R, A]
+        pair = ok[:, :, None] & ok[:, None, :] & ~torch.eye(a, dtype=torch.bool)
+        xy = self._positions(rows, when, who)                                    # [R, S, A, 2]
+        within = (torch.cdist(xy, xy, compute_mode="donot_use_mm_for_euclid_dist")
+                  < self.world.sim.separation_m) & pair[:, None]
+        at = (torch.arange(len(rows))[:, None, None], who[:, :, None], who[:, None, :])
+        close[at] = within.any(dim=1)
+        last[at] = within[:, -1]
+        return close, last
 
     def _present(self, rows: torch.Tensor) -> torch.Tensor:
         """Ready and not arrived (the time counts)."""
@@ -805,9 +833,12 @@ class TrafficEnv(EnvBase):
             n_s = math.ceil(float((t_new - clock).max()) / SEP_STEP_S) + 1 if len(clock) else 1
             frac = torch.linspace(0.0, 1.0, max(n_s, 2), dtype=torch.float64)
             when = clock[:, None] + (t_new - clock)[:, None] * frac
-            xy = self._positions(pending, when)
-            within = (torch.cdist(xy, xy) < sim.separation_m) & pair[:, None]
-            close, last = within.any(dim=1), within[:, -1]
+            if self.skip_forced:  # flying: among the aircraft on the area only
+                close, last = self._close_on_area(pending, when, area)
+            else:
+                xy = self._positions(pending, when)
+                within = (torch.cdist(xy, xy) < sim.separation_m) & pair[:, None]
+                close, last = within.any(dim=1), within[:, -1]
             started = close & ~self.in_loss[pending]
             self.in_loss[pending] = last
             new_enc = started.sum(dim=2)
