@@ -292,6 +292,8 @@ class Claims:
         # blocks are kept this long after they end: a held arrival's moved window reaches
         # that far back (add_landings sets it to the landing window)
         self.keep_s = 0.0
+        # every block of ``batches`` sorted by piece (:meth:`_blocks`); None: to be made
+        self._index: tuple[np.ndarray, ...] | None = None
 
     def add_fixed(self, fixed: tuple[np.ndarray, np.ndarray, np.ndarray],
                   owner: int = -1) -> None:
@@ -306,7 +308,23 @@ class Claims:
     def store(self, owner: int, key: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> _Batch:
         batch = _Batch(owner, key, lo, hi, float(hi.max()) if len(hi) else -INF)
         self.batches.append(batch)
+        self._index = None
         return batch
+
+    def _blocks(self) -> tuple[np.ndarray, ...]:
+        """Every block of :attr:`batches`, sorted by piece: key, lo, hi, the position of
+        its batch; and per batch its owner (made again after any change)."""
+        if self._index is None:
+            batches = self.batches
+            sizes = [len(b.key) for b in batches]
+            key = np.concatenate([b.key for b in batches]) if batches else np.zeros(0, np.int64)
+            order = np.argsort(key, kind="stable")
+            cat = (lambda xs: np.concatenate(xs)[order]) if batches else (
+                lambda xs: np.zeros(0))
+            self._index = (key[order], cat([b.lo for b in batches]), cat([b.hi for b in batches]),
+                           np.repeat(np.arange(len(batches)), sizes)[order],
+                           np.array([b.owner for b in batches], np.int64))
+        return self._index
 
     def earliest(self, i: int, st: _Stretch, now: float, present: float | None = None
                  ) -> float:
@@ -314,30 +332,37 @@ class Claims:
         (inf: blocked by an open-ended one). ``present``: the clock, when ``now`` is a
         later time asked about (a booking)."""
         clock = (now if present is None else present) - self.keep_s
-        self.batches = [b for b in self.batches if b.top >= clock]  # the past blocks nobody
-        starts, ends = [], []
-        landing = self.landing_of[i]
-        for batch in self.batches:
-            if batch.owner == i or batch is self.open[i]:
-                continue
-            left = np.searchsorted(batch.key, st.pieces, "left")
-            count = np.searchsorted(batch.key, st.pieces, "right") - left
-            if st.part is not None and landing is not None:
-                if batch.owner == landing:
-                    count = np.where(st.part > 0, 0, count)
-                elif batch.owner == self.vacating_of[i]:
-                    count = np.where(st.part == WINDOW, 0, count)
-            total = int(count.sum())
-            if not total:
-                continue
-            mine = np.repeat(np.arange(len(count)), count)
-            at = np.repeat(left, count) + (np.arange(total) - np.repeat(np.cumsum(count) - count,
-                                                                        count))
-            starts.append(batch.lo[at] - st.hi[mine])
-            ends.append(batch.hi[at] - st.lo[mine])
-        if not starts:
+        kept = [b for b in self.batches if b.top >= clock]  # the past blocks nobody
+        if len(kept) < len(self.batches):
+            self.batches, self._index = kept, None
+        key, lo, hi, where, owner = self._blocks()
+        # every (piece of the stretch, block on that piece) pair, as the batches' own
+        # searches would find them; the answer depends on the set of pairs only
+        left = np.searchsorted(key, st.pieces, "left")
+        count = np.searchsorted(key, st.pieces, "right") - left
+        total = int(count.sum())
+        if not total:
             return now
-        s, e = np.concatenate(starts), np.concatenate(ends)
+        mine = np.repeat(np.arange(len(count)), count)
+        at = np.repeat(left, count) + (np.arange(total) - np.repeat(np.cumsum(count) - count,
+                                                                    count))
+        of = owner[where[at]]
+        keep = of != i
+        if self.open[i] is not None:
+            own_open = [k for k, b in enumerate(self.batches) if b is self.open[i]]
+            if own_open:
+                keep &= where[at] != own_open[0]
+        landing = self.landing_of[i]
+        if st.part is not None and landing is not None:
+            part = st.part[mine]
+            keep &= ~((of == landing) & (part > 0))
+            if self.vacating_of[i] is not None:
+                keep &= ~((of == self.vacating_of[i]) & (part == WINDOW))
+        if not keep.all():
+            mine, at = mine[keep], at[keep]
+            if not len(at):
+                return now
+        s, e = lo[at] - st.hi[mine], hi[at] - st.lo[mine]
         order = np.argsort(s, kind="stable")
         s, e = s[order], e[order]
         # sweep: t starts at now and jumps to the end of every forbidden interval it is inside
@@ -413,6 +438,7 @@ class Claims:
         batch.hi[:] = until
         batch.top = until
         self.open[i] = None
+        self._index = None
         return batch.key
 
     def release(self, i: int, until: float) -> None:
@@ -422,6 +448,7 @@ class Claims:
             if batch.owner == i and batch.top > until:
                 np.minimum(batch.hi, until, out=batch.hi)
                 batch.top = until
+        self._index = None
 
     def blockers(self, h: int, pieces: np.ndarray) -> set[int]:
         """Aircraft other than h whose open-ended blocks lie on ``pieces`` (sorted)."""

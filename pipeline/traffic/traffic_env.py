@@ -348,13 +348,16 @@ class TrafficEnv(EnvBase):
 
     def __init__(self, world: World, pools: list[Pool], cfg: TrafficConfig, num_envs: int,
                  *, seed: int = 0, record: bool = False, legs_max: int = 400,
-                 observe_all: bool = True, skip_forced: bool = False):
+                 observe_all: bool = True, skip_forced: bool = False,
+                 count_losses: bool = True):
         super().__init__(batch_size=torch.Size([num_envs]), device="cpu")
         self.world, self.pools, self.cfg = world, pools, cfg
         self.stage = 0
         self.record, self.observe_all = record, observe_all
         # flying: forced decisions (one allowed action) are taken inside the env (_run_forced)
         self.skip_forced = skip_forced and not observe_all
+        # False: no separation check between events (no encounter counts, no loss penalty)
+        self.count_losses = count_losses
         self.rng = torch.Generator().manual_seed(seed)
         n = pools[0].traffic.n_aircraft
         if any(p.traffic.n_aircraft != n for p in pools):
@@ -563,24 +566,21 @@ class TrafficEnv(EnvBase):
         self._np_dest_base = tb.dest_base.numpy()
         self._np_dest_offset = tb.dest_state_offset.numpy()
         self._np_seg_len = self.world.seg_len.numpy()
-        self._ctg_here: dict[int, np.ndarray] = {}
+        self._np_slot_cost = tb.slot_cost.numpy()
 
     def _cost_to_go(self, state: int, dest: int) -> float:
-        """What :meth:`_observe` sets ``_ctg`` to for one aircraft (made for every state of
-        a destination row at its first use, by the same operations, row by row)."""
-        out = self._ctg_here.get(dest)
-        if out is None:
-            tb = self.world.tables
-            st = torch.arange(tb.n_states)
-            de = torch.full_like(st, dest)
-            _, valid = observe_slots(tb, st, de)
-            nxt = tb.slots[st]
-            total = torch.where(valid, tb.slot_cost[st].double() + tb.ctg[tb.flat_index(
-                de[:, None], nxt.clamp(min=0))].double(), torch.full(nxt.shape, INF,
-                                                                    dtype=torch.float64))
-            out = self._ctg_here[dest] = torch.where(valid.any(-1), total.min(-1).values,
-                                                     torch.zeros_like(total[:, 0])).numpy()
-        return float(out[state])
+        """What :meth:`_observe` sets ``_ctg`` to for one aircraft: its best slot's cost plus
+        cost-to-go (in float64), over the slots :func:`~pipeline.rl.env.observe_slots` finds
+        valid (finite in float32); 0 with none. The same operations, in numpy."""
+        nxt = self._np_slots[state]
+        ok = nxt >= 0
+        idx = self._np_dest_base[dest] + (np.maximum(nxt, 0) - self._np_dest_offset[dest])
+        cost = self._np_slot_cost[state]
+        ctg = self._np_ctg_table[np.where(ok, idx, self._np_dest_base[dest])]
+        valid = ok & np.isfinite(cost + ctg)
+        if not valid.any():
+            return 0.0
+        return float((cost[valid].astype(np.float64) + ctg[valid].astype(np.float64)).min())
 
     def _chain_moves(self, rows: torch.Tensor) -> torch.Tensor:
         """``skip_forced`` with the shield: the episodes ``rows`` where one aircraft alone
@@ -827,22 +827,27 @@ class TrafficEnv(EnvBase):
             t_new = torch.minimum(t_new, deadline)
             t_new = torch.where(torch.isfinite(t_new), t_new, clock)
             ready = self._present(pending)
-            area = self._on_area(pending)
-            pair = area[:, :, None] & area[:, None, :] & other
-            # positions sampled from the clock to t_new, at most SEP_STEP_S apart: [R, S, N, 2]
-            n_s = math.ceil(float((t_new - clock).max()) / SEP_STEP_S) + 1 if len(clock) else 1
-            frac = torch.linspace(0.0, 1.0, max(n_s, 2), dtype=torch.float64)
-            when = clock[:, None] + (t_new - clock)[:, None] * frac
-            if self.skip_forced:  # flying: among the aircraft on the area only
-                close, last = self._close_on_area(pending, when, area)
+            if self.count_losses:
+                area = self._on_area(pending)
+                # positions sampled from the clock to t_new, at most SEP_STEP_S apart:
+                # [R, S, N, 2]
+                n_s = (math.ceil(float((t_new - clock).max()) / SEP_STEP_S) + 1 if len(clock)
+                       else 1)
+                frac = torch.linspace(0.0, 1.0, max(n_s, 2), dtype=torch.float64)
+                when = clock[:, None] + (t_new - clock)[:, None] * frac
+                if self.skip_forced:  # flying: among the aircraft on the area only
+                    close, last = self._close_on_area(pending, when, area)
+                else:
+                    pair = area[:, :, None] & area[:, None, :] & other
+                    xy = self._positions(pending, when)
+                    within = (torch.cdist(xy, xy) < sim.separation_m) & pair[:, None]
+                    close, last = within.any(dim=1), within[:, -1]
+                started = close & ~self.in_loss[pending]
+                self.in_loss[pending] = last
+                new_enc = started.sum(dim=2)
+                self.encounters[pending] += new_enc
             else:
-                xy = self._positions(pending, when)
-                within = (torch.cdist(xy, xy) < sim.separation_m) & pair[:, None]
-                close, last = within.any(dim=1), within[:, -1]
-            started = close & ~self.in_loss[pending]
-            self.in_loss[pending] = last
-            new_enc = started.sum(dim=2)
-            self.encounters[pending] += new_enc
+                new_enc = torch.zeros_like(ready, dtype=torch.int64)
             dt = (t_new - clock)[:, None]
             r = -(weight * dt * ready.float()).float() - cfg.reward_loss * new_enc.float()
             moving = ph == MOVE

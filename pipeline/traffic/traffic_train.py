@@ -305,8 +305,12 @@ def batch_metrics(data: Any, env: TrafficEnv) -> dict[str, float]:
 
 @torch.no_grad()
 def fly(actor: nn.Module, world: World, pool: Pool, cfg: TrafficConfig, samples: np.ndarray,
-        greedy: bool = True) -> tuple[list[Any], TrafficEnv, float]:
+        greedy: bool = True, count_losses: bool = True) -> tuple[list[Any], TrafficEnv, float]:
     """Fly ``samples`` of ``pool`` (one episode each, batched); their trajectories.
+
+    The forced decisions are taken inside the env (``skip_forced``), the policy is asked
+    only where it has a choice. ``count_losses``: False skips the env's own separation
+    check (its ``encounters``; the trajectories are judged by the exact detector).
 
     Returns the trajectories per sample, the env (its counters) and the wall seconds.
     Flown on one thread (:func:`pipeline.rl.policy.one_thread`): the env's tensors are
@@ -314,7 +318,7 @@ def fly(actor: nn.Module, world: World, pool: Pool, cfg: TrafficConfig, samples:
     """
     samples = np.asarray(samples, np.int64)
     env = TrafficEnv(world, [pool], cfg, len(samples), record=True, observe_all=False,
-                     skip_forced=True)
+                     skip_forced=True, count_losses=count_losses)
     tic = time.perf_counter()
     with one_thread():
         env.start_samples(torch.ones(len(samples), dtype=torch.bool), torch.from_numpy(samples))
@@ -420,7 +424,8 @@ class TrafficAgent:
         noise = noise or NoiseConfig(start_delay_mean_s=0.0, speed_deviation=0.0)
         pool = Pool.of(part, zones.graph.net.n_segments, noise.start_delay_mean_s,
                        noise.speed_deviation, noise.seed, samples)
-        trajs, env, seconds = fly(self.actor, world, pool, cfg, np.arange(len(samples)))
+        trajs, env, seconds = fly(self.actor, world, pool, cfg, np.arange(len(samples)),
+                                  count_losses=False)  # the table's detector judges them
         return ([replace(t, sample=np.full(t.n_aircraft, int(s)))
                  for t, s in zip(trajs, samples, strict=True)], seconds,
                 [env.deadlocked[e].numpy().copy() for e in range(len(samples))])

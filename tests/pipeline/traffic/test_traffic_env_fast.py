@@ -150,7 +150,8 @@ def _choices(env, actor) -> tuple[dict, int]:
 def test_flying_skips_forced_decisions_and_flies_the_same(name, seed, shield) -> None:
     """skip_forced (flying): the same legs, waits and speed factors, the same counters, and
     bit-identical observations at every decision with a choice, with fewer policy calls
-    (the forced decisions are taken inside the env); traffic_train.fly flies so."""
+    (the forced decisions are taken inside the env); traffic_train.fly flies so, also
+    without the env's own separation check (count_losses=False: no encounter counted)."""
     graph, traffic, sim, noise = _case(name, seed)
     (w_new, p_new), (w_old, p_old) = _worlds(graph, traffic, sim, noise)
     cfg = TrafficConfig(shield=shield, max_taxi_s=MAX_TAXI_S)
@@ -165,8 +166,8 @@ def test_flying_skips_forced_decisions_and_flies_the_same(name, seed, shield) ->
     assert len(seen_slow) > 5
     for key, obs in seen_slow.items():
         assert torch.equal(seen_fast[key], obs), key
-    flown, env, _ = fly(actor, w_new, p_new, cfg, np.arange(n))
-    assert env.skip_forced
+    flown, env, _ = fly(actor, w_new, p_new, cfg, np.arange(n), count_losses=False)
+    assert env.skip_forced and int(env.encounters.sum()) == 0
     for e in range(n):
         a, b, c = fast.trajectories(e, e), slow.trajectories(e, e), flown[e]
         for field in ("state", "wait_s", "speed_m_s", "t_enter", "t_exit", "destination",
