@@ -90,9 +90,15 @@ def main() -> None:
                            noise.speed_deviation, noise.seed, np.arange(n))
         built[name] = (world, pool)
     seconds: dict[str, list[float]] = {"new": [], "old": []}
+    cpu: dict[str, list[float]] = {"new": [], "old": []}
     for _ in range(args.repeat):
+        tic = time.process_time()
         trajs_old, env_old, s_old = fly_reference(agent.actor, *built["old"], cfg, n)
-        trajs_new, env_new, s_new = fly(agent.actor, *built["new"], cfg, np.arange(n))
+        cpu["old"].append(time.process_time() - tic)
+        tic = time.process_time()
+        trajs_new, env_new, s_new = fly(agent.actor, *built["new"], cfg, np.arange(n),
+                                        count_losses=False)  # as the table flies
+        cpu["new"].append(time.process_time() - tic)
         seconds["old"].append(s_old)
         seconds["new"].append(s_new)
         for a, b in zip(trajs_new, trajs_old, strict=True):
@@ -106,20 +112,22 @@ def main() -> None:
     aircraft = n * traffic.n_aircraft
     decisions = int(env_old.decisions.sum())
     s_old, s_new = statistics.median(seconds["old"]), statistics.median(seconds["new"])
+    c_old, c_new = statistics.median(cpu["old"]), statistics.median(cpu["new"])
     print(f"{args.airport} {args.per_hour}/h, {n} samples, shield {args.shield}, "
           f"{'noise' if args.noise else 'no noise'}: {aircraft} aircraft, {decisions} "
           f"decisions ({int(env_old.choices.sum())} with a choice); identical flights")
-    for name, s in (("reference", s_old), ("fast", s_new)):
-        print(f"  {name:9s} {s:8.2f} s  {1000 * s / aircraft:8.1f} ms / aircraft  "
-              f"{1000 * s / decisions:7.3f} ms / decision")
-    print(f"  ratio reference / fast: {s_old / s_new:.1f}x (runs: old {seconds['old']}, "
-          f"new {seconds['new']})")
+    for name, s, c in (("reference", s_old, c_old), ("fast", s_new, c_new)):
+        print(f"  {name:9s} {s:8.2f} s wall ({c:8.2f} s CPU)  {1000 * s / aircraft:8.1f} ms / "
+              f"aircraft  {1000 * s / decisions:7.3f} ms / decision")
+    print(f"  ratio reference / fast: {s_old / s_new:.1f}x wall, {c_old / c_new:.1f}x CPU "
+          f"(runs, wall s: old {[round(x, 2) for x in seconds['old']]}, new "
+          f"{[round(x, 2) for x in seconds['new']]})")
     row = {"airport": args.airport, "movements / h": args.per_hour, "samples": n,
            "shield": args.shield, "noise": "yes" if args.noise else "no",
            "decisions": decisions, "with a choice": int(env_old.choices.sum()),
            "identical flights": "yes", "reference ms / aircraft": f"{1000 * s_old / aircraft:.1f}",
            "fast ms / aircraft": f"{1000 * s_new / aircraft:.1f}",
-           "ratio": f"{s_old / s_new:.1f}x"}
+           "ratio (wall)": f"{s_old / s_new:.1f}x", "ratio (CPU)": f"{c_old / c_new:.1f}x"}
     publish(args, "traffic_fly_speed", [row], list(row),
             stable=("airport", "movements / h", "samples", "shield", "noise", "decisions",
                     "with a choice", "identical flights"),

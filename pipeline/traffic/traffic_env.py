@@ -344,7 +344,19 @@ class Pool:
 
 
 class TrafficEnv(EnvBase):
-    """``E`` traffic episodes of ``N`` aircraft (see the module doc)."""
+    """``E`` traffic episodes of ``N`` aircraft (see the module doc).
+
+    ``observe_all``: observe every aircraft at every step (training); False: the deciding
+    ones only. ``skip_forced`` (flying, with ``observe_all`` False): a decision with one
+    allowed action is taken inside the env (:meth:`_run_forced`; inside a committed chain
+    by :meth:`_chain_moves`), so that a step returns only decisions with a choice, and
+    only those are observed; predicted paths are made when an observation reads them.
+    The flights, and the observations at the decisions with a choice, are those of
+    stepping every decision (tests/pipeline/traffic/test_traffic_env_fast.py); the
+    separation check then samples only the aircraft on the area, episodes advanced
+    together on one grid. ``count_losses`` False: no separation check at all (no
+    ``encounters``, no loss penalty; for flights judged by the exact detector).
+    """
 
     def __init__(self, world: World, pools: list[Pool], cfg: TrafficConfig, num_envs: int,
                  *, seed: int = 0, record: bool = False, legs_max: int = 400,
