@@ -175,9 +175,12 @@ def test_flying_skips_forced_decisions_and_flies_the_same(name, seed, shield) ->
             want = np.asarray(getattr(b, field))
             assert np.array_equal(np.asarray(getattr(a, field)), want, equal_nan=True), field
             assert np.array_equal(np.asarray(getattr(c, field)), want, equal_nan=True), field
-    for name_ in ("stops", "decisions", "choices", "deadlocked", "terminated", "truncated"):
-        assert torch.equal(getattr(fast, name_), getattr(slow, name_)), name_
-        assert torch.equal(getattr(env, name_), getattr(slow, name_)), name_
+    for name_ in ("stops", "decisions", "choices", "deadlocked", "terminated", "truncated",
+                  "clock", "arrived_at", "last_t", "leg_state", "leg_wait", "leg_factor",
+                  "n_legs", "state", "speed", "held", "occ_lo", "occ_hi"):
+        want = getattr(slow, name_).numpy()
+        assert np.array_equal(getattr(fast, name_).numpy(), want, equal_nan=True), name_
+        assert np.array_equal(getattr(env, name_).numpy(), want, equal_nan=True), name_
     assert int(slow.decisions.sum()) >= calls_slow >= calls_fast
     if shield != "off":  # inside a committed stretch every decision is forced
         assert calls_fast < calls_slow
