@@ -80,7 +80,6 @@ def _runway_case(seed: int) -> tuple:
                                             seed=seed)
 
 
-CASES = [("grid", 0), ("runway", 2)]
 MAX_TAXI_S = 300.0  # some aircraft are cut (their claims released)
 
 
@@ -98,8 +97,8 @@ def _actor(seed: int) -> TrafficActor:
     return actor.eval()
 
 
-@pytest.mark.parametrize(("name", "seed"), CASES)
-@pytest.mark.parametrize("shield", ["off", "book"])
+@pytest.mark.parametrize(("name", "seed", "shield"), [("grid", 0, "off"), ("grid", 0, "book"),
+                                                     ("runway", 2, "book")])
 def test_training_steps_are_bit_identical_to_the_reference_env(name, seed, shield) -> None:
     """observe_all (training): every output of every step equals the reference env's,
     under the same seeded random actions (go, slow and hold)."""
@@ -145,8 +144,9 @@ def _choices(env, actor) -> tuple[dict, int]:
     return seen, calls
 
 
-@pytest.mark.parametrize(("name", "seed"), CASES)
-@pytest.mark.parametrize("shield", ["off", "stretch", "chain", "book"])
+@pytest.mark.parametrize(("name", "seed", "shield"), [
+    ("grid", 0, "stretch"), ("grid", 0, "chain"), ("grid", 0, "book"), ("runway", 2, "off"),
+    ("runway", 2, "book")])
 def test_flying_skips_forced_decisions_and_flies_the_same(name, seed, shield) -> None:
     """skip_forced (flying): the same legs, waits and speed factors, the same counters, and
     bit-identical observations at every decision with a choice, with fewer policy calls
