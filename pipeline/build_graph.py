@@ -619,13 +619,13 @@ def _attach_stand_ways(net: _Net, osm: OsmData, ways: _Ways, vertex_node: NDArra
             off.append(w)
     if off:  # snap the end of each stand line that is nearer the network
         ends = [chains[w][0][0] for w in off] + [chains[w][0][-1] for w in off]
-        edge, t, dist = (x.reshape(2, -1) for x in snapper.nearest(net.xy[ends]))
-        flips = (dist[1] < dist[0]).tolist()
+        edge, t, near = (x.reshape(2, -1) for x in snapper.nearest(net.xy[ends]))
+        flips = (near[1] < near[0]).tolist()
         for k, (w, flip) in enumerate(zip(off, flips, strict=True)):
             end = int(flip)
-            hit = snapper.attach(int(edge[end, k]), float(t[end, k]), float(dist[end, k]))
+            snap = snapper.attach(int(edge[end, k]), float(t[end, k]), float(near[end, k]))
             chain = chains[w][0][::-1] if flip else chains[w][0]
-            chains[w] = ([hit[0], *chain], hit[1]) if hit else ([], None)
+            chains[w] = ([snap[0], *chain], snap[1]) if snap else ([], None)
     attached = dropped = 0
     for w, (chain, dist) in chains.items():
         chain = [n for j, n in enumerate(chain) if j == 0 or n != chain[j - 1]]

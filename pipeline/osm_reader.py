@@ -12,6 +12,7 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import osmium
@@ -123,7 +124,7 @@ def _read(path: Path) -> OsmData:
 _DIRECT = True
 
 
-def _tags(obj: osmium.osm.OSMObject) -> dict[str, str]:
+def _tags(obj: Any) -> dict[str, str]:
     """All tags of an object as a dict."""
     data = getattr(obj, "_pyosmium_data", None) if _DIRECT else None
     if data is None or not hasattr(data, "tags_next"):

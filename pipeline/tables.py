@@ -20,7 +20,7 @@ from __future__ import annotations
 import contextlib
 import json
 from collections import Counter
-from collections.abc import Iterable, Iterator, Mapping
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from functools import cache
 from pathlib import Path
 from typing import Any
@@ -74,11 +74,11 @@ def numeric(values: Any, null: Any = None) -> pa.Array:
                                  null_count=count)
 
 
-def strings(values: list[str | None], *, large: bool = False) -> pa.Array:
+def strings(values: Sequence[str | None], *, large: bool = False) -> pa.Array:
     """``pa.array(values, pa.string())`` (``large_string`` when ``large``)."""
     null = np.array([v is None for v in values], dtype=bool)
     count = int(null.sum())
-    text = [v if v is not None else "" for v in values] if count else values
+    text = [v if v is not None else "" for v in values]
     joined = "".join(text).encode("utf-8")
     lengths = list(map(len, text))  # characters: bytes where a value is ASCII
     if len(joined) != sum(lengths):

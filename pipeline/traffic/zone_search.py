@@ -566,7 +566,7 @@ def plan_one(table: ZoneTable, model: TimeModel, origin: int, destination: int,
             return
         covers.append((t_arr, cover_hi))
         if bound is not None:  # a label that cannot arrive by the best goal found is not kept
-            lb = bound.goal_bound(on_route[state], t_arr, t_arr + slack, safe_end, best[0])
+            lb = bound.goal_bound(route_pos[state], t_arr, t_arr + slack, safe_end, best[0])
             if lb == INF or lb > best[0] + BOUND_TOL:
                 return
             if int(graph.head[state]) == destination:
@@ -614,8 +614,9 @@ def plan_one(table: ZoneTable, model: TimeModel, origin: int, destination: int,
     # on a fixed route (no state twice) only start labels hold the first state, so they
     # may be pushed as the search reaches their times rather than all at once
     lazy = route is not None and len(set(route)) == len(route)
-    bound = None if not lazy else _RouteBound(model, route, wait_ok, table, after, clear,
-                                              windows, scheduled_s)
+    bound = None if route is None or not lazy else _RouteBound(
+        model, route, wait_ok, table, after, clear, windows, scheduled_s)
+    route_pos: dict[int, int] = {} if on_route is None else on_route
     if bound is not None:
         floor_of = dict(zip(bound.route, bound.floor, strict=True))
     best = [INF]  # the cap: earliest goal arrival pushed so far, or the try's (fixed route)
@@ -684,7 +685,7 @@ def plan_one(table: ZoneTable, model: TimeModel, origin: int, destination: int,
                 duration = float(graph.length_m[nxt]) / speed
                 # on a fixed route, entries after lim arrive after the cap: not read
                 lim = t_hi if bound is None else min(
-                    t_hi, best[0] - bound.rem[on_route[nxt]] + CAP_TOL)
+                    t_hi, best[0] - bound.rem[route_pos[nxt]] + CAP_TOL)
                 ws = windows(nxt, duration, lim, nxt_vac)
                 for i, (w0, w1) in enumerate(ws):
                     if w1 <= t_lo:
