@@ -69,9 +69,9 @@ def target_figures(arrived_s: np.ndarray, target_s: np.ndarray,
                 "abs_dev_p95_s": float("nan")}
     within = got & (np.abs(np.where(got, dev, 0.0)) <= tolerance_s)
     early = got & (np.where(got, dev, 0.0) < -tolerance_s)
+    late = ~got | (np.where(got, dev, 0.0) > tolerance_s)
     absdev = np.abs(dev[got])
     return {"targets": float(n), "within_share": float(within.mean()),
-            "early_share": float(early.mean()), "late_share": float(1.0 - within.mean()
-                                                                     - early.mean()),
+            "early_share": float(early.mean()), "late_share": float(late.mean()),
             "abs_dev_mean_s": float(absdev.mean()) if len(absdev) else float("nan"),
             "abs_dev_p95_s": float(np.percentile(absdev, 95)) if len(absdev) else float("nan")}
