@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -41,6 +42,7 @@ from pipeline.traffic.separation import detect_encounters
 from pipeline.traffic.targets import target_figures
 from pipeline.traffic.traffic_env import N_OWN, N_TARGET, Pool, World
 from pipeline.traffic.traffic_train import TrafficAgent, as_agent, env_config, fly, split_obs
+from pipeline.traffic.zones import ConflictZones
 
 
 class Blind(torch.nn.Module):
@@ -64,30 +66,31 @@ class GateRule(torch.nn.Module):
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         out = self.actor(obs).clone()
         _, own = split_obs(obs, self.n_max, N_OWN + N_TARGET)
-        # may hold, has a target, spare time left, and not moved yet (seconds held so far
-        # is the gate hold: the rule only holds before the first move)
+        # may hold here, has a target, spare time left (the spare time is largest at the
+        # gate, so the holds are made there first)
         hold = (own[..., 2] > 0.5) & (own[..., N_OWN] > 0.5) & (own[..., N_OWN + 1] > 0)
         out[..., -1] = torch.where(hold, torch.full_like(out[..., -1], 1e6), out[..., -1])
         return out
 
 
-def _agent(parser: argparse.ArgumentParser, folder: Path) -> TrafficAgent:
-    agent = as_agent(load_policy(ArtifactStore(folder.parents[1]), str(folder)))
+def _agent(parser: argparse.ArgumentParser, folder: Path) -> tuple[TrafficAgent, Any]:
+    """The traffic agent of a policy folder, and the loaded policy."""
+    policy = load_policy(ArtifactStore(folder.parents[1]), str(folder))
+    agent = as_agent(policy)
     if agent is None:
         parser.error(f"{folder} is not a traffic policy (airground train configs/traffic.yaml)")
-    return agent
+    return agent, policy
 
 
 def ways(parser: argparse.ArgumentParser, args: argparse.Namespace) -> list[dict[str, str]]:
     """Every way at every density (module doc)."""
     target_folder, blind_folder = Path(args.policy).resolve(), Path(args.blind).resolve()
-    agent, blind = _agent(parser, target_folder), _agent(parser, blind_folder)
+    (agent, policy), (blind, _) = _agent(parser, target_folder), _agent(parser, blind_folder)
     if "target" not in agent.signature["traffic"]:
         parser.error(f"{target_folder} was trained without traffic.target; train it with "
                      "--set traffic.target.enabled=true")
     if "target" in blind.signature["traffic"]:
         parser.error(f"{blind_folder} was trained with targets; give one trained without")
-    policy = load_policy(ArtifactStore(target_folder.parents[1]), str(target_folder))
     graph = policy.prepare_graph(mirror_graph(args.airport).net, label=args.airport)
     cfg = env_config(agent.signature["traffic"]).model_copy(update={"shield": args.shield})
     n_max = agent.slots_for(graph)
@@ -96,8 +99,6 @@ def ways(parser: argparse.ArgumentParser, args: argparse.Namespace) -> list[dict
               ("target policy", agent.actor))
     rows = []
     for per_hour in (float(x) for x in args.per_hour.split(",")):
-        from pipeline.traffic.zones import ConflictZones
-
         sim = SimulateConfig(pairs="operational", horizon_s=args.aircraft * 3600.0 / per_hour)
         zones = ConflictZones.build(graph, sim.separation_m)
         traffic = draw_traffic(RouteTable(graph), args.aircraft, args.samples, sim,
